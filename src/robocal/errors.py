@@ -1,0 +1,82 @@
+"""The one exceptions module of robocal.
+
+Every error robocal raises derives from :class:`RobocalError` and, where it
+has a natural builtin counterpart, from that builtin too, so that callers can
+catch either ``RobocalError`` or e.g. ``ValueError``.
+
+Messages name the input, what was wrong, and the fix.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "RobocalError",
+    "DataError",
+    "ShapeError",
+    "BoundsError",
+    "UnknownNameError",
+    "UnreachableError",
+    "NotFittedError",
+    "ModelFileError",
+    "ConvergenceWarning",
+    "IdentifiabilityWarning",
+    "UnitsWarning",
+    "WorkspaceWarning",
+]
+
+try:  # scikit-learn's NotFittedError, so sklearn's checks recognise ours
+    from sklearn.exceptions import NotFittedError as _SkNotFitted
+except Exception:  # pragma: no cover - sklearn is a core dependency
+    class _SkNotFitted(ValueError, AttributeError):
+        pass
+
+
+class RobocalError(Exception):
+    """Root of every error robocal raises."""
+
+
+class DataError(RobocalError, ValueError):
+    """Input data are malformed: wrong columns, NaN, bad units, bad lengths."""
+
+
+class ShapeError(DataError):
+    """An array has the wrong shape (mismatched lengths, wrong column count)."""
+
+
+class BoundsError(RobocalError, ValueError):
+    """Optimisation bounds are invalid (lb > ub, non-finite, wrong length)."""
+
+
+class UnknownNameError(RobocalError, KeyError):
+    """A name (robot, optimizer, model, split) is not in its registry."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class UnreachableError(RobocalError, ValueError):
+    """A target lies outside the robot's workspace."""
+
+
+class NotFittedError(RobocalError, _SkNotFitted):
+    """An estimator was used before ``fit``."""
+
+
+class ModelFileError(RobocalError, ValueError):
+    """A saved model or calibration file is corrupt or of an unknown version."""
+
+
+class ConvergenceWarning(UserWarning):
+    """An optimisation or training run did not converge."""
+
+
+class IdentifiabilityWarning(UserWarning):
+    """Some parameters cannot be identified from the data and were fixed."""
+
+
+class UnitsWarning(UserWarning):
+    """Values look like they are in the wrong unit (degrees given as radians)."""
+
+
+class WorkspaceWarning(UserWarning):
+    """A target or correction lies at or beyond the workspace border."""
