@@ -1,1 +1,19 @@
-"""robocal.report."""
+"""Metrics, statistics, tables, atomic writers and figures."""
+
+from .io import save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
+from .metrics import error_stats, per_axis_stats, percent_reduction, rmse
+from .stats import wilcoxon
+from .tables import markdown_table
+
+__all__ = [
+    "error_stats",
+    "per_axis_stats",
+    "percent_reduction",
+    "rmse",
+    "wilcoxon",
+    "markdown_table",
+    "write_json_atomic",
+    "write_text_atomic",
+    "save_figure_atomic",
+    "to_jsonable",
+]
