@@ -1,0 +1,233 @@
+"""Particle swarm optimizers: standard PSO, seed 000's improved PSO and PSO-GA.
+
+All three are synchronous (gbest updated once per generation after the
+whole swarm has been evaluated in one batch), which is also the form of
+Kennedy & Eberhart's and Shi & Eberhart's original descriptions.
+
+Velocity is clamped to ``+- vmax_frac * (ub - lb)``; positions are clamped
+to the box and the velocity component that hit a wall is set to zero
+(absorbing walls).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DataError
+from .base import Optimizer, register
+
+__all__ = ["PSO", "ImprovedPSO", "PSOGA", "INERTIA_STRATEGIES", "inertia_weight"]
+
+INERTIA_STRATEGIES = ("constant", "linear", "concave", "convex", "exponential", "natural_exp")
+
+
+def inertia_weight(strategy: str, tau: float, w_max: float, w_min: float, c: float = 10.0) -> float:
+    """Inertia weight at progress ``tau = t / T`` in [0, 1].
+
+    Strategies (``w`` goes from ``w_max`` at tau=0 towards ``w_min`` at tau=1):
+
+    * ``"linear"``: ``w_max - (w_max - w_min) tau`` (Shi & Eberhart);
+    * ``"concave"``: ``w_max - (w_max - w_min) tau^2``;
+    * ``"convex"``: ``w_min + (w_max - w_min) (1 - tau)^2``;
+    * ``"exponential"``: ``w_min (w_max / w_min)^(1 / (1 + c tau))``;
+    * ``"natural_exp"``: ``w_min + (w_max - w_min) exp(-c tau)``;
+    * ``"constant"``: ``w_max``.
+
+    The last four non-constant ones are the four dynamic strategies seed 000
+    compares (their exact forms were lost from the seed text; these follow
+    the common literature forms and are documented as such).
+    """
+    if strategy == "constant":
+        return w_max
+    if strategy == "linear":
+        return w_max - (w_max - w_min) * tau
+    if strategy == "concave":
+        return w_max - (w_max - w_min) * tau ** 2
+    if strategy == "convex":
+        return w_min + (w_max - w_min) * (1.0 - tau) ** 2
+    if strategy == "exponential":
+        return w_min * (w_max / w_min) ** (1.0 / (1.0 + c * tau))
+    if strategy == "natural_exp":
+        return w_min + (w_max - w_min) * np.exp(-c * tau)
+    raise DataError(f"unknown inertia strategy {strategy!r}; choose one of {', '.join(INERTIA_STRATEGIES)}.")
+
+
+class _SwarmBase(Optimizer):
+    """Shared swarm state and velocity/position update."""
+
+    def _validate_params(self) -> None:
+        p = self.params
+        if p.get("vmax_frac", 1.0) <= 0:
+            raise DataError(f"vmax_frac must be > 0, got {p['vmax_frac']}.")
+
+    # schedules (overridden)
+    def _coefficients(self) -> tuple[float, float, float]:
+        p = self.params
+        return p["w"], p["c1"], p["c2"]
+
+    def _move(self, X, V, P, g):
+        """One synchronous velocity/position update of the whole swarm."""
+        w, c1, c2 = self._coefficients()
+        n = X.shape[0]
+        r1 = self.rng.random((n, self.dim))
+        r2 = self.rng.random((n, self.dim))
+        V = w * V + c1 * r1 * (P - X) + c2 * r2 * (g - X)
+        vmax = self.params["vmax_frac"] * self.span
+        V = np.clip(V, -vmax, vmax)
+        Xn = X + V
+        hit = (Xn < self.lb) | (Xn > self.ub)
+        Xn = np.clip(Xn, self.lb, self.ub)
+        V = np.where(hit, 0.0, V)
+        return Xn, V
+
+    def _post_eval(self, X, F, V):
+        """Hook between evaluation and the next move (PSO-GA operators)."""
+        return X, F, V
+
+    def _steps(self):
+        n = self.pop_size
+        X = self._uniform(n)
+        vmax = self.params["vmax_frac"] * self.span
+        V = (self.rng.random((n, self.dim)) * 2.0 - 1.0) * vmax
+        X, F = yield X
+        P, PF = X.copy(), F.copy()
+        self._mark()
+        while True:
+            X, F, V = self._post_eval(X, F, V)
+            gi = int(np.argmin(PF))
+            X, V = self._move(X, V, P, P[gi])
+            X, F = yield X
+            better = F < PF
+            P[better] = X[better]
+            PF[better] = F[better]
+            self._mark()
+
+
+@register
+class PSO(_SwarmBase):
+    """Standard global-best PSO with constant inertia (Shi & Eberhart 1998).
+
+    ``v <- w v + c1 r1 (pbest - x) + c2 r2 (gbest - x)``, ``x <- x + v``.
+    Defaults are the constriction-equivalent values of Clerc & Kennedy
+    (w = 0.7298, c1 = c2 = 1.49618); velocity clamp ``vmax_frac (ub - lb)``.
+    """
+
+    name = "pso"
+    defaults = {"w": 0.7298, "c1": 1.49618, "c2": 1.49618, "vmax_frac": 0.2}
+    min_pop_size = 2
+    default_pop_size = 30
+    default_max_iter = 400
+
+
+@register
+class ImprovedPSO(_SwarmBase):
+    """Seed 000's improved PSO: dynamic inertia weight and time-varying learning factors.
+
+    Inertia ``w(tau)`` follows one of the strategies of :func:`inertia_weight`
+    (``strategy``); the learning factors vary linearly with ``tau = t / T``
+    (Ratnaweera et al. 2004): ``c1 = c1_start + (c1_end - c1_start) tau``
+    from 2.5 to 0.5 (cognitive falls) and ``c2`` from 0.5 to 2.5 (social rises).
+    """
+
+    name = "ipso"
+    defaults = {"strategy": "concave", "w_max": 0.9, "w_min": 0.4, "c": 10.0,
+                "c1_start": 2.5, "c1_end": 0.5, "c2_start": 0.5, "c2_end": 2.5, "vmax_frac": 0.2}
+    min_pop_size = 2
+    default_pop_size = 30
+    default_max_iter = 400
+
+    def _validate_params(self) -> None:
+        super()._validate_params()
+        p = self.params
+        if p["strategy"] not in INERTIA_STRATEGIES:
+            raise DataError(f"unknown inertia strategy {p['strategy']!r}; choose one of {', '.join(INERTIA_STRATEGIES)}.")
+        if not (0 < p["w_min"] <= p["w_max"]):
+            raise DataError(f"need 0 < w_min <= w_max, got w_min={p['w_min']}, w_max={p['w_max']}.")
+
+    def _coefficients(self):
+        p = self.params
+        tau = self.tau
+        w = inertia_weight(p["strategy"], tau, p["w_max"], p["w_min"], p["c"])
+        c1 = p["c1_start"] + (p["c1_end"] - p["c1_start"]) * tau
+        c2 = p["c2_start"] + (p["c2_end"] - p["c2_start"]) * tau
+        return w, c1, c2
+
+
+@register
+class PSOGA(ImprovedPSO):
+    """Seed 000's improved PSO-GA: improved PSO plus GA selection, crossover and mutation.
+
+    After each batch evaluation, before the next velocity update:
+
+    1. *selection*: the worst ``selection_frac`` of particles (by the loss of
+       their current position) take over position and velocity of the best
+       ones (elitist truncation replacement, Angeline 1998);
+    2. *crossover*: random pairs cross with probability
+       ``pc = pc_max - (pc_max - pc_min) t / T`` (decays with the iteration):
+       arithmetic blend ``x1' = r x1 + (1 - r) x2`` (and symmetrically), the
+       velocities blended alike;
+    3. *adaptive mutation*: each particle's rate is
+       ``pm = pm_max - (pm_max - pm_min) (f_avg - f) / (f_avg - f_min)`` if
+       ``f <= f_avg`` else ``pm_max``; each coordinate mutates with that rate
+       by ``N(0, (mutation_sigma (ub - lb) (1 - t/T))^2)``.
+
+    The best particle is exempt from crossover and mutation. The GA
+    operators act on the positions and losses of the last evaluated batch,
+    so each generation still needs exactly one batched evaluation (the seed
+    evaluates the offspring separately; that is the documented difference).
+    """
+
+    name = "psoga"
+    defaults = {**ImprovedPSO.defaults, "selection_frac": 0.2, "pc_max": 0.9, "pc_min": 0.4,
+                "pm_max": 0.1, "pm_min": 0.01, "mutation_sigma": 0.1}
+    min_pop_size = 4
+
+    def _validate_params(self) -> None:
+        super()._validate_params()
+        p = self.params
+        for k in ("selection_frac", "pc_max", "pc_min", "pm_max", "pm_min"):
+            if not 0.0 <= p[k] <= 1.0:
+                raise DataError(f"{k} must lie in [0, 1], got {p[k]}.")
+
+    def _post_eval(self, X, F, V):
+        p = self.params
+        n = X.shape[0]
+        order = np.argsort(F, kind="stable")
+        X, F, V = X.copy(), F.copy(), V.copy()
+        # 1. selection: worst fraction replaced by copies of the best
+        k = int(np.floor(p["selection_frac"] * n))
+        if k > 0:
+            worst, best = order[n - k:], order[:k]
+            X[worst], V[worst], F[worst] = X[best], V[best], F[best]
+        elite = order[0]
+        # 2. crossover with decaying probability
+        tau = self.tau
+        pc = p["pc_max"] - (p["pc_max"] - p["pc_min"]) * tau
+        perm = self.rng.permutation(n)
+        perm = perm[perm != elite]
+        m = perm.size // 2
+        a, b = perm[:m], perm[m:2 * m]
+        do = self.rng.random(m) < pc
+        a, b = a[do], b[do]
+        r = self.rng.random((a.size, 1))
+        xa, xb = X[a], X[b]
+        X[a], X[b] = r * xa + (1 - r) * xb, r * xb + (1 - r) * xa
+        va, vb = V[a], V[b]
+        V[a], V[b] = r * va + (1 - r) * vb, r * vb + (1 - r) * va
+        # 3. adaptive mutation
+        fin = np.isfinite(F)
+        f_use = np.where(fin, F, np.nan)
+        if fin.any():
+            f_avg, f_min = np.nanmean(f_use), np.nanmin(f_use)
+        else:
+            f_avg = f_min = 0.0
+        denom = f_avg - f_min
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(denom > 0, (f_avg - F) / denom, 0.0)
+        pm = np.where(fin & (F <= f_avg), p["pm_max"] - (p["pm_max"] - p["pm_min"]) * np.clip(frac, 0, 1), p["pm_max"])
+        pm[elite] = 0.0
+        mask = self.rng.random((n, self.dim)) < pm[:, None]
+        sigma = p["mutation_sigma"] * self.span * max(1.0 - tau, 1e-3)
+        X = np.where(mask, X + self.rng.standard_normal((n, self.dim)) * sigma, X)
+        X = np.clip(X, self.lb, self.ub)
+        return X, F, V
