@@ -278,43 +278,57 @@ def param_jacobian(q, dh, *, convention: str = "dh", revolute=None, base=None, t
     x, y, z, p, frames = _forward(q, dh, convention, revolute, base, tool, keep_frames=True)
     P = max(v.shape[0] for v in (*x, *p))
     K = 4 * n + 9
-    J = np.empty((P, M, 3, K))
+    # columns are computed into a (K, 3, P, M) buffer (contiguous writes) and
+    # transposed once at the end
+    Jt = np.empty((K, 3, P, M))
 
     def put(k, v):
         for r in range(3):
-            J[:, :, r, k] = v[r]
+            Jt[k, r] = v[r]
+
+    def put_cross(k, w, c):  # w x (p - c), c a frame origin
+        rel = [p[r] - c[r] for r in range(3)]
+        out = Jt[k]
+        np.multiply(w[1], rel[2], out=out[0])
+        out[0] -= w[2] * rel[1]
+        np.multiply(w[2], rel[0], out=out[1])
+        out[1] -= w[0] * rel[2]
+        np.multiply(w[0], rel[1], out=out[2])
+        out[2] -= w[1] * rel[0]
 
     std = convention == "dh"
     for i in range(n):
         xa, _, za, oa = frames[i]  # frame i-1
         xb, _, zb, ob = frames[i + 1]  # frame i
         if std:
-            put(4 * i + 0, _cross(za, [p[r] - oa[r] for r in range(3)]))
+            put_cross(4 * i + 0, za, oa)
             put(4 * i + 1, za)
             put(4 * i + 2, xb)
-            put(4 * i + 3, _cross(xb, [p[r] - ob[r] for r in range(3)]))
+            put_cross(4 * i + 3, xb, ob)
         else:
-            put(4 * i + 0, _cross(zb, [p[r] - ob[r] for r in range(3)]))
+            put_cross(4 * i + 0, zb, ob)
             put(4 * i + 1, zb)
             put(4 * i + 2, xa)
-            put(4 * i + 3, _cross(xa, [p[r] - oa[r] for r in range(3)]))
+            put_cross(4 * i + 3, xa, oa)
     # base pose: p = R(rx, ry, rz) p_r + t with R = Rz Ry Rx
     B = np.eye(4)[None] if base is None else np.asarray(base, float).reshape(-1, 4, 4)
+    Pb = B.shape[0]
     k0 = 4 * n
-    J[:, :, :, k0 : k0 + 3] = np.eye(3)
+    Jt[k0 : k0 + 3] = np.eye(3)[:, :, None, None]
     rpy = matrix_to_rpy(B)  # (Pb, 3)
     cz, sz, cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2]), np.cos(rpy[:, 1]), np.sin(rpy[:, 1])
+    zero, one = np.zeros((Pb, 1)), np.ones((Pb, 1))
     w_x = [(cz * cy)[:, None], (sz * cy)[:, None], (-sy)[:, None]]  # Rz Ry e_x
-    w_y = [(-sz)[:, None], cz[:, None], np.zeros((B.shape[0], 1))]  # Rz e_y
-    w_z = [np.zeros((B.shape[0], 1)), np.zeros((B.shape[0], 1)), np.ones((B.shape[0], 1))]
-    rel = [p[r] - B[:, r, 3, None] for r in range(3)]
-    put(k0 + 3, _cross(w_x, rel))
-    put(k0 + 4, _cross(w_y, rel))
-    put(k0 + 5, _cross(w_z, rel))
+    w_y = [(-sz)[:, None], cz[:, None], zero]  # Rz e_y
+    w_z = [zero, zero, one]
+    t_b = [B[:, r, 3, None] for r in range(3)]
+    put_cross(k0 + 3, w_x, t_b)
+    put_cross(k0 + 4, w_y, t_b)
+    put_cross(k0 + 5, w_z, t_b)
     put(k0 + 6, x)
     put(k0 + 7, y)
     put(k0 + 8, z)
-    return J
+    return np.ascontiguousarray(np.moveaxis(Jt, (0, 1), (3, 2)))
 
 
 # ---------------------------------------------------------------------------
@@ -408,6 +422,11 @@ class SerialRobot:
         object.__setattr__(self, "base", _readonly(base))
         object.__setattr__(self, "tool", _readonly(tool))
         object.__setattr__(self, "_revolute", _readonly(rev).astype(bool))
+        # revolute values beyond 2*pi (or beyond the widest revolute limit, e.g.
+        # +/-400 deg on a wrist axis) look like degrees
+        rlim = np.abs(lim[rev]) if rev.any() else np.zeros(1)
+        rlim = rlim[np.isfinite(rlim)]
+        object.__setattr__(self, "_radian_limit", max(2 * np.pi, float(rlim.max()) if rlim.size else 0.0) + 1e-9)
 
     # -- basic properties --------------------------------------------------
 
@@ -497,7 +516,7 @@ class SerialRobot:
                 f"q must have shape (M, {n}): {self.name} has {n} joints ({self.joint_types}), "
                 f"got shape {np.shape(q)} ({got} column(s)); pass one column per joint."
             )
-        check_radians(a, "q", self.revolute)
+        check_radians(a, "q", self.revolute, limit=self._radian_limit)
         if on_limits != "ignore":
             self.check_limits(a, action=on_limits)
         return a, single
