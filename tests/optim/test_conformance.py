@@ -46,8 +46,8 @@ def test_points_in_bounds(method):
     assert X.shape[0] >= 1
     assert np.all(X >= LB) and np.all(X <= UB)
     assert np.all(res.x >= LB) and np.all(res.x <= UB)
-    # the best point is pulled towards the violated wall
-    assert np.all(res.x > 0)
+    # the best point is pulled from the box centre (1.5) towards the violated upper wall
+    assert res.x.mean() > 3.0
 
 
 @pytest.mark.parametrize("method", names())

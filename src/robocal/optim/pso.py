@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import DataError
 from .base import Optimizer, register
 
-__all__ = ["PSO", "ImprovedPSO", "PSOGA", "INERTIA_STRATEGIES", "inertia_weight"]
+__all__ = ["PSO", "ImprovedPSO", "PSOGA", "AMPSO", "INERTIA_STRATEGIES", "inertia_weight"]
 
 INERTIA_STRATEGIES = ("constant", "linear", "concave", "convex", "exponential", "natural_exp")
 
@@ -231,3 +231,54 @@ class PSOGA(ImprovedPSO):
         X = np.where(mask, X + self.rng.standard_normal((n, self.dim)) * sigma, X)
         X = np.clip(X, self.lb, self.ub)
         return X, F, V
+
+
+@register
+class AMPSO(_SwarmBase):
+    """Seed 002's adaptive-momentum PSO (Algorithm 2).
+
+    ``v <- w_t [m_t v + c1 r1 (pbest - x) + c2 r2 (gbest - x)]``, with the
+    inertia decreasing linearly, ``w_t = w_max - (w_max - w_min) t / T``,
+    and the momentum set from the velocity dispersion of the swarm,
+    ``gamma_t = mean_i ||v_i - mean(v)||``,
+    ``m_t = m_min + (m_max - m_min) exp(-lam gamma_t / (gamma_0 + zeta))``
+    (``gamma_0`` from the initial velocities: a dispersed swarm keeps less
+    momentum). The minus sign of the exponent was lost from the seed text;
+    it is the reading under which ``lam`` is a *decay* parameter, as the
+    seed calls it. Velocities are clamped to ``+- vmax_frac (ub - lb)``.
+    """
+
+    name = "ampso"
+    defaults = {"w_max": 0.9, "w_min": 0.4, "c1": 2.0, "c2": 2.0, "m_max": 1.0, "m_min": 0.5,
+                "lam": 1.0, "zeta": 1e-12, "vmax_frac": 0.2}
+    min_pop_size = 2
+    default_pop_size = 30
+    default_max_iter = 400
+
+    def _validate_params(self) -> None:
+        super()._validate_params()
+        p = self.params
+        if not (p["w_min"] <= p["w_max"] and p["m_min"] <= p["m_max"]):
+            raise DataError("need w_min <= w_max and m_min <= m_max for ampso.")
+
+    @staticmethod
+    def _dispersion(V):
+        return float(np.mean(np.linalg.norm(V - V.mean(axis=0), axis=1)))
+
+    def _move(self, X, V, P, g):
+        p = self.params
+        if not hasattr(self, "_gamma0"):
+            self._gamma0 = self._dispersion(V)
+        tau = self.tau
+        w = p["w_max"] - (p["w_max"] - p["w_min"]) * tau
+        m = p["m_min"] + (p["m_max"] - p["m_min"]) * np.exp(-p["lam"] * self._dispersion(V) / (self._gamma0 + p["zeta"]))
+        n = X.shape[0]
+        r1 = self.rng.random((n, self.dim))
+        r2 = self.rng.random((n, self.dim))
+        V = w * (m * V + p["c1"] * r1 * (P - X) + p["c2"] * r2 * (g - X))
+        vmax = p["vmax_frac"] * self.span
+        V = np.clip(V, -vmax, vmax)
+        Xn = X + V
+        hit = (Xn < self.lb) | (Xn > self.ub)
+        V = np.where(hit, 0.0, V)
+        return np.clip(Xn, self.lb, self.ub), V
