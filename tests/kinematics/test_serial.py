@@ -218,6 +218,19 @@ def test_param_vector_round_trip_and_names():
         r.from_param_vector(p[:-1])
 
 
+def test_to_dict_round_trip():
+    import json
+
+    for r in (with_base_tool(robots.get("g3zi")), random_mdh(), SerialRobot("p", np.zeros((2, 4)), joint_types="RP")):
+        back = SerialRobot.from_dict(json.loads(json.dumps(r.to_dict())))
+        for f in ("name", "convention", "joint_types"):
+            assert getattr(back, f) == getattr(r, f)
+        for f in ("dh", "limits", "base", "tool"):
+            np.testing.assert_array_equal(getattr(back, f), getattr(r, f))
+    with pytest.raises(DataError, match="'dh'"):
+        SerialRobot.from_dict({"name": "x"})
+
+
 # ---------------------------------------------------------------------------
 # immutability, limits, validation
 # ---------------------------------------------------------------------------

@@ -452,6 +452,36 @@ class SerialRobot:
         """Return a copy with some fields replaced (``dh``, ``base``, ``tool``, ...)."""
         return dataclasses.replace(self, **changes)
 
+    def to_dict(self) -> dict:
+        """Plain-JSON description (lists of floats; mm and rad); inverse of :meth:`from_dict`."""
+        return {
+            "name": self.name,
+            "convention": self.convention,
+            "joint_types": self.joint_types,
+            "dh": self.dh.tolist(),
+            "limits": [[None if not np.isfinite(v) else float(v) for v in row] for row in self.limits],
+            "base": self.base.tolist(),
+            "tool": self.tool.tolist(),
+            "description": self.description,
+            "source": self.source,
+            "units": "dh columns theta (rad), d (mm), a (mm), alpha (rad); limits rad (R) / mm (P); base, tool mm",
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SerialRobot":
+        """Robot from :meth:`to_dict` output (``None`` limits read as unbounded)."""
+        try:
+            lim = d.get("limits")
+            if lim is not None:
+                lim = [[-np.inf if (k == 0 and v is None) else np.inf if v is None else v for k, v in enumerate(row)] for row in lim]
+            return cls(
+                d["name"], d["dh"], convention=d.get("convention", "dh"), joint_types=d.get("joint_types"),
+                limits=lim, base=d.get("base"), tool=d.get("tool"),
+                description=d.get("description", ""), source=d.get("source", ""),
+            )
+        except KeyError as exc:
+            raise DataError(f"robot description lacks the key {exc}; it needs at least 'name' and 'dh'.") from None
+
     # -- parameters --------------------------------------------------------
 
     def param_names(self) -> list[str]:
