@@ -102,7 +102,8 @@ def calibrate(
     col: Optional[List[str]] = typer.Option(None, help="Column mapping CANONICAL=FILE_COLUMN; canonical names q1..qn, L, x, y, z, run."),
     angle_unit: str = typer.Option("deg", help="Unit of revolute joint columns in the file: deg or rad."),
     split: SplitKind = typer.Option(SplitKind.random, help="Held-out evaluation: random 80/20, grouped 5-fold by run, or none."),
-    session_offsets: bool = typer.Option(False, help="Identify one cable-length offset per run (distance only; needs a 'run' column)."),
+    session_offsets: bool = typer.Option(False, help="Identify one cable-length offset per run (distance only; needs runs)."),
+    run_from: Optional[str] = typer.Option(None, help="Comma-separated joint columns whose consecutive equal values define runs (e.g. q3,q4,q5,q6), when the file has no 'run' column."),
     seed: int = typer.Option(0, help="Random seed."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results."""
@@ -111,7 +112,8 @@ def calibrate(
     try:
         res = run_calibration(
             data, robot=robot, measurement=measurement.value, method=method, out=out, columns=_parse_cols(col),
-            angle_unit=angle_unit, split=split.value, session_offsets=session_offsets, seed=seed, progress=True,
+            angle_unit=angle_unit, split=split.value, session_offsets=session_offsets,
+            run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
         )
     except RobocalError as exc:
         _fail(exc)

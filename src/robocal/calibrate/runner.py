@@ -1,0 +1,158 @@
+"""File-level workflows behind ``robocal calibrate`` and ``robocal compensate``.
+
+These read a user's table (column mapping and angle unit declared at the
+border), run the estimators with an honest held-out split, and write
+``results.json``, the calibrated DH table and figures atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .. import __version__
+from ..data import grouped_kfold, random_split, read_table
+from ..errors import DataError
+from ..report import error_stats, write_json_atomic, write_text_atomic
+from ..report.figures import plot_point_errors
+
+__all__ = ["read_measurements", "run_calibration"]
+
+_MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"]}
+
+
+def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, str] | None = None,
+                      angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None):
+    """Read joint values, measurements and optional run labels for ``robot``.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV/xlsx/parquet with columns ``q1..qn`` and ``L`` (distance) or
+        ``x, y, z`` (positions), after ``columns`` mapping; optional ``run``.
+    robot : SerialRobot
+    measurement : {"distance", "position", "base_position"}
+    angle_unit : {"deg", "rad"}
+        Unit of the revolute joint columns in the file (prismatic ones are mm).
+    run_from : sequence of str, optional
+        Joint columns (e.g. ``["q3", "q4", "q5", "q6"]``) whose consecutive
+        equal values define measurement runs, when the file has no ``run``
+        column (see :func:`robocal.data.runs_from_joints`).
+
+    Returns
+    -------
+    q : ndarray, shape (M, n), rad / mm
+    y : ndarray, shape (M,) or (M, 3), mm
+    run : ndarray, shape (M,) or None
+    """
+    if measurement not in _MEAS_COLS:
+        raise DataError(f"measurement must be one of {sorted(_MEAS_COLS)}, got {measurement!r}.")
+    n = robot.n_joints
+    qcols = [f"q{i + 1}" for i in range(n)]
+    revolute = [c for c, r in zip(qcols, robot.revolute) if r]
+    ycols = _MEAS_COLS[measurement]
+    df = read_table(path, columns=columns, required=qcols, angle_columns=revolute, angle_unit=angle_unit)
+    missing = [c for c in ycols if c not in df.columns]
+    if missing:
+        other = [k for k, v in _MEAS_COLS.items() if all(c in df.columns for c in v)]
+        hint = f" The file has the columns of {other}: did you mean --measurement {other[0]}?" if other else \
+            " Map them with --col (e.g. --col L=wire)."
+        raise DataError(f"{path}: measurement kind {measurement!r} needs column(s) {ycols}, missing {missing}; "
+                        f"the file has {list(df.columns)}.{hint}")
+    from ..validation import check_finite
+
+    y = check_finite(df[ycols].to_numpy(dtype=float), f"{path} columns {ycols}")
+    y = y[:, 0] if len(ycols) == 1 else y
+    run = None
+    if "run" in df.columns:
+        run = df["run"].to_numpy()
+    elif run_from:
+        from ..data import runs_from_joints
+
+        bad = [c for c in run_from if c not in qcols]
+        if bad:
+            raise DataError(f"run_from names {bad}, which are not joint columns {qcols}.")
+        run = runs_from_joints(df[list(run_from)].to_numpy(dtype=float), cols=slice(None))
+    elif need_run:
+        raise DataError(f"{path}: a 'run' column (measurement session per row) is needed for grouped splits and "
+                        "session offsets; add one or map it with --col run=NAME.")
+    return df[qcols].to_numpy(dtype=float), y, run
+
+
+def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]:
+    if split == "random":
+        return [random_split(n, test_size=0.2, seed=seed)]
+    if split == "grouped":
+        return grouped_kfold(run, n_splits=min(5, np.unique(run).size), seed=seed)
+    if split == "none":
+        idx = np.arange(n)
+        return [(idx, idx)]
+    raise DataError(f"split must be 'random', 'grouped' or 'none', got {split!r}.")
+
+
+def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
+                    out="results/calibrate", columns=None, angle_unit: str = "deg", split: str = "random",
+                    session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
+                    progress: bool = False, **calibrator_kw) -> dict:
+    """Calibrate ``robot`` from a measurement file and write the results.
+
+    The held-out figures come from calibrations fitted without the test
+    samples (random 80/20, or grouped 5-fold by the ``run`` column); the
+    saved calibration (``calibration.json``, ``dh_calibrated.csv``) is then
+    fitted on all samples.
+
+    Returns
+    -------
+    dict
+        ``results.json`` content, with a ``table`` of before/after rows.
+    """
+    from .. import robots
+    from .geometric import GeometricCalibrator
+
+    rb = robots.get(robot)
+    q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
+                                  need_run=(split == "grouped" or session_offsets), run_from=run_from)
+    out = Path(out)
+    t0 = time.perf_counter()
+    kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
+              progress=progress, **calibrator_kw)
+    before, after, test_idx = [], [], []
+    for tr, te in _folds(split, len(q), run, seed):
+        g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr])
+        grp = None if run is None else run[te]
+        before.append(y[te] - g.predict_nominal(q[te], grp))
+        after.append(g.residuals(q[te], y[te], grp))
+        test_idx.append(te)
+    before, after = np.concatenate(before), np.concatenate(after)
+    final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run)
+    split_desc = {"random": "random 80/20 (held out)", "grouped": "grouped 5-fold by run (held out)",
+                  "none": "none: in-sample (optimistic)"}[split]
+    stats_b, stats_a = error_stats(before), error_stats(after)
+    table = [{"stage": "nominal", **{k: stats_b[k] for k in ("rmse", "std", "max", "mean")}},
+             {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in ("rmse", "std", "max", "mean")}}]
+    results = {
+        "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
+        "config": {"robot": robot, "measurement": measurement, "method": method, "angle_unit": angle_unit,
+                   "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}), **{k: v for k, v in calibrator_kw.items()}},
+        "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
+        "identified": final.identified_, "fixed": final.fixed_, "condition_number": final.condition_number_,
+        "errors": final.errors_, "extras": final.extras_, "time_s": time.perf_counter() - t0, "table": table,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    final.save(out / "calibration.json")
+    rows = final.dh_table()
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(out / "dh_calibrated.csv", buf.getvalue())
+    plot_point_errors({"nominal": np.linalg.norm(np.atleast_2d(before.T).T, axis=1) if before.ndim == 2 else before,
+                       "calibrated": np.linalg.norm(after, axis=1) if after.ndim == 2 else after},
+                      out / "point_errors.png", title=f"{robot}: held-out errors ({split_desc})")
+    write_json_atomic(out / "results.json", results)
+    return results
