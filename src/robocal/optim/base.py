@@ -310,7 +310,7 @@ class Optimizer:
         self.t = self._marks - 1
 
     def _clip(self, X: np.ndarray) -> np.ndarray:
-        return np.clip(X, self.lb, self.ub)
+        return np.minimum(np.maximum(X, self.lb), self.ub)
 
     def _uniform(self, n: int) -> np.ndarray:
         return self.lb + self.rng.random((n, self.dim)) * self.span

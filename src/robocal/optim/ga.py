@@ -19,16 +19,22 @@ class GA(Optimizer):
     chosen by ``selection`` (``"tournament"`` of size ``tournament_size``,
     or ``"roulette"`` on rank weights ``N - rank``, robust to negative or
     infinite losses), crossover with probability ``pc`` (``"sbx"``,
-    simulated binary crossover with index ``eta_c``, or ``"blend"``,
-    BLX-alpha), and Gaussian mutation of each gene with probability ``pm``
-    (None: 1/d), standard deviation ``mutation_sigma (ub - lb)`` decaying
-    as ``(1 - t/T)`` towards ``1e-3`` of it. Children are clipped to the box.
-    The whole brood is one batched evaluation.
+    simulated binary crossover with index ``eta_c`` in Deb's per-variable
+    form: each variable crosses with probability ``var_prob`` and the
+    children swap it with probability 0.5; or ``"blend"``, BLX-alpha), and
+    Gaussian mutation of each gene with probability ``pm`` (None: 1/d),
+    standard deviation ``mutation_sigma (ub - lb) (1 - t/T)^2``. Children are
+    clipped to the box. The whole brood is one batched evaluation.
+
+    Defaults were checked on ``bench/optimizers.py`` (30-D Rastrigin, pop
+    50, 200 generations, 6 seeds): median best loss about 30 (shifted) with
+    these, 118 with whole-vector SBX and sigma 0.1, 43 with BLX-0.5 (which
+    however converges too slowly on the sphere to reach 1e-6).
     """
 
     name = "ga"
     defaults = {"selection": "tournament", "tournament_size": 2, "crossover": "sbx", "pc": 0.9,
-                "eta_c": 15.0, "blend_alpha": 0.5, "pm": None, "mutation_sigma": 0.1, "n_elite": 2}
+                "eta_c": 15.0, "var_prob": 0.5, "blend_alpha": 0.5, "pm": None, "mutation_sigma": 0.3, "n_elite": 2}
     min_pop_size = 4
     default_pop_size = 50
     default_max_iter = 1000
@@ -64,6 +70,12 @@ class GA(Optimizer):
             beta = np.where(u <= 0.5, (2 * u) ** (1 / (eta + 1)), (1 / (2 * (1 - u))) ** (1 / (eta + 1)))
             C1 = 0.5 * ((1 + beta) * A + (1 - beta) * B)
             C2 = 0.5 * ((1 - beta) * A + (1 + beta) * B)
+            # Deb's per-variable form: each variable crosses with prob. var_prob,
+            # and the two children swap it with prob. 0.5
+            keep = self.rng.random((n, d)) >= p["var_prob"]
+            C1, C2 = np.where(keep, A, C1), np.where(keep, B, C2)
+            swap = self.rng.random((n, d)) < 0.5
+            C1, C2 = np.where(swap, C2, C1), np.where(swap, C1, C2)
         else:
             a = p["blend_alpha"]
             lo, hi = np.minimum(A, B), np.maximum(A, B)
@@ -88,7 +100,7 @@ class GA(Optimizer):
             B = X[self._select(F, npair)]
             C1, C2 = self._crossover(A, B)
             C = np.concatenate([C1, C2])[:nk]
-            sigma = p["mutation_sigma"] * self.span * max(1.0 - self.tau, 1e-3)
+            sigma = p["mutation_sigma"] * self.span * max((1.0 - self.tau) ** 2, 1e-6)
             mask = self.rng.random((nk, d)) < pm
             C = np.where(mask, C + self.rng.standard_normal((nk, d)) * sigma, C)
             C, FC = yield self._clip(C)

@@ -76,9 +76,8 @@ class _SwarmBase(Optimizer):
         V = np.clip(V, -vmax, vmax)
         Xn = X + V
         hit = (Xn < self.lb) | (Xn > self.ub)
-        Xn = np.clip(Xn, self.lb, self.ub)
-        V = np.where(hit, 0.0, V)
-        return Xn, V
+        V[hit] = 0.0
+        return self._clip(Xn), V
 
     def _post_eval(self, X, F, V):
         """Hook between evaluation and the next move (PSO-GA operators)."""
@@ -127,10 +126,15 @@ class ImprovedPSO(_SwarmBase):
     (``strategy``); the learning factors vary linearly with ``tau = t / T``
     (Ratnaweera et al. 2004): ``c1 = c1_start + (c1_end - c1_start) tau``
     from 2.5 to 0.5 (cognitive falls) and ``c2`` from 0.5 to 2.5 (social rises).
+
+    The seed does not say (its equations were lost) which of the four
+    strategies the final improved PSO uses; the default ``"convex"`` gave the
+    lowest median best loss of the four on ``bench/optimizers.py`` (30-D
+    Rastrigin, pop 50, 200 iterations).
     """
 
     name = "ipso"
-    defaults = {"strategy": "concave", "w_max": 0.9, "w_min": 0.4, "c": 10.0,
+    defaults = {"strategy": "convex", "w_max": 0.9, "w_min": 0.4, "c": 10.0,
                 "c1_start": 2.5, "c1_end": 0.5, "c2_start": 0.5, "c2_end": 2.5, "vmax_frac": 0.2}
     min_pop_size = 2
     default_pop_size = 30
@@ -171,14 +175,16 @@ class PSOGA(ImprovedPSO):
        ``f <= f_avg`` else ``pm_max``; each coordinate mutates with that rate
        by ``N(0, (mutation_sigma (ub - lb) (1 - t/T))^2)``.
 
-    The best particle is exempt from crossover and mutation. The GA
+    The seed's probability values were lost from its text; the defaults
+    (pc 0.6 -> 0.2, pm 0.1 -> 0.01, selection 10 %) were chosen on
+    ``bench/optimizers.py``. The best particle is exempt from crossover and mutation. The GA
     operators act on the positions and losses of the last evaluated batch,
     so each generation still needs exactly one batched evaluation (the seed
     evaluates the offspring separately; that is the documented difference).
     """
 
     name = "psoga"
-    defaults = {**ImprovedPSO.defaults, "selection_frac": 0.2, "pc_max": 0.9, "pc_min": 0.4,
+    defaults = {**ImprovedPSO.defaults, "selection_frac": 0.1, "pc_max": 0.6, "pc_min": 0.2,
                 "pm_max": 0.1, "pm_min": 0.01, "mutation_sigma": 0.1}
     min_pop_size = 4
 
