@@ -1,0 +1,878 @@
+"""Seed 000 end to end: Delta robot actuation-angle compensation.
+
+Pipeline (seed 000, sections 3-5):
+
+1. One true robot: the catalog Delta (:func:`robocal.kinematics.delta.default_delta`)
+   plus per-chain errors drawn once (R, r, La, Lb and spherical-joint clearance
+   in [0, 0.100] mm, actuation-angle offsets in [0, 0.100] deg).
+2. Targets drawn uniformly in the workspace; ideal angles from nominal IK;
+   actual positions from the true robot's FK; comprehensive error = Euclidean
+   distance target - actual (plus per-axis errors).
+3. Per-point compensation, D = 3 angle corrections per point, fitness = the
+   comprehensive error when the true robot is commanded ideal + correction.
+   Standard PSO, improved PSO (each inertia strategy, time-varying learning
+   factors) and improved PSO-GA. All points of a run are one batched problem:
+   :func:`multi_swarm_minimize` runs K independent swarms with array shape
+   (K points, N particles, 3) and the same update rules and parameters as
+   ``robocal.optim``'s ``pso`` / ``ipso`` / ``psoga``.
+4. The exact reference: batched Newton on the three angles of every point
+   (:func:`exact_corrections`), the physical limit of angle-only compensation.
+5. Network stage: PSO-GA corrections for 5000 new points, a 3-h-3 BP network
+   (h from the seed's empirical rule, 8..13), 4:1 split, trained to the seed's
+   MSE goal or the epoch limit, predictive compensation on held-out points.
+6. The seed's Rastrigin comparisons (Figures 4 and 8) with ``robocal.optim``.
+
+Reported positions are *measured*: true FK plus an isotropic repeatability
+noise (``repeatability_sigma_mm`` per axis, drawn afresh for every
+measurement), which is the floor no compensation can beat.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..errors import DataError, UnreachableError
+from ..kinematics.delta import DeltaErrors, DeltaRobot, default_delta
+from ..optim import functions as _testfns
+from ..optim import minimize as _minimize
+from ..optim.base import Problem
+from ..optim.pso import INERTIA_STRATEGIES, PSO, PSOGA, ImprovedPSO, inertia_weight
+from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..validation import check_seed
+
+__all__ = [
+    "DeltaExperimentConfig",
+    "PAPER",
+    "multi_swarm_minimize",
+    "compensation_fitness",
+    "exact_corrections",
+    "train_bp",
+    "predict_bp",
+    "run",
+]
+
+#: Seed 000's own figures (mm and %), shown beside ours.
+PAPER = {
+    "ipso_40": {"mean_before_mm": 0.086, "mean_after_mm": 0.022, "mean_reduction_pct": 74.4,
+                "x_reduction_pct": 36.3, "y_reduction_pct": 10.7, "z_note": "z error increased",
+                "std_after_mm": 0.0193},
+    "psoga_40": {"mean_before_mm": 0.132, "mean_after_mm": 0.022, "mean_reduction_pct": 83.3,
+                 "std_after_mm": 0.0135},
+    "psoga_bp_40": {"mean_reduction_pct": 83.8, "psoga_optimised_reduction_pct": 81.7,
+                    "mse_goal": 0.0025, "stopped_at_epoch": 3744},
+    "bp_hidden_rule": "h = sqrt(n_in + n_out) + a, a in 5..10 -> 8..13",
+    "n_network_points": 5000,
+    "split": "4:1",
+}
+
+INTERPRETATION = {
+    "error_model": "errors drawn once per robot (one fixed true robot for every point of the experiment); "
+                   "lengths and clearance U[0, 0.100] mm, actuation-angle offsets U[0, 0.100] deg",
+    "clearance": "each spherical joint's clearance displaces its centre along the passive arm under static "
+                 "tension: chain i's passive arm lengthens by c_elbow,i + c_platform,i (<= 2 x clearance); "
+                 "deterministic per pose, so compensation can learn it",
+    "noise": "per-point randomness is only repeatability noise: isotropic Gaussian, sigma per axis as in "
+             "config.repeatability_sigma_mm, added to every measured position (before and after); it is the floor",
+    "fitness": "comprehensive error |target - FK_true(ideal angles + correction)| on the error model "
+               "(noise-free), as seed 000 defines it",
+    "network_input": "BP inputs are the measured actual coordinates of the uncompensated robot (seed 000: "
+                     "'the input parameters include actual coordinate points'); outputs are the 3 corrections",
+    "mse_units": "MSE goal is on outputs min-max scaled to [-1, 1] from the training set (MATLAB mapminmax "
+                 "convention); corrections themselves are in degrees at the border, radians inside",
+    "optimizer_parameters": "the seed's parameter values were lost in text extraction; the defaults of "
+                            "robocal.optim's pso/ipso/psoga are used with pop_size/max_iter from config",
+    "batching": "all points of a run are independent swarms advanced together in one array (K, N, 3), "
+                "same update rules as robocal.optim's classes",
+}
+
+
+@dataclass(frozen=True)
+class DeltaExperimentConfig:
+    """Configuration of the seed 000 experiment (mm, degrees at the border).
+
+    Attributes
+    ----------
+    seed : int
+        Master seed; every random stream is derived from it.
+    n_points : int
+        Points of the per-point compensation study (seed: 40).
+    n_network_points : int
+        Points optimised with PSO-GA for the network stage (seed: 5000).
+    pop_size, max_iter : int
+        Swarm size and iterations of every per-point optimisation.
+    correction_bound_deg : float
+        Search box for each angle correction, +- this many degrees.
+    length_error_mm, angle_error_deg, clearance_mm : (lo, hi)
+        Error ranges of the true robot (seed: [0, 0.100]).
+    repeatability_sigma_mm : float
+        Repeatability noise, standard deviation per axis (mm).
+    ipso_strategies : tuple of str
+        Inertia strategies compared (``robocal.optim.pso.INERTIA_STRATEGIES``).
+    ipso_strategy : str or None
+        The one called "improved PSO" in the headline; None = robocal.optim's ``ipso`` default.
+    hidden_candidates : tuple of int
+        Hidden widths allowed by the seed's rule (8..13); chosen by validation MSE
+        inside the training set.
+    mse_goal : float
+        Training goal on [-1, 1]-scaled outputs (seed: 0.0025).
+    max_epochs : int
+        Epoch (L-BFGS iteration) limit.
+    test_size : float
+        Held-out fraction (seed: 4:1 -> 0.2).
+    n_table_points : int
+        Held-out points listed in the Table 7 analogue (seed: 40).
+    network_input : {"actual", "target"}
+        What the network sees (see ``INTERPRETATION``).
+    rastrigin_dims : tuple of int
+        Rastrigin dimensions (the seed's was lost; 2 and 10 are run).
+    rastrigin_runs, rastrigin_iter, rastrigin_pop : int
+        Rastrigin comparison (Figures 4 and 8): median over runs.
+    """
+
+    seed: int = 0
+    n_points: int = 40
+    n_network_points: int = 5000
+    pop_size: int = 30
+    max_iter: int = 100
+    correction_bound_deg: float = 0.5
+    length_error_mm: tuple[float, float] = (0.0, 0.1)
+    angle_error_deg: tuple[float, float] = (0.0, 0.1)
+    clearance_mm: tuple[float, float] = (0.0, 0.1)
+    repeatability_sigma_mm: float = 0.01
+    ipso_strategies: tuple[str, ...] = ("linear", "concave", "convex", "exponential", "natural_exp")
+    ipso_strategy: str | None = None
+    hidden_candidates: tuple[int, ...] = (8, 9, 10, 11, 12, 13)
+    mse_goal: float = 0.0025
+    max_epochs: int = 2000
+    test_size: float = 0.2
+    n_table_points: int = 40
+    network_input: str = "actual"
+    rastrigin_dims: tuple[int, ...] = (2, 10)
+    rastrigin_runs: int = 10
+    rastrigin_iter: int = 100
+    rastrigin_pop: int = 30
+
+    def __post_init__(self) -> None:
+        for k in ("n_points", "n_network_points", "pop_size", "max_iter", "max_epochs", "n_table_points",
+                  "rastrigin_runs", "rastrigin_iter", "rastrigin_pop"):
+            v = getattr(self, k)
+            if int(v) != v or v < 1:
+                raise DataError(f"config.{k} must be a positive integer, got {v!r}.")
+        if self.pop_size < 4:
+            raise DataError(f"config.pop_size must be >= 4 (PSO-GA pairs particles), got {self.pop_size}.")
+        if not 0 < self.test_size < 1:
+            raise DataError(f"config.test_size must lie in (0, 1), got {self.test_size}.")
+        if self.n_network_points * self.test_size < 2 or self.n_network_points * (1 - self.test_size) < 10:
+            raise DataError(f"config.n_network_points={self.n_network_points} is too small to split; use >= 50.")
+        if not self.correction_bound_deg > 0:
+            raise DataError(f"config.correction_bound_deg must be > 0, got {self.correction_bound_deg}.")
+        if self.repeatability_sigma_mm < 0:
+            raise DataError(f"config.repeatability_sigma_mm must be >= 0, got {self.repeatability_sigma_mm}.")
+        if self.network_input not in ("actual", "target"):
+            raise DataError(f"config.network_input must be 'actual' or 'target', got {self.network_input!r}.")
+        if not self.hidden_candidates or min(self.hidden_candidates) < 1:
+            raise DataError(f"config.hidden_candidates must hold positive widths, got {self.hidden_candidates}.")
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> "DeltaExperimentConfig":
+        """Reduced sizes for tests (a few seconds)."""
+        return cls(seed=seed, n_network_points=400, max_iter=40, hidden_candidates=(10,), max_epochs=300,
+                   rastrigin_runs=2, rastrigin_iter=30)
+
+
+# ----------------------------------------------------------------------------- multi-swarm engine
+def _method_params(method: str, params: dict | None) -> dict:
+    cls = {"pso": PSO, "ipso": ImprovedPSO, "psoga": PSOGA}.get(method)
+    if cls is None:
+        raise DataError(f"method {method!r} is not a swarm method here; choose 'pso', 'ipso' or 'psoga'.")
+    p = dict(cls.defaults)
+    for k, v in (params or {}).items():
+        if k not in p:
+            raise DataError(f"unknown parameter {k!r} for {method}; known: {', '.join(sorted(p))}.")
+        p[k] = v
+    return p
+
+
+def _coefficients(method: str, p: dict, tau: float) -> tuple[float, float, float]:
+    if method == "pso":
+        return p["w"], p["c1"], p["c2"]
+    w = inertia_weight(p["strategy"], tau, p["w_max"], p["w_min"], p["c"])
+    c1 = p["c1_start"] + (p["c1_end"] - p["c1_start"]) * tau
+    c2 = p["c2_start"] + (p["c2_end"] - p["c2_start"]) * tau
+    return w, c1, c2
+
+
+def _ga_operators(X, F, V, p: dict, tau: float, span: np.ndarray, lb, ub, rng):
+    """PSO-GA selection, crossover and adaptive mutation for K swarms at once (robocal.optim.psoga rules)."""
+    K, N, d = X.shape
+    kk = np.arange(K)[:, None]
+    order = np.argsort(F, axis=1, kind="stable")
+    X, F, V = X.copy(), F.copy(), V.copy()
+    k = int(np.floor(p["selection_frac"] * N))
+    if k > 0:
+        worst, best = order[:, N - k:], order[:, :k]
+        X[kk, worst], V[kk, worst], F[kk, worst] = X[kk, best], V[kk, best], F[kk, best]
+    elite = order[:, 0]
+    pc = p["pc_max"] - (p["pc_max"] - p["pc_min"]) * tau
+    keys = rng.random((K, N))
+    keys[np.arange(K), elite] = np.inf  # the elite sorts last and is left out of the pairs
+    perm = np.argsort(keys, axis=1)[:, : N - 1]
+    m = (N - 1) // 2
+    a, b = perm[:, :m], perm[:, m:2 * m]
+    do = (rng.random((K, m)) < pc)[..., None]
+    r = rng.random((K, m, 1))
+    xa, xb, va, vb = X[kk, a], X[kk, b], V[kk, a], V[kk, b]
+    X[kk, a] = np.where(do, r * xa + (1 - r) * xb, xa)
+    X[kk, b] = np.where(do, r * xb + (1 - r) * xa, xb)
+    V[kk, a] = np.where(do, r * va + (1 - r) * vb, va)
+    V[kk, b] = np.where(do, r * vb + (1 - r) * va, vb)
+    fin = np.isfinite(F)
+    fu = np.where(fin, F, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"), _quiet():
+        f_avg = np.where(fin.any(1), np.nanmean(fu, axis=1), 0.0)[:, None]
+        f_min = np.where(fin.any(1), np.nanmin(fu, axis=1), 0.0)[:, None]
+        denom = f_avg - f_min
+        frac = np.where(denom > 0, (f_avg - F) / denom, 0.0)
+    pm = np.where(fin & (F <= f_avg), p["pm_max"] - (p["pm_max"] - p["pm_min"]) * np.clip(frac, 0, 1), p["pm_max"])
+    pm[np.arange(K), elite] = 0.0
+    mask = rng.random((K, N, d)) < pm[..., None]
+    sigma = p["mutation_sigma"] * span * max(1.0 - tau, 1e-3)
+    X = np.where(mask, X + rng.standard_normal((K, N, d)) * sigma, X)
+    return np.clip(X, lb, ub), F, V
+
+
+class _quiet:
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *a):
+        return self._w.__exit__(*a)
+
+
+def multi_swarm_minimize(
+    fitness: Callable[[np.ndarray], np.ndarray],
+    n_problems: int,
+    lb,
+    ub,
+    *,
+    method: str = "psoga",
+    pop_size: int = 30,
+    max_iter: int = 100,
+    seed=None,
+    params: dict | None = None,
+) -> dict:
+    """Minimise K independent box-bounded problems with K swarms advanced together.
+
+    The update rules and default parameters are those of ``robocal.optim``'s
+    ``pso`` (constant inertia), ``ipso`` (dynamic inertia ``strategy`` and
+    time-varying learning factors) and ``psoga`` (ipso plus GA selection,
+    decaying-probability crossover and adaptive mutation), applied with a
+    leading problem axis; there is no Python loop over problems or particles.
+
+    Parameters
+    ----------
+    fitness : callable
+        ``fitness(X)`` with ``X`` of shape (K, N, d) returns losses (K, N);
+        row k is evaluated for problem k only. Non-finite losses count as +inf.
+    n_problems : int
+        K.
+    lb, ub : array_like, shape (d,) or (K, d)
+        Bounds, shared or per problem.
+    method : {"pso", "ipso", "psoga"}
+    pop_size, max_iter : int
+        Particles per swarm N and iterations T (T + 1 batched evaluations).
+    seed : int, Generator or None
+    params : dict, optional
+        Overrides of the method's defaults (e.g. ``{"strategy": "linear"}``).
+
+    Returns
+    -------
+    dict
+        ``x`` (K, d) best positions, ``f`` (K,) best losses, ``history`` (T + 1, K)
+        best-so-far per iteration, ``n_evals`` per problem, ``time_s``.
+    """
+    t0 = time.perf_counter()
+    p = _method_params(method, params)
+    if method != "pso" and p["strategy"] not in INERTIA_STRATEGIES:
+        raise DataError(f"unknown inertia strategy {p['strategy']!r}; choose one of {', '.join(INERTIA_STRATEGIES)}.")
+    rng = check_seed(seed)
+    K, N, T = int(n_problems), int(pop_size), int(max_iter)
+    if K < 1 or N < 4 or T < 1:
+        raise DataError(f"need n_problems >= 1, pop_size >= 4 and max_iter >= 1, got {K}, {N}, {T}.")
+    lb = np.broadcast_to(np.asarray(lb, float), (K, np.shape(lb)[-1]))[:, None, :]
+    ub = np.broadcast_to(np.asarray(ub, float), (K, np.shape(ub)[-1]))[:, None, :]
+    if np.any(lb > ub) or not (np.all(np.isfinite(lb)) and np.all(np.isfinite(ub))):
+        raise DataError("bounds must be finite with lb <= ub for every problem.")
+    d = lb.shape[-1]
+    span = ub - lb
+    vmax = p["vmax_frac"] * span
+
+    def evaluate(X):
+        f = np.asarray(fitness(X), dtype=float)
+        if f.shape != (K, N):
+            raise DataError(f"fitness must return shape ({K}, {N}), got {f.shape}.")
+        return np.where(np.isfinite(f), f, np.inf)
+
+    X = lb + rng.random((K, N, d)) * span
+    V = (rng.random((K, N, d)) * 2.0 - 1.0) * vmax
+    F = evaluate(X)
+    P, PF = X.copy(), F.copy()
+    hist = np.empty((T + 1, K))
+    hist[0] = PF.min(axis=1)
+    ar = np.arange(K)
+    for t in range(1, T + 1):
+        tau = min(1.0, t / T)
+        if method == "psoga":
+            X, F, V = _ga_operators(X, F, V, p, tau, span, lb, ub, rng)
+        g = P[ar, np.argmin(PF, axis=1)][:, None, :]
+        w, c1, c2 = _coefficients(method, p, tau)
+        r1, r2 = rng.random((K, N, d)), rng.random((K, N, d))
+        V = np.clip(w * V + c1 * r1 * (P - X) + c2 * r2 * (g - X), -vmax, vmax)
+        Xn = X + V
+        hit = (Xn < lb) | (Xn > ub)
+        X = np.clip(Xn, lb, ub)
+        V = np.where(hit, 0.0, V)
+        F = evaluate(X)
+        better = F < PF
+        P[better] = X[better]
+        PF[better] = F[better]
+        hist[t] = PF.min(axis=1)
+    bi = np.argmin(PF, axis=1)
+    return {"x": P[ar, bi], "f": PF[ar, bi], "history": hist, "n_evals": N * (T + 1),
+            "time_s": time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------- problem pieces
+def compensation_fitness(robot: DeltaRobot, errors: DeltaErrors, theta_ideal: np.ndarray,
+                         targets: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Batched fitness of seed 000: comprehensive error after angle correction.
+
+    Parameters
+    ----------
+    robot, errors : the nominal robot and the true robot's errors
+    theta_ideal : ndarray, shape (K, 3)
+        Ideal (nominal-IK) angles per point (rad).
+    targets : ndarray, shape (K, 3)
+        Target positions (mm).
+
+    Returns
+    -------
+    callable
+        ``f(X)``, X (K, N, 3) corrections (rad) -> (K, N) errors (mm);
+        +inf where the command leaves the joint limits or cannot be assembled.
+    """
+    theta_ideal = np.asarray(theta_ideal, float)
+    targets = np.asarray(targets, float)
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+
+    def f(X):
+        K, N, _ = X.shape
+        cmd = (theta_ideal[:, None, :] + X).reshape(K * N, 3)
+        P, ok = robot.fk_reachable(cmd, errors)
+        ok &= np.all((cmd >= lo) & (cmd <= hi), axis=1)
+        e = np.linalg.norm(P.reshape(K, N, 3) - targets[:, None, :], axis=2)
+        return np.where(ok.reshape(K, N), e, np.inf)
+
+    return f
+
+
+def exact_corrections(robot: DeltaRobot, errors: DeltaErrors, theta_ideal: np.ndarray, targets: np.ndarray,
+                      *, max_iter: int = 20, tol_mm: float = 1e-10) -> dict:
+    """Exact angle-only compensation: batched Newton on FK_true(theta_ideal + x) = target.
+
+    Uses the true robot's analytic angle Jacobian (3 x 3 per point); the
+    physical limit no metaheuristic can beat.
+
+    Parameters
+    ----------
+    theta_ideal : ndarray, shape (K, 3)  rad
+    targets : ndarray, shape (K, 3)  mm
+
+    Returns
+    -------
+    dict
+        ``x`` (K, 3) corrections (rad), ``residual_mm`` (K,), ``converged`` (K,)
+        bool, ``within_limits`` (K,) bool, ``n_iter``.
+    """
+    theta_ideal = np.asarray(theta_ideal, float)
+    targets = np.asarray(targets, float)
+    x = np.zeros_like(theta_ideal)
+    res = np.full(len(x), np.inf)
+    it = 0
+    for it in range(1, max_iter + 1):
+        cmd = theta_ideal + x
+        P, ok = robot.fk_reachable(cmd, errors)
+        r = P - targets
+        res = np.where(ok, np.linalg.norm(r, axis=1), np.inf)
+        active = ok & (res > tol_mm)
+        if not active.any():
+            break
+        J = robot.jacobian(cmd[active], errors)
+        x[active] -= np.linalg.solve(J, r[active][..., None])[..., 0]
+    P, ok = robot.fk_reachable(theta_ideal + x, errors)
+    res = np.where(ok, np.linalg.norm(P - targets, axis=1), np.inf)
+    cmd = theta_ideal + x
+    within = np.all((cmd >= robot.limits[:, 0]) & (cmd <= robot.limits[:, 1]), axis=1)
+    return {"x": x, "residual_mm": res, "converged": ok & (res <= 1e-6), "within_limits": within, "n_iter": it}
+
+
+def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
+    """Measured error (true FK + repeatability noise - target) and noise-free model error, (K, 3) each (mm).
+
+    ``noise`` (K, 3), when given, is used instead of a fresh draw (common random
+    numbers, so that methods compared on the same points see the same noise).
+    """
+    P, ok = robot.fk_reachable(theta_cmd, errors)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        raise UnreachableError(f"commanded angles of point(s) {bad[:8].tolist()} cannot be assembled by the true robot.")
+    if noise is None:
+        noise = rng.normal(0.0, sigma, P.shape) if sigma > 0 else np.zeros_like(P)
+    return P + noise - targets, P - targets
+
+
+def _err_summary(ev: np.ndarray) -> dict:
+    c = np.linalg.norm(ev, axis=1)
+    a = np.abs(ev)
+    return {"mean_mm": float(c.mean()), "std_mm": float(c.std()), "max_mm": float(c.max()),
+            "rmse_mm": float(np.sqrt(np.mean(c**2))), "mean_abs_x_mm": float(a[:, 0].mean()),
+            "mean_abs_y_mm": float(a[:, 1].mean()), "mean_abs_z_mm": float(a[:, 2].mean()), "n": int(len(c))}
+
+
+def _compare(before: np.ndarray, after: np.ndarray, after_model: np.ndarray | None = None) -> dict:
+    """Measured before/after statistics; ``after_model`` (noise-free errors) adds the model-only view."""
+    b, a = _err_summary(before), _err_summary(after)
+    red = lambda k: float(100.0 * (b[k] - a[k]) / b[k]) if b[k] > 0 else 0.0  # noqa: E731
+    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
+    return {"before": b, "after": a, "mean_reduction_pct": red("mean_mm"), "x_reduction_pct": red("mean_abs_x_mm"),
+            "y_reduction_pct": red("mean_abs_y_mm"), "z_reduction_pct": red("mean_abs_z_mm"),
+            "points_made_worse": int(np.sum(ca > cb)), "n_points": int(len(cb)),
+            **({"model_after": _err_summary(after_model)} if after_model is not None else {})}
+
+
+# ----------------------------------------------------------------------------- BP network
+def _minmax(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return lo, span
+
+
+def _make_mlp(hidden: int, seed: int):
+    import torch
+
+    try:
+        from ..nn.models import MLP
+
+        return MLP(3, 3, hidden=(hidden,), activation="tanh", init="xavier", seed=seed), "robocal.nn.models.MLP"
+    except ImportError:  # pragma: no cover - robocal.nn is part of the package
+        torch.manual_seed(seed)
+        return torch.nn.Sequential(torch.nn.Linear(3, hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, 3)), "local"
+
+
+def train_bp(X: np.ndarray, Y: np.ndarray, *, hidden: int = 10, mse_goal: float = 0.0025, max_epochs: int = 2000,
+             seed: int = 0) -> dict:
+    """Train a 3-hidden-3 BP network (tanh hidden layer, linear output), full batch, L-BFGS.
+
+    Inputs and outputs are min-max scaled to [-1, 1] on the training data
+    (MATLAB ``mapminmax``); the MSE goal is on the scaled outputs. Gradients
+    come from torch autograd; the optimiser is scipy's L-BFGS-B on the flat
+    weight vector. One epoch = one L-BFGS iteration over the whole training
+    set; training stops at the goal or the epoch limit.
+
+    Parameters
+    ----------
+    X : ndarray, shape (n, 3)
+        Inputs (mm).
+    Y : ndarray, shape (n, 3)
+        Targets (corrections; any unit, e.g. deg).
+
+    Returns
+    -------
+    dict
+        ``model`` (torch module), ``scaling`` arrays, ``mse_curve`` (epochs,), ``epochs``,
+        ``reached_goal``, ``time_s``, ``impl``.
+    """
+    import torch
+
+    t0 = time.perf_counter()
+    X = np.asarray(X, float)
+    Y = np.asarray(Y, float)
+    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or X.shape[0] < 2:
+        raise DataError(f"train_bp needs X (n, d) and Y (n, k) with the same n >= 2, got {X.shape} and {Y.shape}.")
+    xlo, xsp = _minmax(X)
+    ylo, ysp = _minmax(Y)
+    xs = torch.as_tensor(2 * (X - xlo) / xsp - 1, dtype=torch.float64)
+    ys = torch.as_tensor(2 * (Y - ylo) / ysp - 1, dtype=torch.float64)
+    model, impl = _make_mlp(int(hidden), int(seed))
+    model = model.double()
+    from scipy.optimize import minimize as _sp_minimize
+    from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+    params = list(model.parameters())
+    curve: list[float] = []
+
+    def loss_grad(w):
+        vector_to_parameters(torch.tensor(w, dtype=torch.float64), params)
+        for q in params:
+            q.grad = None
+        loss = torch.mean((model(xs) - ys) ** 2)
+        loss.backward()
+        return float(loss.detach()), np.concatenate([q.grad.detach().numpy().ravel() for q in params])
+
+    def callback(intermediate_result):
+        curve.append(float(intermediate_result.fun))
+        if curve[-1] <= mse_goal:
+            raise StopIteration
+
+    w0 = parameters_to_vector(params).detach().numpy().copy()
+    res = _sp_minimize(loss_grad, w0, jac=True, method="L-BFGS-B", callback=callback,
+                       options={"maxiter": int(max_epochs), "maxcor": 30, "ftol": 0.0, "gtol": 1e-12})
+    vector_to_parameters(torch.tensor(res.x, dtype=torch.float64), params)
+    with torch.no_grad():
+        final = float(torch.mean((model(xs) - ys) ** 2))
+    if not curve:
+        curve.append(final)
+    reached = final <= mse_goal
+    loss = final
+    return {"model": model, "scaling": (xlo, xsp, ylo, ysp), "mse_curve": np.array(curve), "epochs": len(curve),
+            "reached_goal": reached, "time_s": time.perf_counter() - t0, "impl": impl, "hidden": int(hidden),
+            "final_loss": loss}
+
+
+def predict_bp(net: dict, X: np.ndarray) -> np.ndarray:
+    """Predict with a network from :func:`train_bp`; X (n, 3) -> (n, 3) in Y's unit."""
+    import torch
+
+    xlo, xsp, ylo, ysp = net["scaling"]
+    xs = torch.as_tensor(2 * (np.asarray(X, float) - xlo) / xsp - 1, dtype=torch.float64)
+    with torch.no_grad():
+        ys = net["model"](xs).numpy()
+    return (ys + 1) / 2 * ysp + ylo
+
+
+def _scaled_mse(net, X, Y) -> float:
+    _, _, ylo, ysp = net["scaling"]
+    pred = predict_bp(net, X)
+    return float(np.mean(((pred - Y) / ysp * 2) ** 2))
+
+
+# ----------------------------------------------------------------------------- the experiment
+def _scenario(robot: DeltaRobot, errors: DeltaErrors, n: int, rng, sigma: float):
+    targets = robot.workspace.sample(n, seed=rng)
+    theta = robot.ik(targets)  # all workspace targets are reachable (checked); raises with names otherwise
+    before, _ = _measure(robot, errors, theta, targets, sigma, rng)
+    return targets, theta, before
+
+
+def _per_point_rows(targets, before, corr_deg, after, limit=None) -> list[dict]:
+    rows = []
+    n = len(targets) if limit is None else min(limit, len(targets))
+    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
+    for k in range(n):
+        rows.append({"point": k + 1, "x_mm": targets[k, 0], "y_mm": targets[k, 1], "z_mm": targets[k, 2],
+                     "e_before_mm": cb[k], "dth1_deg": corr_deg[k, 0], "dth2_deg": corr_deg[k, 1],
+                     "dth3_deg": corr_deg[k, 2], "ex_after_mm": after[k, 0], "ey_after_mm": after[k, 1],
+                     "ez_after_mm": after[k, 2], "e_after_mm": ca[k]})
+    return rows
+
+
+def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
+        config: DeltaExperimentConfig | None = None) -> dict:
+    """Run seed 000 end to end and write ``results.json``, ``tables.md`` and PNG figures.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder (created).
+    quick : bool
+        Reduced sizes (:meth:`DeltaExperimentConfig.quick`) for tests.
+    seed : int
+        Master seed (ignored when ``config`` is given).
+    progress : bool
+        Print stage timings.
+    config : DeltaExperimentConfig, optional
+        Full configuration.
+
+    Returns
+    -------
+    dict
+        The content of ``results.json`` (``summary``, ``paper``, ``config``, tables).
+    """
+    t_start = time.perf_counter()
+    cfg = config or (DeltaExperimentConfig.quick(seed) if quick else DeltaExperimentConfig(seed=seed))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    say = (lambda *a: print(f"[delta {time.perf_counter() - t_start:6.1f}s]", *a, flush=True)) if progress else (lambda *a: None)
+    ss = np.random.SeedSequence(cfg.seed)
+    s_err, s_pts, s_opt, s_net, s_nn, s_ras = ss.spawn(6)
+    robot = default_delta()
+    errors = DeltaErrors.random(np.random.default_rng(s_err), length_range=cfg.length_error_mm,
+                                angle_range_deg=cfg.angle_error_deg, clearance_range=cfg.clearance_mm)
+    sigma = cfg.repeatability_sigma_mm
+    b = np.deg2rad(cfg.correction_bound_deg)
+    lb, ub = np.full(3, -b), np.full(3, b)
+    ipso_default = cfg.ipso_strategy or ImprovedPSO.defaults["strategy"]
+    timings = {}
+
+    # ---- 40-point study -----------------------------------------------------
+    rng_pts = np.random.default_rng(s_pts)
+    targets, theta, before = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
+    fit = compensation_fitness(robot, errors, theta, targets)
+    opt_seeds = np.random.default_rng(s_opt)
+    runs = {"pso": ("pso", {})}
+    for s in cfg.ipso_strategies:
+        runs[f"ipso_{s}"] = ("ipso", {"strategy": s})
+    runs["psoga"] = ("psoga", {"strategy": ipso_default})
+    point_results, methods = {}, {}
+    noise_after = rng_pts.normal(0.0, sigma, targets.shape)  # one "after" measurement noise shared by all methods
+    for key, (meth, prm) in runs.items():
+        r = multi_swarm_minimize(fit, cfg.n_points, lb, ub, method=meth, pop_size=cfg.pop_size,
+                                 max_iter=cfg.max_iter, seed=opt_seeds, params=prm)
+        after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
+        cmp = _compare(before, after, after_m)
+        cmp.update({"method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
+                    "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
+                    "n_evals_per_point": r["n_evals"]})
+        methods[key] = cmp
+        point_results[key] = (r, after)
+        say(f"{key}: {cmp['mean_reduction_pct']:.2f} % in {r['time_s']:.2f}s")
+    ex = exact_corrections(robot, errors, theta, targets)
+    after_ex, after_ex_m = _measure(robot, errors, theta + ex["x"], targets, sigma, rng_pts, noise_after)
+    exc = _compare(before, after_ex, after_ex_m)
+    exc.update({"method": "newton", "model_residual_max_mm": float(ex["residual_mm"].max()),
+                "n_converged": int(ex["converged"].sum()), "n_within_limits": int(ex["within_limits"].sum()),
+                "n_outside_search_box": int(np.sum(np.any(np.abs(ex["x"]) > b, axis=1)))})
+    methods["exact"] = exc
+    # closed-form cross-check: the true robot's IK gives the same commands
+    th_cf, ok_cf = robot.ik_reachable(targets, errors)
+    exc["closed_form_ik_max_diff_deg"] = float(np.rad2deg(np.nanmax(np.abs(th_cf - (theta + ex["x"])))))
+    ipso_key = f"ipso_{ipso_default}"
+    timings["forty_points_s"] = time.perf_counter() - t_start
+    say(f"exact: {exc['mean_reduction_pct']:.2f} %")
+
+    # ---- network stage --------------------------------------------------------
+    t_net = time.perf_counter()
+    rng_net = np.random.default_rng(s_net)
+    nt, nth, nbefore = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
+    nfit = compensation_fitness(robot, errors, nth, nt)
+    rn = multi_swarm_minimize(nfit, cfg.n_network_points, lb, ub, method="psoga", pop_size=cfg.pop_size,
+                              max_iter=cfg.max_iter, seed=rng_net, params={"strategy": ipso_default})
+    timings["network_psoga_s"] = rn["time_s"]
+    say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
+    actual_meas = nt + nbefore  # measured actual positions of the uncompensated robot
+    Xin = actual_meas if cfg.network_input == "actual" else nt
+    Ydeg = np.rad2deg(rn["x"])
+    perm = rng_net.permutation(cfg.n_network_points)
+    n_test = int(round(cfg.test_size * cfg.n_network_points))
+    te, tr = np.sort(perm[:n_test]), np.sort(perm[n_test:])
+    # hidden width from the seed's rule 8..13, chosen by validation MSE inside the training set
+    t_tr = time.perf_counter()
+    hid_scores = {}
+    if len(cfg.hidden_candidates) > 1:
+        vperm = rng_net.permutation(tr)
+        nv = max(1, len(tr) // 5)
+        va, fi = vperm[:nv], vperm[nv:]
+        for h in cfg.hidden_candidates:
+            net_h = train_bp(Xin[fi], Ydeg[fi], hidden=h, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
+                             seed=int(np.random.default_rng(s_nn).integers(2**31)))
+            hid_scores[int(h)] = _scaled_mse(net_h, Xin[va], Ydeg[va])
+        hidden = min(hid_scores, key=hid_scores.get)
+    else:
+        hidden = int(cfg.hidden_candidates[0])
+    net = train_bp(Xin[tr], Ydeg[tr], hidden=hidden, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
+                   seed=int(np.random.default_rng(s_nn).integers(2**31)))
+    timings["network_training_s"] = time.perf_counter() - t_tr
+    say(f"BP 3-{hidden}-3: {net['epochs']} epochs, goal reached {net['reached_goal']}, {net['time_s']:.1f}s")
+    pred_deg = predict_bp(net, Xin[te])
+    pred = np.deg2rad(pred_deg)
+    # predicted corrections that leave the search box or the joint limits are reported, then clipped to the box
+    out_box = np.any(np.abs(pred) > b, axis=1)
+    pred_c = np.clip(pred, -b, b)
+    cmd = nth[te] + pred_c
+    out_lim = ~np.all((cmd >= robot.limits[:, 0]) & (cmd <= robot.limits[:, 1]), axis=1)
+    noise_te = rng_net.normal(0.0, sigma, (n_test, 3))
+    after_bp, after_bp_m = _measure(robot, errors, cmd, nt[te], sigma, rng_net, noise_te)
+    after_opt, after_opt_m = _measure(robot, errors, nth[te] + rn["x"][te], nt[te], sigma, rng_net, noise_te)
+    bp_cmp = _compare(nbefore[te], after_bp, after_bp_m)
+    opt_cmp = _compare(nbefore[te], after_opt, after_opt_m)
+    k40 = min(cfg.n_table_points, n_test)
+    bp40 = _compare(nbefore[te][:k40], after_bp[:k40], after_bp_m[:k40])
+    opt40 = _compare(nbefore[te][:k40], after_opt[:k40], after_opt_m[:k40])
+    network = {
+        "n_points": cfg.n_network_points, "n_train": int(len(tr)), "n_test": int(n_test), "hidden": hidden,
+        "hidden_validation_mse": hid_scores, "epochs": net["epochs"], "reached_goal": net["reached_goal"],
+        "final_train_mse_scaled": float(net["mse_curve"][-1]), "test_mse_scaled": _scaled_mse(net, Xin[te], Ydeg[te]),
+        "impl": net["impl"], "train_time_s": net["time_s"],
+        "psoga_model_error_mean_mm": float(rn["f"].mean()), "psoga_model_error_max_mm": float(rn["f"].max()),
+        "held_out": {"bp_predicted": bp_cmp, "psoga_optimised": opt_cmp},
+        "table7_points": {"bp_predicted": bp40, "psoga_optimised": opt40},
+        "n_pred_outside_search_box": int(out_box.sum()), "n_pred_outside_limits": int(out_lim.sum()),
+    }
+    timings["network_stage_s"] = time.perf_counter() - t_net
+
+    # ---- Rastrigin (Figures 4 and 8) -----------------------------------------------
+    ras = {}
+    rr = np.random.default_rng(s_ras)
+    for dim in cfg.rastrigin_dims:
+        prob = Problem(_testfns.rastrigin, [-5.12] * dim, [5.12] * dim, name=f"rastrigin{dim}")
+        ras[str(dim)] = {}
+        for meth in ("pso", "ipso", "psoga"):
+            curves, finals = [], []
+            for _ in range(cfg.rastrigin_runs):
+                res = _minimize(prob, meth, pop_size=cfg.rastrigin_pop, max_iter=cfg.rastrigin_iter,
+                                seed=int(rr.integers(2**31)))
+                curves.append(np.asarray(res.history.best))
+                finals.append(float(res.fun))
+            L = min(len(c) for c in curves)
+            ras[str(dim)][meth] = {"median_curve": np.median([c[:L] for c in curves], axis=0),
+                                   "final_median": float(np.median(finals)), "final_mean": float(np.mean(finals)),
+                                   "finals": finals}
+    timings["rastrigin_s"] = time.perf_counter() - t_net - timings["network_stage_s"]
+
+    time_s = time.perf_counter() - t_start
+    ps = methods["psoga"]
+    summary = {
+        "pso_mean_reduction_pct": methods["pso"]["mean_reduction_pct"],
+        "ipso_mean_reduction_pct": methods[ipso_key]["mean_reduction_pct"],
+        "ipso_strategy": ipso_default,
+        "psoga_mean_reduction_pct": ps["mean_reduction_pct"],
+        "exact_mean_reduction_pct": exc["mean_reduction_pct"],
+        "psoga_bp_mean_reduction_pct": bp_cmp["mean_reduction_pct"],
+        "psoga_bp_table7_mean_reduction_pct": bp40["mean_reduction_pct"],
+        "points_made_worse": ps["points_made_worse"],
+        "points_made_worse_bp": bp_cmp["points_made_worse"],
+        "mean_error_before_mm": ps["before"]["mean_mm"],
+        "psoga_mean_error_after_mm": ps["after"]["mean_mm"],
+        "noise_floor_mean_mm": float(sigma * np.sqrt(8 / np.pi)),
+        "time_s": time_s,
+    }
+    results = {
+        "experiment": "delta_psoga_bp", "seed_paper": "000", "robocal_version": __version__, "seed": cfg.seed,
+        "quick": bool(quick), "config": asdict(replace(cfg, ipso_strategy=ipso_default)), "interpretation": INTERPRETATION,
+        "robot": robot.to_dict(), "true_errors": errors.to_dict(),
+        "summary": summary, "paper": PAPER,
+        "forty_points": methods,
+        "forty_points_table": {k: _per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
+                                                  point_results[k][1]) for k in (ipso_key, "psoga")},
+        "network": network, "rastrigin": {"dims": list(cfg.rastrigin_dims), "runs": cfg.rastrigin_runs,
+                                           "iterations": cfg.rastrigin_iter, "pop_size": cfg.rastrigin_pop, "by_dim": ras},
+        "timings_s": timings,
+    }
+    _write_tables(out, results, ipso_key)
+    _write_figures(out, cfg, results, point_results, ipso_key, before, after_ex, nbefore[te][:k40],
+                   after_opt[:k40], after_bp[:k40], net)
+    time_s = time.perf_counter() - t_start  # includes tables and figures
+    summary["time_s"] = time_s
+    write_json_atomic(out / "results.json", results)
+    say(f"done in {time_s:.1f}s -> {out / 'results.json'}")
+    return results
+
+
+def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
+    m, P = R["forty_points"], R["paper"]
+    paper_red = {ipso_key: P["ipso_40"]["mean_reduction_pct"], "psoga": P["psoga_40"]["mean_reduction_pct"]}
+    rows = []
+    for k, v in m.items():
+        rows.append({"method": k, "mean before (mm)": v["before"]["mean_mm"], "mean after (mm)": v["after"]["mean_mm"],
+                     "std after (mm)": v["after"]["std_mm"], "max after (mm)": v["after"]["max_mm"],
+                     "reduction %": v["mean_reduction_pct"], "x red. %": v["x_reduction_pct"],
+                     "y red. %": v["y_reduction_pct"], "z red. %": v["z_reduction_pct"],
+                     "made worse": v["points_made_worse"], "model-only after (mm)": v["model_after"]["mean_mm"],
+                     "paper red. %": paper_red.get(k, "")})
+    n = R["network"]
+    nrows = []
+    for label, key in (("held-out (all)", "held_out"), (f"Table 7 ({n['table7_points']['bp_predicted']['n_points']} pts)", "table7_points")):
+        for meth in ("psoga_optimised", "bp_predicted"):
+            v = n[key][meth]
+            nrows.append({"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean_mm"],
+                          "mean after (mm)": v["after"]["mean_mm"], "std after (mm)": v["after"]["std_mm"],
+                          "reduction %": v["mean_reduction_pct"], "made worse": v["points_made_worse"],
+                          "model-only after (mm)": v["model_after"]["mean_mm"],
+                          "paper red. %": P["psoga_bp_40"]["mean_reduction_pct"] if meth == "bp_predicted"
+                          else P["psoga_bp_40"]["psoga_optimised_reduction_pct"]})
+    rast = [{"dim": d, "method": k, "final median": v["final_median"], "final mean": v["final_mean"]}
+            for d, byd in R["rastrigin"]["by_dim"].items() for k, v in byd.items()]
+    s = R["summary"]
+    text = [f"# Seed 000: Delta robot angle compensation (robocal {R['robocal_version']}, seed {R['seed']})", "",
+            f"True robot errors drawn once; repeatability noise sigma = {R['config']['repeatability_sigma_mm']} mm "
+            f"per axis (noise-floor mean error {s['noise_floor_mean_mm']:.4f} mm). Compute time {s['time_s']:.1f} s.", "",
+            f"## Tables 3 and 5: {R['config']['n_points']}-point compensation (paper: ipso 74.4 %, PSO-GA 83.3 %)", "",
+            markdown_table(rows, floatfmt=".4f"), "",
+            f"## Table 7: PSO-GA-BP predictive compensation (BP 3-{n['hidden']}-3, {n['epochs']} epochs, "
+            f"goal reached: {n['reached_goal']}; paper: 83.8 %)", "",
+            markdown_table(nrows, floatfmt=".4f"), "",
+            f"Predicted corrections outside the search box: {n['n_pred_outside_search_box']}; outside joint limits: "
+            f"{n['n_pred_outside_limits']}.", "",
+            f"## Figures 4 and 8: Rastrigin, best value after {R['rastrigin']['iterations']} iterations "
+            f"(pop {R['rastrigin']['pop_size']}), over {R['rastrigin']['runs']} runs", "",
+            markdown_table(rast, floatfmt=".4g"), ""]
+    for key in (ipso_key, "psoga"):
+        text += [f"## Tables 2/4: per-point results, {key}", "", markdown_table(R["forty_points_table"][key], floatfmt=".4f"), ""]
+    write_text_atomic(out / "tables.md", "\n".join(text))
+
+
+def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, o40, p40, net) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cb = np.linalg.norm(before, axis=1)
+    # Figure 3: inertia strategies
+    tau = np.linspace(0, 1, 101)
+    p = ImprovedPSO.defaults
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for s in cfg.ipso_strategies:
+        ax.plot(tau, [inertia_weight(s, t, p["w_max"], p["w_min"], p["c"]) for t in tau], label=s)
+    ax.set_xlabel("t / T"); ax.set_ylabel("inertia weight w"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig3_inertia_strategies.png")
+    # Figures 4 and 8: Rastrigin
+    byd = R["rastrigin"]["by_dim"]
+    fig, axs = plt.subplots(1, len(byd), figsize=(5 * len(byd), 3.2), squeeze=False)
+    for ax, (d, methods) in zip(axs[0], byd.items()):
+        for k, v in methods.items():
+            ax.plot(v["median_curve"], label=k)
+        ax.set_yscale("symlog", linthresh=1e-3); ax.set_xlabel("iteration"); ax.set_ylabel("best value (median)")
+        ax.set_title(f"Rastrigin d = {d}"); ax.legend(); ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig4_fig8_rastrigin.png")
+    # Figure 5: convergence on point 1
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for k in ("pso", ipso_key, "psoga"):
+        ax.plot(point_results[k][0]["history"][:, 0], label=k)
+    ax.set_yscale("log"); ax.set_xlabel("iteration"); ax.set_ylabel("fitness of point 1 (mm)"); ax.legend(); ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig5_convergence_point1.png")
+    # Figures 6 and 9: before/after per point
+    for k, name in ((ipso_key, "fig6_ipso_40_points.png"), ("psoga", "fig9_psoga_40_points.png")):
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        i = np.arange(1, len(cb) + 1)
+        ax.plot(i, cb, "o-", ms=3, label="before")
+        ax.plot(i, np.linalg.norm(point_results[k][1], axis=1), "s-", ms=3, label=f"after {k}")
+        ax.plot(i, np.linalg.norm(after_ex, axis=1), "x:", ms=3, label="after exact (Newton)")
+        ax.set_yscale("log"); ax.set_xlabel("point"); ax.set_ylabel("comprehensive error (mm)"); ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        save_figure_atomic(fig, out / name)
+    # Figure 11: training MSE
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(np.arange(1, net["epochs"] + 1), net["mse_curve"])
+    ax.axhline(cfg.mse_goal, color="k", ls="--", lw=0.8, label="goal")
+    ax.set_yscale("log"); ax.set_xlabel("epoch"); ax.set_ylabel("MSE (scaled outputs)"); ax.legend(); ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig11_training.png")
+    # Figure 12: BP predictive compensation
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    i = np.arange(1, len(b40) + 1)
+    for e, lab, mk in ((b40, "uncompensated", "o-"), (o40, "PSO-GA optimised", "s-"), (p40, "PSO-GA-BP predicted", "^-")):
+        ax.plot(i, np.linalg.norm(e, axis=1), mk, ms=3, label=lab)
+    ax.set_yscale("log"); ax.set_xlabel("held-out point"); ax.set_ylabel("comprehensive error (mm)"); ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig12_psoga_bp.png")

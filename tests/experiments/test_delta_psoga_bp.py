@@ -1,0 +1,190 @@
+"""Seed 000 experiment: multi-swarm engine, exact reference, BP stage, end-to-end run."""
+
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+from robocal.errors import DataError
+from robocal.experiments.delta_psoga_bp import (
+    DeltaExperimentConfig,
+    compensation_fitness,
+    exact_corrections,
+    multi_swarm_minimize,
+    predict_bp,
+    run,
+    train_bp,
+)
+from robocal.kinematics.delta import DeltaErrors, default_delta
+from robocal.optim import Problem, minimize
+
+FULL = os.environ.get("ROBOCAL_FULL") == "1"
+ROB = default_delta()
+ERR = DeltaErrors.random(5)
+B = np.deg2rad(0.5)
+
+
+def _delta_problem(n, seed):
+    targets = ROB.workspace.sample(n, seed=seed)
+    theta = ROB.ik(targets)
+    return targets, theta, compensation_fitness(ROB, ERR, theta, targets)
+
+
+@pytest.mark.parametrize("method", ["pso", "ipso", "psoga"])
+def test_multi_swarm_solves_independent_problems(method):
+    centres = np.random.default_rng(0).uniform(-3, 3, (6, 4))
+
+    def f(X):  # problem k: shifted sphere around centres[k]
+        return np.sum((X - centres[:, None, :]) ** 2, axis=2)
+
+    r = multi_swarm_minimize(f, 6, [-5] * 4, [5] * 4, method=method, pop_size=20, max_iter=150, seed=1)
+    assert r["x"].shape == (6, 4) and r["history"].shape == (151, 6)
+    np.testing.assert_allclose(r["x"], centres, atol=1e-2)
+    assert np.all(np.diff(r["history"], axis=0) <= 0)  # best-so-far never increases
+    assert np.allclose(r["history"][-1], r["f"])
+
+
+def test_multi_swarm_is_seeded_and_respects_bounds():
+    _, _, f = _delta_problem(10, 0)
+    a = multi_swarm_minimize(f, 10, [-B] * 3, [B] * 3, method="psoga", pop_size=10, max_iter=10, seed=3)
+    b = multi_swarm_minimize(f, 10, [-B] * 3, [B] * 3, method="psoga", pop_size=10, max_iter=10, seed=3)
+    c = multi_swarm_minimize(f, 10, [-B] * 3, [B] * 3, method="psoga", pop_size=10, max_iter=10, seed=4)
+    np.testing.assert_array_equal(a["x"], b["x"])
+    assert not np.array_equal(a["x"], c["x"])
+    assert np.all(np.abs(a["x"]) <= B)
+
+
+def test_multi_swarm_handles_non_finite_losses():
+    def f(X):  # NaN on the left half of the box, minimum at x = 1
+        v = np.sum((X - 1.0) ** 2, axis=2)
+        return np.where(X[..., 0] < 0, np.nan, v)
+
+    r = multi_swarm_minimize(f, 3, [-2, -2], [2, 2], method="psoga", pop_size=12, max_iter=60, seed=0)
+    assert np.all(np.isfinite(r["f"])) and np.all(r["x"][:, 0] >= 0)
+    np.testing.assert_allclose(r["x"], 1.0, atol=1e-2)
+
+
+def test_batched_engine_as_good_as_library_loop():
+    targets, theta, f = _delta_problem(8, 1)
+    r = multi_swarm_minimize(f, 8, [-B] * 3, [B] * 3, method="psoga", pop_size=30, max_iter=100, seed=0)
+    lib = []
+    for k in range(8):
+        fk = compensation_fitness(ROB, ERR, theta[k:k + 1], targets[k:k + 1])
+        res = minimize(Problem(lambda X, fk=fk: fk(X[None])[0], [-B] * 3, [B] * 3), "psoga",
+                       pop_size=30, max_iter=100, seed=k)
+        lib.append(res.fun)
+    before = np.linalg.norm(ROB.fk_actual(theta, ERR) - targets, axis=1)
+    # both drive the ~1 mm error to the micrometre level
+    assert before.mean() > 0.3
+    assert r["f"].max() < 1e-3 and max(lib) < 1e-3
+
+
+def test_exact_matches_closed_form_true_ik():
+    targets, theta, _ = _delta_problem(50, 2)
+    ex = exact_corrections(ROB, ERR, theta, targets)
+    assert ex["converged"].all() and ex["within_limits"].all()
+    assert ex["residual_mm"].max() < 1e-9
+    np.testing.assert_allclose(theta + ex["x"], ROB.ik(targets, ERR), atol=1e-12)
+
+
+def test_fitness_rejects_commands_outside_limits():
+    targets, theta, _ = _delta_problem(4, 3)
+    # limits that the ideal angle of chain 1 just touches: negative corrections leave the workspace
+    tight = ROB.replace(limits=np.column_stack([theta.min(axis=0), np.full(3, np.pi / 2)]))
+    f = compensation_fitness(tight, ERR, theta, targets)
+    X = np.zeros((4, 2, 3))
+    X[:, 1, :] = -1e-3
+    out = f(X)
+    assert np.all(np.isfinite(out[:, 0]))  # zero correction stays inside
+    assert np.isinf(out[np.argmin(theta[:, 0]), 1])
+    r = multi_swarm_minimize(f, 4, [-B] * 3, [B] * 3, method="psoga", pop_size=12, max_iter=30, seed=0)
+    cmd = theta + r["x"]
+    assert np.all(cmd >= tight.limits[:, 0] - 1e-15) and np.all(np.isfinite(r["f"]))
+
+
+def test_train_bp_reaches_goal_and_predicts():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-300, 300, (400, 3))
+    Y = np.column_stack([np.sin(X[:, 0] / 200), X[:, 1] / 300 * X[:, 2] / 300, np.cos(X[:, 2] / 150)])
+    net = train_bp(X, Y, hidden=10, mse_goal=0.0025, max_epochs=500, seed=0)
+    assert net["reached_goal"] and net["mse_curve"][-1] <= 0.0025
+    assert net["epochs"] == len(net["mse_curve"]) < 500
+    pred = predict_bp(net, X)
+    assert pred.shape == (400, 3)
+    assert np.sqrt(np.mean((pred - Y) ** 2)) < 0.1 * Y.std()
+    with pytest.raises(DataError, match="same n"):
+        train_bp(X, Y[:10])
+
+
+def test_config_validation():
+    with pytest.raises(DataError, match="pop_size"):
+        DeltaExperimentConfig(pop_size=2)
+    with pytest.raises(DataError, match="test_size"):
+        DeltaExperimentConfig(test_size=1.5)
+    with pytest.raises(DataError, match="network_input"):
+        DeltaExperimentConfig(network_input="joint")
+    with pytest.raises(DataError, match="strategy"):
+        multi_swarm_minimize(lambda X: X.sum(-1), 1, [0], [1], method="ipso", params={"strategy": "zigzag"})
+    with pytest.raises(DataError, match="unknown parameter"):
+        multi_swarm_minimize(lambda X: X.sum(-1), 1, [0], [1], method="pso", params={"pc_max": 0.5})
+
+
+def _no_none(obj, path="results"):
+    if obj is None:
+        raise AssertionError(f"{path} is None (a NaN or inf reached the results)")
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _no_none(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            _no_none(v, f"{path}[{i}]")
+
+
+def test_run_quick_end_to_end(tmp_path):
+    res = run(tmp_path, quick=True, seed=0)
+    R = json.loads((tmp_path / "results.json").read_text())
+    s = R["summary"]
+    for k in ("ipso_mean_reduction_pct", "psoga_mean_reduction_pct", "exact_mean_reduction_pct",
+              "psoga_bp_mean_reduction_pct", "points_made_worse", "time_s"):
+        assert k in s
+    assert s["psoga_mean_reduction_pct"] >= 95.0
+    assert s["points_made_worse"] == 0
+    assert s["psoga_bp_mean_reduction_pct"] >= 90.0
+    # the exact solver is the model-only floor: nothing beats it without noise
+    fp = R["forty_points"]
+    assert fp["exact"]["model_after"]["mean_mm"] <= fp["psoga"]["model_after"]["mean_mm"] + 1e-12
+    assert R["paper"]["psoga_40"]["mean_reduction_pct"] == 83.3
+    assert R["config"]["seed"] == 0 and R["robocal_version"] and R["interpretation"]
+    _no_none(R)
+    assert len(R["forty_points_table"]["psoga"]) == 40
+    text = (tmp_path / "tables.md").read_text()
+    assert "Table 7" in text and "nan" not in text.lower()
+    for name in ("fig4_fig8_rastrigin.png", "fig6_ipso_40_points.png", "fig9_psoga_40_points.png",
+                 "fig11_training.png", "fig12_psoga_bp.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+    assert res["summary"]["psoga_mean_reduction_pct"] == s["psoga_mean_reduction_pct"]
+
+
+def test_run_same_seed_same_numbers(tmp_path):
+    cfg = DeltaExperimentConfig(n_points=10, n_network_points=100, max_iter=15, pop_size=10, hidden_candidates=(8,),
+                                max_epochs=50, rastrigin_dims=(2,), rastrigin_runs=1, rastrigin_iter=5, n_table_points=10)
+    a = run(tmp_path / "a", config=cfg)["summary"]
+    b = run(tmp_path / "b", config=cfg)["summary"]
+    c = run(tmp_path / "c", config=DeltaExperimentConfig(**{**cfg.__dict__, "seed": 1}))["summary"]
+    a.pop("time_s"), b.pop("time_s"), c.pop("time_s")
+    assert a == b
+    assert a != c
+
+
+@pytest.mark.slow
+def test_full_size_meets_targets_and_time(tmp_path):
+    """Full size with ROBOCAL_FULL=1 (5000 PSO-GA problems + training, < 2 min); reduced otherwise."""
+    cfg = DeltaExperimentConfig() if FULL else DeltaExperimentConfig(n_network_points=1500)
+    t = time.perf_counter()
+    s = run(tmp_path, config=cfg)["summary"]
+    elapsed = time.perf_counter() - t
+    assert s["psoga_mean_reduction_pct"] >= 95.0 and s["points_made_worse"] == 0
+    assert s["psoga_bp_mean_reduction_pct"] >= 90.0
+    assert elapsed < 120.0
