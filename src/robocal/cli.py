@@ -68,7 +68,9 @@ def robots() -> None:
     """List the robot catalog."""
     from . import robots as catalog
 
-    console.print(_table("robot catalog", catalog.describe()))
+    rows = catalog.describe()
+    console.print(_table("robot catalog (lengths mm)", rows, ["name", "kind", "joints", "convention", "reach_mm", "description"], ".0f"))
+    console.print("sources: " + "; ".join(f"{r['name']}: {r['source']}" for r in rows))
 
 
 @app.command()
