@@ -162,7 +162,7 @@ def test_run_quick_end_to_end(tmp_path):
     text = (tmp_path / "tables.md").read_text()
     assert "Table 7" in text and "nan" not in text.lower()
     for name in ("fig4_fig8_rastrigin.png", "fig6_ipso_40_points.png", "fig9_psoga_40_points.png",
-                 "fig11_training.png", "fig12_psoga_bp.png"):
+                 "fig11_training.png", "fig12_psoga_bp.png", "fig_budget_sweep.png"):
         assert (tmp_path / name).stat().st_size > 1000
     assert res["summary"]["psoga_mean_reduction_pct"] == s["psoga_mean_reduction_pct"]
 

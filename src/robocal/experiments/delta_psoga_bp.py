@@ -117,6 +117,9 @@ class DeltaExperimentConfig:
         Inertia strategies compared (``robocal.optim.pso.INERTIA_STRATEGIES``).
     ipso_strategy : str or None
         The one called "improved PSO" in the headline; None = robocal.optim's ``ipso`` default.
+    budget_sweep_iters : tuple of int
+        Small iteration budgets at which pso / ipso / psoga are also compared on
+        the same points (at full budget all reach the noise floor).
     hidden_candidates : tuple of int
         Hidden widths allowed by the seed's rule (8..13); chosen by validation MSE
         inside the training set.
@@ -148,6 +151,7 @@ class DeltaExperimentConfig:
     repeatability_sigma_mm: float = 0.01
     ipso_strategies: tuple[str, ...] = ("linear", "concave", "convex", "exponential", "natural_exp")
     ipso_strategy: str | None = None
+    budget_sweep_iters: tuple[int, ...] = (3, 5, 10, 20, 40)
     hidden_candidates: tuple[int, ...] = (8, 9, 10, 11, 12, 13)
     mse_goal: float = 0.0025
     max_epochs: int = 2000
@@ -658,6 +662,19 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     th_cf, ok_cf = robot.ik_reachable(targets, errors)
     exc["closed_form_ik_max_diff_deg"] = float(np.rad2deg(np.nanmax(np.abs(th_cf - (theta + ex["x"])))))
     ipso_key = f"ipso_{ipso_default}"
+    sweep = {}
+    for meth in ("pso", "ipso", "psoga"):
+        prm = {} if meth == "pso" else {"strategy": ipso_default}
+        sweep[meth] = {}
+        for T in cfg.budget_sweep_iters:
+            r = multi_swarm_minimize(fit, cfg.n_points, lb, ub, method=meth, pop_size=cfg.pop_size, max_iter=T,
+                                     seed=opt_seeds, params=prm)
+            after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
+            c = _compare(before, after, after_m)
+            sweep[meth][str(T)] = {"mean_reduction_pct": c["mean_reduction_pct"],
+                                   "model_after_mean_mm": c["model_after"]["mean_mm"],
+                                   "model_after_max_mm": c["model_after"]["max_mm"],
+                                   "points_made_worse": c["points_made_worse"]}
     timings["forty_points_s"] = time.perf_counter() - t_start
     say(f"exact: {exc['mean_reduction_pct']:.2f} %")
 
@@ -763,6 +780,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "robot": robot.to_dict(), "true_errors": errors.to_dict(),
         "summary": summary, "paper": PAPER,
         "forty_points": methods,
+        "budget_sweep": {"pop_size": cfg.pop_size, "by_method": sweep},
         "forty_points_table": {k: _per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
                                                   point_results[k][1]) for k in (ipso_key, "psoga")},
         "network": network, "rastrigin": {"dims": list(cfg.rastrigin_dims), "runs": cfg.rastrigin_runs,
@@ -788,7 +806,7 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
                      "std after (mm)": v["after"]["std_mm"], "max after (mm)": v["after"]["max_mm"],
                      "reduction %": v["mean_reduction_pct"], "x red. %": v["x_reduction_pct"],
                      "y red. %": v["y_reduction_pct"], "z red. %": v["z_reduction_pct"],
-                     "made worse": v["points_made_worse"], "model-only after (mm)": v["model_after"]["mean_mm"],
+                     "made worse": v["points_made_worse"], "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
                      "paper red. %": paper_red.get(k, "")})
     n = R["network"]
     nrows = []
@@ -798,9 +816,12 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
             nrows.append({"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean_mm"],
                           "mean after (mm)": v["after"]["mean_mm"], "std after (mm)": v["after"]["std_mm"],
                           "reduction %": v["mean_reduction_pct"], "made worse": v["points_made_worse"],
-                          "model-only after (mm)": v["model_after"]["mean_mm"],
+                          "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
                           "paper red. %": P["psoga_bp_40"]["mean_reduction_pct"] if meth == "bp_predicted"
                           else P["psoga_bp_40"]["psoga_optimised_reduction_pct"]})
+    sw = R["budget_sweep"]["by_method"]
+    sweep_rows = [{"method": m, **{f"T={T}: red. % / model (mm)": f"{v['mean_reduction_pct']:.2f} / {v['model_after_mean_mm']:.2e}"
+                                   for T, v in byT.items()}} for m, byT in sw.items()]
     rast = [{"dim": d, "method": k, "final median": v["final_median"], "final mean": v["final_mean"]}
             for d, byd in R["rastrigin"]["by_dim"].items() for k, v in byd.items()]
     s = R["summary"]
@@ -814,6 +835,9 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
             markdown_table(nrows, floatfmt=".4f"), "",
             f"Predicted corrections outside the search box: {n['n_pred_outside_search_box']}; outside joint limits: "
             f"{n['n_pred_outside_limits']}.", "",
+            f"## Small budgets: measured mean reduction % / noise-free mean error (mm) after T iterations "
+            f"(pop {R['budget_sweep']['pop_size']}, same {R['config']['n_points']} points)", "",
+            markdown_table(sweep_rows), "",
             f"## Figures 4 and 8: Rastrigin, best value after {R['rastrigin']['iterations']} iterations "
             f"(pop {R['rastrigin']['pop_size']}), over {R['rastrigin']['runs']} runs", "",
             markdown_table(rast, floatfmt=".4g"), ""]
@@ -862,6 +886,15 @@ def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, 
         ax.set_yscale("log"); ax.set_xlabel("point"); ax.set_ylabel("comprehensive error (mm)"); ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
         save_figure_atomic(fig, out / name)
+    # budget sweep (not in the seed): error after T iterations
+    sw = R["budget_sweep"]["by_method"]
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for m, byT in sw.items():
+        Ts = [int(t) for t in byT]
+        ax.plot(Ts, [byT[str(t)]["model_after_mean_mm"] for t in Ts], "o-", label=m)
+    ax.set_xscale("log"); ax.set_yscale("log"); ax.set_xlabel("iterations T"); ax.set_ylabel("noise-free mean error (mm)")
+    ax.set_title(f"{cfg.n_points} points, pop {cfg.pop_size}"); ax.legend(); ax.grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig_budget_sweep.png")
     # Figure 11: training MSE
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.plot(np.arange(1, net["epochs"] + 1), net["mse_curve"])
