@@ -355,13 +355,15 @@ class ChainGNN(_Base):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (N, n_nodes) -> (N, n_out)."""
         adj = self.adj.to(x.dtype)
-        h = x.unsqueeze(-1)  # (N, n, 1)
+        n, m = x.shape[1], x.shape[0]
+        h = x.T.unsqueeze(-1)  # node-major (n, N, 1): both products below are single GEMMs
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            z = torch.matmul(adj, h @ w) + b
+            hw = h @ w  # (n, N, w_k)
+            z = (adj @ hw.reshape(n, -1)).reshape(n, m, -1) + b.unsqueeze(1)
             if self.roots is not None:
                 z = z + h @ self.roots[k]
             h = self.act(z)
-        return self.out(h.sum(dim=1))
+        return self.out(h.sum(dim=0))
 
 
 MODELS = {"mlp": MLP, "bp": MLP, "dnn": DNN, "resmlp": ResMLP, "resnn": ResMLP, "gnn": ChainGNN}

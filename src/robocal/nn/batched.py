@@ -1,0 +1,406 @@
+"""Train many candidate networks together, batched.
+
+Hyperparameter search trains one network per candidate (widths, learning
+rate, activation, initialisation). :func:`train_candidates` trains them in
+one loop: candidates of the same depth are stacked into padded parameter
+tensors of shape (K, ...), each candidate's unused units masked to zero, so
+one batched matmul per layer serves all K networks. Every candidate keeps its
+own learning rate (a batched Adam with a per-candidate step size), its own
+activation (ReLU and leaky ReLU share one
+stack as ``relu(z) + s (z - relu(z))`` with a per-candidate slope; tanh and sigmoid candidates
+form their own stacks) and its own early
+stopping. Masked units get zero gradients, and Adam leaves zero-gradient
+weights where they are, so each candidate follows the same trajectory it
+would follow alone in :func:`robocal.nn.train.train` with the same seeds, up
+to floating-point summation order.
+
+Supported kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and
+``"mlp"`` / ``"bp"`` / ``"dnn"`` (:class:`~robocal.nn.models.MLP`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import DataError, UnknownNameError
+from ..validation import check_seed
+from .models import _canon_activation, build_model
+from .train import TrainConfig, TrainedNet, prepare_data, torch_dtype
+
+__all__ = ["Candidate", "train_candidates", "train_candidates_sequential"]
+
+_BATCHED_KINDS = ("gnn", "mlp", "bp", "dnn")
+_BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-8
+
+
+@dataclass
+class Candidate:
+    """One network to train.
+
+    Attributes
+    ----------
+    hidden : tuple of int
+        Hidden widths.
+    lr : float
+        Adam learning rate.
+    activation : str
+    init : str
+    seed : int or None
+        Seeds this candidate's initial weights.
+    """
+
+    hidden: tuple
+    lr: float = 1e-3
+    activation: str = "tanh"
+    init: str = "xavier"
+    seed: int | None = None
+    extra: dict = field(default_factory=dict)
+
+    def build(self, kind: str, n_in: int, n_out: int, model_params: dict | None = None):
+        return build_model(kind, n_in, n_out, hidden=tuple(int(h) for h in self.hidden),
+                           activation=self.activation, init=self.init, seed=self.seed,
+                           **{**(model_params or {}), **self.extra})
+
+
+_FAMILY = {"tanh": "tanh", "relu": "pwl", "leaky_relu": "pwl", "sigmoid": "sigmoid"}
+_SLOPE = {"relu": 0.0, "leaky_relu": 0.01}
+
+
+def _apply_act(z: torch.Tensor, family: str, slope: torch.Tensor | None) -> torch.Tensor:
+    if family == "tanh":
+        return torch.tanh(z)
+    if family == "sigmoid":
+        return torch.sigmoid(z)
+    # relu and leaky relu with a per-candidate slope s: relu(z) + s (z - relu(z)), which is
+    # exactly z for z > 0 and s z otherwise (derivative s at z = 0, as in torch)
+    h = torch.relu(z)
+    if slope is None:
+        return h
+    return h + slope * (z - h)
+
+
+class _Stack:
+    """Padded, stacked parameters of K same-depth candidates of one kind."""
+
+    def __init__(self, kind: str, models: list, dtype: torch.dtype):
+        self.kind = "gnn" if kind == "gnn" else "mlp"
+        self.models = models
+        self.K = len(models)
+        cfg0 = models[0].config
+        self.n_in, self.n_out = cfg0["n_in"], cfg0["n_out"]
+        self.depth = len(cfg0["hidden"])
+        widths = np.array([m.config["hidden"] for m in models])  # (K, depth)
+        self.widths = widths
+        self.hmax = widths.max(axis=0)
+        K = self.K
+        acts = [m.config["activation"] for m in models]
+        families = {_FAMILY[a] for a in acts}
+        if len(families) != 1:
+            raise DataError("a batched stack needs one activation family; group candidates first.")
+        self.family = families.pop()
+        slopes = [_SLOPE[a] for a in acts] if self.family == "pwl" else [0.0]
+        shape = (K, 1, 1, 1) if self.kind == "gnn" else (K, 1, 1)
+        self.slope = torch.tensor(slopes, dtype=dtype).reshape(shape) if any(slopes) else None
+        # act(0) = 0 for tanh / relu / leaky relu: zero-padded units then stay exactly zero
+        # (zero in, zero out, zero gradient), so only sigmoid needs explicit masks.
+        self.use_mask = self.family == "sigmoid"
+        dims_in = [1 if self.kind == "gnn" else self.n_in, *self.hmax[:-1]]
+        self.params: dict[str, torch.Tensor] = {}
+        self.masks: list[torch.Tensor] = []
+        if self.kind == "gnn":
+            self.adj = models[0].adj.to(dtype)
+            self.node_bias = bool(cfg0["node_bias"])
+            self.root = bool(cfg0["root_weight"])
+            nb = self.n_in if self.node_bias else 1
+            for layer in range(self.depth):
+                a, b = int(dims_in[layer]), int(self.hmax[layer])
+                W = torch.zeros(K, a, b, dtype=dtype)
+                B = torch.zeros(K, nb, 1, b, dtype=dtype)
+                R = torch.zeros(K, a, b, dtype=dtype) if self.root else None
+                for k, m in enumerate(models):
+                    w = m.weights[layer].detach()
+                    W[k, :w.shape[0], :w.shape[1]] = w
+                    bb = m.biases[layer].detach()
+                    B[k, :, 0, :bb.shape[1]] = bb
+                    if R is not None:
+                        r = m.roots[layer].detach()
+                        R[k, :r.shape[0], :r.shape[1]] = r
+                self.params[f"W{layer}"] = W
+                self.params[f"B{layer}"] = B
+                if R is not None:
+                    self.params[f"R{layer}"] = R
+                mask = torch.zeros(K, 1, 1, b, dtype=dtype)
+                for k in range(K):
+                    mask[k, ..., :widths[k, layer]] = 1
+                self.masks.append(mask)
+        else:
+            for layer in range(self.depth):
+                a, b = int(dims_in[layer]), int(self.hmax[layer])
+                W = torch.zeros(K, a, b, dtype=dtype)
+                B = torch.zeros(K, 1, b, dtype=dtype)
+                for k, m in enumerate(models):
+                    lin = m.layers[layer]
+                    W[k, :lin.in_features, :lin.out_features] = lin.weight.detach().T
+                    B[k, 0, :lin.out_features] = lin.bias.detach()
+                self.params[f"W{layer}"] = W
+                self.params[f"B{layer}"] = B
+                mask = torch.zeros(K, 1, b, dtype=dtype)
+                for k in range(K):
+                    mask[k, ..., :widths[k, layer]] = 1
+                self.masks.append(mask)
+        hl = int(self.hmax[-1])
+        Wo = torch.zeros(K, hl, self.n_out, dtype=dtype)
+        Bo = torch.zeros(K, 1, self.n_out, dtype=dtype)
+        for k, m in enumerate(models):
+            Wo[k, :m.out.in_features] = m.out.weight.detach().T
+            Bo[k, 0] = m.out.bias.detach()
+        self.params["Wo"], self.params["Bo"] = Wo, Bo
+        for p in self.params.values():
+            p.requires_grad_(True)
+
+    def forward(self, params: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        """x (N, n_in) standardised -> (K, N, n_out)."""
+        K = self.K
+        if self.kind == "gnn":
+            n, m = x.shape[1], x.shape[0]
+            h = x.T.reshape(1, n, m, 1).expand(K, n, m, 1)  # (K, n, N, 1) node-major
+            for layer in range(self.depth):
+                W = params[f"W{layer}"]
+                hw = torch.bmm(h.reshape(K, n * m, -1), W)  # (K, n*N, w)
+                z = torch.matmul(self.adj, hw.reshape(K, n, -1)).reshape(K, n, m, -1) + params[f"B{layer}"]
+                if self.root:
+                    z = z + torch.bmm(h.reshape(K, n * m, -1), params[f"R{layer}"]).reshape(K, n, m, -1)
+                h = _apply_act(z, self.family, self.slope)
+                if self.use_mask:
+                    h = h * self.masks[layer]
+            pooled = h.sum(dim=1)  # (K, N, w)
+        else:
+            h = x.unsqueeze(0).expand(K, *x.shape)
+            for layer in range(self.depth):
+                z = torch.baddbmm(params[f"B{layer}"], h, params[f"W{layer}"])
+                h = _apply_act(z, self.family, self.slope)
+                if self.use_mask:
+                    h = h * self.masks[layer]
+            pooled = h
+        return torch.baddbmm(params["Bo"], pooled, params["Wo"])
+
+    def export(self, params: dict[str, torch.Tensor]) -> list:
+        """Copy each candidate's slice back into its own model."""
+        with torch.no_grad():
+            for k, m in enumerate(self.models):
+                if self.kind == "gnn":
+                    for layer in range(self.depth):
+                        w = m.weights[layer]
+                        w.copy_(params[f"W{layer}"][k, :w.shape[0], :w.shape[1]])
+                        b = m.biases[layer]
+                        b.copy_(params[f"B{layer}"][k, :, 0, :b.shape[1]])
+                        if self.root:
+                            r = m.roots[layer]
+                            r.copy_(params[f"R{layer}"][k, :r.shape[0], :r.shape[1]])
+                else:
+                    for layer in range(self.depth):
+                        lin = m.layers[layer]
+                        lin.weight.copy_(params[f"W{layer}"][k, :lin.in_features, :lin.out_features].T)
+                        lin.bias.copy_(params[f"B{layer}"][k, 0, :lin.out_features])
+                m.out.weight.copy_(params["Wo"][k, :m.out.in_features].T)
+                m.out.bias.copy_(params["Bo"][k, 0])
+        return self.models
+
+
+def _seed_int(seed) -> int:
+    """One integer seed from an int, None or Generator (so batched and sequential runs match)."""
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return int(seed)
+    return int(check_seed(seed).integers(0, 2**63 - 1))
+
+
+def _group_key(c: Candidate) -> tuple:
+    return len(tuple(c.hidden)), _FAMILY[_canon_activation(c.activation)]
+
+
+def train_candidates(kind: str, candidates: list[Candidate], x, y, config: TrainConfig | None = None, *,
+                     x_val=None, y_val=None, seed=None, model_params: dict | None = None) -> list[TrainedNet]:
+    """Train K candidate networks together, batched.
+
+    Candidates of equal depth share one padded parameter stack and one
+    training loop (full batch or the same mini-batch order for all); each has
+    its own learning rate ``candidate.lr`` (``config.lr`` is ignored), its own
+    activation, initialisation and early stopping.
+
+    Parameters
+    ----------
+    kind : {"gnn", "mlp", "bp", "dnn"}
+    candidates : list of Candidate
+    x : array_like, shape (N, n_in)
+    y : array_like, shape (N,) or (N, n_out)
+    config : TrainConfig
+        ``epochs``, ``batch_size``, ``val_fraction``, ``patience``,
+        ``weight_decay``, ``standardize``, ``dtype`` are used.
+    x_val, y_val : array_like, optional
+        Validation data (default: ``config.val_fraction`` of the data, the
+        same split for all candidates).
+    seed : int, numpy Generator or None
+        Seeds the split and the mini-batch order (as in :func:`robocal.nn.train`).
+    model_params : dict, optional
+        Extra model options for every candidate (e.g. ``{"root_weight": True}``).
+
+    Returns
+    -------
+    list of TrainedNet, in the order of ``candidates``
+    """
+    key = str(kind).lower()
+    if key not in _BATCHED_KINDS:
+        raise UnknownNameError(f"batched training supports {', '.join(_BATCHED_KINDS)}, got {kind!r}; "
+                               "use train_candidates_sequential for other models.")
+    if not candidates:
+        raise DataError("candidates is empty; pass at least one Candidate.")
+    config = (config or TrainConfig()).validate()
+    for c in candidates:
+        if not (float(c.lr) > 0 and np.isfinite(c.lr)):
+            raise DataError(f"candidate learning rate must be positive and finite, got {c.lr}.")
+        _canon_activation(c.activation)
+    rng = np.random.default_rng(_seed_int(seed))
+    t0 = time.perf_counter()
+    dt = torch_dtype(config.dtype)
+    xt, yt, xv, yv, xs, ys = prepare_data(x, y, config, rng, x_val, y_val)
+    torch_gen = torch.Generator()
+    torch_gen.manual_seed(int(rng.integers(0, 2**63 - 1)))
+    n_in, n_out = xt.shape[1], yt.shape[1]
+    models = [c.build(key, n_in, n_out, model_params).to(dt) for c in candidates]
+
+    groups: dict[int, list[int]] = {}
+    for i, c in enumerate(candidates):
+        groups.setdefault(_group_key(c), []).append(i)
+    stacks = [(_Stack(key, [models[i] for i in idx], dt), idx) for idx in groups.values()]
+    lrs = [torch.tensor([float(candidates[i].lr) for i in idx], dtype=dt) for _, idx in stacks]
+
+    n = xt.shape[0]
+    bs = n if config.batch_size is None else min(int(config.batch_size), n)
+    has_val = xv.shape[0] > 0
+    n_groups = len(stacks)
+    state = []
+    for (st, idx), lr in zip(stacks, lrs):
+        K = st.K
+        state.append({
+            "m": {k: torch.zeros_like(p) for k, p in st.params.items()},
+            "v": {k: torch.zeros_like(p) for k, p in st.params.items()},
+            "best": {k: p.detach().clone() for k, p in st.params.items()},
+            "best_score": torch.full((K,), float("inf"), dtype=torch.float64),
+            "best_epoch": torch.full((K,), -1, dtype=torch.int64),
+            "active": torch.ones(K, dtype=torch.bool),
+            "stop": ["epochs"] * K,
+            "train": [], "val": [], "lr": lr, "t": 0,
+        })
+    wd = float(config.weight_decay)
+    for epoch in range(int(config.epochs)):
+        if not any(bool(s["active"].any()) for s in state):
+            break
+        if bs == n:
+            batches = [None]
+        else:
+            perm = torch.randperm(n, generator=torch_gen)
+            batches = list(torch.split(perm, bs))
+        for gi, ((st, idx), s) in enumerate(zip(stacks, state)):
+            if not bool(s["active"].any()):
+                continue
+            total = torch.zeros(st.K, dtype=dt)
+            for b_idx in batches:
+                xb, yb = (xt, yt) if b_idx is None else (xt[b_idx], yt[b_idx])
+                params = st.params
+                for p in params.values():
+                    p.grad = None
+                out = st.forward(params, xb)
+                per = torch.mean(((out - yb.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1)  # (K,)
+                per.sum().backward()
+                s["t"] += 1
+                t = s["t"]
+                bc1 = 1 - _BETA1 ** t
+                bc2 = 1 - _BETA2 ** t
+                lr_eff = s["lr"] * s["active"].to(dt) / bc1  # (K,)
+                s["step"] = {k: lr_eff.reshape((st.K,) + (1,) * (p.ndim - 1)) for k, p in params.items()}
+                with torch.no_grad():
+                    for k, p in params.items():
+                        g = p.grad
+                        if wd:
+                            g = g + wd * p
+                        m_, v_ = s["m"][k], s["v"][k]
+                        m_.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
+                        v_.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2)
+                        denom = v_.sqrt().div_(bc2 ** 0.5).add_(_EPS)
+                        # early-stopped candidates get a zero step size: their weights stay put
+                        p.addcdiv_(m_ * s["step"][k], denom, value=-1.0)
+                total = total + per.detach() * (1 if b_idx is None else len(b_idx))
+            tl = (total / n).to(torch.float64)
+            s["train"].append(tl)
+            if has_val:
+                with torch.no_grad():
+                    vo = st.forward(st.params, xv)
+                    vl = torch.mean(((vo - yv.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1).to(torch.float64)
+                s["val"].append(vl)
+                score = vl
+            else:
+                score = tl
+            active = s["active"]
+            finite = torch.isfinite(score)
+            for k in torch.nonzero(active & ~finite).flatten().tolist():
+                s["stop"][k] = "non-finite loss"
+            improved = active & finite & (score < s["best_score"])
+            with torch.no_grad():
+                for k, p in st.params.items():
+                    shape = (st.K,) + (1,) * (p.ndim - 1)
+                    s["best"][k].copy_(torch.where(improved.reshape(shape), p, s["best"][k]))
+            s["best_score"] = torch.where(improved, score, s["best_score"])
+            s["best_epoch"] = torch.where(improved, torch.full_like(s["best_epoch"], epoch), s["best_epoch"])
+            new_active = active & finite
+            if config.patience is not None:
+                stale = (epoch - s["best_epoch"]) >= int(config.patience)
+                for k in torch.nonzero(new_active & stale & ~improved).flatten().tolist():
+                    s["stop"][k] = "early stopping"
+                new_active = new_active & ~(stale & ~improved)
+            s["active"] = new_active
+            s.setdefault("n_epochs", torch.zeros(st.K, dtype=torch.int64))
+            s["n_epochs"] += active.to(torch.int64)
+    elapsed = time.perf_counter() - t0
+    results: list[TrainedNet | None] = [None] * len(candidates)
+    for (st, idx), s in zip(stacks, state):
+        st.export(s["best"])
+        train_curves = torch.stack(s["train"]).numpy() if s["train"] else np.zeros((0, st.K))
+        val_curves = torch.stack(s["val"]).numpy() if s["val"] else np.zeros((0, st.K))
+        for k, i in enumerate(idx):
+            ne = int(s["n_epochs"][k])
+            m = st.models[k]
+            m.eval()
+            hist = {"train_loss": train_curves[:ne, k].tolist(), "val_loss": val_curves[:ne, k].tolist(),
+                    "best_epoch": int(s["best_epoch"][k]), "n_epochs": ne, "stop_reason": s["stop"][k],
+                    "time_s": elapsed / len(candidates), "batched_group_size": st.K, "n_groups": n_groups}
+            results[i] = TrainedNet(m, xs, ys, hist)
+    return results  # type: ignore[return-value]
+
+
+def train_candidates_sequential(kind: str, candidates: list[Candidate], x, y, config: TrainConfig | None = None,
+                                *, x_val=None, y_val=None, seed=None, model_params: dict | None = None
+                                ) -> list[TrainedNet]:
+    """Train the same candidates one after another with :func:`robocal.nn.train.train`.
+
+    The reference for :func:`train_candidates`: same arguments, same seeds,
+    same results up to floating-point summation order. Any model kind works.
+    """
+    from dataclasses import replace
+
+    from .train import train
+
+    config = (config or TrainConfig()).validate()
+    s0 = _seed_int(seed)
+    out = []
+    x_arr = np.asarray(x, dtype=float)
+    n_in = x_arr.shape[1] if x_arr.ndim == 2 else 0
+    n_out = 1 if np.ndim(y) == 1 else np.shape(y)[1]
+    for c in candidates:
+        rng = np.random.default_rng(s0)  # every candidate sees the same split and batch order
+        model = c.build(str(kind).lower(), n_in, n_out, model_params)
+        out.append(train(model, x, y, replace(config, lr=float(c.lr)), x_val=x_val, y_val=y_val, seed=rng))
+    return out
