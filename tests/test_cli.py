@@ -1,0 +1,62 @@
+"""The command-line front end: thin commands over the API, clear errors."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from robocal.cli import app
+from robocal.data import load_robotcali
+
+runner = CliRunner()
+
+
+def test_robots_and_optimizers_list_registries():
+    r = runner.invoke(app, ["robots"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    for name in ("abb_irb120", "g3zi", "heavy6", "ur10", "delta"):
+        assert name in r.output
+    r = runner.invoke(app, ["optimizers"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    for name in ("pso", "ipso", "psoga", "mrbmo", "aswo", "ooa", "ampso", "lm"):
+        assert f" {name} " in r.output
+
+
+@pytest.fixture
+def wire_file(tmp_path):
+    d = load_robotcali()
+    idx = np.arange(0, len(d), 3)
+    df = pd.DataFrame(np.rad2deg(d.q[idx]), columns=[f"J{i}" for i in range(1, 7)])
+    df["wire"] = d.L[idx]
+    p = tmp_path / "wire.csv"
+    df.to_csv(p, index=False)
+    return p
+
+
+def test_calibrate_user_file_with_column_mapping(wire_file, tmp_path):
+    out = tmp_path / "cal"
+    cols = [a for i in range(1, 7) for a in ("--col", f"q{i}=J{i}")] + ["--col", "L=wire"]
+    r = runner.invoke(app, ["calibrate", str(wire_file), "--measurement", "distance", "--out", str(out), *cols],
+                      env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "results.json").read_text())
+    assert res["split"].startswith("random 80/20")
+    assert res["held_out"]["calibrated"]["rmse"] < res["held_out"]["nominal"]["rmse"]
+    assert (out / "dh_calibrated.csv").exists() and (out / "point_errors.png").exists()
+    assert (out / "calibration.json").exists()
+
+
+def test_calibrate_wrong_columns_is_a_clear_error(wire_file, tmp_path):
+    r = runner.invoke(app, ["calibrate", str(wire_file), "--out", str(tmp_path / "x")], env={"COLUMNS": "200"})
+    assert r.exit_code == 2
+    assert "required column(s)" in r.output and "J1" in r.output
+    cols = [a for i in range(1, 7) for a in ("--col", f"q{i}=J{i}")]
+    r = runner.invoke(app, ["calibrate", str(wire_file), "--measurement", "position", "--out", str(tmp_path / "x"), *cols],
+                      env={"COLUMNS": "200"})
+    assert r.exit_code == 2
+    assert "needs column(s) ['x', 'y', 'z']" in r.output
+    r = runner.invoke(app, ["calibrate", str(wire_file), "--split", "grouped", "--out", str(tmp_path / "x"), *cols,
+                            "--col", "L=wire"], env={"COLUMNS": "200"})
+    assert r.exit_code == 2 and "'run' column" in r.output
