@@ -1,6 +1,8 @@
 """robocal.nn: torch models, the training loop, population-batched weights,
-hyperparameter tuning (AMPSO, optuna) and transfer learning."""
+batched multi-candidate training, hyperparameter tuning (AMPSO, optuna) and
+transfer learning."""
 
+from .batched import Candidate, train_candidates, train_candidates_sequential
 from .models import (
     ACTIVATIONS,
     DNN,
@@ -13,21 +15,26 @@ from .models import (
     chain_adjacency,
     model_names,
 )
+from .population import (
+    flatten_weights,
+    init_weights_with_optimizer,
+    load_weights,
+    n_weights,
+    population_forward,
+    population_mse,
+    unflatten_weights,
+)
 from .train import Standardizer, TrainConfig, TrainedNet, train
+from .transfer import STRATEGIES, fine_tune, transferred_parameters
+from .tuning import AMPSO_BOUNDS, TuningResult, ampso_tune, decode_ampso, frequency_table, optuna_tune
 
 __all__ = [
-    "ACTIVATIONS",
-    "INITS",
-    "MLP",
-    "DNN",
-    "ResMLP",
-    "ChainGNN",
-    "activation_fn",
-    "build_model",
-    "chain_adjacency",
-    "model_names",
-    "Standardizer",
-    "TrainConfig",
-    "TrainedNet",
-    "train",
+    "ACTIVATIONS", "INITS", "MLP", "DNN", "ResMLP", "ChainGNN", "activation_fn", "build_model",
+    "chain_adjacency", "model_names",
+    "Standardizer", "TrainConfig", "TrainedNet", "train",
+    "Candidate", "train_candidates", "train_candidates_sequential",
+    "n_weights", "flatten_weights", "unflatten_weights", "load_weights", "population_forward",
+    "population_mse", "init_weights_with_optimizer",
+    "STRATEGIES", "fine_tune", "transferred_parameters",
+    "AMPSO_BOUNDS", "TuningResult", "ampso_tune", "decode_ampso", "frequency_table", "optuna_tune",
 ]

@@ -328,7 +328,8 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
             if score < best:
                 best, best_epoch = score, epoch
                 best_state = copy.deepcopy(model.state_dict())
-            elif config.patience is not None and epoch - best_epoch >= int(config.patience):
+            elif (config.patience is not None and epoch - best_epoch >= int(config.patience)
+                  and (unfreeze_epoch is None or epoch >= int(unfreeze_epoch))):
                 stop_reason = "early stopping"
                 break
             if bar is not None:

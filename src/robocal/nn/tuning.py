@@ -1,0 +1,301 @@
+"""Hyperparameter search: seed 002's AMPSO and seed 004's Bayesian optimisation.
+
+:func:`ampso_tune` follows seed 002's Algorithm 2: each particle encodes
+``(h1, h2, h3, log10 lr, activation, init)``; a particle's fitness is the
+held-out RMSE of the network trained with those hyperparameters. The
+candidates of one generation train together (:func:`robocal.nn.batched.train_candidates`).
+
+:func:`optuna_tune` follows seed 004: optuna's TPE sampler searches the
+number of hidden layers and their (common) width; the best ``top`` trials
+are counted by (depth, width) combination (the seed's top-100 frequency
+analysis). Trials are asked from optuna in generations that train batched.
+
+Readings (stated in every result's ``"reading"``): the learning rate is
+encoded as log10 lr (the seed encodes lr itself; a log scale spreads the
+particles over the decades that matter); indices are rounded to the nearest
+integer; the fitness is RMSE on a held-out tuning split of the data passed
+in (the seed uses its test set, which would leak into the reported score;
+pass ``x_test``/``y_test`` to reproduce that literally). Seed 004 scores
+trials by training-set MSE, which always favours the largest network; here
+trials are scored by held-out RMSE.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DataError
+from ..validation import check_2d, check_seed
+from .batched import Candidate, train_candidates, train_candidates_sequential
+from .train import TrainConfig, TrainedNet, as_2d_target
+
+__all__ = ["TuningResult", "AMPSO_BOUNDS", "decode_ampso", "ampso_tune", "optuna_tune", "frequency_table"]
+
+AMPSO_ACTIVATIONS = ("relu", "leaky_relu", "tanh")  # seed 002: 1 = ReLU, 2 = LeakyReLU, 3 = Tanh
+AMPSO_INITS = ("normal", "xavier", "he")  # seed 002: 1 = Normal, 2 = Xavier, 3 = He
+#: default search box: h1, h2, h3 (neurons), log10 lr, activation index, init index
+AMPSO_BOUNDS = (np.array([4, 4, 4, -4.0, 0.5, 0.5]), np.array([40, 40, 40, -1.5, 3.499, 3.499]))
+
+
+@dataclass
+class TuningResult:
+    """Outcome of a hyperparameter search.
+
+    Attributes
+    ----------
+    best : dict
+        Best hyperparameters (``hidden``, ``lr``, ``activation``, ``init``).
+    best_rmse : float
+        Its held-out RMSE (units of y, mm).
+    net : TrainedNet
+        The best candidate as trained during the search.
+    trials : list of dict
+        Every evaluated candidate: hyperparameters, ``rmse``, ``generation``.
+    generation_best : list of float
+        Best RMSE so far after each generation.
+    time_s : float
+    method : str
+    reading : str
+    frequency : list of dict
+        (optuna only) top-trial frequency table.
+    """
+
+    best: dict
+    best_rmse: float
+    net: TrainedNet
+    trials: list = field(default_factory=list)
+    generation_best: list = field(default_factory=list)
+    time_s: float = 0.0
+    method: str = ""
+    reading: str = ""
+    frequency: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-able summary (without the network)."""
+        return {"method": self.method, "best": self.best, "best_rmse": self.best_rmse, "trials": self.trials,
+                "generation_best": self.generation_best, "time_s": self.time_s, "reading": self.reading,
+                "frequency": self.frequency}
+
+
+def decode_ampso(x) -> dict:
+    """Decode one AMPSO particle (6,) into hyperparameters.
+
+    Returns
+    -------
+    dict
+        ``hidden`` (3 ints), ``lr`` (float), ``activation``, ``init``.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.shape != (6,):
+        raise DataError(f"an AMPSO particle has 6 entries (h1, h2, h3, log10 lr, act, init), got shape {x.shape}.")
+    hidden = tuple(int(max(1, round(v))) for v in x[:3])
+    act = AMPSO_ACTIVATIONS[int(np.clip(round(x[4]), 1, 3)) - 1]
+    init = AMPSO_INITS[int(np.clip(round(x[5]), 1, 3)) - 1]
+    return {"hidden": hidden, "lr": float(10.0 ** x[3]), "activation": act, "init": init}
+
+
+def _tuning_split(x, y, x_test, y_test, test_fraction, rng):
+    x = check_2d(x, "X")
+    y = as_2d_target(y)
+    if len(x) != len(y):
+        raise DataError(f"X has {len(x)} rows but y has {len(y)}; pass one target per sample.")
+    if x_test is not None:
+        return x, y, check_2d(x_test, "X_test", x.shape[1]), as_2d_target(y_test, "y_test")
+    if not 0 < test_fraction < 1:
+        raise DataError(f"test_fraction must be in (0, 1), got {test_fraction}.")
+    n_test = max(1, int(round(len(x) * test_fraction)))
+    if len(x) - n_test < 2:
+        raise DataError(f"need at least {n_test + 2} samples to tune, got {len(x)}.")
+    perm = rng.permutation(len(x))
+    te, tr = np.sort(perm[:n_test]), np.sort(perm[n_test:])
+    return x[tr], y[tr], x[te], y[te]
+
+
+def _rmse(net: TrainedNet, x, y) -> float:
+    p = net.predict(x)
+    v = float(np.sqrt(np.mean((p - y) ** 2)))
+    return v if np.isfinite(v) else float("inf")
+
+
+class _Evaluator:
+    """Trains a generation of candidates (batched or one by one) and scores them."""
+
+    def __init__(self, kind, xtr, ytr, xte, yte, config, rng, batched, model_params):
+        self.kind, self.xtr, self.ytr, self.xte, self.yte = kind, xtr, ytr, xte, yte
+        self.config, self.rng, self.batched, self.model_params = config, rng, batched, model_params
+        self.trials: list[dict] = []
+        self.best_rmse = float("inf")
+        self.best: dict | None = None
+        self.best_net: TrainedNet | None = None
+        self.generation_best: list[float] = []
+
+    def __call__(self, hps: list[dict]) -> np.ndarray:
+        seeds = self.rng.integers(0, 2**31 - 1, size=len(hps) + 1)
+        cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"],
+                           seed=int(s)) for h, s in zip(hps, seeds[1:])]
+        fn = train_candidates if self.batched else train_candidates_sequential
+        nets = fn(self.kind, cands, self.xtr, self.ytr, self.config, seed=int(seeds[0]),
+                  model_params=self.model_params)
+        gen = len(self.generation_best)
+        scores = np.array([_rmse(n, self.xte, self.yte) for n in nets])
+        for h, s, net in zip(hps, scores, nets):
+            self.trials.append({**{k: (list(v) if isinstance(v, tuple) else v) for k, v in h.items()},
+                                "rmse": float(s), "generation": gen, "epochs_run": net.history["n_epochs"]})
+            if s < self.best_rmse:
+                self.best_rmse, self.best, self.best_net = float(s), dict(h), net
+        self.generation_best.append(self.best_rmse)
+        return scores
+
+
+def ampso_tune(x, y, *, kind: str = "gnn", pop_size: int = 20, max_iter: int = 10, x_test=None, y_test=None,
+               test_fraction: float = 0.2, bounds=None, config: TrainConfig | None = None, target: float = 1e-3,
+               seed=None, batched: bool = True, model_params: dict | None = None, progress: bool = False,
+               **ampso_params) -> TuningResult:
+    """Seed 002's AMPSO hyperparameter search (Algorithm 2).
+
+    Parameters
+    ----------
+    x : array_like, shape (N, n_in)
+        Inputs (joint angles, rad).
+    y : array_like, shape (N,) or (N, k)
+        Targets (residuals, mm).
+    kind : str
+        Network family trained per particle (``"gnn"`` as in the seed; ``"mlp"`` also batches).
+    pop_size, max_iter : int
+        Swarm size and AMPSO iterations (the seed stops at 100 iterations).
+    x_test, y_test : array_like, optional
+        Data the fitness is computed on; default: a ``test_fraction`` split of (x, y).
+    bounds : (lb, ub), optional
+        Search box over (h1, h2, h3, log10 lr, act, init); default :data:`AMPSO_BOUNDS`.
+    config : TrainConfig, optional
+        Training settings per candidate (the seed uses 500 epochs).
+    target : float
+        Stop once the best RMSE is at or below this (the seed's 0.001 mm).
+    seed : int, numpy Generator or None
+    batched : bool
+        Train each generation batched (default) or one candidate after another.
+    model_params : dict, optional
+        Extra model options (e.g. ``{"root_weight": True}`` for the GNN).
+    **ampso_params
+        AMPSO parameters (``w_max``, ``w_min``, ``c1``, ``c2``, ``m_max``, ``m_min``, ``lam``).
+
+    Returns
+    -------
+    TuningResult
+    """
+    from .. import optim
+
+    rng = check_seed(seed)
+    t0 = time.perf_counter()
+    config = (config or TrainConfig()).validate()
+    xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, rng)
+    lb, ub = (AMPSO_BOUNDS if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float)))
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched, model_params)
+
+    def f(X):
+        return ev([decode_ampso(row) for row in np.asarray(X)])
+
+    problem = optim.Problem(f, lb, ub, name=f"ampso-{kind}-hyperparameters")
+    optim.minimize(problem, "ampso", pop_size=int(pop_size), max_iter=int(max_iter), target=target, seed=rng,
+                   progress=progress, **ampso_params)
+    reading = ("particles (h1, h2, h3, log10 lr, act 1=ReLU 2=LeakyReLU 3=Tanh, init 1=Normal 2=Xavier 3=He), "
+               "rounded; fitness = RMSE on " + ("the given test data" if x_test is not None else
+                                                f"a held-out {test_fraction:.0%} tuning split"))
+    return TuningResult(best={**ev.best, "hidden": list(ev.best["hidden"])}, best_rmse=ev.best_rmse,
+                        net=ev.best_net, trials=ev.trials, generation_best=ev.generation_best,
+                        time_s=time.perf_counter() - t0, method="ampso", reading=reading)
+
+
+def frequency_table(trials: list[dict], top: int = 100) -> list[dict]:
+    """Seed 004's analysis: count (depth, width) among the ``top`` best trials.
+
+    Parameters
+    ----------
+    trials : list of dict
+        Each with ``depth``, ``width`` and ``rmse``.
+    top : int
+
+    Returns
+    -------
+    list of dict
+        ``{"depth", "width", "count", "share", "best_rmse"}``, most frequent first.
+    """
+    ok = sorted((t for t in trials if np.isfinite(t["rmse"])), key=lambda t: t["rmse"])[: int(top)]
+    counts: dict[tuple, list] = {}
+    for t in ok:
+        counts.setdefault((int(t["depth"]), int(t["width"])), []).append(float(t["rmse"]))
+    rows = [{"depth": d, "width": w, "count": len(v), "share": len(v) / max(1, len(ok)), "best_rmse": min(v)}
+            for (d, w), v in counts.items()]
+    return sorted(rows, key=lambda r: (-r["count"], r["best_rmse"]))
+
+
+def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_generation: int = 10,
+                depth: tuple[int, int] = (1, 8), width: tuple[int, int] = (4, 64), lr: float = 1e-3,
+                activation: str = "relu", init: str = "he", x_test=None, y_test=None, test_fraction: float = 0.2,
+                config: TrainConfig | None = None, top: int = 100, seed=None, batched: bool = True,
+                model_params: dict | None = None) -> TuningResult:
+    """Seed 004's Bayesian optimisation (optuna TPE) of depth and width.
+
+    Parameters
+    ----------
+    x, y : array_like
+        Inputs (N, n_in) (poses or joint angles) and targets (N,) or (N, k) (errors, mm).
+    kind : str
+        ``"dnn"`` / ``"mlp"`` (batched) or any model name (sequential).
+    n_trials : int
+        Trials (the seed runs 1000).
+    trials_per_generation : int
+        Trials asked from optuna at once and trained together.
+    depth, width : (int, int)
+        Inclusive ranges of hidden layers and neurons per layer.
+    lr, activation, init
+        Fixed training settings for every trial.
+    top : int
+        Trials entering the frequency analysis (the seed's top 100).
+    seed : int, numpy Generator or None
+        Seeds optuna's sampler and the training.
+
+    Returns
+    -------
+    TuningResult
+        ``best`` is the single best trial; ``frequency`` holds
+        :func:`frequency_table` of the trials, whose first row is the most
+        frequent (depth, width) combination among the ``top`` best.
+    """
+    import optuna
+
+    rng = check_seed(seed)
+    t0 = time.perf_counter()
+    config = (config or TrainConfig()).validate()
+    if int(n_trials) < 1 or int(trials_per_generation) < 1:
+        raise DataError("n_trials and trials_per_generation must be >= 1.")
+    xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, rng)
+    batched_ok = batched and str(kind).lower() in ("gnn", "mlp", "bp", "dnn")
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched_ok, model_params)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=int(rng.integers(0, 2**31 - 1)))
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    done = 0
+    while done < int(n_trials):
+        k = min(int(trials_per_generation), int(n_trials) - done)
+        trials = [study.ask() for _ in range(k)]
+        hps = []
+        for t in trials:
+            d = t.suggest_int("depth", int(depth[0]), int(depth[1]))
+            w = t.suggest_int("width", int(width[0]), int(width[1]))
+            hps.append({"hidden": (w,) * d, "lr": float(lr), "activation": activation, "init": init})
+        scores = ev(hps)
+        for t, s in zip(trials, scores):
+            study.tell(t, float(s) if np.isfinite(s) else float("inf"))
+        done += k
+    for t in ev.trials:
+        t["depth"], t["width"] = len(t["hidden"]), int(t["hidden"][0])
+    freq = frequency_table(ev.trials, top)
+    reading = (f"TPE over depth {depth} x width {width} (common width), lr={lr}, {activation}; "
+               "score = held-out RMSE (the seed's training-set MSE always favours the largest net)")
+    return TuningResult(best={**ev.best, "hidden": list(ev.best["hidden"])}, best_rmse=ev.best_rmse,
+                        net=ev.best_net, trials=ev.trials, generation_best=ev.generation_best,
+                        time_s=time.perf_counter() - t0, method="optuna-tpe", reading=reading, frequency=freq)
