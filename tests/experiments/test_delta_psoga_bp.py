@@ -188,3 +188,18 @@ def test_full_size_meets_targets_and_time(tmp_path):
     assert s["psoga_mean_reduction_pct"] >= 95.0 and s["points_made_worse"] == 0
     assert s["psoga_bp_mean_reduction_pct"] >= 90.0
     assert elapsed < 120.0
+
+
+def test_safe_corrections_reports_points_without_valid_correction():
+    from robocal.experiments.delta_psoga_bp import safe_corrections
+
+    def f(X):  # problem 1 has no valid point at all
+        v = np.sum(X**2, axis=2)
+        v[1] = np.inf
+        return v
+
+    r = multi_swarm_minimize(f, 3, [-1] * 3, [1] * 3, method="psoga", pop_size=8, max_iter=5, seed=0)
+    assert np.isinf(r["f"][1]) and np.isfinite(r["f"][[0, 2]]).all()
+    x, status = safe_corrections(r["x"], r["f"])
+    assert np.all(x[1] == 0) and status[1].startswith("no valid") and list(status[[0, 2]]) == ["ok", "ok"]
+    np.testing.assert_array_equal(x[[0, 2]], r["x"][[0, 2]])

@@ -30,6 +30,7 @@ def test_ik_fk_round_trip_on_workspace_grid():
     P = ROB.workspace.grid(8, 24, 8)
     th = ROB.ik(P)
     assert np.abs(ROB.fk(th) - P).max() < 1e-9
+    np.testing.assert_array_equal(ROB.position(th), ROB.fk(th))
 
 
 def test_ik_matches_published_tangent_half_angle_root():

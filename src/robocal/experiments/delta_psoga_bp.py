@@ -55,6 +55,7 @@ __all__ = [
     "exact_corrections",
     "train_bp",
     "predict_bp",
+    "safe_corrections",
     "run",
 ]
 
@@ -431,6 +432,29 @@ def exact_corrections(robot: DeltaRobot, errors: DeltaErrors, theta_ideal: np.nd
     return {"x": x, "residual_mm": res, "converged": ok & (res <= 1e-6), "within_limits": within, "n_iter": it}
 
 
+def safe_corrections(x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Replace corrections whose best loss is not finite by zero and say so per point.
+
+    Parameters
+    ----------
+    x : ndarray, shape (K, 3)
+        Best corrections (rad).
+    f : ndarray, shape (K,)
+        Their losses (mm); +inf where no particle found a command inside the
+        joint limits that the true robot can assemble.
+
+    Returns
+    -------
+    x : ndarray, shape (K, 3)
+        Corrections, zero where none was valid (the point is left uncompensated).
+    status : ndarray of str, shape (K,)
+        ``"ok"`` or ``"no valid correction (left uncompensated)"``.
+    """
+    ok = np.isfinite(np.asarray(f, float))
+    status = np.where(ok, "ok", "no valid correction (left uncompensated)")
+    return np.where(ok[:, None], x, 0.0), status
+
+
 def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
     """Measured error (true FK + repeatability noise - target) and noise-free model error, (K, 3) each (mm).
 
@@ -579,7 +603,7 @@ def _scenario(robot: DeltaRobot, errors: DeltaErrors, n: int, rng, sigma: float)
     return targets, theta, before
 
 
-def _per_point_rows(targets, before, corr_deg, after, limit=None) -> list[dict]:
+def _per_point_rows(targets, before, corr_deg, after, status=None, limit=None) -> list[dict]:
     rows = []
     n = len(targets) if limit is None else min(limit, len(targets))
     cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
@@ -587,7 +611,8 @@ def _per_point_rows(targets, before, corr_deg, after, limit=None) -> list[dict]:
         rows.append({"point": k + 1, "x_mm": targets[k, 0], "y_mm": targets[k, 1], "z_mm": targets[k, 2],
                      "e_before_mm": cb[k], "dth1_deg": corr_deg[k, 0], "dth2_deg": corr_deg[k, 1],
                      "dth3_deg": corr_deg[k, 2], "ex_after_mm": after[k, 0], "ey_after_mm": after[k, 1],
-                     "ez_after_mm": after[k, 2], "e_after_mm": ca[k]})
+                     "ez_after_mm": after[k, 2], "e_after_mm": ca[k],
+                     "status": "ok" if status is None else str(status[k])})
     return rows
 
 
@@ -643,8 +668,10 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     for key, (meth, prm) in runs.items():
         r = multi_swarm_minimize(fit, cfg.n_points, lb, ub, method=meth, pop_size=cfg.pop_size,
                                  max_iter=cfg.max_iter, seed=opt_seeds, params=prm)
+        r["x"], r["status"] = safe_corrections(r["x"], r["f"])
         after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
         cmp = _compare(before, after, after_m)
+        cmp["n_no_valid_correction"] = int(np.sum(r["status"] != "ok"))
         cmp.update({"method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
                     "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
                     "n_evals_per_point": r["n_evals"]})
@@ -685,6 +712,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     nfit = compensation_fitness(robot, errors, nth, nt)
     rn = multi_swarm_minimize(nfit, cfg.n_network_points, lb, ub, method="psoga", pop_size=cfg.pop_size,
                               max_iter=cfg.max_iter, seed=rng_net, params={"strategy": ipso_default})
+    rn["x"], rn["status"] = safe_corrections(rn["x"], rn["f"])
     timings["network_psoga_s"] = rn["time_s"]
     say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
     actual_meas = nt + nbefore  # measured actual positions of the uncompensated robot
@@ -735,6 +763,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "held_out": {"bp_predicted": bp_cmp, "psoga_optimised": opt_cmp},
         "table7_points": {"bp_predicted": bp40, "psoga_optimised": opt40},
         "n_pred_outside_search_box": int(out_box.sum()), "n_pred_outside_limits": int(out_lim.sum()),
+        "n_no_valid_correction": int(np.sum(rn["status"] != "ok")),
     }
     timings["network_stage_s"] = time.perf_counter() - t_net
 
@@ -782,7 +811,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "forty_points": methods,
         "budget_sweep": {"pop_size": cfg.pop_size, "by_method": sweep},
         "forty_points_table": {k: _per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
-                                                  point_results[k][1]) for k in (ipso_key, "psoga")},
+                                                  point_results[k][1], point_results[k][0]["status"]) for k in (ipso_key, "psoga")},
         "network": network, "rastrigin": {"dims": list(cfg.rastrigin_dims), "runs": cfg.rastrigin_runs,
                                            "iterations": cfg.rastrigin_iter, "pop_size": cfg.rastrigin_pop, "by_dim": ras},
         "timings_s": timings,
@@ -806,7 +835,8 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
                      "std after (mm)": v["after"]["std_mm"], "max after (mm)": v["after"]["max_mm"],
                      "reduction %": v["mean_reduction_pct"], "x red. %": v["x_reduction_pct"],
                      "y red. %": v["y_reduction_pct"], "z red. %": v["z_reduction_pct"],
-                     "made worse": v["points_made_worse"], "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
+                     "made worse": v["points_made_worse"], "no valid corr.": v.get("n_no_valid_correction", 0),
+                     "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
                      "paper red. %": paper_red.get(k, "")})
     n = R["network"]
     nrows = []

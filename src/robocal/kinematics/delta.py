@@ -450,6 +450,10 @@ class DeltaRobot:
             )
         return P
 
+    def position(self, theta, errors: DeltaErrors | None = None) -> np.ndarray:
+        """Alias of :meth:`fk` (platform-centre position (M, 3) mm), as ``SerialRobot.position``."""
+        return self.fk(theta, errors)
+
     def fk_actual(self, theta, errors: DeltaErrors) -> np.ndarray:
         """Exact FK of the true robot: nominal geometry plus ``errors``.
 
