@@ -1,1 +1,5 @@
 """robocal.calibrate."""
+
+from .compensate import ErrorCompensator, read_model_meta
+
+__all__ = ["ErrorCompensator", "read_model_meta"]

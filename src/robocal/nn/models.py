@@ -21,6 +21,7 @@ ChainGNN  seed 002's graph network: the n_in inputs are the nodes of a chain
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -78,7 +79,7 @@ def activation_fn(name: str):
     if key == "relu":
         return torch.relu
     if key == "leaky_relu":
-        return lambda z: torch.nn.functional.leaky_relu(z, _LEAKY_SLOPE)
+        return functools.partial(torch.nn.functional.leaky_relu, negative_slope=_LEAKY_SLOPE)
     return torch.sigmoid
 
 

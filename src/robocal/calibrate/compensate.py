@@ -1,0 +1,618 @@
+"""Learned residual-error compensation.
+
+:class:`ErrorCompensator` learns what geometry cannot explain: it maps inputs
+(joint angles in rad, or commanded poses) to the residual error left after
+geometric calibration (a cable length in mm, or a position error (N, 3) in
+mm). It is a scikit-learn regressor: hyperparameters are keyword-only and
+stored as given, ``fit`` validates and sets trailing-underscore attributes,
+``predict`` before ``fit`` raises :class:`robocal.errors.NotFittedError`.
+
+Models: ``"gnn"`` (seed 002's chain GNN), ``"mlp"`` (BP), ``"resmlp"``
+(ResNN), ``"dnn"`` (seed 004) and ``"gp"`` (scikit-learn Gaussian process
+with a Matern(5/2) ARD kernel plus white noise, a strong baseline that also
+gives a predictive standard deviation).
+
+Fitted compensators save to one file written atomically: a torch archive
+holding only tensors, strings and numbers (loaded back with
+``torch.load(weights_only=True)``, never pickle). Its ``"meta"`` entry is a
+JSON document (format, version, hyperparameters, scalers, network config,
+training history summary) that :func:`read_model_meta` returns for
+inspection.
+
+Corrected commands (:meth:`ErrorCompensator.compensate`): for a serial robot
+whose tool really lands at ``robot.position(q) + e(q)``, with ``e`` the
+learned position error, the command ``q`` for a target position ``p*`` is
+found by fixed-point iteration ``q <- q + J(q)^+ (p* - robot.position(q) - e(q))``
+with ``J`` the numeric position Jacobian of the (calibrated) robot model,
+repeated until the predicted landing is within ``tol`` of the target. For
+compensators on Cartesian commands (seed 004), :meth:`ErrorCompensator.correct_cartesian`
+iterates ``x_cmd <- target - e(x_cmd)``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+
+from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
+from ..validation import check_2d, check_finite
+
+__all__ = ["ErrorCompensator", "read_model_meta", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
+
+FORMAT = "robocal.ErrorCompensator"
+FORMAT_VERSION = 1
+MODEL_KINDS = ("gnn", "mlp", "resmlp", "dnn", "gp")
+_TUNERS = (None, "ampso", "optuna")
+
+
+def _validate_data(est, X, y=None, reset=True):
+    """sklearn's input validation (sparse, dtype, n_features) then robocal's finiteness message."""
+    from sklearn.utils.validation import validate_data
+
+    if y is None:
+        X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
+        check_finite(X, "X")
+        return X
+    X, y = validate_data(est, X, y, reset=reset, multi_output=True, y_numeric=True, dtype=np.float64,
+                         ensure_all_finite=False)
+    check_finite(X, "X")
+    check_finite(np.asarray(y, dtype=float), "residual")
+    return X, np.asarray(y, dtype=float)
+
+
+class ErrorCompensator(RegressorMixin, BaseEstimator):
+    """Learned model of the residual error after geometric calibration.
+
+    Parameters
+    ----------
+    model : {"gnn", "mlp", "resmlp", "dnn", "gp"}
+        Network (or Gaussian process) used.
+    hidden : tuple of int
+        Hidden widths (seed 002 baselines: (30, 30, 30)). For ``"dnn"`` use
+        e.g. ``(13,) * 6``.
+    activation : str
+        Hidden activation (``tanh``/``tansig``, ``relu``, ``leaky_relu``, ``sigmoid``).
+    init : str
+        Weight initialisation (``xavier``, ``he``, ``normal``, ``torch``).
+    epochs : int
+        Training epochs (seed 002: 500).
+    lr : float
+        Adam learning rate.
+    batch_size : int or None
+        Mini-batch size; None trains full-batch.
+    val_fraction : float
+        Share of the training data held out for early stopping.
+    patience : int or None
+        Early-stopping patience in epochs.
+    weight_decay : float
+        Adam L2 penalty.
+    tune : {None, "ampso", "optuna"}
+        Hyperparameter search before the final fit: seed 002's AMPSO over
+        (h1, h2, h3, lr, activation, init) for 3-layer nets, or seed 004's
+        optuna TPE over depth and width. The winner is refit on all data.
+    tune_budget : int or None
+        About this many candidate trainings for the search (default 100 for
+        AMPSO as 20 particles x 5 generations, 50 optuna trials).
+    weight_init : str or None
+        A robocal.optim optimizer name (``"ooa"``, ``"aswo"``, ``"pso"``, ``"ga"``)
+        choosing the initial weights before gradient training (OOA-DNN,
+        ASWO-BP, ...).
+    model_params : dict or None
+        Extra model options (e.g. ``{"root_weight": True}`` for the GNN).
+    gp_subsample : int or None
+        The GP's kernel hyperparameters are fitted by maximum likelihood on a
+        seeded random subset of at most this many samples (the cost grows as
+        N^3), then the GP is conditioned on all samples with those kernel
+        parameters. None uses all samples.
+    seed : int or None
+        Seeds splits, initial weights, mini-batch order and the GP optimizer restarts.
+    device : str
+        Torch device; ``"cpu"`` only (these networks are small).
+    dtype : {"float64", "float32"}
+        Network precision (float64 keeps predictions independent of batch size).
+    progress : bool
+        Show a rich progress bar while training.
+
+    Attributes
+    ----------
+    model_ : TrainedNet or sklearn GaussianProcessRegressor
+    n_features_in_ : int
+    n_outputs_ : int
+    hyperparameters_ : dict
+        The settings actually used (after tuning).
+    history_ : dict
+        Loss curves (``train_loss``, ``val_loss``) and stop information (networks).
+    tuning_ : dict or None
+        Summary of the search when ``tune`` is set.
+    x_scaler_ : Standardizer
+        Input scaling (GP; networks keep theirs inside ``model_``).
+    """
+
+    def __init__(self, *, model: str = "gnn", hidden=(30, 30, 30), activation: str = "tanh", init: str = "xavier",
+                 epochs: int = 500, lr: float = 1e-3, batch_size: int | None = 64, val_fraction: float = 0.1,
+                 patience: int | None = 100, weight_decay: float = 0.0, tune: str | None = None,
+                 tune_budget: int | None = None, weight_init: str | None = None, model_params: dict | None = None,
+                 gp_subsample: int | None = 400, seed: int | None = None, device: str = "cpu",
+                 dtype: str = "float64", progress: bool = False):
+        self.model = model
+        self.hidden = hidden
+        self.activation = activation
+        self.init = init
+        self.epochs = epochs
+        self.lr = lr
+        self.batch_size = batch_size
+        self.val_fraction = val_fraction
+        self.patience = patience
+        self.weight_decay = weight_decay
+        self.tune = tune
+        self.tune_budget = tune_budget
+        self.weight_init = weight_init
+        self.model_params = model_params
+        self.gp_subsample = gp_subsample
+        self.seed = seed
+        self.device = device
+        self.dtype = dtype
+        self.progress = progress
+
+    # ------------------------------------------------------------------ sklearn plumbing
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "model_")
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "model_"):
+            raise NotFittedError(
+                "this ErrorCompensator is not fitted yet; call fit(X, residual) first or load a saved one "
+                "with ErrorCompensator.load(path)."
+            )
+
+    def _train_config(self, epochs=None, lr=None):
+        from ..nn import TrainConfig
+
+        return TrainConfig(epochs=int(self.epochs if epochs is None else epochs),
+                           lr=float(self.lr if lr is None else lr), batch_size=self.batch_size,
+                           val_fraction=float(self.val_fraction), patience=self.patience,
+                           weight_decay=float(self.weight_decay), dtype=str(self.dtype),
+                           progress=bool(self.progress)).validate()
+
+    def _check_params(self) -> str:
+        kind = str(self.model).lower()
+        if kind not in MODEL_KINDS:
+            raise UnknownNameError(f"model {self.model!r} is not known; choose one of {', '.join(MODEL_KINDS)}.")
+        if self.tune not in _TUNERS:
+            raise UnknownNameError(f"tune {self.tune!r} is not known; choose None, 'ampso' or 'optuna'.")
+        if self.tune is not None and kind == "gp":
+            raise DataError("tune applies to the networks; the GP tunes its kernel by maximum likelihood. "
+                            "Use tune=None with model='gp'.")
+        if self.tune_budget is not None and int(self.tune_budget) < 2:
+            raise DataError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
+        if str(self.device) != "cpu":
+            raise DataError(f"device {self.device!r} is not supported: robocal trains these small networks "
+                            "on the CPU; use device='cpu'.")
+        return kind
+
+    # ------------------------------------------------------------------ fit / predict
+    def fit(self, X, residual):
+        """Learn the residual error.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, d)
+            Inputs: joint angles (rad) or poses (mm, rad).
+        residual : array_like, shape (N,) or (N, k)
+            Residual errors after geometric calibration (mm), e.g. measured
+            minus model-predicted cable length, or a position error (N, 3).
+
+        Returns
+        -------
+        self
+        """
+        kind = self._check_params()
+        X, y = _validate_data(self, X, residual, reset=True)
+        self._y_1d = y.ndim == 1
+        Y = y[:, None] if y.ndim == 1 else y
+        self.n_outputs_ = int(Y.shape[1])
+        t0 = time.perf_counter()
+        self.tuning_ = None
+        if kind == "gp":
+            self._fit_gp(X, Y)
+        else:
+            self._fit_net(kind, X, Y)
+        self.fit_time_s_ = time.perf_counter() - t0
+        return self
+
+    def _fit_net(self, kind: str, X: np.ndarray, Y: np.ndarray) -> None:
+        from ..nn import ampso_tune, build_model, optuna_tune, train
+        from ..validation import check_seed
+
+        rng = check_seed(self.seed)
+        hp = {"hidden": [int(h) for h in np.atleast_1d(self.hidden)], "lr": float(self.lr),
+              "activation": str(self.activation), "init": str(self.init)}
+        cfg = self._train_config()
+        mp = dict(self.model_params or {})
+        if self.tune == "ampso":
+            budget = int(self.tune_budget or 100)
+            pop = min(20, budget)
+            res = ampso_tune(X, Y, kind=kind, pop_size=pop, max_iter=max(1, budget // pop - 1), config=cfg,
+                             seed=rng, batched=kind in ("gnn", "mlp", "dnn"), model_params=mp)
+            hp.update({k: res.best[k] for k in ("hidden", "lr", "activation", "init")})
+            self.tuning_ = res.to_dict()
+        elif self.tune == "optuna":
+            res = optuna_tune(X, Y, kind=kind, n_trials=int(self.tune_budget or 50), lr=float(self.lr),
+                              activation=str(self.activation), init=str(self.init), config=cfg, seed=rng,
+                              model_params=mp)
+            hp.update({"hidden": list(res.best["hidden"])})
+            self.tuning_ = res.to_dict()
+        net_model = build_model(kind, X.shape[1], Y.shape[1], hidden=tuple(hp["hidden"]),
+                                activation=hp["activation"], init=hp["init"], seed=rng, **mp)
+        net = train(net_model, X, Y, self._train_config(lr=hp["lr"]), seed=rng, init=self.weight_init)
+        self.model_ = net
+        self.hyperparameters_ = {**hp, "model": kind, "model_params": mp, "weight_init": self.weight_init}
+        self.history_ = net.history
+
+    def _gp_kernel(self, d: int):
+        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+        return (ConstantKernel(1.0, (1e-3, 1e3)) * Matern(length_scale=np.ones(d), length_scale_bounds=(1e-2, 1e3), nu=2.5)
+                + WhiteKernel(1e-2, (1e-8, 1e1)))
+
+    def _fit_gp(self, X: np.ndarray, Y: np.ndarray, theta=None) -> None:
+        from sklearn.gaussian_process import GaussianProcessRegressor
+
+        from ..nn import Standardizer
+
+        xs = Standardizer.fit(X)
+        Z = xs.transform(X)
+        T = Y[:, 0] if Y.shape[1] == 1 else Y
+        rs = None if self.seed is None else int(self.seed)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*close to the specified (upper|lower) bound.*")
+            if theta is None:
+                sub = np.arange(len(Z))
+                if self.gp_subsample is not None and len(Z) > int(self.gp_subsample):
+                    sub = np.sort(np.random.default_rng(rs).choice(len(Z), int(self.gp_subsample), replace=False))
+                learn = GaussianProcessRegressor(kernel=self._gp_kernel(X.shape[1]), normalize_y=True,
+                                                 random_state=rs).fit(Z[sub], T[sub])
+                theta = learn.kernel_.theta
+            kernel = self._gp_kernel(X.shape[1]).clone_with_theta(np.asarray(theta, dtype=float))
+            gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, optimizer=None).fit(Z, T)
+        self.model_ = gp
+        self.x_scaler_ = xs
+        self._gp_train = (X, Y)
+        self.hyperparameters_ = {"model": "gp", "kernel": str(gp.kernel_), "theta": gp.kernel_.theta.tolist()}
+        self.history_ = {"log_marginal_likelihood": float(gp.log_marginal_likelihood_value_)}
+
+    def predict(self, X, return_std: bool = False):
+        """Predict the residual error.
+
+        Parameters
+        ----------
+        X : array_like, shape (M, d)
+        return_std : bool
+            Also return the GP's predictive standard deviation (``model="gp"`` only).
+
+        Returns
+        -------
+        ndarray, shape (M,) or (M, k)
+            Predicted residual (mm), 1-D when fitted on a 1-D residual.
+        std : ndarray, same shape (with ``return_std``)
+        """
+        self._check_fitted()
+        X = _validate_data(self, X, reset=False)
+        if str(self.hyperparameters_["model"]) == "gp":
+            z = self.x_scaler_.transform(X)
+            out = self.model_.predict(z, return_std=return_std)
+            mean, std = (out if return_std else (out, None))
+            mean = np.asarray(mean, dtype=float).reshape(len(X), -1)
+            if std is not None:
+                std = np.asarray(std, dtype=float).reshape(len(X), -1)
+        else:
+            if return_std:
+                raise DataError("return_std=True needs model='gp'; networks give no predictive uncertainty.")
+            mean, std = self.model_.predict(X), None
+        if self._y_1d:
+            mean = mean[:, 0]
+            std = None if std is None else std[:, 0]
+        return (mean, std) if return_std else mean
+
+    # ------------------------------------------------------------------ corrected commands
+    def compensate(self, robot, targets, *, q0=None, tol: float = 1e-3, max_iter: int = 30, fd_step: float = 1e-6,
+                   return_info: bool = False):
+        """Corrected joint commands for a serial robot (position targets).
+
+        The compensator must map joint angles q (M, n_joints) to the tool
+        position error (M, 3) in mm, so that the tool really lands at
+        ``robot.position(q) + predict(q)``. Starting from ``q0`` the command
+        is iterated, ``q <- q + J(q)^+ (p* - robot.position(q) - predict(q))``
+        (``J`` the central-difference Jacobian of ``robot.position`` w.r.t. q,
+        ``^+`` the pseudo-inverse: the minimum-norm joint step), until the
+        predicted landing is within ``tol`` mm of the target.
+
+        Parameters
+        ----------
+        robot : SerialRobot
+            The (geometrically calibrated) model: ``robot.position(q) -> (M, 3)``, ``robot.n_joints``.
+        targets : array_like, shape (M, n_joints) or (M, 3)
+            Target joint configurations (the target position is then
+            ``robot.position(targets)``, the place the model puts them) or
+            target tool positions in mm (then ``q0`` is required).
+        q0 : array_like, shape (M, n_joints), optional
+            Starting commands (e.g. nominal IK solutions); default ``targets``
+            when those are joint configurations.
+        tol : float
+            Convergence tolerance on the predicted landing error (mm).
+        max_iter : int
+        fd_step : float
+            Finite-difference step (rad / mm).
+        return_info : bool
+            Also return ``{"predicted_error_mm" (M,), "converged" (M,), "n_iter"}``.
+
+        Returns
+        -------
+        q_cmd : ndarray, shape (M, n_joints)
+        info : dict (with ``return_info``)
+
+        Warns
+        -----
+        ConvergenceWarning
+            Some rows did not reach ``tol``.
+        """
+        self._check_fitted()
+        n = int(getattr(robot, "n_joints"))
+        if self.n_features_in_ != n or self.n_outputs_ != 3:
+            raise ShapeError(
+                f"compensate needs a compensator from joint angles ({n} columns) to a position error (3 columns); "
+                f"this one maps {self.n_features_in_} inputs to {self.n_outputs_} outputs. Fit it on "
+                "(q, measured position - robot.position(q))."
+            )
+        t = check_2d(targets, "targets")
+        if t.shape[1] == n and q0 is None:
+            q = t.copy()
+            p_star = np.asarray(robot.position(t), dtype=float)
+        elif t.shape[1] == 3:
+            if q0 is None:
+                raise DataError("targets are positions (M, 3): pass q0 (M, n_joints) starting commands, e.g. from IK.")
+            q = check_2d(q0, "q0", n).copy()
+            p_star = t
+            if len(q) != len(p_star):
+                raise ShapeError(f"q0 has {len(q)} rows but targets has {len(p_star)}; pass one start per target.")
+        else:
+            q = check_2d(q0, "q0", n).copy() if q0 is not None else None
+            if q is None or t.shape[1] != n:
+                raise ShapeError(f"targets must have {n} (joint) or 3 (position) columns, got {t.shape[1]}.")
+            p_star = np.asarray(robot.position(t), dtype=float)
+        lim = getattr(robot, "limits", None)
+        lim = None if lim is None else np.asarray(lim, dtype=float)
+        m = len(q)
+        eye = np.eye(n) * fd_step
+        active = np.ones(m, dtype=bool)
+        err = np.full(m, np.inf)
+        it = 0
+        for it in range(int(max_iter) + 1):
+            landing = np.asarray(robot.position(q), dtype=float) + self.predict(q).reshape(m, 3)
+            r = p_star - landing
+            err = np.linalg.norm(r, axis=1)
+            active = err > tol
+            if not active.any() or it == int(max_iter):
+                break
+            qa = q[active]
+            qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
+            qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
+            diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
+            J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)  # (Ma, 3, n)
+            dq = np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active])
+            q[active] = qa + dq
+            if lim is not None:
+                q = np.clip(q, lim[:, 0], lim[:, 1])
+        if active.any():
+            warnings.warn(f"compensate: {int(active.sum())} of {m} targets did not reach tol={tol} mm in "
+                          f"{max_iter} iterations (worst predicted error {err.max():.4g} mm); they may be near a "
+                          "singularity or a joint limit.", ConvergenceWarning, stacklevel=2)
+        info = {"predicted_error_mm": err, "converged": ~active, "n_iter": int(it)}
+        return (q, info) if return_info else q
+
+    def correct_cartesian(self, targets, *, tol: float = 1e-4, max_iter: int = 50, return_info: bool = False):
+        """Corrected Cartesian commands: iterate ``x_cmd <- target - e(x_cmd)`` (seed 004).
+
+        The compensator must map a commanded pose or position (M, d) to the
+        error of the landing in the same coordinates, shape (M, d) (or the
+        first k coordinates when it has k < d outputs, e.g. position error of
+        a pose command).
+
+        Parameters
+        ----------
+        targets : array_like, shape (M, d)
+        tol : float
+            Stop when successive commands change by less than this (mm).
+        max_iter : int
+
+        Returns
+        -------
+        x_cmd : ndarray, shape (M, d)
+        info : dict (with ``return_info``): ``{"change", "n_iter"}``
+        """
+        self._check_fitted()
+        t = check_2d(targets, "targets", self.n_features_in_)
+        k = self.n_outputs_
+        if k > t.shape[1]:
+            raise ShapeError(f"the compensator predicts {k} error components but targets have {t.shape[1]} columns.")
+        x = t.copy()
+        change = np.inf
+        it = 0
+        for it in range(1, int(max_iter) + 1):
+            new = t.copy()
+            new[:, :k] = t[:, :k] - self.predict(x).reshape(len(t), k)
+            change = float(np.abs(new - x).max(initial=0.0))
+            x = new
+            if change < tol:
+                break
+        if change >= tol:
+            warnings.warn(f"correct_cartesian did not settle to {tol} in {max_iter} iterations "
+                          f"(last change {change:.3g}).", ConvergenceWarning, stacklevel=2)
+        return (x, {"change": change, "n_iter": it}) if return_info else x
+
+    # ------------------------------------------------------------------ save / load
+    def _meta(self) -> dict:
+        meta = {"format": FORMAT, "version": FORMAT_VERSION, "params": _jsonable(self.get_params()),
+                "n_features_in": int(self.n_features_in_), "n_outputs": int(self.n_outputs_),
+                "y_1d": bool(self._y_1d), "hyperparameters": _jsonable(self.hyperparameters_),
+                "tuning": _jsonable(self.tuning_)}
+        if self.hyperparameters_["model"] == "gp":
+            meta["x_scaler"] = self.x_scaler_.to_dict()
+        else:
+            net = self.model_
+            meta["net_config"] = _jsonable(net.model.config)
+            meta["x_scaler"] = net.x_scaler.to_dict()
+            meta["y_scaler"] = net.y_scaler.to_dict()
+            meta["history"] = _jsonable(net.history)
+            meta["net_dtype"] = str(net.dtype).replace("torch.", "")
+        return meta
+
+    def save(self, path) -> Path:
+        """Write the fitted compensator to ``path`` atomically (no pickle).
+
+        Returns
+        -------
+        Path
+        """
+        import torch
+
+        self._check_fitted()
+        path = Path(path)
+        payload: dict = {"format": FORMAT, "version": FORMAT_VERSION, "meta": json.dumps(self._meta())}
+        if self.hyperparameters_["model"] == "gp":
+            X, Y = self._gp_train
+            payload["gp_X"] = torch.as_tensor(X, dtype=torch.float64)
+            payload["gp_Y"] = torch.as_tensor(Y, dtype=torch.float64)
+        else:
+            payload["state_dict"] = {k: v.detach().cpu().clone() for k, v in self.model_.model.state_dict().items()}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                torch.save(payload, fh)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path) -> "ErrorCompensator":
+        """Read a compensator written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            The file is missing, corrupt, not a robocal compensator or of another format version.
+        """
+        import torch
+
+        from ..nn import Standardizer, TrainedNet, build_model
+
+        payload = _read_payload(path)
+        meta = _parse_meta(payload, path)
+        params = dict(meta["params"])
+        if isinstance(params.get("hidden"), list):
+            params["hidden"] = tuple(params["hidden"])
+        est = cls(**params)
+        est.n_features_in_ = int(meta["n_features_in"])
+        est.n_outputs_ = int(meta["n_outputs"])
+        est._y_1d = bool(meta["y_1d"])
+        est.tuning_ = meta.get("tuning")
+        try:
+            if meta["hyperparameters"]["model"] == "gp":
+                X = payload["gp_X"].numpy()
+                Y = payload["gp_Y"].numpy()
+                est._fit_gp(X, Y, theta=meta["hyperparameters"]["theta"])
+            else:
+                cfg = dict(meta["net_config"])
+                kind = cfg.pop("kind")
+                model = build_model(kind, cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
+                model.to(getattr(torch, meta.get("net_dtype", "float64")))
+                model.load_state_dict(payload["state_dict"])
+                model.eval()
+                hist = meta.get("history", {})
+                est.model_ = TrainedNet(model, Standardizer.from_dict(meta["x_scaler"]),
+                                        Standardizer.from_dict(meta["y_scaler"]), hist)
+                est.hyperparameters_ = meta["hyperparameters"]
+                est.history_ = hist
+        except ModelFileError:
+            raise
+        except Exception as exc:  # wrong shapes, missing keys: the file does not match its own header
+            raise ModelFileError(f"model file {path} is damaged: its weights do not match its description "
+                                 f"({type(exc).__name__}: {exc}); re-fit and save the compensator again.") from None
+        return est
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    return obj
+
+
+def _read_payload(path) -> dict:
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"model file {path} does not exist; check the path or save a compensator there first.")
+    try:
+        payload = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise ModelFileError(f"model file {path} is corrupt or not a robocal model file ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0][:200] if str(exc) else ''}); re-save it with "
+                             "ErrorCompensator.save.") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ModelFileError(f"model file {path} is not a robocal ErrorCompensator file (format "
+                             f"{payload.get('format') if isinstance(payload, dict) else type(payload).__name__!r}); "
+                             "pass a file written by ErrorCompensator.save.")
+    return payload
+
+
+def _parse_meta(payload: dict, path) -> dict:
+    version = payload.get("version")
+    if version != FORMAT_VERSION:
+        raise ModelFileError(f"model file {path} has format version {version!r}, but this robocal reads version "
+                             f"{FORMAT_VERSION}; re-fit and save it with this robocal version.")
+    try:
+        meta = json.loads(payload["meta"])
+        for key in ("params", "n_features_in", "n_outputs", "y_1d", "hyperparameters"):
+            meta[key]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"model file {path} has a damaged header ({type(exc).__name__}: {exc}); "
+                             "re-fit and save the compensator again.") from None
+    return meta
+
+
+def read_model_meta(path) -> dict:
+    """Return the JSON header of a saved compensator (hyperparameters, scalers, history), without loading it.
+
+    Raises
+    ------
+    ModelFileError
+    """
+    payload = _read_payload(path)
+    return _parse_meta(payload, path)
