@@ -29,9 +29,8 @@ measurement), which is the floor no compensation can beat.
 
 from __future__ import annotations
 
-import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -497,15 +496,9 @@ def _minmax(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _make_mlp(hidden: int, seed: int):
-    import torch
+    from ..nn import MLP
 
-    try:
-        from ..nn.models import MLP
-
-        return MLP(3, 3, hidden=(hidden,), activation="tanh", init="xavier", seed=seed), "robocal.nn.models.MLP"
-    except ImportError:  # pragma: no cover - robocal.nn is part of the package
-        torch.manual_seed(seed)
-        return torch.nn.Sequential(torch.nn.Linear(3, hidden), torch.nn.Tanh(), torch.nn.Linear(hidden, 3)), "local"
+    return MLP(3, 3, hidden=(hidden,), activation="tanh", init="xavier", seed=seed), "robocal.nn.MLP"
 
 
 def train_bp(X: np.ndarray, Y: np.ndarray, *, hidden: int = 10, mse_goal: float = 0.0025, max_epochs: int = 2000,
@@ -801,6 +794,10 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "mean_error_before_mm": ps["before"]["mean_mm"],
         "psoga_mean_error_after_mm": ps["after"]["mean_mm"],
         "noise_floor_mean_mm": float(sigma * np.sqrt(8 / np.pi)),
+        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean_mm"])),
+        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["model_after"]["mean_mm"] / ps["before"]["mean_mm"])),
+        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp_cmp["model_after"]["mean_mm"]
+                                                             / bp_cmp["before"]["mean_mm"])),
         "time_s": time_s,
     }
     results = {

@@ -27,7 +27,6 @@ rad, no Python loop over samples.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from typing import Sequence
 
 import numpy as np
 
