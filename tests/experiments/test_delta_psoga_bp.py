@@ -155,6 +155,9 @@ def test_run_quick_end_to_end(tmp_path):
     # the exact solver is the model-only floor: nothing beats it without noise
     fp = R["forty_points"]
     assert fp["exact"]["model_after"]["mean_mm"] <= fp["psoga"]["model_after"]["mean_mm"] + 1e-12
+    # at a small budget the improved PSO-GA is ahead of standard PSO (seen ~2x on seeds 0-3)
+    sw = R["budget_sweep"]["by_method"]
+    assert sw["psoga"]["10"]["model_after_mean_mm"] < sw["pso"]["10"]["model_after_mean_mm"]
     assert R["paper"]["psoga_40"]["mean_reduction_pct"] == 83.3
     assert R["config"]["seed"] == 0 and R["robocal_version"] and R["interpretation"]
     _no_none(R)
