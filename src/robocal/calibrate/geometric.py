@@ -1,0 +1,821 @@
+"""Geometric (kinematic) calibration of serial robots: :class:`GeometricCalibrator`.
+
+The calibrator identifies the errors of a robot's DH parameters, plus the
+parameters its measurement model needs (instrument base transform and tool
+offset for ``"position"``, the fixed point ``Pd`` and optional per-session
+length offsets for ``"distance"``), from joint values and measurements.
+
+Before optimising it checks identifiability at the data: the identification
+Jacobian (measurement values by candidate parameters) is column-scaled to unit
+norm, and the candidates are taken in a fixed priority order (measurement
+extras, base, tool, then DH row by row); a candidate whose scaled column lies
+(numerically) in the span of the ones already kept cannot be separated from
+them and is fixed at its nominal value. The fixed parameters, and the kept
+ones they are merged with, are named in an :class:`IdentifiabilityWarning`;
+``condition_number_`` is the condition number of the kept scaled columns.
+
+Optimisation: ``method="lm"`` runs scipy's trust-region least squares with the
+analytic Jacobian; any other name runs that :mod:`robocal.optim` population
+method on the RMSE, evaluated for the whole population in one batched forward
+kinematics call.
+
+Units: mm and radians inside; ``dh_table`` and ``to_json`` also give degrees.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from .. import __version__
+from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
+from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
+from ..measure.models import MEASUREMENTS
+from ..validation import check_joints
+
+__all__ = ["GeometricCalibrator", "load_calibration", "FORMAT", "FORMAT_VERSION"]
+
+FORMAT = "robocal.GeometricCalibrator"
+FORMAT_VERSION = 1
+
+#: default half-widths of the search box around the initial value
+DEFAULT_BOUNDS = {
+    "dh_length_mm": 2.0,
+    "dh_angle_deg": 0.5,
+    "base_length_mm": 10.0,
+    "base_angle_deg": 1.0,
+    "tool_mm": 10.0,
+    "pd_mm": 20.0,
+    "offset_mm": 20.0,
+}
+
+_IDENTIFY_PRESETS = {"dh": ("dh",), "dh+tool": ("dh", "tool"), "dh+base": ("dh", "base"),
+                     "all": ("dh", "base", "tool")}
+
+
+def _optim_names() -> list[str]:
+    from .. import optim
+
+    return [n for n in optim.names()]
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class GeometricCalibrator:
+    """Identify a serial robot's geometry from measurements (scikit-learn style).
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        Nominal robot (DH table, base, tool). Not modified.
+    measurement : {"distance", "position", "base_position"} or Measurement
+        What the data hold: ``"distance"`` (one cable length per sample to an
+        unknown fixed point, y of shape (M,)), ``"position"`` (tool x, y, z in an
+        external instrument frame, (M, 3)), ``"base_position"`` (tool x, y, z in
+        the robot base frame, (M, 3)).
+    method : str
+        ``"lm"`` (trust-region least squares, analytic Jacobian) or any
+        :func:`robocal.optim.names` population method ("pso", "ga", "acor",
+        "rbmo", "mrbmo", ...).
+    identify : {"dh", "dh+tool", "dh+base", "all"} or list of str
+        Robot parameters to identify (``robot.param_names()``). Whatever the
+        measurement needs (base and tool for ``"position"``) is added; what it
+        cannot see (base for ``"distance"`` and ``"base_position"``) is removed.
+    session_offsets : bool
+        ``"distance"`` only: one additive length offset per session label given
+        as ``groups`` to :meth:`fit`.
+    bounds : None, "box", (length_mm, angle_deg) or dict
+        Search box around the initial values. None: no box for ``"lm"`` (a local
+        least-squares method), the default box for population methods: DH +-2 mm /
+        +-0.5 deg, base +-10 mm / +-1 deg, tool +-10 mm, Pd and offsets +-20 mm.
+        ``"box"``: the default box for every method. A pair sets the
+        DH half-widths. A dict maps parameter names to ``(lo, hi)`` deltas (mm or
+        deg) and/or keys of ``DEFAULT_BOUNDS`` to half-widths.
+    pop_size, max_iter, tol : int, int, float
+        Population size, iteration budget and improvement tolerance of the
+        population methods; for ``"lm"``, ``max_iter`` caps the Jacobian
+        evaluations at ``max(100, 20 * max_iter)`` and ``tol`` is unused.
+    seed : int, Generator or None
+        Seed of the population methods.
+    progress : bool
+        Show a progress bar (population methods).
+    rank_tol : float
+        Relative tolerance of the identifiability test: a scaled column whose
+        residual after projection on the kept columns is below ``rank_tol`` is
+        unidentifiable.
+    relinearize : int
+        ``"lm"`` only: after a fit, re-run the identifiability test at the
+        estimate and, if parameters fixed at the nominal geometry became
+        identifiable, continue with them (at most this many extra rounds).
+    method_params : dict, optional
+        Extra parameters for the optimizer.
+
+    Attributes
+    ----------
+    identified_ : list of str
+        Parameters that were optimised.
+    fixed_ : list of str
+        Candidates fixed as unidentifiable.
+    merged_ : dict
+        Fixed name -> kept names it is (numerically) a combination of.
+    condition_number_ : float
+        Condition number of the column-scaled Jacobian of ``identified_``.
+    identifiability_ : list of dict
+        One entry per identifiability test (initial, and after each
+        re-linearisation round): number identified, fixed names, condition number.
+    errors_ : dict
+        Name -> identified value minus nominal value (mm or rad) for
+        ``identified_`` (extras: the identified value itself).
+    extras_ : dict
+        Measurement parameters (``pd_x`` ..., ``offset_<session>``), mm.
+    robot_ : SerialRobot
+        The calibrated robot.
+    history_ : dict
+        ``{"rmse": [...], "time_s": [...]}``: training RMSE (mm) per iteration.
+    train_rmse_, time_s_, n_iter_, stop_reason_, n_samples_
+    """
+
+    def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
+                 bounds=None, pop_size=50, max_iter=50, tol=1e-3, seed=None, progress=False, rank_tol=1e-6,
+                 relinearize=2, method_params=None):
+        self.robot = robot
+        self.measurement = measurement
+        self.method = method
+        self.identify = identify
+        self.session_offsets = session_offsets
+        self.bounds = bounds
+        self.pop_size = pop_size
+        self.max_iter = max_iter
+        self.tol = tol
+        self.seed = seed
+        self.progress = progress
+        self.rank_tol = rank_tol
+        self.relinearize = relinearize
+        self.method_params = method_params
+
+    # ------------------------------------------------------------------ sklearn plumbing
+    def get_params(self, deep: bool = True) -> dict:
+        """Hyperparameters as a dict (scikit-learn protocol)."""
+        keys = ["robot", "measurement", "method", "identify", "session_offsets", "bounds", "pop_size",
+                "max_iter", "tol", "seed", "progress", "rank_tol", "relinearize", "method_params"]
+        return {k: getattr(self, k) for k in keys}
+
+    def set_params(self, **params) -> "GeometricCalibrator":
+        """Set hyperparameters (scikit-learn protocol)."""
+        for k, v in params.items():
+            if k not in self.get_params():
+                raise DataError(f"GeometricCalibrator has no parameter {k!r}; valid ones: {sorted(self.get_params())}.")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        return (f"GeometricCalibrator(robot={getattr(self.robot, 'name', self.robot)!r}, "
+                f"measurement={self.measurement!r}, method={self.method!r})")
+
+    # ------------------------------------------------------------------ helpers
+    def _check_method(self) -> str:
+        m = str(self.method).lower()
+        if m == "lm":
+            return m
+        valid = _optim_names()
+        if m not in valid:
+            raise UnknownNameError(f"unknown calibration method {self.method!r}; choose 'lm' or one of {', '.join(v for v in valid if v != 'lm')}.")
+        return m
+
+    def _robot_groups(self, names: list[str], n: int) -> list[str]:
+        return ["dh" if i < 4 * n else ("base" if i < 4 * n + 6 else "tool") for i in range(len(names))]
+
+    def _candidates(self, robot, meas) -> list[int]:
+        """Indices into the full vector (robot params then extras) of the candidate parameters."""
+        names = robot.param_names()
+        n = robot.n_joints
+        groups = self._robot_groups(names, n)
+        ident = self.identify
+        if isinstance(ident, str):
+            if ident not in _IDENTIFY_PRESETS:
+                if ident in names:
+                    ident = [ident]
+                else:
+                    raise UnknownNameError(
+                        f"identify={ident!r} is not a preset; use one of {', '.join(_IDENTIFY_PRESETS)} "
+                        "or a list of parameter names from robot.param_names()."
+                    )
+        if isinstance(ident, str):
+            want = {i for i, g in enumerate(groups) if g in _IDENTIFY_PRESETS[ident]}
+        else:
+            want = set()
+            for nm in ident:
+                if nm in names:
+                    want.add(names.index(nm))
+                elif nm in ("dh", "base", "tool"):
+                    want |= {i for i, g in enumerate(groups) if g == nm}
+                else:
+                    raise UnknownNameError(
+                        f"identify names unknown parameter {nm!r}; valid names are {', '.join(names)}."
+                    )
+        want |= {i for i, g in enumerate(groups) if g in meas.robot_groups}
+        want -= {i for i, g in enumerate(groups) if g in meas.robot_excluded}
+        D = len(names)
+        return sorted(want) + [D + k for k in range(len(meas.extra_names()))]
+
+    def _priority(self, idx: int, n: int) -> tuple:
+        D = 4 * n + 9
+        if idx >= D:
+            return (0, idx)
+        if idx >= 4 * n + 6:
+            return (2, idx)
+        if idx >= 4 * n:
+            return (1, idx)
+        return (3, idx)
+
+    def _half_widths(self, all_names: list[str], n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Default (lo, hi) delta bounds for every parameter of the full vector."""
+        cfg = dict(DEFAULT_BOUNDS)
+        per_name: dict = {}
+        b = self.bounds
+        if b is None or (isinstance(b, str) and b == "box"):
+            pass
+        elif isinstance(b, dict):
+            for k, v in b.items():
+                if k in cfg:
+                    cfg[k] = float(v)
+                elif k in all_names:
+                    lo, hi = (float(v[0]), float(v[1])) if np.ndim(v) else (-float(v), float(v))
+                    if lo > hi:
+                        raise DataError(f"bounds[{k!r}] = {v!r} has lo > hi; give (lo, hi) with lo <= hi.")
+                    per_name[k] = (lo, hi)
+                else:
+                    raise UnknownNameError(
+                        f"bounds key {k!r} is neither a parameter name nor one of {', '.join(DEFAULT_BOUNDS)}."
+                    )
+        else:
+            try:
+                lm, ad = (float(x) for x in b)
+            except (TypeError, ValueError):
+                raise DataError(
+                    f"bounds must be None, a (length_mm, angle_deg) pair or a dict, got {b!r}."
+                ) from None
+            if lm <= 0 or ad <= 0:
+                raise DataError(f"bounds half-widths must be positive, got ({lm}, {ad}).")
+            cfg["dh_length_mm"], cfg["dh_angle_deg"] = lm, ad
+        hw = np.zeros(len(all_names))
+        is_angle = np.zeros(len(all_names), bool)
+        for i, nm in enumerate(all_names):
+            if i < 4 * n:
+                col = i % 4
+                ang = col in (0, 3)
+                hw[i] = np.deg2rad(cfg["dh_angle_deg"]) if ang else cfg["dh_length_mm"]
+                is_angle[i] = ang
+            elif i < 4 * n + 3:
+                hw[i] = cfg["base_length_mm"]
+            elif i < 4 * n + 6:
+                hw[i] = np.deg2rad(cfg["base_angle_deg"])
+                is_angle[i] = True
+            elif i < 4 * n + 9:
+                hw[i] = cfg["tool_mm"]
+            elif nm.startswith("pd_"):
+                hw[i] = cfg["pd_mm"]
+            else:
+                hw[i] = cfg["offset_mm"]
+        lo, hi = -hw, hw.copy()
+        for k, (a, c) in per_name.items():
+            i = all_names.index(k)
+            s = np.deg2rad(1.0) if is_angle[i] else 1.0
+            lo[i], hi[i] = a * s, c * s
+        return lo, hi
+
+    def _identifiability(self, J: np.ndarray, cand: list[int], all_names: list[str], n: int):
+        """Priority-ordered rank test on the column-scaled Jacobian.
+
+        Returns kept indices (in candidate order), fixed indices, merged map and
+        the condition number of the kept scaled columns.
+        """
+        cols = J[:, cand]
+        norms = np.linalg.norm(cols, axis=0)
+        order = sorted(range(len(cand)), key=lambda k: self._priority(cand[k], n))
+        kept: list[int] = []
+        fixed: list[int] = []
+        basis = np.zeros((cols.shape[0], 0))
+        scaled = np.where(norms > 0, cols / np.where(norms > 0, norms, 1.0), 0.0)
+        for k in order:
+            if norms[k] <= 1e-12 * max(norms.max(), 1.0):
+                fixed.append(k)
+                continue
+            v = scaled[:, k]
+            r = v - basis @ (basis.T @ v)
+            r = r - basis @ (basis.T @ r)  # re-orthogonalise
+            rn = np.linalg.norm(r)
+            if rn < self.rank_tol:
+                fixed.append(k)
+            else:
+                kept.append(k)
+                basis = np.column_stack([basis, r / rn])
+        merged = {}
+        if fixed and kept:
+            A = scaled[:, kept]
+            for k in fixed:
+                if norms[k] <= 1e-12 * max(norms.max(), 1.0):
+                    merged[all_names[cand[k]]] = []
+                    continue
+                coef, *_ = np.linalg.lstsq(A, scaled[:, k], rcond=None)
+                top = np.argsort(-np.abs(coef))[:3]
+                merged[all_names[cand[k]]] = [all_names[cand[kept[j]]] for j in top if abs(coef[j]) > 0.05]
+        kept_sorted = sorted(kept, key=lambda k: cand[k])
+        if kept_sorted:
+            s = np.linalg.svd(scaled[:, kept_sorted], compute_uv=False)
+            cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+        else:
+            cond = float("nan")
+        return ([cand[k] for k in kept_sorted], [cand[k] for k in sorted(fixed, key=lambda k: cand[k])],
+                merged, cond)
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, q, y, groups=None) -> "GeometricCalibrator":
+        """Identify the geometry from joint values and measurements.
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+            Joint values (rad for revolute joints, mm for prismatic).
+        y : array_like, shape (M,) or (M, 3)
+            Measurements: cable lengths (``"distance"``) or tool positions (mm).
+        groups : array_like, shape (M,), optional
+            Session label per sample; needed with ``session_offsets=True``.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        UnknownNameError
+            Unknown method, measurement kind or parameter name.
+        ShapeError, DataError
+            y does not match the measurement kind, NaN rows, too few samples.
+        """
+        t_start = time.perf_counter()
+        robot = self.robot
+        if not hasattr(robot, "param_jacobian"):
+            raise DataError(f"robot must be a SerialRobot (with param_jacobian), got {type(robot).__name__}.")
+        method = self._check_method()
+        n = robot.n_joints
+        q = check_joints(q, n, "q", getattr(robot, "revolute", None))
+        M = q.shape[0]
+        if groups is not None:
+            groups = np.asarray(groups)
+            if groups.shape != (M,):
+                raise DataError(f"groups must have one session label per sample, shape ({M},), got {groups.shape}.")
+        kind = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", None)
+        if isinstance(self.measurement, str) and self.measurement not in MEASUREMENTS:
+            raise UnknownNameError(
+                f"unknown measurement kind {self.measurement!r}; choose one of {', '.join(MEASUREMENTS)}."
+            )
+        if self.session_offsets:
+            if kind != "distance":
+                raise DataError(f"session_offsets=True needs measurement='distance', got {kind!r}; drop session_offsets.")
+            if groups is None:
+                raise DataError("session_offsets=True needs groups=<session label per sample> in fit(q, y, groups).")
+            sessions = list(dict.fromkeys(groups.tolist()))
+            meas = DistanceMeasurement(sessions=sessions)
+        else:
+            meas = get_measurement(self.measurement)
+        Y = meas.check_y(y, M, "y")
+        k_vals = meas.n_values
+
+        rnames = robot.param_names()
+        D = len(rnames)
+        all_names = rnames + meas.extra_names()
+        cand = self._candidates(robot, meas)
+        n_eq = M * k_vals
+        if n_eq < len(cand):
+            raise DataError(
+                f"too few samples: {M} sample(s) give {n_eq} equation(s) for {len(cand)} parameters to identify "
+                f"(measurement={kind!r}, identify={self.identify!r}); measure at least "
+                f"{int(np.ceil(len(cand) / k_vals))} poses (several times that is advisable) or identify fewer parameters."
+            )
+
+        # ---- initial values
+        theta0 = np.concatenate([robot.param_vector(), np.zeros(len(meas.extra_names()))])
+        if "base" in meas.robot_groups:
+            theta0[4 * n:4 * n + 6] = self._register_base(robot, q, Y)
+        r0 = robot.from_param_vector(theta0[:D])
+        extras0 = meas.init_extras(r0.position(q), Y, groups)
+        extras0 = self._refine_extras(meas, r0, q, Y, groups, extras0)
+        theta0[D:] = extras0
+        self._theta_nominal = np.concatenate([robot.param_vector(), extras0])
+
+        # ---- identifiability
+        J = meas.jacobian(r0, q, theta0[D:], groups).reshape(n_eq, -1)
+        kept, fixed, merged, cond = self._identifiability(J, cand, all_names, n)
+        rounds = [{"at": "initial", "n_identified": len(kept), "fixed": [all_names[i] for i in fixed],
+                   "condition_number": cond}]
+        lo_all, hi_all = self._half_widths(all_names, n)
+        unbounded = method == "lm" and self.bounds is None  # a local least-squares method needs no search box
+
+        # ---- optimise
+        t_opt = time.perf_counter()
+        theta = theta0.copy()
+        hist: dict = {}
+        n_iter = 0
+        for rnd in range(1 + (int(self.relinearize) if method == "lm" else 0)):
+            free = np.asarray(kept, int)
+            if unbounded:
+                lb, ub = np.full(free.size, -np.inf), np.full(free.size, np.inf)
+            else:  # the box stays anchored at the initial values
+                lb = lo_all[free] - (theta[free] - theta0[free])
+                ub = hi_all[free] - (theta[free] - theta0[free])
+            if method == "lm":
+                x, h, it, stop = self._fit_lm(robot, meas, q, Y, groups, theta, free, lb, ub)
+            else:
+                x, h, it, stop = self._fit_population(method, robot, meas, q, Y, groups, theta, free, lb, ub)
+            theta = theta.copy()
+            theta[free] += x
+            n_iter += it
+            for key, v in h.items():
+                if key == "time_s" and hist.get(key):
+                    v = [t + hist[key][-1] for t in v]
+                hist.setdefault(key, []).extend(v if not hist.get(key) else v[1:])
+            if rnd == int(self.relinearize) or method != "lm":
+                break
+            # identifiability re-checked at the estimate: parameters redundant at the nominal
+            # geometry can become identifiable once the others moved
+            rb = robot.from_param_vector(theta[:D])
+            J = meas.jacobian(rb, q, theta[D:], groups).reshape(n_eq, -1)
+            kept2, fixed2, merged2, cond2 = self._identifiability(J, cand, all_names, n)
+            if set(kept2) <= set(kept):
+                break
+            rounds.append({"at": f"estimate after round {rnd + 1}", "n_identified": len(kept2),
+                           "fixed": [all_names[i] for i in fixed2], "condition_number": cond2})
+            kept, fixed, merged, cond = kept2, fixed2, merged2, cond2
+        if fixed:
+            desc = "; ".join(
+                f"{all_names[i]}" + (f" (merged with {', '.join(merged.get(all_names[i], []))})" if merged.get(all_names[i]) else " (no effect)")
+                for i in fixed
+            )
+            warnings.warn(
+                f"{len(fixed)} parameter(s) cannot be identified from these data and stay at their initial values: "
+                f"{desc}. Identified {len(kept)} parameters; condition number of the scaled Jacobian {cond:.3g}.",
+                IdentifiabilityWarning,
+                stacklevel=2,
+            )
+        self.identifiability_ = rounds
+        self.theta_ = theta
+        self.param_names_ = all_names
+        self.identified_ = [all_names[i] for i in kept]
+        self.fixed_ = [all_names[i] for i in fixed]
+        self.merged_ = merged
+        self.condition_number_ = cond
+        self.measurement_ = meas
+        self.method_ = method
+        self.robot_ = robot.from_param_vector(theta[:D])
+        self.extras_ = dict(zip(meas.extra_names(), theta[D:].tolist()))
+        if isinstance(meas, DistanceMeasurement) and meas.sessions:
+            idx = meas._session_index(groups, M)
+            counts = np.bincount(idx[idx >= 0], minlength=len(meas.sessions))
+            meas.default_offset = float(np.sum(theta[D + 3:] * counts) / max(counts.sum(), 1))
+        nominal = self._theta_nominal
+        self.errors_ = {all_names[i]: float(theta[i] - (nominal[i] if i < D else 0.0)) for i in kept}
+        self.history_ = hist
+        self.n_iter_ = int(n_iter)
+        self.stop_reason_ = stop
+        self.n_samples_ = M
+        self.n_features_in_ = n
+        self.time_s_ = time.perf_counter() - t_opt
+        self.fit_time_s_ = time.perf_counter() - t_start
+        r = self.residuals(q, Y if k_vals > 1 else Y[:, 0], groups)
+        self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
+        return self
+
+    @staticmethod
+    def _refine_extras(meas, robot, q, Y, groups, extras0) -> np.ndarray:
+        """Least-squares fit of the measurement extras alone, the robot held nominal."""
+        if extras0.size == 0:
+            return extras0
+        D = len(robot.param_names())
+        M = q.shape[0]
+        pos = robot.position(q)
+
+        def fun(e):
+            return (meas.from_positions(pos, e, groups) - Y).ravel()
+
+        def jac(e):
+            return meas.jacobian(robot, q, e, groups).reshape(M * meas.n_values, -1)[:, D:]
+
+        res = least_squares(fun, extras0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
+        return res.x
+
+    def _register_base(self, robot, q, Y) -> np.ndarray:
+        """Rigid registration (Kabsch) of nominal base-frame positions onto the instrument data."""
+        from ..kinematics.frames import matrix_to_pose
+
+        p = robot.replace(base=np.eye(4)).position(q)
+        pc, yc = p.mean(axis=0), Y.mean(axis=0)
+        if len(p) >= 3:
+            rot, _ = Rotation.align_vectors(Y - yc, p - pc)
+            R = rot.as_matrix()
+        else:
+            R = np.eye(3)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = yc - R @ pc
+        return matrix_to_pose(T)
+
+    def _fit_lm(self, robot, meas, q, Y, groups, theta0, free, lb, ub):
+        D = len(robot.param_names())
+        M = q.shape[0]
+        cache: dict = {}
+
+        def state(x):
+            key = x.tobytes()
+            if cache.get("key") != key:
+                th = theta0.copy()
+                th[free] += x
+                cache["key"] = key
+                cache["theta"] = th
+                cache["robot"] = robot.from_param_vector(th[:D])
+                cache["r"] = None
+            return cache["robot"], cache["theta"]
+
+        def fun(x):
+            rb, th = state(x)
+            r = (meas.predict(rb, q, th[D:], groups) - Y).ravel()
+            cache["r"] = r
+            return r
+
+        hist = {"rmse": [], "time_s": []}
+        t0 = time.perf_counter()
+
+        def jac(x):  # scipy evaluates the Jacobian once per accepted step: record the iteration here
+            rb, th = state(x)
+            r = cache["r"] if cache["r"] is not None else fun(x)
+            hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+            hist["time_s"].append(time.perf_counter() - t0)
+            return meas.jacobian(rb, q, th[D:], groups).reshape(M * meas.n_values, -1)[:, free]
+
+        bounded = np.isfinite(lb).any() or np.isfinite(ub).any()
+        x0 = np.zeros(free.size)
+        max_nfev = max(100, 20 * int(self.max_iter))
+        if bounded:
+            x0 = np.clip(x0, lb, ub)
+            res = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale="jac",
+                                ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        else:
+            res = least_squares(fun, x0, jac=jac, method="lm", x_scale="jac",
+                                ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        r = fun(res.x)
+        hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+        hist["time_s"].append(time.perf_counter() - t0)
+        stop = "tol" if res.status > 0 else "max_iter"
+        return res.x, hist, len(hist["rmse"]) - 1, stop
+
+    def _fit_population(self, method, robot, meas, q, Y, groups, theta0, free, lb, ub):
+        from ..optim import Problem, minimize
+
+        D = len(robot.param_names())
+        M = q.shape[0]
+
+        def f(X):
+            P = X.shape[0]
+            th = np.broadcast_to(theta0, (P, theta0.size)).copy()
+            th[:, free] += X
+            pos = tool_positions_batch(robot, q, th[:, :D])
+            pred = meas.from_positions(pos, th[:, D:][:, None, :] if False else th[:, D:], groups)
+            return np.sqrt(np.sum((pred - Y) ** 2, axis=(1, 2)) / M)
+
+        prob = Problem(f, lb, ub, name=f"geometric-{meas.kind}")
+        res = minimize(prob, method, pop_size=self.pop_size, max_iter=self.max_iter, tol=self.tol,
+                       seed=self.seed, progress=self.progress, **(self.method_params or {}))
+        hist = {"rmse": res.history.best.tolist(), "time_s": res.history.time_s.tolist(),
+                "evals": res.history.evals.tolist()}
+        return res.x, hist, res.n_iter, res.stop_reason
+
+    # ------------------------------------------------------------------ predict
+    def _check_fitted(self):
+        if not hasattr(self, "theta_"):
+            raise NotFittedError("this GeometricCalibrator is not fitted yet; call fit(q, y) first (or load a saved one).")
+
+    def predict(self, q, groups=None) -> np.ndarray:
+        """Predicted measurement of the calibrated robot.
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+            Joint values.
+        groups : array_like, shape (M,), optional
+            Session labels (with session offsets; unknown sessions get the mean offset).
+
+        Returns
+        -------
+        ndarray, shape (M,) for ``"distance"`` or (M, 3) for positions, mm.
+        """
+        self._check_fitted()
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        D = len(self.robot_.param_names())
+        out = self.measurement_.predict(self.robot_, q, self.theta_[D:], groups)
+        return out[:, 0] if self.measurement_.n_values == 1 else out
+
+    def predict_nominal(self, q, groups=None) -> np.ndarray:
+        """Predicted measurement of the nominal robot (with the initial measurement parameters)."""
+        self._check_fitted()
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot, "revolute", None))
+        D = len(self.robot.param_names())
+        th = self._theta_nominal.copy()
+        rb = self.robot.from_param_vector(th[:D])
+        if self.measurement_.kind == "position":  # nominal robot in the identified instrument frame
+            rb = rb.replace(base=self.robot_.base)
+        return self.measurement_.predict(rb, q, th[D:], groups)[..., 0] if self.measurement_.n_values == 1 \
+            else self.measurement_.predict(rb, q, th[D:], groups)
+
+    def residuals(self, q, y, groups=None) -> np.ndarray:
+        """Measured minus predicted values: (M,) for distances, (M, 3) for positions, mm."""
+        self._check_fitted()
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        Y = self.measurement_.check_y(y, q.shape[0], "y")
+        r = Y - self.measurement_.predict(self.robot_, q, self.theta_[len(self.robot_.param_names()):], groups)
+        return r[:, 0] if self.measurement_.n_values == 1 else r
+
+    def score(self, q, y, groups=None) -> float:
+        """Negative RMSE (mm) of :meth:`residuals` (higher is better)."""
+        r = self.residuals(q, y, groups)
+        return -float(np.sqrt(np.mean(r**2 if r.ndim == 1 else np.sum(r**2, axis=1))))
+
+    # ------------------------------------------------------------------ reporting
+    def dh_table(self) -> list[dict]:
+        """Calibrated DH table, one row per joint: nominal, calibrated and error (mm, deg)."""
+        self._check_fitted()
+        nom = np.asarray(self.robot.dh, float)
+        cal = np.asarray(self.robot_.dh, float)
+        rows = []
+        for j in range(nom.shape[0]):
+            row = {"joint": j + 1}
+            for c, (nm, ang) in enumerate([("theta", True), ("d", False), ("a", False), ("alpha", True)]):
+                unit = "deg" if ang else "mm"
+                f = np.rad2deg if ang else (lambda v: v)
+                row[f"{nm}_{unit}"] = float(f(cal[j, c]))
+                row[f"d{nm}_{unit}"] = float(f(cal[j, c] - nom[j, c]))
+            rows.append(row)
+        return rows
+
+    # ------------------------------------------------------------------ persistence
+    def to_json(self) -> dict:
+        """JSON-able dict of the fitted calibration (versioned)."""
+        self._check_fitted()
+        rb = self.robot
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "robocal_version": __version__,
+            "hyperparameters": {
+                "measurement": self.measurement_.kind, "method": self.method_,
+                "identify": self.identify if isinstance(self.identify, str) else list(self.identify),
+                "session_offsets": bool(self.session_offsets), "pop_size": self.pop_size,
+                "max_iter": self.max_iter, "tol": self.tol,
+                "seed": self.seed if isinstance(self.seed, (int, type(None))) else None,
+                "rank_tol": self.rank_tol,
+            },
+            "robot": _robot_to_dict(rb),
+            "calibrated_robot": _robot_to_dict(self.robot_),
+            "measurement": self.measurement_.to_dict(),
+            "param_names": self.param_names_,
+            "theta": self.theta_.tolist(),
+            "theta_nominal": self._theta_nominal.tolist(),
+            "identified": self.identified_,
+            "fixed": self.fixed_,
+            "merged": self.merged_,
+            "condition_number": self.condition_number_ if np.isfinite(self.condition_number_) else None,
+            "errors": self.errors_,
+            "extras": self.extras_,
+            "dh_table": self.dh_table(),
+            "history": self.history_,
+            "train_rmse_mm": self.train_rmse_,
+            "n_samples": self.n_samples_,
+            "n_iter": self.n_iter_,
+            "stop_reason": self.stop_reason_,
+            "time_s": self.time_s_,
+        }
+
+    def save(self, path) -> Path:
+        """Write :meth:`to_json` to ``path`` atomically; returns the path."""
+        path = Path(path)
+        _atomic_write_text(path, json.dumps(self.to_json(), indent=2))
+        return path
+
+    @classmethod
+    def from_json(cls, obj: dict) -> "GeometricCalibrator":
+        """Rebuild a fitted calibrator from :meth:`to_json` output.
+
+        Raises
+        ------
+        ModelFileError
+            Wrong format, unknown version or missing fields.
+        """
+        if not isinstance(obj, dict) or obj.get("format") != FORMAT:
+            raise ModelFileError(f"not a robocal geometric calibration (format field is {obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r}); pass a file written by GeometricCalibrator.save.")
+        if obj.get("version") != FORMAT_VERSION:
+            raise ModelFileError(
+                f"calibration file version {obj.get('version')!r} is not supported (this robocal reads version {FORMAT_VERSION}); "
+                "refit and save with this version."
+            )
+        try:
+            hp = obj["hyperparameters"]
+            robot = _robot_from_dict(obj["robot"])
+            mdesc = obj["measurement"]
+            if mdesc["kind"] == "distance":
+                meas = DistanceMeasurement(sessions=mdesc.get("sessions") or None,
+                                           default_offset=mdesc.get("default_offset", 0.0))
+            else:
+                meas = get_measurement(mdesc["kind"])
+            self = cls(robot, measurement=hp["measurement"], method=hp["method"], identify=hp["identify"],
+                       session_offsets=hp["session_offsets"], pop_size=hp["pop_size"], max_iter=hp["max_iter"],
+                       tol=hp["tol"], seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6))
+            theta = np.asarray(obj["theta"], float)
+            D = len(robot.param_names())
+            self.theta_ = theta
+            self._theta_nominal = np.asarray(obj["theta_nominal"], float)
+            self.param_names_ = list(obj["param_names"])
+            self.identified_ = list(obj["identified"])
+            self.fixed_ = list(obj["fixed"])
+            self.merged_ = dict(obj["merged"])
+            cn = obj["condition_number"]
+            self.condition_number_ = float("inf") if cn is None else float(cn)
+            self.measurement_ = meas
+            self.method_ = hp["method"]
+            self.robot_ = robot.from_param_vector(theta[:D])
+            self.extras_ = dict(obj["extras"])
+            self.errors_ = {k: float(v) for k, v in obj["errors"].items()}
+            self.history_ = obj["history"]
+            self.train_rmse_ = float(obj["train_rmse_mm"])
+            self.n_samples_ = int(obj["n_samples"])
+            self.n_iter_ = int(obj["n_iter"])
+            self.stop_reason_ = obj["stop_reason"]
+            self.time_s_ = float(obj["time_s"])
+            self.n_features_in_ = robot.n_joints
+            if theta.size != len(self.param_names_):
+                raise ValueError("theta length does not match param_names")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelFileError(f"calibration file is incomplete or corrupt ({type(exc).__name__}: {exc}); refit and save again.") from None
+        return self
+
+    @classmethod
+    def load(cls, path) -> "GeometricCalibrator":
+        """Read a calibration written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            File unreadable, not JSON, wrong format or version.
+        """
+        path = Path(path)
+        try:
+            obj = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ModelFileError(f"calibration file {str(path)!r} does not exist; check the path.") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ModelFileError(f"calibration file {str(path)!r} is not valid JSON ({exc}); it is corrupt, refit and save again.") from None
+        return cls.from_json(obj)
+
+
+def load_calibration(path) -> GeometricCalibrator:
+    """Read a calibration file written by :meth:`GeometricCalibrator.save`."""
+    return GeometricCalibrator.load(path)
+
+
+def _robot_to_dict(r) -> dict:
+    return {
+        "name": getattr(r, "name", ""),
+        "convention": getattr(r, "convention", "dh"),
+        "joint_types": getattr(r, "joint_types", "R" * r.n_joints),
+        "dh": np.asarray(r.dh, float).tolist(),
+        "limits": None if getattr(r, "limits", None) is None else np.asarray(r.limits, float).tolist(),
+        "base": np.asarray(r.base, float).tolist(),
+        "tool": np.asarray(r.tool, float).tolist(),
+    }
+
+
+def _robot_from_dict(d: dict):
+    from ..kinematics import SerialRobot
+
+    return SerialRobot(d["name"], np.asarray(d["dh"], float), convention=d["convention"],
+                       joint_types=d["joint_types"],
+                       limits=None if d["limits"] is None else np.asarray(d["limits"], float),
+                       base=np.asarray(d["base"], float), tool=np.asarray(d["tool"], float))

@@ -1,0 +1,379 @@
+"""Measurement models: what an instrument reads for a robot pose.
+
+A measurement model maps the tool point of a :class:`~robocal.kinematics.SerialRobot`
+to the values an instrument records, and gives the analytic Jacobian of those
+values with respect to every robot parameter (built from the robot's
+``param_jacobian``) and to the model's own parameters ("extras").
+
+Three models are provided:
+
+``PositionMeasurement`` (``"position"``)
+    Tool position in an external instrument frame (laser tracker). The unknown
+    instrument <- robot-base transform (6 parameters) is the robot's ``base``
+    and the unknown tool offset (3) is the robot's ``tool``; both must be
+    identified. No extras.
+``DistanceMeasurement`` (``"distance"``)
+    Distance from the tool point to an unknown fixed point ``Pd`` (draw-wire
+    sensor, seed 002): extras ``pd_x, pd_y, pd_z`` (mm) and, optionally, one
+    additive length offset per measurement session (``offset_<label>``, mm).
+    The base transform is redundant with ``Pd`` and is never identified.
+``BasePositionMeasurement`` (``"base_position"``)
+    Tool position already expressed in the robot base frame. No extras.
+
+Units: mm and radians.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import DataError, ShapeError, UnknownNameError
+
+__all__ = [
+    "Measurement",
+    "PositionMeasurement",
+    "DistanceMeasurement",
+    "BasePositionMeasurement",
+    "MEASUREMENTS",
+    "get_measurement",
+    "tool_positions_batch",
+]
+
+
+def _pose_to_matrix(p: np.ndarray) -> np.ndarray:
+    """(..., 6) pose [x, y, z, rx, ry, rz] -> (..., 4, 4), R = Rz Ry Rx."""
+    try:  # use the kinematics layer's definition when present
+        from ..kinematics.frames import pose_to_matrix
+
+        return pose_to_matrix(p)
+    except ImportError:  # pragma: no cover - kinematics is a dependency
+        p = np.asarray(p, float)
+        cx, cy, cz = np.cos(p[..., 3]), np.cos(p[..., 4]), np.cos(p[..., 5])
+        sx, sy, sz = np.sin(p[..., 3]), np.sin(p[..., 4]), np.sin(p[..., 5])
+        T = np.zeros(p.shape[:-1] + (4, 4))
+        T[..., 0, 0] = cz * cy
+        T[..., 0, 1] = cz * sy * sx - sz * cx
+        T[..., 0, 2] = cz * sy * cx + sz * sx
+        T[..., 1, 0] = sz * cy
+        T[..., 1, 1] = sz * sy * sx + cz * cx
+        T[..., 1, 2] = sz * sy * cx - cz * sx
+        T[..., 2, 0] = -sy
+        T[..., 2, 1] = cy * sx
+        T[..., 2, 2] = cy * cx
+        T[..., :3, 3] = p[..., :3]
+        T[..., 3, 3] = 1.0
+        return T
+
+
+def tool_positions_batch(robot, q: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Tool positions for a population of full robot parameter vectors, in one FK call.
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        Supplies the structure (convention, joint types); its own DH, base and
+        tool values are ignored.
+    q : ndarray, shape (M, n)
+        Joint values (rad for revolute joints, mm for prismatic).
+    params : ndarray, shape (P, 4n + 9)
+        Full parameter vectors in ``robot.param_names()`` order: DH row-major,
+        base pose (x, y, z mm, rx, ry, rz rad), tool offset (mm).
+
+    Returns
+    -------
+    ndarray, shape (P, M, 3)
+        Tool-point positions in the frame the base pose maps into, mm.
+    """
+    params = np.atleast_2d(np.asarray(params, float))
+    n = robot.n_joints
+    P = params.shape[0]
+    dh = params[:, : 4 * n].reshape(P, n, 4)
+    bare = robot.replace(base=np.eye(4), tool=np.zeros(3))
+    T = bare.fk(q, dh=dh)  # (P, M, 4, 4) flange in robot base frame
+    tool = params[:, 4 * n + 6 : 4 * n + 9]  # (P, 3)
+    p = np.einsum("pmij,pj->pmi", T[..., :3, :3], tool) + T[..., :3, 3]
+    B = _pose_to_matrix(params[:, 4 * n : 4 * n + 6])  # (P, 4, 4)
+    return np.einsum("pij,pmj->pmi", B[:, :3, :3], p) + B[:, None, :3, 3]
+
+
+class Measurement:
+    """Base class of measurement models.
+
+    Attributes
+    ----------
+    kind : str
+        Registry name.
+    n_values : int
+        Values per sample (3 for positions, 1 for a distance).
+    columns : tuple of str
+        Default column names of the measured values in a data file.
+    robot_groups : tuple of str
+        Robot parameter groups the model needs identified ("base", "tool").
+    robot_excluded : tuple of str
+        Robot parameter groups that have no effect on (or are redundant for)
+        this measurement and are never identified.
+    """
+
+    kind = ""
+    n_values = 3
+    columns: tuple[str, ...] = ()
+    robot_groups: tuple[str, ...] = ()
+    robot_excluded: tuple[str, ...] = ()
+    description = ""
+
+    # ---------------------------------------------------------------- extras
+    def extra_names(self) -> list[str]:
+        """Names of the model's own parameters, in order."""
+        return []
+
+    def extra_is_length(self) -> np.ndarray:
+        """Boolean mask over :meth:`extra_names`: True for mm-valued extras."""
+        return np.ones(len(self.extra_names()), bool)
+
+    def init_extras(self, positions: np.ndarray, y: np.ndarray, groups=None) -> np.ndarray:
+        """Initial extras estimated from nominal tool positions (M, 3) and data."""
+        return np.zeros(0)
+
+    # ---------------------------------------------------------------- data
+    def check_y(self, y, n_samples: int, name: str = "y") -> np.ndarray:
+        """Validate measured values.
+
+        Returns
+        -------
+        ndarray, shape (M, n_values)
+        """
+        a = np.asarray(y, dtype=float) if not isinstance(y, np.ndarray) else y.astype(float, copy=False)
+        if self.n_values == 1 and a.ndim == 1:
+            a = a[:, None]
+        if a.ndim != 2 or a.shape[1] != self.n_values:
+            other = {1: "'distance'", 3: "'position' or 'base_position'"}.get(a.shape[1] if a.ndim == 2 else 1, "another kind")
+            raise ShapeError(
+                f"measurement={self.kind!r} expects {name} of shape ({n_samples},"
+                f"{'' if self.n_values == 1 else ' 3'}) ({self.description}), got shape {a.shape}; "
+                f"pass the measured columns {', '.join(self.columns)} or choose measurement={other}."
+            )
+        if a.shape[0] != n_samples:
+            raise ShapeError(
+                f"{name} has {a.shape[0]} rows but q has {n_samples}; pass one measurement per joint configuration."
+            )
+        bad = ~np.isfinite(a).all(axis=1)
+        if bad.any():
+            rows = ", ".join(str(int(i)) for i in np.flatnonzero(bad)[:8])
+            raise DataError(
+                f"{name} has NaN or infinite values in {int(bad.sum())} row(s) ({rows}{', ...' if bad.sum() > 8 else ''}); "
+                "drop those rows (and the matching rows of q) before fitting."
+            )
+        return a
+
+    # ---------------------------------------------------------------- model
+    def from_positions(self, positions: np.ndarray, extras: np.ndarray, groups=None) -> np.ndarray:
+        """Measured values from tool positions.
+
+        Parameters
+        ----------
+        positions : ndarray, shape (..., M, 3)
+            Tool positions (mm).
+        extras : ndarray, shape (..., e)
+            Model parameters, broadcast against the leading axes of ``positions``.
+        groups : array_like, shape (M,), optional
+            Session label per sample.
+
+        Returns
+        -------
+        ndarray, shape (..., M, n_values)
+        """
+        raise NotImplementedError
+
+    def predict(self, robot, q: np.ndarray, extras=None, groups=None) -> np.ndarray:
+        """Predicted measurement of ``robot`` at joint values ``q`` (M, n) -> (M, n_values)."""
+        ex = np.zeros(0) if extras is None else np.asarray(extras, float)
+        return self.from_positions(robot.position(q), ex, groups)
+
+    def jacobian(self, robot, q: np.ndarray, extras=None, groups=None) -> np.ndarray:
+        """Analytic Jacobian of the measurement.
+
+        Returns
+        -------
+        ndarray, shape (M, n_values, 4n + 9 + e)
+            Derivatives with respect to ``robot.param_names()`` then
+            :meth:`extra_names` (mm per mm, mm per rad).
+        """
+        raise NotImplementedError
+
+    def to_dict(self) -> dict:
+        """JSON-able description (kind and configuration)."""
+        return {"kind": self.kind}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class PositionMeasurement(Measurement):
+    """Tool position in an external instrument frame (laser tracker).
+
+    The instrument <- robot-base transform is the robot's ``base`` (6 unknowns)
+    and the tool offset in the flange frame its ``tool`` (3 unknowns). Values:
+    (M, 3) mm.
+    """
+
+    kind = "position"
+    n_values = 3
+    columns = ("mx", "my", "mz")
+    robot_groups = ("base", "tool")
+    description = "tool x, y, z in the instrument frame, mm"
+
+    def from_positions(self, positions, extras, groups=None):
+        return np.asarray(positions, float)
+
+    def jacobian(self, robot, q, extras=None, groups=None):
+        return robot.param_jacobian(q)
+
+
+class BasePositionMeasurement(PositionMeasurement):
+    """Tool position already expressed in the robot base frame. Values: (M, 3) mm.
+
+    The base transform is known (the robot's ``base``) and never identified; the
+    tool offset may be added to the identified set by the calibrator.
+    """
+
+    kind = "base_position"
+    robot_groups = ()
+    robot_excluded = ("base",)
+    description = "tool x, y, z in the robot base frame, mm"
+
+
+class DistanceMeasurement(Measurement):
+    """Distance from the tool point to an unknown fixed point ``Pd`` (draw-wire sensor).
+
+    ``L = |p(q) - Pd| + offset[session]`` in mm. Extras: ``pd_x, pd_y, pd_z``
+    and, when ``sessions`` is given, one length offset per session label.
+
+    Parameters
+    ----------
+    sessions : sequence, optional
+        Session labels that get their own additive length offset (a re-zeroed
+        or drifting cable sensor). Samples whose label is not among them (a new
+        session at prediction time) get the sample-weighted mean offset stored in
+        ``default_offset``.
+    default_offset : float
+        Offset used for unknown sessions, mm.
+    """
+
+    kind = "distance"
+    n_values = 1
+    columns = ("L",)
+    robot_excluded = ("base",)
+    description = "one cable length per sample, mm"
+
+    def __init__(self, sessions: Sequence | None = None, default_offset: float = 0.0):
+        self.sessions = tuple(_label(s) for s in sessions) if sessions is not None else ()
+        if len(set(self.sessions)) != len(self.sessions):
+            raise DataError("DistanceMeasurement sessions must be unique labels; pass each session once.")
+        self.default_offset = float(default_offset)
+
+    def extra_names(self) -> list[str]:
+        return ["pd_x", "pd_y", "pd_z"] + [f"offset_{s}" for s in self.sessions]
+
+    def _session_index(self, groups, M: int) -> np.ndarray:
+        """Index into the offsets per sample; -1 for unknown sessions; (M,)."""
+        if not self.sessions:
+            return np.full(M, -1)
+        if groups is None:
+            return np.full(M, -1)
+        g = np.asarray(groups)
+        if g.shape != (M,):
+            raise ShapeError(f"groups must have one label per sample, shape ({M},), got {g.shape}.")
+        lookup = {s: i for i, s in enumerate(self.sessions)}
+        return np.array([lookup.get(_label(x), -1) for x in g], dtype=int)
+
+    def _offsets(self, extras: np.ndarray, groups, M: int) -> np.ndarray:
+        """Per-sample offsets, shape (..., M)."""
+        idx = self._session_index(groups, M)
+        off = extras[..., 3:]
+        if off.shape[-1] == 0:
+            return np.zeros(extras.shape[:-1] + (M,))
+        full = np.concatenate([off, np.full(off.shape[:-1] + (1,), self.default_offset)], axis=-1)
+        return full[..., idx]  # idx == -1 takes the default
+
+    def init_extras(self, positions, y, groups=None):
+        """Linear least-squares multilateration of ``Pd`` (then mean offsets per session)."""
+        p = np.asarray(positions, float)
+        L = np.asarray(y, float).reshape(-1)
+        # |p - Pd|^2 = L^2  ->  2 p.Pd - c = |p|^2 - L^2, c = |Pd|^2
+        A = np.column_stack([2 * p, -np.ones(len(p))])
+        b = np.einsum("ij,ij->i", p, p) - L**2
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        pd = sol[:3]
+        if not self.sessions:
+            return pd
+        r = L - np.linalg.norm(p - pd, axis=1)
+        idx = self._session_index(groups, len(L))
+        off = np.array([r[idx == i].mean() if np.any(idx == i) else 0.0 for i in range(len(self.sessions))])
+        return np.concatenate([pd, off])
+
+    def from_positions(self, positions, extras, groups=None):
+        positions = np.asarray(positions, float)
+        extras = np.asarray(extras, float)
+        M = positions.shape[-2]
+        pd = extras[..., None, :3]
+        L = np.linalg.norm(positions - pd, axis=-1) + self._offsets(extras, groups, M)
+        return L[..., None]
+
+    def jacobian(self, robot, q, extras=None, groups=None):
+        extras = np.asarray(extras, float)
+        p = robot.position(q)  # (M, 3)
+        J = robot.param_jacobian(q)  # (M, 3, D)
+        diff = p - extras[:3]
+        u = diff / np.linalg.norm(diff, axis=1, keepdims=True)
+        M = p.shape[0]
+        Jr = np.einsum("mi,mij->mj", u, J)
+        Je = np.zeros((M, len(self.extra_names())))
+        Je[:, :3] = -u
+        if self.sessions:
+            idx = self._session_index(groups, M)
+            known = idx >= 0
+            Je[np.flatnonzero(known), 3 + idx[known]] = 1.0
+        return np.concatenate([Jr, Je], axis=1)[:, None, :]
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "sessions": list(self.sessions), "default_offset": self.default_offset}
+
+    def __repr__(self) -> str:
+        return f"DistanceMeasurement(sessions={len(self.sessions)})"
+
+
+def _label(x) -> str:
+    """Canonical string label of a session id (ints and numpy ints alike)."""
+    if isinstance(x, (np.integer,)):
+        x = int(x)
+    if isinstance(x, float) and x.is_integer():
+        x = int(x)
+    return str(x)
+
+
+MEASUREMENTS = {
+    "position": PositionMeasurement,
+    "distance": DistanceMeasurement,
+    "base_position": BasePositionMeasurement,
+}
+
+
+def get_measurement(kind, **kwargs) -> Measurement:
+    """Return a measurement model by name (or pass an instance through).
+
+    Raises
+    ------
+    UnknownNameError
+        ``kind`` is not one of ``MEASUREMENTS``.
+    """
+    if isinstance(kind, Measurement):
+        return kind
+    try:
+        cls = MEASUREMENTS[str(kind)]
+    except KeyError:
+        raise UnknownNameError(
+            f"unknown measurement kind {kind!r}; choose one of {', '.join(MEASUREMENTS)}."
+        ) from None
+    return cls(**kwargs)

@@ -1,0 +1,106 @@
+"""Write a simulated calibration dataset (CSV) with its truth (JSON) beside it."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from .sampling import sample_joints
+from .twin import make_twin
+
+__all__ = ["simulate_dataset", "MEASURED_COLUMNS"]
+
+#: measured-value columns written per measurement kind
+MEASURED_COLUMNS = {"position": ("mx", "my", "mz"), "base_position": ("mx", "my", "mz"), "distance": ("L",)}
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "position", out_dir="results/simulate",
+                     dh_error_mm: float = 0.5, dh_error_deg: float = 0.2, noise_mm: float = 0.02,
+                     payload_kg: float = 0.0, compliance=0.0, backlash=0.0, thermal: float = 0.0,
+                     n_sessions: int = 1, session_offset_mm: float = 0.0, plan: str = "lhs", margin: float = 0.05,
+                     seed=0, stem: str = "data") -> list[Path]:
+    """Simulate measurements of a digital twin and write them with the truth.
+
+    Parameters
+    ----------
+    robot : SerialRobot or str
+        Nominal robot or catalog name.
+    n : int
+        Number of poses (joint-space plan ``plan``: "lhs" or "mc").
+    measurement : {"position", "distance", "base_position"}
+    out_dir : path
+        Folder; ``<stem>.csv`` and ``<stem>_truth.json`` are written there atomically.
+    dh_error_mm, dh_error_deg, noise_mm, payload_kg, compliance, backlash : see :func:`make_twin`
+    thermal : float
+        Final temperature rise, K: the samples warm up linearly from 0 to it in order.
+    n_sessions : int
+        Consecutive blocks of samples labelled 0..n_sessions-1 in column ``run``.
+    session_offset_mm : float
+        Standard deviation of a per-session offset of the distance sensor, mm.
+    margin : float
+        Fraction of each joint range left out at both ends.
+    seed : int or None
+        One seed for errors, poses and noise.
+
+    Returns
+    -------
+    list of Path
+        ``[csv_path, truth_json_path]``.
+
+    Notes
+    -----
+    CSV columns: ``q1..qn`` (degrees for revolute joints, mm for prismatic),
+    ``x, y, z`` (the nominal tool position in the base frame, like a
+    controller's readout), the measured columns (``mx, my, mz`` or ``L``), ``run``
+    and ``temperature_k``.
+    """
+    if measurement not in MEASURED_COLUMNS:
+        raise DataError(f"unknown measurement {measurement!r}; choose one of {', '.join(MEASURED_COLUMNS)}.")
+    if int(n_sessions) < 1 or int(n_sessions) > int(n):
+        raise DataError(f"n_sessions must lie in 1..n ({n}), got {n_sessions}.")
+    rng = np.random.default_rng(seed)
+    s_twin, s_pose, s_noise = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
+    twin = make_twin(robot, dh_error_mm=dh_error_mm, dh_error_deg=dh_error_deg, measurement=measurement,
+                     compliance=compliance, payload_kg=payload_kg, thermal=thermal, backlash=backlash,
+                     noise_mm=noise_mm, session_offset_mm=session_offset_mm, seed=s_twin)
+    q = sample_joints(twin.nominal, int(n), method=plan, margin=margin, seed=s_pose)
+    runs = (np.arange(int(n)) * int(n_sessions)) // int(n)
+    temp = np.linspace(0.0, float(thermal), int(n))
+    offsets = twin.session_offsets(runs, s_noise + 1) if measurement == "distance" else None
+    y = twin.measure(q, seed=s_noise, temperature=temp, groups=runs, session_offsets=offsets)
+    xyz = twin.nominal.position(q)
+    rev = np.asarray(twin.nominal.revolute)
+    qout = np.where(rev, np.rad2deg(q), q)
+    cols = [f"q{i + 1}" for i in range(q.shape[1])] + ["x", "y", "z"] + list(MEASURED_COLUMNS[measurement]) + ["run", "temperature_k"]
+    data = np.column_stack([qout, xyz, np.reshape(y, (int(n), -1)), runs, temp])
+    lines = [",".join(cols)]
+    for row in data:  # writing text, not a hot path
+        lines.append(",".join(repr(float(v)) if j < len(cols) - 2 or j == len(cols) - 1 else str(int(v))
+                              for j, v in enumerate(row)))
+    out = Path(out_dir)
+    csv_path = out / f"{stem}.csv"
+    json_path = out / f"{stem}_truth.json"
+    truth = twin.truth()
+    truth.update({"n": int(n), "plan": plan, "margin": margin, "columns": cols, "angle_unit": "deg",
+                  "session_offsets_mm": offsets, "thermal_ramp_k": [0.0, float(thermal)], "seed": seed})
+    _atomic_write(csv_path, "\n".join(lines) + "\n")
+    _atomic_write(json_path, json.dumps(truth, indent=2))
+    return [csv_path, json_path]
