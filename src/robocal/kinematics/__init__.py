@@ -40,9 +40,6 @@ __all__ = [
 ]
 
 # --- Delta robot (owned by the Delta helper; imported if present) ---------
-try:  # DELTA-EXPORT: the Delta helper may replace this block with a plain import
-    from .delta import DeltaRobot  # noqa: F401
+from .delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta  # noqa: E402
 
-    __all__.append("DeltaRobot")
-except ImportError:  # delta.py not written yet
-    pass
+__all__ += ["DeltaRobot", "DeltaErrors", "DeltaWorkspace", "default_delta", "ERROR_PARAM_NAMES"]
