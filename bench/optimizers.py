@@ -50,6 +50,7 @@ PAIRS = [  # (peer, our method, our extra params so that evaluations per iterati
     ("mealpy.ACOR", "acor", {"n_ants": 25}),  # mealpy samples 25 ants per epoch
     ("mealpy.OOA", "ooa", {}),
     ("pyswarms.GlobalBestPSO", "pso", {}),
+    ("pyswarms.GlobalBestPSO", "pso", {"boundary": "periodic"}),  # pyswarms' own boundary rule
 ]
 
 
@@ -237,7 +238,7 @@ def main(argv=None) -> dict:
         print(f"{'peer':24s} {'ours':10s} {'function':18s} {'peer med':>10s} {'ours med':>10s} {'no worse':>8s} "
               f"{'peer us/ev':>10s} {'ours us/ev':>10s} {'speed x':>8s} {'ev peer/ours':>13s}")
         check = np.random.default_rng(1).uniform(LB, UB, (4, dim))
-        peer_names = [p for p, _, _ in PAIRS]
+        peer_names = list(dict.fromkeys(p for p, _, _ in PAIRS))
         for fname, (prob, shift) in problems.items():
             try:
                 res = run_peers(py, dim, shift, pop, iters, seeds, peer_names, check, timeout=3000)
@@ -251,9 +252,10 @@ def main(argv=None) -> dict:
             out["peers"]["versions"] = res["versions"]
             out["peers"][fname] = {}
             for peer, mine, extra in PAIRS:
+                key = peer + ("+" + ",".join(f"{k}={v}" for k, v in extra.items()) if extra else "")
                 if peer in res.get("errors", {}):
                     print(f"  {peer:24s} SKIPPED: {res['errors'][peer]}")
-                    out["peers"][fname][peer] = {"skipped": res["errors"][peer]}
+                    out["peers"][fname][key] = {"skipped": res["errors"][peer]}
                     continue
                 pr = res["runs"][peer]
                 ps = summarise(pr)
@@ -264,14 +266,14 @@ def main(argv=None) -> dict:
                         or summarise(run_ours(prob, mine, pop, iters, seeds))
                 speed = ps["us_per_eval"] / os_["us_per_eval"]
                 no_worse = os_["best"]["median"] <= ps["best"]["median"]
-                out["peers"][fname][peer] = {"ours": mine, "ours_params": extra, "peer": ps, "ours_summary": os_,
+                out["peers"][fname][key] = {"peer_name": peer, "ours": mine, "ours_params": extra, "peer": ps, "ours_summary": os_,
                                              "speedup_per_eval": speed, "no_worse_median": bool(no_worse),
                                              "peer_runs": pr}
                 print(f"  {peer:24s} {mine + ('*' if extra else ''):10s} {fname:18s} {fmt(ps['best']['median']):>10s} "
                       f"{fmt(os_['best']['median']):>10s} {str(no_worse):>8s} {ps['us_per_eval']:10.2f} "
                       f"{os_['us_per_eval']:10.2f} {speed:8.1f} {ps['n_evals'] / os_['n_evals']:13.2f}")
-        print("  (* acor with n_ants=25 to match mealpy's 25 samples per epoch; pso pairs use pso defaults;"
-              " pyswarms runs with the same w, c1, c2 and velocity clamp)")
+        print("  (* acor with n_ants=25 to match mealpy's 25 samples per epoch; pso* with boundary='periodic',"
+              " pyswarms' default rule; pyswarms runs with pso's w, c1, c2 and velocity clamp; mealpy with its defaults)")
     out["total_time_s"] = time.perf_counter() - t_start
     atomic_write_text(OUT / "optimizers.json", json.dumps(out, indent=1))
     print(f"\nwrote {(OUT / 'optimizers.json').relative_to(ROOT)} in {out['total_time_s']:.0f} s")

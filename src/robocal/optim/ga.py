@@ -26,14 +26,15 @@ class GA(Optimizer):
     standard deviation ``mutation_sigma (ub - lb) (1 - t/T)^2``. Children are
     clipped to the box. The whole brood is one batched evaluation.
 
-    Defaults were checked on ``bench/optimizers.py`` (30-D Rastrigin, pop
-    50, 200 generations, 6 seeds): median best loss about 30 (shifted) with
-    these, 118 with whole-vector SBX and sigma 0.1, 43 with BLX-0.5 (which
-    however converges too slowly on the sphere to reach 1e-6).
+    Defaults were chosen on ``bench/optimizers.py`` (30-D shifted Rastrigin,
+    pop 50, 200 generations, 6 seeds): median best loss about 11 with these
+    (tournament of 4), 30 with binary tournaments, 118 with whole-vector
+    SBX and sigma 0.1, 43 with BLX-0.5 (which however converges too slowly
+    on the sphere to reach 1e-6 within 1000 generations).
     """
 
     name = "ga"
-    defaults = {"selection": "tournament", "tournament_size": 2, "crossover": "sbx", "pc": 0.9,
+    defaults = {"selection": "tournament", "tournament_size": 4, "crossover": "sbx", "pc": 0.9,
                 "eta_c": 15.0, "var_prob": 0.5, "blend_alpha": 0.5, "pm": None, "mutation_sigma": 0.3, "n_elite": 2}
     min_pop_size = 4
     default_pop_size = 50
@@ -151,8 +152,11 @@ class ACOR(Optimizer):
             S, FS = S[order], FS[order]
             pick = self.rng.choice(k, size=m, p=prob)
             mu = S[pick]
-            # sigma_l = xi * mean distance of the archive from s_l, per coordinate
-            sig = p["xi"] * np.abs(S[None, :, :] - mu[:, None, :]).sum(axis=1) / (k - 1)
+            # sigma_l = xi * mean distance of the archive from s_l, per coordinate,
+            # computed once per distinct kernel picked
+            uniq, inv = np.unique(pick, return_inverse=True)
+            sig_u = p["xi"] * np.abs(S[None, :, :] - S[uniq][:, None, :]).sum(axis=1) / max(k - 1, 1)
+            sig = sig_u[inv.reshape(-1)]
             Xn = self._clip(mu + sig * self.rng.standard_normal((m, d)))
             Xn, Fn = yield Xn
             allS = np.concatenate([S, Xn])

@@ -29,7 +29,9 @@ class LeastSquares(Optimizer):
     -------------------------
     x0 : array_like (d,) or None
         Start point; None takes the centre of the box. Clipped into the box.
-    method : {"auto", "trf", "dogbox", "lm"}
+    ls_method : {"auto", "trf", "dogbox", "lm"}
+        scipy's ``method`` (named ``ls_method`` here because ``method`` is
+        :func:`minimize`'s own argument).
         ``"auto"`` uses ``"trf"`` with the problem's bounds. ``"lm"``
         (MINPACK) ignores bounds; the adapter then evaluates the residuals
         at the point clipped into the box, so every evaluated point still
@@ -55,7 +57,7 @@ class LeastSquares(Optimizer):
     """
 
     name = "lm"
-    defaults = {"x0": None, "method": "auto", "jac": "2-point", "x_scale": 1.0, "loss": "linear",
+    defaults = {"x0": None, "ls_method": "auto", "jac": "2-point", "x_scale": 1.0, "loss": "linear",
                 "f_scale": 1.0, "ftol": 1e-12, "xtol": 1e-12, "gtol": 1e-12}
     min_pop_size = 1
     default_pop_size = 1
@@ -67,8 +69,8 @@ class LeastSquares(Optimizer):
                 "method 'lm' needs residuals: build the problem as Problem(f, lb, ub, residuals=r) "
                 "with r(x (d,)) -> (m,); or choose a population method."
             )
-        if self.params["method"] not in ("auto", "trf", "dogbox", "lm"):
-            raise DataError(f"lm method must be 'auto', 'trf', 'dogbox' or 'lm', got {self.params['method']!r}.")
+        if self.params["ls_method"] not in ("auto", "trf", "dogbox", "lm"):
+            raise DataError(f"ls_method must be 'auto', 'trf', 'dogbox' or 'lm', got {self.params['ls_method']!r}.")
 
     def ask(self):  # pragma: no cover - documented limitation
         raise NotImplementedError("'lm' drives scipy least_squares itself; call minimize(problem, 'lm').")
@@ -89,7 +91,7 @@ class LeastSquares(Optimizer):
     def _run_direct(self, *, max_iter, max_evals, target, tol, patience, stagnation, callback, progress):
         p = self.params
         lb, ub = self.lb, self.ub
-        method = p["method"]
+        method = p["ls_method"]
         fixed = lb == ub
         if method == "auto":
             method = "trf"

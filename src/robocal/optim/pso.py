@@ -4,9 +4,11 @@ All three are synchronous (gbest updated once per generation after the
 whole swarm has been evaluated in one batch), which is also the form of
 Kennedy & Eberhart's and Shi & Eberhart's original descriptions.
 
-Velocity is clamped to ``+- vmax_frac * (ub - lb)``; positions are clamped
-to the box and the velocity component that hit a wall is set to zero
-(absorbing walls).
+Velocity is clamped to ``+- vmax_frac * (ub - lb)``. Parameter
+``boundary`` says what happens at the box: ``"absorb"`` (default: clamp the
+position, zero the velocity component that hit the wall), ``"clip"``
+(clamp only), ``"reflect"`` (mirror position and velocity) or
+``"periodic"`` (wrap around, pyswarms' default).
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import numpy as np
 from ..errors import DataError
 from .base import Optimizer, register
 
-__all__ = ["PSO", "ImprovedPSO", "PSOGA", "AMPSO", "INERTIA_STRATEGIES", "inertia_weight"]
+__all__ = ["PSO", "ImprovedPSO", "PSOGA", "AMPSO", "BOUNDARIES", "INERTIA_STRATEGIES", "inertia_weight"]
 
+BOUNDARIES = ("absorb", "clip", "reflect", "periodic")
 INERTIA_STRATEGIES = ("constant", "linear", "concave", "convex", "exponential", "natural_exp")
 
 
@@ -59,6 +62,21 @@ class _SwarmBase(Optimizer):
         p = self.params
         if p.get("vmax_frac", 1.0) <= 0:
             raise DataError(f"vmax_frac must be > 0, got {p['vmax_frac']}.")
+        if p.get("boundary", "absorb") not in BOUNDARIES:
+            raise DataError(f"boundary must be one of {', '.join(BOUNDARIES)}, got {p['boundary']!r}.")
+
+    def _bound(self, Xn, V):
+        """Apply the boundary rule to moved positions Xn (n, d) and velocities V."""
+        mode = self.params.get("boundary", "absorb")
+        if mode == "periodic":  # wrap around (pyswarms' default)
+            return self._clip(self.lb + np.mod(Xn - self.lb, np.where(self.span > 0, self.span, 1.0))), V
+        hit = (Xn < self.lb) | (Xn > self.ub)
+        if mode == "absorb":  # stop at the wall, lose the velocity component
+            V[hit] = 0.0
+        elif mode == "reflect":  # mirror position and velocity at the wall
+            Xn = np.where(Xn < self.lb, 2 * self.lb - Xn, np.where(Xn > self.ub, 2 * self.ub - Xn, Xn))
+            V = np.where(hit, -V, V)
+        return self._clip(Xn), V
 
     # schedules (overridden)
     def _coefficients(self) -> tuple[float, float, float]:
@@ -68,16 +86,11 @@ class _SwarmBase(Optimizer):
     def _move(self, X, V, P, g):
         """One synchronous velocity/position update of the whole swarm."""
         w, c1, c2 = self._coefficients()
-        n = X.shape[0]
-        r1 = self.rng.random((n, self.dim))
-        r2 = self.rng.random((n, self.dim))
+        r1, r2 = self.rng.random((2,) + X.shape)
         V = w * V + c1 * r1 * (P - X) + c2 * r2 * (g - X)
         vmax = self.params["vmax_frac"] * self.span
-        V = np.clip(V, -vmax, vmax)
-        Xn = X + V
-        hit = (Xn < self.lb) | (Xn > self.ub)
-        V[hit] = 0.0
-        return self._clip(Xn), V
+        V = np.minimum(np.maximum(V, -vmax), vmax)
+        return self._bound(X + V, V)
 
     def _post_eval(self, X, F, V):
         """Hook between evaluation and the next move (PSO-GA operators)."""
@@ -112,7 +125,7 @@ class PSO(_SwarmBase):
     """
 
     name = "pso"
-    defaults = {"w": 0.7298, "c1": 1.49618, "c2": 1.49618, "vmax_frac": 0.2}
+    defaults = {"w": 0.7298, "c1": 1.49618, "c2": 1.49618, "vmax_frac": 0.2, "boundary": "absorb"}
     min_pop_size = 2
     default_pop_size = 30
     default_max_iter = 400
@@ -135,7 +148,8 @@ class ImprovedPSO(_SwarmBase):
 
     name = "ipso"
     defaults = {"strategy": "convex", "w_max": 0.9, "w_min": 0.4, "c": 10.0,
-                "c1_start": 2.5, "c1_end": 0.5, "c2_start": 0.5, "c2_end": 2.5, "vmax_frac": 0.2}
+                "c1_start": 2.5, "c1_end": 0.5, "c2_start": 0.5, "c2_end": 2.5, "vmax_frac": 0.2,
+                "boundary": "absorb"}
     min_pop_size = 2
     default_pop_size = 30
     default_max_iter = 400
@@ -256,7 +270,7 @@ class AMPSO(_SwarmBase):
 
     name = "ampso"
     defaults = {"w_max": 0.9, "w_min": 0.4, "c1": 2.0, "c2": 2.0, "m_max": 1.0, "m_min": 0.5,
-                "lam": 1.0, "zeta": 1e-12, "vmax_frac": 0.2}
+                "lam": 1.0, "zeta": 1e-12, "vmax_frac": 0.2, "boundary": "absorb"}
     min_pop_size = 2
     default_pop_size = 30
     default_max_iter = 400
@@ -284,7 +298,4 @@ class AMPSO(_SwarmBase):
         V = w * (m * V + p["c1"] * r1 * (P - X) + p["c2"] * r2 * (g - X))
         vmax = p["vmax_frac"] * self.span
         V = np.clip(V, -vmax, vmax)
-        Xn = X + V
-        hit = (Xn < self.lb) | (Xn > self.ub)
-        V = np.where(hit, 0.0, V)
-        return np.clip(Xn, self.lb, self.ub), V
+        return self._bound(X + V, V)
