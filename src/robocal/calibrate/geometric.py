@@ -111,9 +111,10 @@ class GeometricCalibrator:
         ``"box"``: the default box for every method. A pair sets the
         DH half-widths. A dict maps parameter names to ``(lo, hi)`` deltas (mm or
         deg) and/or keys of ``DEFAULT_BOUNDS`` to half-widths.
-    pop_size, max_iter, tol : int, int, float
-        Population size, iteration budget and improvement tolerance of the
-        population methods; for ``"lm"``, ``max_iter`` caps the Jacobian
+    pop_size, max_iter, tol, patience : int, int, float, int or None
+        Population size, iteration budget, improvement tolerance (mm of RMSE)
+        and the number of consecutive iterations below it that stop a
+        population method (:func:`robocal.optim.minimize`); for ``"lm"``, ``max_iter`` caps the Jacobian
         evaluations at ``max(100, 20 * max_iter)`` and ``tol`` is unused.
     seed : int, Generator or None
         Seed of the population methods.
@@ -156,8 +157,8 @@ class GeometricCalibrator:
     """
 
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
-                 bounds=None, pop_size=50, max_iter=50, tol=1e-3, seed=None, progress=False, rank_tol=1e-6,
-                 relinearize=2, method_params=None):
+                 bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
+                 rank_tol=1e-6, relinearize=2, method_params=None):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -167,6 +168,7 @@ class GeometricCalibrator:
         self.pop_size = pop_size
         self.max_iter = max_iter
         self.tol = tol
+        self.patience = patience
         self.seed = seed
         self.progress = progress
         self.rank_tol = rank_tol
@@ -177,7 +179,7 @@ class GeometricCalibrator:
     def get_params(self, deep: bool = True) -> dict:
         """Hyperparameters as a dict (scikit-learn protocol)."""
         keys = ["robot", "measurement", "method", "identify", "session_offsets", "bounds", "pop_size",
-                "max_iter", "tol", "seed", "progress", "rank_tol", "relinearize", "method_params"]
+                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "method_params"]
         return {k: getattr(self, k) for k in keys}
 
     def set_params(self, **params) -> "GeometricCalibrator":
@@ -604,7 +606,7 @@ class GeometricCalibrator:
 
         prob = Problem(f, lb, ub, name=f"geometric-{meas.kind}")
         res = minimize(prob, method, pop_size=self.pop_size, max_iter=self.max_iter, tol=self.tol,
-                       seed=self.seed, progress=self.progress, **(self.method_params or {}))
+                       patience=self.patience, seed=self.seed, progress=self.progress, **(self.method_params or {}))
         hist = {"rmse": res.history.best.tolist(), "time_s": res.history.time_s.tolist(),
                 "evals": res.history.evals.tolist()}
         return res.x, hist, res.n_iter, res.stop_reason
@@ -689,7 +691,7 @@ class GeometricCalibrator:
                 "measurement": self.measurement_.kind, "method": self.method_,
                 "identify": self.identify if isinstance(self.identify, str) else list(self.identify),
                 "session_offsets": bool(self.session_offsets), "pop_size": self.pop_size,
-                "max_iter": self.max_iter, "tol": self.tol,
+                "max_iter": self.max_iter, "tol": self.tol, "patience": self.patience,
                 "seed": self.seed if isinstance(self.seed, (int, type(None))) else None,
                 "rank_tol": self.rank_tol,
             },
@@ -747,7 +749,7 @@ class GeometricCalibrator:
                 meas = get_measurement(mdesc["kind"])
             self = cls(robot, measurement=hp["measurement"], method=hp["method"], identify=hp["identify"],
                        session_offsets=hp["session_offsets"], pop_size=hp["pop_size"], max_iter=hp["max_iter"],
-                       tol=hp["tol"], seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6))
+                       tol=hp["tol"], patience=hp.get("patience"), seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6))
             theta = np.asarray(obj["theta"], float)
             D = len(robot.param_names())
             self.theta_ = theta

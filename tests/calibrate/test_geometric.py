@@ -1,0 +1,141 @@
+"""GeometricCalibrator on the digital twin and on bad input."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from robocal.calibrate import GeometricCalibrator, load_calibration
+from robocal.errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, ShapeError, UnknownNameError
+from robocal.robots import get
+from robocal.simulate import make_twin, sample_joints
+
+
+def _rmse(a):
+    a = np.asarray(a)
+    return float(np.sqrt(np.mean(a**2 if a.ndim == 1 else np.sum(a**2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return get("abb_irb120")
+
+
+def _twin_data(robot, measurement, n_train=300, n_test=300, seed=1, **kw):
+    tw = make_twin(robot, dh_error_mm=0.5, dh_error_deg=0.2, measurement=measurement, noise_mm=0.02, seed=seed, **kw)
+    q = sample_joints(tw.nominal, n_train + n_test, seed=seed + 10, margin=0.05)
+    y, noise = tw.measure(q, seed=seed + 20, return_noise=True)
+    return tw, q[:n_train], y[:n_train], q[n_train:], y[n_train:], noise[n_train:]
+
+
+@pytest.mark.parametrize("measurement", ["position", "distance"])
+def test_lm_reaches_noise_floor_on_twin(robot, measurement):
+    tw, qtr, ytr, qte, yte, nte = _twin_data(robot, measurement)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = GeometricCalibrator(tw.nominal, measurement=measurement, method="lm").fit(qtr, ytr)
+    held = _rmse(cal.residuals(qte, yte))
+    floor = _rmse(nte)
+    nominal = _rmse(yte - cal.predict_nominal(qte))
+    assert held <= 1.1 * floor, (held, floor)
+    assert nominal > 10 * floor  # the errors were real
+    assert cal.robot_.n_joints == 6 and np.isfinite(cal.condition_number_)
+
+
+def test_identifiability_names_redundant_parameters(robot):
+    tw, qtr, ytr, *_ = _twin_data(robot, "distance", n_train=120, n_test=1)
+    with pytest.warns(IdentifiabilityWarning, match=r"theta1 \(merged with pd_x, pd_y\).*d1 \(merged with pd_z\)"):
+        cal = GeometricCalibrator(tw.nominal, measurement="distance", relinearize=0).fit(qtr, ytr)
+    assert {"theta1", "d1", "d3"} <= set(cal.fixed_) and cal.merged_["d3"] == ["d2"]
+    assert "theta1" not in cal.identified_ and "pd_x" in cal.identified_
+    assert cal.identifiability_[0]["n_identified"] == len(cal.identified_)
+    with pytest.warns(IdentifiabilityWarning, match="theta1"):
+        pos = GeometricCalibrator(tw.nominal, measurement="position").fit(
+            qtr, make_twin(robot, measurement="position", seed=1).measure(qtr, seed=0))
+    assert "base_x" in pos.identified_ and "tool_z" in pos.identified_ and "d6" in pos.fixed_
+
+
+def test_population_method_improves_and_is_seeded(robot):
+    tw, qtr, ytr, qte, yte, _ = _twin_data(robot, "distance", n_train=150, n_test=100, seed=2)
+    kw = dict(measurement="distance", method="mrbmo", pop_size=20, max_iter=15, tol=None, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        a = GeometricCalibrator(tw.nominal, **kw).fit(qtr, ytr)
+        b = GeometricCalibrator(tw.nominal, **kw).fit(qtr, ytr)
+    h = np.array(a.history_["rmse"])
+    assert len(h) == 16 and np.all(np.diff(h) <= 1e-12) and h[-1] < h[0]
+    np.testing.assert_array_equal(a.theta_, b.theta_)
+    # the batched objective equals the model evaluated member by member
+    assert a.train_rmse_ == pytest.approx(h[-1], rel=1e-9)
+
+
+def test_session_offsets_recovered(robot):
+    tw = make_twin(robot, measurement="distance", noise_mm=0.02, seed=4)
+    q = sample_joints(tw.nominal, 200, seed=5, margin=0.05)
+    groups = np.repeat(np.arange(4), 50)
+    offs = {"0": 0.0, "1": 1.5, "2": -2.0, "3": 3.0}
+    L = tw.measure(q, seed=6, groups=groups, session_offsets=offs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        plain = GeometricCalibrator(tw.nominal, measurement="distance").fit(q, L)
+        cal = GeometricCalibrator(tw.nominal, measurement="distance", session_offsets=True).fit(q, L, groups=groups)
+    got = np.array([cal.extras_[f"offset_{g}"] for g in range(4)])
+    want = np.array([offs[str(g)] for g in range(4)])
+    np.testing.assert_allclose(got - got[0], want - want[0], atol=0.05)
+    assert cal.train_rmse_ < 0.03 < plain.train_rmse_
+
+
+def test_save_load_roundtrip_and_corrupt_files(robot, tmp_path):
+    tw, qtr, ytr, qte, yte, _ = _twin_data(robot, "distance", n_train=100, n_test=20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = GeometricCalibrator(tw.nominal, measurement="distance").fit(qtr, ytr)
+    path = cal.save(tmp_path / "cal.json")
+    back = load_calibration(path)
+    np.testing.assert_allclose(back.predict(qte), cal.predict(qte), atol=1e-10)
+    assert back.identified_ == cal.identified_ and back.errors_ == cal.errors_
+    rows = cal.dh_table()
+    assert len(rows) == 6 and rows[1]["dd_mm"] == pytest.approx(cal.errors_["d2"])
+    obj = json.loads(path.read_text())
+    obj["version"] = 99
+    (tmp_path / "v.json").write_text(json.dumps(obj))
+    with pytest.raises(ModelFileError, match="version 99"):
+        GeometricCalibrator.load(tmp_path / "v.json")
+    (tmp_path / "bad.json").write_text('{"format": "robocal.GeometricCalibrator", "vers')
+    with pytest.raises(ModelFileError, match="not valid JSON"):
+        GeometricCalibrator.load(tmp_path / "bad.json")
+    del obj["theta"]
+    obj["version"] = 1
+    (tmp_path / "miss.json").write_text(json.dumps(obj))
+    with pytest.raises(ModelFileError, match="incomplete"):
+        GeometricCalibrator.load(tmp_path / "miss.json")
+
+
+def test_bad_input(robot):
+    tw, qtr, ytr, *_ = _twin_data(robot, "distance", n_train=40, n_test=1)
+    cal = GeometricCalibrator(tw.nominal, measurement="distance")
+    with pytest.raises(NotFittedError):
+        cal.predict(qtr)
+    with pytest.raises(DataError, match=r"10 sample\(s\) give 10 equation\(s\) for 27 parameters"):
+        cal.fit(qtr[:10], ytr[:10])
+    y = ytr.copy()
+    y[[4, 9]] = np.nan
+    with pytest.raises(DataError, match=r"\(4, 9\)"):
+        cal.fit(qtr, y)
+    q = qtr.copy()
+    q[2, 3] = np.inf
+    with pytest.raises(DataError, match="q has"):
+        cal.fit(q, ytr)
+    with pytest.raises(UnknownNameError, match="mrbmo"):
+        GeometricCalibrator(tw.nominal, method="simplex").fit(qtr, ytr)
+    with pytest.raises(UnknownNameError, match="choose one of"):
+        GeometricCalibrator(tw.nominal, measurement="laser").fit(qtr, ytr)
+    with pytest.raises(ShapeError, match="measurement='position' expects"):
+        GeometricCalibrator(tw.nominal, measurement="position").fit(qtr, ytr)
+    with pytest.raises(ShapeError, match="measurement='distance' expects"):
+        GeometricCalibrator(tw.nominal, measurement="distance").fit(qtr, np.column_stack([ytr] * 3))
+    with pytest.raises(DataError, match="groups"):
+        GeometricCalibrator(tw.nominal, session_offsets=True).fit(qtr, ytr)
+    with pytest.raises(UnknownNameError, match="valid names"):
+        GeometricCalibrator(tw.nominal, identify=["d2", "zeta"]).fit(qtr, ytr)
