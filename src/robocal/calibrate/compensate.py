@@ -53,11 +53,11 @@ MODEL_KINDS = ("gnn", "mlp", "resmlp", "dnn", "gp")
 _TUNERS = (None, "ampso", "optuna")
 
 
-def _validate_data(est, X, y=None, reset=True):
+def _validate_data(est, X, y=None, reset=True, fit=False):
     """sklearn's input validation (sparse, dtype, n_features) then robocal's finiteness message."""
     from sklearn.utils.validation import validate_data
 
-    if y is None:
+    if not fit:
         X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
         check_finite(X, "X")
         return X
@@ -205,23 +205,23 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         return kind
 
     # ------------------------------------------------------------------ fit / predict
-    def fit(self, X, residual):
+    def fit(self, X, y):
         """Learn the residual error.
 
         Parameters
         ----------
         X : array_like, shape (N, d)
             Inputs: joint angles (rad) or poses (mm, rad).
-        residual : array_like, shape (N,) or (N, k)
-            Residual errors after geometric calibration (mm), e.g. measured
-            minus model-predicted cable length, or a position error (N, 3).
+        y : array_like, shape (N,) or (N, k)
+            The residual: errors left after geometric calibration (mm), e.g.
+            measured minus model-predicted cable length, or a position error (N, 3).
 
         Returns
         -------
         self
         """
         kind = self._check_params()
-        X, y = _validate_data(self, X, residual, reset=True)
+        X, y = _validate_data(self, X, y, reset=True, fit=True)
         self._y_1d = y.ndim == 1
         Y = y[:, None] if y.ndim == 1 else y
         self.n_outputs_ = int(Y.shape[1])
