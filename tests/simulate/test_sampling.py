@@ -73,3 +73,13 @@ def test_simulate_dataset_writes_csv_and_truth(robot, tmp_path):
     assert again[0].read_text() == paths[0].read_text()
     with pytest.raises(DataError, match="measurement"):
         simulate_dataset(robot, n=5, measurement="laser", out_dir=tmp_path)
+
+
+def test_simulate_position_dataset_columns(robot, tmp_path):
+    csv_path, _ = simulate_dataset(robot, n=12, measurement="position", out_dir=tmp_path, seed=1)
+    df = pd.read_csv(csv_path)
+    assert {"x", "y", "z", "x_nom", "y_nom", "z_nom"} <= set(df.columns)
+    q = np.deg2rad(df[[f"q{i}" for i in range(1, 7)]].to_numpy())
+    np.testing.assert_allclose(robot.position(q), df[["x_nom", "y_nom", "z_nom"]].to_numpy(), atol=1e-6)
+    # measured positions are in the tracker frame, 2 m away
+    assert np.linalg.norm(df[["x", "y", "z"]].mean() - df[["x_nom", "y_nom", "z_nom"]].mean().to_numpy()) > 1000

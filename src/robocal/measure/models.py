@@ -220,7 +220,7 @@ class PositionMeasurement(Measurement):
 
     kind = "position"
     n_values = 3
-    columns = ("mx", "my", "mz")
+    columns = ("x", "y", "z")
     robot_groups = ("base", "tool")
     description = "tool x, y, z in the instrument frame, mm"
 

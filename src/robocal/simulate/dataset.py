@@ -16,7 +16,7 @@ from .twin import make_twin
 __all__ = ["simulate_dataset", "MEASURED_COLUMNS"]
 
 #: measured-value columns written per measurement kind
-MEASURED_COLUMNS = {"position": ("mx", "my", "mz"), "base_position": ("mx", "my", "mz"), "distance": ("L",)}
+MEASURED_COLUMNS = {"position": ("x", "y", "z"), "base_position": ("x", "y", "z"), "distance": ("L",)}
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -68,9 +68,10 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     Notes
     -----
     CSV columns: ``q1..qn`` (degrees for revolute joints, mm for prismatic),
-    ``x, y, z`` (the nominal tool position in the base frame, like a
-    controller's readout), the measured columns (``mx, my, mz`` or ``L``), ``run``
-    and ``temperature_k``.
+    the nominal tool position in the base frame, like a controller's readout
+    (``x, y, z`` beside a distance ``L``, as in RobotCali; ``x_nom, y_nom, z_nom``
+    beside measured positions), the measured columns (``L``, or ``x, y, z`` in
+    the instrument or base frame), ``run`` and ``temperature_k``.
     """
     if measurement not in MEASURED_COLUMNS:
         raise DataError(f"unknown measurement {measurement!r}; choose one of {', '.join(MEASURED_COLUMNS)}.")
@@ -89,7 +90,8 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     xyz = twin.nominal.position(q)
     rev = np.asarray(twin.nominal.revolute)
     qout = np.where(rev, np.rad2deg(q), q)
-    cols = [f"q{i + 1}" for i in range(q.shape[1])] + ["x", "y", "z"] + list(MEASURED_COLUMNS[measurement]) + ["run", "temperature_k"]
+    nominal_cols = ["x", "y", "z"] if measurement == "distance" else ["x_nom", "y_nom", "z_nom"]
+    cols = [f"q{i + 1}" for i in range(q.shape[1])] + nominal_cols + list(MEASURED_COLUMNS[measurement]) + ["run", "temperature_k"]
     data = np.column_stack([qout, xyz, np.reshape(y, (int(n), -1)), runs, temp])
     lines = [",".join(cols)]
     for row in data:  # writing text, not a hot path

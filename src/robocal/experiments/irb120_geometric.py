@@ -1,0 +1,430 @@
+"""Seed 002, stage 1: geometric calibration of the ABB IRB 120 on RobotCali (Tables 3-5, Figure 7).
+
+What runs (``robocal reproduce irb120-geometric``):
+
+1. **Paper protocol** (seed 002, section 5.1): ``n_cases`` = 10 cases of 200
+   samples drawn at random from the whole file, each split 80/20; every method
+   identifies the 24 DH errors and the draw-wire fixed point ``Pd`` on the 160
+   training samples and is scored on the 40 held-out ones. Methods: PSO, GA,
+   ACO (ACO_R), RBMO, MRBMO (population 50, at most 50 iterations, stop when the
+   best RMSE improves by less than 1e-3 mm) and LM. Table 4 (RMSE, std, max,
+   time, mean over the cases), Table 5 (Wilcoxon signed-rank MRBMO vs each),
+   Table 3 (identified parameters), Figure 7 (training RMSE per iteration).
+2. **Whole dataset, random 80/20** (one split, seeded), every method; LM also
+   with one length offset per measurement run (``session_offsets``), and LM
+   over several split seeds.
+3. **Whole dataset, grouped 5-fold by run** (no run on both sides), every method.
+
+Reading of the stopping rule (stated in ``results.json``): seed 002 stops
+"when the improvement of the objective between two successive iterations falls
+below 1e-3". Taken literally (patience 1) an elitist population method stops at
+its first iteration without a new best, typically after 3 iterations, which
+contradicts the paper's 50-iteration curves (Figure 7). The main tables use
+patience 10 (ten successive iterations below 1e-3 mm); the literal reading is
+reported beside them (full mode).
+
+Honesty notes: the paper reports 2.240 mm before and 0.428 mm after MRBMO.
+Our numbers are whatever the code reaches and sit beside the paper's in the
+tables and in ``results.json``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import rankdata
+
+from .. import __version__
+from ..calibrate import GeometricCalibrator
+from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
+from ..errors import IdentifiabilityWarning
+from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
+from ..robots import get as get_robot
+
+__all__ = ["run", "PAPER", "METHODS", "config"]
+
+METHODS = ("pso", "ga", "acor", "rbmo", "mrbmo", "lm")
+_LABEL = {"pso": "PSO", "ga": "GA", "acor": "ACO", "rbmo": "RBMO", "mrbmo": "MRBMO", "lm": "LM",
+          "lm_box": "LM in the search box"}
+
+#: seed 002, Table 4 (mm, s) and Table 5
+PAPER = {
+    "table4": {
+        "before": {"rmse": 2.240, "std": 2.030, "max": 3.520, "time_s": None},
+        "pso": {"rmse": 0.642, "std": 0.543, "max": 1.410, "time_s": 75.146},
+        "ga": {"rmse": 0.681, "std": 0.594, "max": 1.583, "time_s": 92.851},
+        "acor": {"rmse": 0.625, "std": 0.520, "max": 1.467, "time_s": 108.215},
+        "rbmo": {"rmse": 0.515, "std": 0.438, "max": 1.312, "time_s": 70.512},
+        "mrbmo": {"rmse": 0.428, "std": 0.391, "max": 1.126, "time_s": 82.148},
+    },
+    "table5": {m: {"R+": 45, "R-": 0, "p_value": 0.002} for m in ("pso", "ga", "acor", "rbmo")},
+    "figure7_final_rmse": {"mrbmo": 0.43, "rbmo": 0.51, "pso": 0.64, "ga": 0.68, "acor": 0.63},
+}
+
+
+def config(quick: bool = False, seed: int = 0) -> dict:
+    """Experiment configuration (full or quick)."""
+    return {
+        "seed": int(seed),
+        "quick": bool(quick),
+        "methods": list(METHODS),
+        "measurement": "distance",
+        "identify": "dh",
+        "n_cases": 2 if quick else 10,
+        "case_size": 200,
+        "test_size": 0.2,
+        "pop_size": 20 if quick else 50,
+        "max_iter": 10 if quick else 50,
+        "tol": 1e-3,
+        "patience": 10,
+        "literal_patience": 1,
+        "run_literal": not quick,
+        "lm_max_iter": 5 if quick else 50,
+        "random_split_seeds": [int(seed)] if quick else [int(seed) + k for k in range(5)],
+        "grouped_splits": 5,
+        "grouped_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box"],
+        "random_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box"],
+        "bounds": "population methods: DH +-2 mm / +-0.5 deg, Pd +-20 mm around its nominal fit; lm: unbounded",
+    }
+
+
+def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
+    bounds = None
+    if method == "lm_box":  # LM inside the population methods' search box
+        method, bounds = "lm", "box"
+    kw = dict(measurement="distance", method=method, identify=cfg["identify"], seed=seed, bounds=bounds)
+    if method == "lm":
+        kw.update(max_iter=cfg["lm_max_iter"])
+    else:
+        kw.update(pop_size=cfg["pop_size"], max_iter=cfg["max_iter"], tol=cfg["tol"], patience=cfg["patience"])
+    if session_offsets:
+        kw.update(session_offsets=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        t = time.perf_counter()
+        cal = GeometricCalibrator(robot, **kw).fit(q, L, groups=groups if session_offsets else None)
+        dt = time.perf_counter() - t
+    return cal, dt
+
+
+def _evaluate(cal, q, L, groups=None):
+    r = cal.residuals(q, L, groups)
+    return r, error_stats(r)
+
+
+def _signed_ranks(a, b) -> tuple[float, float]:
+    """Wilcoxon rank sums R+ (b > a, i.e. a better) and R- over non-zero differences."""
+    d = np.asarray(b, float) - np.asarray(a, float)
+    d = d[d != 0]
+    if d.size == 0:
+        return 0.0, 0.0
+    rk = rankdata(np.abs(d))
+    return float(rk[d > 0].sum()), float(rk[d < 0].sum())
+
+
+def _pad(h, n):
+    h = list(h)[:n]
+    return np.asarray(h + [h[-1]] * (n - len(h)), float)
+
+
+def _log(progress, msg):
+    if progress:
+        print(msg, flush=True)
+
+
+def _protocol(robot, data, cfg, patience, progress, tag):
+    cases = protocol_cases(len(data), cfg["n_cases"], cfg["case_size"], cfg["test_size"], seed=cfg["seed"])
+    ccfg = dict(cfg, patience=patience)
+    per = {m: [] for m in METHODS}
+    nominal = []
+    curves = {m: [] for m in METHODS}
+    params = {m: [] for m in METHODS}
+    point_errors = {}
+    for c, (tr, te) in enumerate(cases):
+        for m in METHODS:
+            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], ccfg, seed=cfg["seed"] * 1000 + c)
+            r, st = _evaluate(cal, data.q[te], data.L[te])
+            st.update(time_s=dt, train_rmse=cal.train_rmse_, n_iter=cal.n_iter_, stop_reason=cal.stop_reason_)
+            per[m].append(st)
+            curves[m].append(cal.history_["rmse"])
+            params[m].append({k: v for k, v in cal.errors_.items()})
+            if c == 0:
+                point_errors[m] = np.abs(r)
+                if m == METHODS[0]:
+                    rn = data.L[te] - cal.predict_nominal(data.q[te])
+                    point_errors["before"] = np.abs(rn)
+            if m == METHODS[0]:
+                nominal.append(error_stats(data.L[te] - cal.predict_nominal(data.q[te])))
+            _log(progress, f"[{tag}] case {c + 1}/{len(cases)} {m:6s} test RMSE {st['rmse']:.3f} mm, "
+                           f"{cal.n_iter_} it, {dt:.2f} s")
+    summary = {}
+    for m in METHODS:
+        summary[m] = {k: float(np.mean([s[k] for s in per[m]])) for k in ("rmse", "std", "max", "mean", "time_s", "train_rmse", "n_iter")}
+        summary[m]["rmse_sd_over_cases"] = float(np.std([s["rmse"] for s in per[m]]))
+    summary["before"] = {k: float(np.mean([s[k] for s in nominal])) for k in ("rmse", "std", "max", "mean")}
+    wil = {}
+    for m in METHODS:
+        if m == "mrbmo":
+            continue
+        wil[m] = {}
+        for k in ("rmse", "std", "max"):
+            a = [s[k] for s in per["mrbmo"]]
+            b = [s[k] for s in per[m]]
+            rp, rm = _signed_ranks(a, b)
+            w = wilcoxon(a, b) if len(a) > 1 else {"p_value": float("nan")}
+            wil[m][k] = {"R+": rp, "R-": rm, "p_value": w["p_value"]}
+    return {"cases": [{"train": tr.tolist(), "test": te.tolist()} for tr, te in cases], "per_case": per,
+            "nominal_per_case": nominal, "summary": summary, "wilcoxon": wil, "curves": curves,
+            "params": params, "point_errors_case0": {k: v.tolist() for k, v in point_errors.items()},
+            "patience": patience}
+
+
+def _split_eval(robot, data, cfg, splits, methods, progress, tag, offsets=False):
+    out = {}
+    for m in methods:
+        res, times, fixed = [], [], None
+        per_fold = []
+        for k, (tr, te) in enumerate(splits):
+            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], cfg, seed=cfg["seed"] * 1000 + k,
+                           groups=data.run[tr], session_offsets=offsets)
+            r, st = _evaluate(cal, data.q[te], data.L[te], data.run[te] if offsets else None)
+            res.append(r)
+            times.append(dt)
+            per_fold.append(dict(st, time_s=dt, train_rmse=cal.train_rmse_, n_iter=cal.n_iter_))
+            fixed = cal.fixed_
+            if k == 0 and m == methods[0]:
+                rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
+                out.setdefault("before", error_stats(rn))
+                out["before_pooled_parts"] = [rn.tolist()]
+            elif m == methods[0]:
+                rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
+                out["before_pooled_parts"].append(rn.tolist())
+            _log(progress, f"[{tag}] split {k + 1}/{len(splits)} {m:6s} test RMSE {st['rmse']:.3f} mm, {dt:.2f} s")
+        pooled = error_stats(np.concatenate(res))
+        out[m] = dict(pooled, time_s=float(np.mean(times)), per_split=per_fold,
+                      mean_split_rmse=float(np.mean([f["rmse"] for f in per_fold])), fixed=fixed,
+                      errors=cal.errors_ if len(splits) == 1 else None)
+    parts = out.pop("before_pooled_parts")
+    out["before"] = error_stats(np.concatenate([np.asarray(p) for p in parts]))
+    return out
+
+
+def _plots(out: Path, proto: dict, cfg: dict) -> list[str]:
+    from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
+
+    n = cfg["max_iter"] + 1
+    curves = {_LABEL[m]: np.mean([_pad(h, n) for h in proto["curves"][m]], axis=0) for m in METHODS}
+    files = []
+    plot_curves(curves, out / "fig7_convergence.png",
+                title=f"RobotCali, training RMSE per iteration (mean of {cfg['n_cases']} cases)",
+                ylabel="training RMSE (mm)")
+    files.append("fig7_convergence.png")
+    plot_boxplots({_LABEL[m]: [s["rmse"] for s in proto["per_case"][m]] for m in METHODS},
+                  out / "fig6_rmse_boxplot.png", title="held-out RMSE over protocol cases")
+    files.append("fig6_rmse_boxplot.png")
+    pe = proto["point_errors_case0"]
+    plot_point_errors({("before" if k == "before" else _LABEL[k]): np.asarray(v) for k, v in pe.items()},
+                      out / "fig8_point_errors.png", title="case 1 held-out points: |cable length error|")
+    files.append("fig8_point_errors.png")
+    return files
+
+
+def _table3(robot, proto, random_res) -> list[dict]:
+    names = robot.param_names()[: 4 * robot.n_joints]
+    nom = robot.param_vector()[: 4 * robot.n_joints]
+    rows = []
+    lm_err = (random_res.get("lm") or {}).get("errors") or {}
+    for i, nm in enumerate(names):
+        ang = nm.startswith(("theta", "alpha"))
+        f = np.rad2deg if ang else (lambda v: v)
+        vals = [p.get(nm) for p in proto["params"]["mrbmo"]]
+        got = [v for v in vals if v is not None]
+        rows.append({
+            "parameter": nm, "unit": "deg" if ang else "mm", "nominal": float(f(nom[i])),
+            "mrbmo_error_mean": float(f(np.mean(got))) if got else None,
+            "mrbmo_error_sd": float(f(np.std(got))) if got else None,
+            "mrbmo_identified_in": f"{len(got)}/{len(vals)}",
+            "lm_whole_data_error": float(f(lm_err[nm])) if nm in lm_err else None,
+        })
+    for k in ("pd_x", "pd_y", "pd_z"):
+        got = [p[k] for p in proto["params"]["mrbmo"] if k in p]
+        rows.append({"parameter": k, "unit": "mm", "nominal": None,
+                     "mrbmo_error_mean": float(np.mean(got)) if got else None,
+                     "mrbmo_error_sd": float(np.std(got)) if got else None,
+                     "mrbmo_identified_in": f"{len(got)}/{len(proto['params']['mrbmo'])}",
+                     "lm_whole_data_error": lm_err.get(k)})
+    return rows
+
+
+def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) -> dict:
+    """Run the experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+    quick : bool
+        Reduced sizes (2 cases, population 20, 10 iterations, fewer splits): < 30 s.
+    seed : int
+    progress : bool
+        Print one line per fit.
+
+    Returns
+    -------
+    dict
+        The content of ``results.json``.
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config(quick, seed)
+    robot = get_robot("abb_irb120")
+    data = load_robotcali()
+
+    proto = _protocol(robot, data, cfg, cfg["patience"], progress, "protocol")
+    literal = _protocol(robot, data, cfg, cfg["literal_patience"], progress, "protocol-literal") if cfg["run_literal"] else None
+
+    rnd_splits = {s: random_split(len(data), 0.2, seed=s) for s in cfg["random_split_seeds"]}
+    main_split = [rnd_splits[cfg["random_split_seeds"][0]]]
+    random_res = _split_eval(robot, data, cfg, main_split, cfg["random_methods"], progress, "random 80/20")
+    random_off = _split_eval(robot, data, cfg, main_split, ["lm"] if quick else ["lm", "lm_box"], progress,
+                             "random 80/20 + run offsets", offsets=True)
+    lm_seeds = {}
+    for s, sp in rnd_splits.items():
+        r = random_res if s == cfg["random_split_seeds"][0] else _split_eval(robot, data, cfg, [sp], ["lm"], progress, f"random seed {s}")
+        lm_seeds[str(s)] = {"lm": r["lm"]["rmse"], "before": r["before"]["rmse"]}
+    gsplits = grouped_kfold(data.run, cfg["grouped_splits"], seed=seed)
+    grouped = _split_eval(robot, data, cfg, gsplits, cfg["grouped_methods"], progress, "grouped 5-fold")
+
+    S = proto["summary"]
+    table4 = []
+    for key in ["before"] + list(METHODS):
+        ours = S[key]
+        paper = PAPER["table4"].get(key, {})
+        table4.append({"method": "before" if key == "before" else _LABEL[key],
+                       "RMSE": ours["rmse"], "paper RMSE": paper.get("rmse"),
+                       "Std": ours["std"], "paper Std": paper.get("std"),
+                       "Max": ours["max"], "paper Max": paper.get("max"),
+                       "time (s)": ours.get("time_s"), "paper time (s)": paper.get("time_s"),
+                       "iterations": ours.get("n_iter")})
+    table5 = []
+    for m, d in proto["wilcoxon"].items():
+        row = {"MRBMO vs": _LABEL[m]}
+        for k in ("rmse", "std", "max"):
+            row[f"{k} R+"] = d[k]["R+"]
+            row[f"{k} R-"] = d[k]["R-"]
+            row[f"{k} p"] = d[k]["p_value"]
+        pp = PAPER["table5"].get(m)
+        row["paper (R+, R-, p)"] = f"{pp['R+']}, {pp['R-']}, {pp['p_value']}" if pp else "-"
+        table5.append(row)
+    table3 = _table3(robot, proto, random_res)
+    split_rows = []
+    for key in ["before"] + list(METHODS) + ["lm_box"]:
+        if key not in random_res and key not in grouped:
+            continue
+        split_rows.append({"method": "before" if key == "before" else _LABEL[key],
+                           "random 80/20 RMSE": random_res.get(key, {}).get("rmse"),
+                           "random max": random_res.get(key, {}).get("max"),
+                           "grouped 5-fold RMSE (pooled)": grouped.get(key, {}).get("rmse"),
+                           "grouped mean of folds": grouped.get(key, {}).get("mean_split_rmse"),
+                           "time per fit (s)": random_res.get(key, {}).get("time_s")})
+    for key in ("lm", "lm_box"):
+        if key in random_off:
+            split_rows.append({"method": f"{_LABEL[key]} + one length offset per run",
+                               "random 80/20 RMSE": random_off[key]["rmse"], "random max": random_off[key]["max"],
+                               "time per fit (s)": random_off[key]["time_s"]})
+    literal_rows = []
+    if literal:
+        for key in ["before"] + list(METHODS):
+            s = literal["summary"][key]
+            literal_rows.append({"method": "before" if key == "before" else _LABEL[key], "RMSE": s["rmse"],
+                                 "Std": s["std"], "Max": s["max"], "iterations": s.get("n_iter"),
+                                 "time (s)": s.get("time_s")})
+
+    figures = _plots(out, proto, cfg)
+    md = [
+        "# irb120-geometric: seed 002 stage 1 on RobotCali",
+        "",
+        f"Protocol: {cfg['n_cases']} cases x {cfg['case_size']} random samples, 80/20, population {cfg['pop_size']}, "
+        f"at most {cfg['max_iter']} iterations, stop after {cfg['patience']} iterations improving < {cfg['tol']} mm. "
+        "Held-out (test) errors, mean over cases. Paper = seed 002 Table 4.",
+        "",
+        "## Table 4 (ours vs paper)",
+        markdown_table(table4),
+        "",
+        "## Table 5: Wilcoxon signed-rank, MRBMO vs each (R+ = ranks where MRBMO is better)",
+        markdown_table(table5),
+        "",
+        "## Whole dataset (1042 samples): random 80/20 and grouped 5-fold by run (held-out RMSE, mm)",
+        markdown_table(split_rows),
+        "",
+        "LM over random split seeds: " + ", ".join(f"seed {s}: {v['lm']:.3f} (before {v['before']:.3f})" for s, v in lm_seeds.items()),
+        "",
+    ]
+    if literal_rows:
+        md += ["## Protocol with the stopping rule read literally (patience 1)", markdown_table(literal_rows), ""]
+    md += ["## Table 3: identified DH errors (MRBMO mean over cases; LM on the random 80/20 training set)",
+           markdown_table(table3, floatfmt=".4f"), ""]
+    write_text_atomic(out / "tables.md", "\n".join(md))
+
+    summary = {
+        "lm_random_rmse_mm": random_res["lm"]["rmse"],
+        "nominal_random_rmse_mm": random_res["before"]["rmse"],
+        "lm_random_offsets_rmse_mm": random_off["lm"]["rmse"],
+        "lm_box_random_offsets_rmse_mm": random_off.get("lm_box", {}).get("rmse"),
+        "lm_box_random_rmse_mm": random_res.get("lm_box", {}).get("rmse"),
+        "lm_box_grouped_rmse_mm": grouped.get("lm_box", {}).get("rmse"),
+        "lm_grouped_worst_fold_rmse_mm": max(f["rmse"] for f in grouped["lm"]["per_split"]),
+        "lm_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm"] for v in lm_seeds.values()])),
+        "lm_grouped_rmse_mm": grouped["lm"]["rmse"],
+        "nominal_grouped_rmse_mm": grouped["before"]["rmse"],
+        "mrbmo_grouped_rmse_mm": grouped["mrbmo"]["rmse"],
+        "mrbmo_random_rmse_mm": random_res["mrbmo"]["rmse"],
+        "mrbmo_protocol_rmse_mm": S["mrbmo"]["rmse"],
+        "nominal_protocol_rmse_mm": S["before"]["rmse"],
+        "lm_protocol_rmse_mm": S["lm"]["rmse"],
+        "mrbmo_protocol_time_s": S["mrbmo"]["time_s"],
+        "best_protocol_method": min(METHODS, key=lambda m: S[m]["rmse"]),
+        "paper_mrbmo_protocol_rmse_mm": PAPER["table4"]["mrbmo"]["rmse"],
+        "paper_nominal_protocol_rmse_mm": PAPER["table4"]["before"]["rmse"],
+    }
+    results = {
+        "experiment": "irb120-geometric",
+        "seed": int(seed),
+        "version": __version__,
+        "config": cfg,
+        "data": {"name": "RobotCali", "n_samples": len(data), "n_runs": int(np.unique(data.run).size),
+                 "source": data.source},
+        "splits_used": {"protocol": "seed 002: random 200-sample cases from the whole file, 80/20 inside each",
+                        "random": f"random 80/20 of all samples, seed {cfg['random_split_seeds'][0]}",
+                        "grouped": f"GroupKFold({cfg['grouped_splits']}) by measurement run (no run on both sides)"},
+        "readings": [
+            "stopping rule: improvement < 1e-3 mm of RMSE for `patience` successive iterations (main: 10); "
+            "literal patience 1 reported separately",
+            "objective: RMSE of cable-length residuals over the training samples (the paper's mean squared "
+            "error has the same minimiser)",
+            "parameters fixed as unidentifiable at the nominal geometry (theta1, d1 merged with Pd; d3 with d2; "
+            "a5/alpha5 with theta5/d5; theta6, alpha6 without effect) are not searched by population methods; "
+            "LM re-tests them at its estimate and frees those that become identifiable",
+            "std = standard deviation of the signed held-out residuals",
+        ],
+        "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},
+        "protocol_curves_mean": {m: np.mean([_pad(h, cfg["max_iter"] + 1) for h in proto["curves"][m]], axis=0).tolist()
+                                 for m in METHODS},
+        "protocol_literal": {k: literal[k] for k in ("summary", "wilcoxon", "patience")} if literal else None,
+        "table3": table3,
+        "table4": table4,
+        "table5": table5,
+        "random_split": random_res,
+        "random_split_run_offsets": random_off,
+        "random_split_lm_over_seeds": lm_seeds,
+        "grouped_5fold": grouped,
+        "paper": PAPER,
+        "summary": summary,
+        "figures": figures,
+        "time_s": time.perf_counter() - t0,
+    }
+    write_json_atomic(out / "results.json", results)
+    return results

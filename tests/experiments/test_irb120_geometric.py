@@ -1,0 +1,47 @@
+"""The irb120-geometric experiment in quick mode: outputs, paper numbers beside ours, sane values."""
+
+import json
+import math
+
+import pytest
+
+from robocal.experiments import irb120_geometric as exp
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("irb120_geometric")
+    return out, exp.run(out, quick=True, seed=0)
+
+
+def test_files_and_summary_keys(result):
+    out, res = result
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["summary"] == pytest.approx(res["summary"], nan_ok=True)
+    for key in ("lm_random_rmse_mm", "lm_grouped_rmse_mm", "mrbmo_protocol_rmse_mm", "nominal_protocol_rmse_mm",
+                "mrbmo_protocol_time_s"):
+        assert math.isfinite(res["summary"][key]) and res["summary"][key] > 0, key
+    for f in res["figures"]:
+        assert (out / f).stat().st_size > 1000
+    assert res["paper"]["table4"]["mrbmo"]["rmse"] == 0.428 and res["seed"] == 0 and res["version"]
+    assert "grouped" in res["splits_used"] and res["config"]["quick"] is True
+    md = (out / "tables.md").read_text()
+    assert "Table 4" in md and "0.428" in md and "Wilcoxon" in md
+
+
+def test_numbers_are_physically_sane(result):
+    _, res = result
+    s = res["summary"]
+    # the nominal robot with a fitted fixed point: about 2.2-2.7 mm on RobotCali
+    assert 2.0 < s["nominal_protocol_rmse_mm"] < 3.0 and 2.4 < s["nominal_random_rmse_mm"] < 3.0
+    # LM identifies a real improvement on random splits; per-run offsets explain most of the rest
+    assert s["lm_protocol_rmse_mm"] < 0.75 * s["nominal_protocol_rmse_mm"]
+    assert s["lm_random_rmse_mm"] < 0.65 * s["nominal_random_rmse_mm"]
+    assert s["lm_random_offsets_rmse_mm"] < 0.6
+    # per-case statistics are consistent with the table
+    per = res["protocol"]["per_case"]["mrbmo"]
+    assert len(per) == res["config"]["n_cases"]
+    assert res["protocol"]["summary"]["mrbmo"]["rmse"] == pytest.approx(sum(p["rmse"] for p in per) / len(per))
+    w = res["protocol"]["wilcoxon"]["lm"]["rmse"]
+    n = res["config"]["n_cases"]
+    assert w["R+"] + w["R-"] == pytest.approx(n * (n + 1) / 2)
