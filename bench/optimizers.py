@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import mannwhitneyu
 
 from robocal.optim import Problem, functions, minimize, names
 from robocal.optim.pso import INERTIA_STRATEGIES
@@ -81,6 +82,14 @@ def make_problems(dim: int) -> dict:
     }
 
 
+def mw_p(a, b) -> float:
+    """Two-sided Mann-Whitney U p-value of two samples of best losses (nan if degenerate)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if np.all(a == a[0]) and np.all(b == a[0]):
+        return float("nan")
+    return float(mannwhitneyu(a, b, alternative="two-sided").pvalue)
+
+
 def run_ours(prob, method, pop, iters, seeds, **params):
     runs = []
     for s in seeds:
@@ -97,7 +106,7 @@ def run_ours(prob, method, pop, iters, seeds, **params):
 def summarise(runs) -> dict:
     t = [r["time_s"] for r in runs]
     ev = [r["n_evals"] for r in runs]
-    return {"best": stats([r["best"] for r in runs]), "time_s": stats(t),
+    return {"best": stats([r["best"] for r in runs]), "bests": [r["best"] for r in runs], "time_s": stats(t),
             "n_evals": int(np.median(ev)), "us_per_eval": float(np.median(np.array(t) / np.array(ev)) * 1e6)}
 
 
@@ -235,7 +244,7 @@ def main(argv=None) -> dict:
         out["peers"] = {"skipped": why}
     else:
         print(f"\n== peers (same function, pop {pop}, {iters} iterations, {n_seeds} seeds) ==")
-        print(f"{'peer':24s} {'ours':10s} {'function':18s} {'peer med':>10s} {'ours med':>10s} {'no worse':>8s} "
+        print(f"{'peer':24s} {'ours':10s} {'function':18s} {'peer med':>10s} {'ours med':>10s} {'no worse':>8s} {'MW p':>6s} "
               f"{'peer us/ev':>10s} {'ours us/ev':>10s} {'speed x':>8s} {'ev peer/ours':>13s}")
         check = np.random.default_rng(1).uniform(LB, UB, (4, dim))
         peer_names = list(dict.fromkeys(p for p, _, _ in PAIRS))
@@ -266,14 +275,17 @@ def main(argv=None) -> dict:
                         or summarise(run_ours(prob, mine, pop, iters, seeds))
                 speed = ps["us_per_eval"] / os_["us_per_eval"]
                 no_worse = os_["best"]["median"] <= ps["best"]["median"]
+                p_mw = mw_p(os_["bests"], ps["bests"])
                 out["peers"][fname][key] = {"peer_name": peer, "ours": mine, "ours_params": extra, "peer": ps, "ours_summary": os_,
                                              "speedup_per_eval": speed, "no_worse_median": bool(no_worse),
+                                             "mann_whitney_p": p_mw,
                                              "peer_runs": pr}
                 print(f"  {peer:24s} {mine + ('*' if extra else ''):10s} {fname:18s} {fmt(ps['best']['median']):>10s} "
-                      f"{fmt(os_['best']['median']):>10s} {str(no_worse):>8s} {ps['us_per_eval']:10.2f} "
+                      f"{fmt(os_['best']['median']):>10s} {str(no_worse):>8s} {p_mw:6.3f} {ps['us_per_eval']:10.2f} "
                       f"{os_['us_per_eval']:10.2f} {speed:8.1f} {ps['n_evals'] / os_['n_evals']:13.2f}")
         print("  (* acor with n_ants=25 to match mealpy's 25 samples per epoch; pso* with boundary='periodic',"
-              " pyswarms' default rule; pyswarms runs with pso's w, c1, c2 and velocity clamp; mealpy with its defaults)")
+              " pyswarms' default rule; pyswarms runs with pso's w, c1, c2 and velocity clamp; mealpy with its defaults;"
+              " MW p: two-sided Mann-Whitney U on the per-seed best losses)")
     out["total_time_s"] = time.perf_counter() - t_start
     atomic_write_text(OUT / "optimizers.json", json.dumps(out, indent=1))
     print(f"\nwrote {(OUT / 'optimizers.json').relative_to(ROOT)} in {out['total_time_s']:.0f} s")

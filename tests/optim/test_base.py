@@ -139,6 +139,8 @@ def test_instance_method_and_bad_budget():
     assert minimize(prob, opt).n_iter == 5
     with pytest.raises(DataError, match="max_evals must be a positive integer"):
         minimize(prob, "pso", max_evals=0)
+    with pytest.raises(DataError, match="Optimizer instance together with"):
+        minimize(prob, get("pso")(prob, seed=0), seed=1)
     with pytest.raises(DataError, match="different Problem"):
         minimize(Problem(functions.sphere, LB, UB), opt)
 

@@ -438,7 +438,8 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
     problem : Problem
     method : str or Optimizer
         A registry name (see :func:`names`) or an :class:`Optimizer`
-        instance (then ``pop_size``, ``seed`` and ``params`` are ignored).
+        instance (then ``pop_size``, ``seed`` and ``params`` must be left out:
+        the instance carries them).
     pop_size : int, optional
         Population size (class default when omitted).
     max_iter : int, optional
@@ -483,6 +484,11 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
 
     if isinstance(method, Optimizer):
         opt = method
+        if params or pop_size is not None or seed is not None:
+            raise DataError(
+                "minimize got an Optimizer instance together with pop_size, seed or parameters; "
+                "set those when building the instance, or pass the method name instead."
+            )
         if opt.problem is not problem:
             raise DataError("the optimizer instance was built for a different Problem; build it with this problem.")
     else:
