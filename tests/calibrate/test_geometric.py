@@ -94,6 +94,7 @@ def test_save_load_roundtrip_and_corrupt_files(robot, tmp_path):
     path = cal.save(tmp_path / "cal.json")
     back = load_calibration(path)
     np.testing.assert_allclose(back.predict(qte), cal.predict(qte), atol=1e-10)
+    np.testing.assert_allclose(back.predict_nominal(qte), cal.predict_nominal(qte), atol=1e-10)
     assert back.identified_ == cal.identified_ and back.errors_ == cal.errors_
     rows = cal.dh_table()
     assert len(rows) == 6 and rows[1]["dd_mm"] == pytest.approx(cal.errors_["d2"])
@@ -139,3 +140,19 @@ def test_bad_input(robot):
         GeometricCalibrator(tw.nominal, session_offsets=True).fit(qtr, ytr)
     with pytest.raises(UnknownNameError, match="valid names"):
         GeometricCalibrator(tw.nominal, identify=["d2", "zeta"]).fit(qtr, ytr)
+
+
+def test_implausible_geometry_on_robotcali_is_flagged(robot):
+    """Unbounded LM on RobotCali explains run offsets with absurd DH errors; the box keeps them physical."""
+    from robocal.data import load_robotcali
+
+    d = load_robotcali()
+    q, L = d.q[:300], d.L[:300]
+    with pytest.warns(IdentifiabilityWarning, match="physically implausible"):
+        wild = GeometricCalibrator(robot, measurement="distance", relinearize=0).fit(q, L)
+    assert wild.implausible_
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        boxed = GeometricCalibrator(robot, measurement="distance", bounds="box").fit(q, L)
+    assert boxed.implausible_ == []
+    assert all(abs(v) <= 2.0 + 1e-9 for k, v in boxed.errors_.items() if k[0] in "da" and not k.startswith("alpha"))

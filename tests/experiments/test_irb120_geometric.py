@@ -36,7 +36,8 @@ def test_numbers_are_physically_sane(result):
     assert 2.0 < s["nominal_protocol_rmse_mm"] < 3.0 and 2.4 < s["nominal_random_rmse_mm"] < 3.0
     # LM identifies a real improvement on random splits; per-run offsets explain most of the rest
     assert s["lm_protocol_rmse_mm"] < 0.75 * s["nominal_protocol_rmse_mm"]
-    assert s["lm_random_rmse_mm"] < 0.65 * s["nominal_random_rmse_mm"]
+    assert s["lm_random_rmse_mm"] < 0.8 * s["nominal_random_rmse_mm"]
+    assert s["lm_random_rmse_mm"] < s["mrbmo_random_rmse_mm"]
     assert s["lm_random_offsets_rmse_mm"] < 0.6
     # per-case statistics are consistent with the table
     per = res["protocol"]["per_case"]["mrbmo"]

@@ -128,6 +128,8 @@ class GeometricCalibrator:
         ``"lm"`` only: after a fit, re-run the identifiability test at the
         estimate and, if parameters fixed at the nominal geometry became
         identifiable, continue with them (at most this many extra rounds).
+        Default 0: such parameters are redundant to first order and, freed,
+        tend to drift to implausible values for a negligible gain.
     method_params : dict, optional
         Extra parameters for the optimizer.
 
@@ -153,12 +155,14 @@ class GeometricCalibrator:
         The calibrated robot.
     history_ : dict
         ``{"rmse": [...], "time_s": [...]}``: training RMSE (mm) per iteration.
+    implausible_ : list of str
+        DH errors beyond 20 mm or 5 deg (a warning names them).
     train_rmse_, time_s_, n_iter_, stop_reason_, n_samples_
     """
 
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
-                 rank_tol=1e-6, relinearize=2, method_params=None):
+                 rank_tol=1e-6, relinearize=0, method_params=None):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -425,6 +429,7 @@ class GeometricCalibrator:
         extras0 = self._refine_extras(meas, r0, q, Y, groups, extras0)
         theta0[D:] = extras0
         self._theta_nominal = np.concatenate([robot.param_vector(), extras0])
+        self._theta_initial = theta0.copy()  # nominal robot, registered base, fitted extras
 
         # ---- identifiability
         J = meas.jacobian(r0, q, theta0[D:], groups).reshape(n_eq, -1)
@@ -497,6 +502,7 @@ class GeometricCalibrator:
             meas.default_offset = float(np.sum(theta[D + 3:] * counts) / max(counts.sum(), 1))
         nominal = self._theta_nominal
         self.errors_ = {all_names[i]: float(theta[i] - (nominal[i] if i < D else 0.0)) for i in kept}
+        self._warn_implausible(n)
         self.history_ = hist
         self.n_iter_ = int(n_iter)
         self.stop_reason_ = stop
@@ -507,6 +513,31 @@ class GeometricCalibrator:
         r = self.residuals(q, Y if k_vals > 1 else Y[:, 0], groups)
         self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
         return self
+
+    #: DH errors beyond these are reported as physically implausible
+    PLAUSIBLE_LENGTH_MM = 20.0
+    PLAUSIBLE_ANGLE_DEG = 5.0
+
+    def _warn_implausible(self, n: int) -> None:
+        big = []
+        for nm, v in self.errors_.items():
+            if nm not in self.param_names_[: 4 * n]:
+                continue
+            if nm.startswith(("theta", "alpha")):
+                if abs(np.rad2deg(v)) > self.PLAUSIBLE_ANGLE_DEG:
+                    big.append(f"{nm} {np.rad2deg(v):+.1f} deg")
+            elif abs(v) > self.PLAUSIBLE_LENGTH_MM:
+                big.append(f"{nm} {v:+.1f} mm")
+        self.implausible_ = big
+        if big:
+            warnings.warn(
+                f"the identified DH errors are physically implausible ({', '.join(big[:6])}"
+                f"{', ...' if len(big) > 6 else ''}): the fit explains the data with a geometry no robot has, "
+                "which usually means an effect the model lacks (e.g. per-session sensor offsets) and poor "
+                "extrapolation to new poses; try session_offsets=True with groups, or bounds='box'.",
+                IdentifiabilityWarning,
+                stacklevel=3,
+            )
 
     @staticmethod
     def _refine_extras(meas, robot, q, Y, groups, extras0) -> np.ndarray:
@@ -637,16 +668,19 @@ class GeometricCalibrator:
         return out[:, 0] if self.measurement_.n_values == 1 else out
 
     def predict_nominal(self, q, groups=None) -> np.ndarray:
-        """Predicted measurement of the nominal robot (with the initial measurement parameters)."""
+        """Predicted measurement of the nominal robot, the "before calibration" reference.
+
+        The nominal DH table with the measurement setup fitted to the training
+        data with the geometry held nominal: rigidly registered base for
+        ``"position"``, least-squares ``Pd`` (and offsets) for ``"distance"``.
+        """
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot, "revolute", None))
         D = len(self.robot.param_names())
-        th = self._theta_nominal.copy()
+        th = self._theta_initial
         rb = self.robot.from_param_vector(th[:D])
-        if self.measurement_.kind == "position":  # nominal robot in the identified instrument frame
-            rb = rb.replace(base=self.robot_.base)
-        return self.measurement_.predict(rb, q, th[D:], groups)[..., 0] if self.measurement_.n_values == 1 \
-            else self.measurement_.predict(rb, q, th[D:], groups)
+        out = self.measurement_.predict(rb, q, th[D:], groups)
+        return out[:, 0] if self.measurement_.n_values == 1 else out
 
     def residuals(self, q, y, groups=None) -> np.ndarray:
         """Measured minus predicted values: (M,) for distances, (M, 3) for positions, mm."""
@@ -701,6 +735,7 @@ class GeometricCalibrator:
             "param_names": self.param_names_,
             "theta": self.theta_.tolist(),
             "theta_nominal": self._theta_nominal.tolist(),
+            "theta_initial": self._theta_initial.tolist(),
             "identified": self.identified_,
             "fixed": self.fixed_,
             "merged": self.merged_,
@@ -754,6 +789,7 @@ class GeometricCalibrator:
             D = len(robot.param_names())
             self.theta_ = theta
             self._theta_nominal = np.asarray(obj["theta_nominal"], float)
+            self._theta_initial = np.asarray(obj["theta_initial"], float)
             self.param_names_ = list(obj["param_names"])
             self.identified_ = list(obj["identified"])
             self.fixed_ = list(obj["fixed"])
@@ -772,6 +808,7 @@ class GeometricCalibrator:
             self.stop_reason_ = obj["stop_reason"]
             self.time_s_ = float(obj["time_s"])
             self.n_features_in_ = robot.n_joints
+            self.implausible_ = []
             if theta.size != len(self.param_names_):
                 raise ValueError("theta length does not match param_names")
         except (KeyError, TypeError, ValueError) as exc:

@@ -48,7 +48,7 @@ __all__ = ["run", "PAPER", "METHODS", "config"]
 
 METHODS = ("pso", "ga", "acor", "rbmo", "mrbmo", "lm")
 _LABEL = {"pso": "PSO", "ga": "GA", "acor": "ACO", "rbmo": "RBMO", "mrbmo": "MRBMO", "lm": "LM",
-          "lm_box": "LM in the search box"}
+          "lm_box": "LM in the search box", "lm_relin": "LM re-linearised (frees near-redundant params)"}
 
 #: seed 002, Table 4 (mm, s) and Table 5
 PAPER = {
@@ -85,17 +85,20 @@ def config(quick: bool = False, seed: int = 0) -> dict:
         "lm_max_iter": 5 if quick else 50,
         "random_split_seeds": [int(seed)] if quick else [int(seed) + k for k in range(5)],
         "grouped_splits": 5,
-        "grouped_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box"],
-        "random_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box"],
+        "grouped_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
+        "random_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
         "bounds": "population methods: DH +-2 mm / +-0.5 deg, Pd +-20 mm around its nominal fit; lm: unbounded",
     }
 
 
 def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
-    bounds = None
+    bounds, relin = None, 0
     if method == "lm_box":  # LM inside the population methods' search box
         method, bounds = "lm", "box"
-    kw = dict(measurement="distance", method=method, identify=cfg["identify"], seed=seed, bounds=bounds)
+    elif method == "lm_relin":  # LM that re-tests identifiability at its estimate and frees more parameters
+        method, relin = "lm", 2
+    kw = dict(measurement="distance", method=method, identify=cfg["identify"], seed=seed, bounds=bounds,
+              relinearize=relin)
     if method == "lm":
         kw.update(max_iter=cfg["lm_max_iter"])
     else:
@@ -206,7 +209,7 @@ def _split_eval(robot, data, cfg, splits, methods, progress, tag, offsets=False)
         pooled = error_stats(np.concatenate(res))
         out[m] = dict(pooled, time_s=float(np.mean(times)), per_split=per_fold,
                       mean_split_rmse=float(np.mean([f["rmse"] for f in per_fold])), fixed=fixed,
-                      errors=cal.errors_ if len(splits) == 1 else None)
+                      errors=cal.errors_ if len(splits) == 1 else None, implausible=cal.implausible_)
     parts = out.pop("before_pooled_parts")
     out["before"] = error_stats(np.concatenate([np.asarray(p) for p in parts]))
     return out
@@ -237,6 +240,7 @@ def _table3(robot, proto, random_res) -> list[dict]:
     nom = robot.param_vector()[: 4 * robot.n_joints]
     rows = []
     lm_err = (random_res.get("lm") or {}).get("errors") or {}
+    relin_err = (random_res.get("lm_relin") or {}).get("errors") or {}
     for i, nm in enumerate(names):
         ang = nm.startswith(("theta", "alpha"))
         f = np.rad2deg if ang else (lambda v: v)
@@ -248,6 +252,7 @@ def _table3(robot, proto, random_res) -> list[dict]:
             "mrbmo_error_sd": float(f(np.std(got))) if got else None,
             "mrbmo_identified_in": f"{len(got)}/{len(vals)}",
             "lm_whole_data_error": float(f(lm_err[nm])) if nm in lm_err else None,
+            "lm_relin_whole_data_error": float(f(relin_err[nm])) if nm in relin_err else None,
         })
     for k in ("pd_x", "pd_y", "pd_z"):
         got = [p[k] for p in proto["params"]["mrbmo"] if k in p]
@@ -255,7 +260,7 @@ def _table3(robot, proto, random_res) -> list[dict]:
                      "mrbmo_error_mean": float(np.mean(got)) if got else None,
                      "mrbmo_error_sd": float(np.std(got)) if got else None,
                      "mrbmo_identified_in": f"{len(got)}/{len(proto['params']['mrbmo'])}",
-                     "lm_whole_data_error": lm_err.get(k)})
+                     "lm_whole_data_error": lm_err.get(k), "lm_relin_whole_data_error": relin_err.get(k)})
     return rows
 
 
@@ -292,9 +297,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
     random_off = _split_eval(robot, data, cfg, main_split, ["lm"] if quick else ["lm", "lm_box"], progress,
                              "random 80/20 + run offsets", offsets=True)
     lm_seeds = {}
+    seed_methods = ["lm"] if quick else ["lm", "lm_relin"]
     for s, sp in rnd_splits.items():
-        r = random_res if s == cfg["random_split_seeds"][0] else _split_eval(robot, data, cfg, [sp], ["lm"], progress, f"random seed {s}")
-        lm_seeds[str(s)] = {"lm": r["lm"]["rmse"], "before": r["before"]["rmse"]}
+        r = random_res if s == cfg["random_split_seeds"][0] else _split_eval(robot, data, cfg, [sp], seed_methods,
+                                                                            progress, f"random seed {s}")
+        lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
     gsplits = grouped_kfold(data.run, cfg["grouped_splits"], seed=seed)
     grouped = _split_eval(robot, data, cfg, gsplits, cfg["grouped_methods"], progress, "grouped 5-fold")
 
@@ -321,7 +328,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         table5.append(row)
     table3 = _table3(robot, proto, random_res)
     split_rows = []
-    for key in ["before"] + list(METHODS) + ["lm_box"]:
+    for key in ["before"] + list(METHODS) + ["lm_box", "lm_relin"]:
         if key not in random_res and key not in grouped:
             continue
         split_rows.append({"method": "before" if key == "before" else _LABEL[key],
@@ -360,7 +367,9 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "## Whole dataset (1042 samples): random 80/20 and grouped 5-fold by run (held-out RMSE, mm)",
         markdown_table(split_rows),
         "",
-        "LM over random split seeds: " + ", ".join(f"seed {s}: {v['lm']:.3f} (before {v['before']:.3f})" for s, v in lm_seeds.items()),
+        "LM over random split seeds (held-out RMSE, mm): " + "; ".join(
+            f"seed {s}: before {v['before']:.3f}, LM {v['lm']:.3f}"
+            + (f", LM re-linearised {v['lm_relin']:.3f}" if "lm_relin" in v else "") for s, v in lm_seeds.items()),
         "",
     ]
     if literal_rows:
@@ -377,7 +386,13 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "lm_box_random_rmse_mm": random_res.get("lm_box", {}).get("rmse"),
         "lm_box_grouped_rmse_mm": grouped.get("lm_box", {}).get("rmse"),
         "lm_grouped_worst_fold_rmse_mm": max(f["rmse"] for f in grouped["lm"]["per_split"]),
+        "lm_relin_grouped_worst_fold_rmse_mm": max(f["rmse"] for f in grouped["lm_relin"]["per_split"])
+        if "lm_relin" in grouped else None,
         "lm_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm"] for v in lm_seeds.values()])),
+        "lm_relin_random_rmse_mm": random_res.get("lm_relin", {}).get("rmse"),
+        "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
+        if not quick else None,
+        "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
         "lm_grouped_rmse_mm": grouped["lm"]["rmse"],
         "nominal_grouped_rmse_mm": grouped["before"]["rmse"],
         "mrbmo_grouped_rmse_mm": grouped["mrbmo"]["rmse"],
@@ -407,7 +422,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
             "error has the same minimiser)",
             "parameters fixed as unidentifiable at the nominal geometry (theta1, d1 merged with Pd; d3 with d2; "
             "a5/alpha5 with theta5/d5; theta6, alpha6 without effect) are not searched by population methods; "
-            "LM re-tests them at its estimate and frees those that become identifiable",
+            "LM keeps them fixed too (default); the 're-linearised' LM variant re-tests them at its estimate and "
+            "frees those that became identifiable, which lets them drift to implausible values",
             "std = standard deviation of the signed held-out residuals",
         ],
         "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},

@@ -87,6 +87,8 @@ def tool_positions_batch(robot, q: np.ndarray, params: np.ndarray) -> np.ndarray
         Tool-point positions in the frame the base pose maps into, mm.
     """
     params = np.atleast_2d(np.asarray(params, float))
+    if hasattr(robot, "position_from_params"):  # positions-only backward recursion, no 4x4 frames
+        return robot.position_from_params(q, params)
     n = robot.n_joints
     P = params.shape[0]
     dh = params[:, : 4 * n].reshape(P, n, 4)
