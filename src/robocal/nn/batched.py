@@ -6,9 +6,8 @@ one loop: candidates of the same depth are stacked into padded parameter
 tensors of shape (K, ...), each candidate's unused units masked to zero, so
 one batched matmul per layer serves all K networks. Every candidate keeps its
 own learning rate (a batched Adam with a per-candidate step size), its own
-activation (ReLU and leaky ReLU share one
-stack as ``relu(z) + s (z - relu(z))`` with a per-candidate slope; tanh and sigmoid candidates
-form their own stacks) and its own early
+activation (candidates are stacked by depth and
+activation, so each stack uses torch's fused activation kernel) and its own early
 stopping. Masked units get zero gradients, and Adam leaves zero-gradient
 weights where they are, so each candidate follows the same trajectory it
 would follow alone in :func:`robocal.nn.train.train` with the same seeds, up
@@ -66,21 +65,17 @@ class Candidate:
                            **{**(model_params or {}), **self.extra})
 
 
-_FAMILY = {"tanh": "tanh", "relu": "pwl", "leaky_relu": "pwl", "sigmoid": "sigmoid"}
-_SLOPE = {"relu": 0.0, "leaky_relu": 0.01}
+_FAMILY = {"tanh": "tanh", "relu": "relu", "leaky_relu": "leaky_relu", "sigmoid": "sigmoid"}
 
 
-def _apply_act(z: torch.Tensor, family: str, slope: torch.Tensor | None) -> torch.Tensor:
+def _apply_act(z: torch.Tensor, family: str) -> torch.Tensor:
     if family == "tanh":
         return torch.tanh(z)
-    if family == "sigmoid":
-        return torch.sigmoid(z)
-    # relu and leaky relu with a per-candidate slope s: relu(z) + s (z - relu(z)), which is
-    # exactly z for z > 0 and s z otherwise (derivative s at z = 0, as in torch)
-    h = torch.relu(z)
-    if slope is None:
-        return h
-    return h + slope * (z - h)
+    if family == "relu":
+        return torch.relu(z)
+    if family == "leaky_relu":
+        return torch.nn.functional.leaky_relu(z, 0.01)
+    return torch.sigmoid(z)
 
 
 class _Stack:
@@ -102,9 +97,6 @@ class _Stack:
         if len(families) != 1:
             raise DataError("a batched stack needs one activation family; group candidates first.")
         self.family = families.pop()
-        slopes = [_SLOPE[a] for a in acts] if self.family == "pwl" else [0.0]
-        shape = (K, 1, 1, 1) if self.kind == "gnn" else (K, 1, 1)
-        self.slope = torch.tensor(slopes, dtype=dtype).reshape(shape) if any(slopes) else None
         # act(0) = 0 for tanh / relu / leaky relu: zero-padded units then stay exactly zero
         # (zero in, zero out, zero gradient), so only sigmoid needs explicit masks.
         self.use_mask = self.family == "sigmoid"
@@ -159,22 +151,42 @@ class _Stack:
             Wo[k, :m.out.in_features] = m.out.weight.detach().T
             Bo[k, 0] = m.out.bias.detach()
         self.params["Wo"], self.params["Bo"] = Wo, Bo
-        for p in self.params.values():
-            p.requires_grad_(True)
+        # one flat (K, n_weights) leaf holds every parameter, so the optimizer update and the
+        # best-weights snapshot are a handful of whole-tensor ops instead of a loop over layers
+        self.layout = []
+        off = 0
+        for name, p in self.params.items():
+            size = int(np.prod(p.shape[1:]))
+            self.layout.append((name, off, tuple(p.shape[1:])))
+            off += size
+        self.flat = torch.cat([p.reshape(K, -1) for p in self.params.values()], dim=1).requires_grad_(True)
+        self.params = self.views(self.flat)
+
+    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Parameter views (K, ...) into a flat (K, n_weights) tensor."""
+        return {name: flat[:, off:off + int(np.prod(shape))].view(self.K, *shape) for name, off, shape in self.layout}
 
     def forward(self, params: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
         """x (N, n_in) standardised -> (K, N, n_out)."""
         K = self.K
         if self.kind == "gnn":
             n, m = x.shape[1], x.shape[0]
-            h = x.T.reshape(1, n, m, 1).expand(K, n, m, 1)  # (K, n, N, 1) node-major
+            x0 = x.T.reshape(n, m, 1)  # node-major (n, N, 1), shared by all candidates
+            ax0 = (self.adj @ x.T).reshape(1, n, m, 1)  # A x, computed once for the whole stack
+            h = None
             for layer in range(self.depth):
                 W = params[f"W{layer}"]
-                hw = torch.bmm(h.reshape(K, n * m, -1), W)  # (K, n*N, w)
-                z = torch.matmul(self.adj, hw.reshape(K, n, -1)).reshape(K, n, m, -1) + params[f"B{layer}"]
-                if self.root:
-                    z = z + torch.bmm(h.reshape(K, n * m, -1), params[f"R{layer}"]).reshape(K, n, m, -1)
-                h = _apply_act(z, self.family, self.slope)
+                if layer == 0:
+                    # 1-D node features: A x W is an outer product, no matmul needed
+                    z = ax0 * W.reshape(K, 1, 1, -1) + params["B0"]
+                    if self.root:
+                        z = z + x0.unsqueeze(0) * params["R0"].reshape(K, 1, 1, -1)
+                else:
+                    hw = torch.bmm(h.reshape(K, n * m, -1), W)  # (K, n*N, w)
+                    z = torch.matmul(self.adj, hw.reshape(K, n, -1)).reshape(K, n, m, -1) + params[f"B{layer}"]
+                    if self.root:
+                        z = z + torch.bmm(h.reshape(K, n * m, -1), params[f"R{layer}"]).reshape(K, n, m, -1)
+                h = _apply_act(z, self.family)
                 if self.use_mask:
                     h = h * self.masks[layer]
             pooled = h.sum(dim=1)  # (K, N, w)
@@ -182,7 +194,7 @@ class _Stack:
             h = x.unsqueeze(0).expand(K, *x.shape)
             for layer in range(self.depth):
                 z = torch.baddbmm(params[f"B{layer}"], h, params[f"W{layer}"])
-                h = _apply_act(z, self.family, self.slope)
+                h = _apply_act(z, self.family)
                 if self.use_mask:
                     h = h * self.masks[layer]
             pooled = h
@@ -218,12 +230,41 @@ def _seed_int(seed) -> int:
     return int(check_seed(seed).integers(0, 2**63 - 1))
 
 
+def _padded_cost(widths: np.ndarray) -> float:
+    """Work of one padded stack: K x (sum of layer widths + sum of products of neighbours)."""
+    hmax = widths.max(axis=0).astype(float)
+    return len(widths) * float(hmax.sum() + (hmax[:-1] * hmax[1:]).sum() / 8.0)
+
+
+def _split_by_width(idx: list[int], candidates: list, n_buckets) -> list[list[int]]:
+    """Split one group into width buckets (sorted by total width) to cut padding.
+
+    ``n_buckets="auto"`` picks 1 or 2 buckets per group, whichever has the
+    lower padded cost plus a fixed per-stack overhead.
+    """
+    if n_buckets == 1 or len(idx) < 4:
+        return [idx]
+    order = sorted(idx, key=lambda i: (sum(candidates[i].hidden), tuple(candidates[i].hidden)))
+    w = np.array([candidates[i].hidden for i in order])
+    if n_buckets == "auto":
+        overhead = 0.5 * _padded_cost(w) / len(w) * 4  # a stack costs about four candidates' worth of launches
+        best_cut, best = None, _padded_cost(w) + overhead
+        for cut in range(2, len(order) - 1):
+            c = _padded_cost(w[:cut]) + _padded_cost(w[cut:]) + 2 * overhead
+            if c < best:
+                best_cut, best = cut, c
+        return [order] if best_cut is None else [order[:best_cut], order[best_cut:]]
+    k = int(n_buckets)
+    return [list(part) for part in np.array_split(np.array(order), k) if len(part)]
+
+
 def _group_key(c: Candidate) -> tuple:
     return len(tuple(c.hidden)), _FAMILY[_canon_activation(c.activation)]
 
 
 def train_candidates(kind: str, candidates: list[Candidate], x, y, config: TrainConfig | None = None, *,
-                     x_val=None, y_val=None, seed=None, model_params: dict | None = None) -> list[TrainedNet]:
+                     x_val=None, y_val=None, seed=None, model_params: dict | None = None,
+                     n_buckets="auto") -> list[TrainedNet]:
     """Train K candidate networks together, batched.
 
     Candidates of equal depth share one padded parameter stack and one
@@ -247,6 +288,10 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
         Seeds the split and the mini-batch order (as in :func:`robocal.nn.train`).
     model_params : dict, optional
         Extra model options for every candidate (e.g. ``{"root_weight": True}``).
+    n_buckets : int or "auto"
+        Width buckets per (depth, activation family) group: candidates are
+        sorted by total width and split so that narrow networks are not
+        padded to the widest one; ``"auto"`` chooses 1 or 2 by a cost model.
 
     Returns
     -------
@@ -275,7 +320,8 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     groups: dict[int, list[int]] = {}
     for i, c in enumerate(candidates):
         groups.setdefault(_group_key(c), []).append(i)
-    stacks = [(_Stack(key, [models[i] for i in idx], dt), idx) for idx in groups.values()]
+    buckets = [b for idx in groups.values() for b in _split_by_width(idx, candidates, n_buckets)]
+    stacks = [(_Stack(key, [models[i] for i in idx], dt), idx) for idx in buckets]
     lrs = [torch.tensor([float(candidates[i].lr) for i in idx], dtype=dt) for _, idx in stacks]
 
     n = xt.shape[0]
@@ -286,9 +332,9 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     for (st, idx), lr in zip(stacks, lrs):
         K = st.K
         state.append({
-            "m": {k: torch.zeros_like(p) for k, p in st.params.items()},
-            "v": {k: torch.zeros_like(p) for k, p in st.params.items()},
-            "best": {k: p.detach().clone() for k, p in st.params.items()},
+            "m": torch.zeros_like(st.flat),
+            "v": torch.zeros_like(st.flat),
+            "best": st.flat.detach().clone(),
             "best_score": torch.full((K,), float("inf"), dtype=torch.float64),
             "best_epoch": torch.full((K,), -1, dtype=torch.int64),
             "active": torch.ones(K, dtype=torch.bool),
@@ -310,35 +356,31 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
             total = torch.zeros(st.K, dtype=dt)
             for b_idx in batches:
                 xb, yb = (xt, yt) if b_idx is None else (xt[b_idx], yt[b_idx])
-                params = st.params
-                for p in params.values():
-                    p.grad = None
-                out = st.forward(params, xb)
+                st.flat.grad = None
+                out = st.forward(st.views(st.flat), xb)
                 per = torch.mean(((out - yb.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1)  # (K,)
                 per.sum().backward()
                 s["t"] += 1
                 t = s["t"]
                 bc1 = 1 - _BETA1 ** t
                 bc2 = 1 - _BETA2 ** t
-                lr_eff = s["lr"] * s["active"].to(dt) / bc1  # (K,)
-                s["step"] = {k: lr_eff.reshape((st.K,) + (1,) * (p.ndim - 1)) for k, p in params.items()}
+                # per-candidate step size; early-stopped candidates get zero, so their weights stay put
+                step = (s["lr"] * s["active"].to(dt) / bc1).reshape(st.K, 1)
                 with torch.no_grad():
-                    for k, p in params.items():
-                        g = p.grad
-                        if wd:
-                            g = g + wd * p
-                        m_, v_ = s["m"][k], s["v"][k]
-                        m_.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
-                        v_.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2)
-                        denom = v_.sqrt().div_(bc2 ** 0.5).add_(_EPS)
-                        # early-stopped candidates get a zero step size: their weights stay put
-                        p.addcdiv_(m_ * s["step"][k], denom, value=-1.0)
+                    g = st.flat.grad
+                    if wd:
+                        g = g + wd * st.flat
+                    m_, v_ = s["m"], s["v"]
+                    m_.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
+                    v_.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2)
+                    denom = v_.sqrt().div_(bc2 ** 0.5).add_(_EPS)
+                    st.flat.addcdiv_(m_ * step, denom, value=-1.0)
                 total = total + per.detach() * (1 if b_idx is None else len(b_idx))
             tl = (total / n).to(torch.float64)
             s["train"].append(tl)
             if has_val:
                 with torch.no_grad():
-                    vo = st.forward(st.params, xv)
+                    vo = st.forward(st.views(st.flat), xv)
                     vl = torch.mean(((vo - yv.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1).to(torch.float64)
                 s["val"].append(vl)
                 score = vl
@@ -350,9 +392,7 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
                 s["stop"][k] = "non-finite loss"
             improved = active & finite & (score < s["best_score"])
             with torch.no_grad():
-                for k, p in st.params.items():
-                    shape = (st.K,) + (1,) * (p.ndim - 1)
-                    s["best"][k].copy_(torch.where(improved.reshape(shape), p, s["best"][k]))
+                s["best"].copy_(torch.where(improved.reshape(st.K, 1), st.flat, s["best"]))
             s["best_score"] = torch.where(improved, score, s["best_score"])
             s["best_epoch"] = torch.where(improved, torch.full_like(s["best_epoch"], epoch), s["best_epoch"])
             new_active = active & finite
@@ -367,7 +407,7 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     elapsed = time.perf_counter() - t0
     results: list[TrainedNet | None] = [None] * len(candidates)
     for (st, idx), s in zip(stacks, state):
-        st.export(s["best"])
+        st.export(st.views(s["best"]))
         train_curves = torch.stack(s["train"]).numpy() if s["train"] else np.zeros((0, st.K))
         val_curves = torch.stack(s["val"]).numpy() if s["val"] else np.zeros((0, st.K))
         for k, i in enumerate(idx):

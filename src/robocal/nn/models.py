@@ -359,8 +359,11 @@ class ChainGNN(_Base):
         n, m = x.shape[1], x.shape[0]
         h = x.T.unsqueeze(-1)  # node-major (n, N, 1): both products below are single GEMMs
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            hw = h @ w  # (n, N, w_k)
-            z = (adj @ hw.reshape(n, -1)).reshape(n, m, -1) + b.unsqueeze(1)
+            if k == 0:  # 1-D node features: A x W is an outer product
+                z = (adj @ x.T).unsqueeze(-1) * w.reshape(1, 1, -1) + b.unsqueeze(1)
+            else:
+                hw = h @ w  # (n, N, w_k)
+                z = (adj @ hw.reshape(n, -1)).reshape(n, m, -1) + b.unsqueeze(1)
             if self.roots is not None:
                 z = z + h @ self.roots[k]
             h = self.act(z)

@@ -1,0 +1,142 @@
+"""One AMPSO generation of 20 GNN candidates: trained batched against one after another.
+
+Seed 002 tunes its chain GNN with AMPSO: every particle is a set of
+hyperparameters (h1, h2, h3, learning rate, activation, initialisation), and
+its fitness is the held-out RMSE of a GNN trained with them. This benchmark
+takes one real AMPSO generation (``robocal.optim.get("ampso")``, ask -> 20
+particles), decodes it into 20 different GNNs, and trains them, in one process
+and on the same data:
+
+* ``sequential``: :func:`robocal.nn.train_candidates_sequential`, the shared
+  training loop :func:`robocal.nn.train` once per candidate;
+* ``batched``: :func:`robocal.nn.train_candidates`, all 20 in one padded,
+  stacked training loop.
+
+Both arms use the same seeds, so they must reach the same networks; the table
+shows the largest prediction difference next to the wall times. The
+generation's fitnesses are then told to AMPSO. Two training settings are run:
+mini-batches of 64 (the library default) and full batch.
+
+Data: 6 joint angles (rad) and a smooth residual (mm) plus noise, at two
+sizes: 200 samples (one case of seed 002's protocol: 200-sample subsets,
+80/20) and 800 (about the whole RobotCali set); 80 % trains.
+Usage: ``python bench/tuning.py [--epochs 100] [--pop 20] [--n 200,800] [--repeat 3]``.
+Times are the minimum over ``--repeat`` interleaved runs (the machine is shared);
+the median ratio is printed too.
+Writes ``bench/out/tuning.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+torch.set_num_threads(1)
+
+from robocal import __version__  # noqa: E402
+from robocal import optim  # noqa: E402
+from robocal.nn import (AMPSO_BOUNDS, Candidate, TrainConfig, decode_ampso, train_candidates,  # noqa: E402
+                        train_candidates_sequential)
+
+
+def residual_data(n: int, seed: int = 0):
+    """Joint angles q (n, 6) rad and a smooth residual (n,) mm with 0.02 mm noise."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-np.pi / 2, np.pi / 2, (n, 6))
+    y = (0.3 * np.sin(q[:, 0] + q[:, 1]) + 0.2 * np.cos(2 * q[:, 2]) * q[:, 3] + 0.1 * q[:, 4] ** 2
+         - 0.15 * np.sin(q[:, 5]) + 0.02 * rng.normal(size=n))
+    return q, y
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=100)
+    ap.add_argument("--pop", type=int, default=20)
+    ap.add_argument("--n", default="200,800", help="comma-separated dataset sizes (80 %% trains)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=3, help="timed repeats per arm (min reported)")
+    ap.add_argument("--settings", default="minibatch64,fullbatch")
+    ap.add_argument("--buckets", default="auto", type=lambda v: v if v == "auto" else int(v))
+    args = ap.parse_args()
+
+    lb, ub = AMPSO_BOUNDS
+    problem = optim.Problem(lambda X: np.zeros(len(X)), lb, ub, name="gnn-hyperparameters")
+    opt = optim.get("ampso")(problem, pop_size=args.pop, seed=args.seed)
+    X = opt.ask()
+    hps = [decode_ampso(row) for row in X]
+    seeds = np.random.default_rng(args.seed + 1).integers(0, 2**31 - 1, size=len(hps))
+    cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"], seed=int(s))
+             for h, s in zip(hps, seeds)]
+
+    settings = {"minibatch64": TrainConfig(epochs=args.epochs, batch_size=64, patience=None),
+                "fullbatch": TrainConfig(epochs=args.epochs, batch_size=None, patience=None)}
+    rows = []
+    fitness = None
+    for n in [int(v) for v in str(args.n).split(",")]:
+        q, y = residual_data(n, args.seed)
+        perm = np.random.default_rng(args.seed).permutation(n)
+        n_test = n // 5
+        te, tr = perm[:n_test], perm[n_test:]
+        for name in [s.strip() for s in args.settings.split(",") if s.strip()]:
+            cfg = settings[name]
+            train_candidates("gnn", cands[:2], q[tr][:64], y[tr][:64], replace(cfg, epochs=2), seed=0)  # warm-up
+            t_seq, t_bat = [], []
+            for _ in range(args.repeat):  # interleaved repeats; the minimum is the least disturbed run
+                t0 = time.perf_counter()
+                seq = train_candidates_sequential("gnn", cands, q[tr], y[tr], cfg, seed=args.seed)
+                t_seq.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                bat = train_candidates("gnn", cands, q[tr], y[tr], cfg, seed=args.seed, n_buckets=args.buckets)
+                t_bat.append(time.perf_counter() - t0)
+            diff = max(float(np.abs(a.predict(q[te]) - b.predict(q[te])).max()) for a, b in zip(seq, bat))
+            rmse = np.array([float(np.sqrt(np.mean((b.predict(q[te])[:, 0] - y[te]) ** 2))) for b in bat])
+            rows.append({"n_samples": n, "n_train": int(len(tr)), "setting": name, "epochs": cfg.epochs,
+                         "batch_size": cfg.batch_size, "sequential_s": min(t_seq), "batched_s": min(t_bat),
+                         "speedup": min(t_seq) / min(t_bat), "sequential_s_all": t_seq, "batched_s_all": t_bat,
+                         "speedup_median": float(np.median(t_seq) / np.median(t_bat)),
+                         "max_abs_prediction_diff_mm": diff, "stacks": bat[0].history["n_groups"],
+                         "rmse_mm_min": float(rmse.min()), "rmse_mm_median": float(np.median(rmse)),
+                         "rmse_mm_max": float(rmse.max())})
+            if fitness is None:
+                fitness = rmse
+    opt.tell(X, fitness)
+
+    print(f"One AMPSO generation: {args.pop} GNN candidates (6 nodes, widths {min(min(c.hidden) for c in cands)}.."
+          f"{max(max(c.hidden) for c in cands)}), {args.epochs} epochs, 1 thread; min of {args.repeat} "
+          "interleaved runs")
+    head = (f"{'samples':>7} {'setting':<12} {'sequential s':>12} {'batched s':>10} {'speedup':>8} {'(median)':>8} "
+            f"{'max |dpred| mm':>15} {'stacks':>6} {'RMSE mm min/med/max':>22}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['n_samples']:>7d} {r['setting']:<12} {r['sequential_s']:>12.2f} {r['batched_s']:>10.2f} "
+              f"{r['speedup']:>7.1f}x {r['speedup_median']:>7.1f}x "
+              f"{r['max_abs_prediction_diff_mm']:>15.2e} {r['stacks']:>6d} "
+              f"{r['rmse_mm_min']:>7.3f}/{r['rmse_mm_median']:.3f}/{r['rmse_mm_max']:.3f}")
+    print("fitness told to AMPSO: the first row's held-out RMSE; best so far "
+          f"{opt.best_f:.4f} mm ({decode_ampso(opt.best_x)})")
+
+    out = {"benchmark": "tuning", "version": __version__, "python": platform.python_version(),
+           "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+           "n_samples": args.n, "pop": args.pop, "epochs": args.epochs, "seed": args.seed,
+           "candidates": [{**h, "hidden": list(h["hidden"])} for h in hps], "rows": rows,
+           "ampso_best_f_mm": float(opt.best_f), "ampso_best": {**decode_ampso(opt.best_x),
+                                                               "hidden": list(decode_ampso(opt.best_x)["hidden"])}}
+    path = Path(__file__).resolve().parent / "out" / "tuning.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out, indent=2))
+    os.replace(tmp, path)
+    print(f"wrote {path.relative_to(Path(__file__).resolve().parent.parent)}")
+
+
+if __name__ == "__main__":
+    main()
