@@ -107,7 +107,8 @@ def summarise(runs) -> dict:
     t = [r["time_s"] for r in runs]
     ev = [r["n_evals"] for r in runs]
     return {"best": stats([r["best"] for r in runs]), "bests": [r["best"] for r in runs], "time_s": stats(t),
-            "n_evals": int(np.median(ev)), "us_per_eval": float(np.median(np.array(t) / np.array(ev)) * 1e6)}
+            "n_evals": int(np.median(ev)), "us_per_eval": float(np.median(np.array(t) / np.array(ev)) * 1e6),
+            "us_per_eval_min": float(np.min(np.array(t) / np.array(ev)) * 1e6)}
 
 
 def find_peers_python(arg: str | None) -> str | None:
@@ -245,7 +246,7 @@ def main(argv=None) -> dict:
     else:
         print(f"\n== peers (same function, pop {pop}, {iters} iterations, {n_seeds} seeds) ==")
         print(f"{'peer':24s} {'ours':10s} {'function':18s} {'peer med':>10s} {'ours med':>10s} {'no worse':>8s} {'MW p':>6s} "
-              f"{'peer us/ev':>10s} {'ours us/ev':>10s} {'speed x':>8s} {'ev peer/ours':>13s}")
+              f"{'peer us/ev':>10s} {'ours us/ev':>10s} {'speed x':>8s} {'(median)':>8s} {'ev peer/ours':>13s}")
         check = np.random.default_rng(1).uniform(LB, UB, (4, dim))
         peer_names = list(dict.fromkeys(p for p, _, _ in PAIRS))
         for fname, (prob, shift) in problems.items():
@@ -268,24 +269,26 @@ def main(argv=None) -> dict:
                     continue
                 pr = res["runs"][peer]
                 ps = summarise(pr)
-                if extra:
-                    os_ = summarise(run_ours(prob, mine, pop, iters, seeds, **extra))
-                else:
-                    os_ = {k: v for k, v in out["registry"].get(mine, {}).get(fname, {}).items() if k != "runs"} \
-                        or summarise(run_ours(prob, mine, pop, iters, seeds))
-                speed = ps["us_per_eval"] / os_["us_per_eval"]
+                # ours re-run here, next to the peer run, so both are timed under similar machine load
+                os_ = summarise(run_ours(prob, mine, pop, iters, seeds, **extra))
+                # per-evaluation time ratio from the fastest of the seeds on each side: on a shared
+                # machine the minimum is the least disturbed by other load (the median ratio is kept too)
+                speed = ps["us_per_eval_min"] / os_["us_per_eval_min"]
+                speed_med = ps["us_per_eval"] / os_["us_per_eval"]
                 no_worse = os_["best"]["median"] <= ps["best"]["median"]
                 p_mw = mw_p(os_["bests"], ps["bests"])
                 out["peers"][fname][key] = {"peer_name": peer, "ours": mine, "ours_params": extra, "peer": ps, "ours_summary": os_,
-                                             "speedup_per_eval": speed, "no_worse_median": bool(no_worse),
+                                             "speedup_per_eval": speed, "speedup_per_eval_median": speed_med,
+                                             "no_worse_median": bool(no_worse),
                                              "mann_whitney_p": p_mw,
                                              "peer_runs": pr}
                 print(f"  {peer:24s} {mine + ('*' if extra else ''):10s} {fname:18s} {fmt(ps['best']['median']):>10s} "
-                      f"{fmt(os_['best']['median']):>10s} {str(no_worse):>8s} {p_mw:6.3f} {ps['us_per_eval']:10.2f} "
-                      f"{os_['us_per_eval']:10.2f} {speed:8.1f} {ps['n_evals'] / os_['n_evals']:13.2f}")
+                      f"{fmt(os_['best']['median']):>10s} {str(no_worse):>8s} {p_mw:6.3f} {ps['us_per_eval_min']:10.2f} "
+                      f"{os_['us_per_eval_min']:10.2f} {speed:8.1f} {speed_med:8.1f} {ps['n_evals'] / os_['n_evals']:13.2f}")
         print("  (* acor with n_ants=25 to match mealpy's 25 samples per epoch; pso* with boundary='periodic',"
               " pyswarms' default rule; pyswarms runs with pso's w, c1, c2 and velocity clamp; mealpy with its defaults;"
-              " MW p: two-sided Mann-Whitney U on the per-seed best losses)")
+              " MW p: two-sided Mann-Whitney U on the per-seed best losses; us/ev and speed x from the fastest seed"
+              " of each side, (median) from the median seeds)")
     out["total_time_s"] = time.perf_counter() - t_start
     atomic_write_text(OUT / "optimizers.json", json.dumps(out, indent=1))
     print(f"\nwrote {(OUT / 'optimizers.json').relative_to(ROOT)} in {out['total_time_s']:.0f} s")

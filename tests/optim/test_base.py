@@ -110,6 +110,9 @@ def test_callback_stops_and_sees_progress():
     assert res.stop_reason == "callback" and res.n_iter == 4
     assert [s[0] for s in seen] == [1, 2, 3, 4]
     assert seen[-1][1] == res.fun
+    seen.clear()
+    res = minimize(Problem(functions.sphere, LB, UB), "ipso", callback=lambda *a: seen.append(a), max_iter=6, seed=0)
+    assert res.stop_reason == "max_iter" and [s[0] for s in seen] == [1, 2, 3, 4, 5, 6]
 
 
 def test_progress_bar_runs():

@@ -128,7 +128,9 @@ class Problem:
 def sanitize(f: np.ndarray) -> np.ndarray:
     """Return a float copy of ``f`` with NaN and +-inf replaced by +inf."""
     f = np.array(f, dtype=float, copy=True)
-    f[~np.isfinite(f)] = np.inf
+    fin = np.isfinite(f)
+    if not fin.all():
+        f[~fin] = np.inf
     return f
 
 
@@ -340,7 +342,7 @@ class Optimizer:
         if self._gen is None or self._pending is None:
             raise DataError("tell() called without a pending ask(); call ask() first.")
         X = np.asarray(X, dtype=float)
-        f = sanitize(np.asarray(f, dtype=float).reshape(-1))
+        f = sanitize(f).reshape(-1)
         if X.shape != self._pending.shape or f.shape != (X.shape[0],):
             raise ShapeError(
                 f"tell() got X of shape {X.shape} and f of shape {f.shape}; expected X of shape "
@@ -542,9 +544,12 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
                 else:
                     continue
             # one complete iteration (or the initial population) has finished
-            allf = np.concatenate(batch_losses) if batch_losses else np.zeros(0)
-            finite = allf[np.isfinite(allf)]
-            mean = float(finite.mean()) if finite.size else float("nan")
+            allf = batch_losses[0] if len(batch_losses) == 1 else np.concatenate(batch_losses)
+            fin = np.isfinite(allf)
+            if fin.all():
+                mean = float(allf.mean()) if allf.size else float("nan")
+            else:
+                mean = float(allf[fin].mean()) if fin.any() else float("nan")
             rec.add(opt.best_f, mean, n_evals, time.perf_counter() - t0)
             batch_losses = []
             it = opt.t
@@ -568,8 +573,8 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
                     if n_flat >= stagnation:
                         stop_reason = "stagnation"
             prev_best = opt.best_f
-            if callback is not None and it > 0 and stop_reason is None:
-                if callback(it, opt.best_x.copy(), opt.best_f):
+            if callback is not None and it > 0:
+                if callback(it, opt.best_x.copy(), opt.best_f) and stop_reason is None:
                     stop_reason = "callback"
     finally:
         if bar is not None:
