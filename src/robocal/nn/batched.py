@@ -350,22 +350,23 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
         else:
             perm = torch.randperm(n, generator=torch_gen)
             batches = list(torch.split(perm, bs))
-        for gi, ((st, idx), s) in enumerate(zip(stacks, state)):
-            if not bool(s["active"].any()):
-                continue
-            total = torch.zeros(st.K, dtype=dt)
-            for b_idx in batches:
-                xb, yb = (xt, yt) if b_idx is None else (xt[b_idx], yt[b_idx])
+        live = [(st, s) for (st, _), s in zip(stacks, state) if bool(s["active"].any())]
+        for st, s in live:
+            s["total"] = torch.zeros(st.K, dtype=dt)
+            # per-candidate step size; early-stopped candidates get zero, so their weights stay put
+            s["lr_act"] = (s["lr"] * s["active"].to(dt)).reshape(st.K, 1)
+        for b_idx in batches:
+            xb, yb = (xt, yt) if b_idx is None else (xt[b_idx], yt[b_idx])
+            yb3 = yb.unsqueeze(0)
+            for st, s in live:
                 st.flat.grad = None
-                out = st.forward(st.views(st.flat), xb)
-                per = torch.mean(((out - yb.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1)  # (K,)
+                out = st.forward(st.params, xb)
+                per = torch.mean(((out - yb3) ** 2).reshape(st.K, -1), dim=1)  # (K,)
                 per.sum().backward()
                 s["t"] += 1
                 t = s["t"]
                 bc1 = 1 - _BETA1 ** t
                 bc2 = 1 - _BETA2 ** t
-                # per-candidate step size; early-stopped candidates get zero, so their weights stay put
-                step = (s["lr"] * s["active"].to(dt) / bc1).reshape(st.K, 1)
                 with torch.no_grad():
                     g = st.flat.grad
                     if wd:
@@ -374,8 +375,12 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
                     m_.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
                     v_.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2)
                     denom = v_.sqrt().div_(bc2 ** 0.5).add_(_EPS)
-                    st.flat.addcdiv_(m_ * step, denom, value=-1.0)
-                total = total + per.detach() * (1 if b_idx is None else len(b_idx))
+                    st.flat.addcdiv_(m_ * s["lr_act"], denom, value=-1.0 / bc1)
+                    s["total"] += per * (1 if b_idx is None else len(b_idx))
+        for (st, idx), s in zip(stacks, state):
+            if not any(st is lst for lst, _ in live):
+                continue
+            total = s["total"]
             tl = (total / n).to(torch.float64)
             s["train"].append(tl)
             if has_val:
