@@ -75,23 +75,25 @@ def main() -> dict:
     warnings.simplefilter("ignore", IdentifiabilityWarning)
     rows = []
 
-    # LM, default settings
+    # LM, default settings (the 20 identifiable parameters)
     t = time.perf_counter()
     lm = GeometricCalibrator(robot, measurement="distance", method="lm").fit(q, L)
     t_lm = time.perf_counter() - t
-    it = lm.n_iter_
     h = np.asarray(lm.history_["rmse"])
     ts = np.asarray(lm.history_["time_s"])
-    # time at which LM was within 1 % of its final RMSE
-    k99 = int(np.argmax(h <= 1.01 * h[-1]))
-    rows.append({"run": "LM, all 1042 samples (to convergence)", "time_s": t_lm, "iterations": it,
+    k99 = int(np.argmax(h <= 1.01 * h[-1]))  # first iteration within 1 % of the final RMSE
+    rows.append({"run": "LM default, all 1042 samples (to convergence)", "time_s": t_lm, "iterations": lm.n_iter_,
                  "train_rmse_mm": lm.train_rmse_, "target_s": 1.0})
-    rows.append({"run": "LM, time to within 1% of its final RMSE", "time_s": float(ts[k99]), "iterations": k99,
-                 "train_rmse_mm": float(h[k99]), "target_s": 1.0})
+    rows.append({"run": "LM default, time to within 1% of its final RMSE", "time_s": float(ts[k99]),
+                 "iterations": k99, "train_rmse_mm": float(h[k99]), "target_s": 1.0})
     t = time.perf_counter()
-    lm50 = GeometricCalibrator(robot, measurement="distance", method="lm", max_iter=5, relinearize=0).fit(q, L)
-    rows.append({"run": "LM, capped at 100 iterations", "time_s": time.perf_counter() - t, "iterations": lm50.n_iter_,
-                 "train_rmse_mm": lm50.train_rmse_, "target_s": 1.0})
+    relin = GeometricCalibrator(robot, measurement="distance", method="lm", relinearize=2).fit(q, L)
+    rows.append({"run": "LM re-linearised (frees near-redundant parameters)", "time_s": time.perf_counter() - t,
+                 "iterations": relin.n_iter_, "train_rmse_mm": relin.train_rmse_})
+    t = time.perf_counter()
+    box = GeometricCalibrator(robot, measurement="distance", method="lm", bounds="box").fit(q, L)
+    rows.append({"run": "LM in the search box", "time_s": time.perf_counter() - t, "iterations": box.n_iter_,
+                 "train_rmse_mm": box.train_rmse_})
 
     # MRBMO 50 x 100
     t = time.perf_counter()

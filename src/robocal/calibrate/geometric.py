@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
+from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
@@ -379,6 +380,12 @@ class GeometricCalibrator:
         ShapeError, DataError
             y does not match the measurement kind, NaN rows, too few samples.
         """
+        # the matrices here are small (samples x tens of parameters): multi-threaded BLAS only
+        # adds contention (measured 14x slower on a loaded 2-core machine), so run it single-threaded
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._fit(q, y, groups)
+
+    def _fit(self, q, y, groups):
         t_start = time.perf_counter()
         robot = self.robot
         if not hasattr(robot, "param_jacobian"):
@@ -632,7 +639,7 @@ class GeometricCalibrator:
             th = np.broadcast_to(theta0, (P, theta0.size)).copy()
             th[:, free] += X
             pos = tool_positions_batch(robot, q, th[:, :D])
-            pred = meas.from_positions(pos, th[:, D:][:, None, :] if False else th[:, D:], groups)
+            pred = meas.from_positions(pos, th[:, D:], groups)
             return np.sqrt(np.sum((pred - Y) ** 2, axis=(1, 2)) / M)
 
         prob = Problem(f, lb, ub, name=f"geometric-{meas.kind}")
