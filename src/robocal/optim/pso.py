@@ -68,9 +68,14 @@ class _SwarmBase(Optimizer):
     def _bound(self, Xn, V):
         """Apply the boundary rule to moved positions Xn (n, d) and velocities V."""
         mode = self.params.get("boundary", "absorb")
-        if mode == "periodic":  # wrap around (pyswarms' default)
-            return self._clip(self.lb + np.mod(Xn - self.lb, np.where(self.span > 0, self.span, 1.0))), V
         hit = (Xn < self.lb) | (Xn > self.ub)
+        if mode == "periodic":  # wrap around (pyswarms' default); np.mod only where needed
+            if hit.any():
+                r, c = np.nonzero(hit)
+                span = np.where(self.span > 0, self.span, 1.0)
+                Xn = Xn.copy()
+                Xn[r, c] = self.lb[c] + np.mod(Xn[r, c] - self.lb[c], span[c])
+            return self._clip(Xn), V
         if mode == "absorb":  # stop at the wall, lose the velocity component
             V[hit] = 0.0
         elif mode == "reflect":  # mirror position and velocity at the wall
