@@ -45,6 +45,8 @@ from robocal.optim.pso import INERTIA_STRATEGIES
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "out"
 LB, UB = -5.12, 5.12
+#: timing repeats (same seed, fastest time kept) for the close pyswarms comparison, on both sides
+TIMING_REPEATS = 3
 PAIRS = [  # (peer, our method, our extra params so that evaluations per iteration match)
     ("mealpy.PSO", "pso", {}),
     ("mealpy.GA", "ga", {}),
@@ -90,15 +92,19 @@ def mw_p(a, b) -> float:
     return float(mannwhitneyu(a, b, alternative="two-sided").pvalue)
 
 
-def run_ours(prob, method, pop, iters, seeds, **params):
+def run_ours(prob, method, pop, iters, seeds, repeats=1, **params):
+    """Run ``method`` once per seed (``repeats`` times for timing: same seed, same result, fastest time kept)."""
     runs = []
     for s in seeds:
-        if method == "lm":  # one random start per seed, the evaluation budget of a PSO run
-            x0 = np.random.default_rng(s).uniform(prob.lb, prob.ub)
-            res = minimize(prob, "lm", max_evals=pop * (iters + 1), x0=x0)
-        else:
-            res = minimize(prob, method, pop_size=pop, max_iter=iters, seed=s, **params)
-        runs.append({"seed": int(s), "best": res.fun, "time_s": res.time_s, "n_evals": res.n_evals,
+        times = []
+        for _ in range(repeats):
+            if method == "lm":  # one random start per seed, the evaluation budget of a PSO run
+                x0 = np.random.default_rng(s).uniform(prob.lb, prob.ub)
+                res = minimize(prob, "lm", max_evals=pop * (iters + 1), x0=x0)
+            else:
+                res = minimize(prob, method, pop_size=pop, max_iter=iters, seed=s, **params)
+            times.append(res.time_s)
+        runs.append({"seed": int(s), "best": res.fun, "time_s": min(times), "n_evals": res.n_evals,
                      "history": res.history.best.tolist()})
     return runs
 
@@ -118,7 +124,8 @@ def find_peers_python(arg: str | None) -> str | None:
 
 def run_peers(py, dim, shift, pop, iters, seeds, peers, check_points, timeout):
     job = {"dim": dim, "lb": LB, "ub": UB, "shift": np.asarray(shift).tolist(), "pop": pop, "iters": iters,
-           "seeds": list(map(int, seeds)), "peers": peers, "check_points": check_points.tolist()}
+           "seeds": list(map(int, seeds)), "peers": peers, "check_points": check_points.tolist(),
+           "repeats": {p: TIMING_REPEATS for p in peers if p.startswith("pyswarms")}}
     proc = subprocess.run([py, str(ROOT / "bench" / "peers" / "run_peers.py")], input=json.dumps(job),
                           capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
@@ -270,7 +277,8 @@ def main(argv=None) -> dict:
                 pr = res["runs"][peer]
                 ps = summarise(pr)
                 # ours re-run here, next to the peer run, so both are timed under similar machine load
-                os_ = summarise(run_ours(prob, mine, pop, iters, seeds, **extra))
+                reps = TIMING_REPEATS if peer.startswith("pyswarms") else 1
+                os_ = summarise(run_ours(prob, mine, pop, iters, seeds, repeats=reps, **extra))
                 # per-evaluation time ratio from the fastest of the seeds on each side: on a shared
                 # machine the minimum is the least disturbed by other load (the median ratio is kept too)
                 speed = ps["us_per_eval_min"] / os_["us_per_eval_min"]
@@ -288,7 +296,7 @@ def main(argv=None) -> dict:
         print("  (* acor with n_ants=25 to match mealpy's 25 samples per epoch; pso* with boundary='periodic',"
               " pyswarms' default rule; pyswarms runs with pso's w, c1, c2 and velocity clamp; mealpy with its defaults;"
               " MW p: two-sided Mann-Whitney U on the per-seed best losses; us/ev and speed x from the fastest seed"
-              " of each side, (median) from the median seeds)")
+              " of each side, (median) from the median seeds; pyswarms pairs: fastest of 3 repeats per seed on both sides)")
     out["total_time_s"] = time.perf_counter() - t_start
     atomic_write_text(OUT / "optimizers.json", json.dumps(out, indent=1))
     print(f"\nwrote {(OUT / 'optimizers.json').relative_to(ROOT)} in {out['total_time_s']:.0f} s")

@@ -72,15 +72,18 @@ def main():
                 out["versions"]["pyswarms"] = pyswarms.__version__
                 opts = job.get("pso_options", {"c1": 1.49618, "c2": 1.49618, "w": 0.7298})
                 vmax = 0.2 * (ub - lb)
+                repeats = int(job.get("repeats", {}).get(peer, 1))
                 for s in job["seeds"]:
-                    np.random.seed(int(s))  # pyswarms draws from numpy's global generator
-                    opt = GlobalBestPSO(n_particles=pop, dimensions=d, options=opts,
-                                        bounds=(np.full(d, lb), np.full(d, ub)), velocity_clamp=(-vmax, vmax))
-                    counter["n"] = 0
-                    t0 = time.perf_counter()
-                    cost, _ = opt.optimize(f_batch, iters=iters, verbose=False)
-                    dt = time.perf_counter() - t0
-                    runs.append({"seed": int(s), "best": float(cost), "time_s": dt, "n_evals": counter["n"]})
+                    times = []
+                    for _ in range(repeats):  # same seed, same result: keep the fastest timing
+                        np.random.seed(int(s))  # pyswarms draws from numpy's global generator
+                        opt = GlobalBestPSO(n_particles=pop, dimensions=d, options=opts,
+                                            bounds=(np.full(d, lb), np.full(d, ub)), velocity_clamp=(-vmax, vmax))
+                        counter["n"] = 0
+                        t0 = time.perf_counter()
+                        cost, _ = opt.optimize(f_batch, iters=iters, verbose=False)
+                        times.append(time.perf_counter() - t0)
+                    runs.append({"seed": int(s), "best": float(cost), "time_s": min(times), "n_evals": counter["n"]})
             else:
                 raise ValueError(f"unknown peer {peer!r}")
             out["runs"][peer] = runs
