@@ -58,7 +58,8 @@ def test_identifiability_names_redundant_parameters(robot):
 
 def test_population_method_improves_and_is_seeded(robot):
     tw, qtr, ytr, qte, yte, _ = _twin_data(robot, "distance", n_train=150, n_test=100, seed=2)
-    kw = dict(measurement="distance", method="mrbmo", pop_size=20, max_iter=15, tol=None, seed=3)
+    kw = dict(measurement="distance", method="mrbmo", pop_size=20, max_iter=15, tol=None, seed=3,
+              fallback_to_initial=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         a = GeometricCalibrator(tw.nominal, **kw).fit(qtr, ytr)
@@ -156,3 +157,18 @@ def test_implausible_geometry_on_robotcali_is_flagged(robot):
         boxed = GeometricCalibrator(robot, measurement="distance", bounds="box").fit(q, L)
     assert boxed.implausible_ == []
     assert all(abs(v) <= 2.0 + 1e-9 for k, v in boxed.errors_.items() if k[0] in "da" and not k.startswith("alpha"))
+
+
+def test_population_method_never_returns_worse_than_nominal(robot):
+    tw, qtr, ytr, qte, yte, _ = _twin_data(robot, "distance", n_train=100, n_test=10, seed=5)
+    from robocal.errors import ConvergenceWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        raw = GeometricCalibrator(tw.nominal, method="pso", pop_size=5, max_iter=1, tol=None, seed=0,
+                                  fallback_to_initial=False).fit(qtr, ytr)
+        nominal_rmse = _rmse(ytr - raw.predict_nominal(qtr))
+        assert raw.train_rmse_ > nominal_rmse  # 10 random points in the box are worse than the nominal
+        with pytest.warns(ConvergenceWarning, match="did not improve"):
+            safe = GeometricCalibrator(tw.nominal, method="pso", pop_size=5, max_iter=1, tol=None, seed=0).fit(qtr, ytr)
+    assert safe.train_rmse_ == pytest.approx(nominal_rmse, rel=1e-9)

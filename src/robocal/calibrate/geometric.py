@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
-from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
+from ..errors import ConvergenceWarning, DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
 from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
 from ..measure.models import MEASUREMENTS
 from ..validation import check_joints
@@ -131,6 +131,11 @@ class GeometricCalibrator:
         identifiable, continue with them (at most this many extra rounds).
         Default 0: such parameters are redundant to first order and, freed,
         tend to drift to implausible values for a negligible gain.
+    fallback_to_initial : bool
+        Population methods: if the best point found is not better on the
+        training data than the initial values (nominal geometry, fitted
+        measurement setup), keep the initial values and warn with
+        :class:`ConvergenceWarning`.
     method_params : dict, optional
         Extra parameters for the optimizer.
 
@@ -163,7 +168,7 @@ class GeometricCalibrator:
 
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
-                 rank_tol=1e-6, relinearize=0, method_params=None):
+                 rank_tol=1e-6, relinearize=0, fallback_to_initial=True, method_params=None):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -178,13 +183,14 @@ class GeometricCalibrator:
         self.progress = progress
         self.rank_tol = rank_tol
         self.relinearize = relinearize
+        self.fallback_to_initial = fallback_to_initial
         self.method_params = method_params
 
     # ------------------------------------------------------------------ sklearn plumbing
     def get_params(self, deep: bool = True) -> dict:
         """Hyperparameters as a dict (scikit-learn protocol)."""
         keys = ["robot", "measurement", "method", "identify", "session_offsets", "bounds", "pop_size",
-                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "method_params"]
+                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "fallback_to_initial", "method_params"]
         return {k: getattr(self, k) for k in keys}
 
     def set_params(self, **params) -> "GeometricCalibrator":
@@ -490,7 +496,7 @@ class GeometricCalibrator:
                 f"{len(fixed)} parameter(s) cannot be identified from these data and stay at their initial values: "
                 f"{desc}. Identified {len(kept)} parameters; condition number of the scaled Jacobian {cond:.3g}.",
                 IdentifiabilityWarning,
-                stacklevel=2,
+                stacklevel=4,
             )
         self.identifiability_ = rounds
         self.theta_ = theta
@@ -543,7 +549,7 @@ class GeometricCalibrator:
                 "which usually means an effect the model lacks (e.g. per-session sensor offsets) and poor "
                 "extrapolation to new poses; try session_offsets=True with groups, or bounds='box'.",
                 IdentifiabilityWarning,
-                stacklevel=3,
+                stacklevel=5,
             )
 
     @staticmethod
@@ -647,7 +653,22 @@ class GeometricCalibrator:
                        patience=self.patience, seed=self.seed, progress=self.progress, **(self.method_params or {}))
         hist = {"rmse": res.history.best.tolist(), "time_s": res.history.time_s.tolist(),
                 "evals": res.history.evals.tolist()}
-        return res.x, hist, res.n_iter, res.stop_reason
+        x = res.x
+        x0 = np.clip(np.zeros(free.size), lb, ub)
+        f0 = float(f(x0[None])[0])
+        if self.fallback_to_initial and not res.fun < f0:
+            warnings.warn(
+                f"{method} did not improve on the initial (nominal) geometry within its budget "
+                f"(training RMSE {res.fun:.4g} mm vs {f0:.4g} mm after {res.n_iter} iterations); the initial "
+                "values are kept. Raise max_iter or pop_size, or use method='lm'.",
+                ConvergenceWarning,
+                stacklevel=5,
+            )
+            x = x0
+            hist["rmse"].append(f0)
+            hist["time_s"].append(hist["time_s"][-1] if hist["time_s"] else 0.0)
+            hist["evals"].append(hist["evals"][-1] if hist["evals"] else 0)
+        return x, hist, res.n_iter, res.stop_reason
 
     # ------------------------------------------------------------------ predict
     def _check_fitted(self):
