@@ -2,16 +2,23 @@
 
 Hyperparameter search trains one network per candidate (widths, learning
 rate, activation, initialisation). :func:`train_candidates` trains them in
-one loop: candidates of the same depth are stacked into padded parameter
-tensors of shape (K, ...), each candidate's unused units masked to zero, so
-one batched matmul per layer serves all K networks. Every candidate keeps its
-own learning rate (a batched Adam with a per-candidate step size), its own
-activation (candidates are stacked by depth and
-activation, so each stack uses torch's fused activation kernel) and its own early
-stopping. Masked units get zero gradients, and Adam leaves zero-gradient
-weights where they are, so each candidate follows the same trajectory it
-would follow alone in :func:`robocal.nn.train.train` with the same seeds, up
-to floating-point summation order.
+one loop: candidates of the same depth and activation are stacked into
+zero-padded parameter tensors of shape (K, ...) (one flat (K, n_weights)
+leaf with per-layer views), so one batched matmul per layer serves all K
+networks. Padded units stay exactly zero: their inputs and outputs are zero
+weights, act(0) = 0 for tanh / ReLU / leaky ReLU (sigmoid stacks are masked
+explicitly), so their gradients are zero and Adam leaves them in place. Every
+candidate keeps its own learning rate (a batched Adam with a per-candidate
+step size), its own initialisation and its own early stopping, so each
+follows the trajectory it would follow alone in :func:`robocal.nn.train.train`
+with the same seeds, up to floating-point summation order (tested in float64
+to 1e-9; in float32 the rounding differences grow over long training).
+
+Where it pays (measured in ``bench/tuning.py``): the one-after-another loop
+costs about one millisecond of dispatch overhead per Adam step whatever the
+width, so mini-batch training of small networks gains most; full-batch
+training on several hundred samples is compute-bound and gains little,
+because padding every candidate to the widest one costs arithmetic.
 
 Supported kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and
 ``"mlp"`` / ``"bp"`` / ``"dnn"`` (:class:`~robocal.nn.models.MLP`).
