@@ -130,6 +130,8 @@ def test_bad_parameters_are_named():
         ErrorCompensator(model="svm").fit(q, y)
     with pytest.raises(UnknownNameError, match="tune"):
         ErrorCompensator(tune="grid").fit(q, y)
+    with pytest.raises(UnknownNameError, match="neither an initialisation scheme"):
+        ErrorCompensator(init="kaiming").fit(q, y)
     with pytest.raises(DataError, match="device"):
         ErrorCompensator(device="tpu").fit(q, y)
     q[0, 0] = np.inf
@@ -145,8 +147,12 @@ def test_tuned_and_optimizer_initialised_fits():
     assert est.hyperparameters_["hidden"] == est.tuning_["best"]["hidden"]
     est = ErrorCompensator(model="dnn", tune="optuna", tune_budget=4, epochs=5, batch_size=None, seed=0).fit(q, y)
     assert len(est.tuning_["frequency"]) >= 1
-    est = ErrorCompensator(model="mlp", hidden=(4,), weight_init="pso", **FAST).fit(q, y)
+    est = ErrorCompensator(model="mlp", hidden=(4,), init="pso", init_params={"pop_size": 10, "max_iter": 5},
+                           **FAST).fit(q, y)
+    assert est.hyperparameters_["weight_init"] == "pso" and est.hyperparameters_["init"] == "xavier"
     assert np.isfinite(est.predict(q)).all()
+    est = ErrorCompensator(model="mlp", hidden=(4,), init="he", **FAST).fit(q, y)
+    assert est.hyperparameters_["init"] == "he" and est.hyperparameters_["weight_init"] is None
 
 
 # ---------------------------------------------------------------- corrected commands

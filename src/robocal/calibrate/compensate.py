@@ -80,8 +80,13 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         e.g. ``(13,) * 6``.
     activation : str
         Hidden activation (``tanh``/``tansig``, ``relu``, ``leaky_relu``, ``sigmoid``).
-    init : str
-        Weight initialisation (``xavier``, ``he``, ``normal``, ``torch``).
+    init : str or None
+        Initial weights: None (Xavier), a scheme (``"xavier"``, ``"he"``,
+        ``"normal"``, ``"torch"``), or a robocal.optim optimizer name
+        (``"ooa"``, ``"aswo"``, ``"pso"``, ``"ga"``, ...) that chooses the
+        initial weights by minimising the training MSE over the flat weight
+        vector (box [-1, 1] in standardised units) before gradient training
+        (OOA-DNN, ASWO-BP, PSO-BP, GA-BP).
     epochs : int
         Training epochs (seed 002: 500).
     lr : float
@@ -101,10 +106,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     tune_budget : int or None
         About this many candidate trainings for the search (default 100 for
         AMPSO as 20 particles x 5 generations, 50 optuna trials).
-    weight_init : str or None
-        A robocal.optim optimizer name (``"ooa"``, ``"aswo"``, ``"pso"``, ``"ga"``)
-        choosing the initial weights before gradient training (OOA-DNN,
-        ASWO-BP, ...).
+    init_params : dict or None
+        Options for optimizer-chosen initial weights (``pop_size``, ``max_iter``, ``bound``).
     model_params : dict or None
         Extra model options (e.g. ``{"root_weight": True}`` for the GNN).
     gp_subsample : int or None
@@ -136,10 +139,10 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         Input scaling (GP; networks keep theirs inside ``model_``).
     """
 
-    def __init__(self, *, model: str = "gnn", hidden=(30, 30, 30), activation: str = "tanh", init: str = "xavier",
+    def __init__(self, *, model: str = "gnn", hidden=(30, 30, 30), activation: str = "tanh", init: str | None = None,
                  epochs: int = 500, lr: float = 1e-3, batch_size: int | None = 64, val_fraction: float = 0.1,
                  patience: int | None = 100, weight_decay: float = 0.0, tune: str | None = None,
-                 tune_budget: int | None = None, weight_init: str | None = None, model_params: dict | None = None,
+                 tune_budget: int | None = None, init_params: dict | None = None, model_params: dict | None = None,
                  gp_subsample: int | None = 400, seed: int | None = None, device: str = "cpu",
                  dtype: str = "float64", progress: bool = False):
         self.model = model
@@ -154,7 +157,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.weight_decay = weight_decay
         self.tune = tune
         self.tune_budget = tune_budget
-        self.weight_init = weight_init
+        self.init_params = init_params
         self.model_params = model_params
         self.gp_subsample = gp_subsample
         self.seed = seed
@@ -188,6 +191,21 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                            weight_decay=float(self.weight_decay), dtype=str(self.dtype),
                            progress=bool(self.progress)).validate()
 
+    def _init_choice(self) -> tuple[str, str | None]:
+        """(initialisation scheme, optimizer name or None) from ``init``."""
+        from .. import optim
+        from ..nn import INITS
+
+        if self.init is None:
+            return "xavier", None
+        key = str(self.init).lower()
+        if key in INITS:
+            return key, None
+        if key in optim.names():
+            return "xavier", key
+        raise UnknownNameError(f"init {self.init!r} is neither an initialisation scheme ({', '.join(INITS)}) nor a "
+                               f"robocal.optim optimizer ({', '.join(optim.names())}); pick one of those.")
+
     def _check_params(self) -> str:
         kind = str(self.model).lower()
         if kind not in MODEL_KINDS:
@@ -197,6 +215,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         if self.tune is not None and kind == "gp":
             raise DataError("tune applies to the networks; the GP tunes its kernel by maximum likelihood. "
                             "Use tune=None with model='gp'.")
+        if kind != "gp":
+            self._init_choice()
         if self.tune_budget is not None and int(self.tune_budget) < 2:
             raise DataError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
         if str(self.device) != "cpu":
@@ -239,8 +259,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         from ..validation import check_seed
 
         rng = check_seed(self.seed)
+        scheme, weight_init = self._init_choice()
         hp = {"hidden": [int(h) for h in np.atleast_1d(self.hidden)], "lr": float(self.lr),
-              "activation": str(self.activation), "init": str(self.init)}
+              "activation": str(self.activation), "init": scheme}
         cfg = self._train_config()
         mp = dict(self.model_params or {})
         if self.tune == "ampso":
@@ -252,15 +273,16 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             self.tuning_ = res.to_dict()
         elif self.tune == "optuna":
             res = optuna_tune(X, Y, kind=kind, n_trials=int(self.tune_budget or 50), lr=float(self.lr),
-                              activation=str(self.activation), init=str(self.init), config=cfg, seed=rng,
+                              activation=str(self.activation), init=scheme, config=cfg, seed=rng,
                               model_params=mp)
             hp.update({"hidden": list(res.best["hidden"])})
             self.tuning_ = res.to_dict()
         net_model = build_model(kind, X.shape[1], Y.shape[1], hidden=tuple(hp["hidden"]),
                                 activation=hp["activation"], init=hp["init"], seed=rng, **mp)
-        net = train(net_model, X, Y, self._train_config(lr=hp["lr"]), seed=rng, init=self.weight_init)
+        net = train(net_model, X, Y, self._train_config(lr=hp["lr"]), seed=rng, init=weight_init,
+                    init_params=dict(self.init_params or {}))
         self.model_ = net
-        self.hyperparameters_ = {**hp, "model": kind, "model_params": mp, "weight_init": self.weight_init}
+        self.hyperparameters_ = {**hp, "model": kind, "model_params": mp, "weight_init": weight_init}
         self.history_ = net.history
 
     def _gp_kernel(self, d: int):
