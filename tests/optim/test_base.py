@@ -118,6 +118,10 @@ def test_callback_stops_and_sees_progress():
 def test_progress_bar_runs():
     res = minimize(Problem(functions.sphere, LB, UB), "pso", max_iter=3, progress=True, seed=0)
     assert res.n_iter == 3
+    res = minimize(Problem(functions.sphere, LB, UB), "rbmo", max_evals=95, progress=True, seed=0)
+    assert res.n_evals == 95 and res.stop_reason == "max_evals"
+    res = minimize(Problem(None, LB, UB, residuals=lambda x: x - 1), "lm", progress=True)
+    assert res.fun < 1e-12
 
 
 def test_ask_tell_protocol_manual_loop():
