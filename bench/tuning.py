@@ -56,6 +56,28 @@ def residual_data(n: int, seed: int = 0):
     return q, y
 
 
+def _scaling(seed: int) -> dict:
+    """Milliseconds per Adam step (mini-batch 64, 640 samples): one network vs width, one stack vs K."""
+    q, y = residual_data(800, seed)
+    cfg = TrainConfig(epochs=20, batch_size=64, patience=None, val_fraction=0.2)
+    steps = cfg.epochs * 10
+    one, stack = {}, {}
+    for w in (5, 20, 40):
+        c = [Candidate((w, w, w), lr=1e-3, activation="tanh", seed=0)]
+        t0 = time.perf_counter()
+        train_candidates_sequential("gnn", c, q, y, cfg, seed=seed)
+        one[w] = 1e3 * (time.perf_counter() - t0) / steps
+    for k in (1, 5, 10, 20):
+        c = [Candidate((20, 20, 20), lr=1e-3, activation="tanh", seed=i) for i in range(k)]
+        t0 = time.perf_counter()
+        train_candidates("gnn", c, q, y, cfg, seed=seed)
+        stack[k] = 1e3 * (time.perf_counter() - t0) / steps
+    print("ms per Adam step, mini-batch 64 (incl. per-epoch validation):")
+    print("  one network, widths w-w-w:   " + "  ".join(f"w={w}: {v:.2f}" for w, v in one.items()))
+    print("  one stack of K 20-20-20 nets: " + "  ".join(f"K={k}: {v:.2f} ({v / k:.2f}/net)" for k, v in stack.items()))
+    return {"ms_per_step_one_network_by_width": one, "ms_per_step_stack_by_K": stack}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=100)
@@ -65,6 +87,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="timed repeats per arm (min reported)")
     ap.add_argument("--settings", default="minibatch64,fullbatch")
     ap.add_argument("--buckets", default="auto", type=lambda v: v if v == "auto" else int(v))
+    ap.add_argument("--scaling", action="store_true",
+                    help="also time one Adam step against width (one network) and against K (one stack)")
     args = ap.parse_args()
 
     lb, ub = AMPSO_BOUNDS
@@ -124,7 +148,9 @@ def main() -> None:
     print("fitness told to AMPSO: the first row's held-out RMSE; best so far "
           f"{opt.best_f:.4f} mm ({decode_ampso(opt.best_x)})")
 
-    out = {"benchmark": "tuning", "version": __version__, "python": platform.python_version(),
+    scaling = _scaling(args.seed) if args.scaling else None
+
+    out = {"benchmark": "tuning", "scaling": scaling, "version": __version__, "python": platform.python_version(),
            "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
            "n_samples": args.n, "pop": args.pop, "epochs": args.epochs, "seed": args.seed,
            "candidates": [{**h, "hidden": list(h["hidden"])} for h in hps], "rows": rows,

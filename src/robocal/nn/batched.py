@@ -237,32 +237,49 @@ def _seed_int(seed) -> int:
     return int(check_seed(seed).integers(0, 2**63 - 1))
 
 
-def _padded_cost(widths: np.ndarray) -> float:
-    """Work of one padded stack: K x (sum of layer widths + sum of products of neighbours)."""
-    hmax = widths.max(axis=0).astype(float)
-    return len(widths) * float(hmax.sum() + (hmax[:-1] * hmax[1:]).sum() / 8.0)
+# cost model of one stack step, fitted to bench/tuning.py --scaling on a 2-core CPU:
+# about 0.45 ms of fixed dispatch per stack and 0.13 ms per 20-20-20 network
+_STACK_OVERHEAD = 0.45
+_NET_COST_20 = 0.13
+
+
+def _net_cost(hmax: np.ndarray) -> float:
+    """Relative work of one padded network: elementwise (sum of widths) + matmul (neighbour products)."""
+    h = hmax.astype(float)
+    return float(h.sum() + (h[:-1] * h[1:]).sum() / 20.0)
+
+
+def _stack_cost(widths: np.ndarray) -> float:
+    scale = _NET_COST_20 / _net_cost(np.full(widths.shape[1], 20.0))
+    return _STACK_OVERHEAD + len(widths) * scale * _net_cost(widths.max(axis=0))
 
 
 def _split_by_width(idx: list[int], candidates: list, n_buckets) -> list[list[int]]:
     """Split one group into width buckets (sorted by total width) to cut padding.
 
-    ``n_buckets="auto"`` picks 1 or 2 buckets per group, whichever has the
-    lower padded cost plus a fixed per-stack overhead.
+    ``n_buckets="auto"`` chooses the contiguous split of the sorted group that
+    minimises a fitted cost model (fixed cost per stack plus padded work per
+    network), by dynamic programming; an int gives that many equal buckets.
     """
-    if n_buckets == 1 or len(idx) < 4:
+    if n_buckets == 1 or len(idx) < 2:
         return [idx]
     order = sorted(idx, key=lambda i: (sum(candidates[i].hidden), tuple(candidates[i].hidden)))
     w = np.array([candidates[i].hidden for i in order])
-    if n_buckets == "auto":
-        overhead = 0.5 * _padded_cost(w) / len(w) * 4  # a stack costs about four candidates' worth of launches
-        best_cut, best = None, _padded_cost(w) + overhead
-        for cut in range(2, len(order) - 1):
-            c = _padded_cost(w[:cut]) + _padded_cost(w[cut:]) + 2 * overhead
-            if c < best:
-                best_cut, best = cut, c
-        return [order] if best_cut is None else [order[:best_cut], order[best_cut:]]
-    k = int(n_buckets)
-    return [list(part) for part in np.array_split(np.array(order), k) if len(part)]
+    if n_buckets != "auto":
+        return [list(part) for part in np.array_split(np.array(order), int(n_buckets)) if len(part)]
+    n = len(order)
+    best = [0.0] + [np.inf] * n
+    cut = [0] * (n + 1)
+    for j in range(1, n + 1):
+        for i in range(j):
+            c = best[i] + _stack_cost(w[i:j])
+            if c < best[j]:
+                best[j], cut[j] = c, i
+    parts, j = [], n
+    while j > 0:
+        parts.append(order[cut[j]:j])
+        j = cut[j]
+    return parts[::-1]
 
 
 def _group_key(c: Candidate) -> tuple:
@@ -298,7 +315,7 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     n_buckets : int or "auto"
         Width buckets per (depth, activation family) group: candidates are
         sorted by total width and split so that narrow networks are not
-        padded to the widest one; ``"auto"`` chooses 1 or 2 by a cost model.
+        padded to the widest one; ``"auto"`` picks the split by a cost model.
 
     Returns
     -------
