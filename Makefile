@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-full bench venv clean
+.PHONY: demo test test-full bench bench-peers venv clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -26,7 +26,16 @@ test: $(STAMP)
 test-full: $(STAMP)
 	ROBOCAL_FULL=1 $(PY) -m pytest -q -n 2
 
+# Peer libraries (mealpy, pyswarms, roboticstoolbox-python, pybotics) pin other
+# numpy versions, so they live in their own environments; the benchmarks drive
+# them by subprocess and skip a peer, saying so, when it is missing.
+bench-peers:
+	sh bench/peers/setup.sh
+	test -x .venv-kin-peers/bin/python || $(PYTHON) -m venv .venv-kin-peers
+	.venv-kin-peers/bin/pip install -q roboticstoolbox-python pybotics
+
 bench: $(STAMP)
+	mkdir -p bench/out
 	for f in bench/*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
 
 clean:
