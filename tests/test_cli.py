@@ -60,3 +60,42 @@ def test_calibrate_wrong_columns_is_a_clear_error(wire_file, tmp_path):
     r = runner.invoke(app, ["calibrate", str(wire_file), "--split", "grouped", "--out", str(tmp_path / "x"), *cols,
                             "--col", "L=wire"], env={"COLUMNS": "200"})
     assert r.exit_code == 2 and "'run' column" in r.output
+
+
+@pytest.fixture
+def residual_file(tmp_path):
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1.0, 1.0, size=(150, 6))
+    res = np.column_stack([0.3 * np.sin(q[:, 1]), 0.2 * np.cos(q[:, 2]), 0.1 * q[:, 0]])
+    df = pd.DataFrame(np.rad2deg(q), columns=[f"q{i}" for i in range(1, 7)])
+    df[["ex", "ey", "ez"]] = res
+    p = tmp_path / "res.csv"
+    df.to_csv(p, index=False)
+    return p, q, res
+
+
+def test_compensate_fit_predict_correct(residual_file, tmp_path):
+    path, q, res = residual_file
+    model = tmp_path / "model"
+    r = runner.invoke(app, ["compensate", "fit", str(path), "--targets", "ex,ey,ez", "--model", "gp", "--out", str(model)],
+                      env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    info = json.loads((model / "fit.json").read_text())
+    assert info["train_rmse"] < 0.05 and info["inputs"][0] == "q1"
+    pred_csv = tmp_path / "pred.csv"
+    r = runner.invoke(app, ["compensate", "predict", str(model), str(path), "--out", str(pred_csv)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    pred = pd.read_csv(pred_csv).to_numpy()
+    assert pred.shape == (150, 3) and np.sqrt(np.mean((pred - res) ** 2)) < 0.05
+    out = tmp_path / "corr.csv"
+    r = runner.invoke(app, ["compensate", "correct", str(model), str(path), "--out", str(out)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    corr = pd.read_csv(out)
+    assert corr["predicted_error_mm"].max() < 1e-2
+    # the corrected commands differ from the nominal ones (the correction did something)
+    assert np.abs(np.deg2rad(corr[[f"q{i}" for i in range(1, 7)]].to_numpy()) - q).max() > 1e-5
+
+
+def test_compensate_predict_with_missing_model_is_clear(tmp_path, residual_file):
+    r = runner.invoke(app, ["compensate", "predict", str(tmp_path / "nope"), str(residual_file[0])], env={"COLUMNS": "200"})
+    assert r.exit_code == 2 and "fit.json" in r.output

@@ -106,16 +106,30 @@ def calibrate(
     split: SplitKind = typer.Option(SplitKind.random, help="Held-out evaluation: random 80/20, grouped 5-fold by run, or none."),
     session_offsets: bool = typer.Option(False, help="Identify one cable-length offset per run (distance only; needs runs)."),
     run_from: Optional[str] = typer.Option(None, help="Comma-separated joint columns whose consecutive equal values define runs (e.g. q3,q4,q5,q6), when the file has no 'run' column."),
+    bounds: Optional[str] = typer.Option(None, help="Search box around nominal: 'box' (the default box), 'MM,DEG' DH half-widths (e.g. 5,2), or omit for unbounded LM."),
+    pop_size: int = typer.Option(50, help="Population size (population methods)."),
+    max_iter: int = typer.Option(50, help="Iteration budget (population methods)."),
     seed: int = typer.Option(0, help="Random seed."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results."""
     from .calibrate.runner import run_calibration
 
+    box = None
+    if bounds:
+        if bounds == "box":
+            box = "box"
+        else:
+            try:
+                mm, deg = (float(v) for v in bounds.split(","))
+            except ValueError:
+                raise typer.BadParameter(f"--bounds expects 'box' or 'MM,DEG' (e.g. 5,2), got {bounds!r}") from None
+            box = (mm, deg)
     try:
         res = run_calibration(
             data, robot=robot, measurement=measurement.value, method=method, out=out, columns=_parse_cols(col),
             angle_unit=angle_unit, split=split.value, session_offsets=session_offsets,
             run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
+            bounds=box, pop_size=pop_size, max_iter=max_iter,
         )
     except RobocalError as exc:
         _fail(exc)
@@ -237,14 +251,17 @@ def compensate_correct(
     model_dir: Path = typer.Argument(..., help="Folder written by `robocal compensate fit` with position residuals (x, y, z)."),
     targets: Path = typer.Argument(..., help="Table of commanded joint values q1..qn (the nominal commands)."),
     robot: str = typer.Option("abb_irb120"),
+    calibration: Optional[Path] = typer.Option(None, help="calibration.json from `robocal calibrate` (default: nominal robot)."),
     out: Path = typer.Option(Path("results/corrected.csv")),
     angle_unit: str = typer.Option("deg"),
+    tol: float = typer.Option(1e-3, help="Tolerance on the predicted landing error (mm)."),
 ) -> None:
     """Turn target commands into corrected commands (target minus predicted error, iterated)."""
     from .calibrate.runner import correct_commands
 
     try:
-        info = correct_commands(model_dir, targets, robot=robot, out=out, angle_unit=angle_unit)
+        info = correct_commands(model_dir, targets, robot=robot, calibration=calibration, out=out,
+                                angle_unit=angle_unit, tol=tol)
     except RobocalError as exc:
         _fail(exc)
     console.print(f"wrote {out}; predicted landing error after correction: max {info['max_residual_mm']:.4f} mm")

@@ -21,7 +21,7 @@ from ..errors import DataError
 from ..report import error_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
 
-__all__ = ["read_measurements", "run_calibration"]
+__all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"]}
 
@@ -156,3 +156,132 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                       out / "point_errors.png", title=f"{robot}: held-out errors ({split_desc})")
     write_json_atomic(out / "results.json", results)
     return results
+
+
+# ---------------------------------------------------------------------- compensate fit / predict / correct
+_MODEL_FILE = "compensator.pt"
+
+
+def _angle_cols(cols: Sequence[str]) -> list[str]:
+    return [c for c in cols if c.startswith("q")]
+
+
+def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str], model: str = "gnn",
+                    angle_unit: str = "deg", epochs: int = 500, seed: int = 0, out="results/compensator",
+                    **compensator_kw) -> dict:
+    """Fit an :class:`ErrorCompensator` on a table of inputs and residuals and save it.
+
+    Parameters
+    ----------
+    data : str or Path
+        Table with the ``inputs`` columns (joint angles ``q*`` in ``angle_unit``;
+        other inputs as they are) and the ``targets`` residual columns (mm).
+    out : str or Path
+        Folder; receives ``compensator.pt`` and ``fit.json``.
+
+    Returns
+    -------
+    dict
+        ``{"train_rmse", "n_samples", "inputs", "targets", "model", ...}``.
+    """
+    from .compensate import ErrorCompensator
+
+    inputs, targets = [c.strip() for c in inputs], [c.strip() for c in targets]
+    df = read_table(data, required=[*inputs, *targets], angle_columns=_angle_cols(inputs), angle_unit=angle_unit)
+    X = df[inputs].to_numpy(dtype=float)
+    Y = df[targets].to_numpy(dtype=float)
+    Y = Y[:, 0] if Y.shape[1] == 1 else Y
+    t0 = time.perf_counter()
+    kw = dict(model=model, seed=seed, **compensator_kw)
+    if model != "gp":
+        kw["epochs"] = epochs
+    est = ErrorCompensator(**kw).fit(X, Y)
+    resid = Y - est.predict(X)
+    info = {
+        "robocal_version": __version__, "model": model, "inputs": inputs, "targets": targets,
+        "angle_unit_in_file": angle_unit, "n_samples": int(len(X)), "seed": seed,
+        "train_rmse": error_stats(resid)["rmse"], "time_s": time.perf_counter() - t0,
+        "config": {k: v for k, v in kw.items()},
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    est.save(out / _MODEL_FILE)
+    write_json_atomic(out / "fit.json", info)
+    return info
+
+
+def _load_fitted(model_dir):
+    import json
+
+    from ..errors import ModelFileError
+    from .compensate import ErrorCompensator
+
+    model_dir = Path(model_dir)
+    meta_path = model_dir / "fit.json"
+    if not meta_path.is_file():
+        raise ModelFileError(f"{model_dir}: no fit.json; pass a folder written by `robocal compensate fit`.")
+    try:
+        info = json.loads(meta_path.read_text())
+        inputs, targets = info["inputs"], info["targets"]
+    except (ValueError, KeyError) as exc:
+        raise ModelFileError(f"{meta_path}: corrupt ({exc}); refit with `robocal compensate fit`.") from None
+    return ErrorCompensator.load(model_dir / _MODEL_FILE), info
+
+
+def _write_csv(path, header: list[str], rows: np.ndarray) -> Path:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(np.asarray(rows).tolist())
+    return write_text_atomic(Path(path), buf.getvalue())
+
+
+def predict_compensator(model_dir, data, *, out="results/predicted.csv", angle_unit: str = "deg") -> Path:
+    """Predict residuals for new inputs with a saved compensator; write them as CSV (mm)."""
+    est, info = _load_fitted(model_dir)
+    inputs = info["inputs"]
+    df = read_table(data, required=inputs, angle_columns=_angle_cols(inputs), angle_unit=angle_unit)
+    pred = np.asarray(est.predict(df[inputs].to_numpy(dtype=float)))
+    pred = pred[:, None] if pred.ndim == 1 else pred
+    return _write_csv(out, [f"{t}_pred" for t in info["targets"]], pred)
+
+
+def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibration=None, out="results/corrected.csv",
+                     angle_unit: str = "deg", tol: float = 1e-3) -> dict:
+    """Corrected joint commands for target configurations (compensator of position errors from q).
+
+    Each target row holds the nominal command ``q1..qn``; its target tool
+    position is where the (calibrated) model puts it. The command is
+    iterated until the model's position plus the predicted error lands on
+    the target (:meth:`ErrorCompensator.compensate`). Output columns are the
+    corrected commands in ``angle_unit`` and the predicted landing error (mm).
+
+    Parameters
+    ----------
+    calibration : str or Path, optional
+        A ``calibration.json`` from ``robocal calibrate``; its calibrated
+        robot is the model (default: the nominal catalog robot).
+    """
+    from .. import robots
+
+    est, info = _load_fitted(model_dir)
+    if len(info["targets"]) != 3:
+        raise DataError(f"{model_dir}: correction needs a compensator of position errors (3 target columns), "
+                        f"this one predicts {info['targets']}.")
+    if calibration is not None:
+        from .geometric import load_calibration
+
+        rb = load_calibration(calibration).robot_
+    else:
+        rb = robots.get(robot)
+    qcols = [f"q{i + 1}" for i in range(rb.n_joints)]
+    rev = [c for c, r in zip(qcols, rb.revolute) if r]
+    df = read_table(targets, required=qcols, angle_columns=rev, angle_unit=angle_unit)
+    q = df[qcols].to_numpy(dtype=float)
+    q_cmd, cinfo = est.compensate(rb, q, tol=tol, return_info=True)
+    shown = q_cmd.copy()
+    if angle_unit == "deg":
+        shown[:, rb.revolute] = np.rad2deg(shown[:, rb.revolute])
+    err = np.asarray(cinfo["predicted_error_mm"], dtype=float)
+    _write_csv(out, [*qcols, "predicted_error_mm"], np.column_stack([shown, err]))
+    return {"max_residual_mm": float(err.max()), "converged": int(np.sum(cinfo["converged"])), "n": int(len(q))}
