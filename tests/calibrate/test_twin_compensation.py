@@ -1,0 +1,98 @@
+"""Issue 5 on the twin: geometric + learned compensation and the closed loop, against the noise level.
+
+Scenario (robocal.experiments.twin_closed_loop.SCENARIO, fixed before measuring):
+IRB 120, DH errors +-0.5 mm / +-0.2 deg, joint compliance 1e-5 rad/(N m) under
+gravity + 3 kg payload (0.31 mm RMS tool deflection), tracker noise 0.02 mm per
+coordinate (0.035 mm 3-D RMSE); 500 LHS training poses, 200 held-out poses.
+The default learned model: one GP per residual component in the joint-1 frame.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from robocal.calibrate import ErrorCompensator, GeometricCalibrator
+from robocal.errors import DataError, ShapeError
+from robocal.experiments.twin_closed_loop import (SCENARIO, TwinResidualModel, corrected_commands, rmse3,
+                                                  run_twin_compensation)
+from robocal.robots import get
+from robocal.simulate import make_twin, sample_joints
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_twin_compensation(n_train=500, n_test=200, seed=0)
+
+
+def test_scenario_has_non_geometric_errors_well_above_noise(result):
+    assert result["noise_rmse_mm"] == pytest.approx(SCENARIO["noise_mm"] * np.sqrt(3), rel=0.15)
+    assert 0.1 < result["compliance_deflection_rmse_mm"] < 0.5
+    # what geometry cannot explain stays far above the noise: the learned stage has work to do
+    assert result["held_out"]["geometric"]["noise_free_rmse_mm"] > 3 * result["noise_rmse_mm"]
+
+
+def test_geometric_plus_learned_within_1_5x_noise_and_geometric_alone_clearly_worse(result):
+    h = result["held_out"]
+    best = h["gp_joint1_per_output"]
+    assert best["ratio_to_noise"] <= 1.5, best
+    assert h["geometric"]["ratio_to_noise"] > 3.0, h["geometric"]
+    assert h["geometric"]["rmse_mm"] > 2.5 * best["rmse_mm"]
+    assert h["nominal"]["rmse_mm"] > h["geometric"]["rmse_mm"]
+
+
+def test_closed_loop_lands_within_1_5x_noise(result):
+    c = result["closed_loop"]
+    best = c["gp_joint1_per_output"]
+    assert best["converged"] == result["scenario"]["n_test"]
+    assert best["true_ratio_to_noise"] <= 1.5, best       # noise-free true landing vs target
+    assert best["measured_ratio_to_noise"] <= 1.5, best   # landing as the tracker sees it
+    # without the learned stage (or without any calibration) the landings are clearly worse
+    assert c["geometric"]["true_rmse_mm"] > 3 * best["true_rmse_mm"]
+    assert c["open_loop_nominal"]["true_rmse_mm"] > 5 * c["geometric"]["true_rmse_mm"]
+
+
+def _small_setup(n=120, seed=0):
+    robot = get("abb_irb120")
+    twin = make_twin(robot, measurement="position", compliance=1e-5, payload_kg=3.0, noise_mm=0.02, seed=seed)
+    q = sample_joints(robot, n, seed=seed + 1, margin=0.05)
+    y = twin.measure(q, seed=seed + 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = GeometricCalibrator(robot, measurement="position", method="lm").fit(q, y)
+    return robot, twin, q, cal, cal.residuals(q, y)
+
+
+def test_corrected_commands_matches_error_compensator_compensate():
+    robot, twin, q, cal, res = _small_setup()
+    comp = ErrorCompensator(model="gp", gp_subsample=60, seed=0).fit(q, res)
+    qt = sample_joints(robot, 20, seed=9, margin=0.05)
+    targets = twin.nominal.replace(base=twin.true.base).position(qt)
+    q_lib, info = comp.compensate(cal.robot_, targets, q0=qt, tol=1e-4, return_info=True)
+    q_own, own = corrected_commands(cal.robot_, targets, qt, comp.predict, tol=1e-4)
+    assert info["converged"].all() and own["converged"].all()
+    np.testing.assert_allclose(q_own, q_lib, atol=1e-9)
+    landing = cal.robot_.position(q_own) + comp.predict(q_own)
+    assert np.linalg.norm(landing - targets, axis=1).max() < 1e-4
+
+
+def test_joint1_frame_round_trip_and_inputs():
+    robot, twin, q, cal, res = _small_setup(60)
+    B = np.asarray(cal.robot_.base)[:3, :3]
+    m = TwinResidualModel("gp", frame="joint1", base_rotation=B, gp_subsample=30)
+    np.testing.assert_allclose(m._from_model(q, m._to_model(q, res)), res, atol=1e-12)
+    # the frame turns with q1: a residual fixed in the joint-1 frame is not fixed in the tracker frame
+    r1 = m._to_model(q, res)
+    assert not np.allclose(r1, res)
+    with pytest.raises(DataError, match="base_rotation"):
+        TwinResidualModel("gp", frame="joint1")
+    with pytest.raises(DataError, match="frame"):
+        TwinResidualModel("gp", frame="tool")
+    with pytest.raises(ShapeError, match="one residual per pose"):
+        TwinResidualModel("gp", frame="instrument").fit(q, res[:-1])
+    with pytest.raises(ShapeError, match="one start per target"):
+        corrected_commands(cal.robot_, res[:5], q[:4])
+
+
+def test_rmse3_is_3d():
+    assert rmse3(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]])) == pytest.approx(np.sqrt(12.5))
