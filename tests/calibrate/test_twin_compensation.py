@@ -11,9 +11,10 @@ import warnings
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from robocal.calibrate import ErrorCompensator, GeometricCalibrator
-from robocal.errors import DataError, ShapeError
+from robocal.errors import ConvergenceWarning, DataError, ShapeError
 from robocal.experiments.twin_closed_loop import (SCENARIO, TwinResidualModel, corrected_commands, rmse3,
                                                   run_twin_compensation)
 from robocal.robots import get
@@ -44,11 +45,13 @@ def test_geometric_plus_learned_within_1_5x_noise_and_geometric_alone_clearly_wo
 def test_closed_loop_lands_within_1_5x_noise(result):
     c = result["closed_loop"]
     best = c["gp_joint1_per_output"]
-    assert best["converged"] == result["scenario"]["n_test"]
+    # targets the calibrated model cannot reach (stretched arm) are counted apart: at most 1 %
+    assert best["n_converged"] >= 0.99 * result["scenario"]["n_test"]
     assert best["true_ratio_to_noise"] <= 1.5, best       # noise-free true landing vs target
     assert best["measured_ratio_to_noise"] <= 1.5, best   # landing as the tracker sees it
     # without the learned stage (or without any calibration) the landings are clearly worse
     assert c["geometric"]["true_rmse_mm"] > 3 * best["true_rmse_mm"]
+    assert c["geometric"]["all_true_rmse_mm"] > 2 * best["all_true_rmse_mm"]
     assert c["open_loop_nominal"]["true_rmse_mm"] > 5 * c["geometric"]["true_rmse_mm"]
 
 
@@ -65,7 +68,8 @@ def _small_setup(n=120, seed=0):
 
 def test_corrected_commands_matches_error_compensator_compensate():
     robot, twin, q, cal, res = _small_setup()
-    comp = ErrorCompensator(model="gp", gp_subsample=60, seed=0).fit(q, res)
+    with threadpool_limits(limits=1):
+        comp = ErrorCompensator(model="gp", gp_subsample=60, seed=0).fit(q, res)
     qt = sample_joints(robot, 20, seed=9, margin=0.05)
     targets = twin.nominal.replace(base=twin.true.base).position(qt)
     q_lib, info = comp.compensate(cal.robot_, targets, q0=qt, tol=1e-4, return_info=True)
@@ -96,3 +100,23 @@ def test_joint1_frame_round_trip_and_inputs():
 
 def test_rmse3_is_3d():
     assert rmse3(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]])) == pytest.approx(np.sqrt(12.5))
+
+
+def test_fixed_point_backtracks_on_an_out_of_reach_target():
+    """A target 5 mm beyond the arm's reach: no convergence, the best command found, never worse than the start."""
+    robot = get("abb_irb120")
+    q = np.array([[0.3, 0.2, -np.arctan2(302.0, 70.0) + 0.02, 0.1, 0.4, 0.0]])  # elbow nearly stretched
+    p = robot.position(q)
+    shoulder = robot.replace(dh=robot.dh[:1], joint_types=robot.joint_types[:1], limits=robot.limits[:1]).fk(q[:, :1])
+    c = shoulder[0, :3, 3]
+    reach = 270.0 + np.hypot(302.0, 70.0) + 72.0  # upper arm + forearm to wrist + flange, from the shoulder
+    far = c + (p[0] - c) / np.linalg.norm(p[0] - c) * (reach + 5.0)
+    zero = lambda qq: np.zeros((len(qq), 3))  # noqa: E731
+    with pytest.warns(ConvergenceWarning, match="did not reach"):
+        qc, info = corrected_commands(robot, far[None], q, zero, max_iter=30)
+    assert not info["converged"][0]
+    start_err = np.linalg.norm(robot.position(q) - far)
+    assert info["predicted_error_mm"][0] <= start_err  # never worse than the start
+    # and it ends near the closest reachable point, exactly 5 mm away (the arm fully stretched towards it)
+    assert 5.0 - 1e-6 <= info["predicted_error_mm"][0] < 5.5
+    assert np.all(qc >= robot.limits[:, 0]) and np.all(qc <= robot.limits[:, 1])

@@ -45,7 +45,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
 from ..validation import check_2d, check_finite
 
-__all__ = ["ErrorCompensator", "read_model_meta", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
+__all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
 
 FORMAT = "robocal.ErrorCompensator"
 FORMAT_VERSION = 1
@@ -361,7 +361,11 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         is iterated, ``q <- q + J(q)^+ (p* - robot.position(q) - predict(q))``
         (``J`` the central-difference Jacobian of ``robot.position`` w.r.t. q,
         ``^+`` the pseudo-inverse: the minimum-norm joint step), until the
-        predicted landing is within ``tol`` mm of the target.
+        predicted landing is within ``tol`` mm of the target. A step that does
+        not lower a row's predicted error is halved and retried from the best
+        command so far, and each row returns its best command
+        (:func:`fixed_point_commands`), so targets near a singularity or just
+        out of reach do not wander off.
 
         Parameters
         ----------
@@ -416,34 +420,13 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             if q is None or t.shape[1] != n:
                 raise ShapeError(f"targets must have {n} (joint) or 3 (position) columns, got {t.shape[1]}.")
             p_star = np.asarray(robot.position(t), dtype=float)
-        lim = getattr(robot, "limits", None)
-        lim = None if lim is None else np.asarray(lim, dtype=float)
-        m = len(q)
-        eye = np.eye(n) * fd_step
-        active = np.ones(m, dtype=bool)
-        err = np.full(m, np.inf)
-        it = 0
-        for it in range(int(max_iter) + 1):
-            landing = np.asarray(robot.position(q), dtype=float) + self.predict(q).reshape(m, 3)
-            r = p_star - landing
-            err = np.linalg.norm(r, axis=1)
-            active = err > tol
-            if not active.any() or it == int(max_iter):
-                break
-            qa = q[active]
-            qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
-            qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
-            diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
-            J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)  # (Ma, 3, n)
-            dq = np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active])
-            q[active] = qa + dq
-            if lim is not None:
-                q = np.clip(q, lim[:, 0], lim[:, 1])
-        if active.any():
-            warnings.warn(f"compensate: {int(active.sum())} of {m} targets did not reach tol={tol} mm in "
-                          f"{max_iter} iterations (worst predicted error {err.max():.4g} mm); they may be near a "
-                          "singularity or a joint limit.", ConvergenceWarning, stacklevel=2)
-        info = {"predicted_error_mm": err, "converged": ~active, "n_iter": int(it)}
+        q, info = fixed_point_commands(robot, p_star, q, lambda qq: self.predict(qq).reshape(len(qq), 3),
+                                       tol=tol, max_iter=max_iter, fd_step=fd_step)
+        if not info["converged"].all():
+            warnings.warn(f"compensate: {int((~info['converged']).sum())} of {len(q)} targets did not reach tol={tol} "
+                          f"mm in {max_iter} iterations (worst predicted error {info['predicted_error_mm'].max():.4g} "
+                          "mm); they may be near a singularity, a joint limit or out of reach. Their commands are the "
+                          "best iterate found.", ConvergenceWarning, stacklevel=2)
         return (q, info) if return_info else q
 
     def correct_cartesian(self, targets, *, tol: float = 1e-4, max_iter: int = 50, return_info: bool = False):
@@ -579,6 +562,78 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             raise ModelFileError(f"model file {path} is damaged: its weights do not match its description "
                                  f"({type(exc).__name__}: {exc}); re-fit and save the compensator again.") from None
         return est
+
+
+def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_iter: int = 30, fd_step: float = 1e-6):
+    """Iterate joint commands until ``robot.position(q) + predict(q)`` is within ``tol`` of ``p_star``.
+
+    Each row takes the step ``dq = J(q)^+ (p* - robot.position(q) - predict(q))``
+    (``J`` the central-difference position Jacobian of ``robot``, ``^+`` the
+    pseudo-inverse). A step that does not lower the row's predicted error is
+    halved and retried from the best command so far (backtracking): near a
+    singularity, or for a target just out of reach, the full step overshoots
+    and the plain iteration oscillates or wanders off to a joint limit. The
+    returned command of every row is the best one found.
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        ``position(q) -> (M, 3)`` mm, ``n_joints``, optional ``limits`` (n, 2).
+    p_star : ndarray, shape (M, 3)
+        Target positions, mm.
+    q0 : ndarray, shape (M, n)
+        Starting commands, rad (mm for prismatic joints).
+    predict : callable
+        ``q (M, n) -> (M, 3)``: predicted error of the landing, mm.
+    tol : float
+        mm.
+    max_iter : int
+    fd_step : float
+
+    Returns
+    -------
+    q : ndarray, shape (M, n)
+    info : dict
+        ``predicted_error_mm`` (M,), ``converged`` (M,) bool, ``n_iter`` (int).
+    """
+    n = int(robot.n_joints)
+    q = np.array(q0, dtype=float, copy=True)
+    p_star = np.asarray(p_star, dtype=float)
+    lim = getattr(robot, "limits", None)
+    lim = None if lim is None else np.asarray(lim, dtype=float)
+    m = len(q)
+    eye = np.eye(n) * fd_step
+
+    def resid(qq, target):
+        return target - (np.asarray(robot.position(qq), dtype=float) + np.asarray(predict(qq), dtype=float))
+
+    r = resid(q, p_star)
+    err = np.linalg.norm(r, axis=1)
+    scale = np.ones(m)
+    it = 0
+    for it in range(1, int(max_iter) + 1):
+        active = err > tol
+        if not active.any():
+            it -= 1
+            break
+        qa = q[active]
+        qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
+        qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
+        diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
+        J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)  # (Ma, 3, n)
+        dq = np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active])
+        trial = qa + scale[active, None] * dq
+        if lim is not None:
+            trial = np.clip(trial, lim[:, 0], lim[:, 1])
+        rt = resid(trial, p_star[active])
+        et = np.linalg.norm(rt, axis=1)
+        better = et < err[active]
+        idx = np.flatnonzero(active)
+        acc, rej = idx[better], idx[~better]
+        q[acc], r[acc], err[acc] = trial[better], rt[better], et[better]
+        scale[acc] = np.minimum(1.0, 2.0 * scale[acc])
+        scale[rej] *= 0.5
+    return q, {"predicted_error_mm": err, "converged": err <= tol, "n_iter": int(it)}
 
 
 def _jsonable(obj):

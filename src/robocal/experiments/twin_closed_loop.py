@@ -29,7 +29,12 @@ tracker frame; a command ``q`` is iterated
 Jacobian of the calibrated model, ``e`` the learned error) until the predicted
 landing is within ``tol`` mm. It is the loop of
 :meth:`robocal.calibrate.ErrorCompensator.compensate`, written for any
-``predict`` callable (the joint-1 frame model holds several compensators).
+``predict`` callable (the joint-1 frame model holds several compensators);
+both run :func:`robocal.calibrate.compensate.fixed_point_commands`, whose
+backtracking keeps targets near the elbow singularity (stretched arm) from
+wandering off. Targets whose predicted landing does not converge (the model
+robot cannot reach them) are counted and reported apart; the landing RMSE is
+given over the converged targets and over all.
 Commands are then executed on the TRUE twin (noise-free tool positions) and
 also measured with tracker noise.
 
@@ -42,8 +47,10 @@ import time
 import warnings
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..calibrate import ErrorCompensator, GeometricCalibrator
+from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning, DataError, ShapeError
 from ..simulate import make_twin, sample_joints
 from ..validation import check_2d
@@ -70,6 +77,9 @@ def _rz(a: np.ndarray) -> np.ndarray:
 
 class TwinResidualModel:
     """Learned residual position error of a serial robot, optionally in the frame of joint 1.
+
+    Fits with BLAS limited to one thread (threadpoolctl): the GP's small
+    matrix products run 10x slower multi-threaded on busy shared cores.
 
     Parameters
     ----------
@@ -125,7 +135,8 @@ class TwinResidualModel:
         t0 = time.perf_counter()
         y = self._to_model(q, residual)
         mk = lambda: ErrorCompensator(model=self.model, seed=self.seed, **self.params)  # noqa: E731
-        self.estimators_ = [mk().fit(q, y[:, k]) for k in range(3)] if self.per_output else [mk().fit(q, y)]
+        with threadpool_limits(limits=1):  # multi-threaded BLAS on small GP matrices is slower on shared cores
+            self.estimators_ = [mk().fit(q, y[:, k]) for k in range(3)] if self.per_output else [mk().fit(q, y)]
         self.fit_time_s_ = time.perf_counter() - t0
         return self
 
@@ -167,30 +178,16 @@ def corrected_commands(robot, targets, q0, predict=None, *, tol: float = 1e-4, m
     """
     n = robot.n_joints
     p_star = check_2d(targets, "targets", 3)
-    q = check_2d(q0, "q0", n).copy()
+    q = check_2d(q0, "q0", n)
     if len(q) != len(p_star):
         raise ShapeError(f"q0 has {len(q)} rows but targets has {len(p_star)}; pass one start per target.")
-    lim = np.asarray(robot.limits, float)
-    eye = np.eye(n) * fd_step
-    m = len(q)
-    zero = lambda qq: np.zeros((len(qq), 3))  # noqa: E731
-    pred = zero if predict is None else predict
-    it = 0
-    for it in range(int(max_iter) + 1):
-        r = p_star - (robot.position(q) + pred(q))
-        err = np.linalg.norm(r, axis=1)
-        active = err > tol
-        if not active.any() or it == int(max_iter):
-            break
-        qa = q[active]
-        qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
-        qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
-        J = (robot.position(qp) - robot.position(qm)).reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)
-        q[active] = np.clip(qa + np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active]), lim[:, 0], lim[:, 1])
-    if active.any():
-        warnings.warn(f"corrected_commands: {int(active.sum())} of {m} targets did not reach tol={tol} mm "
-                      f"(worst {err.max():.3g} mm).", ConvergenceWarning, stacklevel=2)
-    return q, {"predicted_error_mm": err, "converged": ~active, "n_iter": int(it)}
+    pred = (lambda qq: np.zeros((len(qq), 3))) if predict is None else predict
+    q, info = fixed_point_commands(robot, p_star, q, pred, tol=tol, max_iter=max_iter, fd_step=fd_step)
+    if not info["converged"].all():
+        warnings.warn(f"corrected_commands: {int((~info['converged']).sum())} of {len(q)} targets did not reach "
+                      f"tol={tol} mm (worst {info['predicted_error_mm'].max():.3g} mm); best iterate kept.",
+                      ConvergenceWarning, stacklevel=2)
+    return q, info
 
 
 def _default_models() -> dict:
@@ -225,8 +222,15 @@ def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict
         ``held_out`` (RMSE of measured minus model, mm, for nominal, geometric and each
         learned model, with ratios to the noise), ``closed_loop`` (landing RMSE of
         true and of measured positions against the targets, mm, open loop / geometric /
-        each learned model, with ratios), timings.
+        each learned model, with ratios; over the targets whose corrected command
+        converged, ``n_converged`` of ``n_targets``, and ``all_true_rmse_mm`` over
+        all), timings.
     """
+    with threadpool_limits(limits=1):  # small dense algebra: one BLAS thread is fastest on shared cores
+        return _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate)
+
+
+def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate) -> dict:
     from ..robots import get
 
     robot = get(SCENARIO["robot"])
@@ -264,17 +268,25 @@ def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict
     targets = twin.nominal.replace(base=twin.true.base).position(qh)
     q_start = qh.copy()
 
-    def landing(qc, s):
+    def landing(qc, s, conv=None):
+        """Landing errors over the converged targets (all when ``conv`` is None) and over all targets."""
         meas, n_l = twin.measure(qc, seed=s, return_noise=True)
         tru = twin.true_values(qc)
-        return {"true_rmse_mm": rmse3(tru - targets), "true_ratio_to_noise": rmse3(tru - targets) / noise,
-                "measured_rmse_mm": rmse3(meas - targets), "measured_ratio_to_noise": rmse3(meas - targets) / rmse3(n_l),
-                "measurement_noise_rmse_mm": rmse3(n_l),
-                "true_max_mm": float(np.linalg.norm(tru - targets, axis=1).max())}
+        ok = np.ones(len(qc), bool) if conv is None else np.asarray(conv, bool)
+        d = np.linalg.norm(tru - targets, axis=1)
+        return {"n_targets": int(len(qc)), "n_converged": int(ok.sum()),
+                "true_rmse_mm": rmse3((tru - targets)[ok]), "true_ratio_to_noise": rmse3((tru - targets)[ok]) / noise,
+                "measured_rmse_mm": rmse3((meas - targets)[ok]),
+                "measured_ratio_to_noise": rmse3((meas - targets)[ok]) / rmse3(n_l[ok]),
+                "measurement_noise_rmse_mm": rmse3(n_l[ok]), "true_max_mm": float(d[ok].max()),
+                "all_true_rmse_mm": rmse3(tru - targets), "all_true_ratio_to_noise": rmse3(tru - targets) / noise,
+                "unconverged_true_error_mm": d[~ok].tolist()}
 
     loop = {"open_loop_nominal": landing(qh, seed + 5)}
-    qg, ig = corrected_commands(cal.robot_, targets, q_start)
-    loop["geometric"] = {**landing(qg, seed + 6), "converged": int(ig["converged"].sum())}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
+        qg, ig = corrected_commands(cal.robot_, targets, q_start)
+    loop["geometric"] = landing(qg, seed + 6, ig["converged"])
     learned = {}
     for i, (name, kw) in enumerate((models or _default_models()).items()):
         kw = dict(kw)
@@ -282,14 +294,14 @@ def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict
         pr = m.predict(qh)
         held[name] = {**row(cal.predict(qh) + pr, cal.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
         t1 = time.perf_counter()
-        qc, ic = corrected_commands(cal.robot_, targets, q_start, m.predict)
-        loop[name] = {**landing(qc, seed + 7 + i), "converged": int(ic["converged"].sum()),
-                      "n_iter": ic["n_iter"], "time_s": time.perf_counter() - t1}
-        if check_library_compensate and kw.get("frame") == "instrument" and not kw.get("per_output", True):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                ql = m.estimators_[0].compensate(cal.robot_, targets, q0=q_start, tol=1e-4)
-            loop[name + " (ErrorCompensator.compensate)"] = landing(ql, seed + 7 + i)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            qc, ic = corrected_commands(cal.robot_, targets, q_start, m.predict)
+            loop[name] = {**landing(qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
+                          "time_s": time.perf_counter() - t1}
+            if check_library_compensate and kw.get("frame") == "instrument" and not kw.get("per_output", True):
+                ql, il = m.estimators_[0].compensate(cal.robot_, targets, q0=q_start, tol=1e-4, return_info=True)
+                loop[name + " (ErrorCompensator.compensate)"] = landing(ql, seed + 7 + i, il["converged"])
         learned[name] = kw
     return {
         "scenario": {**SCENARIO, "compliance_rad_per_nm": compliance, "payload_kg": payload_kg, "noise_mm": noise_mm,
