@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import __version__
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
-from ..errors import IdentifiabilityWarning
+from ..errors import ConvergenceWarning, IdentifiabilityWarning
 from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
 
@@ -75,6 +75,10 @@ class Irb120Config:
     test_size: float = 0.2
     protocol_geometric: str = "mrbmo"
     full_geometric: str = "lm"
+    #: search box of the whole-dataset geometric stage, (mm, deg) around nominal. Unbounded LM
+    #: reaches a lower random-split RMSE with impossible geometry (d4 hundreds of mm off) that
+    #: extrapolates to new runs at 6-11 mm; None runs it unbounded.
+    full_geometric_bounds: tuple | None = (5.0, 2.0)
     pop_size: int = 50
     max_iter: int = 50
     tol: float = 1e-3
@@ -82,6 +86,10 @@ class Irb120Config:
     hidden: tuple = (30, 30, 30)
     epochs: int = 500
     lr: float = 1e-3
+    #: mini-batch size of the networks (the seed does not give one)
+    batch_size: int = 128
+    #: GP kernel hyperparameters are learned on a seeded subset of this many samples
+    gp_subsample: int = 300
     tune_budget: int = 40
     n_folds: int = 5
     evaluations: tuple = ("protocol", "random", "grouped")
@@ -98,22 +106,24 @@ def _compensator(label: str, cfg: Irb120Config, seed: int):
 
     kw = dict(_MODELS[label])
     if kw["model"] != "gp":
-        kw.update(hidden=tuple(cfg.hidden), epochs=cfg.epochs, lr=cfg.lr)
+        kw.update(hidden=tuple(cfg.hidden), epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size)
+    else:
+        kw.update(gp_subsample=cfg.gp_subsample)
     if kw.get("tune"):
         kw["tune_budget"] = int(cfg.tune_budget)
     return ErrorCompensator(seed=seed, **kw)
 
 
-def _geometric(method: str, cfg: Irb120Config, seed: int, progress: bool = False):
+def _geometric(method: str, cfg: Irb120Config, seed: int, bounds=None):
     from .. import robots
     from ..calibrate import GeometricCalibrator
 
     return GeometricCalibrator(robots.get("abb_irb120"), measurement="distance", method=method,
-                               pop_size=cfg.pop_size, max_iter=cfg.max_iter, tol=cfg.tol, seed=seed,
-                               progress=progress)
+                               bounds=None if bounds is None else tuple(bounds), pop_size=cfg.pop_size,
+                               max_iter=cfg.max_iter, tol=cfg.tol, seed=seed)
 
 
-def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, seed: int) -> dict:
+def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, seed: int, bounds=None) -> dict:
     """Both stages on one train/test split.
 
     Parameters
@@ -135,7 +145,7 @@ def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)  # reported once, by the calibrator's fields
         t0 = time.perf_counter()
-        geo = _geometric(geometric, cfg, seed).fit(q[tr], L[tr])
+        geo = _geometric(geometric, cfg, seed, bounds).fit(q[tr], L[tr])
     out["time_s"]["geometric"] = time.perf_counter() - t0
     out["errors"]["before"] = L[te] - geo.predict_nominal(q[te])
     r_tr = geo.residuals(q[tr], L[tr])
@@ -189,16 +199,18 @@ _SPLIT_DESC = {
 
 def _evaluate(kind, data, cfg, seed, models, progress_cb=None) -> dict:
     geometric = cfg.protocol_geometric if kind == "protocol" else cfg.full_geometric
+    bounds = None if kind == "protocol" else cfg.full_geometric_bounds
     splits = _splits(kind, data, cfg, seed)
     runs = []
     for i, (tr, te) in enumerate(splits):
-        runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models, seed=seed + i))
+        runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models,
+                                   seed=seed + i, bounds=bounds))
         if progress_cb:
             progress_cb()
     stages = ["before", "geometric", *models]
     res = {
         "split": _SPLIT_DESC[kind].format(n=cfg.n_cases, size=cfg.case_size, k=cfg.n_folds),
-        "geometric_method": geometric,
+        "geometric_method": geometric if bounds is None else f"{geometric}, box +-{bounds[0]:g} mm / +-{bounds[1]:g} deg",
         "n_splits": len(splits),
         "stats": {s: _stats([r["errors"][s] for r in runs]) for s in stages},
         "time_s": {s: float(np.mean([r["time_s"][s] for r in runs])) for s in ["geometric", *models]},
@@ -341,9 +353,10 @@ def _progress(enabled: bool, total: int, desc: str):
 def demo(out_dir="results/demo", *, seed: int = 0, console=None) -> dict:
     """The newcomer's first run: both stages on the bundled RobotCali data, beside the paper.
 
-    Runs the paper's protocol (MRBMO + chain GNN, 10 cases), the whole dataset
-    with a random 80/20 split and with grouped 5-fold splits by run (LM +
-    chain GNN), prints the before / geometric / full table beside the
+    Runs the paper's protocol (MRBMO, then the chain GNN and a GP on the
+    residuals, 10 cases), the whole dataset with a random 80/20 split and with
+    grouped 5-fold splits by run (LM in a +-5 mm / +-2 deg box, then the same
+    residual models), prints the before / geometric / full table beside the
     paper's (2.240 / 0.428 / 0.220 mm) and writes ``results.json``, tables
     and PNG figures to ``out_dir``. About a minute on 2 cores.
     """
@@ -351,21 +364,27 @@ def demo(out_dir="results/demo", *, seed: int = 0, console=None) -> dict:
     from rich.table import Table
 
     console = console or Console()
-    cfg = Irb120Config(models=("gnn",))
+    cfg = Irb120Config(models=("gnn", "gp"))
     console.print(f"[bold]robocal demo[/]: two-stage calibration of RobotCali ({len(load_robotcali())} samples, "
                   f"ABB IRB 120, draw-wire lengths) -> {out_dir}")
-    res = run(out_dir, seed=seed, progress=True, config=cfg)
-    t = Table(title="held-out cable-length RMSE (mm): before / geometric / full (geometric + chain GNN)")
-    for c in ("evaluation (split)", "before", "geometric", "full", "std (full)", "max (full)"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # MRBMO falling back to nominal is in the table
+        res = run(out_dir, seed=seed, progress=True, config=cfg)
+    t = Table(title="held-out cable-length RMSE (mm): before / geometric / full = geometric + learned residual")
+    for c in ("split", "before", "geometric", "full (+GNN)", "full (+GP)", "std/max best"):
         t.add_column(c)
     for kind, r in res["evaluations"].items():
         st = r["stats"]
-        t.add_row(f"{kind}: {r['split']}", f"{st['before']['rmse']:.3f}", f"{st['geometric']['rmse']:.3f} ({r['geometric_method']})",
-                  f"{st['gnn']['rmse']:.3f}", f"{st['gnn']['std']:.3f}", f"{st['gnn']['max']:.3f}")
+        b = st[r["best_model"]]
+        t.add_row(kind, f"{st['before']['rmse']:.3f}", f"{st['geometric']['rmse']:.3f}",
+                  f"{st['gnn']['rmse']:.3f}", f"{st['gp']['rmse']:.3f}", f"{b['std']:.3f}/{b['max']:.3f}")
     p = PAPER["table7"]
-    t.add_row("paper (seed 002, its protocol; MRBMO + AMPSO-GNN)", f"{p['before']['rmse']:.3f}",
-              f"{p['geometric']['rmse']:.3f}", f"{p['full']['rmse']:.3f}", f"{p['full']['std']:.3f}", f"{p['full']['max']:.3f}")
+    t.add_row("paper", f"{p['before']['rmse']:.3f}", f"{p['geometric']['rmse']:.3f}",
+              f"{p['full']['rmse']:.3f} (AMPSO-GNN)", "–", f"{p['full']['std']:.3f}/{p['full']['max']:.3f}")
     console.print(t)
+    for kind, r in res["evaluations"].items():
+        console.print(f"  {kind}: {r['split']}; geometric stage {r['geometric_method']}")
+    console.print("  paper: seed 002's protocol, MRBMO + AMPSO-GNN (Tables 6-7)")
     s = res["summary"]
     console.print(
         "Random splits put samples of the same measurement run on both sides; the grouped split does not. "

@@ -1,0 +1,62 @@
+"""Seed 002 end to end (reduced sizes; the full run is `robocal reproduce irb120`)."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from robocal.experiments.irb120_mrbmo_gnn import PAPER, Irb120Config, run
+
+FULL = __import__("os").environ.get("ROBOCAL_FULL") == "1"
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("irb120")
+    cfg = Irb120Config() if FULL else Irb120Config.quick()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run(out, seed=0, config=cfg)
+    return out, res
+
+
+@pytest.mark.slow
+def test_results_file_has_every_stage_split_and_the_paper(quick_results):
+    out, res = quick_results
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["summary"] == pytest.approx(res["summary"])
+    for key in ("full_random_rmse_mm", "full_grouped_rmse_mm", "full_protocol_rmse_mm",
+                "geometric_protocol_rmse_mm", "ampso_gnn_protocol_rmse_mm"):
+        assert np.isfinite(on_disk["summary"][key]), key
+    assert on_disk["paper"]["table7"]["full"]["rmse"] == PAPER["table7"]["full"]["rmse"] == 0.220
+    for kind in ("protocol", "random", "grouped"):
+        ev = on_disk["evaluations"][kind]
+        assert ev["split"] and ev["geometric_method"]
+        for stage in ("before", "geometric", *on_disk["config"]["models"]):
+            s = ev["stats"][stage]
+            assert s["rmse"] >= s["std"] - 1e-12 and s["max"] >= s["mean"]
+    assert (out / "tables.md").read_text().count("| before |") == 4  # three evaluations + the paper's table
+    for name in ("point_errors_random.png", "boxplot_grouped.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_geometric_and_learned_stages_reduce_random_split_error(quick_results):
+    _, res = quick_results
+    st = res["evaluations"]["random"]["stats"]
+    # geometry explains part of the nominal error; the GP on q explains most of the rest,
+    # because a random split shares measurement runs between train and test
+    assert st["geometric"]["rmse"] < 0.8 * st["before"]["rmse"]
+    assert st["gp"]["rmse"] < 0.5 * st["geometric"]["rmse"]
+    # the tuned GNN records what AMPSO chose
+    tuned = res["evaluations"]["random"]["tuned"][0]["ampso_gnn"]
+    assert len(tuned["hidden"]) == 3 and tuned["lr"] > 0
+
+
+@pytest.mark.slow
+def test_grouped_split_keeps_runs_apart_and_is_harder(quick_results):
+    _, res = quick_results
+    g, r = res["evaluations"]["grouped"]["stats"], res["evaluations"]["random"]["stats"]
+    best = lambda st: min(st[m]["rmse"] for m in ("bp", "gnn", "ampso_gnn", "gp") if m in st)  # noqa: E731
+    assert best(g) > 2 * best(r)
