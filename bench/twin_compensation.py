@@ -60,7 +60,8 @@ def main() -> None:
         print(f"\nseed {seed}: n_train {args.n_train}, n_test {args.n_test}; noise level {noise:.4f} mm "
               f"(3-D RMSE of the injected noise); compliance deflection {r['compliance_deflection_rmse_mm']:.3f} mm "
               f"RMS, of which payload {r['payload_part_rmse_mm']:.3f} mm")
-        print(f"  {'held-out (measured - model)':34s} {'RMSE mm':>9s} {'x noise':>8s} {'noise-free':>10s} {'fit s':>6s}")
+        print(f"  {'held-out (measured - model)':34s} {'RMSE mm':>9s} {'x noise':>8s} {'noise-free':>10s} "
+              f"{'fit s':>6s}")
         for name, h in r["held_out"].items():
             label = name if name in ("nominal", "geometric") else "geometric + " + name
             nf = f"{h['noise_free_rmse_mm']:10.4f}" if "noise_free_rmse_mm" in h else " " * 10
@@ -82,8 +83,9 @@ def main() -> None:
                                                            for r in runs] for k in runs[0]["closed_loop"]},
                "closed_loop_all_targets_true_ratio_to_noise": {k: [r["closed_loop"][k]["all_true_ratio_to_noise"]
                                                                    for r in runs] for k in runs[0]["closed_loop"]},
-               "closed_loop_unconverged_targets": {k: [r["closed_loop"][k]["n_targets"] - r["closed_loop"][k]["n_converged"]
-                                                       for r in runs] for k in runs[0]["closed_loop"]}}
+               "closed_loop_unconverged_targets": {k: [r["closed_loop"][k]["n_targets"]
+                                                           - r["closed_loop"][k]["n_converged"] for r in runs]
+                                                       for k in runs[0]["closed_loop"]}}
     print("\nratios to the noise level over seeds " + " ".join(map(str, args.seeds)) + " (mean [min, max]):")
     for title, d in summary.items():
         print(f"  {title}")
