@@ -25,8 +25,6 @@ Units: mm and radians inside; ``dh_table`` and ``to_json`` also give degrees.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -40,6 +38,7 @@ from .. import __version__
 from ..errors import ConvergenceWarning, DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
 from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
 from ..measure.models import MEASUREMENTS
+from ..report.io import write_text_atomic
 from ..validation import check_joints
 
 __all__ = ["GeometricCalibrator", "load_calibration", "FORMAT", "FORMAT_VERSION"]
@@ -66,20 +65,6 @@ def _optim_names() -> list[str]:
     from .. import optim
 
     return [n for n in optim.names()]
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class GeometricCalibrator:
@@ -782,7 +767,7 @@ class GeometricCalibrator:
     def save(self, path) -> Path:
         """Write :meth:`to_json` to ``path`` atomically; returns the path."""
         path = Path(path)
-        _atomic_write_text(path, json.dumps(self.to_json(), indent=2))
+        write_text_atomic(path, json.dumps(self.to_json(), indent=2))
         return path
 
     @classmethod

@@ -222,8 +222,10 @@ def _load_fitted(model_dir):
         raise ModelFileError(f"{model_dir}: no fit.json; pass a folder written by `robocal compensate fit`.")
     try:
         info = json.loads(meta_path.read_text())
-        inputs, targets = info["inputs"], info["targets"]
-    except (ValueError, KeyError) as exc:
+        missing = {"inputs", "targets"} - set(info)
+        if missing:
+            raise KeyError(f"missing {sorted(missing)}")
+    except (ValueError, KeyError, TypeError) as exc:
         raise ModelFileError(f"{meta_path}: corrupt ({exc}); refit with `robocal compensate fit`.") from None
     return ErrorCompensator.load(model_dir / _MODEL_FILE), info
 

@@ -42,31 +42,6 @@ __all__ = [
 ]
 
 
-def _pose_to_matrix(p: np.ndarray) -> np.ndarray:
-    """(..., 6) pose [x, y, z, rx, ry, rz] -> (..., 4, 4), R = Rz Ry Rx."""
-    try:  # use the kinematics layer's definition when present
-        from ..kinematics.frames import pose_to_matrix
-
-        return pose_to_matrix(p)
-    except ImportError:  # pragma: no cover - kinematics is a dependency
-        p = np.asarray(p, float)
-        cx, cy, cz = np.cos(p[..., 3]), np.cos(p[..., 4]), np.cos(p[..., 5])
-        sx, sy, sz = np.sin(p[..., 3]), np.sin(p[..., 4]), np.sin(p[..., 5])
-        T = np.zeros(p.shape[:-1] + (4, 4))
-        T[..., 0, 0] = cz * cy
-        T[..., 0, 1] = cz * sy * sx - sz * cx
-        T[..., 0, 2] = cz * sy * cx + sz * sx
-        T[..., 1, 0] = sz * cy
-        T[..., 1, 1] = sz * sy * sx + cz * cx
-        T[..., 1, 2] = sz * sy * cx - cz * sx
-        T[..., 2, 0] = -sy
-        T[..., 2, 1] = cy * sx
-        T[..., 2, 2] = cy * cx
-        T[..., :3, 3] = p[..., :3]
-        T[..., 3, 3] = 1.0
-        return T
-
-
 def tool_positions_batch(robot, q: np.ndarray, params: np.ndarray) -> np.ndarray:
     """Tool positions for a population of full robot parameter vectors, in one FK call.
 
@@ -86,18 +61,7 @@ def tool_positions_batch(robot, q: np.ndarray, params: np.ndarray) -> np.ndarray
     ndarray, shape (P, M, 3)
         Tool-point positions in the frame the base pose maps into, mm.
     """
-    params = np.atleast_2d(np.asarray(params, float))
-    if hasattr(robot, "position_from_params"):  # positions-only backward recursion, no 4x4 frames
-        return robot.position_from_params(q, params)
-    n = robot.n_joints
-    P = params.shape[0]
-    dh = params[:, : 4 * n].reshape(P, n, 4)
-    bare = robot.replace(base=np.eye(4), tool=np.zeros(3))
-    T = bare.fk(q, dh=dh)  # (P, M, 4, 4) flange in robot base frame
-    tool = params[:, 4 * n + 6 : 4 * n + 9]  # (P, 3)
-    p = np.einsum("pmij,pj->pmi", T[..., :3, :3], tool) + T[..., :3, 3]
-    B = _pose_to_matrix(params[:, 4 * n : 4 * n + 6])  # (P, 4, 4)
-    return np.einsum("pij,pmj->pmi", B[:, :3, :3], p) + B[:, None, :3, 3]
+    return robot.position_from_params(q, np.atleast_2d(np.asarray(params, float)))
 
 
 class Measurement:

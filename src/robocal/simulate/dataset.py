@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import DataError
+from ..report.io import write_text_atomic
 from .sampling import sample_joints
 from .twin import make_twin
 
@@ -17,19 +16,6 @@ __all__ = ["simulate_dataset", "MEASURED_COLUMNS"]
 
 #: measured-value columns written per measurement kind
 MEASURED_COLUMNS = {"position": ("x", "y", "z"), "base_position": ("x", "y", "z"), "distance": ("L",)}
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "position", out_dir="results/simulate",
@@ -103,6 +89,6 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     truth = twin.truth()
     truth.update({"n": int(n), "plan": plan, "margin": margin, "columns": cols, "angle_unit": "deg",
                   "session_offsets_mm": offsets, "thermal_ramp_k": [0.0, float(thermal)], "seed": seed})
-    _atomic_write(csv_path, "\n".join(lines) + "\n")
-    _atomic_write(json_path, json.dumps(truth, indent=2))
+    write_text_atomic(csv_path, "\n".join(lines) + "\n")
+    write_text_atomic(json_path, json.dumps(truth, indent=2))
     return [csv_path, json_path]
