@@ -55,6 +55,7 @@ PAPER = {
         "full": {"rmse": 0.220, "std": 0.196, "max": 0.389},
     },
     "protocol": "10 cases x 200 random samples, 80/20; MRBMO 50 iterations or improvement < 1e-3",
+    "table4_geometric": {"before": 2.240, "pso": 0.642, "ga": 0.681, "aco": 0.625, "rbmo": 0.515, "mrbmo": 0.428},
 }
 
 _MODELS = {  # experiment label -> ErrorCompensator keyword arguments
@@ -82,6 +83,9 @@ class Irb120Config:
     pop_size: int = 50
     max_iter: int = 50
     tol: float = 1e-3
+    #: successive iterations below ``tol`` before a population method stops; the literal
+    #: reading (1) stops an elitist method after about 3 iterations (see irb120_geometric)
+    patience: int = 10
     models: tuple = ("bp", "resnn", "gnn", "ampso_gnn", "gp")
     hidden: tuple = (30, 30, 30)
     epochs: int = 500
@@ -120,7 +124,7 @@ def _geometric(method: str, cfg: Irb120Config, seed: int, bounds=None):
 
     return GeometricCalibrator(robots.get("abb_irb120"), measurement="distance", method=method,
                                bounds=None if bounds is None else tuple(bounds), pop_size=cfg.pop_size,
-                               max_iter=cfg.max_iter, tol=cfg.tol, seed=seed)
+                               max_iter=cfg.max_iter, tol=cfg.tol, patience=cfg.patience, seed=seed)
 
 
 def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, seed: int, bounds=None) -> dict:
