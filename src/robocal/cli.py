@@ -197,6 +197,21 @@ def reproduce_irb120(out: Path = typer.Option(Path("results/irb120")), quick: bo
     _print_summary(_reproduce("irb120_mrbmo_gnn", out, quick, seed), out)
 
 
+@reproduce_app.command("twin")
+def reproduce_twin(out: Path = typer.Option(Path("results/twin")), n_train: int = 500, n_test: int = 1000, seed: int = 0) -> None:
+    """IRB 120 digital twin with payload compliance: geometric + learned compensation and the closed loop."""
+    from .experiments.twin_closed_loop import run_twin_compensation
+    from .report import write_json_atomic
+
+    try:
+        res = run_twin_compensation(n_train=n_train, n_test=n_test, seed=seed)
+    except RobocalError as exc:
+        _fail(exc)
+    write_json_atomic(out / "results.json", res)
+    console.print_json(data={k: res[k] for k in ("noise_rmse_mm", "held_out", "closed_loop") if k in res})
+    console.print(f"results: {out / 'results.json'}")
+
+
 @app.command()
 def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), seed: int = 0) -> None:
     """Two-stage calibration of the bundled RobotCali data (geometric + learned), beside the paper."""
