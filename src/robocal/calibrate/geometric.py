@@ -30,14 +30,14 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, leastsq
 from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from ..errors import ConvergenceWarning, DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, UnknownNameError
 from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
-from ..measure.models import MEASUREMENTS
+from ..measure.models import MEASUREMENTS, LeastSquaresProblem
 from ..report.io import write_text_atomic
 from ..validation import check_joints
 
@@ -572,52 +572,50 @@ class GeometricCalibrator:
         return matrix_to_pose(T)
 
     def _fit_lm(self, robot, meas, q, Y, groups, theta0, free, lb, ub):
-        D = len(robot.param_names())
+        """Levenberg-Marquardt (MINPACK ``lmder``, Jacobian scaling) or, with bounds, scipy's TRF.
+
+        Residuals and Jacobian come from :class:`robocal.measure.LeastSquaresProblem`:
+        one forward-kinematics pass per trial point, reused for the Jacobian at an
+        accepted point, and only the ``free`` columns computed. The unbounded
+        case calls MINPACK through :func:`scipy.optimize.leastsq` with the
+        Jacobian delivered transposed (``col_deriv``), which is MINPACK's own
+        column-major layout (no copy per iteration); it is the same ``lmder``
+        iteration as ``least_squares(method="lm", x_scale="jac")``.
+        """
         M = q.shape[0]
-        cache: dict = {}
-
-        def state(x):
-            key = x.tobytes()
-            if cache.get("key") != key:
-                th = theta0.copy()
-                th[free] += x
-                cache["key"] = key
-                cache["theta"] = th
-                cache["robot"] = robot.from_param_vector(th[:D])
-                cache["r"] = None
-            return cache["robot"], cache["theta"]
-
-        def fun(x):
-            rb, th = state(x)
-            r = (meas.predict(rb, q, th[D:], groups) - Y).ravel()
-            cache["r"] = r
-            return r
-
+        prob = LeastSquaresProblem(meas, robot, q, Y, groups, theta0, free)
         hist = {"rmse": [], "time_s": []}
         t0 = time.perf_counter()
+        last = {}
 
-        def jac(x):  # scipy evaluates the Jacobian once per accepted step: record the iteration here
-            rb, th = state(x)
-            r = cache["r"] if cache["r"] is not None else fun(x)
-            hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+        def fun(x):
+            r = prob.residuals(x)
+            last["x"], last["r"] = x.copy(), r
+            return r
+
+        def jac_t(x):  # MINPACK evaluates the Jacobian once per accepted step: record the iteration here
+            r = last["r"] if "x" in last and np.array_equal(last["x"], x) else fun(x)
+            hist["rmse"].append(float(np.sqrt(np.dot(r, r) / M)))
             hist["time_s"].append(time.perf_counter() - t0)
-            return meas.jacobian(rb, q, th[D:], groups).reshape(M * meas.n_values, -1)[:, free]
+            return prob.jacobian_t(x)
 
         bounded = np.isfinite(lb).any() or np.isfinite(ub).any()
         x0 = np.zeros(free.size)
         max_nfev = max(100, 20 * int(self.max_iter))
         if bounded:
             x0 = np.clip(x0, lb, ub)
-            res = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale="jac",
+            res = least_squares(fun, x0, jac=lambda x: jac_t(x).T, bounds=(lb, ub), method="trf", x_scale="jac",
                                 ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+            x, ok = res.x, res.status > 0
         else:
-            res = least_squares(fun, x0, jac=jac, method="lm", x_scale="jac",
-                                ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
-        r = fun(res.x)
-        hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+            x, _, _, _, ier = leastsq(fun, x0, Dfun=jac_t, full_output=True, col_deriv=True,
+                                      ftol=1e-10, xtol=1e-10, gtol=1e-10, maxfev=max_nfev)
+            ok = ier in (1, 2, 3, 4)
+        r = fun(x)
+        hist["rmse"].append(float(np.sqrt(np.dot(r, r) / M)))
         hist["time_s"].append(time.perf_counter() - t0)
-        stop = "tol" if res.status > 0 else "max_iter"
-        return res.x, hist, len(hist["rmse"]) - 1, stop
+        stop = "tol" if ok else "max_iter"
+        return x, hist, len(hist["rmse"]) - 1, stop
 
     def _fit_population(self, method, robot, meas, q, Y, groups, theta0, free, lb, ub):
         from ..optim import Problem, minimize

@@ -40,7 +40,7 @@ from ..errors import DataError, ShapeError, WorkspaceWarning
 from ..validation import as_array, check_radians
 from .frames import check_transform, matrix_to_rpy, pose_to_matrix
 
-__all__ = ["SerialRobot", "fk_frames", "fk_positions", "param_jacobian"]
+__all__ = ["SerialRobot", "ChainFrames", "chain_frames", "fk_frames", "fk_positions", "param_jacobian"]
 
 _CONVENTIONS = ("dh", "mdh")
 _LIMIT_ACTIONS = ("ignore", "warn", "raise")
@@ -275,6 +275,13 @@ def param_jacobian(q, dh, *, convention: str = "dh", revolute=None, base=None, t
     dh = np.asarray(dh, dtype=float)
     M, n = q.shape
     revolute = np.ones(n, bool) if revolute is None else np.asarray(revolute, bool)
+    Bs = None if base is None else np.asarray(base, float).reshape(-1, 4, 4)
+    ts = None if tool is None else np.asarray(tool, float).reshape(-1, 3)
+    if dh.shape[0] == 1 and (Bs is None or Bs.shape[0] == 1) and (ts is None or ts.shape[0] == 1):
+        # one parameter set: the single-set kernel (all joints' columns in a few vectorised steps)
+        cf = chain_frames(q, dh[0], convention=convention, revolute=revolute,
+                          base=None if Bs is None else Bs[0], tool=None if ts is None else ts[0])
+        return np.ascontiguousarray(cf.jacobian_t().transpose(2, 1, 0))[None]
     x, y, z, p, frames = _forward(q, dh, convention, revolute, base, tool, keep_frames=True)
     P = max(v.shape[0] for v in (*x, *p))
     K = 4 * n + 9
@@ -329,6 +336,191 @@ def param_jacobian(q, dh, *, convention: str = "dh", revolute=None, base=None, t
     put(k0 + 7, y)
     put(k0 + 8, z)
     return np.ascontiguousarray(np.moveaxis(Jt, (0, 1), (3, 2)))
+
+
+# ---------------------------------------------------------------------------
+# one parameter set: one forward pass gives the tool point and any Jacobian columns
+# ---------------------------------------------------------------------------
+
+
+class ChainFrames:
+    """Frames of one serial chain (one parameter set) at M configurations.
+
+    Built by :meth:`SerialRobot.chain_frames` (or :func:`chain_frames`): one
+    forward pass stores every joint frame's axes and origin in
+    component-major arrays, from which the tool point and any subset of the
+    parameter-Jacobian columns follow without another kinematics pass (the
+    hot path of least-squares calibration).
+
+    Attributes
+    ----------
+    X, Y, Z, O : ndarray, shape (n + 1, 3, M)
+        Axes and origins (mm) of frames 0 (the base) to n (the flange), world
+        frame, component-major.
+    p : ndarray, shape (3, M)
+        Tool point, mm, component-major.
+    """
+
+    __slots__ = ("X", "Y", "Z", "O", "p", "convention", "base_w", "base_t", "n")
+
+    def __init__(self, X, Y, Z, O, p, convention, base_w, base_t):
+        self.X, self.Y, self.Z, self.O, self.p = X, Y, Z, O, p
+        self.convention = convention
+        self.base_w = base_w  # (3, 3): rotation axes of base rx, ry, rz (rows)
+        self.base_t = base_t  # (3,): base translation
+        self.n = X.shape[0] - 1
+
+    @property
+    def position(self) -> np.ndarray:
+        """Tool points, shape (M, 3), mm (a transposed view of :attr:`p`)."""
+        return self.p.T
+
+    def jacobian_t(self, columns=None) -> np.ndarray:
+        """Parameter-Jacobian columns, component-major.
+
+        Parameters
+        ----------
+        columns : array_like of int, optional
+            Indices into the ``4n + 9`` parameters (``SerialRobot.param_names``
+            order); default all.
+
+        Returns
+        -------
+        ndarray, shape (k, 3, M)
+            ``out[j, r, m]`` = d p_r(q_m) / d param[columns[j]] (mm per mm or per rad).
+        """
+        n = self.n
+        K = 4 * n + 9
+        cols = np.arange(K) if columns is None else np.asarray(columns, dtype=np.intp).reshape(-1)
+        if cols.size and (cols.min() < 0 or cols.max() >= K):
+            raise ShapeError(f"columns must index the {K} chain parameters (0 .. {K - 1}), got {cols.tolist()}.")
+        X, Y, Z, O, p = self.X, self.Y, self.Z, self.O, self.p
+        M = p.shape[1]
+        out = np.empty((cols.size, 3, M))
+        pos = np.arange(cols.size)
+        dh = cols < 4 * n
+        joint, kind = cols[dh] // 4, cols[dh] % 4
+        pdh = pos[dh]
+        std = self.convention == "dh"
+        # frame index of each kind's axis: std theta/d about z_{i-1}, a/alpha along x_i;
+        # mdh theta/d about z_i, a/alpha along x_{i-1}
+        zf = joint if std else joint + 1
+        xf = joint + 1 if std else joint
+        for k, (W, f) in enumerate(((Z, zf), (Z, zf), (X, xf), (X, xf))):
+            sel = kind == k
+            if not sel.any():
+                continue
+            idx = f[sel]
+            if k in (1, 2):  # translations along the axis
+                out[pdh[sel]] = W[idx]
+            else:  # rotations about the axis through the frame origin: w x (p - o)
+                out[pdh[sel]] = _cross3(W[idx], p - O[idx])
+        rest = ~dh
+        for j, c in zip(pos[rest], cols[rest]):
+            c = int(c) - 4 * n
+            if c < 3:
+                out[j] = 0.0
+                out[j, c] = 1.0
+            elif c < 6:
+                out[j] = _cross3(self.base_w[c - 3][:, None], p - self.base_t[:, None])
+            else:
+                out[j] = (X, Y, Z)[c - 6][n]
+        return out
+
+    def jacobian(self, columns=None) -> np.ndarray:
+        """Parameter-Jacobian columns, shape (M, 3, k) (a transposed view of :meth:`jacobian_t`)."""
+        return self.jacobian_t(columns).transpose(2, 1, 0)
+
+
+def _cross3(w, r):
+    """Cross product over axis -2 of (..., 3, M) arrays, same operation order as the batched kernel."""
+    out = np.empty(np.broadcast_shapes(w.shape, r.shape))
+    np.multiply(w[..., 1, :], r[..., 2, :], out=out[..., 0, :])
+    out[..., 0, :] -= w[..., 2, :] * r[..., 1, :]
+    np.multiply(w[..., 2, :], r[..., 0, :], out=out[..., 1, :])
+    out[..., 1, :] -= w[..., 0, :] * r[..., 2, :]
+    np.multiply(w[..., 0, :], r[..., 1, :], out=out[..., 2, :])
+    out[..., 2, :] -= w[..., 1, :] * r[..., 0, :]
+    return out
+
+
+def _base_axes(base_rpy) -> np.ndarray:
+    """Rows: world axes of the base rotations rx, ry, rz (``R = Rz Ry Rx``), shape (3, 3)."""
+    cz, sz, cy, sy = np.cos(base_rpy[2]), np.sin(base_rpy[2]), np.cos(base_rpy[1]), np.sin(base_rpy[1])
+    return np.array([[cz * cy, sz * cy, -sy], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])
+
+
+def chain_frames(q, dh, *, convention: str = "dh", revolute=None, base=None, tool=None, base_rpy=None) -> ChainFrames:
+    """One forward pass of a single parameter set, kept for positions and Jacobian columns.
+
+    Parameters
+    ----------
+    q : ndarray, shape (M, n)
+        Joint values (rad for revolute, mm for prismatic). Not validated here.
+    dh : ndarray, shape (n, 4)
+        Columns theta, d, a, alpha (rad, mm, mm, rad).
+    convention : {"dh", "mdh"}
+    revolute : ndarray of bool, shape (n,), optional
+    base : ndarray, shape (4, 4), optional
+    tool : ndarray, shape (3,), optional
+        Tool point in the flange frame, mm.
+    base_rpy : ndarray, shape (3,), optional
+        Base rotation angles the base Jacobian columns differentiate; default
+        ``matrix_to_rpy(base)``.
+
+    Returns
+    -------
+    ChainFrames
+    """
+    q = np.asarray(q, dtype=float)
+    dh = np.asarray(dh, dtype=float)
+    M, n = q.shape
+    revolute = np.ones(n, bool) if revolute is None else np.asarray(revolute, bool)
+    B = np.eye(4) if base is None else np.asarray(base, float).reshape(4, 4)
+    t = np.zeros(3) if tool is None else np.asarray(tool, float).reshape(3)
+    th, dd, aa, al = dh[:, 0], dh[:, 1], dh[:, 2], dh[:, 3]
+    ca, sa = np.cos(al), np.sin(al)
+    ang = np.where(revolute, q + th, th).T  # (n, M)
+    C, S = np.cos(ang), np.sin(ang)
+    X, Y, Z, O = (np.empty((n + 1, 3, M)) for _ in range(4))
+    for A, c in ((X, 0), (Y, 1), (Z, 2), (O, 3)):
+        A[0] = B[:3, c, None]
+    std = convention == "dh"
+    for i in range(n):
+        ct, st = C[i], S[i]
+        d = dd[i] if revolute[i] else dd[i] + q[:, i]
+        x, y, z, o = X[i], Y[i], Z[i], O[i]
+        if std:  # Rz(theta) Tz(d) Tx(a) Rx(alpha)
+            x1 = X[i + 1]
+            np.multiply(x, ct, out=x1)
+            x1 += y * st
+            y1 = y * ct
+            y1 -= x * st
+            on = O[i + 1]
+            np.add(o, d * z, out=on)
+            on += aa[i] * x1
+            np.multiply(y1, ca[i], out=Y[i + 1])
+            Y[i + 1] += z * sa[i]
+            np.multiply(z, ca[i], out=Z[i + 1])
+            Z[i + 1] -= y1 * sa[i]
+        else:  # Rx(alpha) Tx(a) Rz(theta) Tz(d)
+            y1 = y * ca[i]
+            y1 += z * sa[i]
+            zn = Z[i + 1]
+            np.multiply(z, ca[i], out=zn)
+            zn -= y * sa[i]
+            on = O[i + 1]
+            np.add(o, aa[i] * x, out=on)
+            np.multiply(x, ct, out=X[i + 1])
+            X[i + 1] += y1 * st
+            np.multiply(y1, ct, out=Y[i + 1])
+            Y[i + 1] -= x * st
+            on += d * zn
+    p = O[n] + t[0] * X[n]
+    p += t[1] * Y[n]
+    p += t[2] * Z[n]
+    rpy = matrix_to_rpy(B) if base_rpy is None else np.asarray(base_rpy, float).reshape(3)
+    return ChainFrames(X, Y, Z, O, p, convention, _base_axes(rpy), B[:3, 3].copy())
 
 
 # ---------------------------------------------------------------------------
@@ -704,6 +896,44 @@ class SerialRobot:
         dhb, bb, tb, batched = self._params(dh, base, tool)
         J = param_jacobian(qa, dhb, **self._kw(bb, tb))
         return J if batched else J[0]
+
+    def chain_frames(self, q, params=None, *, on_limits: str = "ignore", check: bool = True) -> ChainFrames:
+        """One forward pass for one parameter set, kept for the tool point and Jacobian columns.
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+            Joint values: rad (revolute), mm (prismatic).
+        params : array_like, shape (4n + 9,), optional
+            Full parameter vector in :meth:`param_vector` order; default this
+            robot's own. No robot object is built (cheap inside an optimiser loop).
+        on_limits : {"ignore", "warn", "raise"}
+        check : bool
+            Validate ``q`` and ``params``. ``False`` skips it (and ``on_limits``)
+            for loops that validated once: then ``q`` must be a float (M, n)
+            array in radians / mm and ``params`` a float (4n + 9,) array.
+
+        Returns
+        -------
+        ChainFrames
+            ``.position`` (M, 3) mm; ``.jacobian(columns)`` (M, 3, k) and
+            ``.jacobian_t(columns)`` (k, 3, M) equal to the matching columns of
+            :meth:`param_jacobian` (base columns differentiate the given angles).
+        """
+        qa = self._check_q(q, on_limits)[0] if check else q
+        if params is None:
+            return chain_frames(qa, self.dh, convention=self.convention, revolute=self.revolute,
+                                base=self.base, tool=self.tool)
+        p = as_array(params, "params") if check else params
+        if p.shape != (self.n_params,):
+            raise ShapeError(
+                f"params must have shape ({self.n_params},) for {self.name} "
+                f"(4 x {self.n_joints} DH + 6 base + 3 tool), got {p.shape}."
+            )
+        n = self.n_joints
+        return chain_frames(qa, p[: 4 * n].reshape(n, 4), convention=self.convention, revolute=self.revolute,
+                            base=pose_to_matrix(p[4 * n : 4 * n + 6]), tool=p[4 * n + 6 :],
+                            base_rpy=p[4 * n + 3 : 4 * n + 6])
 
     def to_mdh(self) -> "SerialRobot":
         """Equivalent modified-DH robot (same tool positions and frames).

@@ -39,6 +39,7 @@ __all__ = [
     "MEASUREMENTS",
     "get_measurement",
     "tool_positions_batch",
+    "LeastSquaresProblem",
 ]
 
 
@@ -168,6 +169,52 @@ class Measurement:
         """
         raise NotImplementedError
 
+    # ---------------------------------------------------------------- one-pass hooks (optimiser loops)
+    def session_index(self, groups, M: int) -> np.ndarray:
+        """Per-sample index of the model's session parameters (-1: none), shape (M,)."""
+        return np.full(M, -1)
+
+    def values_from_chain(self, chain, extras, sidx) -> np.ndarray:
+        """Predicted values from :class:`~robocal.kinematics.serial.ChainFrames`.
+
+        Parameters
+        ----------
+        chain : ChainFrames
+            One forward pass of the robot at M poses.
+        extras : ndarray, shape (e,)
+        sidx : ndarray of int, shape (M,)
+            :meth:`session_index` of the samples.
+
+        Returns
+        -------
+        ndarray, shape (M, n_values), mm
+        """
+        return self.from_positions(chain.position, extras)
+
+    def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns) -> np.ndarray:
+        """Transposed Jacobian of :meth:`values_from_chain` for some parameters.
+
+        Parameters
+        ----------
+        chain : ChainFrames
+        extras : ndarray, shape (e,)
+        sidx : ndarray of int, shape (M,)
+        robot_columns : ndarray of int, shape (kr,)
+            Robot parameters (``robot.param_names()`` indices).
+        extra_columns : ndarray of int, shape (ke,)
+            Extras (:meth:`extra_names` indices).
+
+        Returns
+        -------
+        ndarray, shape (kr + ke, M * n_values), C-contiguous
+            Row j is the derivative of the flattened (M, n_values) values with
+            respect to the j-th requested parameter (robot ones first).
+        """
+        if len(extra_columns):
+            raise ShapeError(f"measurement {self.kind!r} has no extra parameters; got extra columns {list(extra_columns)}.")
+        Jt = chain.jacobian_t(robot_columns)  # (k, 3, M)
+        return np.ascontiguousarray(Jt.transpose(0, 2, 1)).reshape(Jt.shape[0], -1)
+
     def to_dict(self) -> dict:
         """JSON-able description (kind and configuration)."""
         return {"kind": self.kind}
@@ -289,25 +336,111 @@ class DistanceMeasurement(Measurement):
 
     def jacobian(self, robot, q, extras=None, groups=None):
         extras = np.asarray(extras, float)
-        p = robot.position(q)  # (M, 3)
-        J = robot.param_jacobian(q)  # (M, 3, D)
-        diff = p - extras[:3]
-        u = diff / np.linalg.norm(diff, axis=1, keepdims=True)
-        M = p.shape[0]
-        Jr = np.einsum("mi,mij->mj", u, J)
-        Je = np.zeros((M, len(self.extra_names())))
-        Je[:, :3] = -u
-        if self.sessions:
-            idx = self._session_index(groups, M)
-            known = idx >= 0
-            Je[np.flatnonzero(known), 3 + idx[known]] = 1.0
-        return np.concatenate([Jr, Je], axis=1)[:, None, :]
+        chain = robot.chain_frames(q)  # one forward pass: tool points and all Jacobian columns
+        M = chain.p.shape[1]
+        JT = self.jacobian_t_from_chain(chain, extras, self.session_index(groups, M),
+                                        np.arange(robot.n_params), np.arange(len(self.extra_names())))
+        return JT.T[:, None, :]
+
+    def session_index(self, groups, M):
+        return self._session_index(groups, M)
+
+    def values_from_chain(self, chain, extras, sidx):
+        diff = chain.p - extras[:3, None]  # (3, M)
+        L = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
+        if len(self.sessions):
+            L = L + np.append(extras[3:], self.default_offset)[sidx]
+        return L[:, None]
+
+    def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns):
+        diff = chain.p - extras[:3, None]
+        u = diff / np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])  # (3, M) unit vectors
+        rc, ec = np.asarray(robot_columns, np.intp), np.asarray(extra_columns, np.intp)
+        M = u.shape[1]
+        JT = np.empty((rc.size + ec.size, M))
+        if rc.size:
+            Jt = chain.jacobian_t(rc)  # (kr, 3, M)
+            np.multiply(Jt[:, 0], u[0], out=JT[: rc.size])
+            JT[: rc.size] += Jt[:, 1] * u[1]
+            JT[: rc.size] += Jt[:, 2] * u[2]
+        for j, c in enumerate(ec, start=rc.size):
+            if c < 3:
+                np.negative(u[c], out=JT[j])
+            else:  # session offset: 1 on that session's samples
+                np.equal(sidx, c - 3, out=JT[j], casting="unsafe")
+        return JT
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "sessions": list(self.sessions), "default_offset": self.default_offset}
 
     def __repr__(self) -> str:
         return f"DistanceMeasurement(sessions={len(self.sessions)})"
+
+
+class LeastSquaresProblem:
+    """Residuals and Jacobian of a measurement model over a parameter subset, for optimiser loops.
+
+    The full vector is ``theta = theta0`` with ``theta[free] += x``: robot
+    parameters (``robot.param_names()``) then the model's extras. Each new
+    ``x`` costs one forward kinematics pass (no robot object is built, no
+    input re-validated); :meth:`jacobian_t` at the ``x`` last passed to
+    :meth:`residuals` reuses that pass and computes only the ``free`` columns.
+
+    Parameters
+    ----------
+    meas : Measurement
+    robot : SerialRobot
+        Supplies the structure (:meth:`~robocal.kinematics.SerialRobot.chain_frames`).
+    q : ndarray, shape (M, n)
+        Joint values, already validated (``robocal.validation.check_joints``):
+        the loop does not re-check them.
+    y : ndarray, shape (M, n_values)
+        Measured values, mm.
+    groups : array_like, shape (M,), optional
+        Session labels.
+    theta0 : ndarray, shape (robot.n_params + e,)
+    free : ndarray of int, shape (k,)
+        Indices into ``theta0`` of the parameters ``x`` moves.
+    """
+
+    def __init__(self, meas, robot, q, y, groups, theta0, free):
+        self.meas, self.robot = meas, robot
+        self.q = np.ascontiguousarray(q, dtype=float)  # validated by the caller; the loop skips validation
+        self.y = np.asarray(y, float).reshape(self.q.shape[0], meas.n_values)
+        self.theta0 = np.array(theta0, dtype=float)
+        self.free = np.asarray(free, np.intp)
+        self.D = robot.n_params
+        self.sidx = meas.session_index(groups, self.q.shape[0])
+        self.rcols = self.free[self.free < self.D]
+        self.ecols = self.free[self.free >= self.D] - self.D
+        if not np.all(np.diff(self.free) > 0):
+            raise ShapeError("free must list increasing parameter indices (robot parameters before extras).")
+        self._key = None
+
+    def theta(self, x) -> np.ndarray:
+        """Full parameter vector for step ``x`` (k,) -> (robot.n_params + e,)."""
+        th = self.theta0.copy()
+        th[self.free] += x
+        return th
+
+    def _state(self, x):
+        key = np.asarray(x, float).tobytes()
+        if key != self._key:
+            th = self.theta(x)
+            self._chain = self.robot.chain_frames(self.q, th[: self.D], check=False)
+            self._extras = th[self.D :]
+            self._key = key
+        return self._chain, self._extras
+
+    def residuals(self, x) -> np.ndarray:
+        """Predicted minus measured values, flattened (M * n_values,), mm."""
+        chain, ex = self._state(x)
+        return (self.meas.values_from_chain(chain, ex, self.sidx) - self.y).ravel()
+
+    def jacobian_t(self, x) -> np.ndarray:
+        """Transposed Jacobian of :meth:`residuals`, shape (k, M * n_values), C-contiguous."""
+        chain, ex = self._state(x)
+        return self.meas.jacobian_t_from_chain(chain, ex, self.sidx, self.rcols, self.ecols)
 
 
 def _label(x) -> str:
