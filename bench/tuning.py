@@ -9,8 +9,11 @@ and on the same data:
 
 * ``sequential``: :func:`robocal.nn.train_candidates_sequential`, the shared
   training loop :func:`robocal.nn.train` once per candidate;
-* ``batched``: :func:`robocal.nn.train_candidates`, all 20 in one padded,
-  stacked training loop.
+* ``batched``: :func:`robocal.nn.train_candidates`, all 20 in one training
+  loop: zero-padded parameter stacks holding every activation family (the
+  default ``n_buckets="auto"`` splits the 20 into a few width buckets by a
+  cost model; the ``stacks`` column says how many), hand-written batched
+  forward and backward passes and one Adam update for all candidates.
 
 Both arms use the same seeds, so they must reach the same networks; the table
 shows the largest prediction difference next to the wall times. The
@@ -86,7 +89,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=3, help="timed repeats per arm (min reported)")
     ap.add_argument("--settings", default="minibatch64,fullbatch")
-    ap.add_argument("--buckets", default="auto", type=lambda v: v if v == "auto" else int(v))
+    ap.add_argument("--buckets", default="auto", type=lambda v: v if v == "auto" else int(v),
+                    help="width buckets of the batched arm: 'auto' (cost model) or a count (1 = one stack)")
     ap.add_argument("--scaling", action="store_true",
                     help="also time one Adam step against width (one network) and against K (one stack)")
     args = ap.parse_args()

@@ -53,3 +53,54 @@ def test_bad_candidates_are_clear():
         train_candidates("gnn", [], q, y)
     with pytest.raises(DataError, match="learning rate"):
         train_candidates("gnn", [Candidate((3,), lr=-1.0)], q, y)
+
+
+def _assert_same_nets(a, b, q):
+    for ra, rb in zip(a, b):
+        assert ra.history["n_epochs"] == rb.history["n_epochs"]
+        np.testing.assert_allclose(ra.history["train_loss"], rb.history["train_loss"], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ra.history["val_loss"], rb.history["val_loss"], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ra.predict(q), rb.predict(q), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("n_buckets", [1, 2, "auto"])
+def test_mixed_activations_share_one_stack(n_buckets):
+    """All activation families of one depth train in one stack (or the buckets asked for), same result."""
+    q, y = smooth6(120, seed=2)
+    cands = [c for c in CANDS if len(c.hidden) == 3]
+    cfg = TrainConfig(epochs=12, batch_size=32, patience=None, dtype="float64")
+    a = train_candidates("gnn", cands, q, y, cfg, seed=5, n_buckets=n_buckets)
+    if n_buckets == 1:  # relu, leaky_relu and tanh candidates in one stack
+        assert {r.history["n_groups"] for r in a} == {1}
+        assert {r.history["batched_group_size"] for r in a} == {len(cands)}
+    if n_buckets == 2:
+        assert {r.history["n_groups"] for r in a} == {2}
+    _assert_same_nets(a, train_candidates_sequential("gnn", cands, q, y, cfg, seed=5), q)
+
+
+@pytest.mark.parametrize("model_params", [{"self_loops": True}, {"node_bias": False}])
+def test_batched_gnn_graph_options(model_params):
+    """Self loops (a diagonal in the tridiagonal adjacency) and a shared bias match the reference."""
+    q, y = smooth6(90, seed=3)
+    cfg = TrainConfig(epochs=8, batch_size=None, dtype="float64")
+    a = train_candidates("gnn", CANDS, q, y, cfg, seed=1, model_params=model_params)
+    _assert_same_nets(a, train_candidates_sequential("gnn", CANDS, q, y, cfg, seed=1, model_params=model_params), q)
+
+
+@pytest.mark.parametrize("kind", ["gnn", "mlp"])
+def test_chunked_full_batch_is_the_full_batch_step(kind, monkeypatch):
+    """A full batch processed in row chunks (summed gradients) is the same Adam step."""
+    from robocal.nn import batched
+
+    q, y = smooth6(150, seed=4)
+    cfg = TrainConfig(epochs=10, batch_size=None, patience=None, dtype="float64")
+    ref = train_candidates_sequential(kind, CANDS, q, y, cfg, seed=2)
+    monkeypatch.setattr(batched, "_CHUNK_ELEMENTS", 1)
+    monkeypatch.setattr(batched, "_CHUNK_MIN_ROWS", 16)  # 135 training rows -> 9 chunks, the last one short
+    _assert_same_nets(train_candidates(kind, CANDS, q, y, cfg, seed=2), ref, q)
+
+
+def test_bad_bucket_count_is_clear():
+    q, y = smooth6(30)
+    with pytest.raises(DataError, match="n_buckets"):
+        train_candidates("gnn", CANDS, q, y, n_buckets=0)

@@ -2,30 +2,37 @@
 
 Hyperparameter search trains one network per candidate (widths, learning
 rate, activation, initialisation). :func:`train_candidates` trains them in
-one loop: candidates of the same depth and activation are stacked into
-zero-padded parameter tensors of shape (K, ...) (one flat (K, n_weights)
-leaf with per-layer views), so one batched matmul per layer serves all K
-networks. Padded units stay exactly zero: their inputs and outputs are zero
-weights, act(0) = 0 for tanh / ReLU / leaky ReLU (sigmoid stacks are masked
-explicitly), so their gradients are zero and Adam leaves them in place. Every
-candidate keeps its own learning rate (a batched Adam with a per-candidate
-step size), its own initialisation and its own early stopping, so each
-follows the trajectory it would follow alone in :func:`robocal.nn.train.train`
-with the same seeds, up to floating-point summation order (tested in float64
-to 1e-9; in float32 the rounding differences grow over long training).
+one loop: candidates of the same depth share one zero-padded parameter stack
+of shape (K, ...) (one flat (K, n_weights) tensor with per-layer views),
+whatever their activation, so one batched matmul per layer serves all K
+networks. The stack is ordered by activation family, so each family is a
+contiguous slice along K and takes its own elementwise kernel (tanh, ReLU,
+leaky ReLU, sigmoid) in place.
 
-Where it pays (measured in ``bench/tuning.py``): the one-after-another loop
-costs about one millisecond of dispatch overhead per Adam step whatever the
-width, so mini-batch training of small networks gains most; full-batch
-training on several hundred samples is compute-bound and gains little,
-because padding every candidate to the widest one costs arithmetic.
+The forward and backward passes are written out by hand (batched matmuls and
+a few elementwise kernels, no autograd graph), and Adam updates the whole
+flat tensor at once with a per-candidate step size, so one training step of
+all K networks costs a few dozen tensor operations instead of K times the
+autograd and optimizer overhead. Large batches run in row chunks that stay
+in cache; their gradients are summed before the one Adam step, so a chunked
+full batch is the same full-batch step.
 
-Supported kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and
-``"mlp"`` / ``"bp"`` / ``"dnn"`` (:class:`~robocal.nn.models.MLP`).
+Padded units stay exactly zero: their incoming and outgoing weights are zero,
+act(0) = 0 for tanh / ReLU / leaky ReLU (sigmoid slices are masked), so their
+gradients are zero and Adam leaves them in place. Every candidate keeps its
+own learning rate, initialisation and early stopping, so each follows the
+trajectory it would follow alone in :func:`robocal.nn.train.train` with the
+same seeds, up to floating-point summation order (tested in float64 to 1e-9;
+in float32 the rounding differences grow over long training).
+
+Measured in ``bench/tuning.py`` (one AMPSO generation of 20 GNNs). Supported
+kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and ``"mlp"`` /
+``"bp"`` / ``"dnn"`` (:class:`~robocal.nn.models.MLP`).
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -34,13 +41,20 @@ import torch
 
 from ..errors import DataError, UnknownNameError
 from ..validation import check_seed
-from .models import _canon_activation, build_model
+from .models import _LEAKY_SLOPE, _canon_activation, build_model
 from .train import TrainConfig, TrainedNet, prepare_data, torch_dtype
 
 __all__ = ["Candidate", "train_candidates", "train_candidates_sequential"]
 
 _BATCHED_KINDS = ("gnn", "mlp", "bp", "dnn")
 _BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-8
+#: activation families in stack order (each one contiguous slice of the stack)
+_FAMILIES = ("tanh", "relu", "leaky_relu", "sigmoid")
+#: rows per chunk are chosen so that one (K, nodes, rows, width) activation holds about this many
+#: elements (a few hundred kB: the working set of one layer stays in the per-core cache)
+_CHUNK_ELEMENTS = 1 << 18
+#: but never fewer rows per chunk than this (a mini-batch of 64 runs whole)
+_CHUNK_MIN_ROWS = 64
 
 
 @dataclass
@@ -72,53 +86,75 @@ class Candidate:
                            **{**(model_params or {}), **self.extra})
 
 
-_FAMILY = {"tanh": "tanh", "relu": "relu", "leaky_relu": "leaky_relu", "sigmoid": "sigmoid"}
-
-
-def _apply_act(z: torch.Tensor, family: str) -> torch.Tensor:
-    if family == "tanh":
-        return torch.tanh(z)
-    if family == "relu":
-        return torch.relu(z)
-    if family == "leaky_relu":
-        return torch.nn.functional.leaky_relu(z, 0.01)
-    return torch.sigmoid(z)
-
-
 class _Stack:
-    """Padded, stacked parameters of K same-depth candidates of one kind."""
+    """Padded, stacked parameters of K same-depth candidates of one kind, any activations.
+
+    ``models`` must be ordered by activation family (:data:`_FAMILIES`);
+    ``self.slices`` holds the (family, start, stop) range of each family.
+    """
 
     def __init__(self, kind: str, models: list, dtype: torch.dtype):
         self.kind = "gnn" if kind == "gnn" else "mlp"
         self.models = models
-        self.K = len(models)
+        self.K = K = len(models)
+        self.dtype = dtype
         cfg0 = models[0].config
         self.n_in, self.n_out = cfg0["n_in"], cfg0["n_out"]
         self.depth = len(cfg0["hidden"])
         widths = np.array([m.config["hidden"] for m in models])  # (K, depth)
         self.widths = widths
         self.hmax = widths.max(axis=0)
-        K = self.K
-        acts = [m.config["activation"] for m in models]
-        families = {_FAMILY[a] for a in acts}
-        if len(families) != 1:
-            raise DataError("a batched stack needs one activation family; group candidates first.")
-        self.family = families.pop()
-        # act(0) = 0 for tanh / relu / leaky relu: zero-padded units then stay exactly zero
-        # (zero in, zero out, zero gradient), so only sigmoid needs explicit masks.
-        self.use_mask = self.family == "sigmoid"
+        fams = [m.config["activation"] for m in models]
+        self.slices = []
+        start = 0
+        for f in _FAMILIES:
+            stop = start + fams.count(f)
+            if stop > start:
+                self.slices.append((f, start, stop))
+            start = stop
+        if start != K or [f for f, a, b in self.slices for _ in range(b - a)] != fams:
+            raise DataError("a batched stack needs its candidates ordered by activation family.")
+        self.masks: list[torch.Tensor | None] = []
+        lead = (K, 1, 1) if self.kind == "gnn" else (K, 1)
+        for layer in range(self.depth):
+            mask = None
+            if any(f == "sigmoid" for f, _, _ in self.slices):
+                # sigmoid(0) = 1/2: padded sigmoid units are zeroed explicitly
+                mask = torch.zeros(*lead, int(self.hmax[layer]), dtype=dtype)
+                for k in range(K):
+                    mask[k, ..., :widths[k, layer]] = 1
+            self.masks.append(mask)
         dims_in = [1 if self.kind == "gnn" else self.n_in, *self.hmax[:-1]]
-        self.params: dict[str, torch.Tensor] = {}
-        self.masks: list[torch.Tensor] = []
+        params: dict[str, torch.Tensor] = {}
         if self.kind == "gnn":
             self.adj = models[0].adj.to(dtype)
+            adj = self.adj
+            nn_ = adj.shape[0]
+            band = torch.triu(torch.tril(torch.ones_like(adj), 1), -1)
+            # a chain's D^-1 A is tridiagonal: applying it is two (three with self loops) fused
+            # multiply-adds over shifted node slices, much cheaper than a 6 x 6 batched GEMM
+            self.tri = None
+            if nn_ > 1 and bool((adj * (1 - band) == 0).all()):
+                lo = torch.zeros(nn_, dtype=dtype)
+                up = torch.zeros(nn_, dtype=dtype)
+                lo[1:] = torch.diagonal(adj, -1)
+                up[:-1] = torch.diagonal(adj, 1)
+                di = torch.diagonal(adj).clone()
+                shape = (1, nn_, 1, 1)
+                lo_t = torch.zeros(nn_, dtype=dtype)
+                up_t = torch.zeros(nn_, dtype=dtype)
+                lo_t[1:] = up[:-1]  # (A^T)[i, i-1] = A[i-1, i]
+                up_t[:-1] = lo[1:]  # (A^T)[i, i+1] = A[i+1, i]
+                has_di = bool((di != 0).any())
+                self.tri = (lo.reshape(shape), di.reshape(shape) if has_di else None, up.reshape(shape))
+                self.tri_t = (lo_t.reshape(shape), di.reshape(shape) if has_di else None, up_t.reshape(shape))
             self.node_bias = bool(cfg0["node_bias"])
             self.root = bool(cfg0["root_weight"])
-            nb = self.n_in if self.node_bias else 1
+            self.nb = self.n_in if self.node_bias else 1
             for layer in range(self.depth):
                 a, b = int(dims_in[layer]), int(self.hmax[layer])
                 W = torch.zeros(K, a, b, dtype=dtype)
-                B = torch.zeros(K, nb, 1, b, dtype=dtype)
+                B = torch.zeros(K, self.nb, 1, b, dtype=dtype)
                 R = torch.zeros(K, a, b, dtype=dtype) if self.root else None
                 for k, m in enumerate(models):
                     w = m.weights[layer].detach()
@@ -128,15 +164,12 @@ class _Stack:
                     if R is not None:
                         r = m.roots[layer].detach()
                         R[k, :r.shape[0], :r.shape[1]] = r
-                self.params[f"W{layer}"] = W
-                self.params[f"B{layer}"] = B
+                params[f"W{layer}"] = W
+                params[f"B{layer}"] = B
                 if R is not None:
-                    self.params[f"R{layer}"] = R
-                mask = torch.zeros(K, 1, 1, b, dtype=dtype)
-                for k in range(K):
-                    mask[k, ..., :widths[k, layer]] = 1
-                self.masks.append(mask)
+                    params[f"R{layer}"] = R
         else:
+            self.root = False
             for layer in range(self.depth):
                 a, b = int(dims_in[layer]), int(self.hmax[layer])
                 W = torch.zeros(K, a, b, dtype=dtype)
@@ -145,67 +178,244 @@ class _Stack:
                     lin = m.layers[layer]
                     W[k, :lin.in_features, :lin.out_features] = lin.weight.detach().T
                     B[k, 0, :lin.out_features] = lin.bias.detach()
-                self.params[f"W{layer}"] = W
-                self.params[f"B{layer}"] = B
-                mask = torch.zeros(K, 1, b, dtype=dtype)
-                for k in range(K):
-                    mask[k, ..., :widths[k, layer]] = 1
-                self.masks.append(mask)
+                params[f"W{layer}"] = W
+                params[f"B{layer}"] = B
         hl = int(self.hmax[-1])
         Wo = torch.zeros(K, hl, self.n_out, dtype=dtype)
         Bo = torch.zeros(K, 1, self.n_out, dtype=dtype)
         for k, m in enumerate(models):
             Wo[k, :m.out.in_features] = m.out.weight.detach().T
             Bo[k, 0] = m.out.bias.detach()
-        self.params["Wo"], self.params["Bo"] = Wo, Bo
-        # one flat (K, n_weights) leaf holds every parameter, so the optimizer update and the
+        params["Wo"], params["Bo"] = Wo, Bo
+        # one flat (K, n_weights) tensor holds every parameter, so the optimizer update and the
         # best-weights snapshot are a handful of whole-tensor ops instead of a loop over layers
         self.layout = []
         off = 0
-        for name, p in self.params.items():
+        for name, p in params.items():
             size = int(np.prod(p.shape[1:]))
             self.layout.append((name, off, tuple(p.shape[1:])))
             off += size
-        self.flat = torch.cat([p.reshape(K, -1) for p in self.params.values()], dim=1).requires_grad_(True)
+        self.n_weights = off
+        self.flat = torch.cat([p.reshape(K, -1) for p in params.values()], dim=1)
         self.params = self.views(self.flat)
+        self.grad = torch.zeros_like(self.flat)  # rebound to a view of one shared buffer when training
+        self._grad_chunk = torch.zeros_like(self.flat)
+        self._work: dict = {}
 
     def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
         """Parameter views (K, ...) into a flat (K, n_weights) tensor."""
         return {name: flat[:, off:off + int(np.prod(shape))].view(self.K, *shape) for name, off, shape in self.layout}
 
-    def forward(self, params: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        """x (N, n_in) standardised -> (K, N, n_out)."""
-        K = self.K
+    # --- data ---------------------------------------------------------------------------------------------
+    def inputs(self, x: torch.Tensor) -> tuple:
+        """Per-sample inputs, sample index last or first, from standardised x (N, n_in).
+
+        GNN: ``(x^T, (A x^T))`` both (n_nodes, N) (the first layer's node features and their
+        neighbour averages, shared by all candidates); MLP: ``(x,)`` (N, n_in).
+        """
         if self.kind == "gnn":
-            n, m = x.shape[1], x.shape[0]
-            x0 = x.T.reshape(n, m, 1)  # node-major (n, N, 1), shared by all candidates
-            ax0 = (self.adj @ x.T).reshape(1, n, m, 1)  # A x, computed once for the whole stack
+            xt = x.T.contiguous()
+            return xt, (self.adj @ xt).contiguous()
+        return (x,)
+
+    @staticmethod
+    def take(inputs: tuple, idx, kind: str) -> tuple:
+        """Rows ``idx`` (a LongTensor or a slice) of :meth:`inputs`."""
+        if kind == "gnn":
+            return tuple(a[:, idx] for a in inputs)
+        return tuple(a[idx] for a in inputs)
+
+    def _ws(self, name: str, shape: tuple) -> torch.Tensor:
+        """A reusable work buffer: the big intermediates of a step are written into the same memory
+        every step instead of freshly allocated (and page-faulted) tensors."""
+        key = (name, tuple(shape))
+        buf = self._work.get(key)
+        if buf is None:
+            buf = self._work[key] = torch.empty(shape, dtype=self.dtype)
+        return buf
+
+    def _adj_apply(self, x: torch.Tensor, transpose: bool = False, bias: torch.Tensor | None = None,
+                   out: torch.Tensor | None = None):
+        """``A x`` (or ``A^T x``) over the node axis of x (K, n, M, w), plus an optional bias (K, nb, 1, w)."""
+        K, n, m, w = x.shape
+        if self.tri is None:
+            a = self.adj.T if transpose else self.adj
+            out = torch.matmul(a, x.reshape(K, n, m * w)).reshape(K, n, m, w)
+            return out if bias is None else out.add_(bias)
+        lo, di, up = self.tri_t if transpose else self.tri
+        out = torch.empty(x.shape, dtype=x.dtype) if out is None else out
+        if bias is None:
+            torch.mul(x[:, 1:], up[:, :-1], out=out[:, :-1])
+            out[:, -1:].zero_()
+        else:
+            b_top = bias[:, :-1] if bias.shape[1] == n else bias
+            torch.addcmul(b_top, x[:, 1:], up[:, :-1], out=out[:, :-1])
+            out[:, -1:].copy_(bias[:, -1:].expand(K, 1, m, w))
+        out[:, 1:].addcmul_(x[:, :-1], lo[:, 1:])
+        if di is not None:
+            out.addcmul_(x, di)
+        return out
+
+    # --- activations ----------------------------------------------------------------------------------------
+    def _act_(self, z: torch.Tensor, layer: int) -> torch.Tensor:
+        """Apply each family's activation in place to its slice of z (K, ...)."""
+        for fam, a, b in self.slices:
+            zs = z[a:b]
+            if fam == "tanh":
+                zs.tanh_()
+            elif fam == "relu":
+                zs.clamp_(min=0)
+            elif fam == "leaky_relu":
+                torch.nn.functional.leaky_relu_(zs, _LEAKY_SLOPE)
+            else:
+                zs.sigmoid_().mul_(self.masks[layer][a:b])
+        return z
+
+    def _act_backward(self, dh: torch.Tensor, h: torch.Tensor, dz: torch.Tensor | None = None) -> torch.Tensor:
+        """dL/dz from dL/dh and the (masked) activation output h, per family slice.
+
+        Uses ATen's fused activation-backward kernels (the ones autograd runs), one pass each.
+        """
+        dz = torch.empty(h.shape, dtype=h.dtype) if dz is None else dz
+        aten = torch.ops.aten
+        for fam, a, b in self.slices:
+            hs, ds, out = h[a:b], dh[a:b], dz[a:b]
+            if fam == "tanh":  # 1 - tanh^2
+                aten.tanh_backward.grad_input(ds, hs, grad_input=out)
+            elif fam == "relu":
+                aten.threshold_backward.grad_input(ds, hs, 0.0, grad_input=out)
+            elif fam == "leaky_relu":  # h > 0 exactly where z > 0
+                aten.leaky_relu_backward.grad_input(ds, hs, _LEAKY_SLOPE, True, grad_input=out)
+            else:  # h (1 - h); masked units have h = 0 and get no gradient
+                aten.sigmoid_backward.grad_input(ds, hs, grad_input=out)
+        return dz
+
+    # --- forward / backward --------------------------------------------------------------------------------
+    def forward(self, params: dict, inp: tuple, save: bool = False):
+        """Outputs (K, M, n_out) for M samples; with ``save`` also the hidden activations."""
+        K = self.K
+        hs = []
+        if self.kind == "gnn":
+            x0, ax = inp
+            n, m = ax.shape
             h = None
             for layer in range(self.depth):
-                W = params[f"W{layer}"]
+                W, B = params[f"W{layer}"], params[f"B{layer}"]
+                b = W.shape[-1]
                 if layer == 0:
                     # 1-D node features: A x W is an outer product, no matmul needed
-                    z = ax0 * W.reshape(K, 1, 1, -1) + params["B0"]
+                    z = torch.addcmul(B, ax.reshape(1, n, m, 1), W.reshape(K, 1, 1, b),
+                                      out=self._ws(f"z{layer}", (K, n, m, b)))
                     if self.root:
-                        z = z + x0.unsqueeze(0) * params["R0"].reshape(K, 1, 1, -1)
+                        z.addcmul_(x0.reshape(1, n, m, 1), params["R0"].reshape(K, 1, 1, b))
                 else:
-                    hw = torch.bmm(h.reshape(K, n * m, -1), W)  # (K, n*N, w)
-                    z = torch.matmul(self.adj, hw.reshape(K, n, -1)).reshape(K, n, m, -1) + params[f"B{layer}"]
+                    h2 = h.reshape(K, n * m, -1)
+                    hw = torch.bmm(h2, W, out=self._ws("hw", (K, n * m, b)))  # (K, n*M, b)
+                    z = self._adj_apply(hw.reshape(K, n, m, b), bias=B, out=self._ws(f"z{layer}", (K, n, m, b)))
                     if self.root:
-                        z = z + torch.bmm(h.reshape(K, n * m, -1), params[f"R{layer}"]).reshape(K, n, m, -1)
-                h = _apply_act(z, self.family)
-                if self.use_mask:
-                    h = h * self.masks[layer]
-            pooled = h.sum(dim=1)  # (K, N, w)
+                        z.reshape(K, n * m, b).baddbmm_(h2, params[f"R{layer}"])
+                h = self._act_(z, layer)
+                hs.append(h)
+            pooled = h.sum(dim=1)  # (K, M, w): sum readout over the nodes
         else:
+            (x,) = inp
             h = x.unsqueeze(0).expand(K, *x.shape)
             for layer in range(self.depth):
-                z = torch.baddbmm(params[f"B{layer}"], h, params[f"W{layer}"])
-                h = _apply_act(z, self.family)
-                if self.use_mask:
-                    h = h * self.masks[layer]
+                W = params[f"W{layer}"]
+                z = torch.baddbmm(params[f"B{layer}"], h, W, out=self._ws(f"z{layer}", (K, h.shape[1], W.shape[-1])))
+                h = self._act_(z, layer)
+                hs.append(h)
             pooled = h
-        return torch.baddbmm(params["Bo"], pooled, params["Wo"])
+        out = torch.baddbmm(params["Bo"], pooled, params["Wo"])
+        return (out, pooled, hs) if save else out
+
+    def backward(self, params: dict, inp: tuple, pooled, hs, dout) -> list:
+        """Gradients (in layout order) of sum_k L_k given dL/dout (K, M, n_out)."""
+        K = self.K
+        g: dict[str, torch.Tensor] = {}
+        g["Wo"] = torch.bmm(pooled.transpose(1, 2), dout)
+        g["Bo"] = dout.sum(dim=1, keepdim=True)
+        dpool = torch.bmm(dout, params["Wo"].transpose(1, 2))  # (K, M, w)
+        if self.kind == "gnn":
+            x0, ax = inp
+            n, m = ax.shape
+            dh = dpool.unsqueeze(1).expand(K, n, m, dpool.shape[-1])
+            for layer in range(self.depth - 1, -1, -1):
+                h = hs[layer]
+                b = h.shape[-1]
+                dz = self._act_backward(dh, h, self._ws("dz", h.shape))
+                g[f"B{layer}"] = dz.sum(dim=2, keepdim=True) if self.node_bias else dz.sum(dim=(1, 2), keepdim=True)
+                dz2 = dz.reshape(K, n * m, b)
+                if layer == 0:
+                    g["W0"] = torch.matmul(ax.reshape(1, 1, n * m), dz2)
+                    if self.root:
+                        g["R0"] = torch.matmul(x0.reshape(1, 1, n * m), dz2)
+                    break
+                hp = hs[layer - 1].reshape(K, n * m, -1)
+                W = params[f"W{layer}"]
+                u = self._adj_apply(dz, transpose=True, out=self._ws("u", dz.shape)).reshape(K, n * m, b)  # A^T dz
+                g[f"W{layer}"] = torch.bmm(hp.transpose(1, 2), u)
+                dh2 = torch.bmm(u, W.transpose(1, 2), out=self._ws(f"dh{layer}", (K, n * m, hp.shape[-1])))
+                if self.root:
+                    g[f"R{layer}"] = torch.bmm(hp.transpose(1, 2), dz2)
+                    dh2.baddbmm_(dz2, params[f"R{layer}"].transpose(1, 2))
+                dh = dh2.reshape(K, n, m, -1)
+        else:
+            (x,) = inp
+            dh = dpool
+            for layer in range(self.depth - 1, -1, -1):
+                dz = self._act_backward(dh, hs[layer], self._ws("dz", hs[layer].shape))
+                g[f"B{layer}"] = dz.sum(dim=1, keepdim=True)
+                if layer == 0:
+                    g["W0"] = torch.matmul(x.T, dz)
+                    break
+                hp = hs[layer - 1]
+                g[f"W{layer}"] = torch.bmm(hp.transpose(1, 2), dz)
+                dh = torch.bmm(dz, params[f"W{layer}"].transpose(1, 2), out=self._ws(f"dh{layer}", hp.shape))
+        return [g[name] for name, _, _ in self.layout]
+
+    def chunk_rows(self) -> int:
+        """Rows per chunk of a large batch (see :data:`_CHUNK_ELEMENTS`)."""
+        per_row = self.K * (self.n_in if self.kind == "gnn" else 1) * int(self.hmax.max())
+        return max(_CHUNK_MIN_ROWS, _CHUNK_ELEMENTS // max(1, per_row))
+
+    def grad_step(self, inp: tuple, y: torch.Tensor) -> torch.Tensor:
+        """Fill ``self.grad`` with the gradient of sum_k mean squared error on (inp, y).
+
+        Returns the per-candidate sum of squared errors (K,). Rows are processed in
+        chunks; chunk gradients are summed, so the result is the whole batch's gradient.
+        """
+        m_all = y.shape[0]
+        scale = 2.0 / (m_all * y.shape[1])
+        step = self.chunk_rows()
+        sse = None
+        for start in range(0, m_all, step):
+            stop = min(m_all, start + step)
+            part = inp if (start == 0 and stop == m_all) else self.take(inp, slice(start, stop), self.kind)
+            out, pooled, hs = self.forward(self.params, part, save=True)
+            r = out - y[start:stop].unsqueeze(0)
+            s = (r * r).sum(dim=(1, 2))
+            sse = s if sse is None else sse + s
+            grads = self.backward(self.params, part, pooled, hs, r.mul_(scale))
+            if start == 0:
+                torch.cat([gi.reshape(self.K, -1) for gi in grads], dim=1, out=self.grad)
+            else:
+                torch.cat([gi.reshape(self.K, -1) for gi in grads], dim=1, out=self._grad_chunk)
+                self.grad.add_(self._grad_chunk)
+        return sse
+
+    def predict_sse(self, inp: tuple, y: torch.Tensor, params: dict | None = None) -> torch.Tensor:
+        """Per-candidate sum of squared errors (K,) on (inp, y), in row chunks."""
+        params = self.params if params is None else params
+        m_all = y.shape[0]
+        step = self.chunk_rows()
+        sse = torch.zeros(self.K, dtype=self.dtype)
+        for start in range(0, m_all, step):
+            stop = min(m_all, start + step)
+            part = inp if (start == 0 and stop == m_all) else self.take(inp, slice(start, stop), self.kind)
+            r = self.forward(params, part) - y[start:stop].unsqueeze(0)
+            sse += (r * r).sum(dim=(1, 2))
+        return sse
 
     def export(self, params: dict[str, torch.Tensor]) -> list:
         """Copy each candidate's slice back into its own model."""
@@ -230,6 +440,16 @@ class _Stack:
         return self.models
 
 
+def _real_mask(kind: str, models: list, dtype: torch.dtype) -> torch.Tensor:
+    """(K, n_weights) mask of a stack of ``models``: 1 where a weight is real, 0 where it is padding."""
+    ones = [copy.deepcopy(m) for m in models]
+    with torch.no_grad():
+        for m in ones:
+            for p in m.parameters():
+                p.fill_(1.0)
+    return _Stack(kind, ones, dtype).flat
+
+
 def _seed_int(seed) -> int:
     """One integer seed from an int, None or Generator (so batched and sequential runs match)."""
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
@@ -237,53 +457,63 @@ def _seed_int(seed) -> int:
     return int(check_seed(seed).integers(0, 2**63 - 1))
 
 
-# cost model of one stack step, fitted to bench/tuning.py --scaling on a 2-core CPU:
-# about 0.45 ms of fixed dispatch per stack and 0.13 ms per 20-20-20 network
-_STACK_OVERHEAD = 0.45
-_NET_COST_20 = 0.13
+# cost model of one training step of a stack (milliseconds), fitted on a 2-core CPU in float32:
+# a fixed cost per stack and chunk (kernel dispatch), a cost per padded hidden unit and sample
+# (the elementwise kernels, forward and backward) and one per padded weight and sample (the matmuls)
+_COST_FIXED = 0.3
+_COST_UNIT = 4.0e-6
+_COST_MAC = 3.0e-8
 
 
-def _net_cost(hmax: np.ndarray) -> float:
-    """Relative work of one padded network: elementwise (sum of widths) + matmul (neighbour products)."""
-    h = hmax.astype(float)
-    return float(h.sum() + (h[:-1] * h[1:]).sum() / 20.0)
+def _stack_cost(widths: np.ndarray, rows: int, nodes: int, n_in0: int) -> float:
+    """Modelled time of one step of a stack of candidates with hidden widths (k, depth) on ``rows`` samples."""
+    k = len(widths)
+    hmax = widths.max(axis=0).astype(float)
+    dims = np.concatenate([[float(n_in0)], hmax])
+    per_row = k * nodes * (_COST_UNIT * hmax.sum() + _COST_MAC * float((dims[:-1] * dims[1:]).sum()))
+    chunk = max(_CHUNK_MIN_ROWS, _CHUNK_ELEMENTS // max(1, k * nodes * int(hmax.max())))
+    return _COST_FIXED * -(-rows // chunk) + rows * per_row
 
 
-def _stack_cost(widths: np.ndarray) -> float:
-    scale = _NET_COST_20 / _net_cost(np.full(widths.shape[1], 20.0))
-    return _STACK_OVERHEAD + len(widths) * scale * _net_cost(widths.max(axis=0))
+def _split_by_width(idx: list[int], candidates: list, n_buckets, rows: int, nodes: int, n_in0: int
+                    ) -> list[list[int]]:
+    """Split one depth group into width buckets so that narrow networks are not padded to the widest.
 
-
-def _split_by_width(idx: list[int], candidates: list, n_buckets) -> list[list[int]]:
-    """Split one group into width buckets (sorted by total width) to cut padding.
-
-    ``n_buckets="auto"`` chooses the contiguous split of the sorted group that
-    minimises a fitted cost model (fixed cost per stack plus padded work per
-    network), by dynamic programming; an int gives that many equal buckets.
+    ``n_buckets="auto"`` merges candidates greedily (start from one stack per candidate,
+    repeatedly merge the pair of stacks whose merge saves most modelled time, see
+    :func:`_stack_cost`, until no merge saves time); an int sorts by total width and
+    cuts that many equal buckets.
     """
     if n_buckets == 1 or len(idx) < 2:
         return [idx]
-    order = sorted(idx, key=lambda i: (sum(candidates[i].hidden), tuple(candidates[i].hidden)))
-    w = np.array([candidates[i].hidden for i in order])
     if n_buckets != "auto":
+        order = sorted(idx, key=lambda i: (sum(candidates[i].hidden), tuple(candidates[i].hidden)))
         return [list(part) for part in np.array_split(np.array(order), int(n_buckets)) if len(part)]
-    n = len(order)
-    best = [0.0] + [np.inf] * n
-    cut = [0] * (n + 1)
-    for j in range(1, n + 1):
-        for i in range(j):
-            c = best[i] + _stack_cost(w[i:j])
-            if c < best[j]:
-                best[j], cut[j] = c, i
-    parts, j = [], n
-    while j > 0:
-        parts.append(order[cut[j]:j])
-        j = cut[j]
-    return parts[::-1]
+    w = {i: np.array(candidates[i].hidden, dtype=int) for i in idx}
+    groups = [[i] for i in idx]
+
+    def cost(g):
+        return _stack_cost(np.stack([w[i] for i in g]), rows, nodes, n_in0)
+
+    costs = [cost(g) for g in groups]
+    while len(groups) > 1:
+        best, pair = 0.0, None
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                gain = costs[a] + costs[b] - cost(groups[a] + groups[b])
+                if gain > best:
+                    best, pair = gain, (a, b)
+        if pair is None:
+            break
+        a, b = pair
+        groups[a] = groups[a] + groups[b]
+        costs[a] = cost(groups[a])
+        del groups[b], costs[b]
+    return [sorted(g) for g in groups]
 
 
-def _group_key(c: Candidate) -> tuple:
-    return len(tuple(c.hidden)), _FAMILY[_canon_activation(c.activation)]
+def _family(c: Candidate) -> str:
+    return _canon_activation(c.activation)
 
 
 def train_candidates(kind: str, candidates: list[Candidate], x, y, config: TrainConfig | None = None, *,
@@ -313,9 +543,12 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     model_params : dict, optional
         Extra model options for every candidate (e.g. ``{"root_weight": True}``).
     n_buckets : int or "auto"
-        Width buckets per (depth, activation family) group: candidates are
-        sorted by total width and split so that narrow networks are not
-        padded to the widest one; ``"auto"`` picks the split by a cost model.
+        Width buckets per depth group. Every bucket is one padded stack of
+        all activations; more buckets pad less (narrow networks are not
+        padded to the widest one) at the price of one more set of kernel
+        launches per step. ``"auto"`` (default) groups the candidates by a
+        cost model of the step time (:func:`_split_by_width`); ``1`` puts
+        every candidate of a depth into one stack.
 
     Returns
     -------
@@ -327,6 +560,9 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
                                "use train_candidates_sequential for other models.")
     if not candidates:
         raise DataError("candidates is empty; pass at least one Candidate.")
+    if n_buckets != "auto" and (isinstance(n_buckets, bool) or not isinstance(n_buckets, (int, np.integer))
+                                or int(n_buckets) < 1):
+        raise DataError(f"n_buckets must be a positive int or 'auto', got {n_buckets!r}.")
     config = (config or TrainConfig()).validate()
     for c in candidates:
         if not (float(c.lr) > 0 and np.isfinite(c.lr)):
@@ -341,76 +577,92 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
     n_in, n_out = xt.shape[1], yt.shape[1]
     models = [c.build(key, n_in, n_out, model_params).to(dt) for c in candidates]
 
-    groups: dict[int, list[int]] = {}
-    for i, c in enumerate(candidates):
-        groups.setdefault(_group_key(c), []).append(i)
-    buckets = [b for idx in groups.values() for b in _split_by_width(idx, candidates, n_buckets)]
-    stacks = [(_Stack(key, [models[i] for i in idx], dt), idx) for idx in buckets]
-    lrs = [torch.tensor([float(candidates[i].lr) for i in idx], dtype=dt) for _, idx in stacks]
-
     n = xt.shape[0]
     bs = n if config.batch_size is None else min(int(config.batch_size), n)
+    groups: dict[int, list[int]] = {}
+    for i, c in enumerate(candidates):
+        groups.setdefault(len(tuple(c.hidden)), []).append(i)
+    nodes, n_in0 = (n_in, 1) if key == "gnn" else (1, n_in)
+    buckets = [b for idx in groups.values()
+               for b in _split_by_width(idx, candidates, n_buckets, bs, nodes, n_in0)]
+    # order each stack by activation family, so every family is one contiguous slice
+    buckets = [sorted(b, key=lambda i: _FAMILIES.index(_family(candidates[i]))) for b in buckets]
+    stacks = [(_Stack(key, [models[i] for i in idx], dt), idx) for idx in buckets]
+
     has_val = xv.shape[0] > 0
     n_groups = len(stacks)
+    wd = float(config.weight_decay)
+    # every stack's parameters and gradients are (K, n_weights) views into one buffer each, so one
+    # Adam update (a handful of whole-buffer ops) serves all stacks
+    flat_all = torch.cat([st.flat.reshape(-1) for st, _ in stacks])
+    grad_all = torch.zeros_like(flat_all)
+    off = 0
+    for st, _ in stacks:
+        size = st.K * st.n_weights
+        st.flat = flat_all[off:off + size].view(st.K, st.n_weights)
+        st.grad = grad_all[off:off + size].view(st.K, st.n_weights)
+        st.params = st.views(st.flat)
+        off += size
+    # padded weights have zero gradients, hence zero Adam moments; a zero second moment makes the
+    # square root in the update slow on common CPUs (a slow path for 0), so the padded entries of v are
+    # held at 1 instead (v <- b2 v + (1 - b2) g^2 + (1 - b2) * padded). Their update stays exactly
+    # zero (the first moment is zero); the real entries are untouched (they get + 0.0).
+    padded = 1.0 - torch.cat([_real_mask(key, st.models, dt).reshape(-1) for st, _ in stacks])
+    m_all, v_all = torch.zeros_like(flat_all), padded.clone()
+    v_pad = padded * (1 - _BETA2)
+    denom, step = torch.empty_like(flat_all), torch.empty_like(flat_all)
+    sizes = torch.tensor([st.n_weights for st, idx in stacks for _ in idx])
+    lr_cand = torch.tensor([float(candidates[i].lr) for _, idx in stacks for i in idx], dtype=dt)
+    # the inputs are the same for every stack (same data, same graph): prepared and sliced once
+    st0 = stacks[0][0]
+    inp_all = st0.inputs(xt)
+    inp_val = st0.inputs(xv) if has_val else None
     state = []
-    for (st, idx), lr in zip(stacks, lrs):
+    for st, idx in stacks:
         K = st.K
         state.append({
-            "m": torch.zeros_like(st.flat),
-            "v": torch.zeros_like(st.flat),
-            "best": st.flat.detach().clone(),
+            "best": st.flat.clone(),
             "best_score": torch.full((K,), float("inf"), dtype=torch.float64),
             "best_epoch": torch.full((K,), -1, dtype=torch.int64),
             "active": torch.ones(K, dtype=torch.bool),
-            "stop": ["epochs"] * K,
-            "train": [], "val": [], "lr": lr, "t": 0,
+            "n_epochs": torch.zeros(K, dtype=torch.int64),
+            "stop": ["epochs"] * K, "train": [], "val": [],
         })
-    wd = float(config.weight_decay)
+    t_step = 0
     for epoch in range(int(config.epochs)):
-        if not any(bool(s["active"].any()) for s in state):
+        live = [(st, s) for (st, _), s in zip(stacks, state) if bool(s["active"].any())]
+        if not live:
             break
         if bs == n:
             batches = [None]
         else:
             perm = torch.randperm(n, generator=torch_gen)
             batches = list(torch.split(perm, bs))
-        live = [(st, s) for (st, _), s in zip(stacks, state) if bool(s["active"].any())]
         for st, s in live:
             s["total"] = torch.zeros(st.K, dtype=dt)
-            # per-candidate step size; early-stopped candidates get zero, so their weights stay put
-            s["lr_act"] = (s["lr"] * s["active"].to(dt)).reshape(st.K, 1)
+        # per-candidate step size, one entry per weight; early-stopped candidates get zero, so their
+        # weights stay put
+        active_all = torch.cat([s["active"] for s in state]).to(dt)
+        lr_act = torch.repeat_interleave(lr_cand * active_all, sizes)
         for b_idx in batches:
-            xb, yb = (xt, yt) if b_idx is None else (xt[b_idx], yt[b_idx])
-            yb3 = yb.unsqueeze(0)
+            yb, inp = (yt, inp_all) if b_idx is None else (yt[b_idx], st0.take(inp_all, b_idx, st0.kind))
             for st, s in live:
-                st.flat.grad = None
-                out = st.forward(st.params, xb)
-                per = torch.mean(((out - yb3) ** 2).reshape(st.K, -1), dim=1)  # (K,)
-                per.sum().backward()
-                s["t"] += 1
-                t = s["t"]
-                bc1 = 1 - _BETA1 ** t
-                bc2 = 1 - _BETA2 ** t
-                with torch.no_grad():
-                    g = st.flat.grad
-                    if wd:
-                        g = g + wd * st.flat
-                    m_, v_ = s["m"], s["v"]
-                    m_.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
-                    v_.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2)
-                    denom = v_.sqrt().div_(bc2 ** 0.5).add_(_EPS)
-                    st.flat.addcdiv_(m_ * s["lr_act"], denom, value=-1.0 / bc1)
-                    s["total"] += per * (1 if b_idx is None else len(b_idx))
-        for (st, idx), s in zip(stacks, state):
-            if not any(st is lst for lst, _ in live):
-                continue
-            total = s["total"]
-            tl = (total / n).to(torch.float64)
+                s["total"] += st.grad_step(inp, yb)
+            t_step += 1
+            bc1 = 1 - _BETA1 ** t_step
+            bc2 = 1 - _BETA2 ** t_step
+            g = grad_all.add(flat_all, alpha=wd) if wd else grad_all
+            m_all.mul_(_BETA1).add_(g, alpha=1 - _BETA1)
+            v_all.mul_(_BETA2).addcmul_(g, g, value=1 - _BETA2).add_(v_pad)
+            torch.sqrt(v_all, out=denom).div_(bc2 ** 0.5).add_(_EPS)
+            flat_all.addcdiv_(torch.mul(m_all, lr_act, out=step), denom, value=-1.0 / bc1)
+        for st, s in live:
+            # as robocal.nn.train records it: sum over batches of (batch mean x batch rows) / n,
+            # where a full batch counts as one row (so a full-batch curve is the MSE / n)
+            tl = (s["total"] / (n_out * (n if bs != n else n * n))).to(torch.float64)
             s["train"].append(tl)
             if has_val:
-                with torch.no_grad():
-                    vo = st.forward(st.views(st.flat), xv)
-                    vl = torch.mean(((vo - yv.unsqueeze(0)) ** 2).reshape(st.K, -1), dim=1).to(torch.float64)
+                vl = (st.predict_sse(inp_val, yv) / (yv.shape[0] * n_out)).to(torch.float64)
                 s["val"].append(vl)
                 score = vl
             else:
@@ -420,8 +672,7 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
             for k in torch.nonzero(active & ~finite).flatten().tolist():
                 s["stop"][k] = "non-finite loss"
             improved = active & finite & (score < s["best_score"])
-            with torch.no_grad():
-                s["best"].copy_(torch.where(improved.reshape(st.K, 1), st.flat, s["best"]))
+            s["best"].copy_(torch.where(improved.reshape(st.K, 1), st.flat, s["best"]))
             s["best_score"] = torch.where(improved, score, s["best_score"])
             s["best_epoch"] = torch.where(improved, torch.full_like(s["best_epoch"], epoch), s["best_epoch"])
             new_active = active & finite
@@ -431,7 +682,6 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
                     s["stop"][k] = "early stopping"
                 new_active = new_active & ~(stale & ~improved)
             s["active"] = new_active
-            s.setdefault("n_epochs", torch.zeros(st.K, dtype=torch.int64))
             s["n_epochs"] += active.to(torch.int64)
     elapsed = time.perf_counter() - t0
     results: list[TrainedNet | None] = [None] * len(candidates)
