@@ -2,7 +2,12 @@
 
 Side by side in one process:
 
-* LM (``GeometricCalibrator(method="lm")``, analytic Jacobian) on all samples;
+* LM (``GeometricCalibrator(method="lm")``, analytic Jacobian) on all samples,
+  beside the previous LM path kept callable here (:class:`LegacyLMCalibrator`:
+  a robot object rebuilt per trial point, the generic model ``predict`` and a
+  full 33-column ``param_jacobian`` per iteration, ``least_squares``); best of
+  ``--repeats`` runs each, interleaved, with the machine load; train RMSE,
+  iterations, and the held-out RMSE of both on ``random_split(1042, seed=0)``;
 * MRBMO, population 50, 100 iterations (no early stop), batched objective;
 * one population evaluation of the RMSE objective (50 parameter vectors x 1042
   samples): batched (one FK call) vs a plain per-sample Python loop of 4x4 DH
@@ -10,12 +15,14 @@ Side by side in one process:
   extrapolated to the loop (2 population evaluations per iteration).
 
 Prints a table and writes ``bench/out/calibration.json``.
-Run: ``.venv/bin/python bench/calibration.py``.
+Run: ``.venv/bin/python bench/calibration.py [--repeats N]``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -26,7 +33,7 @@ import numpy as np
 
 from robocal import __version__
 from robocal.calibrate import GeometricCalibrator
-from robocal.data import load_robotcali
+from robocal.data import load_robotcali, random_split
 from robocal.errors import IdentifiabilityWarning
 from robocal.measure import DistanceMeasurement, tool_positions_batch
 from robocal.robots import get
@@ -68,22 +75,105 @@ def batched_objective(robot, params, q, L):
     return np.sqrt(np.mean((pred[..., 0] - L) ** 2, axis=1))
 
 
-def main() -> dict:
+class LegacyLMCalibrator(GeometricCalibrator):
+    """The LM path before the one-pass evaluation, kept callable for the side-by-side timing.
+
+    Per trial point it rebuilds a robot (``from_param_vector``) and evaluates the
+    generic model (``predict``: validated q, positions-only FK); per accepted
+    point it evaluates the tool positions again and the full ``param_jacobian``
+    (all 33 columns), contracts it with the cable directions and drops the
+    unused columns; scipy ``least_squares(method="lm", x_scale="jac")`` drives
+    MINPACK. Same tolerances and starting point as the current path.
+    """
+
+    def _fit_lm(self, robot, meas, q, Y, groups, theta0, free, lb, ub):
+        from scipy.optimize import least_squares
+
+        if not isinstance(meas, DistanceMeasurement) or meas.sessions:
+            raise NotImplementedError("the legacy path is kept for measurement='distance' without session offsets")
+        D = len(robot.param_names())
+        M = q.shape[0]
+        cache: dict = {}
+
+        def state(x):
+            key = x.tobytes()
+            if cache.get("key") != key:
+                th = theta0.copy()
+                th[free] += x
+                cache.update(key=key, theta=th, robot=robot.from_param_vector(th[:D]), r=None)
+            return cache["robot"], cache["theta"]
+
+        def fun(x):
+            rb, th = state(x)
+            r = (meas.predict(rb, q, th[D:], groups) - Y).ravel()
+            cache["r"] = r
+            return r
+
+        def model_jacobian(rb, ex):  # DistanceMeasurement.jacobian as it was: positions + full Jacobian
+            p = rb.position(q)
+            J = rb.param_jacobian(q)
+            diff = p - ex[:3]
+            u = diff / np.linalg.norm(diff, axis=1, keepdims=True)
+            return np.concatenate([np.einsum("mi,mij->mj", u, J), -u], axis=1)
+
+        hist = {"rmse": [], "time_s": []}
+        t0 = time.perf_counter()
+
+        def jac(x):
+            rb, th = state(x)
+            r = cache["r"] if cache["r"] is not None else fun(x)
+            hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+            hist["time_s"].append(time.perf_counter() - t0)
+            return model_jacobian(rb, th[D:])[:, free]
+
+        max_nfev = max(100, 20 * int(self.max_iter))
+        res = least_squares(fun, np.zeros(free.size), jac=jac, method="lm", x_scale="jac",
+                            ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        r = fun(res.x)
+        hist["rmse"].append(float(np.sqrt(np.sum(r**2) / M)))
+        hist["time_s"].append(time.perf_counter() - t0)
+        return res.x, hist, len(hist["rmse"]) - 1, "tol" if res.status > 0 else "max_iter"
+
+
+def lm_side_by_side(robot, q, L, repeats: int = 5) -> list[dict]:
+    """Current vs legacy LM on all samples (best of ``repeats``, interleaved) and on the 80/20 split."""
+    kinds = {"current": GeometricCalibrator, "legacy": LegacyLMCalibrator}
+    times: dict = {k: [] for k in kinds}
+    fits: dict = {}
+    for _ in range(repeats):
+        for k, cls in kinds.items():  # interleaved, so both see the same machine load
+            t = time.perf_counter()
+            fits[k] = cls(robot, measurement="distance", method="lm").fit(q, L)
+            times[k].append(time.perf_counter() - t)
+    tr, te = random_split(len(L), seed=0)
+    out = []
+    for k, cls in kinds.items():
+        cal = fits[k]
+        split = cls(robot, measurement="distance", method="lm").fit(q[tr], L[tr])
+        out.append({"run": f"LM {k} path, all {len(L)} samples (to convergence)", "path": k,
+                    "time_s": min(times[k]), "time_median_s": float(np.median(times[k])), "times_s": times[k],
+                    "iterations": cal.n_iter_, "train_rmse_mm": cal.train_rmse_, "target_s": 1.0,
+                    "split_train_rmse_mm": split.train_rmse_, "split_heldout_rmse_mm": -split.score(q[te], L[te]),
+                    "split_iterations": split.n_iter_, "theta": cal.theta_.tolist()})
+    out[1]["ratio_legacy_over_current"] = out[1]["time_s"] / out[0]["time_s"]
+    return out
+
+
+def main(repeats: int = 5) -> dict:
     robot = get("abb_irb120")
     data = load_robotcali()
     q, L = data.q, data.L
     warnings.simplefilter("ignore", IdentifiabilityWarning)
+    load_before = os.getloadavg()
     rows = []
 
-    # LM, default settings (the 20 identifiable parameters)
-    t = time.perf_counter()
+    # LM, default settings (the 20 identifiable parameters): current vs legacy evaluation path
+    lm_rows = lm_side_by_side(robot, q, L, repeats)
+    rows += lm_rows
     lm = GeometricCalibrator(robot, measurement="distance", method="lm").fit(q, L)
-    t_lm = time.perf_counter() - t
     h = np.asarray(lm.history_["rmse"])
     ts = np.asarray(lm.history_["time_s"])
     k99 = int(np.argmax(h <= 1.01 * h[-1]))  # first iteration within 1 % of the final RMSE
-    rows.append({"run": "LM default, all 1042 samples (to convergence)", "time_s": t_lm, "iterations": lm.n_iter_,
-                 "train_rmse_mm": lm.train_rmse_, "target_s": 1.0})
     rows.append({"run": "LM default, time to within 1% of its final RMSE", "time_s": float(ts[k99]),
                  "iterations": k99, "train_rmse_mm": float(h[k99]), "target_s": 1.0})
     t = time.perf_counter()
@@ -126,14 +216,26 @@ def main() -> dict:
     rows.append({"run": "MRBMO 50 x 100 with the loop objective (extrapolated)", "time_s": t_loop * n_pop_evals,
                  "ratio_loop_over_batched": t_loop * n_pop_evals / t_mr})
 
-    print(f"robocal {__version__}, python {sys.version.split()[0]}, numpy {np.__version__}, {platform.machine()}")
+    load_after = os.getloadavg()
+    print(f"robocal {__version__}, python {sys.version.split()[0]}, numpy {np.__version__}, {platform.machine()}, "
+          f"{os.cpu_count()} CPUs, load average {load_before[0]:.2f} before / {load_after[0]:.2f} after")
+    print(f"LM rows: best of {repeats} fits each (current and legacy interleaved)")
     print(f"{'run':62s} {'time (s)':>10s} {'iter':>6s} {'RMSE mm':>8s} {'ratio':>8s}")
     for r in rows:
+        ratio = r.get("ratio_loop_over_batched", r.get("ratio_legacy_over_current"))
         print(f"{r['run']:62s} {r['time_s']:10.4f} {str(r.get('iterations', '')):>6s} "
               f"{(format(r['train_rmse_mm'], '.3f') if 'train_rmse_mm' in r else ''):>8s} "
-              f"{(format(r['ratio_loop_over_batched'], '.0f') + 'x' if 'ratio_loop_over_batched' in r else ''):>8s}")
+              f"{(format(ratio, '.1f' if ratio < 100 else '.0f') + 'x' if ratio is not None else ''):>8s}")
+    cur, leg = lm_rows
+    print(f"LM current vs legacy: train RMSE {cur['train_rmse_mm']:.10f} vs {leg['train_rmse_mm']:.10f} mm, "
+          f"{cur['iterations']} vs {leg['iterations']} iterations, median {cur['time_median_s']:.3f} vs "
+          f"{leg['time_median_s']:.3f} s; split(seed=0) train {cur['split_train_rmse_mm']:.10f} vs "
+          f"{leg['split_train_rmse_mm']:.10f}, held-out {cur['split_heldout_rmse_mm']:.7f} vs "
+          f"{leg['split_heldout_rmse_mm']:.7f} mm ({cur['split_iterations']} vs {leg['split_iterations']} iterations); "
+          f"max |theta difference| {np.max(np.abs(np.subtract(cur['theta'], leg['theta']))):.3g}")
     res = {"rows": rows, "version": __version__, "numpy": np.__version__, "n_samples": int(len(L)),
-           "loop_members_timed": n_loop}
+           "loop_members_timed": n_loop, "lm_repeats": repeats, "cpu_count": os.cpu_count(),
+           "loadavg_before": list(load_before), "loadavg_after": list(load_after)}
     OUT.parent.mkdir(parents=True, exist_ok=True)
     tmp = OUT.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(res, indent=2))
@@ -142,4 +244,6 @@ def main() -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=5, help="fits per LM path; the best time is reported")
+    main(ap.parse_args().repeats)

@@ -172,3 +172,106 @@ def test_population_method_never_returns_worse_than_nominal(robot):
         with pytest.warns(ConvergenceWarning, match="did not improve"):
             safe = GeometricCalibrator(tw.nominal, method="pso", pop_size=5, max_iter=1, tol=None, seed=0).fit(qtr, ytr)
     assert safe.train_rmse_ == pytest.approx(nominal_rmse, rel=1e-9)
+
+
+# ---------------------------------------------------------------- the one-pass LM problem
+def _generic_residuals(meas, robot, q, Y, groups, th):
+    D = robot.n_params
+    return (meas.predict(robot.from_param_vector(th[:D]), q, th[D:], groups) - Y).ravel()
+
+
+def _batched_jacobian(robot, q, th):
+    """Tool-position Jacobian (M, 3, D) through the multi-set kernel (an independent code path)."""
+    dh, base, tool = robot.split_params(np.stack([th, th]))
+    return robot.param_jacobian(q, dh, base=base, tool=tool)[0]
+
+
+@pytest.mark.parametrize("measurement", ["distance", "position"])
+def test_lm_problem_matches_generic_model(robot, measurement):
+    from robocal.measure import DistanceMeasurement, get_measurement
+    from robocal.measure.models import LeastSquaresProblem
+
+    rng = np.random.default_rng(7)
+    q = sample_joints(robot, 60, seed=8, margin=0.05)
+    groups = np.repeat(["a", "b", "c"], 20)
+    base = robot.replace(base=np.array([[0.0, -1, 0, 900], [1, 0, 0, -300], [0, 0, 1, 50], [0, 0, 0, 1]]),
+                         tool=np.array([5.0, -3.0, 40.0]))
+    if measurement == "distance":
+        meas = DistanceMeasurement(sessions=["a", "b", "c"], default_offset=0.3)
+        extras = np.array([600.0, -200.0, 100.0, 1.0, -2.0, 0.5])
+    else:
+        meas = get_measurement("position")
+        extras = np.zeros(0)
+    th = np.concatenate([base.param_vector(), extras])
+    th[: 4 * 6] += rng.normal(0, 1e-2, 24)
+    Y = meas.predict(base, q, extras, groups) + rng.normal(0, 0.1, (60, meas.n_values))
+    free = np.sort(rng.choice(th.size, 14, replace=False))
+    if measurement == "distance":
+        free = np.union1d(free, [th.size - 5, th.size - 1])  # pd_y and a session offset
+    prob = LeastSquaresProblem(meas, base, q, Y, groups, th, free)
+    x = rng.normal(0, 1e-3, free.size)
+    th_x = th.copy()
+    th_x[free] += x
+    np.testing.assert_allclose(prob.residuals(x), _generic_residuals(meas, base, q, Y, groups, th_x), rtol=0, atol=1e-9)
+    JT = prob.jacobian_t(x)
+    assert JT.shape == (free.size, 60 * meas.n_values) and JT.flags.c_contiguous
+    # reference: the multi-set kernel's position Jacobian, chained through the model by hand
+    D = base.n_params
+    Jp = _batched_jacobian(base, q, th_x[:D])  # (M, 3, D)
+    if measurement == "distance":
+        diff = base.chain_frames(q, th_x[:D]).position - th_x[D:D + 3]
+        u = diff / np.linalg.norm(diff, axis=1, keepdims=True)
+        Jfull = np.concatenate([np.einsum("mr,mrk->mk", u, Jp), -u,
+                                (groups[:, None] == np.array(["a", "b", "c"])).astype(float)], axis=1)
+    else:
+        Jfull = Jp.reshape(60 * 3, D)
+    np.testing.assert_allclose(JT.T, Jfull[:, free], rtol=1e-10, atol=1e-9)
+    # and central finite differences of the residuals
+    h = 1e-6
+    fd = np.stack([(prob.residuals(x + h * e) - prob.residuals(x - h * e)) / (2 * h) for e in np.eye(free.size)])
+    np.testing.assert_allclose(prob.jacobian_t(x), fd, rtol=1e-5, atol=1e-5)
+
+
+def test_lm_reuses_the_forward_pass_for_the_jacobian(robot, monkeypatch):
+    """Each accepted LM step costs one kinematics pass: the Jacobian never recomputes the frames."""
+    from robocal.kinematics import SerialRobot
+    from robocal.measure.models import LeastSquaresProblem
+
+    calls = {"frames": 0, "jac": 0, "jac_new_frames": 0}
+    orig_frames, orig_jac = SerialRobot.chain_frames, LeastSquaresProblem.jacobian_t
+
+    def frames(self, *a, **k):
+        calls["frames"] += 1
+        return orig_frames(self, *a, **k)
+
+    def jac(self, x):
+        before = calls["frames"]
+        out = orig_jac(self, x)
+        calls["jac"] += 1
+        calls["jac_new_frames"] += calls["frames"] - before
+        return out
+
+    monkeypatch.setattr(SerialRobot, "chain_frames", frames)
+    monkeypatch.setattr(LeastSquaresProblem, "jacobian_t", jac)
+    tw, qtr, ytr, *_ = _twin_data(robot, "distance", n_train=150, n_test=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = GeometricCalibrator(tw.nominal, measurement="distance").fit(qtr, ytr)
+    assert calls["jac"] == cal.n_iter_ >= 2
+    assert calls["jac_new_frames"] == 0
+
+
+def test_chain_frames_columns_and_bad_input(robot):
+    from robocal.kinematics.serial import ChainFrames
+
+    q = sample_joints(robot, 25, seed=3)
+    cf = robot.chain_frames(q)
+    assert isinstance(cf, ChainFrames)
+    np.testing.assert_allclose(cf.position, robot.position(q), atol=1e-9)
+    cols = [30, 3, 0, 27, 13, 32]
+    ref = _batched_jacobian(robot, q, robot.param_vector())[:, :, cols]
+    np.testing.assert_allclose(cf.jacobian(cols), ref, rtol=1e-10, atol=1e-9)
+    with pytest.raises(ShapeError, match="columns must index the 33"):
+        cf.jacobian_t([0, 33])
+    with pytest.raises(ShapeError, match=r"params must have shape \(33,\)"):
+        robot.chain_frames(q, np.zeros(32))
