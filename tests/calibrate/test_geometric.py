@@ -271,7 +271,21 @@ def test_chain_frames_columns_and_bad_input(robot):
     cols = [30, 3, 0, 27, 13, 32]
     ref = _batched_jacobian(robot, q, robot.param_vector())[:, :, cols]
     np.testing.assert_allclose(cf.jacobian(cols), ref, rtol=1e-10, atol=1e-9)
+    # the projection on one direction per pose equals the contracted Jacobian, both conventions,
+    # with a base pose and a tool (all 33 columns)
+    from robocal.kinematics.frames import pose_to_matrix
+
+    u = np.random.default_rng(4).normal(size=(3, 25))
+    mdh = robot.replace(dh=np.column_stack([robot.dh[:, :3], np.r_[robot.dh[:-1, 3], 0.0]])).to_mdh()
+    for rb in (robot, mdh):
+        rb = rb.replace(base=pose_to_matrix(np.array([100.0, -50, 20, 0.1, -0.2, 0.3])), tool=np.array([3.0, -2, 60]))
+        c = rb.chain_frames(q)
+        ref = np.einsum("mrk,rm->km", _batched_jacobian(rb, q, rb.param_vector()), u)
+        np.testing.assert_allclose(c.jacobian_dot(u), ref, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(c.jacobian_dot(u, cols), ref[cols], rtol=1e-10, atol=1e-9)
     with pytest.raises(ShapeError, match="columns must index the 33"):
         cf.jacobian_t([0, 33])
+    with pytest.raises(ShapeError, match="columns must index the 33"):
+        cf.jacobian_dot(u, [-1])
     with pytest.raises(ShapeError, match=r"params must have shape \(33,\)"):
         robot.chain_frames(q, np.zeros(32))

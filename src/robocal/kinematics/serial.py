@@ -431,6 +431,57 @@ class ChainFrames:
         """Parameter-Jacobian columns, shape (M, 3, k) (a transposed view of :meth:`jacobian_t`)."""
         return self.jacobian_t(columns).transpose(2, 1, 0)
 
+    def jacobian_dot(self, u, columns=None) -> np.ndarray:
+        """Jacobian columns projected on one direction per pose: ``sum_r u[r, m] J[m, r, k]``.
+
+        The derivative of ``u . p`` with ``u`` held fixed (a distance sensor's
+        Jacobian, with ``u`` the unit cable direction), without forming the
+        (k, 3, M) Jacobian: a rotation about axis ``w`` through ``o`` gives
+        ``u . (w x (p - o)) = w . ((p - o) x u)``, a translation along ``w``
+        gives ``u . w``.
+
+        Parameters
+        ----------
+        u : ndarray, shape (3, M)
+            Directions, component-major.
+        columns : array_like of int, optional
+            As for :meth:`jacobian_t`; default all.
+
+        Returns
+        -------
+        ndarray, shape (k, M)
+        """
+        n = self.n
+        K = 4 * n + 9
+        cols = np.arange(K) if columns is None else np.asarray(columns, dtype=np.intp).reshape(-1)
+        if cols.size and (cols.min() < 0 or cols.max() >= K):
+            raise ShapeError(f"columns must index the {K} chain parameters (0 .. {K - 1}), got {cols.tolist()}.")
+        X, Z, O, p = self.X, self.Z, self.O, self.p
+        u = np.asarray(u, float)
+        V = _cross3(p - O, u)  # (n + 1, 3, M): (p - o_f) x u for every frame
+        # table rows: 0 z.V, 1 z.u, 2 x.u, 3 x.V, each (n + 1, M)
+        T = np.empty((4, n + 1, p.shape[1]))
+        np.einsum("frm,frm->fm", Z, V, out=T[0])
+        np.einsum("frm,rm->fm", Z, u, out=T[1])
+        np.einsum("frm,rm->fm", X, u, out=T[2])
+        np.einsum("frm,frm->fm", X, V, out=T[3])
+        out = np.empty((cols.size, p.shape[1]))
+        dh = cols < 4 * n
+        joint, kind = cols[dh] // 4, cols[dh] % 4
+        std = self.convention == "dh"
+        frame = np.where(kind < 2, joint if std else joint + 1, joint + 1 if std else joint)
+        out[dh] = T[kind, frame]
+        for j in np.flatnonzero(~dh):
+            c = int(cols[j]) - 4 * n
+            if c < 3:
+                out[j] = u[c]
+            elif c < 6:
+                w = self.base_w[c - 3]
+                out[j] = w @ _cross3(p - self.base_t[:, None], u)
+            else:
+                out[j] = np.einsum("rm,rm->m", (X, self.Y, Z)[c - 6][n], u)
+        return out
+
 
 def _cross3(w, r):
     """Cross product over axis -2 of (..., 3, M) arrays, same operation order as the batched kernel."""

@@ -359,10 +359,7 @@ class DistanceMeasurement(Measurement):
         M = u.shape[1]
         JT = np.empty((rc.size + ec.size, M))
         if rc.size:
-            Jt = chain.jacobian_t(rc)  # (kr, 3, M)
-            np.multiply(Jt[:, 0], u[0], out=JT[: rc.size])
-            JT[: rc.size] += Jt[:, 1] * u[1]
-            JT[: rc.size] += Jt[:, 2] * u[2]
+            JT[: rc.size] = chain.jacobian_dot(u, rc)  # u . dp/dparam without the (kr, 3, M) Jacobian
         for j, c in enumerate(ec, start=rc.size):
             if c < 3:
                 np.negative(u[c], out=JT[j])
