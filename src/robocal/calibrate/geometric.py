@@ -14,8 +14,11 @@ them and is fixed at its nominal value. The fixed parameters, and the kept
 ones they are merged with, are named in an :class:`IdentifiabilityWarning`;
 ``condition_number_`` is the condition number of the kept scaled columns.
 
-Optimisation: ``method="lm"`` runs scipy's trust-region least squares with the
-analytic Jacobian; any other name runs that :mod:`robocal.optim` population
+Optimisation: ``method="lm"`` runs MINPACK's Levenberg-Marquardt (``lmder``
+through :func:`scipy.optimize.leastsq`, Jacobian column scaling; scipy's TRF
+when bounded) with the analytic Jacobian, evaluated by
+:class:`robocal.measure.models.LeastSquaresProblem` (one kinematics pass per
+trial point, only the identified columns); any other name runs that :mod:`robocal.optim` population
 method on the RMSE, evaluated for the whole population in one batched forward
 kinematics call.
 
@@ -80,7 +83,7 @@ class GeometricCalibrator:
         external instrument frame, (M, 3)), ``"base_position"`` (tool x, y, z in
         the robot base frame, (M, 3)).
     method : str
-        ``"lm"`` (trust-region least squares, analytic Jacobian) or any
+        ``"lm"`` (Levenberg-Marquardt, analytic Jacobian; trust-region reflective when bounded) or any
         :func:`robocal.optim.names` population method ("pso", "ga", "acor",
         "rbmo", "mrbmo", ...).
     identify : {"dh", "dh+tool", "dh+base", "all"} or list of str

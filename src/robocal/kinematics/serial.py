@@ -24,7 +24,11 @@ sets ``dh`` of shape (P, n, 4) give positions (P, M, 3), frames
 loop over M or P (only over the n joints). Positions are computed by a
 backward recursion that carries only the tool point (about 14 flops per
 joint and pose); frames and Jacobians by one forward pass that carries the
-frame axes and origins.
+frame axes and origins. For one parameter set, :func:`chain_frames` (or
+:meth:`SerialRobot.chain_frames`) keeps that pass as :class:`ChainFrames`, from
+which the tool point, any subset of Jacobian columns, or their projection on a
+direction per pose (a distance sensor) follow without recomputing the
+kinematics: the inner loop of least-squares calibration.
 """
 
 from __future__ import annotations

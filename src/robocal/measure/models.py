@@ -20,6 +20,11 @@ Three models are provided:
 ``BasePositionMeasurement`` (``"base_position"``)
     Tool position already expressed in the robot base frame. No extras.
 
+For optimiser loops, :class:`LeastSquaresProblem` evaluates a model's
+residuals and the Jacobian columns of a parameter subset from one forward
+kinematics pass per parameter vector (``SerialRobot.chain_frames``), without
+rebuilding a robot or re-validating inputs.
+
 Units: mm and radians.
 """
 
