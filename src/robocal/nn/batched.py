@@ -25,8 +25,12 @@ trajectory it would follow alone in :func:`robocal.nn.train.train` with the
 same seeds, up to floating-point summation order (tested in float64 to 1e-9;
 in float32 the rounding differences grow over long training).
 
-Measured in ``bench/tuning.py`` (one AMPSO generation of 20 GNNs). Supported
-kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and ``"mlp"`` /
+Where it pays (``bench/tuning.py``: one AMPSO generation of 20 GNNs, widths
+5..40, 100 epochs, one thread on a shared 2-core CPU): mini-batch training
+(the default, batch 64) is 4.5-5.6x faster than one network after another;
+full-batch training on several hundred samples is compute-bound (each network
+alone already spends most of its step in arithmetic, and padding adds some),
+so batching gains 1.4-3.4x there. Supported kinds: ``"gnn"`` (:class:`~robocal.nn.models.ChainGNN`) and ``"mlp"`` /
 ``"bp"`` / ``"dnn"`` (:class:`~robocal.nn.models.MLP`).
 """
 
@@ -467,8 +471,12 @@ _COST_MAC = 3.0e-8
 
 def _stack_cost(widths: np.ndarray, rows: int, nodes: int, n_in0: int) -> float:
     """Modelled time of one step of a stack of candidates with hidden widths (k, depth) on ``rows`` samples."""
-    k = len(widths)
-    hmax = widths.max(axis=0).astype(float)
+    return _stack_cost_h(len(widths), widths.max(axis=0), rows, nodes, n_in0)
+
+
+def _stack_cost_h(k: int, hmax: np.ndarray, rows: int, nodes: int, n_in0: int) -> float:
+    """:func:`_stack_cost` from the stack size k and its padded widths hmax (depth,)."""
+    hmax = np.asarray(hmax, dtype=float)
     dims = np.concatenate([[float(n_in0)], hmax])
     per_row = k * nodes * (_COST_UNIT * hmax.sum() + _COST_MAC * float((dims[:-1] * dims[1:]).sum()))
     chunk = max(_CHUNK_MIN_ROWS, _CHUNK_ELEMENTS // max(1, k * nodes * int(hmax.max())))
@@ -489,26 +497,25 @@ def _split_by_width(idx: list[int], candidates: list, n_buckets, rows: int, node
     if n_buckets != "auto":
         order = sorted(idx, key=lambda i: (sum(candidates[i].hidden), tuple(candidates[i].hidden)))
         return [list(part) for part in np.array_split(np.array(order), int(n_buckets)) if len(part)]
-    w = {i: np.array(candidates[i].hidden, dtype=int) for i in idx}
     groups = [[i] for i in idx]
-
-    def cost(g):
-        return _stack_cost(np.stack([w[i] for i in g]), rows, nodes, n_in0)
-
-    costs = [cost(g) for g in groups]
+    hmax = [np.array(candidates[i].hidden, dtype=int) for i in idx]
+    costs = [_stack_cost_h(1, h, rows, nodes, n_in0) for h in hmax]
     while len(groups) > 1:
         best, pair = 0.0, None
         for a in range(len(groups)):
             for b in range(a + 1, len(groups)):
-                gain = costs[a] + costs[b] - cost(groups[a] + groups[b])
+                merged = _stack_cost_h(len(groups[a]) + len(groups[b]), np.maximum(hmax[a], hmax[b]),
+                                       rows, nodes, n_in0)
+                gain = costs[a] + costs[b] - merged
                 if gain > best:
                     best, pair = gain, (a, b)
         if pair is None:
             break
         a, b = pair
         groups[a] = groups[a] + groups[b]
-        costs[a] = cost(groups[a])
-        del groups[b], costs[b]
+        hmax[a] = np.maximum(hmax[a], hmax[b])
+        costs[a] = _stack_cost_h(len(groups[a]), hmax[a], rows, nodes, n_in0)
+        del groups[b], hmax[b], costs[b]
     return [sorted(g) for g in groups]
 
 
