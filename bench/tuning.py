@@ -23,10 +23,11 @@ mini-batches of 64 (the library default) and full batch.
 Data: 6 joint angles (rad) and a smooth residual (mm) plus noise, at two
 sizes: 200 samples (one case of seed 002's protocol: 200-sample subsets,
 80/20) and 800 (about the whole RobotCali set); 80 % trains.
-Usage: ``python bench/tuning.py [--epochs 100] [--pop 20] [--n 200,800] [--repeat 3]``.
+Usage: ``python bench/tuning.py [--epochs 100] [--pop 20] [--n 200,800] [--repeat 3] [--buckets auto]
+[--dtype float32] [--scaling]``.
 Times are the minimum over ``--repeat`` interleaved runs (the machine is shared);
 the median ratio is printed too.
-Writes ``bench/out/tuning.json``.
+Writes ``bench/out/tuning.json`` (``tuning_float64.json`` with ``--dtype float64``).
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=3, help="timed repeats per arm (min reported)")
     ap.add_argument("--settings", default="minibatch64,fullbatch")
+    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"],
+                    help="training precision of both arms (float64: the arms agree to rounding, see max |dpred|)")
     ap.add_argument("--buckets", default="auto", type=lambda v: v if v == "auto" else int(v),
                     help="width buckets of the batched arm: 'auto' (cost model) or a count (1 = one stack)")
     ap.add_argument("--scaling", action="store_true",
@@ -104,8 +107,8 @@ def main() -> None:
     cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"], seed=int(s))
              for h, s in zip(hps, seeds)]
 
-    settings = {"minibatch64": TrainConfig(epochs=args.epochs, batch_size=64, patience=None),
-                "fullbatch": TrainConfig(epochs=args.epochs, batch_size=None, patience=None)}
+    settings = {"minibatch64": TrainConfig(epochs=args.epochs, batch_size=64, patience=None, dtype=args.dtype),
+                "fullbatch": TrainConfig(epochs=args.epochs, batch_size=None, patience=None, dtype=args.dtype)}
     rows = []
     fitness = None
     for n in [int(v) for v in str(args.n).split(",")]:
@@ -138,7 +141,7 @@ def main() -> None:
     opt.tell(X, fitness)
 
     print(f"One AMPSO generation: {args.pop} GNN candidates (6 nodes, widths {min(min(c.hidden) for c in cands)}.."
-          f"{max(max(c.hidden) for c in cands)}), {args.epochs} epochs, 1 thread; min of {args.repeat} "
+          f"{max(max(c.hidden) for c in cands)}), {args.epochs} epochs, {args.dtype}, 1 thread; min of {args.repeat} "
           "interleaved runs")
     head = (f"{'samples':>7} {'setting':<12} {'sequential s':>12} {'batched s':>10} {'speedup':>8} {'(median)':>8} "
             f"{'max |dpred| mm':>15} {'stacks':>6} {'RMSE mm min/med/max':>22}")
@@ -156,11 +159,13 @@ def main() -> None:
 
     out = {"benchmark": "tuning", "scaling": scaling, "version": __version__, "python": platform.python_version(),
            "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
-           "n_samples": args.n, "pop": args.pop, "epochs": args.epochs, "seed": args.seed,
+           "n_samples": args.n, "pop": args.pop, "epochs": args.epochs, "seed": args.seed, "dtype": args.dtype,
+           "buckets": args.buckets,
            "candidates": [{**h, "hidden": list(h["hidden"])} for h in hps], "rows": rows,
            "ampso_best_f_mm": float(opt.best_f), "ampso_best": {**decode_ampso(opt.best_x),
                                                                "hidden": list(decode_ampso(opt.best_x)["hidden"])}}
-    path = Path(__file__).resolve().parent / "out" / "tuning.json"
+    name = "tuning.json" if args.dtype == "float32" else f"tuning_{args.dtype}.json"
+    path = Path(__file__).resolve().parent / "out" / name
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(out, indent=2))
