@@ -664,9 +664,8 @@ def train_candidates(kind: str, candidates: list[Candidate], x, y, config: Train
             torch.sqrt(v_all, out=denom).div_(bc2 ** 0.5).add_(_EPS)
             flat_all.addcdiv_(torch.mul(m_all, lr_act, out=step), denom, value=-1.0 / bc1)
         for st, s in live:
-            # as robocal.nn.train records it: sum over batches of (batch mean x batch rows) / n,
-            # where a full batch counts as one row (so a full-batch curve is the MSE / n)
-            tl = (s["total"] / (n_out * (n if bs != n else n * n))).to(torch.float64)
+            # as robocal.nn.train records it: sum over batches of (batch mean x batch rows) / n
+            tl = (s["total"] / (n_out * n)).to(torch.float64)
             s["train"].append(tl)
             if has_val:
                 vl = (st.predict_sse(inp_val, yv) / (yv.shape[0] * n_out)).to(torch.float64)

@@ -313,7 +313,7 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
                 loss = torch.mean((model(xb) - yb) ** 2)
                 loss.backward()
                 opt.step()
-                total = total + loss.detach() * (1 if idx is None else len(idx))
+                total = total + loss.detach() * (n if idx is None else len(idx))
             train_loss.append(float(total) / n)
             if has_val:
                 with torch.no_grad():
