@@ -25,7 +25,8 @@ sizes: 200 samples (one case of seed 002's protocol: 200-sample subsets,
 80/20) and 800 (about the whole RobotCali set); 80 % trains.
 Usage: ``python bench/tuning.py [--epochs 100] [--pop 20] [--n 200,800] [--repeat 3] [--buckets auto]
 [--dtype float32] [--scaling]``.
-Times are the minimum over ``--repeat`` interleaved runs (the machine is shared);
+Both arms use the same number of torch threads (2, the project machine's cores, unless
+``ROBOCAL_BENCH_THREADS`` says otherwise). Times are the minimum over ``--repeat`` interleaved runs (the machine is shared);
 the median ratio is printed too.
 Writes ``bench/out/tuning.json`` (``tuning_float64.json`` with ``--dtype float64``).
 """
@@ -43,7 +44,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-torch.set_num_threads(1)
+#: both arms run with the same number of torch threads: the project's 2 cores by default
+#: (ROBOCAL_BENCH_THREADS=1 for the single-thread comparison). Small networks trained one after
+#: another do not get faster with more threads; the stacked candidates do.
+THREADS = int(os.environ.get("ROBOCAL_BENCH_THREADS", "2"))
+torch.set_num_threads(THREADS)
 
 from robocal import __version__  # noqa: E402
 from robocal import optim  # noqa: E402
@@ -141,7 +146,7 @@ def main() -> None:
     opt.tell(X, fitness)
 
     print(f"One AMPSO generation: {args.pop} GNN candidates (6 nodes, widths {min(min(c.hidden) for c in cands)}.."
-          f"{max(max(c.hidden) for c in cands)}), {args.epochs} epochs, {args.dtype}, 1 thread; min of {args.repeat} "
+          f"{max(max(c.hidden) for c in cands)}), {args.epochs} epochs, {args.dtype}, {torch.get_num_threads()} thread(s) in both arms; min of {args.repeat} "
           "interleaved runs")
     head = (f"{'samples':>7} {'setting':<12} {'sequential s':>12} {'batched s':>10} {'speedup':>8} {'(median)':>8} "
             f"{'max |dpred| mm':>15} {'stacks':>6} {'RMSE mm min/med/max':>22}")
