@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -43,6 +41,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
+from ..report.io import atomic_write
 from ..validation import check_2d, check_finite
 
 __all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
@@ -504,17 +503,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             payload["gp_Y"] = torch.as_tensor(Y, dtype=torch.float64)
         else:
             payload["state_dict"] = {k: v.detach().cpu().clone() for k, v in self.model_.model.state_dict().items()}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                torch.save(payload, fh)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return atomic_write(path, lambda fh: torch.save(payload, fh))
 
     @classmethod
     def load(cls, path) -> "ErrorCompensator":

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_json_atomic", "write_text_atomic", "save_figure_atomic", "to_jsonable"]
+__all__ = ["atomic_write", "write_json_atomic", "write_text_atomic", "save_figure_atomic", "to_jsonable"]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -33,7 +33,11 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
-def _atomic(path: Path, write) -> Path:
+def atomic_write(path: str | Path, write) -> Path:
+    """Call ``write(fh)`` on a binary temp file beside ``path``, then rename it over ``path``.
+
+    Nothing the user had at ``path`` is lost if ``write`` fails half-way.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -54,7 +58,7 @@ def _atomic(path: Path, write) -> Path:
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temp file in the same folder, then rename)."""
-    return _atomic(Path(path), lambda fh: fh.write(text.encode("utf-8")))
+    return atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
@@ -68,6 +72,6 @@ def save_figure_atomic(fig, path: str | Path, dpi: int = 120) -> Path:
     import matplotlib.pyplot as plt
 
     try:
-        return _atomic(Path(path), lambda fh: fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight"))
+        return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight"))
     finally:
         plt.close(fig)
