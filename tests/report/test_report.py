@@ -57,3 +57,16 @@ def test_write_json_atomic_keeps_old_file_on_failure(tmp_path):
         write_json_atomic(p, {"bad": object()})
     assert json.loads(p.read_text())["a"] == 1.5
     assert [f.name for f in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_atomic_write_gives_ordinary_file_mode(tmp_path):
+    import os
+
+    p = tmp_path / "r.json"
+    write_json_atomic(p, {"a": 1})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask
+    os.chmod(p, 0o640)
+    write_json_atomic(p, {"a": 2})
+    assert p.stat().st_mode & 0o777 == 0o640

@@ -33,10 +33,21 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+def _target_mode(path: Path) -> int:
+    try:
+        return path.stat().st_mode & 0o777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def atomic_write(path: str | Path, write) -> Path:
     """Call ``write(fh)`` on a binary temp file beside ``path``, then rename it over ``path``.
 
-    Nothing the user had at ``path`` is lost if ``write`` fails half-way.
+    Nothing the user had at ``path`` is lost if ``write`` fails half-way. The
+    file gets the mode an ordinary ``open`` would give it (the umask's, or the
+    replaced file's), not the owner-only mode of the temp file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -46,6 +57,7 @@ def atomic_write(path: str | Path, write) -> Path:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _target_mode(path))
         os.replace(tmp, path)
     except BaseException:
         try:
