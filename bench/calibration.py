@@ -21,7 +21,6 @@ Run: ``.venv/bin/python bench/calibration.py [--repeats N]``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -37,6 +36,7 @@ from robocal.data import load_robotcali, random_split
 from robocal.errors import IdentifiabilityWarning
 from robocal.measure import DistanceMeasurement, tool_positions_batch
 from robocal.robots import get
+from robocal.report import write_json_atomic
 
 OUT = Path(__file__).resolve().parent / "out" / "calibration.json"
 
@@ -236,10 +236,7 @@ def main(repeats: int = 5) -> dict:
     res = {"rows": rows, "version": __version__, "numpy": np.__version__, "n_samples": int(len(L)),
            "loop_members_timed": n_loop, "lm_repeats": repeats, "cpu_count": os.cpu_count(),
            "loadavg_before": list(load_before), "loadavg_after": list(load_after)}
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    tmp = OUT.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(OUT)
+    write_json_atomic(OUT, res)
     return res
 
 

@@ -16,8 +16,6 @@ Usage: ``python bench/compensators.py [--n 1042] [--noise 0.02]``. Writes
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
 from pathlib import Path
 
@@ -28,6 +26,7 @@ torch.set_num_threads(1)
 
 from robocal import __version__  # noqa: E402
 from robocal.calibrate import ErrorCompensator  # noqa: E402
+from robocal.report import write_json_atomic  # noqa: E402
 
 MODELS = {
     "bp (mlp)": {"model": "mlp"},
@@ -72,10 +71,7 @@ def main() -> None:
     out = {"benchmark": "compensators", "version": __version__, "n": args.n, "noise_mm": args.noise,
            "seed": args.seed, "target_std_mm": float(y.std()), "rows": rows}
     path = Path(__file__).resolve().parent / "out" / "compensators.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2))
-    os.replace(tmp, path)
+    write_json_atomic(path, out)
     print(f"wrote {path.relative_to(Path(__file__).resolve().parent.parent)}")
 
 

@@ -16,7 +16,6 @@ writes ``bench/out/delta.json``. Usage: ``python bench/delta.py [--points 200]``
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -35,6 +34,7 @@ from robocal import __version__
 from robocal.experiments.delta_psoga_bp import compensation_fitness, exact_corrections, multi_swarm_minimize
 from robocal.kinematics.delta import DeltaErrors, default_delta
 from robocal.optim import Problem, minimize
+from robocal.report import write_json_atomic
 
 
 def main() -> None:
@@ -96,12 +96,9 @@ def main() -> None:
         print(f"{k:<14}{v['time_s']:>10.3f}{v['ratio_to_batched']:>11.1f}{v['mean_fitness_mm']:>15.3e}"
               f"{v['max_fitness_mm']:>14.3e}")
     out = Path(__file__).resolve().parent / "out"
-    out.mkdir(exist_ok=True)
     payload = {"bench": "delta", "robocal_version": __version__, "python": platform.python_version(),
                "cpu_count": os.cpu_count(), "config": vars(a), "results": rows}
-    tmp = out / ".delta.json.tmp"
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(tmp, out / "delta.json")
+    write_json_atomic(out / "delta.json", payload)
     print(f"wrote {out / 'delta.json'}")
 
 

@@ -32,7 +32,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from scipy.stats import mannwhitneyu
 
 from robocal.optim import Problem, functions, minimize, names
 from robocal.optim.pso import INERTIA_STRATEGIES
+from robocal.report import save_figure_atomic, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "out"
@@ -133,15 +133,6 @@ def run_peers(py, dim, shift, pop, iters, seeds, peers, check_points, timeout):
     return json.loads(proc.stdout)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600
-    os.replace(tmp, path)
-
-
 def convergence_plot(curves: dict, iters: int, path: Path) -> None:
     import matplotlib
 
@@ -167,13 +158,7 @@ def convergence_plot(curves: dict, iters: int, path: Path) -> None:
     fig.suptitle(f"seed 000 figs. 4 and 8: PSO vs improved PSO vs PSO-GA (pop 50, {iters} iterations, "
                  f"{H.shape[0]} seeds)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem + ".", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    save_figure_atomic(fig, path, dpi=110)
 
 
 def fmt(x: float) -> str:
@@ -300,7 +285,7 @@ def main(argv=None) -> dict:
               " MW p: two-sided Mann-Whitney U on the per-seed best losses; us/ev and speed x from the fastest seed"
               " of each side, (median) from the median seeds; pyswarms pairs: fastest of 3 repeats per seed on both sides)")
     out["total_time_s"] = time.perf_counter() - t_start
-    atomic_write_text(OUT / "optimizers.json", json.dumps(out, indent=1))
+    write_text_atomic(OUT / "optimizers.json", json.dumps(out, indent=1))
     print(f"\nwrote {(OUT / 'optimizers.json').relative_to(ROOT)} in {out['total_time_s']:.0f} s")
     return out
 

@@ -34,7 +34,6 @@ Writes ``bench/out/tuning.json`` (``tuning_float64.json`` with ``--dtype float64
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -52,6 +51,7 @@ torch.set_num_threads(THREADS)
 
 from robocal import __version__  # noqa: E402
 from robocal import optim  # noqa: E402
+from robocal.report import write_json_atomic  # noqa: E402
 from robocal.nn import (AMPSO_BOUNDS, Candidate, TrainConfig, decode_ampso, train_candidates,  # noqa: E402
                         train_candidates_sequential)
 
@@ -171,10 +171,7 @@ def main() -> None:
                                                                "hidden": list(decode_ampso(opt.best_x)["hidden"])}}
     name = "tuning.json" if args.dtype == "float32" else f"tuning_{args.dtype}.json"
     path = Path(__file__).resolve().parent / "out" / name
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2))
-    os.replace(tmp, path)
+    write_json_atomic(path, out)
     print(f"wrote {path.relative_to(Path(__file__).resolve().parent.parent)}")
 
 
