@@ -20,6 +20,7 @@ from ..data import grouped_kfold, random_split, read_table
 from ..errors import DataError
 from ..report import error_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
+from ..validation import check_finite
 
 __all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands"]
 
@@ -64,8 +65,6 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
             " Map them with --col (e.g. --col L=wire)."
         raise DataError(f"{path}: measurement kind {measurement!r} needs column(s) {ycols}, missing {missing}; "
                         f"the file has {list(df.columns)}.{hint}")
-    from ..validation import check_finite
-
     y = check_finite(df[ycols].to_numpy(dtype=float), f"{path} columns {ycols}")
     y = y[:, 0] if len(ycols) == 1 else y
     run = None
@@ -82,6 +81,11 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
         raise DataError(f"{path}: a 'run' column (measurement session per row) is needed for grouped splits and "
                         "session offsets; add one or map it with --col run=NAME.")
     return df[qcols].to_numpy(dtype=float), y, run
+
+
+def _point_errors(e: np.ndarray) -> np.ndarray:
+    """Per-point error (mm): |residual| for distances (M,), its norm for positions (M, 3)."""
+    return np.linalg.norm(e, axis=1) if e.ndim == 2 else e
 
 
 def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -146,13 +150,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     out.mkdir(parents=True, exist_ok=True)
     final.save(out / "calibration.json")
     rows = final.dh_table()
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
-    w.writeheader()
-    w.writerows(rows)
-    write_text_atomic(out / "dh_calibrated.csv", buf.getvalue())
-    plot_point_errors({"nominal": np.linalg.norm(np.atleast_2d(before.T).T, axis=1) if before.ndim == 2 else before,
-                       "calibrated": np.linalg.norm(after, axis=1) if after.ndim == 2 else after},
+    _write_csv(out / "dh_calibrated.csv", list(rows[0]), [list(r.values()) for r in rows])
+    plot_point_errors({"nominal": _point_errors(before), "calibrated": _point_errors(after)},
                       out / "point_errors.png", title=f"{robot}: held-out errors ({split_desc})")
     write_json_atomic(out / "results.json", results)
     return results
@@ -230,11 +229,11 @@ def _load_fitted(model_dir):
     return ErrorCompensator.load(model_dir / _MODEL_FILE), info
 
 
-def _write_csv(path, header: list[str], rows: np.ndarray) -> Path:
+def _write_csv(path, header: list[str], rows) -> Path:
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)
-    w.writerows(np.asarray(rows).tolist())
+    w.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
     return write_text_atomic(Path(path), buf.getvalue())
 
 
