@@ -201,10 +201,9 @@ _SPLIT_DESC = {
 }
 
 
-def _evaluate(kind, data, cfg, seed, models, progress_cb=None) -> dict:
+def _evaluate(kind, data, splits, cfg, seed, models, progress_cb=None) -> dict:
     geometric = cfg.protocol_geometric if kind == "protocol" else cfg.full_geometric
     bounds = None if kind == "protocol" else cfg.full_geometric_bounds
-    splits = _splits(kind, data, cfg, seed)
     runs = []
     for i, (tr, te) in enumerate(splits):
         runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models,
@@ -275,11 +274,12 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
     t0 = time.perf_counter()
     models = tuple(cfg.models)
     R = {}
-    n_steps = sum(len(_splits(k, data, cfg, seed)) for k in cfg.evaluations)
-    bar, task = _progress(progress, n_steps, "seed 002: geometric + learned")
+    splits = {k: _splits(k, data, cfg, seed) for k in cfg.evaluations}
+    bar, task = _progress(progress, sum(map(len, splits.values())), "seed 002: geometric + learned")
     try:
         for kind in cfg.evaluations:
-            R[kind] = _evaluate(kind, data, cfg, seed, models, (lambda: bar.advance(task)) if bar else None)
+            R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models,
+                                (lambda: bar.advance(task)) if bar else None)
     finally:
         if bar:
             bar.stop()
