@@ -43,6 +43,13 @@ def test_numbers_are_physically_sane(result):
     per = res["protocol"]["per_case"]["mrbmo"]
     assert len(per) == res["config"]["n_cases"]
     assert res["protocol"]["summary"]["mrbmo"]["rmse"] == pytest.approx(sum(p["rmse"] for p in per) / len(per))
+    # the spread over random split seeds is consistent with the per-seed values and names the issue's target
+    per_seed = [v["lm"] for v in res["random_split_lm_over_seeds"].values()]
+    assert s["lm_random_n_splits"] == len(per_seed) == len(res["config"]["random_split_seeds"])
+    lo, med, hi = (s[f"lm_random_rmse_{k}_over_seeds_mm"] for k in ("min", "median", "max"))
+    assert lo <= med <= hi and s["lm_random_rmse_mean_over_seeds_mm"] == pytest.approx(sum(per_seed) / len(per_seed))
+    assert s["lm_random_n_splits_at_most_target"] == sum(v <= s["issue_target_lm_random_rmse_mm"] for v in per_seed)
+    assert lo <= s["lm_random_rmse_mm"] <= hi
     w = res["protocol"]["wilcoxon"]["lm"]["rmse"]
     n = res["config"]["n_cases"]
     assert w["R+"] + w["R-"] == pytest.approx(n * (n + 1) / 2)

@@ -83,7 +83,7 @@ def config(quick: bool = False, seed: int = 0) -> dict:
         "literal_patience": 1,
         "run_literal": not quick,
         "lm_max_iter": 5 if quick else 50,
-        "random_split_seeds": [int(seed)] if quick else [int(seed) + k for k in range(5)],
+        "random_split_seeds": [int(seed)] if quick else [int(seed) + k for k in range(10)],
         "grouped_splits": 5,
         "grouped_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
         "random_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
@@ -126,6 +126,26 @@ def _signed_ranks(a, b) -> tuple[float, float]:
         return 0.0, 0.0
     rk = rankdata(np.abs(d))
     return float(rk[d > 0].sum()), float(rk[d < 0].sum())
+
+
+#: the project's target for LM on a random 80/20 of RobotCali (issue 4), reported beside what we reach
+ISSUE_TARGET_LM_RANDOM_MM = 1.45
+
+
+def _spread(v) -> dict:
+    """Median, min, max of per-split RMSEs and how many are at or below the issue's target."""
+    v = np.asarray(v, float)
+    return {"n_splits": int(v.size), "rmse_median_over_seeds_mm": float(np.median(v)),
+            "rmse_min_over_seeds_mm": float(v.min()), "rmse_max_over_seeds_mm": float(v.max()),
+            "n_splits_at_most_target": int(np.sum(v <= ISSUE_TARGET_LM_RANDOM_MM))}
+
+
+def _seed_line(label: str, v) -> str:
+    d = _spread(v)
+    return (f"{label} over {d['n_splits']} random splits: mean {np.mean(v):.3f}, median "
+            f"{d['rmse_median_over_seeds_mm']:.3f}, range {d['rmse_min_over_seeds_mm']:.3f}-"
+            f"{d['rmse_max_over_seeds_mm']:.3f} mm; {d['n_splits_at_most_target']} of {d['n_splits']} at or below "
+            f"the issue's {ISSUE_TARGET_LM_RANDOM_MM} mm target.")
 
 
 def _pad(h, n):
@@ -371,6 +391,15 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
             f"seed {s}: before {v['before']:.3f}, LM {v['lm']:.3f}"
             + (f", LM re-linearised {v['lm_relin']:.3f}" if "lm_relin" in v else "") for s, v in lm_seeds.items()),
         "",
+        _seed_line("LM", [v["lm"] for v in lm_seeds.values()]),
+        _seed_line("LM re-linearised", [v["lm_relin"] for v in lm_seeds.values()]) if not quick else "",
+        "",
+        "The re-linearised LM lands on the least-squares optimum of all 24 DH parameters and Pd (an independent "
+        "scipy fit with its own kinematics agrees; tests/calibrate/test_robotcali_lm.py), so its spread over split "
+        "seeds is the geometric model's, not the solver's: what is left is the per-run cable offsets (see the "
+        "'one length offset per run' rows), which no geometry explains. The default LM keeps parameters that are "
+        "redundant at the nominal geometry fixed, and gives up training fit for plausible values.",
+        "",
     ]
     if literal_rows:
         md += ["## Protocol with the stopping rule read literally (patience 1)", markdown_table(literal_rows), ""]
@@ -392,6 +421,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "lm_relin_random_rmse_mm": random_res.get("lm_relin", {}).get("rmse"),
         "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
         if not quick else None,
+        **{f"{m}_random_{k}": v for m in seed_methods for k, v in _spread([r[m] for r in lm_seeds.values()]).items()},
+        "issue_target_lm_random_rmse_mm": ISSUE_TARGET_LM_RANDOM_MM,
         "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
         "lm_grouped_rmse_mm": grouped["lm"]["rmse"],
         "nominal_grouped_rmse_mm": grouped["before"]["rmse"],
