@@ -99,3 +99,17 @@ def test_compensate_fit_predict_correct(residual_file, tmp_path):
 def test_compensate_predict_with_missing_model_is_clear(tmp_path, residual_file):
     r = runner.invoke(app, ["compensate", "predict", str(tmp_path / "nope"), str(residual_file[0])], env={"COLUMNS": "200"})
     assert r.exit_code == 2 and "fit.json" in r.output
+
+
+def test_calibrate_relinearize_frees_parameters(wire_file, tmp_path):
+    cols = [a for i in range(1, 7) for a in ("--col", f"q{i}=J{i}")] + ["--col", "L=wire"]
+    identified = {}
+    for relin in ("0", "2"):
+        out = tmp_path / f"cal{relin}"
+        r = runner.invoke(app, ["calibrate", str(wire_file), "--out", str(out), "--relinearize", relin, *cols],
+                          env={"COLUMNS": "200"})
+        assert r.exit_code == 0, r.output
+        identified[relin] = json.loads((out / "calibration.json").read_text())["identified"]
+    assert set(identified["0"]) < set(identified["2"])
+    r = runner.invoke(app, ["calibrate", str(wire_file), "--relinearize", "-1", *cols], env={"COLUMNS": "200"})
+    assert r.exit_code == 2 and "relinearize" in r.output

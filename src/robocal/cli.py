@@ -109,6 +109,7 @@ def calibrate(
     bounds: Optional[str] = typer.Option(None, help="Search box around nominal: 'box' (the default box), 'MM,DEG' DH half-widths (e.g. 5,2), or omit for unbounded LM."),
     pop_size: int = typer.Option(50, help="Population size (population methods)."),
     max_iter: int = typer.Option(50, help="Iteration budget (population methods)."),
+    relinearize: int = typer.Option(0, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (reaches the full least-squares optimum; freed parameters may take implausible values)."),
     seed: int = typer.Option(0, help="Random seed."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results."""
@@ -129,7 +130,7 @@ def calibrate(
             data, robot=robot, measurement=measurement.value, method=method, out=out, columns=_parse_cols(col),
             angle_unit=angle_unit, split=split.value, session_offsets=session_offsets,
             run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
-            bounds=box, pop_size=pop_size, max_iter=max_iter,
+            bounds=box, pop_size=pop_size, max_iter=max_iter, relinearize=relinearize,
         )
     except RobocalError as exc:
         _fail(exc)
