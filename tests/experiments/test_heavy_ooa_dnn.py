@@ -1,0 +1,83 @@
+"""Seed 004 experiment (heavy6, OOA-DNN, transfer to a heavier load): quick run end to end."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from robocal.errors import DataError
+from robocal.experiments.heavy_ooa_dnn import HeavyLoadConfig, pose_features, run
+
+KEYS = ("before_mean_error_mm", "ooa_dnn_mean_error_mm", "dnn_mean_error_mm", "heavy_before_mean_error_mm",
+        "heavy_source_as_is_mean_error_mm", "heavy_scratch_mean_error_mm", "heavy_transfer_mean_error_mm")
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("heavy")
+    t0 = time.perf_counter()
+    res = run(out, quick=True, seed=0)
+    return out, res, time.perf_counter() - t0
+
+
+def test_quick_run_writes_files_and_is_fast(quick_run):
+    out, res, dt = quick_run
+    assert dt < 30.0
+    for name in ("results.json", "tables.md", "fig_compensation.png", "fig_transfer_sweep.png"):
+        assert (out / name).stat().st_size > 0
+    disk = json.loads((out / "results.json").read_text())
+    assert disk["summary"] == pytest.approx(res["summary"])
+    assert set(KEYS) <= set(res["summary"])
+    assert all(isinstance(v, float) and np.isfinite(v) for v in res["summary"].values())
+    text = (out / "tables.md").read_text()
+    assert "OOA-DNN" in text and "92.1" in text and "91.9" in text
+
+
+def test_physics_and_compensation(quick_run):
+    s = quick_run[1]["summary"]
+    # a heavy robot's uncompensated error is of the order of a millimetre and grows with load
+    assert 0.3 < s["before_mean_error_mm"] < 10.0
+    assert s["heavy_before_mean_error_mm"] > s["before_mean_error_mm"] + 0.1
+    # compensation removes most of the error at the base load (both inits)
+    assert s["ooa_dnn_mean_error_mm"] < 0.25 * s["before_mean_error_mm"]
+    assert s["dnn_mean_error_mm"] < 0.25 * s["before_mean_error_mm"]
+    # not below what the tracker noise allows (3-D noise of 0.03 mm per axis has mean ~0.048 mm)
+    assert s["ooa_dnn_mean_error_mm"] > 0.03
+    # the 60 kg model helps at 120 kg but misses the extra sag; adapting it does better
+    assert s["heavy_source_as_is_mean_error_mm"] < s["heavy_before_mean_error_mm"]
+    assert s["heavy_transfer_mean_error_mm"] < s["heavy_source_as_is_mean_error_mm"]
+
+
+def test_transfer_beats_scratch_at_smallest_size(quick_run):
+    cfg = HeavyLoadConfig.quick()
+    s = quick_run[1]["summary"]
+    n = min(cfg.transfer_sizes)
+    assert s[f"heavy_transfer_mean_error_mm_n{n}"] < 0.8 * s[f"heavy_scratch_mean_error_mm_n{n}"]
+
+
+def test_same_seed_same_numbers(quick_run, tmp_path):
+    again = run(tmp_path, quick=True, seed=0)
+    assert again["summary"] == quick_run[1]["summary"]
+
+
+def test_pose_features_are_relative_to_reference():
+    cfg = HeavyLoadConfig.quick()
+    T = np.eye(4)[None].repeat(2, axis=0)
+    T[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # rx = 180 deg: the reference
+    T[1, :3, 3] = [1800.0, 10.0, 1000.0]
+    x = pose_features(T, cfg)
+    assert x.shape == (2, 6)
+    np.testing.assert_allclose(x[:, 3:], 0.0, atol=1e-12)
+    np.testing.assert_allclose(x[1, :3], [1800.0, 10.0, 1000.0])
+
+
+def test_bad_config_is_named():
+    with pytest.raises(DataError, match="transfer_main"):
+        HeavyLoadConfig(transfer_sizes=(20, 50), transfer_main=150)
+    with pytest.raises(DataError, match="heavy_payload_kg"):
+        HeavyLoadConfig(base_payload_kg=120.0, heavy_payload_kg=60.0)
