@@ -51,6 +51,9 @@ def test_physics_and_compensation(quick_run):
     # the 60 kg model helps at 120 kg but misses the extra sag; adapting it does better
     assert s["heavy_source_as_is_mean_error_mm"] < s["heavy_before_mean_error_mm"]
     assert s["heavy_transfer_mean_error_mm"] < s["heavy_source_as_is_mean_error_mm"]
+    # every fine-tuning strategy of seed 004 section 4.1 adapts the source model
+    for k in ("freeze", "none", "freeze_then_unfreeze"):
+        assert s[f"heavy_strategy_{k}_mean_error_mm"] < s["heavy_source_as_is_mean_error_mm"]
 
 
 def test_transfer_beats_scratch_at_smallest_size(quick_run):
@@ -81,3 +84,5 @@ def test_bad_config_is_named():
         HeavyLoadConfig(transfer_sizes=(20, 50), transfer_main=150)
     with pytest.raises(DataError, match="heavy_payload_kg"):
         HeavyLoadConfig(base_payload_kg=120.0, heavy_payload_kg=60.0)
+    with pytest.raises(DataError, match="strategy"):
+        HeavyLoadConfig(strategy="thaw")

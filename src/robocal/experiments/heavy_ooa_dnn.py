@@ -55,6 +55,7 @@ from .. import __version__
 from ..errors import DataError, UnreachableError
 from ..kinematics.frames import matrix_to_rpy, pose_to_matrix, rpy_to_matrix
 from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..nn.transfer import STRATEGIES
 from ..validation import check_seed
 
 __all__ = ["HeavyLoadConfig", "PAPER", "sample_poses", "pose_features", "landing_errors", "error_stats", "run"]
@@ -133,6 +134,8 @@ class HeavyLoadConfig:
     epochs, lr, batch_size, patience, val_fraction : base-load training (Adam).
     ooa_pop, ooa_iter, ooa_bound : OOA initial-weight search.
     fine_tune_epochs, unfreeze_epoch, fine_tune_lr, strategy : transfer (seed: 500, 200).
+    strategy_n : int
+        Target-load samples of the comparison of the three fine-tuning strategies (seed: 300).
     dh_error_mm, dh_error_deg, compliance, link_mass_kg, noise_mm : the twin.
     """
 
@@ -163,6 +166,7 @@ class HeavyLoadConfig:
     unfreeze_epoch: int = 200
     fine_tune_lr: float = 1e-3
     strategy: str = "freeze_then_unfreeze"
+    strategy_n: int = 300
     dh_error_mm: float = 0.3
     dh_error_deg: float = 0.02
     compliance: float = 1.5e-7
@@ -180,6 +184,11 @@ class HeavyLoadConfig:
         if self.transfer_main not in self.transfer_sizes:
             raise DataError(f"config.transfer_main={self.transfer_main} must be one of transfer_sizes "
                             f"{self.transfer_sizes}; add it there.")
+        if self.strategy not in STRATEGIES:
+            raise DataError(f"config.strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}.")
+        if not 5 <= int(self.strategy_n) <= max(self.transfer_sizes):
+            raise DataError(f"config.strategy_n must be in 5..max(transfer_sizes)={max(self.transfer_sizes)} "
+                            f"(it draws from the same target-load pool), got {self.strategy_n}.")
         if not 0 <= self.base_payload_kg < self.heavy_payload_kg:
             raise DataError(f"config loads must satisfy 0 <= base_payload_kg < heavy_payload_kg, got "
                             f"{self.base_payload_kg} and {self.heavy_payload_kg}.")
@@ -194,7 +203,7 @@ class HeavyLoadConfig:
         """Reduced sizes for tests (well under 30 s on one core)."""
         return cls(n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=1,
                    n_source_repeats=1, epochs=600, patience=200, ooa_pop=16, ooa_iter=10, fine_tune_epochs=300,
-                   unfreeze_epoch=100)
+                   unfreeze_epoch=100, strategy_n=100)
 
 
 # ----------------------------------------------------------------------------- poses
@@ -368,13 +377,13 @@ def _fit(cfg: HeavyLoadConfig, X, Y, seed: int, init: str | None):
     return train(model, X, Y, _train_config(cfg), seed=seed, init=init, init_params=ip)
 
 
-def _fine_tune(cfg: HeavyLoadConfig, source, X, Y, seed: int):
+def _fine_tune(cfg: HeavyLoadConfig, source, X, Y, seed: int, strategy: str | None = None):
     from ..nn import TrainConfig
     from ..nn.transfer import fine_tune
 
     tc = TrainConfig(epochs=cfg.fine_tune_epochs, lr=cfg.fine_tune_lr, batch_size=None, patience=None,
                      val_fraction=cfg.val_fraction)
-    return fine_tune(source, X, Y, strategy=cfg.strategy, unfreeze_epoch=cfg.unfreeze_epoch, config=tc, seed=seed)
+    return fine_tune(source, X, Y, strategy=strategy or cfg.strategy, unfreeze_epoch=cfg.unfreeze_epoch, config=tc, seed=seed)
 
 
 def _val_mse(net) -> float:
@@ -494,6 +503,18 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
             sweep[n]["repeats"] = {name: v for name, v in rows.items()}
             say(f"n = {n}: scratch {sweep[n]['scratch']['mean_mm']:.3f} mm, "
                 f"transfer {sweep[n]['transfer']['mean_mm']:.3f} mm (median of {cfg.n_repeats})")
+        # seed 4.1: the three fine-tuning strategies on the same draws
+        strat_rows = {k: [] for k in STRATEGIES}
+        for r in range(cfg.n_repeats):
+            idx = s_sub.permutation(n_heavy_pool)[: cfg.strategy_n]
+            Xs, Ys = X_all[hp][idx], Y_heavy[idx]
+            s1 = next(ns)
+            for k in STRATEGIES:
+                net = _fine_tune(cfg, source, Xs, Ys, s1, strategy=k)
+                strat_rows[k].append(evaluate(net.predict(Xt), cfg.heavy_payload_kg, heavy_before)[1])
+        strategies = {k: _median_stats(v) for k, v in strat_rows.items()}
+        say("strategies at n = {}: {}".format(cfg.strategy_n, ", ".join(
+            f"{k} {v['mean_mm']:.3f} mm" for k, v in strategies.items())))
 
     base = {k: _median_stats(v) for k, v in runs.items()}
     main = sweep[cfg.transfer_main]
@@ -535,6 +556,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     for n in cfg.transfer_sizes:
         summary[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[n]["scratch"]["mean_mm"]
         summary[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[n]["transfer"]["mean_mm"]
+    for k, v in strategies.items():
+        summary[f"heavy_strategy_{k}_mean_error_mm"] = v["mean_mm"]
     summary = {k: float(v) for k, v in summary.items()}
     results = {
         "experiment": "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load",
@@ -547,7 +570,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "summary": summary,
         "base_load": {"before": before, "runs": runs, "median": base, "source_index": best},
         "heavy_load": {"before": heavy_before, "source_as_is": source_as_is,
-                       "sweep": {str(n): v for n, v in sweep.items()}},
+                       "sweep": {str(n): v for n, v in sweep.items()},
+                       "strategies": {"n": cfg.strategy_n, "median": strategies, "repeats": strat_rows}},
         "time_s": time.perf_counter() - t0,
     }
     write_json_atomic(out / "results.json", results)
@@ -578,7 +602,7 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         rows.append({"model": label, "mean (mm)": m["mean_mm"], "max (mm)": m["max_mm"], "std (mm)": m["std_mm"],
                      "mean red. %": m["mean_reduction_pct"], "max red. %": m["max_reduction_pct"],
                      "std red. %": m["std_reduction_pct"], "noise-free mean (mm)": m["true_mean_mm"],
-                     "epochs (best kept)": m["epochs"],
+                     "epochs run": int(m["epochs"]),
                      "paper mean red. %": P["ooa_dnn_mean_reduction_pct"] if name == "ooa_dnn" else None,
                      "paper max red. %": P["ooa_dnn_max_reduction_pct"] if name == "ooa_dnn" else None,
                      "paper std red. %": P["ooa_dnn_std_reduction_pct"] if name == "ooa_dnn" else None})
@@ -601,6 +625,10 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
              {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"], "paper": P["load_increase_max_mm"]},
              {"quantity": "std increase (mm)", "ours": h["before"]["std_mm"] - b["before"]["std_mm"],
               "paper": P["load_increase_std_mm"]}]
+    st = h["strategies"]
+    strows = [{"strategy": k, "mean (mm)": v["mean_mm"], "max (mm)": v["max_mm"],
+               "noise-free mean (mm)": v["true_mean_mm"], "mean red. %": v["mean_reduction_pct"]}
+              for k, v in st["median"].items()]
     return "\n".join([
         f"# Seed 004: OOA-DNN compensation of heavy6 (seed {R['seed']})\n",
         f"Held-out poses: {cfg.n_test} (paper: {P['n_test']}); errors are tracker-measured landings of the "
@@ -616,6 +644,8 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         markdown_table(hrows),
         "## Transfer vs scratch over the number of target-load samples (paper Figure 13)\n",
         markdown_table(srows),
+        f"## Fine-tuning strategies, {st['n']} target samples (paper Section 4.1: freeze then unfreeze best)\n",
+        markdown_table(strows),
     ])
 
 
