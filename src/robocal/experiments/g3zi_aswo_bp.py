@@ -1,0 +1,647 @@
+"""Seed 003 end to end: ASWO-initialised BP inverse kinematics of the G3Zi hydraulic drilling arm.
+
+Pipeline (seed 003, sections 2, 4 and 5):
+
+1. True robot: the catalog arm ``g3zi`` (7 joints: theta1, theta2, d3, theta4,
+   theta5, theta6, d7) in a digital twin (:func:`robocal.simulate.make_twin`)
+   with drawn DH errors and a gravity deflection: every revolute joint yields
+   by ``compliance * gravity torque`` of point link masses and a drill
+   payload, so the error grows with reach and is largest in z.
+2. Data set (seed: 3095 samples, 85 % train / 15 % test): joint values drawn
+   by Latin hypercube (:func:`robocal.simulate.sample_joints`) on one
+   redundancy branch (see ``INTERPRETATION["branch"]``), measured actual
+   positions in the robot base frame (total-station noise ``noise_mm``).
+3. Forward error model: a :class:`robocal.calibrate.GeometricCalibrator`
+   (``measurement="base_position"``, Levenberg-Marquardt) fitted on the
+   training measurements; its inverse (batched damped least-squares IK,
+   :func:`robocal.simulate.ik_dls`, of the calibrated model) is the
+   model-based baseline.
+4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
+   actual* end position to the 7 joint values, with random (Xavier) initial
+   weights (BP), or initial weights chosen by SWO or ASWO
+   (:func:`robocal.nn.init_weights_with_optimizer`, fitness = training MSE),
+   then gradient training (:func:`robocal.nn.train`). A fourth network is
+   trained on the *theoretical* (nominal-FK) positions, the seed's
+   Experiment 1.
+5. Evaluation on held-out targets: each method's joint values are commanded
+   to the TRUE twin and the landing point is compared with the target:
+   mean |error| per axis, mean Euclidean error, reduction % per axis against
+   the nominal IK ("before", the seed's Jacobi iteration method).
+
+Error sizes. The seed's "before" (Jacobi iteration on the nominal model) has
+mean |error| (91.3, 87.38, 117.31) mm per axis on an arm of 7.8-11.5 m.
+The twin's sizes were chosen to be of that order, not fitted to it: DH
+errors uniform in +-``dh_error_mm`` (20 mm) and +-``dh_error_deg``
+(0.8 deg), a joint compliance of ``compliance`` (6e-8 rad / (N m), a
+stiffness of 1.7e7 N m / rad) with link masses of a multi-tonne boom
+(``link_mass_kg``) and a 400 kg rock drill, which together give tens of mm
+to about 100 mm per axis, z the largest (gravity). The figures actually
+reached are in ``results.json`` / ``tables.md``.
+
+Units: mm and radians inside; degrees only in tables.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import DataError, IdentifiabilityWarning
+from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..validation import check_seed
+
+__all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "branch_map", "branch_joints", "branch_ik", "landing_errors", "run"]
+
+#: Seed 003's own figures (mm, %), shown beside ours.
+PAPER = {
+    "before_mean_abs_mm": {"x": 91.3, "y": 87.38, "z": 117.31},
+    "aswo_bp_mean_abs_mm": {"x": 18.16, "y": 24.67, "z": 27.21},
+    "reduction_pct": {"x": 80.11, "y": 71.78, "z": 76.81},
+    "aswo_bp_mean_euclidean_mm": 32.21,
+    "theoretical_input_mean_abs_mm": {"x": 104.48, "y": 94.07, "z": 128.47},
+    "before_max_abs_mm": {"x": 181.26, "y": 284.74, "z": 305.81},
+    "aswo_bp_max_abs_mm": {"x": 42.59, "y": 63.71, "z": 67.08},
+    "table2_simulation": {
+        "swo_bp": {"mse": 0.394, "dx_range_mm": [-61, 49], "dy_range_mm": [-47, 65], "dz_range_mm": [-66, 73]},
+        "aswo_bp": {"mse": 0.173, "dx_range_mm": [-33, 37], "dy_range_mm": [-42, 40], "dz_range_mm": [-60, 54]},
+    },
+    "best_fitness": {"ga": 1.946, "pso": 0.826, "swo": 0.641, "aswo": 0.343},
+    "network": "12-22-18-7 tansig (833 weights), 1500 iterations, lr 0.001; N = 100, T = 50000, N_min = 80, "
+               "TR = 0.4, CR = 0.3, th_l = 0.01, th_u = 0.2, m = 50",
+    "data": "3095 samples, 85 % train, 464 test; experiment: 55 field targets",
+}
+
+INTERPRETATION = {
+    "branch": "with 7 joints for a 3-D position the inverse is redundant; the network learns the branch the "
+              "data were sampled on. The data are sampled on one 3-parameter branch: (theta1, theta2, d3) by Latin "
+              "hypercube within their limits, the feed joints held by a linear holding rule theta4 = 0, "
+              "theta5 = -theta1, theta6 = theta6_0 - k6 theta2, and the two telescopes extended in proportion "
+              "(d7 = d3 * 1600 / 2200). Sampling all 7 joints independently makes the map position -> joints "
+              "one-to-many and a BP network then averages branches (hundreds of mm even without errors).",
+    "network_input": "the measured actual end position (x, y, z), 3 inputs; the seed also feeds the 9 elements "
+                     "of the attitude matrix (12 inputs, 833 weights). On one branch the attitude is a function of "
+                     "the position, so it adds no information; ours has 3-22-18-7 = 635 weights.",
+    "joint_units": "the seed expresses the two telescopic joints in decimetres so every joint weighs alike in "
+                   "the MSE; here every output is standardised with training statistics, which does the same.",
+    "training": "seed: 1500 iterations at learning rate 0.001 (MATLAB BP). Here: Adam (lr 0.001) for "
+                "adam_epochs full-batch epochs, then up to lbfgs_iter L-BFGS iterations (the second-order "
+                "stand-in for MATLAB's trainer), early stopping on a validation split of the training set.",
+    "optimizer_budget": "seed: N = 100, T = 50000 iterations on 833 weights; here init_pop x init_iter "
+                        "(config), N_min scaled to 80 % of the population as in the seed (80 of 100).",
+    "before": "the seed's Jacobi iteration method: batched damped least-squares IK on the nominal model, "
+              "started at the training set's mean configuration, commanded to the true arm",
+    "calibrated_ik": "the same IK on the geometrically calibrated model (DH errors identified by LM from the "
+                     "training measurements); it removes geometric error but not the configuration-dependent "
+                     "gravity deflection beyond what DH parameters can absorb",
+    "evaluation": "targets are the true positions of the held-out configurations (reachable by construction); "
+                  "the landing point is the noise-free true position of the commanded joints",
+}
+
+
+@dataclass(frozen=True)
+class G3ziConfig:
+    """Configuration of the seed 003 experiment (mm, kg, rad / (N m); degrees where named).
+
+    Attributes
+    ----------
+    seed : int
+        Master seed; every random stream derives from it.
+    n_samples : int
+        Data set size (seed: 3095).
+    test_size : float
+        Held-out share (seed: 0.15 -> 464 of 3095).
+    val_fraction : float
+        Share of the training set used for early stopping.
+    dh_error_mm, dh_error_deg : float
+        Half-widths of the uniform DH errors of the true arm.
+    compliance : float
+        Joint compliance of every revolute joint, rad / (N m).
+    link_mass_kg : tuple of 7 floats
+        Point mass of each link, kg.
+    payload_kg : float
+        Rock drill at the tool point, kg.
+    noise_mm : float
+        Measurement noise per coordinate (total station), mm.
+    theta6_0_deg, k6 : float
+        Feed holding rule theta6 = theta6_0 - k6 * theta2.
+    hidden : tuple of int
+        Hidden widths (seed: 22, 18).
+    activation : str
+        Hidden activation (seed: tansig = tanh).
+    lr, adam_epochs, lbfgs_iter, patience : float, int, int, int
+        Gradient training.
+    init_pop, init_iter : int
+        Population and iterations of the SWO / ASWO weight search.
+    init_bound : float
+        Half-width of the weight search box.
+    ik_max_iter : int
+        Iterations of the damped least-squares IK baselines.
+    theoretical_input : bool
+        Also train ASWO-BP on theoretical positions (seed's Experiment 1).
+    """
+
+    seed: int = 0
+    n_samples: int = 3095
+    test_size: float = 0.15
+    val_fraction: float = 0.1
+    dh_error_mm: float = 20.0
+    dh_error_deg: float = 0.8
+    compliance: float = 6e-8
+    link_mass_kg: tuple = (1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0)
+    payload_kg: float = 400.0
+    noise_mm: float = 1.0
+    theta6_0_deg: float = 20.0
+    k6: float = 0.3
+    hidden: tuple = (22, 18)
+    activation: str = "tanh"
+    lr: float = 1e-3
+    adam_epochs: int = 300
+    lbfgs_iter: int = 1500
+    patience: int = 200
+    init_pop: int = 50
+    init_iter: int = 400
+    init_bound: float = 1.0
+    ik_max_iter: int = 100
+    theoretical_input: bool = True
+
+    def __post_init__(self) -> None:
+        for k in ("n_samples", "adam_epochs", "lbfgs_iter", "patience", "init_pop", "init_iter", "ik_max_iter"):
+            v = getattr(self, k)
+            if int(v) != v or v < (0 if k == "lbfgs_iter" else 1):
+                raise DataError(f"config.{k} must be a positive integer, got {v!r}.")
+        if not 0 < self.test_size < 0.5:
+            raise DataError(f"config.test_size must lie in (0, 0.5), got {self.test_size}.")
+        if not 0 <= self.val_fraction < 0.5:
+            raise DataError(f"config.val_fraction must lie in [0, 0.5), got {self.val_fraction}.")
+        if self.n_samples * self.test_size < 10 or self.n_samples < 100:
+            raise DataError(f"config.n_samples={self.n_samples} is too small; use >= 100 with >= 10 test samples.")
+        if len(self.link_mass_kg) != 7:
+            raise DataError(f"config.link_mass_kg needs one mass per joint (7), got {len(self.link_mass_kg)}.")
+        if self.init_pop < 5:
+            raise DataError(f"config.init_pop must be >= 5 (SWO needs 4 survivors), got {self.init_pop}.")
+        for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg", "noise_mm", "init_bound"):
+            if not np.isfinite(getattr(self, k)) or getattr(self, k) < 0:
+                raise DataError(f"config.{k} must be finite and >= 0, got {getattr(self, k)}.")
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> "G3ziConfig":
+        """Reduced sizes for tests (a few seconds on one core)."""
+        return cls(seed=seed, n_samples=700, adam_epochs=60, lbfgs_iter=250, patience=50, init_pop=16,
+                   init_iter=25, ik_max_iter=60, theoretical_input=False)
+
+
+# ----------------------------------------------------------------------------- building blocks
+def _check_arm(robot) -> np.ndarray:
+    if robot.n_joints != 7 or robot.joint_types != "RRPRRRP":
+        raise DataError(f"the branch needs the 7-joint g3zi arm (joint types RRPRRRP), got {robot.joint_types!r}.")
+    return np.asarray(robot.limits, float)
+
+
+def branch_map(u, robot, cfg: G3ziConfig) -> np.ndarray:
+    """Joint values of the branch from its free coordinates.
+
+    Parameters
+    ----------
+    u : array_like, shape (M, 3)
+        (theta1 rad, theta2 rad, d3 mm).
+    robot : SerialRobot
+        The ``g3zi`` arm (for its limits).
+    cfg : G3ziConfig
+        Holding-rule constants.
+
+    Returns
+    -------
+    ndarray, shape (M, 7)
+        theta4 = 0, theta5 = -theta1, theta6 = theta6_0 - k6 theta2,
+        d7 = d3 * span7 / span3 (+ low limit), clipped to the limits.
+    """
+    lim = _check_arm(robot)
+    u = np.asarray(u, float)
+    q = np.zeros((u.shape[0], 7))
+    q[:, :3] = u
+    q[:, 4] = -u[:, 0]
+    q[:, 5] = np.deg2rad(cfg.theta6_0_deg) - cfg.k6 * u[:, 1]
+    q[:, 6] = (u[:, 2] - lim[2, 0]) * (lim[6, 1] - lim[6, 0]) / (lim[2, 1] - lim[2, 0]) + lim[6, 0]
+    return np.clip(q, lim[:, 0], lim[:, 1])
+
+
+def branch_joints(robot, n: int, cfg: G3ziConfig, seed=None) -> np.ndarray:
+    """Joint values on the sampled redundancy branch (``INTERPRETATION["branch"]``).
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        The ``g3zi`` arm (7 joints).
+    n : int
+        Number of configurations.
+    cfg : G3ziConfig
+        Holding-rule constants.
+    seed : int, Generator or None
+
+    Returns
+    -------
+    ndarray, shape (n, 7)
+        rad for theta joints, mm for d3 and d7; (theta1, theta2, d3) by Latin
+        hypercube within their limits (:func:`robocal.simulate.sample_joints`),
+        the others from :func:`branch_map`.
+    """
+    from ..simulate import sample_joints
+
+    lim = _check_arm(robot)
+    sub = robot.replace(dh=robot.dh[:3], joint_types=robot.joint_types[:3], limits=lim[:3])
+    return branch_map(sample_joints(sub, int(n), seed=seed), robot, cfg)
+
+
+def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_mm: float = 1e-3,
+              restarts: bool = True):
+    """Position IK on the branch: batched damped Newton on (theta1, theta2, d3).
+
+    The controller's Jacobi iteration with the redundancy resolved as in the
+    data: the 3 x 3 Jacobian of the tool position with respect to the branch
+    coordinates (forward differences, one FK call for all targets), a
+    per-target adaptive damping, steps kept inside the limits. (The general
+    :func:`robocal.simulate.ik_dls` moves all 7 joints and leaves the branch.)
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        Model to invert (nominal or calibrated ``g3zi``).
+    targets : ndarray, shape (M, 3)
+        Target positions, mm.
+    cfg : G3ziConfig
+    u0 : array_like, shape (3,) or (M, 3)
+        Start (theta1 rad, theta2 rad, d3 mm).
+    max_iter : int
+    tol_mm : float
+        Convergence tolerance on the position error.
+    restarts : bool
+        Targets not reached from ``u0`` are retried from the 27 points of a
+        3 x 3 x 3 grid inside the limits (the best result is kept).
+
+    Returns
+    -------
+    q : ndarray, shape (M, 7)
+    converged : ndarray of bool, shape (M,)
+    """
+    lim = _check_arm(robot)[:3]
+    q, ok, cost = _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm)
+    if restarts and not ok.all():
+        g = lim[:, 0] + np.array([0.2, 0.5, 0.8])[:, None] * (lim[:, 1] - lim[:, 0])  # (3 levels, 3 coords)
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):  # 27 starts, each batched over the unreached targets
+                    bad = np.flatnonzero(~ok)
+                    if bad.size == 0:
+                        break
+                    qb, okb, cb = _branch_newton(robot, np.asarray(targets, float)[bad], cfg,
+                                                 [g[i, 0], g[j, 1], g[k, 2]], lim, max_iter, tol_mm)
+                    imp = cb < cost[bad]
+                    q[bad[imp]], cost[bad[imp]], ok[bad[imp]] = qb[imp], cb[imp], okb[imp]
+    return q, ok
+
+
+def _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm):
+    tg = np.asarray(targets, float)
+    if tg.ndim != 2 or tg.shape[1] != 3:
+        raise DataError(f"targets must have shape (M, 3) (x, y, z mm), got {tg.shape}.")
+    M = tg.shape[0]
+    u = np.broadcast_to(np.asarray(u0, float), (M, 3)).copy()
+    h = np.array([1e-6, 1e-6, 1e-3])
+    e = robot.position(branch_map(u, robot, cfg)) - tg
+    cost = np.sum(e**2, axis=1)
+    lam = np.full(M, 1e-3)
+    eye = np.eye(3)
+    for _ in range(int(max_iter)):
+        if np.all(cost < tol_mm**2):
+            break
+        us = np.concatenate([u + h[j] * eye[j] for j in range(3)], axis=0)
+        P = robot.position(branch_map(us, robot, cfg)).reshape(3, M, 3)
+        J = np.stack([(P[j] - (e + tg)) / h[j] for j in range(3)], axis=-1)  # (M, 3 xyz, 3 coords)
+        JtJ = np.einsum("mki,mkj->mij", J, J)
+        diag = np.einsum("mii->mi", JtJ)
+        A = JtJ + lam[:, None, None] * diag[:, None, :] * eye + 1e-12 * eye
+        du = -np.linalg.solve(A, np.einsum("mki,mk->mi", J, e)[..., None])[..., 0]
+        un = np.clip(u + du, lim[:, 0], lim[:, 1])
+        en = robot.position(branch_map(un, robot, cfg)) - tg
+        cn = np.sum(en**2, axis=1)
+        better = cn < cost
+        u[better], e[better], cost[better] = un[better], en[better], cn[better]
+        lam = np.where(better, np.maximum(lam / 3.0, 1e-9), np.minimum(lam * 5.0, 1e6))
+    return branch_map(u, robot, cfg), np.sqrt(cost) < max(tol_mm, 1e-3) * 10, cost
+
+
+def landing_errors(twin, q_cmd, targets) -> np.ndarray:
+    """Where the true arm lands minus the target, mm; (M, 3).
+
+    Parameters
+    ----------
+    twin : TwinRobot
+    q_cmd : ndarray, shape (M, 7)
+        Commanded joint values.
+    targets : ndarray, shape (M, 3)
+        Target positions in the robot base frame, mm.
+    """
+    return twin.base_frame_positions(q_cmd) - np.asarray(targets, float)
+
+
+def _axis_stats(err: np.ndarray) -> dict:
+    a = np.abs(err)
+    e = np.linalg.norm(err, axis=1)
+    return {"mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())), "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
+            "range_mm": {ax: [float(err[:, i].min()), float(err[:, i].max())] for i, ax in enumerate("xyz")},
+            "mean_euclidean_mm": float(e.mean()), "rmse_euclidean_mm": float(np.sqrt(np.mean(e**2))),
+            "max_euclidean_mm": float(e.max())}
+
+
+def _train_net(x, y, x_val, y_val, cfg: G3ziConfig, init: str | None, seed: int) -> tuple:
+    """One BP network; ``init`` in {None, "swo", "aswo"}; returns (TrainedNet, init info)."""
+    import torch
+
+    from ..nn import Standardizer, TrainConfig, build_model, init_weights_with_optimizer, train
+
+    xs, ys = Standardizer.fit(x), Standardizer.fit(y)
+    model = build_model("mlp", x.shape[1], y.shape[1], hidden=cfg.hidden, activation=cfg.activation,
+                        init="xavier", seed=seed).to(torch.float64)
+    info = None
+    if init is not None:
+        n_min = max(5, int(round(0.8 * cfg.init_pop)))
+        info = init_weights_with_optimizer(model, xs.transform(x), ys.transform(y), method=init,
+                                           pop_size=cfg.init_pop, max_iter=cfg.init_iter, bound=cfg.init_bound,
+                                           seed=seed + 1, N_min=n_min)
+    tc = TrainConfig(epochs=cfg.adam_epochs, lr=cfg.lr, batch_size=None, patience=cfg.patience,
+                     lbfgs_iter=cfg.lbfgs_iter, dtype="float64")
+    net = train(model, x, y, tc, x_val=x_val, y_val=y_val, x_scaler=xs, y_scaler=ys, seed=seed + 2)
+    return net, info
+
+
+# ----------------------------------------------------------------------------- the experiment
+def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
+        config: G3ziConfig | None = None) -> dict:
+    """Run seed 003 end to end and write ``results.json``, ``tables.md`` and figures.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder (created).
+    quick : bool
+        Reduced sizes (:meth:`G3ziConfig.quick`).
+    seed : int
+        Master seed (ignored when ``config`` is given).
+    progress : bool
+        Print one line per stage.
+    config : G3ziConfig, optional
+
+    Returns
+    -------
+    dict
+        The results (also in ``results.json``); ``summary`` is a flat dict of floats.
+    """
+    import torch
+
+    from ..calibrate import GeometricCalibrator
+    from ..robots import get
+    from ..simulate import make_twin
+
+    cfg = config or (G3ziConfig.quick(seed) if quick else G3ziConfig(seed=seed))
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if progress:
+            print(f"[seed 003 g3zi] {time.perf_counter() - t_start:6.1f}s  {msg}", flush=True)
+
+    root = check_seed(cfg.seed)
+    s_twin, s_data, s_split, s_noise, s_net = (int(v) for v in root.integers(0, 2**31 - 1, 5))
+    robot = get("g3zi")
+    comp = np.where(robot.revolute, cfg.compliance, 0.0)
+    twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
+                     compliance=comp, link_mass_kg=np.asarray(cfg.link_mass_kg, float), payload_kg=cfg.payload_kg,
+                     noise_mm=cfg.noise_mm, seed=s_twin)
+    nominal = twin.nominal
+    rigid = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
+                      compliance=0.0, noise_mm=0.0, seed=s_twin)
+
+    # ---- data set ---------------------------------------------------------------------------
+    q = branch_joints(nominal, cfg.n_samples, cfg, seed=s_data)
+    p_meas = twin.measure(q, seed=s_noise)
+    p_true = twin.true_values(q)
+    p_theo = nominal.position(q)
+    perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
+    n_test = int(round(cfg.test_size * cfg.n_samples))
+    te, trall = np.sort(perm[:n_test]), perm[n_test:]
+    n_val = int(round(cfg.val_fraction * len(trall)))
+    va, tr = np.sort(trall[:n_val]), np.sort(trall[n_val:])
+    trall = np.sort(trall)
+    fk_err = p_true - p_theo
+    grav = twin.base_frame_positions(q) - rigid.base_frame_positions(q)
+    say(f"data: {cfg.n_samples} samples ({len(tr)} train, {len(va)} validation, {n_test} test); forward error "
+        f"mean |.| = {np.abs(fk_err).mean(0).round(1).tolist()} mm, gravity part {np.abs(grav).mean(0).round(1).tolist()} mm")
+
+    targets = p_true[te]
+    u_start = q[trall, :3].mean(axis=0)
+    lim = np.asarray(nominal.limits, float)
+    methods: dict[str, dict] = {}
+    errs: dict[str, np.ndarray] = {}
+    timings: dict[str, float] = {}
+
+    # ---- before: nominal IK (the seed's Jacobi iteration method) ----------------------------
+    t0 = time.perf_counter()
+    q_nom, ok_nom = branch_ik(nominal, targets, cfg, u_start, max_iter=cfg.ik_max_iter)
+    errs["before"] = landing_errors(twin, q_nom, targets)
+    methods["before"] = {**_axis_stats(errs["before"]), "ik_converged": int(ok_nom.sum())}
+    timings["nominal_ik_s"] = time.perf_counter() - t0
+    say(f"before (nominal IK): mean |e| = {np.abs(errs['before']).mean(0).round(2).tolist()} mm")
+
+    # ---- forward error model: geometric calibration, then its IK ----------------------------
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh",
+                                  max_iter=100).fit(q[trall], p_meas[trall])
+    q_cal, ok_cal = branch_ik(cal.robot_, targets, cfg, u_start, max_iter=cfg.ik_max_iter)
+    errs["calibrated_ik"] = landing_errors(twin, q_cal, targets)
+    cal_resid = p_meas[te] - cal.predict(q[te])
+    methods["calibrated_ik"] = {**_axis_stats(errs["calibrated_ik"]), "ik_converged": int(ok_cal.sum()),
+                                "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum(cal_resid**2, 1)))),
+                                "forward_model_train_rmse_mm": float(cal.train_rmse_),
+                                "n_identified": len(cal.identified_)}
+    timings["calibration_ik_s"] = time.perf_counter() - t0
+    say(f"calibrated-model IK: mean |e| = {np.abs(errs['calibrated_ik']).mean(0).round(2).tolist()} mm "
+        f"(forward model held-out RMSE {methods['calibrated_ik']['forward_model_test_rmse_mm']:.1f} mm)")
+
+    # ---- networks ----------------------------------------------------------------------------
+    nets = {}
+    inits = {}
+    variants = [("bp", None, "actual"), ("swo_bp", "swo", "actual"), ("aswo_bp", "aswo", "actual")]
+    if cfg.theoretical_input:
+        variants.append(("aswo_bp_theoretical", "aswo", "theoretical"))
+    for k, (name, init, inp) in enumerate(variants):
+        t0 = time.perf_counter()
+        X = p_meas if inp == "actual" else p_theo
+        # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
+        net, info = _train_net(X[tr], q[tr], X[va], q[va], cfg, init, s_net)
+        q_hat = net.predict(targets)
+        outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
+        q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
+        errs[name] = landing_errors(twin, q_cmd, targets)
+        dq = q_cmd - q[te]
+        ys = net.y_scaler
+        mse_std = float(np.mean(((q_hat - q[te]) / ys.scale) ** 2))
+        methods[name] = {**_axis_stats(errs[name]), "n_outside_limits": int(outside.sum()),
+                         "test_mse_standardised": mse_std,
+                         "joint_error_range": {"theta1_deg": np.rad2deg([dq[:, 0].min(), dq[:, 0].max()]).tolist(),
+                                               "theta2_deg": np.rad2deg([dq[:, 1].min(), dq[:, 1].max()]).tolist(),
+                                               "d3_mm": [float(dq[:, 2].min()), float(dq[:, 2].max())]},
+                         "init": init, "input": inp, "epochs": net.history["n_epochs"],
+                         "stop_reason": net.history["stop_reason"], "train_time_s": time.perf_counter() - t0}
+        if info is not None:
+            methods[name]["init_mse_before"] = info["mse_before"]
+            methods[name]["init_mse_after"] = info["mse_after"]
+            methods[name]["init_evals"] = info["n_evals"]
+            inits[name] = info["history_best"]
+        nets[name] = net
+        timings[f"{name}_s"] = time.perf_counter() - t0
+        say(f"{name}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm, "
+            f"{methods[name]['train_time_s']:.1f}s")
+
+    # ---- summary -----------------------------------------------------------------------------
+    b = np.abs(errs["before"]).mean(0)
+    for name, m in methods.items():
+        a = np.abs(errs[name]).mean(0)
+        m["reduction_pct"] = dict(zip("xyz", (100.0 * (1.0 - a / b)).tolist()))
+        m["euclidean_reduction_pct"] = float(100.0 * (1.0 - m["mean_euclidean_mm"] / methods["before"]["mean_euclidean_mm"]))
+    summary: dict[str, float] = {
+        "before_mean_error_mm": methods["before"]["mean_euclidean_mm"],
+        "calibrated_ik_mean_error_mm": methods["calibrated_ik"]["mean_euclidean_mm"],
+        "bp_mean_error_mm": methods["bp"]["mean_euclidean_mm"],
+        "swo_bp_mean_error_mm": methods["swo_bp"]["mean_euclidean_mm"],
+        "aswo_bp_mean_error_mm": methods["aswo_bp"]["mean_euclidean_mm"],
+    }
+    if "aswo_bp_theoretical" in methods:
+        summary["aswo_bp_theoretical_mean_error_mm"] = methods["aswo_bp_theoretical"]["mean_euclidean_mm"]
+    for ax in "xyz":
+        summary[f"before_mean_abs_{ax}_mm"] = methods["before"]["mean_abs_mm"][ax]
+        summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["mean_abs_mm"][ax]
+        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik"):
+            summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
+    for name in ("swo_bp", "aswo_bp"):
+        summary[f"{name}_init_mse"] = methods[name]["init_mse_after"]
+    summary["forward_error_mean_mm"] = float(np.linalg.norm(fk_err, axis=1).mean())
+    summary["gravity_deflection_mean_mm"] = float(np.linalg.norm(grav, axis=1).mean())
+    summary["time_s"] = time.perf_counter() - t_start
+
+    results = {
+        "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "seed": cfg.seed,
+        "quick": bool(quick), "config": asdict(cfg), "interpretation": INTERPRETATION, "paper": PAPER,
+        "twin": twin.truth(), "summary": summary, "methods": methods,
+        "data": {"n_samples": cfg.n_samples, "n_train": int(len(tr)), "n_val": int(len(va)), "n_test": int(n_test),
+                 "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(fk_err).mean(0).tolist())),
+                 "gravity_deflection_mean_abs_mm": dict(zip("xyz", np.abs(grav).mean(0).tolist())),
+                 "target_box_mm": [targets.min(0).tolist(), targets.max(0).tolist()]},
+        "init_history_best": inits,
+        "training_loss": {k: {"train": v.history["train_loss"], "val": v.history["val_loss"]} for k, v in nets.items()},
+        "timings_s": timings,
+    }
+    _write_tables(out, results)
+    _write_figures(out, results, errs)
+    summary["time_s"] = time.perf_counter() - t_start
+    write_json_atomic(out / "results.json", results)
+    say(f"done in {summary['time_s']:.1f}s -> {out / 'results.json'}")
+    return results
+
+
+_LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_ik": "calibrated-model IK",
+           "bp": "BP (random init)", "swo_bp": "SWO-BP", "aswo_bp": "ASWO-BP",
+           "aswo_bp_theoretical": "ASWO-BP, theoretical positions as input"}
+
+
+def _write_tables(out: Path, R: dict) -> None:
+    P, M = R["paper"], R["methods"]
+    rows = []
+    for k, m in M.items():
+        a, red = m["mean_abs_mm"], m["reduction_pct"]
+        rows.append({"method": _LABELS.get(k, k), "mean abs ex": a["x"], "mean abs ey": a["y"], "mean abs ez": a["z"],
+                     "mean eucl.": m["mean_euclidean_mm"], "max eucl.": m["max_euclidean_mm"],
+                     "red. x %": red["x"], "red. y %": red["y"], "red. z %": red["z"]})
+    pb, pa, pt, pr = P["before_mean_abs_mm"], P["aswo_bp_mean_abs_mm"], P["theoretical_input_mean_abs_mm"], P["reduction_pct"]
+    rows.append({"method": "paper: Jacobi iteration (before)", "mean abs ex": pb["x"], "mean abs ey": pb["y"],
+                 "mean abs ez": pb["z"]})
+    rows.append({"method": "paper: ASWO-BP", "mean abs ex": pa["x"], "mean abs ey": pa["y"], "mean abs ez": pa["z"],
+                 "mean eucl.": P["aswo_bp_mean_euclidean_mm"], "red. x %": pr["x"], "red. y %": pr["y"],
+                 "red. z %": pr["z"]})
+    rows.append({"method": "paper: ASWO-BP, theoretical input", "mean abs ex": pt["x"], "mean abs ey": pt["y"],
+                 "mean abs ez": pt["z"]})
+    t2 = []
+    for k in ("bp", "swo_bp", "aswo_bp"):
+        m = M[k]
+        j, r = m["joint_error_range"], m["range_mm"]
+        f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
+        t2.append({"model": _LABELS[k], "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
+                   "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
+                   "init MSE": m.get("init_mse_after", float("nan")), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
+                   "dZ (mm)": f(r["z"])})
+    for k in ("swo_bp", "aswo_bp"):
+        p = P["table2_simulation"][k]
+        f = lambda v: f"{v[0]} ~ {v[1]}"  # noqa: E731
+        t2.append({"model": f"paper: {_LABELS[k]}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
+                   "dX (mm)": f(p["dx_range_mm"]), "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
+    d, s, c = R["data"], R["summary"], R["config"]
+    text = [f"# Seed 003: G3Zi hydraulic arm, ASWO-BP inverse kinematics (robocal {R['robocal_version']}, "
+            f"seed {R['seed']}{', quick' if R['quick'] else ''})", "",
+            f"Digital twin: DH errors +-{c['dh_error_mm']} mm / +-{c['dh_error_deg']} deg, joint compliance "
+            f"{c['compliance']:g} rad/(N m), payload {c['payload_kg']} kg, noise {c['noise_mm']} mm. Forward error "
+            f"(true - nominal FK) mean |.| x, y, z = "
+            + ", ".join(f"{v:.1f}" for v in d["forward_error_mean_abs_mm"].values())
+            + " mm, of which gravity deflection " + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
+            + f" mm. Data: {d['n_samples']} samples, {d['n_train']} train / {d['n_val']} validation / "
+            f"{d['n_test']} held-out targets. Compute time {s['time_s']:.1f} s.", "",
+            "## Positioning error at held-out targets (mm; reduction against nominal IK)", "",
+            f"Nominal IK reached {R['methods']['before']['ik_converged']} of {d['n_test']} true target positions "
+            f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']} "
+            "(the others end at the closest point the model allows).", "",
+            markdown_table(rows, floatfmt=".2f"), "",
+            "## Table 2 analogue: joint and position error ranges on the held-out set", "",
+            markdown_table(t2, floatfmt=".3f"), "",
+            "Init MSE: best training MSE (standardised outputs) of the weight search; the paper's value is its best "
+            "fitness (Figure 9) on its own scale. Paper budget: N = 100, T = 50000; ours: "
+            f"{c['init_pop']} x {c['init_iter']}.", ""]
+    write_text_atomic(out / "tables.md", "\n".join(text))
+
+
+def _write_figures(out: Path, R: dict, errs: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))
+    for k, h in R["init_history_best"].items():
+        axs[0].plot(h, label=_LABELS.get(k, k))
+    axs[0].set_yscale("log"); axs[0].set_xlabel("iteration"); axs[0].set_ylabel("best training MSE (std.)")
+    axs[0].set_title("weight search (Figure 9 analogue)"); axs[0].legend(fontsize=7); axs[0].grid(alpha=0.3)
+    for k, h in R["training_loss"].items():
+        axs[1].plot(h["val"], label=_LABELS.get(k, k))
+    axs[1].set_yscale("log"); axs[1].set_xlabel("Adam epoch"); axs[1].set_ylabel("validation MSE (std.)")
+    axs[1].legend(fontsize=7); axs[1].grid(alpha=0.3)
+    save_figure_atomic(fig, out / "fig9_init_and_training.png")
+    plt.close(fig)
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    n = min(55, len(errs["before"]))
+    i = np.arange(1, n + 1)
+    for j, ax in enumerate(axs):
+        for k, mk in (("before", "o"), ("calibrated_ik", "x"), ("aswo_bp", "*")):
+            ax.plot(i, errs[k][:n, j], mk, ms=4, label=_LABELS[k])
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_ylabel(f"{'XYZ'[j]} error (mm)"); ax.grid(alpha=0.3)
+    axs[0].legend(fontsize=7); axs[-1].set_xlabel("held-out target")
+    axs[0].set_title(f"first {n} held-out targets (Figure 12 analogue)")
+    save_figure_atomic(fig, out / "fig12_errors_per_target.png")
+    plt.close(fig)
