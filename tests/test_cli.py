@@ -113,3 +113,16 @@ def test_calibrate_relinearize_frees_parameters(wire_file, tmp_path):
     assert set(identified["0"]) < set(identified["2"])
     r = runner.invoke(app, ["calibrate", str(wire_file), "--relinearize", "-1", *cols], env={"COLUMNS": "200"})
     assert r.exit_code == 2 and "relinearize" in r.output
+
+
+def test_reproduce_lists_every_seed_experiment_and_runs_one(tmp_path):
+    r = runner.invoke(app, ["reproduce", "--help"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    for name in ("delta", "irb120-geometric", "irb120", "g3zi", "heavy-load", "twin"):
+        assert name in r.output
+    out = tmp_path / "heavy"
+    r = runner.invoke(app, ["reproduce", "heavy-load", "--quick", "--out", str(out)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "results.json").read_text())
+    assert res["summary"]["ooa_dnn_mean_error_mm"] < res["summary"]["before_mean_error_mm"]
+    assert "heavy_transfer_mean_error_mm" in r.output

@@ -198,6 +198,18 @@ def reproduce_irb120(out: Path = typer.Option(Path("results/irb120")), quick: bo
     _print_summary(_reproduce("irb120_mrbmo_gnn", out, quick, seed), out)
 
 
+@reproduce_app.command("g3zi")
+def reproduce_g3zi(out: Path = typer.Option(Path("results/g3zi")), quick: bool = False, seed: int = 0) -> None:
+    """Seed 003: G3Zi hydraulic arm, calibrated-model IK vs BP / SWO-BP / ASWO-BP inverse kinematics (digital twin)."""
+    _print_summary(_reproduce("g3zi_aswo_bp", out, quick, seed), out)
+
+
+@reproduce_app.command("heavy-load")
+def reproduce_heavy_load(out: Path = typer.Option(Path("results/heavy-load")), quick: bool = False, seed: int = 0) -> None:
+    """Seed 004: heavy6 OOA-DNN error compensation and transfer to a heavier load (digital twin)."""
+    _print_summary(_reproduce("heavy_ooa_dnn", out, quick, seed), out)
+
+
 @reproduce_app.command("twin")
 def reproduce_twin(out: Path = typer.Option(Path("results/twin")), n_train: int = 500, n_test: int = 1000, seed: int = 0) -> None:
     """IRB 120 digital twin with payload compliance: geometric + learned compensation and the closed loop."""
