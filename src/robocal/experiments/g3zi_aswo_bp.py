@@ -499,6 +499,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                          "joint_error_range": {"theta1_deg": np.rad2deg([dq[:, 0].min(), dq[:, 0].max()]).tolist(),
                                                "theta2_deg": np.rad2deg([dq[:, 1].min(), dq[:, 1].max()]).tolist(),
                                                "d3_mm": [float(dq[:, 2].min()), float(dq[:, 2].max())]},
+                         "adam_best_val_mse": float(min(net.history["val_loss"])) if net.history["val_loss"] else float("nan"),
                          "init": init, "input": inp, "epochs": net.history["n_epochs"],
                          "stop_reason": net.history["stop_reason"], "train_time_s": time.perf_counter() - t0}
         if info is not None:
@@ -533,6 +534,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
             summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
     for name in ("swo_bp", "aswo_bp"):
         summary[f"{name}_init_mse"] = methods[name]["init_mse_after"]
+    for name in ("bp", "swo_bp", "aswo_bp"):  # validation MSE after the Adam phase alone (before L-BFGS)
+        summary[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
     summary["forward_error_mean_mm"] = float(np.linalg.norm(fk_err, axis=1).mean())
     summary["gravity_deflection_mean_mm"] = float(np.linalg.norm(grav, axis=1).mean())
     summary["time_s"] = time.perf_counter() - t_start
@@ -585,6 +588,7 @@ def _write_tables(out: Path, R: dict) -> None:
         f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
         t2.append({"model": _LABELS[k], "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
                    "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
+                   "Adam-phase val. MSE": f"{m['adam_best_val_mse']:.2e}",
                    "init MSE": m.get("init_mse_after", float("nan")), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
                    "dZ (mm)": f(r["z"])})
     for k in ("swo_bp", "aswo_bp"):
