@@ -35,8 +35,9 @@ errors uniform in +-``dh_error_mm`` (20 mm) and +-``dh_error_deg``
 (0.8 deg), a joint compliance of ``compliance`` (6e-8 rad / (N m), a
 stiffness of 1.7e7 N m / rad) with link masses of a multi-tonne boom
 (``link_mass_kg``) and a 400 kg rock drill, which together give tens of mm
-to about 100 mm per axis, z the largest (gravity). The figures actually
-reached are in ``results.json`` / ``tables.md``.
+to about 200 mm per axis depending on the draw (seed 0: 67 / 115 / 160 mm;
+gravity alone 27 / 11 / 76 mm, z the largest). The figures actually reached
+are in ``results.json`` / ``tables.md``.
 
 Units: mm and radians inside; degrees only in tables.
 """
