@@ -18,9 +18,10 @@ Pipeline (seed 003, sections 2, 4 and 5):
    model-based baseline.
 4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
    actual* end position to the 7 joint values, with random (Xavier) initial
-   weights (BP), or initial weights chosen by SWO or ASWO
-   (:func:`robocal.nn.init_weights_with_optimizer`, fitness = training MSE),
-   then gradient training (:func:`robocal.nn.train`). A fourth network is
+   weights (BP), or initial weights chosen by GA, PSO, SWO or ASWO at the
+   same budget (:func:`robocal.nn.init_weights_with_optimizer`, fitness =
+   training MSE; seed 003's Figure 9 and Table 2), then gradient training
+   (:func:`robocal.nn.train`) from the same network seed. One more ASWO-BP is
    trained on the *theoretical* (nominal-FK) positions, the seed's
    Experiment 1.
 5. Evaluation on held-out targets: each method's joint values are commanded
@@ -68,6 +69,8 @@ PAPER = {
     "before_max_abs_mm": {"x": 181.26, "y": 284.74, "z": 305.81},
     "aswo_bp_max_abs_mm": {"x": 42.59, "y": 63.71, "z": 67.08},
     "table2_simulation": {
+        "ga_bp": {"mse": 1.562, "dx_range_mm": [-86, 110], "dy_range_mm": [-139, 113], "dz_range_mm": [-155, 124]},
+        "pso_bp": {"mse": 0.686, "dx_range_mm": [-94, 86], "dy_range_mm": [-89, 100], "dz_range_mm": [-107, 92]},
         "swo_bp": {"mse": 0.394, "dx_range_mm": [-61, 49], "dy_range_mm": [-47, 65], "dz_range_mm": [-66, 73]},
         "aswo_bp": {"mse": 0.173, "dx_range_mm": [-33, 37], "dy_range_mm": [-42, 40], "dz_range_mm": [-60, 54]},
     },
@@ -136,8 +139,11 @@ class G3ziConfig:
         Hidden activation (seed: tansig = tanh).
     lr, adam_epochs, lbfgs_iter, patience : float, int, int, int
         Gradient training.
+    init_methods : tuple of str
+        Weight-search methods compared (robocal.optim names; "swo" and "aswo" are required):
+        each gives a network ``<name>_bp``.
     init_pop, init_iter : int
-        Population and iterations of the SWO / ASWO weight search.
+        Population and iterations of every weight search (the same budget for all).
     init_bound : float
         Half-width of the weight search box.
     ik_max_iter : int
@@ -164,6 +170,7 @@ class G3ziConfig:
     adam_epochs: int = 300
     lbfgs_iter: int = 1500
     patience: int = 200
+    init_methods: tuple = ("ga", "pso", "swo", "aswo")
     init_pop: int = 50
     init_iter: int = 400
     init_bound: float = 1.0
@@ -183,6 +190,8 @@ class G3ziConfig:
             raise DataError(f"config.n_samples={self.n_samples} is too small; use >= 100 with >= 10 test samples.")
         if len(self.link_mass_kg) != 7:
             raise DataError(f"config.link_mass_kg needs one mass per joint (7), got {len(self.link_mass_kg)}.")
+        if not {"swo", "aswo"} <= set(self.init_methods):
+            raise DataError(f"config.init_methods must include 'swo' and 'aswo', got {self.init_methods}.")
         if self.init_pop < 5:
             raise DataError(f"config.init_pop must be >= 5 (SWO needs 4 survivors), got {self.init_pop}.")
         for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg", "noise_mm", "init_bound"):
@@ -193,7 +202,7 @@ class G3ziConfig:
     def quick(cls, seed: int = 0) -> "G3ziConfig":
         """Reduced sizes for tests (a few seconds on one core)."""
         return cls(seed=seed, n_samples=700, adam_epochs=60, lbfgs_iter=250, patience=50, init_pop=16,
-                   init_iter=25, ik_max_iter=60, theoretical_input=False)
+                   init_iter=25, init_methods=("swo", "aswo"), ik_max_iter=60, theoretical_input=False)
 
 
 # ----------------------------------------------------------------------------- building blocks
@@ -370,10 +379,10 @@ def _train_net(x, y, x_val, y_val, cfg: G3ziConfig, init: str | None, seed: int)
                         init="xavier", seed=seed).to(torch.float64)
     info = None
     if init is not None:
-        n_min = max(5, int(round(0.8 * cfg.init_pop)))
+        extra = {"N_min": max(5, int(round(0.8 * cfg.init_pop)))} if init in ("swo", "aswo") else {}
         info = init_weights_with_optimizer(model, xs.transform(x), ys.transform(y), method=init,
                                            pop_size=cfg.init_pop, max_iter=cfg.init_iter, bound=cfg.init_bound,
-                                           seed=seed + 1, N_min=n_min)
+                                           seed=seed + 1, **extra)
     tc = TrainConfig(epochs=cfg.adam_epochs, lr=cfg.lr, batch_size=None, patience=cfg.patience,
                      lbfgs_iter=cfg.lbfgs_iter, dtype="float64")
     net = train(model, x, y, tc, x_val=x_val, y_val=y_val, x_scaler=xs, y_scaler=ys, seed=seed + 2)
@@ -480,7 +489,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     # ---- networks ----------------------------------------------------------------------------
     nets = {}
     inits = {}
-    variants = [("bp", None, "actual"), ("swo_bp", "swo", "actual"), ("aswo_bp", "aswo", "actual")]
+    variants = [("bp", None, "actual")] + [(f"{m}_bp", m, "actual") for m in cfg.init_methods]
     if cfg.theoretical_input:
         variants.append(("aswo_bp_theoretical", "aswo", "theoretical"))
     for k, (name, init, inp) in enumerate(variants):
@@ -533,9 +542,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["mean_abs_mm"][ax]
         for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik"):
             summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
-    for name in ("swo_bp", "aswo_bp"):
+    bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
+    for name in bp_names[1:]:
         summary[f"{name}_init_mse"] = methods[name]["init_mse_after"]
-    for name in ("bp", "swo_bp", "aswo_bp"):  # validation MSE after the Adam phase alone (before L-BFGS)
+        summary.setdefault(f"{name}_mean_error_mm", methods[name]["mean_euclidean_mm"])
+    for name in bp_names:  # validation MSE after the Adam phase alone (before L-BFGS)
         summary[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
     summary["forward_error_mean_mm"] = float(np.linalg.norm(fk_err, axis=1).mean())
     summary["gravity_deflection_mean_mm"] = float(np.linalg.norm(grav, axis=1).mean())
@@ -562,7 +573,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
 
 
 _LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_ik": "calibrated-model IK",
-           "bp": "BP (random init)", "swo_bp": "SWO-BP", "aswo_bp": "ASWO-BP",
+           "bp": "BP (random init)", "swo_bp": "SWO-BP", "aswo_bp": "ASWO-BP", "ga_bp": "GA-BP", "pso_bp": "PSO-BP",
            "aswo_bp_theoretical": "ASWO-BP, theoretical positions as input"}
 
 
@@ -583,16 +594,16 @@ def _write_tables(out: Path, R: dict) -> None:
     rows.append({"method": "paper: ASWO-BP, theoretical input", "mean abs ex": pt["x"], "mean abs ey": pt["y"],
                  "mean abs ez": pt["z"]})
     t2 = []
-    for k in ("bp", "swo_bp", "aswo_bp"):
+    for k in [k for k in M if k.endswith("bp")]:
         m = M[k]
         j, r = m["joint_error_range"], m["range_mm"]
         f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
         t2.append({"model": _LABELS[k], "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
                    "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
                    "Adam-phase val. MSE": f"{m['adam_best_val_mse']:.2e}",
-                   "init MSE": m.get("init_mse_after", float("nan")), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
+                   "init MSE": m.get("init_mse_after", float("nan")), "init evals": m.get("init_evals", "–"), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
                    "dZ (mm)": f(r["z"])})
-    for k in ("swo_bp", "aswo_bp"):
+    for k in ("ga_bp", "pso_bp", "swo_bp", "aswo_bp"):
         p = P["table2_simulation"][k]
         f = lambda v: f"{v[0]} ~ {v[1]}"  # noqa: E731
         t2.append({"model": f"paper: {_LABELS[k]}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
