@@ -2,6 +2,7 @@
 
 import json
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -51,6 +52,18 @@ def test_config_validation():
         G3ziConfig(link_mass_kg=(1.0, 2.0))
     with pytest.raises(DataError, match="n_samples"):
         G3ziConfig(n_samples=50)
+    with pytest.raises(DataError, match="network_input"):
+        G3ziConfig(network_input="joints")
+    with pytest.raises(DataError, match="init_methods"):
+        G3ziConfig(init_methods=("ga",))
+
+
+def test_pose_input_is_the_papers_833_weight_network(tmp_path):
+    cfg = replace(G3ziConfig.quick(seed=1), network_input="pose", n_samples=400)
+    res = run(tmp_path, config=cfg)
+    m = res["methods"]["aswo_bp"]
+    assert (m["n_inputs"], m["n_weights"]) == (12, 833)
+    assert res["summary"]["aswo_bp_mean_error_mm"] < 0.6 * res["summary"]["before_mean_error_mm"]
 
 
 @pytest.fixture(scope="module")

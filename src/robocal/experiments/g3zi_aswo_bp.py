@@ -86,10 +86,14 @@ INTERPRETATION = {
               "hypercube within their limits, the feed joints held by a linear holding rule theta4 = 0, "
               "theta5 = -theta1, theta6 = theta6_0 - k6 theta2, and the two telescopes extended in proportion "
               "(d7 = d3 * 1600 / 2200). Sampling all 7 joints independently makes the map position -> joints "
-              "one-to-many and a BP network then averages branches (hundreds of mm even without errors).",
-    "network_input": "the measured actual end position (x, y, z), 3 inputs; the seed also feeds the 9 elements "
-                     "of the attitude matrix (12 inputs, 833 weights). On one branch the attitude is a function of "
-                     "the position, so it adds no information; ours has 3-22-18-7 = 635 weights.",
+              "one-to-many and a BP network then averages branches (in a probe with all 7 joints drawn "
+              "independently, theta4..theta6 in +-15 deg sub-ranges, the same 22-18 network landed 320 mm from "
+              "its targets on average on the error-free nominal arm).",
+    "network_input": "default (network_input='position'): the measured actual end position (x, y, z), 3 inputs, "
+                     "3-22-18-7 = 635 weights; the seed also feeds the 9 elements of the attitude matrix (12 "
+                     "inputs, 833 weights), network_input='pose': the attitude is the controller's (nominal FK "
+                     "orientation of the recorded joints), and a target's attitude is that of its held-out sample. "
+                     "On one branch the attitude is a function of the position, so it adds no information.",
     "joint_units": "the seed expresses the two telescopic joints in decimetres so every joint weighs alike in "
                    "the MSE; here every output is standardised with training statistics, which does the same.",
     "training": "seed: 1500 iterations at learning rate 0.001 (MATLAB BP). Here: Adam (lr 0.001) for "
@@ -150,6 +154,9 @@ class G3ziConfig:
         Iterations of the damped least-squares IK baselines.
     theoretical_input : bool
         Also train ASWO-BP on theoretical positions (seed's Experiment 1).
+    network_input : {"position", "pose"}
+        Network inputs: the 3 position coordinates, or position plus the 9
+        attitude-matrix elements (the seed's 12 inputs, 833 weights).
     """
 
     seed: int = 0
@@ -176,6 +183,7 @@ class G3ziConfig:
     init_bound: float = 1.0
     ik_max_iter: int = 100
     theoretical_input: bool = True
+    network_input: str = "position"
 
     def __post_init__(self) -> None:
         for k in ("n_samples", "adam_epochs", "lbfgs_iter", "patience", "init_pop", "init_iter", "ik_max_iter"):
@@ -190,6 +198,8 @@ class G3ziConfig:
             raise DataError(f"config.n_samples={self.n_samples} is too small; use >= 100 with >= 10 test samples.")
         if len(self.link_mass_kg) != 7:
             raise DataError(f"config.link_mass_kg needs one mass per joint (7), got {len(self.link_mass_kg)}.")
+        if self.network_input not in ("position", "pose"):
+            raise DataError(f"config.network_input must be 'position' or 'pose', got {self.network_input!r}.")
         if not {"swo", "aswo"} <= set(self.init_methods):
             raise DataError(f"config.init_methods must include 'swo' and 'aswo', got {self.init_methods}.")
         if self.init_pop < 5:
@@ -414,6 +424,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     import torch
 
     from ..calibrate import GeometricCalibrator
+    from ..nn import n_weights
     from ..robots import get
     from ..simulate import make_twin
 
@@ -443,6 +454,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     p_meas = twin.measure(q, seed=s_noise)
     p_true = twin.true_values(q)
     p_theo = nominal.position(q)
+    attitude = nominal.fk(q)[:, :3, :3].reshape(-1, 9)  # the controller's recorded attitude (9 elements)
     perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
     n_test = int(round(cfg.test_size * cfg.n_samples))
     te, trall = np.sort(perm[:n_test]), perm[n_test:]
@@ -495,9 +507,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     for k, (name, init, inp) in enumerate(variants):
         t0 = time.perf_counter()
         X = p_meas if inp == "actual" else p_theo
+        if cfg.network_input == "pose":
+            X = np.hstack([X, attitude])
         # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
         net, info = _train_net(X[tr], q[tr], X[va], q[va], cfg, init, s_net)
-        q_hat = net.predict(targets)
+        q_hat = net.predict(targets if cfg.network_input == "position" else np.hstack([targets, attitude[te]]))
         outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
         q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
         errs[name] = landing_errors(twin, q_cmd, targets)
@@ -511,6 +525,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                                                "d3_mm": [float(dq[:, 2].min()), float(dq[:, 2].max())]},
                          "adam_best_val_mse": float(min(net.history["val_loss"])) if net.history["val_loss"] else float("nan"),
                          "init": init, "input": inp, "epochs": net.history["n_epochs"],
+                         "n_weights": n_weights(net.model), "n_inputs": int(X.shape[1]),
                          "stop_reason": net.history["stop_reason"], "train_time_s": time.perf_counter() - t0}
         if info is not None:
             methods[name]["init_mse_before"] = info["mse_before"]
@@ -623,7 +638,9 @@ def _write_tables(out: Path, R: dict) -> None:
             f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']} "
             "(the others end at the closest point the model allows).", "",
             markdown_table(rows, floatfmt=".2f"), "",
-            "## Table 2 analogue: joint and position error ranges on the held-out set", "",
+            f"## Table 2 analogue: joint and position error ranges on the held-out set "
+            f"({M['aswo_bp']['n_inputs']}-{'-'.join(str(h) for h in c['hidden'])}-7 network, "
+            f"{M['aswo_bp']['n_weights']} weights; paper 12-22-18-7, 833)", "",
             markdown_table(t2, floatfmt=".3f"), "",
             "Init MSE: best training MSE (standardised outputs) of the weight search; the paper's value is its best "
             "fitness (Figure 9) on its own scale. Paper budget: N = 100, T = 50000; ours: "
