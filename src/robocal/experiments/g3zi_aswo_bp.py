@@ -91,9 +91,11 @@ INTERPRETATION = {
               "its targets on average on the error-free nominal arm).",
     "network_input": "default (network_input='position'): the measured actual end position (x, y, z), 3 inputs, "
                      "3-22-18-7 = 635 weights; the seed also feeds the 9 elements of the attitude matrix (12 "
-                     "inputs, 833 weights), network_input='pose': the attitude is the controller's (nominal FK "
-                     "orientation of the recorded joints), and a target's attitude is that of its held-out sample. "
-                     "On one branch the attitude is a function of the position, so it adds no information.",
+                     "inputs, 833 weights), network_input='pose': the ACTUAL attitude of the end-effector (true "
+                     "deflected orientation, as if measured with the position) for training, the target's true "
+                     "attitude for the held-out targets; the theoretical-input network gets the nominal FK "
+                     "attitude. The 9 rotation elements are trigonometric functions of the joint angles, so they "
+                     "make the map much easier to learn than the position alone.",
     "joint_units": "the seed expresses the two telescopic joints in decimetres so every joint weighs alike in "
                    "the MSE; here every output is standardised with training statistics, which does the same.",
     "training": "seed: 1500 iterations at learning rate 0.001 (MATLAB BP). Here: Adam (lr 0.001) for "
@@ -454,7 +456,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     p_meas = twin.measure(q, seed=s_noise)
     p_true = twin.true_values(q)
     p_theo = nominal.position(q)
-    attitude = nominal.fk(q)[:, :3, :3].reshape(-1, 9)  # the controller's recorded attitude (9 elements)
+    att_theo = nominal.fk(q)[:, :3, :3].reshape(-1, 9)  # nominal FK attitude (9 elements)
+    att_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3].reshape(-1, 9)
     perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
     n_test = int(round(cfg.test_size * cfg.n_samples))
     te, trall = np.sort(perm[:n_test]), perm[n_test:]
@@ -508,10 +511,10 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         t0 = time.perf_counter()
         X = p_meas if inp == "actual" else p_theo
         if cfg.network_input == "pose":
-            X = np.hstack([X, attitude])
+            X = np.hstack([X, att_true if inp == "actual" else att_theo])
         # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
         net, info = _train_net(X[tr], q[tr], X[va], q[va], cfg, init, s_net)
-        q_hat = net.predict(targets if cfg.network_input == "position" else np.hstack([targets, attitude[te]]))
+        q_hat = net.predict(targets if cfg.network_input == "position" else np.hstack([targets, att_true[te]]))
         outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
         q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
         errs[name] = landing_errors(twin, q_cmd, targets)
