@@ -100,3 +100,22 @@ def test_standardizer_roundtrip_and_constant_column():
     np.testing.assert_allclose(s.inverse(s.transform(x)), x)
     s2 = Standardizer.from_dict(s.to_dict())
     np.testing.assert_array_equal(s2.mean, s.mean)
+
+
+def test_torch_threads_pins_and_restores():
+    import torch
+
+    from robocal.errors import DataError
+    from robocal.nn import torch_threads
+
+    before = torch.get_num_threads()
+    with torch_threads(1):
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == before
+    with pytest.raises(RuntimeError):
+        with torch_threads(1):
+            raise RuntimeError("boom")
+    assert torch.get_num_threads() == before
+    with pytest.raises(DataError, match="n >= 1"):
+        with torch_threads(0):
+            pass

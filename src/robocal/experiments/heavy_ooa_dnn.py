@@ -410,11 +410,23 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     config : HeavyLoadConfig, optional
         Overrides ``quick``.
 
+    Torch runs on one thread inside (restored afterwards), so the numbers do
+    not depend on the machine's core count.
+
     Returns
     -------
     dict
         The content of ``results.json``; ``summary`` is a flat dict of floats.
     """
+    from ..nn import torch_threads
+
+    with torch_threads(1):
+        return _run(out_dir, quick=quick, seed=seed, progress=progress, config=config)
+
+
+def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
+         config: HeavyLoadConfig | None = None) -> dict:
+    """:func:`run` with torch threads already pinned."""
     import torch
 
     from ..simulate import make_twin

@@ -24,14 +24,14 @@ from .population import (
     population_mse,
     unflatten_weights,
 )
-from .train import Standardizer, TrainConfig, TrainedNet, train
+from .train import Standardizer, TrainConfig, TrainedNet, torch_threads, train
 from .transfer import STRATEGIES, fine_tune, transferred_parameters
 from .tuning import AMPSO_BOUNDS, TuningResult, ampso_tune, decode_ampso, frequency_table, optuna_tune
 
 __all__ = [
     "ACTIVATIONS", "INITS", "MLP", "DNN", "ResMLP", "ChainGNN", "activation_fn", "build_model",
     "chain_adjacency", "model_names",
-    "Standardizer", "TrainConfig", "TrainedNet", "train",
+    "Standardizer", "TrainConfig", "TrainedNet", "train", "torch_threads",
     "Candidate", "train_candidates", "train_candidates_sequential",
     "n_weights", "flatten_weights", "unflatten_weights", "load_weights", "population_forward",
     "population_mse", "init_weights_with_optimizer",

@@ -8,6 +8,7 @@ units. It is seeded: the same seed gives the same weights.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
 from dataclasses import dataclass, field
@@ -18,7 +19,26 @@ import torch
 from ..errors import DataError
 from ..validation import check_2d, check_same_length, check_seed
 
-__all__ = ["Standardizer", "TrainConfig", "TrainedNet", "train", "as_2d_target", "torch_dtype"]
+__all__ = ["Standardizer", "TrainConfig", "TrainedNet", "train", "as_2d_target", "torch_dtype", "torch_threads"]
+
+
+@contextlib.contextmanager
+def torch_threads(n: int = 1):
+    """Run a block with ``n`` torch intra-op threads, then restore the previous count.
+
+    Float reductions are summed in a thread-count-dependent order, so a run's
+    numbers depend (in the last digits, which training amplifies) on the number
+    of threads; experiments pin it so that the same seed gives the same numbers
+    on every machine.
+    """
+    if int(n) < 1:
+        raise DataError(f"torch_threads needs n >= 1, got {n}.")
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def torch_dtype(name) -> torch.dtype:
