@@ -42,6 +42,16 @@ def test_ik_dls_recovers_reachable_frames(robot):
     np.testing.assert_allclose(robot.position(q[ok]), T[ok, :3, 3], atol=1e-4)
 
 
+def test_ik_dls_position_only_on_a_redundant_chain():
+    """7 joints, 3-D targets: J^T J is rank 3; the damping floor keeps the solve regular (it was singular)."""
+    g3 = get("g3zi")
+    q_true = sample_joints(g3, 200, seed=0, margin=0.05)
+    t = g3.position(q_true)
+    q, ok = ik_dls(g3, t, position_only=True, max_iter=200)
+    assert np.all(np.isfinite(q)) and ok.mean() >= 0.8
+    assert np.linalg.norm(g3.position(q[ok]) - t[ok], axis=1).max() < 1e-2
+
+
 def test_cartesian_plan_reaches_box(robot):
     box = np.array([[300.0, -150.0, 300.0], [450.0, 150.0, 500.0]])
     q, T = sample_cartesian(robot, 20, box=box, orientation=(np.pi, 0.0, 0.0), orientation_range_deg=(20, 20, 60),

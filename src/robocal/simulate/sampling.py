@@ -157,7 +157,11 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
             J[:, :, j] = d / step
         Jw = J * w[None, :, None]
         ew = e * w
-        A = np.einsum("mki,mkj->mij", Jw, Jw) + (lam**2)[:, None, None] * eye
+        JtJ = np.einsum("mki,mkj->mij", Jw, Jw)
+        # damping floor relative to the matrix scale: a redundant chain (n > k) has a rank-deficient
+        # J^T J, and an absolute floor far below its scale would leave the system singular
+        floor = 1e-12 * np.maximum(np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1), 1.0)
+        A = JtJ + np.maximum(lam**2, floor)[:, None, None] * eye
         b = np.einsum("mki,mk->mi", Jw, ew)
         dq = np.linalg.solve(A, b[..., None])[..., 0]
         qn = np.clip(q + dq, lim[:, 0], lim[:, 1])
