@@ -158,10 +158,11 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
         Jw = J * w[None, :, None]
         ew = e * w
         JtJ = np.einsum("mki,mkj->mij", Jw, Jw)
-        # damping floor relative to the matrix scale: a redundant chain (n > k) has a rank-deficient
-        # J^T J, and an absolute floor far below its scale would leave the system singular
-        floor = 1e-12 * np.maximum(np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1), 1.0)
-        A = JtJ + np.maximum(lam**2, floor)[:, None, None] * eye
+        lam2 = lam**2
+        if n > k:  # redundant chain: J^T J is rank-deficient by construction, so the damping needs a
+            # floor relative to the matrix scale (an absolute 1e-9 would leave the solve singular)
+            lam2 = np.maximum(lam2, 1e-12 * np.maximum(np.max(np.diagonal(JtJ, axis1=1, axis2=2), axis=1), 1.0))
+        A = JtJ + lam2[:, None, None] * eye
         b = np.einsum("mki,mk->mi", Jw, ew)
         dq = np.linalg.solve(A, b[..., None])[..., 0]
         qn = np.clip(q + dq, lim[:, 0], lim[:, 1])
