@@ -418,20 +418,29 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         Print one line per stage.
     config : G3ziConfig, optional
 
+    Torch runs on one thread inside (restored afterwards), so the numbers do
+    not depend on the machine's core count.
+
     Returns
     -------
     dict
         The results (also in ``results.json``); ``summary`` is a flat dict of floats.
     """
-    import torch
+    from ..nn import torch_threads
 
+    with torch_threads(1):
+        return _run(out_dir, quick=quick, seed=seed, progress=progress, config=config)
+
+
+def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
+         config: G3ziConfig | None = None) -> dict:
+    """:func:`run` with torch threads already pinned."""
     from ..calibrate import GeometricCalibrator
     from ..nn import n_weights
     from ..robots import get
     from ..simulate import make_twin
 
     cfg = config or (G3ziConfig.quick(seed) if quick else G3ziConfig(seed=seed))
-    torch.set_num_threads(1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
