@@ -248,7 +248,7 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
         warnings.simplefilter("ignore")  # the identifiability warning (9 fixed parameters) is expected here
         cal = GeometricCalibrator(robot, measurement="position", method="lm").fit(q, y)
     geo_time = time.perf_counter() - t0
-    res, resh = cal.residuals(q, y), cal.residuals(qh, yh)
+    res = cal.residuals(q, y)
     true_h = twin.true_values(qh)
     ng_nominal = twin.base_frame_positions(qh) - twin.base_frame_positions(qh, payload_kg=0.0)
     rigid = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
