@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from robocal.errors import DataError
-from robocal.experiments.heavy_ooa_dnn import HeavyLoadConfig, pose_features, run
+from robocal.errors import DataError, UnreachableError
+from robocal.experiments import heavy_ooa_dnn as hv
+from robocal.experiments.heavy_ooa_dnn import HeavyLoadConfig, error_stats, landing_errors, pose_features, run
 
 KEYS = ("before_mean_error_mm", "ooa_dnn_mean_error_mm", "dnn_mean_error_mm", "heavy_before_mean_error_mm",
         "heavy_source_as_is_mean_error_mm", "heavy_scratch_mean_error_mm", "heavy_transfer_mean_error_mm")
@@ -36,6 +37,19 @@ def test_quick_run_writes_files_and_is_fast(quick_run):
     assert all(isinstance(v, float) and np.isfinite(v) for v in res["summary"].values())
     text = (out / "tables.md").read_text()
     assert "OOA-DNN" in text and "92.1" in text and "91.9" in text
+    assert "by construction" in text  # the load-increase row that was matched on purpose says so
+
+
+def test_best_epoch_is_reported_and_consistent_with_early_stopping(quick_run):
+    out, res, _ = quick_run
+    cfg = HeavyLoadConfig.quick()
+    for name in ("dnn", "ooa_dnn"):
+        for st in res["base_load"]["runs"][name]:
+            assert 1 <= st["best_epoch"] <= st["epochs"] <= cfg.epochs
+            if st["epochs"] < cfg.epochs:  # stopped early: exactly `patience` epochs after the best
+                assert st["epochs"] - st["best_epoch"] == cfg.patience
+    assert res["summary"]["ooa_dnn_best_epoch"] == res["base_load"]["median"]["ooa_dnn"]["best_epoch"]
+    assert "best epoch" in (out / "tables.md").read_text()
 
 
 def test_physics_and_compensation(quick_run):
@@ -86,3 +100,44 @@ def test_bad_config_is_named():
         HeavyLoadConfig(base_payload_kg=120.0, heavy_payload_kg=60.0)
     with pytest.raises(DataError, match="strategy"):
         HeavyLoadConfig(strategy="thaw")
+    with pytest.raises(DataError, match=r"unfreeze_epoch.*600"):
+        HeavyLoadConfig(fine_tune_epochs=500, unfreeze_epoch=600)
+    with pytest.raises(DataError, match="unfreeze_epoch"):
+        HeavyLoadConfig(fine_tune_epochs=500, unfreeze_epoch=500)  # epoch 500 never runs
+    with pytest.raises(DataError, match="unfreeze_epoch"):
+        HeavyLoadConfig(unfreeze_epoch=-1)
+    for bad in (0.9, 0.0, -0.1, 0.51):
+        with pytest.raises(DataError, match=rf"val_fraction.*{bad}"):
+            HeavyLoadConfig(val_fraction=bad)
+    HeavyLoadConfig(val_fraction=0.5, fine_tune_epochs=300, unfreeze_epoch=299)  # edges accepted
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "0", True])
+def test_bad_seed_is_named(seed, tmp_path):
+    with pytest.raises(DataError, match="seed must be a non-negative integer"):
+        run(tmp_path, quick=True, seed=seed)
+    assert not any(tmp_path.iterdir())  # rejected before anything is written
+
+
+def test_error_stats_has_rmse_beside_mean_max_std():
+    e = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0], [0.0, 2.0, 0.0]])  # norms 5, 1, 2
+    s = error_stats(e)
+    assert s["mean_mm"] == pytest.approx(8.0 / 3.0)
+    assert s["max_mm"] == pytest.approx(5.0)
+    assert s["std_mm"] == pytest.approx(np.std([5.0, 1.0, 2.0], ddof=1))
+    assert s["rmse_mm"] == pytest.approx(np.sqrt(30.0 / 3.0))
+    assert s["rmse_mm"] >= s["mean_mm"]
+
+
+@pytest.mark.filterwarnings("ignore::robocal.errors.UnitsWarning")  # IK wanders for a 100 m target
+def test_unreachable_compensation_says_how_to_fix():
+    from robocal.simulate import make_twin
+
+    cfg = HeavyLoadConfig.quick()
+    robot = hv._robot(cfg)
+    q_ref = hv._reference_q(robot, cfg)
+    q, T = hv.sample_poses(robot, 3, cfg, q_ref, seed=0)
+    twin = make_twin(robot, measurement="base_position", seed=0)
+    far = np.tile([1.0e5, 0.0, 0.0], (3, 1))  # a "predicted error" of 100 m: out of reach
+    with pytest.raises(UnreachableError, match=r"shrink config\.box_mm or config\.orientation_half_range_deg"):
+        landing_errors(twin, robot, T, q, far, 60.0, seed=0)

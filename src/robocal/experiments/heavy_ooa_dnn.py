@@ -194,6 +194,14 @@ class HeavyLoadConfig:
                             f"{self.base_payload_kg} and {self.heavy_payload_kg}.")
         if not 0 < self.orientation_half_range_deg < 90:
             raise DataError(f"config.orientation_half_range_deg must be in (0, 90), got {self.orientation_half_range_deg}.")
+        if int(self.unfreeze_epoch) != self.unfreeze_epoch or not 0 <= self.unfreeze_epoch < self.fine_tune_epochs:
+            raise DataError(f"config.unfreeze_epoch must be an integer in 0..fine_tune_epochs-1="
+                            f"{int(self.fine_tune_epochs) - 1} (freeze then unfreeze would otherwise never unfreeze "
+                            f"and quietly become 'freeze'), got {self.unfreeze_epoch!r}; lower unfreeze_epoch or "
+                            "raise fine_tune_epochs.")
+        if not 0.0 < float(self.val_fraction) <= 0.5:
+            raise DataError(f"config.val_fraction must be in (0, 0.5] (the validation split drives early stopping "
+                            f"and the choice of the transfer source), got {self.val_fraction!r}; use e.g. 0.1.")
         b = np.asarray(self.box_mm, float)
         if b.shape != (2, 3) or np.any(b[0] >= b[1]):
             raise DataError(f"config.box_mm must be ((x0, y0, z0), (x1, y1, z1)) with min < max, got {self.box_mm}.")
@@ -329,7 +337,11 @@ def landing_errors(twin, robot, T_target, q_target, correction, payload_kg: floa
         Tc[:, :3, 3] -= np.asarray(correction, float)
         q, ok = ik_dls(robot, Tc, q_target)
         if not ok.all():
-            raise UnreachableError(f"{int((~ok).sum())} compensated commands have no IK solution near their target.")
+            raise UnreachableError(f"{int((~ok).sum())} of {len(ok)} compensated commands (target - predicted error) "
+                                   "have no IK solution near their target; shrink config.box_mm or "
+                                   "config.orientation_half_range_deg to keep the poses away from the workspace "
+                                   "border, or check that the predicted errors are of the size of the robot's "
+                                   "(mm, not m).")
     p = T_target[:, :3, 3]
     measured = twin.measure(q, payload_kg=payload_kg, seed=seed) - p
     if return_true:
@@ -338,7 +350,7 @@ def landing_errors(twin, robot, T_target, q_target, correction, payload_kg: floa
 
 
 def error_stats(e, before=None, e_true=None) -> dict:
-    """Mean, max and std of Euclidean errors (mm), reductions (%) against ``before`` stats.
+    """Mean, max, std and RMS of Euclidean errors (mm), reductions (%) against ``before`` stats.
 
     Parameters
     ----------
@@ -348,9 +360,17 @@ def error_stats(e, before=None, e_true=None) -> dict:
         Stats of the uncompensated errors (adds ``*_reduction_pct``).
     e_true : array_like, shape (M, 3), optional
         Noise-free landing errors (adds ``true_mean_mm``, ``true_max_mm``).
+
+    Returns
+    -------
+    dict
+        ``mean_mm``, ``max_mm``, ``std_mm`` (sample std, ddof=1) and ``rmse_mm``
+        (root mean square) of the per-pose Euclidean error norms, mm; plus the
+        optional keys above.
     """
     n = np.linalg.norm(np.asarray(e, float), axis=1)
-    s = {"mean_mm": float(n.mean()), "max_mm": float(n.max()), "std_mm": float(n.std(ddof=1))}
+    s = {"mean_mm": float(n.mean()), "max_mm": float(n.max()), "std_mm": float(n.std(ddof=1)),
+         "rmse_mm": float(np.sqrt(np.mean(n * n)))}
     if e_true is not None:
         nt = np.linalg.norm(np.asarray(e_true, float), axis=1)
         s["true_mean_mm"] = float(nt.mean())
@@ -420,8 +440,19 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     """
     from ..nn import torch_threads
 
+    _check_master_seed(seed)
     with torch_threads(1):
         return _run(out_dir, quick=quick, seed=seed, progress=progress, config=config)
+
+
+def _check_master_seed(seed) -> None:
+    """Raise DataError unless ``seed`` is a non-negative integer (numpy's SeedSequence entropy)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise DataError(f"seed must be a non-negative integer, got {seed!r} ({type(seed).__name__}); "
+                        "pass e.g. seed=0.")
+    if seed < 0:
+        raise DataError(f"seed must be a non-negative integer (it seeds numpy's SeedSequence), got {seed}; "
+                        "pass e.g. seed=0.")
 
 
 def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
@@ -482,6 +513,7 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                 net = _fit(cfg, X_all[tr], Y_base, next(ns), init)
                 e, st = evaluate(net.predict(Xt), cfg.base_payload_kg, before)
                 st.update(val_mse=_val_mse(net), epochs=int(net.history.get("n_epochs", 0)),
+                          best_epoch=int(net.history.get("best_epoch", -1)) + 1,
                           time_s=time.perf_counter() - ts)
                 runs[name].append(st)
                 errs.setdefault(name, e)
@@ -541,6 +573,8 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "ooa_dnn_true_mean_error_mm": base["ooa_dnn"]["true_mean_mm"],
         "dnn_epochs": base["dnn"]["epochs"],
         "ooa_dnn_epochs": base["ooa_dnn"]["epochs"],
+        "dnn_best_epoch": base["dnn"]["best_epoch"],
+        "ooa_dnn_best_epoch": base["ooa_dnn"]["best_epoch"],
         "noise_floor_mean_mm": float(cfg.noise_mm * np.sqrt(8.0 / np.pi)),
         "ooa_dnn_mean_error_mm": base["ooa_dnn"]["mean_mm"],
         "ooa_dnn_max_error_mm": base["ooa_dnn"]["max_mm"],
@@ -614,7 +648,7 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         rows.append({"model": label, "mean (mm)": m["mean_mm"], "max (mm)": m["max_mm"], "std (mm)": m["std_mm"],
                      "mean red. %": m["mean_reduction_pct"], "max red. %": m["max_reduction_pct"],
                      "std red. %": m["std_reduction_pct"], "noise-free mean (mm)": m["true_mean_mm"],
-                     "epochs run": int(m["epochs"]),
+                     "epochs run": int(m["epochs"]), "best epoch": int(m["best_epoch"]),
                      "paper mean red. %": P["ooa_dnn_mean_reduction_pct"] if name == "ooa_dnn" else None,
                      "paper max red. %": P["ooa_dnn_max_reduction_pct"] if name == "ooa_dnn" else None,
                      "paper std red. %": P["ooa_dnn_std_reduction_pct"] if name == "ooa_dnn" else None})
@@ -633,7 +667,8 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         srows.append({"n target samples": int(n), "scratch mean (mm)": sc, "transfer mean (mm)": tr,
                       "scratch / transfer": sc / tr, "scratch max (mm)": v["scratch"]["max_mm"],
                       "transfer max (mm)": v["transfer"]["max_mm"]})
-    lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"], "paper": P["load_increase_mean_mm"]},
+    lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"], "paper": P["load_increase_mean_mm"],
+              "note": "matched by construction (twin compliance set to it)"},
              {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"], "paper": P["load_increase_max_mm"]},
              {"quantity": "std increase (mm)", "ours": h["before"]["std_mm"] - b["before"]["std_mm"],
               "paper": P["load_increase_std_mm"]}]
@@ -647,7 +682,9 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         "compensated command on the true twin, Euclidean, mm. Medians over "
         f"{cfg.n_source_repeats} trainings (base load) and {cfg.n_repeats} draws (heavy load). Tracker noise "
         f"{cfg.noise_mm} mm per axis: a perfect compensation still measures a mean of "
-        f"{R['summary']['noise_floor_mean_mm']:.3f} mm; the noise-free column is the true landing error.\n",
+        f"{R['summary']['noise_floor_mean_mm']:.3f} mm; the noise-free column is the true landing error. "
+        "Epochs run: epochs trained before early stopping (or the budget); best epoch: the epoch (from 1) whose "
+        "weights were kept, lowest validation MSE.\n",
         f"## Base load {cfg.base_payload_kg:g} kg, {cfg.n_train} training poses (paper Table 5)\n",
         markdown_table(rows),
         f"## Load {cfg.base_payload_kg:g} kg -> {cfg.heavy_payload_kg:g} kg, uncompensated (paper Table 3)\n",
