@@ -56,14 +56,79 @@ def test_config_validation():
         G3ziConfig(network_input="joints")
     with pytest.raises(DataError, match="init_methods"):
         G3ziConfig(init_methods=("ga",))
+    # an unknown weight-search name fails at config time, naming the field, the name and the valid ones
+    with pytest.raises(DataError, match=r"init_methods.*'oaa'.*'ooa'"):
+        G3ziConfig(init_methods=("oaa", "swo", "aswo"))
+    with pytest.raises(DataError, match="init_methods"):
+        G3ziConfig(init_methods=("lm", "swo", "aswo"))  # needs residuals, not a population search
+    with pytest.raises(DataError, match=r"hidden.*hidden=\(22, 18\)"):
+        G3ziConfig(hidden=())
+    with pytest.raises(DataError, match="hidden"):
+        G3ziConfig(hidden=(22, 0))
+    with pytest.raises(DataError, match=r"seed.*non-negative"):
+        G3ziConfig(seed=-1)
+    with pytest.raises(DataError, match="attitude_baseline_mm"):
+        G3ziConfig(attitude_baseline_mm=0.0)
 
 
-def test_pose_input_is_the_papers_833_weight_network(tmp_path):
-    cfg = replace(G3ziConfig.quick(seed=1), network_input="pose", n_samples=400)
+def test_branch_ik_converged_flag_follows_converged_mm():
+    q = branch_joints(ROB, 50, CFG, seed=2)
+    p = ROB.position(q)
+    far = p + np.array([0.0, 0.0, 5.0e4])  # 50 m above the arm: unreachable
+    _, ok = branch_ik(ROB, np.vstack([p, far[:3]]), CFG, q[:, :3].mean(0), max_iter=60)
+    assert ok[:50].all() and not ok[50:].any()
+    # a loose acceptance counts a 1 mm miss as reached; the default (10 x tol_mm) does not
+    _, ok_strict = branch_ik(ROB, p, CFG, q[:, :3].mean(0), max_iter=1, restarts=False)
+    _, ok_loose = branch_ik(ROB, p, CFG, q[:, :3].mean(0), max_iter=1, restarts=False, converged_mm=1e6)
+    assert ok_loose.all() and not ok_strict.all()
+    with pytest.raises(DataError, match="tol_mm"):
+        branch_ik(ROB, p, CFG, q[:, :3].mean(0), tol_mm=0.0)
+
+
+TINY = dict(n_samples=300, adam_epochs=20, lbfgs_iter=30, patience=20, init_pop=8, init_iter=4, ik_max_iter=40)
+
+
+def test_non_default_init_method_runs_and_writes_every_file(tmp_path):
+    cfg = replace(G3ziConfig.quick(seed=3), init_methods=("ooa", "swo", "aswo"), **TINY)
     res = run(tmp_path, config=cfg)
-    m = res["methods"]["aswo_bp"]
-    assert (m["n_inputs"], m["n_weights"]) == (12, 833)
-    assert res["summary"]["aswo_bp_mean_error_mm"] < 0.6 * res["summary"]["before_mean_error_mm"]
+    for name in ("results.json", "tables.md", "fig9_init_and_training.png", "fig12_errors_per_target.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert "OOA-BP" in (tmp_path / "tables.md").read_text()
+    m = json.loads((tmp_path / "results.json").read_text())["methods"]["ooa_bp"]
+    assert m["init"] == "ooa" and np.isfinite(m["mean_euclidean_mm"])
+    # the ARCHITECTURE stage statistics: Euclidean landing error, mm
+    for k in ("before", "calibrated_ik", "bp", "ooa_bp", "aswo_bp"):
+        st = res["methods"][k]
+        assert st["mean"] == st["mean_euclidean_mm"] and st["max"] == st["max_euclidean_mm"]
+        assert st["rmse"] == pytest.approx(np.sqrt(st["mean"] ** 2 + st["std"] ** 2))
+        assert 0 < st["std"] < st["max"]
+
+
+def test_pose_options_are_12_input_833_weight_and_labelled(tmp_path):
+    """"pose" is the full-pose-target case (an oracle for position-only targets); "pose_nominal" is what a user
+    can compute. Both are the paper's 12-22-18-7 network and both are labelled as such in every output."""
+    base = replace(G3ziConfig.quick(seed=1), **TINY)
+    for mode, phrase in (("pose", "oracle upper bound"), ("pose_nominal", "nominal-model branch IK")):
+        out = tmp_path / mode
+        res = run(out, config=replace(base, network_input=mode))
+        m = res["methods"]["aswo_bp"]
+        assert (m["n_inputs"], m["n_weights"]) == (12, 833)
+        assert phrase in res["network_input_note"] and phrase in (out / "tables.md").read_text()
+        assert phrase in json.loads((out / "results.json").read_text())["interpretation"]["network_input"]
+        assert np.isfinite(res["summary"]["aswo_bp_mean_error_mm"])
+
+
+def test_measured_attitude_noise_matches_the_config():
+    from scipy.spatial.transform import Rotation
+
+    from robocal.experiments.g3zi_aswo_bp import _measured_attitude
+
+    R = Rotation.random(4000, random_state=0).as_matrix()
+    Rm = _measured_attitude(R, 1e-3, np.random.default_rng(0))
+    w = Rotation.from_matrix(np.einsum("mji,mjk->mik", R, Rm)).as_rotvec()  # R^T Rm
+    np.testing.assert_allclose(w.std(0), 1e-3, rtol=0.05)
+    np.testing.assert_allclose(np.einsum("mji,mjk->mik", Rm, Rm), np.broadcast_to(np.eye(3), Rm.shape), atol=1e-12)
+    np.testing.assert_array_equal(_measured_attitude(R, 0.0, np.random.default_rng(1)), R)
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ Pipeline (seed 003, sections 2, 4 and 5):
    positions in the robot base frame (total-station noise ``noise_mm``).
 3. Forward error model: a :class:`robocal.calibrate.GeometricCalibrator`
    (``measurement="base_position"``, Levenberg-Marquardt) fitted on the
-   training measurements; its inverse (batched damped least-squares IK,
-   :func:`robocal.simulate.ik_dls`, of the calibrated model) is the
-   model-based baseline.
+   training measurements; its inverse (:func:`branch_ik`, batched damped
+   Newton on the sampled redundancy branch, of the calibrated model) is the
+   model-based baseline; the same IK on the nominal model is "before".
 4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
    actual* end position to the 7 joint values, with random (Xavier) initial
    weights (BP), or initial weights chosen by GA, PSO, SWO or ASWO at the
@@ -24,6 +24,14 @@ Pipeline (seed 003, sections 2, 4 and 5):
    (:func:`robocal.nn.train`) from the same network seed. One more ASWO-BP is
    trained on the *theoretical* (nominal-FK) positions, the seed's
    Experiment 1.
+   ``network_input`` chooses the inputs: "position" (default, 3 inputs, the
+   usable method for position-only targets); "pose" adds the 9 attitude
+   elements, measured (with noise) for training and the target's own true
+   attitude at the held-out targets -- FULL-POSE TARGETS: the user specifies
+   a reachable target attitude (as when the drill direction is prescribed);
+   for position-only targets this is an oracle upper bound, not a usable
+   method; "pose_nominal" queries with the attitude a user can compute for a
+   position-only target (nominal-model :func:`branch_ik`, then nominal FK).
 5. Evaluation on held-out targets: each method's joint values are commanded
    to the TRUE twin and the landing point is compared with the target:
    mean |error| per axis, mean Euclidean error, reduction % per axis against
@@ -90,12 +98,17 @@ INTERPRETATION = {
               "independently, theta4..theta6 in +-15 deg sub-ranges, the same 22-18 network landed 320 mm from "
               "its targets on average on the error-free nominal arm).",
     "network_input": "default (network_input='position'): the measured actual end position (x, y, z), 3 inputs, "
-                     "3-22-18-7 = 635 weights; the seed also feeds the 9 elements of the attitude matrix (12 "
-                     "inputs, 833 weights), network_input='pose': the ACTUAL attitude of the end-effector (true "
-                     "deflected orientation, as if measured with the position) for training, the target's true "
-                     "attitude for the held-out targets; the theoretical-input network gets the nominal FK "
-                     "attitude. The 9 rotation elements are trigonometric functions of the joint angles, so they "
-                     "make the map much easier to learn than the position alone.",
+                     "3-22-18-7 = 635 weights; the usable method for position-only targets. The seed also feeds "
+                     "the 9 elements of the attitude matrix (12 inputs, 833 weights). network_input='pose' = "
+                     "full-pose targets: the user specifies a reachable target attitude (as when the drill "
+                     "direction is prescribed); for position-only targets this is an oracle upper bound, not a "
+                     "usable method. Training attitudes are measured: the true deflected attitude rotated by a "
+                     "random small rotation, per-axis std noise_mm / attitude_baseline_mm rad (an instrument "
+                     "sighting points attitude_baseline_mm apart on the tool with the position's noise); at the "
+                     "held-out targets the network gets the target configuration's true attitude. "
+                     "network_input='pose_nominal': the same training, but queried with the attitude a user can "
+                     "compute for a position-only target: nominal-model branch IK of the target, then nominal FK. "
+                     "The theoretical-input network is trained on nominal-FK positions and attitudes.",
     "joint_units": "the seed expresses the two telescopic joints in decimetres so every joint weighs alike in "
                    "the MSE; here every output is standardised with training statistics, which does the same.",
     "training": "seed: 1500 iterations at learning rate 0.001 (MATLAB BP). Here: Adam (lr 0.001) for "
@@ -156,9 +169,18 @@ class G3ziConfig:
         Iterations of the damped least-squares IK baselines.
     theoretical_input : bool
         Also train ASWO-BP on theoretical positions (seed's Experiment 1).
-    network_input : {"position", "pose"}
-        Network inputs: the 3 position coordinates, or position plus the 9
-        attitude-matrix elements (the seed's 12 inputs, 833 weights).
+    network_input : {"position", "pose", "pose_nominal"}
+        Network inputs: the 3 position coordinates (usable for position-only
+        targets), or position plus the 9 attitude-matrix elements (the seed's
+        12 inputs, 833 weights). "pose" = full-pose targets: the user
+        specifies a reachable target attitude (as when the drill direction is
+        prescribed); for position-only targets it is an oracle upper bound,
+        not a usable method. "pose_nominal" queries with the attitude of the
+        nominal-model IK solution of the target (what a user can compute).
+    attitude_baseline_mm : float
+        Training attitudes (pose inputs) are measured with angular noise of
+        ``noise_mm / attitude_baseline_mm`` rad per axis (points this far apart
+        on the tool sighted by the same instrument).
     """
 
     seed: int = 0
@@ -186,8 +208,22 @@ class G3ziConfig:
     ik_max_iter: int = 100
     theoretical_input: bool = True
     network_input: str = "position"
+    attitude_baseline_mm: float = 1000.0
 
     def __post_init__(self) -> None:
+        from .. import optim
+
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise DataError(f"config.seed must be a non-negative integer, got {self.seed!r}; pass e.g. seed=0.")
+        hid = tuple(self.hidden) if isinstance(self.hidden, (tuple, list)) else ()
+        if not hid or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hid):
+            raise DataError(f"config.hidden must be a non-empty tuple of positive integer widths, got "
+                            f"{self.hidden!r}; pass e.g. hidden=(22, 18) (the seed's layers).")
+        valid = [m for m in optim.names() if m != "lm"]  # lm needs residuals, not a weight search
+        bad = [m for m in self.init_methods if m not in valid]
+        if bad or len(set(self.init_methods)) != len(self.init_methods):
+            raise DataError(f"config.init_methods: unknown or repeated name(s) {bad or list(self.init_methods)}; "
+                            f"each must be one of the population methods {valid}, each at most once.")
         for k in ("n_samples", "adam_epochs", "lbfgs_iter", "patience", "init_pop", "init_iter", "ik_max_iter"):
             v = getattr(self, k)
             if int(v) != v or v < (0 if k == "lbfgs_iter" else 1):
@@ -200,12 +236,15 @@ class G3ziConfig:
             raise DataError(f"config.n_samples={self.n_samples} is too small; use >= 100 with >= 10 test samples.")
         if len(self.link_mass_kg) != 7:
             raise DataError(f"config.link_mass_kg needs one mass per joint (7), got {len(self.link_mass_kg)}.")
-        if self.network_input not in ("position", "pose"):
-            raise DataError(f"config.network_input must be 'position' or 'pose', got {self.network_input!r}.")
+        if self.network_input not in ("position", "pose", "pose_nominal"):
+            raise DataError(f"config.network_input must be 'position', 'pose' or 'pose_nominal', "
+                            f"got {self.network_input!r}.")
         if not {"swo", "aswo"} <= set(self.init_methods):
             raise DataError(f"config.init_methods must include 'swo' and 'aswo', got {self.init_methods}.")
         if self.init_pop < 5:
             raise DataError(f"config.init_pop must be >= 5 (SWO needs 4 survivors), got {self.init_pop}.")
+        if not (np.isfinite(self.attitude_baseline_mm) and self.attitude_baseline_mm > 0):
+            raise DataError(f"config.attitude_baseline_mm must be finite and > 0, got {self.attitude_baseline_mm}.")
         for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg", "noise_mm", "init_bound"):
             if not np.isfinite(getattr(self, k)) or getattr(self, k) < 0:
                 raise DataError(f"config.{k} must be finite and >= 0, got {getattr(self, k)}.")
@@ -280,7 +319,7 @@ def branch_joints(robot, n: int, cfg: G3ziConfig, seed=None) -> np.ndarray:
 
 
 def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_mm: float = 1e-3,
-              restarts: bool = True):
+              restarts: bool = True, converged_mm: float | None = None):
     """Position IK on the branch: batched damped Newton on (theta1, theta2, d3).
 
     The controller's Jacobi iteration with the redundancy resolved as in the
@@ -300,10 +339,17 @@ def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_m
         Start (theta1 rad, theta2 rad, d3 mm).
     max_iter : int
     tol_mm : float
-        Convergence tolerance on the position error.
+        Stopping tolerance: the iteration stops once every target's position
+        error is below ``tol_mm``.
     restarts : bool
-        Targets not reached from ``u0`` are retried from the 27 points of a
-        3 x 3 x 3 grid inside the limits (the best result is kept).
+        Targets not reached (error >= ``converged_mm``) from ``u0`` are
+        retried from the 27 points of a 3 x 3 x 3 grid inside the limits (the
+        best result is kept).
+    converged_mm : float, optional
+        A target counts as converged (reached) when its final position error
+        is below ``converged_mm``; default ``10 * tol_mm``, a margin for
+        targets where the damped step stalls just above the stopping
+        tolerance (a target outside the model's reach stays far above it).
 
     Returns
     -------
@@ -311,7 +357,12 @@ def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_m
     converged : ndarray of bool, shape (M,)
     """
     lim = _check_arm(robot)[:3]
-    q, ok, cost = _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm)
+    if not (np.isfinite(tol_mm) and tol_mm > 0):
+        raise DataError(f"tol_mm must be finite and > 0 (mm), got {tol_mm}.")
+    acc = 10.0 * float(tol_mm) if converged_mm is None else float(converged_mm)
+    if not (np.isfinite(acc) and acc > 0):
+        raise DataError(f"converged_mm must be finite and > 0 (mm), got {converged_mm}.")
+    q, ok, cost = _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm, acc)
     if restarts and not ok.all():
         g = lim[:, 0] + np.array([0.2, 0.5, 0.8])[:, None] * (lim[:, 1] - lim[:, 0])  # (3 levels, 3 coords)
         for i in range(3):
@@ -321,13 +372,13 @@ def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_m
                     if bad.size == 0:
                         break
                     qb, okb, cb = _branch_newton(robot, np.asarray(targets, float)[bad], cfg,
-                                                 [g[i, 0], g[j, 1], g[k, 2]], lim, max_iter, tol_mm)
+                                                 [g[i, 0], g[j, 1], g[k, 2]], lim, max_iter, tol_mm, acc)
                     imp = cb < cost[bad]
                     q[bad[imp]], cost[bad[imp]], ok[bad[imp]] = qb[imp], cb[imp], okb[imp]
     return q, ok
 
 
-def _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm):
+def _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm, acc_mm):
     tg = np.asarray(targets, float)
     if tg.ndim != 2 or tg.shape[1] != 3:
         raise DataError(f"targets must have shape (M, 3) (x, y, z mm), got {tg.shape}.")
@@ -354,7 +405,7 @@ def _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm):
         better = cn < cost
         u[better], e[better], cost[better] = un[better], en[better], cn[better]
         lam = np.where(better, np.maximum(lam / 3.0, 1e-9), np.minimum(lam * 5.0, 1e6))
-    return branch_map(u, robot, cfg), np.sqrt(cost) < max(tol_mm, 1e-3) * 10, cost
+    return branch_map(u, robot, cfg), np.sqrt(cost) < acc_mm, cost
 
 
 def landing_errors(twin, q_cmd, targets) -> np.ndarray:
@@ -372,9 +423,16 @@ def landing_errors(twin, q_cmd, targets) -> np.ndarray:
 
 
 def _axis_stats(err: np.ndarray) -> dict:
+    """Landing-error statistics of ``err`` (M, 3) mm.
+
+    ``rmse``, ``std``, ``max``, ``mean`` (the ARCHITECTURE stage contract) are
+    of the Euclidean landing error, mm; the per-axis and ``*_euclidean_mm``
+    keys are kept beside them.
+    """
     a = np.abs(err)
     e = np.linalg.norm(err, axis=1)
-    return {"mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())), "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
+    return {"rmse": float(np.sqrt(np.mean(e**2))), "std": float(e.std()), "max": float(e.max()),
+            "mean": float(e.mean()), "mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())), "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
             "range_mm": {ax: [float(err[:, i].min()), float(err[:, i].max())] for i, ax in enumerate("xyz")},
             "mean_euclidean_mm": float(e.mean()), "rmse_euclidean_mm": float(np.sqrt(np.mean(e**2))),
             "max_euclidean_mm": float(e.max())}
@@ -466,7 +524,10 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     p_true = twin.true_values(q)
     p_theo = nominal.position(q)
     att_theo = nominal.fk(q)[:, :3, :3].reshape(-1, 9)  # nominal FK attitude (9 elements)
-    att_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3].reshape(-1, 9)
+    R_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3]
+    att_true = R_true.reshape(-1, 9)  # true deflected attitude (the targets' full-pose attitude)
+    att_meas = _measured_attitude(R_true, cfg.noise_mm / cfg.attitude_baseline_mm,
+                                  np.random.default_rng([s_noise, 1])).reshape(-1, 9)
     perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
     n_test = int(round(cfg.test_size * cfg.n_samples))
     te, trall = np.sort(perm[:n_test]), perm[n_test:]
@@ -511,6 +572,10 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         f"(forward model held-out RMSE {methods['calibrated_ik']['forward_model_test_rmse_mm']:.1f} mm)")
 
     # ---- networks ----------------------------------------------------------------------------
+    # query attitude at the held-out targets: none (position), the target's own true attitude (pose: full-pose
+    # targets, an oracle for position-only targets), or the nominal IK solution's nominal-FK attitude (pose_nominal)
+    query_att = {"position": None, "pose": att_true[te],
+                 "pose_nominal": nominal.fk(q_nom)[:, :3, :3].reshape(-1, 9)}[cfg.network_input]
     nets = {}
     inits = {}
     variants = [("bp", None, "actual")] + [(f"{m}_bp", m, "actual") for m in cfg.init_methods]
@@ -519,11 +584,11 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     for k, (name, init, inp) in enumerate(variants):
         t0 = time.perf_counter()
         X = p_meas if inp == "actual" else p_theo
-        if cfg.network_input == "pose":
-            X = np.hstack([X, att_true if inp == "actual" else att_theo])
+        if cfg.network_input != "position":  # measured attitude (noisy) / nominal-FK attitude for training
+            X = np.hstack([X, att_meas if inp == "actual" else att_theo])
         # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
         net, info = _train_net(X[tr], q[tr], X[va], q[va], cfg, init, s_net)
-        q_hat = net.predict(targets if cfg.network_input == "position" else np.hstack([targets, att_true[te]]))
+        q_hat = net.predict(targets if query_att is None else np.hstack([targets, query_att]))
         outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
         q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
         errs[name] = landing_errors(twin, q_cmd, targets)
@@ -582,6 +647,7 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     results = {
         "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "seed": cfg.seed,
         "quick": bool(quick), "config": asdict(cfg), "interpretation": INTERPRETATION, "paper": PAPER,
+        "network_input_note": _INPUT_NOTE[cfg.network_input],
         "twin": twin.truth(), "summary": summary, "methods": methods,
         "data": {"n_samples": cfg.n_samples, "n_train": int(len(tr)), "n_val": int(len(va)), "n_test": int(n_test),
                  "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(fk_err).mean(0).tolist())),
@@ -591,12 +657,37 @@ def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         "training_loss": {k: {"train": v.history["train_loss"], "val": v.history["val_loss"]} for k, v in nets.items()},
         "timings_s": timings,
     }
+    summary["time_s"] = time.perf_counter() - t_start
+    write_json_atomic(out / "results.json", results)  # first: a table or figure failure cannot lose the results
     _write_tables(out, results)
     _write_figures(out, results, errs)
-    summary["time_s"] = time.perf_counter() - t_start
-    write_json_atomic(out / "results.json", results)
     say(f"done in {summary['time_s']:.1f}s -> {out / 'results.json'}")
     return results
+
+
+_INPUT_NOTE = {
+    "position": "network input: measured position (3 inputs); targets are positions only.",
+    "pose": "network input: position + attitude (12 inputs). FULL-POSE TARGETS: the user specifies a reachable "
+            "target attitude (as when the drill direction is prescribed); for position-only targets this is an "
+            "oracle upper bound, not a usable method.",
+    "pose_nominal": "network input: position + attitude (12 inputs), queried with the attitude a user can compute "
+                    "for a position-only target (nominal-model branch IK of the target, then nominal FK).",
+}
+
+
+def _measured_attitude(R: np.ndarray, sigma_rad: float, rng: np.random.Generator) -> np.ndarray:
+    """Attitudes as an instrument measures them: ``R @ exp([w]x)``, ``w ~ N(0, sigma_rad^2 I3)``; (M, 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    w = rng.normal(0.0, float(sigma_rad), size=(R.shape[0], 3))
+    return np.einsum("mij,mjk->mik", R, Rotation.from_rotvec(w).as_matrix())
+
+
+def _label(k: str) -> str:
+    """Table label of a method key; unknown ``<name>_bp`` keys get ``NAME-BP``."""
+    if k in _LABELS:
+        return _LABELS[k]
+    return f"{k[:-3].upper()}-BP" if k.endswith("_bp") else k
 
 
 _LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_ik": "calibrated-model IK",
@@ -609,7 +700,7 @@ def _write_tables(out: Path, R: dict) -> None:
     rows = []
     for k, m in M.items():
         a, red = m["mean_abs_mm"], m["reduction_pct"]
-        rows.append({"method": _LABELS.get(k, k), "mean abs ex": a["x"], "mean abs ey": a["y"], "mean abs ez": a["z"],
+        rows.append({"method": _label(k), "mean abs ex": a["x"], "mean abs ey": a["y"], "mean abs ez": a["z"],
                      "mean eucl.": m["mean_euclidean_mm"], "max eucl.": m["max_euclidean_mm"],
                      "red. x %": red["x"], "red. y %": red["y"], "red. z %": red["z"]})
     pb, pa, pt, pr = P["before_mean_abs_mm"], P["aswo_bp_mean_abs_mm"], P["theoretical_input_mean_abs_mm"], P["reduction_pct"]
@@ -625,7 +716,7 @@ def _write_tables(out: Path, R: dict) -> None:
         m = M[k]
         j, r = m["joint_error_range"], m["range_mm"]
         f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
-        t2.append({"model": _LABELS[k], "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
+        t2.append({"model": _label(k), "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
                    "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
                    "Adam-phase val. MSE": f"{m['adam_best_val_mse']:.2e}",
                    "init MSE": m.get("init_mse_after", float("nan")), "init evals": m.get("init_evals", "–"), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
@@ -633,7 +724,7 @@ def _write_tables(out: Path, R: dict) -> None:
     for k in ("ga_bp", "pso_bp", "swo_bp", "aswo_bp"):
         p = P["table2_simulation"][k]
         f = lambda v: f"{v[0]} ~ {v[1]}"  # noqa: E731
-        t2.append({"model": f"paper: {_LABELS[k]}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
+        t2.append({"model": f"paper: {_label(k)}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
                    "dX (mm)": f(p["dx_range_mm"]), "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
     d, s, c = R["data"], R["summary"], R["config"]
     text = [f"# Seed 003: G3Zi hydraulic arm, ASWO-BP inverse kinematics (robocal {R['robocal_version']}, "
@@ -645,6 +736,7 @@ def _write_tables(out: Path, R: dict) -> None:
             + " mm, of which gravity deflection " + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
             + f" mm. Data: {d['n_samples']} samples, {d['n_train']} train / {d['n_val']} validation / "
             f"{d['n_test']} held-out targets. Compute time {s['time_s']:.1f} s.", "",
+            f"**{R['network_input_note']}**", "",
             "## Positioning error at held-out targets (mm; reduction against nominal IK)", "",
             f"Nominal IK reached {R['methods']['before']['ik_converged']} of {d['n_test']} true target positions "
             f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']} "
@@ -668,11 +760,11 @@ def _write_figures(out: Path, R: dict, errs: dict) -> None:
 
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))
     for k, h in R["init_history_best"].items():
-        axs[0].plot(h, label=_LABELS.get(k, k))
+        axs[0].plot(h, label=_label(k))
     axs[0].set_yscale("log"); axs[0].set_xlabel("iteration"); axs[0].set_ylabel("best training MSE (std.)")
     axs[0].set_title("weight search (Figure 9 analogue)"); axs[0].legend(fontsize=7); axs[0].grid(alpha=0.3)
     for k, h in R["training_loss"].items():
-        axs[1].plot(h["val"], label=_LABELS.get(k, k))
+        axs[1].plot(h["val"], label=_label(k))
     axs[1].set_yscale("log"); axs[1].set_xlabel("Adam epoch"); axs[1].set_ylabel("validation MSE (std.)")
     axs[1].legend(fontsize=7); axs[1].grid(alpha=0.3)
     save_figure_atomic(fig, out / "fig9_init_and_training.png")
@@ -683,7 +775,7 @@ def _write_figures(out: Path, R: dict, errs: dict) -> None:
     i = np.arange(1, n + 1)
     for j, ax in enumerate(axs):
         for k, mk in (("before", "o"), ("calibrated_ik", "x"), ("aswo_bp", "*")):
-            ax.plot(i, errs[k][:n, j], mk, ms=4, label=_LABELS[k])
+            ax.plot(i, errs[k][:n, j], mk, ms=4, label=_label(k))
         ax.axhline(0, color="k", lw=0.6)
         ax.set_ylabel(f"{'XYZ'[j]} error (mm)"); ax.grid(alpha=0.3)
     axs[0].legend(fontsize=7); axs[-1].set_xlabel("held-out target")
