@@ -49,3 +49,8 @@ def test_check_seed():
     assert check_seed(5).integers(100) == np.random.default_rng(5).integers(100)
     with pytest.raises(DataError):
         check_seed("abc")
+    with pytest.raises(DataError, match="non-negative"):
+        check_seed(-1)
+    with pytest.raises(DataError, match="non-negative"):
+        check_seed(True)
+    assert check_seed(np.int64(3)).integers(100) == np.random.default_rng(3).integers(100)

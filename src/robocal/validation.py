@@ -171,6 +171,10 @@ def check_seed(seed) -> np.random.Generator:
     """Return a :class:`numpy.random.Generator` from a seed, Generator or None."""
     if isinstance(seed, np.random.Generator):
         return seed
+    if isinstance(seed, (bool, np.bool_)):
+        raise DataError(f"seed must be a non-negative int, None or numpy.random.Generator, got {seed!r}; pass e.g. seed=0.")
+    if isinstance(seed, (int, np.integer)) and seed < 0:
+        raise DataError(f"seed must be a non-negative int, got {seed}; pass e.g. seed=0.")
     if seed is None or isinstance(seed, (int, np.integer)):
         return np.random.default_rng(seed)
     raise DataError(f"seed must be an int, None or numpy.random.Generator, got {type(seed).__name__}.")
