@@ -116,8 +116,9 @@ INTERPRETATION = {
                 "stand-in for MATLAB's trainer), early stopping on a validation split of the training set.",
     "optimizer_budget": "seed: N = 100, T = 50000 iterations on 833 weights; here init_pop x init_iter "
                         "(config), N_min scaled to 80 % of the population as in the seed (80 of 100).",
-    "before": "the seed's Jacobi iteration method: batched damped least-squares IK on the nominal model, "
-              "started at the training set's mean configuration, commanded to the true arm",
+    "before": "the seed's Jacobi iteration method: branch_ik (batched damped least-squares Newton on the "
+              "branch coordinates) on the nominal model, started at the training set's mean configuration, "
+              "commanded to the true arm; a target counts as reached when within 10 x tol_mm = 0.01 mm",
     "calibrated_ik": "the same IK on the geometrically calibrated model (DH errors identified by LM from the "
                      "training measurements); it removes geometric error but not the configuration-dependent "
                      "gravity deflection beyond what DH parameters can absorb",
