@@ -62,7 +62,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import DataError, IdentifiabilityWarning
-from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..report import error_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
 from ..validation import check_seed
 
 __all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "branch_map", "branch_joints", "branch_ik", "landing_errors", "run"]
@@ -426,14 +426,14 @@ def landing_errors(twin, q_cmd, targets) -> np.ndarray:
 def _axis_stats(err: np.ndarray) -> dict:
     """Landing-error statistics of ``err`` (M, 3) mm.
 
-    ``rmse``, ``std``, ``max``, ``mean`` (the ARCHITECTURE stage contract) are
-    of the Euclidean landing error, mm; the per-axis and ``*_euclidean_mm``
-    keys are kept beside them.
+    ``rmse``, ``std``, ``max``, ``mean``, ``n`` (the ARCHITECTURE stage contract,
+    :func:`robocal.report.error_stats`) are of the Euclidean landing error, mm;
+    the per-axis and ``*_euclidean_mm`` keys are kept beside them.
     """
     a = np.abs(err)
     e = np.linalg.norm(err, axis=1)
-    return {"rmse": float(np.sqrt(np.mean(e**2))), "std": float(e.std()), "max": float(e.max()),
-            "mean": float(e.mean()), "mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())), "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
+    return {**error_stats(err), "mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())),
+            "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
             "range_mm": {ax: [float(err[:, i].min()), float(err[:, i].max())] for i, ax in enumerate("xyz")},
             "mean_euclidean_mm": float(e.mean()), "rmse_euclidean_mm": float(np.sqrt(np.mean(e**2))),
             "max_euclidean_mm": float(e.max())}
