@@ -24,6 +24,7 @@ __all__ = [
     "check_bounds",
     "check_radians",
     "check_seed",
+    "check_seed_int",
 ]
 
 
@@ -167,14 +168,19 @@ def check_bounds(lb, ub, dim: int | None = None) -> tuple[np.ndarray, np.ndarray
     return lb, ub
 
 
+def check_seed_int(seed, name: str = "seed") -> int:
+    """Return ``seed`` as an int; a DataError naming ``name`` unless it is a non-negative integer (not a bool)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DataError(f"{name} must be a non-negative integer, got {seed!r}; pass e.g. {name}=0.")
+    return int(seed)
+
+
 def check_seed(seed) -> np.random.Generator:
     """Return a :class:`numpy.random.Generator` from a seed, Generator or None."""
     if isinstance(seed, np.random.Generator):
         return seed
-    if isinstance(seed, (bool, np.bool_)):
-        raise DataError(f"seed must be a non-negative int, None or numpy.random.Generator, got {seed!r}; pass e.g. seed=0.")
-    if isinstance(seed, (int, np.integer)) and seed < 0:
-        raise DataError(f"seed must be a non-negative int, got {seed}; pass e.g. seed=0.")
-    if seed is None or isinstance(seed, (int, np.integer)):
-        return np.random.default_rng(seed)
+    if seed is None:
+        return np.random.default_rng()
+    if isinstance(seed, (bool, np.bool_, int, np.integer)):
+        return np.random.default_rng(check_seed_int(seed))
     raise DataError(f"seed must be an int, None or numpy.random.Generator, got {type(seed).__name__}.")

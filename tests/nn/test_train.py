@@ -119,3 +119,9 @@ def test_torch_threads_pins_and_restores():
     with pytest.raises(DataError, match="n >= 1"):
         with torch_threads(0):
             pass
+
+    @torch_threads(1)
+    def pinned():
+        return torch.get_num_threads()
+
+    assert pinned() == 1 and pinned() == 1 and torch.get_num_threads() == before

@@ -63,7 +63,8 @@ import numpy as np
 from .. import __version__
 from ..errors import DataError, IdentifiabilityWarning
 from ..report import error_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
-from ..validation import check_seed
+from ..nn import torch_threads
+from ..validation import check_seed, check_seed_int
 
 __all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "branch_map", "branch_joints", "branch_ik", "landing_errors", "run"]
 
@@ -214,8 +215,7 @@ class G3ziConfig:
     def __post_init__(self) -> None:
         from .. import optim
 
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise DataError(f"config.seed must be a non-negative integer, got {self.seed!r}; pass e.g. seed=0.")
+        check_seed_int(self.seed, "config.seed")
         hid = tuple(self.hidden) if isinstance(self.hidden, (tuple, list)) else ()
         if not hid or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hid):
             raise DataError(f"config.hidden must be a non-empty tuple of positive integer widths, got "
@@ -461,6 +461,7 @@ def _train_net(x, y, x_val, y_val, cfg: G3ziConfig, init: str | None, seed: int)
 
 
 # ----------------------------------------------------------------------------- the experiment
+@torch_threads(1)
 def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         config: G3ziConfig | None = None) -> dict:
     """Run seed 003 end to end and write ``results.json``, ``tables.md`` and figures.
@@ -485,15 +486,6 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     dict
         The results (also in ``results.json``); ``summary`` is a flat dict of floats.
     """
-    from ..nn import torch_threads
-
-    with torch_threads(1):
-        return _run(out_dir, quick=quick, seed=seed, progress=progress, config=config)
-
-
-def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
-         config: G3ziConfig | None = None) -> dict:
-    """:func:`run` with torch threads already pinned."""
     from ..calibrate import GeometricCalibrator
     from ..nn import n_weights
     from ..robots import get

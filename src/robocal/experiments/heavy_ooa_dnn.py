@@ -55,8 +55,9 @@ from .. import __version__
 from ..errors import DataError, UnreachableError
 from ..kinematics.frames import matrix_to_rpy, pose_to_matrix, rpy_to_matrix
 from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..nn import torch_threads
 from ..nn.transfer import STRATEGIES
-from ..validation import check_seed
+from ..validation import check_seed, check_seed_int
 
 __all__ = ["HeavyLoadConfig", "PAPER", "sample_poses", "pose_features", "landing_errors", "error_stats", "run"]
 
@@ -413,6 +414,7 @@ def _val_mse(net) -> float:
 
 
 # ----------------------------------------------------------------------------- run
+@torch_threads(1)
 def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         config: HeavyLoadConfig | None = None) -> dict:
     """Run the seed 004 experiment and write ``results.json``, ``tables.md`` and figures.
@@ -438,32 +440,12 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     dict
         The content of ``results.json``; ``summary`` is a flat dict of floats.
     """
-    from ..nn import torch_threads
-
-    _check_master_seed(seed)
-    with torch_threads(1):
-        return _run(out_dir, quick=quick, seed=seed, progress=progress, config=config)
-
-
-def _check_master_seed(seed) -> None:
-    """Raise DataError unless ``seed`` is a non-negative integer (numpy's SeedSequence entropy)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise DataError(f"seed must be a non-negative integer, got {seed!r} ({type(seed).__name__}); "
-                        "pass e.g. seed=0.")
-    if seed < 0:
-        raise DataError(f"seed must be a non-negative integer (it seeds numpy's SeedSequence), got {seed}; "
-                        "pass e.g. seed=0.")
-
-
-def _run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
-         config: HeavyLoadConfig | None = None) -> dict:
-    """:func:`run` with torch threads already pinned."""
     import torch
 
     from ..simulate import make_twin
 
+    seed = check_seed_int(seed)  # the SeedSequence entropy: rejected before anything is written
     cfg = config or (HeavyLoadConfig.quick() if quick else HeavyLoadConfig())
-    seed = int(seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

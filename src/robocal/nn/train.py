@@ -24,7 +24,8 @@ __all__ = ["Standardizer", "TrainConfig", "TrainedNet", "train", "as_2d_target",
 
 @contextlib.contextmanager
 def torch_threads(n: int = 1):
-    """Run a block with ``n`` torch intra-op threads, then restore the previous count.
+    """Run a block (``with torch_threads(1):``) or a function (``@torch_threads(1)``) with ``n`` torch
+    intra-op threads, then restore the previous count.
 
     Float reductions are summed in a thread-count-dependent order, so a run's
     numbers depend (in the last digits, which training amplifies) on the number
