@@ -85,8 +85,11 @@ def test_compensate_fit_predict_correct(residual_file, tmp_path):
     pred_csv = tmp_path / "pred.csv"
     r = runner.invoke(app, ["compensate", "predict", str(model), str(path), "--out", str(pred_csv)], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output
-    pred = pd.read_csv(pred_csv).to_numpy()
-    assert pred.shape == (150, 3) and np.sqrt(np.mean((pred - res) ** 2)) < 0.05
+    df = pd.read_csv(pred_csv)
+    assert list(df.columns) == [*(f"q{i}" for i in range(1, 7)), "ex_pred", "ey_pred", "ez_pred"]
+    np.testing.assert_allclose(df[[f"q{i}" for i in range(1, 7)]].to_numpy(), np.rad2deg(q), atol=1e-6)
+    pred = df[["ex_pred", "ey_pred", "ez_pred"]].to_numpy()
+    assert np.sqrt(np.mean((pred - res) ** 2)) < 0.05
     out = tmp_path / "corr.csv"
     r = runner.invoke(app, ["compensate", "correct", str(model), str(path), "--out", str(out)], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output

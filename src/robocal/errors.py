@@ -18,6 +18,8 @@ __all__ = [
     "UnreachableError",
     "NotFittedError",
     "ModelFileError",
+    "UnitsError",
+    "OutputPathError",
     "ConvergenceWarning",
     "IdentifiabilityWarning",
     "UnitsWarning",
@@ -64,6 +66,17 @@ class NotFittedError(RobocalError, _SkNotFitted):
 
 class ModelFileError(RobocalError, ValueError):
     """A saved model or calibration file is corrupt or of an unknown version."""
+
+
+class UnitsError(DataError):
+    """Values are impossible in their declared unit (degrees declared as radians or the reverse)."""
+
+
+class OutputPathError(RobocalError, OSError):
+    """An output path cannot be written (a file in the way, no permission, read-only disk)."""
+
+    def __str__(self) -> str:  # OSError formats (errno, strerror); keep the message as given
+        return str(self.args[0]) if self.args else ""
 
 
 class ConvergenceWarning(UserWarning):

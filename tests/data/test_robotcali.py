@@ -70,11 +70,12 @@ def test_read_table_mapping_units_and_errors(tmp_path):
     with pytest.raises(DataError, match="required column"):
         read_table(p, required=["L"])
     pd.DataFrame({"q1": [1.0, np.nan, np.nan], "L": [1.0, 2.0, 3.0]}).to_csv(p, index=False)
-    with pytest.raises(DataError, match=r"'q1' has 2 NaN values in rows 1, 2"):
-        read_table(p, angle_columns=["q1"])
+    # 1-based file lines (line 1 is the header): data rows 1, 2 are lines 3, 4
+    with pytest.raises(DataError, match=r"column 'q1' has 2 at file line\(s\) 3, 4 \(file line 1 is the header\)"):
+        read_table(p, angle_columns=["q1"], unit_check=False)
     pd.DataFrame({"q1": ["1.0", "abc"], "L": [1.0, 2.0]}).to_csv(p, index=False)
-    with pytest.raises(DataError, match="non-numeric values in rows 1"):
-        read_table(p, angle_columns=["q1"])
+    with pytest.raises(DataError, match=r"non-numeric values in column 'q1' at file line\(s\) 3 "):
+        read_table(p, angle_columns=["q1"], unit_check=False)
     with pytest.raises(DataError, match="unknown file type"):
         read_table(tmp_path / "m.json")
     with pytest.raises(DataError, match="no such file"):

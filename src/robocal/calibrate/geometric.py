@@ -431,6 +431,7 @@ class GeometricCalibrator:
         theta0[D:] = extras0
         self._theta_nominal = np.concatenate([robot.param_vector(), extras0])
         self._theta_initial = theta0.copy()  # nominal robot, registered base, fitted extras
+        self._fit_reference(robot, kind, q, Y)
 
         # ---- identifiability
         J = meas.jacobian(r0, q, theta0[D:], groups).reshape(n_eq, -1)
@@ -531,14 +532,57 @@ class GeometricCalibrator:
                 big.append(f"{nm} {v:+.1f} mm")
         self.implausible_ = big
         if big:
+            advice = []
+            kind = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", "")
+            if kind == "distance" and not self.session_offsets:
+                advice.append("per-session sensor offsets (session_offsets=True with groups; --session-offsets)")
+            if self.bounds is None:
+                advice.append("a search box around the nominal geometry (bounds='box'; --bounds box)")
+            elif self.method == "lm" and int(self.relinearize) > 0:
+                advice.append("relinearize=0, which keeps redundant parameters at nominal")
+            else:
+                advice.append("tighter bounds (e.g. bounds=(2, 1); --bounds 2,1)")
             warnings.warn(
                 f"the identified DH errors are physically implausible ({', '.join(big[:6])}"
                 f"{', ...' if len(big) > 6 else ''}): the fit explains the data with a geometry no robot has, "
-                "which usually means an effect the model lacks (e.g. per-session sensor offsets) and poor "
-                "extrapolation to new poses; try session_offsets=True with groups, or bounds='box'.",
+                "which usually means an effect the model lacks and poor extrapolation to new poses; try "
+                + " or ".join(advice) + ".",
                 IdentifiabilityWarning,
                 stacklevel=5,
             )
+
+    def _fit_reference(self, robot, kind, q, Y) -> None:
+        """Fit the "before" reference: nominal geometry, measurement setup only (see :meth:`predict_nominal`)."""
+        ref_meas = DistanceMeasurement() if kind == "distance" else get_measurement(kind)
+        D = len(robot.param_names())
+        theta = np.concatenate([robot.param_vector(), np.zeros(len(ref_meas.extra_names()))])
+        if "base" in ref_meas.robot_groups:
+            theta[4 * robot.n_joints:4 * robot.n_joints + 6] = self._register_base(robot, q, Y)
+        r0 = robot.from_param_vector(theta[:D])
+        theta[D:] = self._refine_extras(ref_meas, r0, q, Y, None, ref_meas.init_extras(r0.position(q), Y, None))
+        names = robot.param_names()
+        groups = self._robot_groups(names, robot.n_joints)
+        free = np.array([i for i, g in enumerate(groups) if g in ref_meas.robot_groups] +
+                        [D + k for k in range(len(ref_meas.extra_names()))], int)
+        M = q.shape[0]
+        if free.size and M * ref_meas.n_values >= free.size:
+            def at(x):
+                th = theta.copy()
+                th[free] += x
+                return th, robot.from_param_vector(th[:D])
+
+            def fun(x):
+                th, rb = at(x)
+                return (ref_meas.predict(rb, q, th[D:], None) - Y).ravel()
+
+            def jac(x):
+                th, rb = at(x)
+                return ref_meas.jacobian(rb, q, th[D:], None).reshape(M * ref_meas.n_values, -1)[:, free]
+
+            res = least_squares(fun, np.zeros(free.size), jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+            theta, _ = at(res.x)
+        self._theta_reference = theta
+        self._reference_measurement = ref_meas
 
     @staticmethod
     def _refine_extras(meas, robot, q, Y, groups, extras0) -> np.ndarray:
@@ -684,16 +728,21 @@ class GeometricCalibrator:
     def predict_nominal(self, q, groups=None) -> np.ndarray:
         """Predicted measurement of the nominal robot, the "before calibration" reference.
 
-        The nominal DH table with the measurement setup fitted to the training
-        data with the geometry held nominal: rigidly registered base for
-        ``"position"``, least-squares ``Pd`` (and offsets) for ``"distance"``.
+        robocal's one definition of "before", used by ``calibrate``, ``demo``
+        and every ``reproduce``: the nominal geometry with only the unknown
+        measurement setup fitted by least squares on the training data (the
+        instrument frame and tool offset for ``"position"``, the tool offset for
+        ``"base_position"``, the fixed point ``Pd`` for ``"distance"``; no
+        per-session offsets). It does not depend on the calibration method,
+        its bounds or its options, so one data set and split has one "before".
+        ``groups`` is accepted for symmetry with :meth:`predict` and ignored.
         """
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot, "revolute", None))
         D = len(self.robot.param_names())
-        th = self._theta_initial
+        th = self._theta_reference
         rb = self.robot.from_param_vector(th[:D])
-        out = self.measurement_.predict(rb, q, th[D:], groups)
+        out = self._reference_measurement.predict(rb, q, th[D:], None)
         return out[:, 0] if self.measurement_.n_values == 1 else out
 
     def residuals(self, q, y, groups=None) -> np.ndarray:
@@ -750,6 +799,7 @@ class GeometricCalibrator:
             "theta": self.theta_.tolist(),
             "theta_nominal": self._theta_nominal.tolist(),
             "theta_initial": self._theta_initial.tolist(),
+            "theta_reference": self._theta_reference.tolist(),
             "identified": self.identified_,
             "fixed": self.fixed_,
             "merged": self.merged_,
@@ -804,6 +854,12 @@ class GeometricCalibrator:
             self.theta_ = theta
             self._theta_nominal = np.asarray(obj["theta_nominal"], float)
             self._theta_initial = np.asarray(obj["theta_initial"], float)
+            ref = obj.get("theta_reference")
+            self._theta_reference = np.asarray(obj["theta_initial"] if ref is None else ref, float)
+            self._reference_measurement = get_measurement(mdesc["kind"]) if mdesc["kind"] != "distance" \
+                else DistanceMeasurement()
+            if ref is None:  # files of robocal < 0.2: the reference had the session offsets
+                self._reference_measurement = meas
             self.param_names_ = list(obj["param_names"])
             self.identified_ = list(obj["identified"])
             self.fixed_ = list(obj["fixed"])

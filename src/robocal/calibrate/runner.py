@@ -18,17 +18,28 @@ import numpy as np
 from .. import __version__
 from ..data import grouped_kfold, random_split, read_table
 from ..errors import DataError
-from ..report import error_stats, write_json_atomic, write_text_atomic
+from ..report import check_writable_dir, check_writable_file, error_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
 from ..validation import check_finite
 
-__all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands"]
+__all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
+           "parameter_rows", "residual_table"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"]}
 
 
+def _require_serial(robot, name: str) -> None:
+    if not hasattr(robot, "param_jacobian") or not hasattr(robot, "revolute"):
+        raise DataError(
+            f"robot {name!r} is a {type(robot).__name__} (a parallel robot): `calibrate` identifies serial chains "
+            "only. Pass a serial robot (see `robocal robots`); for the Delta robot's angle compensation run "
+            "`robocal reproduce delta`."
+        )
+
+
 def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, str] | None = None,
-                      angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None):
+                      angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None,
+                      unit_check: bool = True):
     """Read joint values, measurements and optional run labels for ``robot``.
 
     Parameters
@@ -44,6 +55,9 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
         Joint columns (e.g. ``["q3", "q4", "q5", "q6"]``) whose consecutive
         equal values define measurement runs, when the file has no ``run``
         column (see :func:`robocal.data.runs_from_joints`).
+    unit_check : bool
+        Stop on joint values impossible in ``angle_unit`` (see
+        :func:`robocal.data.readers.check_angle_units`).
 
     Returns
     -------
@@ -53,11 +67,13 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
     """
     if measurement not in _MEAS_COLS:
         raise DataError(f"measurement must be one of {sorted(_MEAS_COLS)}, got {measurement!r}.")
+    _require_serial(robot, getattr(robot, "name", "robot"))
     n = robot.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
     revolute = [c for c, r in zip(qcols, robot.revolute) if r]
     ycols = _MEAS_COLS[measurement]
-    df = read_table(path, columns=columns, required=qcols, angle_columns=revolute, angle_unit=angle_unit)
+    df = read_table(path, columns=columns, required=qcols, angle_columns=revolute, angle_unit=angle_unit,
+                    angle_limits=_limits(robot, revolute), unit_check=unit_check, numeric=ycols)
     missing = [c for c in ycols if c not in df.columns]
     if missing:
         other = [k for k, v in _MEAS_COLS.items() if all(c in df.columns for c in v)]
@@ -79,8 +95,17 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
         run = runs_from_joints(df[list(run_from)].to_numpy(dtype=float), cols=slice(None))
     elif need_run:
         raise DataError(f"{path}: a 'run' column (measurement session per row) is needed for grouped splits and "
-                        "session offsets; add one or map it with --col run=NAME.")
+                        "session offsets; add one, map it with --col run=NAME, or derive runs from joints that "
+                        "stay fixed within a run with --run-from (e.g. --run-from q3,q4,q5,q6).")
     return df[qcols].to_numpy(dtype=float), y, run
+
+
+def _limits(robot, cols: Sequence[str]) -> dict | None:
+    lim = getattr(robot, "limits", None)
+    if lim is None:
+        return None
+    lim = np.asarray(lim, float)
+    return {c: (float(lim[int(c[1:]) - 1, 0]), float(lim[int(c[1:]) - 1, 1])) for c in cols}
 
 
 def _point_errors(e: np.ndarray) -> np.ndarray:
@@ -99,61 +124,172 @@ def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]
     raise DataError(f"split must be 'random', 'grouped' or 'none', got {split!r}.")
 
 
+def _fold_stats(errs: list[np.ndarray]) -> dict:
+    """RMSE/std/max/mean over folds: a single fold as is, several as the mean of the per-fold figures.
+
+    The same aggregation as the experiments' tables (``robocal reproduce``, ``robocal demo``),
+    so one data set and split give the same numbers everywhere; ``pooled`` holds the
+    statistics of all held-out errors together.
+    """
+    per = [error_stats(_point_errors(e)) for e in errs]
+    pooled = error_stats(_point_errors(np.concatenate(errs)))
+    if len(per) == 1:
+        return {**per[0], "pooled": pooled, "n_folds": 1}
+    out = {k: float(np.mean([p[k] for p in per])) for k in ("rmse", "std", "max", "mean")}
+    return {**out, "n": pooled.get("n"), "pooled": pooled, "per_fold_rmse": [p["rmse"] for p in per], "n_folds": len(per)}
+
+
+def _angle_param(name: str) -> bool:
+    return name.startswith(("theta", "alpha", "base_r"))
+
+
+def parameter_rows(cal) -> list[dict]:
+    """Every parameter of a fitted calibrator: nominal, calibrated, difference and unit (mm or deg).
+
+    Parameters
+    ----------
+    cal : GeometricCalibrator
+        Fitted.
+
+    Returns
+    -------
+    list of dict
+        ``{"name", "group", "unit", "nominal", "calibrated", "difference", "identified"}`` per parameter,
+        DH rows first, then base pose, tool offset and measurement parameters (``pd_*``, ``offset_*``).
+        The nominal of a measurement parameter is its value with the geometry held nominal
+        (the "before" reference).
+    """
+    names = cal.param_names_
+    n = cal.robot.n_joints
+    D = len(cal.robot.param_names())
+    ident = set(cal.identified_)
+    ref = np.asarray(getattr(cal, "_theta_reference", cal._theta_initial), float)
+    rows = []
+    for i, nm in enumerate(names):
+        grp = "dh" if i < 4 * n else ("base" if i < 4 * n + 6 else ("tool" if i < D else "measurement"))
+        if i < D:
+            nom = float(cal._theta_nominal[i])
+        else:  # the "before" reference's value: its fixed point; it has no session offsets
+            nom = float(ref[i]) if nm.startswith("pd_") and i < ref.size else 0.0
+        ang = _angle_param(nm)
+        f = np.rad2deg if ang else float
+        cval = float(cal.theta_[i])
+        rows.append({"name": nm, "group": grp, "unit": "deg" if ang else "mm", "nominal": float(f(nom)),
+                     "calibrated": float(f(cval)), "difference": float(f(cval - nom)), "identified": nm in ident})
+    return rows
+
+
+def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, run=None) -> tuple[list[str], np.ndarray]:
+    """Header and rows of ``residuals.csv``: inputs and residuals ready for ``robocal compensate fit``.
+
+    Joint columns ``q1..qn`` are written in degrees (revolute) and mm (prismatic), the
+    measured columns as read, then ``residual`` (distance) or ``residual_x, residual_y,
+    residual_z`` (positions), mm, and ``run`` when known.
+    """
+    n = robot.n_joints
+    rev = np.asarray(robot.revolute)
+    qout = np.where(rev, np.rad2deg(q), q)
+    y2 = y[:, None] if y.ndim == 1 else y
+    r2 = residuals[:, None] if residuals.ndim == 1 else residuals
+    ycols = ["L"] if y2.shape[1] == 1 else ["x", "y", "z"]
+    rcols = ["residual"] if r2.shape[1] == 1 else ["residual_x", "residual_y", "residual_z"]
+    header = [f"q{i + 1}" for i in range(n)] + ycols + rcols
+    cols = [qout, y2, r2]
+    if run is not None:
+        header.append("run")
+        cols.append(np.asarray(run, dtype=float)[:, None] if np.issubdtype(np.asarray(run).dtype, np.number)
+                    else np.asarray(run, dtype=object)[:, None])
+    return header, np.column_stack(cols)
+
+
 def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
                     out="results/calibrate", columns=None, angle_unit: str = "deg", split: str = "random",
                     session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
-                    progress: bool = False, **calibrator_kw) -> dict:
+                    progress: bool = False, unit_check: bool = True, **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
 
     The held-out figures come from calibrations fitted without the test
-    samples (random 80/20, or grouped 5-fold by the ``run`` column); the
-    saved calibration (``calibration.json``, ``dh_calibrated.csv``) is then
-    fitted on all samples.
+    samples (random 80/20, or grouped 5-fold by the ``run`` column, the mean
+    over folds as in ``robocal demo``); the saved calibration is then fitted
+    on all samples. "nominal" is :meth:`GeometricCalibrator.predict_nominal`:
+    the nominal geometry with only the measurement setup fitted.
+
+    Files written to ``out`` (checked for writability before any work):
+    ``calibration.json`` (load with :func:`load_calibration`), ``dh_calibrated.csv``
+    (DH rows, mm / deg), ``parameters.csv`` (every parameter incl. base, tool and
+    measurement setup: nominal, calibrated, difference, unit), ``residuals.csv``
+    (joint values in degrees, measurements and residuals of the final calibration,
+    ready for ``robocal compensate fit``), ``point_errors.png`` and ``results.json``.
 
     Returns
     -------
     dict
-        ``results.json`` content, with a ``table`` of before/after rows.
+        ``results.json`` content, with a ``table`` of before/after rows and ``files``.
     """
     from .. import robots
     from .geometric import GeometricCalibrator
 
     rb = robots.get(robot)
-    q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
-                                  need_run=(split == "grouped" or session_offsets), run_from=run_from)
+    _require_serial(rb, robot)
     out = Path(out)
+    check_writable_dir(out)
+    q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
+                                  need_run=(split == "grouped" or session_offsets), run_from=run_from,
+                                  unit_check=unit_check)
     t0 = time.perf_counter()
     kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
               progress=progress, **calibrator_kw)
-    before, after, test_idx = [], [], []
-    for tr, te in _folds(split, len(q), run, seed):
+    folds = _folds(split, len(q), run, seed)
+    before, after = [], []
+    for tr, te in folds:
         g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr])
         grp = None if run is None else run[te]
         before.append(y[te] - g.predict_nominal(q[te], grp))
         after.append(g.residuals(q[te], y[te], grp))
-        test_idx.append(te)
-    before, after = np.concatenate(before), np.concatenate(after)
     final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run)
-    split_desc = {"random": "random 80/20 (held out)", "grouped": "grouped 5-fold by run (held out)",
+    n_f = len(folds)
+    split_desc = {"random": "random 80/20 (held out)", "grouped": f"grouped {n_f}-fold by run (held out, mean over folds)",
                   "none": "none: in-sample (optimistic)"}[split]
-    stats_b, stats_a = error_stats(before), error_stats(after)
-    table = [{"stage": "nominal", **{k: stats_b[k] for k in ("rmse", "std", "max", "mean")}},
-             {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in ("rmse", "std", "max", "mean")}}]
+    stats_b, stats_a = _fold_stats(before), _fold_stats(after)
+    keys = ("rmse", "std", "max", "mean")
+    table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
+             {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
+    res_final = final.residuals(q, y, run)
+    files = {
+        "calibration": out / "calibration.json",
+        "dh_table": out / "dh_calibrated.csv",
+        "parameters": out / "parameters.csv",
+        "residuals": out / "residuals.csv",
+        "figure": out / "point_errors.png",
+        "results": out / "results.json",
+    }
     results = {
         "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
         "config": {"robot": robot, "measurement": measurement, "method": method, "angle_unit": angle_unit,
-                   "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}), **{k: v for k, v in calibrator_kw.items()}},
+                   "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
+                   "unit_check": unit_check, **{k: v for k, v in calibrator_kw.items()}},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
+        "nominal_definition": "nominal geometry with only the measurement setup (instrument frame and tool offset, "
+                              "or the draw-wire fixed point) fitted on the training samples",
         "identified": final.identified_, "fixed": final.fixed_, "condition_number": final.condition_number_,
-        "errors": final.errors_, "extras": final.extras_, "time_s": time.perf_counter() - t0, "table": table,
+        "implausible": list(getattr(final, "implausible_", [])),
+        "errors": final.errors_, "extras": final.extras_, "train_rmse_all_samples_mm": final.train_rmse_,
+        "time_s": time.perf_counter() - t0, "table": table,
+        "files": {k: str(v) for k, v in files.items()},
     }
-    out.mkdir(parents=True, exist_ok=True)
-    final.save(out / "calibration.json")
+    final.save(files["calibration"])
     rows = final.dh_table()
-    _write_csv(out / "dh_calibrated.csv", list(rows[0]), [list(r.values()) for r in rows])
-    plot_point_errors({"nominal": _point_errors(before), "calibrated": _point_errors(after)},
-                      out / "point_errors.png", title=f"{robot}: held-out errors ({split_desc})")
-    write_json_atomic(out / "results.json", results)
+    _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
+    prow = parameter_rows(final)
+    _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
+    header, table_rows = residual_table(rb, q, y, res_final, run)
+    _write_csv(files["residuals"], header, table_rows)
+    fold_note = "" if n_f == 1 else f", all {n_f} folds' test points"
+    plot_point_errors({"nominal": _point_errors(np.concatenate(before)), "calibrated": _point_errors(np.concatenate(after))},
+                      files["figure"], title=f"{robot}: held-out errors ({split_desc.split(' (')[0]}{fold_note})",
+                      legend_rmse={"nominal": stats_b["rmse"], "calibrated": stats_a["rmse"]},
+                      legend_label="RMSE" if n_f == 1 else f"RMSE, mean of {n_f} folds")
+    write_json_atomic(files["results"], results)
     return results
 
 
@@ -162,31 +298,55 @@ _MODEL_FILE = "compensator.pt"
 
 
 def _angle_cols(cols: Sequence[str]) -> list[str]:
-    return [c for c in cols if c.startswith("q")]
+    from ..data.readers import JOINT_COLUMN
+
+    return [c for c in cols if JOINT_COLUMN.match(c)]
 
 
-def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str], model: str = "gnn",
+def _default_targets(path, columns) -> list[str]:
+    """``residual`` if the table has it, else ``residual_x, residual_y, residual_z`` (as ``residuals.csv``)."""
+    df = read_table(path, columns=columns, angle_columns=(), unit_check=False)
+    if "residual" in df.columns:
+        return ["residual"]
+    xyz = ["residual_x", "residual_y", "residual_z"]
+    if all(c in df.columns for c in xyz):
+        return xyz
+    raise DataError(f"{path}: no residual column found (expected 'residual' or 'residual_x, residual_y, residual_z', "
+                    f"as `robocal calibrate` writes in residuals.csv); the file has {list(df.columns)}. "
+                    "Name the residual columns with --targets (or map them with --col residual=NAME).")
+
+
+def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | None = None, model: str = "gnn",
                     angle_unit: str = "deg", epochs: int = 500, seed: int = 0, out="results/compensator",
-                    **compensator_kw) -> dict:
+                    columns: Mapping[str, str] | None = None, unit_check: bool = True, **compensator_kw) -> dict:
     """Fit an :class:`ErrorCompensator` on a table of inputs and residuals and save it.
 
     Parameters
     ----------
     data : str or Path
-        Table with the ``inputs`` columns (joint angles ``q*`` in ``angle_unit``;
-        other inputs as they are) and the ``targets`` residual columns (mm).
+        Table with the ``inputs`` columns (joint angles ``q1..qn`` in ``angle_unit``;
+        other inputs as they are) and the ``targets`` residual columns (mm), e.g.
+        the ``residuals.csv`` that ``robocal calibrate`` writes.
+    targets : sequence of str, optional
+        Residual columns; default ``residual`` or ``residual_x, residual_y, residual_z``.
+    columns : mapping, optional
+        Canonical name -> file column, as in :func:`robocal.data.read_table`.
     out : str or Path
-        Folder; receives ``compensator.pt`` and ``fit.json``.
+        Folder; receives ``compensator.pt`` and ``fit.json`` (checked before training).
 
     Returns
     -------
     dict
-        ``{"train_rmse", "n_samples", "inputs", "targets", "model", ...}``.
+        ``{"train_rmse", "n_samples", "inputs", "targets", "model", "files", ...}``.
     """
     from .compensate import ErrorCompensator
 
-    inputs, targets = [c.strip() for c in inputs], [c.strip() for c in targets]
-    df = read_table(data, required=[*inputs, *targets], angle_columns=_angle_cols(inputs), angle_unit=angle_unit)
+    out = Path(out)
+    check_writable_dir(out)
+    inputs = [c.strip() for c in inputs]
+    targets = _default_targets(data, columns) if targets is None else [c.strip() for c in targets]
+    df = read_table(data, columns=columns, required=[*inputs, *targets], angle_columns=_angle_cols(inputs),
+                    angle_unit=angle_unit, unit_check=unit_check)
     X = df[inputs].to_numpy(dtype=float)
     Y = df[targets].to_numpy(dtype=float)
     Y = Y[:, 0] if Y.shape[1] == 1 else Y
@@ -196,16 +356,15 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str], mode
         kw["epochs"] = epochs
     est = ErrorCompensator(**kw).fit(X, Y)
     resid = Y - est.predict(X)
+    files = {"model": out / _MODEL_FILE, "fit": out / "fit.json"}
     info = {
         "robocal_version": __version__, "model": model, "inputs": inputs, "targets": targets,
-        "angle_unit_in_file": angle_unit, "n_samples": int(len(X)), "seed": seed,
+        "angle_unit_in_file": angle_unit, "columns": dict(columns or {}), "n_samples": int(len(X)), "seed": seed,
         "train_rmse": error_stats(resid)["rmse"], "time_s": time.perf_counter() - t0,
-        "config": {k: v for k, v in kw.items()},
+        "config": {k: v for k, v in kw.items()}, "files": {k: str(v) for k, v in files.items()},
     }
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    est.save(out / _MODEL_FILE)
-    write_json_atomic(out / "fit.json", info)
+    est.save(files["model"])
+    write_json_atomic(files["fit"], info)
     return info
 
 
@@ -229,26 +388,47 @@ def _load_fitted(model_dir):
     return ErrorCompensator.load(model_dir / _MODEL_FILE), info
 
 
+def _fmt(v):
+    """CSV cell: floats with 12 significant digits (no 30.799999999999997 from a degree round trip)."""
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.12g}"
+    return v
+
+
 def _write_csv(path, header: list[str], rows) -> Path:
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(header)
-    w.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
+    for row in (rows.tolist() if isinstance(rows, np.ndarray) else rows):
+        w.writerow([_fmt(v) for v in row])
     return write_text_atomic(Path(path), buf.getvalue())
 
 
-def predict_compensator(model_dir, data, *, out="results/predicted.csv", angle_unit: str = "deg") -> Path:
-    """Predict residuals for new inputs with a saved compensator; write them as CSV (mm)."""
+def predict_compensator(model_dir, data, *, out="results/predicted.csv", angle_unit: str = "deg",
+                        columns: Mapping[str, str] | None = None, unit_check: bool = True) -> Path:
+    """Predict residuals for new inputs with a saved compensator; write inputs and predictions as CSV.
+
+    The output has the input columns as read (joint angles in ``angle_unit``) followed by one
+    ``<target>_pred`` column per residual the model predicts (mm).
+    """
+    check_writable_file(out)
     est, info = _load_fitted(model_dir)
     inputs = info["inputs"]
-    df = read_table(data, required=inputs, angle_columns=_angle_cols(inputs), angle_unit=angle_unit)
-    pred = np.asarray(est.predict(df[inputs].to_numpy(dtype=float)))
+    df = read_table(data, columns=columns, required=inputs, angle_columns=_angle_cols(inputs), angle_unit=angle_unit,
+                    unit_check=unit_check)
+    X = df[inputs].to_numpy(dtype=float)
+    pred = np.asarray(est.predict(X))
     pred = pred[:, None] if pred.ndim == 1 else pred
-    return _write_csv(out, [f"{t}_pred" for t in info["targets"]], pred)
+    shown = X.copy()
+    ang = [i for i, c in enumerate(inputs) if c in _angle_cols(inputs)]
+    if angle_unit == "deg" and ang:
+        shown[:, ang] = np.rad2deg(shown[:, ang])
+    return _write_csv(out, [*inputs, *(f"{t}_pred" for t in info["targets"])], np.column_stack([shown, pred]))
 
 
 def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibration=None, out="results/corrected.csv",
-                     angle_unit: str = "deg", tol: float = 1e-3) -> dict:
+                     angle_unit: str = "deg", tol: float = 1e-3, columns: Mapping[str, str] | None = None,
+                     unit_check: bool = True) -> dict:
     """Corrected joint commands for target configurations (compensator of position errors from q).
 
     Each target row holds the nominal command ``q1..qn``; its target tool
@@ -265,6 +445,7 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     """
     from .. import robots
 
+    check_writable_file(out)
     est, info = _load_fitted(model_dir)
     if len(info["targets"]) != 3:
         raise DataError(f"{model_dir}: correction needs a compensator of position errors (3 target columns), "
@@ -275,9 +456,11 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
         rb = load_calibration(calibration).robot_
     else:
         rb = robots.get(robot)
+        _require_serial(rb, robot)
     qcols = [f"q{i + 1}" for i in range(rb.n_joints)]
     rev = [c for c, r in zip(qcols, rb.revolute) if r]
-    df = read_table(targets, required=qcols, angle_columns=rev, angle_unit=angle_unit)
+    df = read_table(targets, columns=columns, required=qcols, angle_columns=rev, angle_unit=angle_unit,
+                    angle_limits=_limits(rb, rev), unit_check=unit_check)
     q = df[qcols].to_numpy(dtype=float)
     q_cmd, cinfo = est.compensate(rb, q, tol=tol, return_info=True)
     shown = q_cmd.copy()

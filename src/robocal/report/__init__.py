@@ -1,6 +1,6 @@
 """Metrics, statistics, tables, atomic writers and figures."""
 
-from .io import save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
+from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
 from .metrics import error_stats, per_axis_stats, percent_reduction, rmse
 from .stats import wilcoxon
 from .tables import markdown_table
@@ -16,4 +16,7 @@ __all__ = [
     "write_text_atomic",
     "save_figure_atomic",
     "to_jsonable",
+    "check_writable_dir",
+    "check_writable_file",
+    "remove_empty_dirs",
 ]

@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "write_json_atomic", "write_text_atomic", "save_figure_atomic", "to_jsonable"]
+__all__ = ["atomic_write", "write_json_atomic", "write_text_atomic", "save_figure_atomic", "to_jsonable",
+           "check_writable_dir", "check_writable_file", "remove_empty_dirs"]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -31,6 +32,97 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
+
+
+def _first_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_writable_dir(path: str | Path, name: str = "--out", *, create: bool = True) -> list[Path]:
+    """Check, before any work starts, that ``path`` can be (or is) a writable folder.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output folder.
+    name : str
+        How the user gave it (e.g. ``"--out"``), for the message.
+    create : bool
+        Create the folder (and missing parents) and probe it with a temp file.
+
+    Returns
+    -------
+    list of Path
+        The folders this call created (outermost first), so a caller can remove
+        them again if the run is interrupted before writing anything.
+
+    Raises
+    ------
+    OutputPathError
+        A file is in the way, or the folder or a parent is not writable.
+    """
+    from ..errors import OutputPathError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputPathError(f"{name} {str(path)!r} is an existing file, not a folder; pass a folder path "
+                              "(it is created if missing) or move the file away.")
+    anc = _first_existing(path)
+    if not anc.is_dir():
+        raise OutputPathError(f"{name} {str(path)!r} cannot be created: {str(anc)!r} is a file, not a folder; "
+                              "choose another output path.")
+    created: list[Path] = []
+    if not create:
+        if not os.access(anc, os.W_OK | os.X_OK):
+            raise OutputPathError(f"{name} {str(path)!r} is not writable (no permission on {str(anc)!r}); "
+                                  "choose a folder you can write to.")
+        return created
+    missing = []
+    p = path.absolute()
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        created = list(reversed(missing))
+        fd, tmp = tempfile.mkstemp(prefix=".robocal-write-test.", dir=path)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        remove_empty_dirs(created)
+        raise OutputPathError(f"{name} {str(path)!r} is not writable ({exc.strerror or exc}); "
+                              "choose a folder you can write to, or fix its permissions.") from None
+    return created
+
+
+def check_writable_file(path: str | Path, name: str = "--out") -> list[Path]:
+    """Check that a single output file can be written (its folder is created if missing).
+
+    Returns the folders created, like :func:`check_writable_dir`.
+
+    Raises
+    ------
+    OutputPathError
+        ``path`` is a folder, or its folder cannot be written.
+    """
+    from ..errors import OutputPathError
+
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"{name} {str(path)!r} is a folder; pass a file path such as {str(path / 'out.csv')!r}.")
+    return check_writable_dir(path.parent if str(path.parent) else Path("."), name=f"{name} {str(path)!r}: its folder")
+
+
+def remove_empty_dirs(dirs) -> None:
+    """Remove the given folders, innermost first, where they are (still) empty."""
+    for d in reversed(list(dirs)):
+        try:
+            Path(d).rmdir()
+        except OSError:
+            pass
 
 
 def _target_mode(path: Path) -> int:

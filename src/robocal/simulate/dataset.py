@@ -15,6 +15,9 @@ from .twin import make_twin
 __all__ = ["simulate_dataset", "MEASURED_COLUMNS"]
 
 #: measured-value columns written per measurement kind
+#: largest dataset one call writes (poses); a CSV row is about 200 bytes
+MAX_POSES = 1_000_000
+
 MEASURED_COLUMNS = {"position": ("x", "y", "z"), "base_position": ("x", "y", "z"), "distance": ("L",)}
 
 
@@ -61,6 +64,11 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     """
     if measurement not in MEASURED_COLUMNS:
         raise DataError(f"unknown measurement {measurement!r}; choose one of {', '.join(MEASURED_COLUMNS)}.")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise DataError(f"n (number of poses) must be a positive integer, got {n!r}; pass e.g. n=300.")
+    if n > MAX_POSES:
+        raise DataError(f"n={n} poses is more than robocal simulates in one file (at most {MAX_POSES:,}, "
+                        f"about {MAX_POSES * 200 / 1e6:.0f} MB of CSV); simulate several files with different seeds.")
     if int(n_sessions) < 1 or int(n_sessions) > int(n):
         raise DataError(f"n_sessions must lie in 1..n ({n}), got {n_sessions}.")
     rng = np.random.default_rng(seed)

@@ -1,0 +1,118 @@
+"""The README's tour, run as written: its bash block and its Python snippet.
+
+The bash block of "## A short tour" is extracted and every command runs in a
+scratch folder, in order, with ``ROBOCAL_QUICK=1`` (reproduce at their quick
+size, capped training epochs), so the README cannot drift from the CLI. The
+commands that build on each other run as one chain; each ``reproduce`` line is
+its own test so the two CI workers share them.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import shlex
+import subprocess
+import sys
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _block(lang: str, after: str) -> str:
+    text = README.read_text()
+    start = text.index(after)
+    m = re.search(rf"```{lang}\n(.*?)```", text[start:], re.S)
+    assert m, f"no ```{lang} block after {after!r} in README.md"
+    return m.group(1)
+
+
+def tour_commands() -> list[str]:
+    """The tour's commands: continuation lines joined, comments dropped."""
+    joined = _block("bash", "## A short tour").replace("\\\n", " ")
+    cmds = []
+    for line in joined.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            cmds.append(" ".join(line.split()))
+    return cmds
+
+
+def _write_user_xlsx(folder: Path) -> None:
+    """my_wire.xlsx as the tour describes it: J1..J6 in degrees, 'wire' in mm, no run column."""
+    from robocal.data import load_robotcali
+
+    d = load_robotcali()
+    df = pd.DataFrame(np.round(np.rad2deg(d.q), 1), columns=[f"J{i + 1}" for i in range(6)])
+    df["wire"] = d.L
+    df.to_excel(folder / "my_wire.xlsx", index=False)
+
+
+def _run(cmd: str, cwd: Path) -> subprocess.CompletedProcess:
+    argv = shlex.split(cmd)
+    assert argv[0] == "robocal", f"tour line does not start with robocal: {cmd!r}"
+    env = {**os.environ, "ROBOCAL_QUICK": "1", "COLUMNS": "200"}
+    return subprocess.run([sys.executable, "-m", "robocal.cli", *argv[1:]], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def _check(cmd: str, p: subprocess.CompletedProcess) -> None:
+    assert p.returncode == 0, f"README tour line failed (exit {p.returncode}): {cmd}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    assert "Traceback" not in p.stderr, f"{cmd}: traceback\n{p.stderr[-3000:]}"
+
+
+_CMDS = tour_commands()
+_CHAIN = [c for c in _CMDS if not c.startswith("robocal reproduce")]
+_REPRODUCE = [c for c in _CMDS if c.startswith("robocal reproduce")]
+
+
+def test_tour_has_the_workflow():
+    """The tour shows simulate -> calibrate -> compensate and every reproduce command."""
+    from robocal.cli import EXPERIMENTS
+
+    assert any(c.startswith("robocal simulate") for c in _CHAIN)
+    assert any("compensate fit cal/residuals.csv" in c for c in _CHAIN)
+    assert {c.split()[2] for c in _REPRODUCE} == set(EXPERIMENTS)
+
+
+def test_tour_chain(tmp_path):
+    _write_user_xlsx(tmp_path)
+    for cmd in _CHAIN:
+        p = _run(cmd, tmp_path)
+        _check(cmd, p)
+    # what the commands said they wrote is there
+    for f in ["sim/data.csv", "sim/data_truth.json", "cal/calibration.json", "cal/residuals.csv", "cal/parameters.csv",
+              "model/compensator.pt", "predicted.csv", "corrected.csv", "cal_wire/results.json"]:
+        assert (tmp_path / f).is_file(), f"the tour did not write {f}"
+    pred = pd.read_csv(tmp_path / "predicted.csv")
+    assert [c for c in pred.columns[:6]] == [f"q{i}" for i in range(1, 7)]
+    assert {"residual_x_pred", "residual_y_pred", "residual_z_pred"} <= set(pred.columns)
+
+
+@pytest.mark.parametrize("cmd", _REPRODUCE, ids=[c.split()[2] for c in _REPRODUCE])
+def test_tour_reproduce(cmd, tmp_path):
+    p = _run(cmd, tmp_path)
+    _check(cmd, p)
+    out = tmp_path / shlex.split(cmd)[shlex.split(cmd).index("--out") + 1]
+    assert (out / "results.json").is_file() and (out / "tables.md").is_file()
+    assert list(out.glob("*.png")), f"{cmd} wrote no figure"
+
+
+def test_python_snippet_runs_and_fits_plausibly():
+    code = _block("python", "From Python:")
+    buf = io.StringIO()
+    ns: dict = {}
+    with redirect_stdout(buf):
+        exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own snippet
+    lines = buf.getvalue().strip().splitlines()
+    score, implausible, full = float(lines[0]), lines[1], float(lines[2])
+    assert implausible == "[]", f"README snippet fits an implausible geometry: {implausible}"
+    assert ns["geo"].implausible_ == []
+    assert abs(score - (-1.95)) < 0.05, f"README says about -1.95, the snippet printed {score}"
+    assert abs(full - 0.33) < 0.05, f"README says about 0.33 mm, the snippet printed {full}"
