@@ -1,4 +1,4 @@
-"""Geometric + learned compensation and the closed loop on the IRB 120 compliance twin (issue 5).
+"""Geometric + learned compensation and the closed loop on the IRB 120 compliance twin (robocal reproduce twin).
 
 Scenario (``robocal.experiments.twin_closed_loop.SCENARIO``): DH errors
 +-0.5 mm / +-0.2 deg, joint compliance 1e-5 rad/(N m) under gravity and the

@@ -116,8 +116,8 @@ def test_independent_fit_from_nominal_finds_the_same_optimum(split_fits):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 4's target (held-out LM RMSE <= 1.45 mm on a random 80/20 of RobotCali) is not reached on split "
+    "the 1.45 mm reference (held-out LM RMSE <= 1.45 mm on a random 80/20 of RobotCali) is not reached on split "
     "seed 0: the least-squares optimum of all 24 DH parameters + Pd gives 1.55 mm there (1.37-1.55 over split "
     "seeds 0-9, mean 1.43); the residual is per-run cable offsets, which no geometry explains"))
-def test_issue_target_lm_random_at_most_1_45(split_fits):
+def test_reference_lm_random_at_most_1_45(split_fits):
     assert min(split_fits[0]["test"], split_fits[2]["test"]) <= 1.45

@@ -1,4 +1,4 @@
-"""Issue 5 on the twin: geometric + learned compensation and the closed loop, against the noise level.
+"""On the twin: geometric + learned compensation and the closed loop, against the noise level.
 
 Scenario (robocal.experiments.twin_closed_loop.SCENARIO, fixed before measuring):
 IRB 120, DH errors +-0.5 mm / +-0.2 deg, joint compliance 1e-5 rad/(N m) under

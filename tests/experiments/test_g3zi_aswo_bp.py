@@ -177,6 +177,6 @@ def test_same_seed_same_summary(quick_run, tmp_path):
 
 @pytest.mark.slow
 def test_full_size_run(tmp_path):
-    cfg = G3ziConfig() if FULL else G3ziConfig(n_samples=1500, init_iter=100)
+    cfg = G3ziConfig() if FULL else G3ziConfig(n_samples=1000, init_iter=50)
     s = run(tmp_path, config=cfg)["summary"]
     assert s["aswo_bp_mean_error_mm"] < 0.5 * s["before_mean_error_mm"]

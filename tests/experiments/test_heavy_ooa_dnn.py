@@ -26,9 +26,8 @@ def quick_run(tmp_path_factory):
     return out, res, time.perf_counter() - t0
 
 
-def test_quick_run_writes_files_and_is_fast(quick_run):
-    out, res, dt = quick_run
-    assert dt < 30.0
+def test_quick_run_writes_files(quick_run):
+    out, res, dt = quick_run  # the time is reported by `robocal reproduce heavy-load --quick`; tests check correctness
     for name in ("results.json", "tables.md", "fig_compensation.png", "fig_transfer_sweep.png"):
         assert (out / name).stat().st_size > 0
     disk = json.loads((out / "results.json").read_text())

@@ -27,6 +27,8 @@ def test_files_and_summary_keys(result):
     assert "grouped" in res["splits_used"] and res["config"]["quick"] is True
     md = (out / "tables.md").read_text()
     assert "Table 4" in md and "0.428" in md and "Wilcoxon" in md
+    # output speaks of the project and its data, not of its issue tracker
+    assert not [k for k in res["summary"] if "issue" in k] and "issue" not in md.lower()
 
 
 def test_numbers_are_physically_sane(result):
@@ -43,12 +45,12 @@ def test_numbers_are_physically_sane(result):
     per = res["protocol"]["per_case"]["mrbmo"]
     assert len(per) == res["config"]["n_cases"]
     assert res["protocol"]["summary"]["mrbmo"]["rmse"] == pytest.approx(sum(p["rmse"] for p in per) / len(per))
-    # the spread over random split seeds is consistent with the per-seed values and names the issue's target
+    # the spread over random split seeds is consistent with the per-seed values and names the reference RMSE
     per_seed = [v["lm"] for v in res["random_split_lm_over_seeds"].values()]
     assert s["lm_random_n_splits"] == len(per_seed) == len(res["config"]["random_split_seeds"])
     lo, med, hi = (s[f"lm_random_rmse_{k}_over_seeds_mm"] for k in ("min", "median", "max"))
     assert lo <= med <= hi and s["lm_random_rmse_mean_over_seeds_mm"] == pytest.approx(sum(per_seed) / len(per_seed))
-    assert s["lm_random_n_splits_at_most_target"] == sum(v <= s["issue_target_lm_random_rmse_mm"] for v in per_seed)
+    assert s["lm_random_n_splits_at_most_reference"] == sum(v <= s["reference_lm_random_rmse_mm"] for v in per_seed)
     assert lo <= s["lm_random_rmse_mm"] <= hi
     w = res["protocol"]["wilcoxon"]["lm"]["rmse"]
     n = res["config"]["n_cases"]

@@ -2,23 +2,63 @@
 
 import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from robocal.experiments import irb120_mrbmo_gnn as exp
 from robocal.experiments.irb120_mrbmo_gnn import PAPER, Irb120Config, run
 
 FULL = __import__("os").environ.get("ROBOCAL_FULL") == "1"
+
+
+#: what the experiment passed to plot_point_errors, per figure file name (filled by the fixture)
+POINT_FIGURES = {}
 
 
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("irb120")
     cfg = Irb120Config() if FULL else Irb120Config.quick()
-    with warnings.catch_warnings():
+    real = exp.plot_point_errors
+
+    def spy(series, path, **kw):
+        POINT_FIGURES[Path(path).name] = {"series": {k: np.asarray(v) for k, v in series.items()}, **kw}
+        return real(series, path, **kw)
+
+    with warnings.catch_warnings(), pytest.MonkeyPatch.context() as mp:
         warnings.simplefilter("ignore")
+        mp.setattr(exp, "plot_point_errors", spy)
         res = run(out, seed=0, config=cfg)
     return out, res
+
+
+def _table_rmse(md: str, kind: str) -> dict:
+    """stage -> rmse column of one evaluation's table in tables.md."""
+    section = md.split(f"## {kind}:", 1)[1].split("\n## ", 1)[0]
+    rows = [line.split("|")[1:-1] for line in section.splitlines() if line.startswith("| ") and "stage" not in line]
+    return {r[0].strip(): r[1].strip() for r in rows}
+
+
+@pytest.mark.slow
+def test_point_error_figures_show_the_tables_numbers_and_say_what_they_show(quick_results):
+    out, res = quick_results
+    md = (out / "tables.md").read_text()
+    for kind, ev in res["evaluations"].items():
+        fig = POINT_FIGURES[f"point_errors_{kind}.png"]
+        table = _table_rmse(md, kind)
+        assert set(fig["legend_rmse"]) == set(fig["series"]) and set(fig["series"]) <= set(table)
+        for stage, v in fig["legend_rmse"].items():
+            assert v == pytest.approx(ev["stats"][stage]["rmse"]) and f"{v:.3f}" == table[stage], (kind, stage)
+            # every split's held-out points are plotted, pooled
+            assert len(fig["series"][stage]) == ev["stats"][stage]["pooled"]["n"]
+        n = ev["n_splits"]
+        if n > 1:
+            assert f"all {n} " in fig["title"] and "pooled" in fig["title"] and f"mean of {n}" in fig["legend_label"]
+        else:
+            assert "one split" in fig["title"]
+    assert res["evaluations"]["grouped"]["stats"]["before"]["pooled"]["n"] == 1042  # grouped folds cover the data
 
 
 @pytest.mark.slow

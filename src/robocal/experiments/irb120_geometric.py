@@ -44,7 +44,7 @@ from ..errors import IdentifiabilityWarning
 from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
 
-__all__ = ["run", "PAPER", "METHODS", "config"]
+__all__ = ["run", "PAPER", "METHODS", "config", "REFERENCE_LM_RANDOM_MM"]
 
 METHODS = ("pso", "ga", "acor", "rbmo", "mrbmo", "lm")
 _LABEL = {"pso": "PSO", "ga": "GA", "acor": "ACO", "rbmo": "RBMO", "mrbmo": "MRBMO", "lm": "LM",
@@ -128,24 +128,27 @@ def _signed_ranks(a, b) -> tuple[float, float]:
     return float(rk[d > 0].sum()), float(rk[d < 0].sum())
 
 
-#: the project's target for LM on a random 80/20 of RobotCali (issue 4), reported beside what we reach
-ISSUE_TARGET_LM_RANDOM_MM = 1.45
+#: Held-out RMSE (mm) of LM on a random 80/20 split of RobotCali that the dataset supports: an independent
+#: scipy least-squares fit of the 24 DH errors and the fixed point Pd reaches 1.38-1.40 mm there (nominal
+#: 2.66 mm; shared/data/robotcali/SOURCE.md), and 1.45 mm leaves room for the split-to-split spread.
+#: Reported beside what our LM reaches on each split seed.
+REFERENCE_LM_RANDOM_MM = 1.45
 
 
 def _spread(v) -> dict:
-    """Median, min, max of per-split RMSEs and how many are at or below the issue's target."""
+    """Median, min, max of per-split RMSEs and how many are at or below :data:`REFERENCE_LM_RANDOM_MM`."""
     v = np.asarray(v, float)
     return {"n_splits": int(v.size), "rmse_median_over_seeds_mm": float(np.median(v)),
             "rmse_min_over_seeds_mm": float(v.min()), "rmse_max_over_seeds_mm": float(v.max()),
-            "n_splits_at_most_target": int(np.sum(v <= ISSUE_TARGET_LM_RANDOM_MM))}
+            "n_splits_at_most_reference": int(np.sum(v <= REFERENCE_LM_RANDOM_MM))}
 
 
 def _seed_line(label: str, v) -> str:
     d = _spread(v)
     return (f"{label} over {d['n_splits']} random splits: mean {np.mean(v):.3f}, median "
             f"{d['rmse_median_over_seeds_mm']:.3f}, range {d['rmse_min_over_seeds_mm']:.3f}-"
-            f"{d['rmse_max_over_seeds_mm']:.3f} mm; {d['n_splits_at_most_target']} of {d['n_splits']} at or below "
-            f"the issue's {ISSUE_TARGET_LM_RANDOM_MM} mm target.")
+            f"{d['rmse_max_over_seeds_mm']:.3f} mm; {d['n_splits_at_most_reference']} of {d['n_splits']} at or below "
+            f"{REFERENCE_LM_RANDOM_MM} mm (an independent least-squares fit reaches 1.38-1.40 mm).")
 
 
 def _pad(h, n):
@@ -250,7 +253,9 @@ def _plots(out: Path, proto: dict, cfg: dict) -> list[str]:
     files.append("fig6_rmse_boxplot.png")
     pe = proto["point_errors_case0"]
     plot_point_errors({("before" if k == "before" else _LABEL[k]): np.asarray(v) for k, v in pe.items()},
-                      out / "fig8_point_errors.png", title="case 1 held-out points: |cable length error|")
+                      out / "fig8_point_errors.png",
+                      title=f"protocol case 1 of {cfg['n_cases']}: held-out |cable length error| "
+                            "(legend: this case's RMSE; Table 4 is the mean over cases)")
     files.append("fig8_point_errors.png")
     return files
 
@@ -422,7 +427,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
         if not quick else None,
         **{f"{m}_random_{k}": v for m in seed_methods for k, v in _spread([r[m] for r in lm_seeds.values()]).items()},
-        "issue_target_lm_random_rmse_mm": ISSUE_TARGET_LM_RANDOM_MM,
+        "reference_lm_random_rmse_mm": REFERENCE_LM_RANDOM_MM,
         "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
         "lm_grouped_rmse_mm": grouped["lm"]["rmse"],
         "nominal_grouped_rmse_mm": grouped["before"]["rmse"],

@@ -32,10 +32,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import ConvergenceWarning, IdentifiabilityWarning
+from ..nn import torch_threads
 from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
 
@@ -100,9 +102,11 @@ class Irb120Config:
 
     @classmethod
     def quick(cls) -> "Irb120Config":
-        """Reduced sizes for tests (about half a minute on 2 cores)."""
-        return cls(n_cases=2, pop_size=20, max_iter=10, models=("bp", "gnn", "ampso_gnn", "gp"), epochs=60,
-                   tune_budget=8, n_folds=3)
+        """Reduced sizes for tests and smoke runs: 2 protocol cases, 2 grouped folds, 20 epochs of batches of
+        256, an AMPSO budget of 4 candidate trainings, GP kernel learned on 150 samples (about 30 s on 2
+        idle cores)."""
+        return cls(n_cases=2, pop_size=20, max_iter=10, models=("bp", "gnn", "ampso_gnn", "gp"), epochs=20,
+                   batch_size=256, tune_budget=4, gp_subsample=150, n_folds=2)
 
 
 def _compensator(label: str, cfg: Irb120Config, seed: int):
@@ -228,7 +232,7 @@ def _evaluate(kind, data, splits, cfg, seed, models, progress_cb=None) -> dict:
         res["wilcoxon_vs_geometric"] = {
             m: wilcoxon(res["stats"][m]["rmse_per_case"], res["stats"]["geometric"]["rmse_per_case"]) for m in models
         }
-    res["_errors_first"] = runs[0]["errors"]
+    res["_errors"] = [r["errors"] for r in runs]  # per split, for the figures (not written to results.json)
     return res
 
 
@@ -277,13 +281,16 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
     splits = {k: _splits(k, data, cfg, seed) for k in cfg.evaluations}
     bar, task = _progress(progress, sum(map(len, splits.values())), "seed 002: geometric + learned")
     try:
-        for kind in cfg.evaluations:
-            R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models,
-                                (lambda: bar.advance(task)) if bar else None)
+        # one torch and one BLAS thread: the small networks and GP matrices gain nothing from more, and on a
+        # busy shared machine extra threads slow the run several times (the numbers do not change)
+        with torch_threads(1), threadpool_limits(limits=1):
+            for kind in cfg.evaluations:
+                R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models,
+                                    (lambda: bar.advance(task)) if bar else None)
     finally:
         if bar:
             bar.stop()
-    errs_first = {k: R[k].pop("_errors_first") for k in R}
+    errs = {k: R[k].pop("_errors") for k in R}
     summary = _summary(R, models)
     results = {
         "experiment": "irb120 (seed 002): MRBMO geometric calibration + learned residual compensation",
@@ -299,7 +306,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
                           "AMPSO fitness on a validation split of the training samples",
         "time_s": time.perf_counter() - t0,
     }
-    _write_outputs(out, results, R, errs_first, models)
+    _write_outputs(out, results, R, errs, models)
     write_json_atomic(out / "results.json", results)
     return results
 
@@ -323,7 +330,10 @@ def _summary(R: dict, models) -> dict:
     return s
 
 
-def _write_outputs(out: Path, results: dict, R: dict, errs_first: dict, models) -> None:
+_UNIT = {"protocol": "case", "random": "split", "grouped": "fold"}
+
+
+def _write_outputs(out: Path, results: dict, R: dict, errs: dict, models) -> None:
     lines = ["# Seed 002 on RobotCali: geometric + learned compensation (held-out RMSE, mm)\n"]
     for kind, res in R.items():
         lines.append(f"\n## {kind}: {res['split']}; geometric stage: {res['geometric_method']}\n")
@@ -332,15 +342,23 @@ def _write_outputs(out: Path, results: dict, R: dict, errs_first: dict, models) 
     lines.append("\n## Paper (seed 002, Tables 6 and 7, its protocol)\n")
     lines.append(markdown_table(_paper_rows(), ["stage", "rmse", "std", "max"]))
     write_text_atomic(out / "tables.md", "".join(lines))
-    for kind, e in errs_first.items():
-        show = {k: v for k, v in e.items() if k in ("before", "geometric", *models)}
-        plot_point_errors(show, out / f"point_errors_{kind}.png", title=f"RobotCali held-out errors, {kind} split")
+    stages = ("before", "geometric", *models)
+    for kind, per_split in errs.items():
+        # every split's held-out points, pooled; the legend gives the table's RMSE (the mean over splits)
+        n, unit = len(per_split), _UNIT.get(kind, "split")
+        show = {s: np.concatenate([e[s] for e in per_split]) for s in stages if s in per_split[0]}
+        what = (f"{kind}: all {n} {unit}s' held-out points pooled ({len(next(iter(show.values())))} points)"
+                if n > 1 else f"{kind}: held-out points of the one {unit} ({len(next(iter(show.values())))} points)")
+        legend_label = f"RMSE, mean of {n} {unit}s," if n > 1 else "RMSE"
+        plot_point_errors(show, out / f"point_errors_{kind}.png", title=f"RobotCali |cable length error|, {what}",
+                          legend_rmse={s: R[kind]["stats"][s]["rmse"] for s in show}, legend_label=legend_label)
         plot_boxplots({k: np.abs(v) for k, v in show.items()}, out / f"boxplot_{kind}.png",
-                      title=f"|error| per test point, {kind} split", ylabel="|error| (mm)")
+                      title=f"|error| per test point, {what}", ylabel="|error| (mm)")
     for kind, res in R.items():
         curves = res["loss_curves_first_split"]
         if curves:
-            plot_curves(curves, out / f"loss_curves_{kind}.png", title=f"training loss, {kind} split",
+            plot_curves(curves, out / f"loss_curves_{kind}.png",
+                        title=f"training loss, {kind}: {_UNIT.get(kind, 'split')} 1 of {res['n_splits']}",
                         xlabel="epoch", ylabel="MSE (standardised)", logy=True)
 
 

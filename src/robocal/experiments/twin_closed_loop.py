@@ -1,4 +1,8 @@
-"""Two-stage compensation and closed-loop correction on the digital twin (issue 5, "must show" 2 and 3).
+"""Two-stage compensation and closed-loop correction on the IRB 120 digital twin (``robocal reproduce twin``).
+
+What it shows: geometric calibration plus a learned residual model brings
+held-out prediction errors and closed-loop landing errors of a compliant,
+loaded robot down to the measurement noise, and geometry alone does not.
 
 Scenario (chosen before measuring, from the physics, not from the result):
 an ABB IRB 120 twin with DH errors drawn in +-0.5 mm / +-0.2 deg, joint
@@ -38,26 +42,39 @@ given over the converged targets and over all.
 Commands are then executed on the TRUE twin (noise-free tool positions) and
 also measured with tracker noise.
 
+"Before" (the ``nominal`` row) is the nominal robot with only the tracker
+frame (base) fitted on the training data,
+:meth:`robocal.calibrate.GeometricCalibrator.predict_nominal`, the same
+definition as ``robocal calibrate`` and the other experiments.
+
+:func:`run` writes ``results.json``, ``tables.md`` and PNG figures;
+:func:`run_twin_compensation` returns the core numbers as a dict and writes nothing.
+
 Units: mm, radians, kg, N m.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from .. import __version__
 from ..calibrate import ErrorCompensator, GeometricCalibrator
 from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning, DataError, ShapeError
+from ..report import error_stats, markdown_table, write_json_atomic, write_text_atomic
 from ..simulate import make_twin, sample_joints
 from ..validation import check_2d
 
-__all__ = ["TwinResidualModel", "corrected_commands", "run_twin_compensation", "rmse3", "SCENARIO"]
+__all__ = ["TwinResidualModel", "corrected_commands", "run", "run_twin_compensation", "rmse3", "SCENARIO",
+           "QUICK_SIZES"]
 
-#: the scenario of the issue-5 checks
+#: the twin scenario, fixed from the physics before measuring
 SCENARIO = {"robot": "abb_irb120", "dh_error_mm": 0.5, "dh_error_deg": 0.2, "compliance_rad_per_nm": 1e-5,
             "payload_kg": 3.0, "noise_mm": 0.02, "measurement": "position", "margin": 0.05}
 
@@ -227,10 +244,13 @@ def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict
         all), timings.
     """
     with threadpool_limits(limits=1):  # small dense algebra: one BLAS thread is fastest on shared cores
-        return _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate)
+        return _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate)[0]
 
 
-def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate) -> dict:
+def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate,
+         say=lambda msg: None) -> tuple[dict, dict]:
+    """The twin run; returns the JSON-able results and the error vectors per stage (``held_out``,
+    ``closed_loop``: name -> (M, 3) mm, closed loop over the converged targets)."""
     from ..robots import get
 
     robot = get(SCENARIO["robot"])
@@ -242,6 +262,8 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
     y = twin.measure(q, seed=seed + 3)
     yh, nh = twin.measure(qh, seed=seed + 4, return_noise=True)
     noise = rmse3(nh)
+    say(f"twin: {n_train} training poses, {n_test} held-out poses, noise {noise:.3f} mm (3-D RMSE)")
+    errs = {"held_out": {}, "closed_loop": {}}
 
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -255,26 +277,35 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
                       measurement="position", compliance=0.0, payload_kg=0.0, noise_mm=noise_mm, seed=seed)
     compliance_defl = twin.base_frame_positions(qh) - rigid.base_frame_positions(qh)
 
-    def row(pred_meas, pred_true=None):
+    say(f"geometric calibration (LM): {geo_time:.2f} s")
+
+    def row(name, pred_meas, pred_true=None):
         e = yh - pred_meas
-        out = {"rmse_mm": rmse3(e), "ratio_to_noise": rmse3(e) / noise}
+        errs["held_out"][name] = e
+        st = error_stats(e)
+        out = {"rmse_mm": rmse3(e), "ratio_to_noise": rmse3(e) / noise,
+               **{k: st[k] for k in ("rmse", "std", "max", "mean")}}
         if pred_true is not None:
             out["noise_free_rmse_mm"] = rmse3(true_h - pred_true)
         return out
 
-    held = {"nominal": row(cal.predict_nominal(qh)), "geometric": row(cal.predict(qh), cal.predict(qh))}
+    held = {"nominal": row("nominal", cal.predict_nominal(qh)),
+            "geometric": row("geometric", cal.predict(qh), cal.predict(qh))}
 
     # closed-loop targets: the nominal robot's tool positions for the held-out q, in the tracker frame
     targets = twin.nominal.replace(base=twin.true.base).position(qh)
     q_start = qh.copy()
 
-    def landing(qc, s, conv=None):
+    def landing(name, qc, s, conv=None):
         """Landing errors over the converged targets (all when ``conv`` is None) and over all targets."""
         meas, n_l = twin.measure(qc, seed=s, return_noise=True)
         tru = twin.true_values(qc)
         ok = np.ones(len(qc), bool) if conv is None else np.asarray(conv, bool)
         d = np.linalg.norm(tru - targets, axis=1)
-        return {"n_targets": int(len(qc)), "n_converged": int(ok.sum()),
+        errs["closed_loop"][name] = (tru - targets)[ok]
+        st = error_stats((tru - targets)[ok])
+        return {**{f"true_{k}_mm": st[k] for k in ("std", "mean")},
+                "n_targets": int(len(qc)), "n_converged": int(ok.sum()),
                 "true_rmse_mm": rmse3((tru - targets)[ok]), "true_ratio_to_noise": rmse3((tru - targets)[ok]) / noise,
                 "measured_rmse_mm": rmse3((meas - targets)[ok]),
                 "measured_ratio_to_noise": rmse3((meas - targets)[ok]) / rmse3(n_l[ok]),
@@ -282,26 +313,30 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
                 "all_true_rmse_mm": rmse3(tru - targets), "all_true_ratio_to_noise": rmse3(tru - targets) / noise,
                 "unconverged_true_error_mm": d[~ok].tolist()}
 
-    loop = {"open_loop_nominal": landing(qh, seed + 5)}
+    loop = {"open_loop_nominal": landing("open_loop_nominal", qh, seed + 5)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
         qg, ig = corrected_commands(cal.robot_, targets, q_start)
-    loop["geometric"] = landing(qg, seed + 6, ig["converged"])
+    loop["geometric"] = landing("geometric", qg, seed + 6, ig["converged"])
+    say(f"closed loop, geometric model: landing RMSE {loop['geometric']['true_rmse_mm']:.3f} mm")
     learned = {}
     for i, (name, kw) in enumerate((models or _default_models()).items()):
         kw = dict(kw)
         m = TwinResidualModel(base_rotation=np.asarray(cal.robot_.base)[:3, :3], seed=seed, **kw).fit(q, res)
         pr = m.predict(qh)
-        held[name] = {**row(cal.predict(qh) + pr, cal.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
+        held[name] = {**row(name, cal.predict(qh) + pr, cal.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
+        say(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {held[name]['rmse_mm']:.3f} mm")
         t1 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             qc, ic = corrected_commands(cal.robot_, targets, q_start, m.predict)
-            loop[name] = {**landing(qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
+            loop[name] = {**landing(name, qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
                           "time_s": time.perf_counter() - t1}
             if check_library_compensate and kw.get("frame") == "instrument" and not kw.get("per_output", True):
                 ql, il = m.estimators_[0].compensate(cal.robot_, targets, q0=q_start, tol=1e-4, return_info=True)
-                loop[name + " (ErrorCompensator.compensate)"] = landing(ql, seed + 7 + i, il["converged"])
+                lib = name + " (ErrorCompensator.compensate)"
+                loop[lib] = landing(lib, ql, seed + 7 + i, il["converged"])
+        say(f"closed loop, {name}: landing RMSE {loop[name]['true_rmse_mm']:.3f} mm")
         learned[name] = kw
     return {
         "scenario": {**SCENARIO, "compliance_rad_per_nm": compliance, "payload_kg": payload_kg, "noise_mm": noise_mm,
@@ -315,4 +350,178 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
         "geometric_time_s": geo_time,
         "held_out": held,
         "closed_loop": loop,
+    }, errs
+
+
+#: sizes of ``run(quick=True)``: a smoke run of the whole pipeline (well under a minute on 2 cores)
+QUICK_SIZES = {"n_train": 300, "n_test": 150}
+
+_STAGE_DESC = {
+    "nominal": "nominal robot, tracker frame fitted (before calibration)",
+    "geometric": "geometric calibration (LM: DH + base + tool)",
+    "open_loop_nominal": "nominal commands, no correction",
+}
+
+
+def _stats(e) -> dict:
+    """``error_stats`` of 3-D errors (M, 3); NaN when there are none (no converged target)."""
+    if len(e) == 0:
+        return {"rmse": float("nan"), "std": float("nan"), "max": float("nan"), "mean": float("nan"), "n": 0}
+    return error_stats(e)
+
+
+def _stage_desc(name: str, models: dict) -> str:
+    if name in _STAGE_DESC:
+        return _STAGE_DESC[name]
+    base = name.replace(" (ErrorCompensator.compensate)", "")
+    kw = models.get(base, {})
+    d = (f"geometric + learned residual ({kw.get('model', '?')}, {kw.get('frame', 'joint1')} frame"
+         f"{', one model per axis' if kw.get('per_output', True) else ''})")
+    if name != base:
+        d += ", commands from ErrorCompensator.compensate"
+    return d
+
+
+def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, n_train: int = 500,
+        n_test: int = 1000) -> dict:
+    """Run the twin experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
+
+    Geometric calibration, then the learned residual model (default: one GP
+    per axis in the joint-1 frame), scored on held-out poses and in the
+    closed loop (corrected commands executed on the true twin), against the
+    tracker noise.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder (created).
+    quick : bool
+        Reduced sizes for tests and smoke runs: at most :data:`QUICK_SIZES`
+        (300 training, 150 held-out poses); about 15 s on 2 cores.
+    seed : int
+        Seeds the twin, the poses, the noise and the learners.
+    progress : bool
+        Print one line per stage to stderr.
+    n_train, n_test : int
+        Training poses and held-out poses (scoring and closed-loop targets).
+
+    Returns
+    -------
+    dict
+        The content of ``results.json``: :func:`run_twin_compensation`'s
+        numbers plus ``stats`` (held-out and closed-loop ``rmse``, ``std``,
+        ``max``, ``mean`` per stage, mm), ``summary``, ``config``, the seed,
+        the package version and ``time_s``.
+    """
+    t0 = time.perf_counter()
+    if quick:
+        n_train, n_test = min(int(n_train), QUICK_SIZES["n_train"]), min(int(n_test), QUICK_SIZES["n_test"])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def say(msg: str) -> None:
+        if progress:
+            print(f"[twin {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    models = _default_models()
+    with threadpool_limits(limits=1):
+        res, errs = _run(n_train, n_test, models, SCENARIO["compliance_rad_per_nm"], SCENARIO["payload_kg"],
+                         SCENARIO["noise_mm"], seed, False, say)
+    stats = {part: {name: _stats(e) for name, e in errs[part].items()} for part in ("held_out", "closed_loop")}
+    best = min(models, key=lambda m: res["held_out"][m]["rmse_mm"])
+    summary = {
+        "noise_rmse_mm": res["noise_rmse_mm"],
+        "nominal_held_out_rmse_mm": res["held_out"]["nominal"]["rmse_mm"],
+        "geometric_held_out_rmse_mm": res["held_out"]["geometric"]["rmse_mm"],
+        "learned_held_out_rmse_mm": res["held_out"][best]["rmse_mm"],
+        "learned_held_out_ratio_to_noise": res["held_out"][best]["ratio_to_noise"],
+        "open_loop_landing_rmse_mm": res["closed_loop"]["open_loop_nominal"]["true_rmse_mm"],
+        "geometric_landing_rmse_mm": res["closed_loop"]["geometric"]["true_rmse_mm"],
+        "learned_landing_rmse_mm": res["closed_loop"][best]["true_rmse_mm"],
+        "learned_landing_ratio_to_noise": res["closed_loop"][best]["true_ratio_to_noise"],
+        "learned_n_converged": res["closed_loop"][best]["n_converged"],
+        "n_targets": res["closed_loop"][best]["n_targets"],
+        "best_model": best,
     }
+    results = {
+        "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
+        "robocal_version": __version__,
+        "seed": int(seed),
+        "quick": bool(quick),
+        "config": {"n_train": n_train, "n_test": n_test, "models": models, "scenario": dict(SCENARIO),
+                   "closed_loop": "q <- q + J(q)^+ (p* - robot.position(q) - e(q)) until |predicted landing - "
+                                  "target| < 1e-4 mm; commands executed on the true (noise-free) twin and "
+                                  "measured with tracker noise",
+                   "errors": "3-D position errors, mm: rmse = sqrt(mean |e|^2); std, max, mean of |e|"},
+        **res,
+        "stats": stats,
+        "summary": summary,
+    }
+    files = _twin_outputs(out, results, errs, models)
+    results["figures"] = files
+    results["time_s"] = time.perf_counter() - t0
+    write_json_atomic(out / "results.json", results)
+    say(f"wrote {out / 'results.json'}, tables.md and {len(files)} figures")
+    return results
+
+
+def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
+    from ..report.figures import plot_histograms
+
+    noise = R["noise_rmse_mm"]
+    held_rows = []
+    for name, h in R["held_out"].items():
+        held_rows.append({"stage": name, "what": _stage_desc(name, models), "rmse": h["rmse"], "std": h["std"],
+                          "max": h["max"], "mean": h["mean"], "rmse / noise": h["ratio_to_noise"],
+                          "noise-free rmse": h.get("noise_free_rmse_mm")})
+    loop_rows = []
+    for name, c in R["closed_loop"].items():
+        st = R["stats"]["closed_loop"][name]
+        loop_rows.append({"commands": name, "what": _stage_desc(name, models), "converged": f"{c['n_converged']}/"
+                          f"{c['n_targets']}", "rmse": st["rmse"], "std": st["std"], "max": st["max"],
+                          "mean": st["mean"], "rmse / noise": c["true_ratio_to_noise"],
+                          "measured rmse": c["measured_rmse_mm"], "rmse, all targets": c["all_true_rmse_mm"]})
+    sc = R["scenario"]
+    floor = [{"quantity": "tracker noise, 3-D RMSE of the held-out measurements", "mm": noise},
+             {"quantity": f"expected: {sc['noise_mm']:g} mm per coordinate x sqrt(3)",
+              "mm": R["noise_rmse_expected_mm"]},
+             {"quantity": "joint compliance deflection (payload + links), RMS over held-out poses",
+              "mm": R["compliance_deflection_rmse_mm"]},
+             {"quantity": f"of which the {sc['payload_kg']:g} kg payload", "mm": R["payload_part_rmse_mm"]}]
+    md = [
+        "# twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
+        "",
+        f"Twin: DH errors +-{sc['dh_error_mm']:g} mm / +-{sc['dh_error_deg']:g} deg, joint compliance "
+        f"{sc['compliance_rad_per_nm']:g} rad/(N m) under gravity with a {sc['payload_kg']:g} kg payload, tracker "
+        f"noise {sc['noise_mm']:g} mm per coordinate. {sc['n_train']} training poses, {sc['n_test']} held-out poses "
+        f"(Latin hypercube in joint space), seed {R['seed']}{', quick' if R['quick'] else ''}. "
+        f"Geometric stage: {R['geometric_identified']} parameters identified, {len(R['geometric_fixed'])} fixed. "
+        "Errors are 3-D distances (mm): rmse = sqrt(mean |e|^2); std, max, mean of |e|.",
+        "",
+        "## Held-out poses: measured minus predicted position (mm)",
+        markdown_table(held_rows),
+        "",
+        "## Closed loop: true landing minus target (mm), over the converged targets",
+        "Targets are the nominal robot's tool positions of the held-out poses in the tracker frame; the corrected "
+        "command is executed on the true twin. 'measured rmse' is the landing as the tracker sees it (with noise); "
+        "'rmse, all targets' includes targets whose corrected command did not converge.",
+        "",
+        markdown_table(loop_rows),
+        "",
+        "## Noise floor and non-geometric error size",
+        markdown_table(floor),
+        "",
+    ]
+    write_text_atomic(out / "tables.md", "\n".join(md))
+    files = []
+    held = {k: np.linalg.norm(v, axis=1) for k, v in errs["held_out"].items()}
+    nl = f"noise {noise:.3f} mm"
+    plot_histograms(held, out / "held_out_errors.png", vline=noise, logx=True, vline_label=nl,
+                    title=f"held-out |measured - predicted| per stage ({len(next(iter(held.values())))} poses)",
+                    xlabel="|error| (mm, log scale)")
+    files.append("held_out_errors.png")
+    loop = {k: np.linalg.norm(v, axis=1) for k, v in errs["closed_loop"].items() if len(v)}
+    plot_histograms(loop, out / "closed_loop_landing_errors.png", vline=noise, logx=True, vline_label=nl,
+                    title="closed loop: |true landing - target| (converged targets)", xlabel="|error| (mm, log scale)")
+    files.append("closed_loop_landing_errors.png")
+    return files
