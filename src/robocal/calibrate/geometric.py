@@ -56,6 +56,7 @@ DEFAULT_BOUNDS = {
     "base_length_mm": 10.0,
     "base_angle_deg": 1.0,
     "tool_mm": 10.0,
+    "tool_angle_deg": 1.0,
     "pd_mm": 20.0,
     "offset_mm": 20.0,
 }
@@ -77,7 +78,7 @@ class GeometricCalibrator:
     ----------
     robot : SerialRobot
         Nominal robot (DH table, base, tool). Not modified.
-    measurement : {"distance", "position", "base_position"} or Measurement
+    measurement : {"distance", "position", "base_position", "pose", "markers"} or Measurement
         What the data hold: ``"distance"`` (one cable length per sample to an
         unknown fixed point, y of shape (M,)), ``"position"`` (tool x, y, z in an
         external instrument frame, (M, 3)), ``"base_position"`` (tool x, y, z in
@@ -113,12 +114,26 @@ class GeometricCalibrator:
         Relative tolerance of the identifiability test: a scaled column whose
         residual after projection on the kept columns is below ``rank_tol`` is
         unidentifiable.
-    relinearize : int
+    relinearize : int or None
         ``"lm"`` only: after a fit, re-run the identifiability test at the
         estimate and, if parameters fixed at the nominal geometry became
         identifiable, continue with them (at most this many extra rounds).
-        Default 0: such parameters are redundant to first order and, freed,
-        tend to drift to implausible values for a negligible gain.
+        Default None: 0 on the DH path (such DH parameters are redundant to
+        first order and, freed, tend to drift to implausible values for a
+        negligible gain) and 2 on the general chain (an axis tilt that the
+        nominal geometry hides, e.g. of the last joint when the nominal tool
+        point lies on its axis, is a real error; leaving it fixed costs about
+        0.02 mm on a UR10 twin).
+    parameterization : {"auto", "dh", "chain"}
+        ``"dh"``: the DH parameters of a :class:`SerialRobot`; ``"chain"``: the
+        general chain's errors (six per joint frame, reduced to the minimal set,
+        :mod:`robocal.kinematics.chain`), continuous at parallel axes; ``"auto"``
+        (default): DH for a SerialRobot with position or distance data, the chain
+        for a Chain / URDF robot and for pose or marker data.
+    rotation_weight : float
+        ``measurement="pose"``: mm per rad of orientation residual (default 100).
+    n_markers : int
+        ``measurement="markers"``: markers on the tool (default 3).
     fallback_to_initial : bool
         Population methods: if the best point found is not better on the
         training data than the initial values (nominal geometry, fitted
@@ -156,7 +171,8 @@ class GeometricCalibrator:
 
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
-                 rank_tol=1e-6, relinearize=0, fallback_to_initial=True, method_params=None):
+                 rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
+                 parameterization="auto", rotation_weight=100.0, n_markers=3):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -173,12 +189,16 @@ class GeometricCalibrator:
         self.relinearize = relinearize
         self.fallback_to_initial = fallback_to_initial
         self.method_params = method_params
+        self.parameterization = parameterization
+        self.rotation_weight = rotation_weight
+        self.n_markers = n_markers
 
     # ------------------------------------------------------------------ sklearn plumbing
     def get_params(self, deep: bool = True) -> dict:
         """Hyperparameters as a dict (scikit-learn protocol)."""
         keys = ["robot", "measurement", "method", "identify", "session_offsets", "bounds", "pop_size",
-                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "fallback_to_initial", "method_params"]
+                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "fallback_to_initial", "method_params",
+                "parameterization", "rotation_weight", "n_markers"]
         return {k: getattr(self, k) for k in keys}
 
     def set_params(self, **params) -> "GeometricCalibrator":
@@ -194,6 +214,55 @@ class GeometricCalibrator:
                 f"measurement={self.measurement!r}, method={self.method!r})")
 
     # ------------------------------------------------------------------ helpers
+    def _model_robot(self, kind: str):
+        """The robot the fit works on: the DH kernel, or the general chain (its errors as parameters).
+
+        ``parameterization="auto"`` keeps a :class:`SerialRobot` on its DH parameters for
+        position and distance data and uses the general chain for a :class:`Chain` input
+        and for measurements that need the tool orientation (pose, markers).
+        """
+        from ..kinematics.chain import Chain
+        from ..kinematics.chain_robot import ChainRobot, as_chain_robot
+
+        r = self.robot
+        par = self.parameterization
+        if par not in ("auto", "dh", "chain"):
+            raise DataError(f"parameterization must be 'auto', 'dh' or 'chain', got {par!r}.")
+        needs_frames = bool(getattr(MEASUREMENTS.get(kind), "needs_frames", False))
+        if isinstance(r, (Chain, ChainRobot)):
+            if par == "dh":
+                raise DataError("parameterization='dh' needs a DH robot (SerialRobot); this robot is a general "
+                                "chain: use parameterization='chain' (or 'auto').")
+            return as_chain_robot(r)
+        if not hasattr(r, "param_jacobian") or not hasattr(r, "revolute"):
+            raise DataError(f"robot must be a SerialRobot, Chain or ChainRobot (a serial chain), got {type(r).__name__}.")
+        if par == "chain" or (par == "auto" and needs_frames):
+            if par == "dh":
+                raise DataError(f"measurement {kind!r} needs the tool orientation, which the DH path does not give; "
+                                "use parameterization='chain' (or 'auto').")
+            return as_chain_robot(r)
+        if par == "dh" and needs_frames:
+            raise DataError(f"measurement {kind!r} needs the tool orientation, which the DH path does not give; "
+                            "use parameterization='chain' (or 'auto').")
+        return r
+
+    @staticmethod
+    def _layout(robot):
+        from ..kinematics.layout import serial_layout
+
+        lay = getattr(robot, "layout", None)
+        return lay if lay is not None else serial_layout(robot)
+
+    def _relinearize_rounds(self, robot) -> int:
+        """Rounds of re-testing identifiability at the estimate: ``relinearize``, or by default 0 on
+        the DH path and 2 on the general chain (whose errors freed at the estimate are physical)."""
+        r = self.relinearize
+        if r is None:
+            return 2 if hasattr(robot, "chain") else 0
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise DataError(f"relinearize must be a non-negative integer or None (automatic), got {r!r}.")
+        return int(r)
+
     def _check_method(self) -> str:
         m = str(self.method).lower()
         if m == "lm":
@@ -203,14 +272,14 @@ class GeometricCalibrator:
             raise UnknownNameError(f"unknown calibration method {self.method!r}; choose 'lm' or one of {', '.join(v for v in valid if v != 'lm')}.")
         return m
 
-    def _robot_groups(self, names: list[str], n: int) -> list[str]:
-        return ["dh" if i < 4 * n else ("base" if i < 4 * n + 6 else "tool") for i in range(len(names))]
+    def _robot_groups(self, robot) -> list[str]:
+        """Per robot parameter: "dh" (geometry of a joint), "base" or "tool"."""
+        return [g if g in ("base", "tool") else "dh" for g in self._layout(robot).groups]
 
     def _candidates(self, robot, meas) -> list[int]:
         """Indices into the full vector (robot params then extras) of the candidate parameters."""
         names = robot.param_names()
-        n = robot.n_joints
-        groups = self._robot_groups(names, n)
+        groups = self._robot_groups(robot)
         ident = self.identify
         if isinstance(ident, str):
             if ident not in _IDENTIFY_PRESETS:
@@ -236,20 +305,22 @@ class GeometricCalibrator:
                     )
         want |= {i for i, g in enumerate(groups) if g in meas.robot_groups}
         want -= {i for i, g in enumerate(groups) if g in meas.robot_excluded}
+        if hasattr(robot, "chain") and ident == "dh" or (isinstance(ident, str) and ident in _IDENTIFY_PRESETS
+                                                          and hasattr(robot, "chain")):
+            # general chain: of each joint's six errors only the structurally minimal ones are candidates
+            # (the others commute with the joint and are carried by later frames)
+            minimal = set(robot.chain.minimal_params("pose"))
+            want = {i for i in want if groups[i] != "dh" or names[i] in minimal}
         D = len(names)
         return sorted(want) + [D + k for k in range(len(meas.extra_names()))]
 
-    def _priority(self, idx: int, n: int) -> tuple:
-        D = 4 * n + 9
-        if idx >= D:
+    def _priority(self, idx: int, groups: list[str]) -> tuple:
+        """Order of the identifiability test: measurement extras, base, tool, then joint geometry."""
+        if idx >= len(groups):
             return (0, idx)
-        if idx >= 4 * n + 6:
-            return (2, idx)
-        if idx >= 4 * n:
-            return (1, idx)
-        return (3, idx)
+        return ({"base": 1, "tool": 2}.get(groups[idx], 3), idx)
 
-    def _half_widths(self, all_names: list[str], n: int) -> tuple[np.ndarray, np.ndarray]:
+    def _half_widths(self, all_names: list[str], robot) -> tuple[np.ndarray, np.ndarray]:
         """Default (lo, hi) delta bounds for every parameter of the full vector."""
         cfg = dict(DEFAULT_BOUNDS)
         per_name: dict = {}
@@ -281,21 +352,21 @@ class GeometricCalibrator:
             cfg["dh_length_mm"], cfg["dh_angle_deg"] = lm, ad
         hw = np.zeros(len(all_names))
         is_angle = np.zeros(len(all_names), bool)
+        lay = self._layout(robot)
+        groups = self._robot_groups(robot)
+        D = lay.size
+        keys = {"dh": ("dh_length_mm", "dh_angle_deg"), "base": ("base_length_mm", "base_angle_deg"),
+                "tool": ("tool_mm", "tool_angle_deg")}
         for i, nm in enumerate(all_names):
-            if i < 4 * n:
-                col = i % 4
-                ang = col in (0, 3)
-                hw[i] = np.deg2rad(cfg["dh_angle_deg"]) if ang else cfg["dh_length_mm"]
+            if i < D:
+                ang = bool(lay.is_angle[i])
+                lk, ak = keys[groups[i]]
+                hw[i] = np.deg2rad(cfg[ak]) if ang else cfg[lk]
                 is_angle[i] = ang
-            elif i < 4 * n + 3:
-                hw[i] = cfg["base_length_mm"]
-            elif i < 4 * n + 6:
-                hw[i] = np.deg2rad(cfg["base_angle_deg"])
-                is_angle[i] = True
-            elif i < 4 * n + 9:
-                hw[i] = cfg["tool_mm"]
             elif nm.startswith("pd_"):
                 hw[i] = cfg["pd_mm"]
+            elif nm.startswith("marker"):
+                hw[i] = cfg["tool_mm"]
             else:
                 hw[i] = cfg["offset_mm"]
         lo, hi = -hw, hw.copy()
@@ -305,7 +376,7 @@ class GeometricCalibrator:
             lo[i], hi[i] = a * s, c * s
         return lo, hi
 
-    def _identifiability(self, J: np.ndarray, cand: list[int], all_names: list[str], n: int):
+    def _identifiability(self, J: np.ndarray, cand: list[int], all_names: list[str], groups: list[str]):
         """Priority-ordered rank test on the column-scaled Jacobian.
 
         Returns kept indices (in candidate order), fixed indices, merged map and
@@ -313,7 +384,7 @@ class GeometricCalibrator:
         """
         cols = J[:, cand]
         norms = np.linalg.norm(cols, axis=0)
-        order = sorted(range(len(cand)), key=lambda k: self._priority(cand[k], n))
+        order = sorted(range(len(cand)), key=lambda k: self._priority(cand[k], groups))
         kept: list[int] = []
         fixed: list[int] = []
         basis = np.zeros((cols.shape[0], 0))
@@ -381,9 +452,8 @@ class GeometricCalibrator:
 
     def _fit(self, q, y, groups):
         t_start = time.perf_counter()
-        robot = self.robot
-        if not hasattr(robot, "param_jacobian"):
-            raise DataError(f"robot must be a SerialRobot (with param_jacobian), got {type(robot).__name__}.")
+        kind0 = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", None)
+        robot = self._model_robot(kind0)
         method = self._check_method()
         n = robot.n_joints
         q = check_joints(q, n, "q", getattr(robot, "revolute", None))
@@ -404,6 +474,10 @@ class GeometricCalibrator:
                 raise DataError("session_offsets=True needs groups=<session label per sample> in fit(q, y, groups).")
             sessions = list(dict.fromkeys(groups.tolist()))
             meas = DistanceMeasurement(sessions=sessions)
+        elif isinstance(self.measurement, str) and self.measurement == "pose":
+            meas = get_measurement("pose", rotation_weight=self.rotation_weight)
+        elif isinstance(self.measurement, str) and self.measurement == "markers":
+            meas = get_measurement("markers", n_markers=self.n_markers)
         else:
             meas = get_measurement(self.measurement)
         Y = meas.check_y(y, M, "y")
@@ -423,22 +497,25 @@ class GeometricCalibrator:
 
         # ---- initial values
         theta0 = np.concatenate([robot.param_vector(), np.zeros(len(meas.extra_names()))])
+        lay = self._layout(robot)
+        rgroups = self._robot_groups(robot)
         if "base" in meas.robot_groups:
-            theta0[4 * n:4 * n + 6] = self._register_base(robot, q, Y)
+            theta0[lay.slice("base")] = self._register_base(robot, q, meas.registration_points(Y))
         r0 = robot.from_param_vector(theta0[:D])
-        extras0 = meas.init_extras(r0.position(q), Y, groups)
+        extras0 = meas.init_extras(r0.position(q), Y, groups) if not getattr(meas, "needs_frames", False) \
+            else meas.init_extras_from_frames(r0.fk(q), Y, groups)
         extras0 = self._refine_extras(meas, r0, q, Y, groups, extras0)
         theta0[D:] = extras0
         self._theta_nominal = np.concatenate([robot.param_vector(), extras0])
         self._theta_initial = theta0.copy()  # nominal robot, registered base, fitted extras
-        self._fit_reference(robot, kind, q, Y)
+        self._fit_reference(robot, meas, q, Y)
 
         # ---- identifiability
         J = meas.jacobian(r0, q, theta0[D:], groups).reshape(n_eq, -1)
-        kept, fixed, merged, cond = self._identifiability(J, cand, all_names, n)
+        kept, fixed, merged, cond = self._identifiability(J, cand, all_names, rgroups)
         rounds = [{"at": "initial", "n_identified": len(kept), "fixed": [all_names[i] for i in fixed],
                    "condition_number": cond}]
-        lo_all, hi_all = self._half_widths(all_names, n)
+        lo_all, hi_all = self._half_widths(all_names, robot)
         unbounded = method == "lm" and self.bounds is None  # a local least-squares method needs no search box
 
         # ---- optimise
@@ -446,7 +523,9 @@ class GeometricCalibrator:
         theta = theta0.copy()
         hist: dict = {}
         n_iter = 0
-        for rnd in range(1 + (int(self.relinearize) if method == "lm" else 0)):
+        relin = self._relinearize_rounds(robot)
+        self.relinearize_ = relin
+        for rnd in range(1 + (relin if method == "lm" else 0)):
             free = np.asarray(kept, int)
             if unbounded:
                 lb, ub = np.full(free.size, -np.inf), np.full(free.size, np.inf)
@@ -464,13 +543,13 @@ class GeometricCalibrator:
                 if key == "time_s" and hist.get(key):
                     v = [t + hist[key][-1] for t in v]
                 hist.setdefault(key, []).extend(v if not hist.get(key) else v[1:])
-            if rnd == int(self.relinearize) or method != "lm":
+            if rnd == relin or method != "lm":
                 break
             # identifiability re-checked at the estimate: parameters redundant at the nominal
             # geometry can become identifiable once the others moved
             rb = robot.from_param_vector(theta[:D])
             J = meas.jacobian(rb, q, theta[D:], groups).reshape(n_eq, -1)
-            kept2, fixed2, merged2, cond2 = self._identifiability(J, cand, all_names, n)
+            kept2, fixed2, merged2, cond2 = self._identifiability(J, cand, all_names, rgroups)
             if set(kept2) <= set(kept):
                 break
             rounds.append({"at": f"estimate after round {rnd + 1}", "n_identified": len(kept2),
@@ -496,6 +575,7 @@ class GeometricCalibrator:
         self.condition_number_ = cond
         self.measurement_ = meas
         self.method_ = method
+        self.robot_nominal_ = robot
         self.robot_ = robot.from_param_vector(theta[:D])
         self.extras_ = dict(zip(meas.extra_names(), theta[D:].tolist()))
         if isinstance(meas, DistanceMeasurement) and meas.sessions:
@@ -504,7 +584,7 @@ class GeometricCalibrator:
             meas.default_offset = float(np.sum(theta[D + 3:] * counts) / max(counts.sum(), 1))
         nominal = self._theta_nominal
         self.errors_ = {all_names[i]: float(theta[i] - (nominal[i] if i < D else 0.0)) for i in kept}
-        self._warn_implausible(n)
+        self._warn_implausible(robot)
         self.history_ = hist
         self.n_iter_ = int(n_iter)
         self.stop_reason_ = stop
@@ -520,12 +600,15 @@ class GeometricCalibrator:
     PLAUSIBLE_LENGTH_MM = 20.0
     PLAUSIBLE_ANGLE_DEG = 5.0
 
-    def _warn_implausible(self, n: int) -> None:
+    def _warn_implausible(self, robot) -> None:
         big = []
+        lay = self._layout(robot)
+        geometry = {nm for nm, g in zip(lay.names, self._robot_groups(robot)) if g == "dh"}
+        angles = {nm for nm, a in zip(lay.names, lay.is_angle) if a}
         for nm, v in self.errors_.items():
-            if nm not in self.param_names_[: 4 * n]:
+            if nm not in geometry:
                 continue
-            if nm.startswith(("theta", "alpha")):
+            if nm in angles:
                 if abs(np.rad2deg(v)) > self.PLAUSIBLE_ANGLE_DEG:
                     big.append(f"{nm} {np.rad2deg(v):+.1f} deg")
             elif abs(v) > self.PLAUSIBLE_LENGTH_MM:
@@ -538,7 +621,7 @@ class GeometricCalibrator:
                 advice.append("per-session sensor offsets (session_offsets=True with groups; --session-offsets)")
             if self.bounds is None:
                 advice.append("a search box around the nominal geometry (bounds='box'; --bounds box)")
-            elif self.method == "lm" and int(self.relinearize) > 0:
+            elif self.method == "lm" and getattr(self, "relinearize_", 0) > 0:
                 advice.append("relinearize=0, which keeps redundant parameters at nominal")
             else:
                 advice.append("tighter bounds (e.g. bounds=(2, 1); --bounds 2,1)")
@@ -551,17 +634,18 @@ class GeometricCalibrator:
                 stacklevel=5,
             )
 
-    def _fit_reference(self, robot, kind, q, Y) -> None:
+    def _fit_reference(self, robot, meas, q, Y) -> None:
         """Fit the "before" reference: nominal geometry, measurement setup only (see :meth:`predict_nominal`)."""
-        ref_meas = DistanceMeasurement() if kind == "distance" else get_measurement(kind)
+        ref_meas = meas.without_sessions()
         D = len(robot.param_names())
         theta = np.concatenate([robot.param_vector(), np.zeros(len(ref_meas.extra_names()))])
         if "base" in ref_meas.robot_groups:
-            theta[4 * robot.n_joints:4 * robot.n_joints + 6] = self._register_base(robot, q, Y)
+            theta[self._layout(robot).slice("base")] = self._register_base(robot, q, ref_meas.registration_points(Y))
         r0 = robot.from_param_vector(theta[:D])
-        theta[D:] = self._refine_extras(ref_meas, r0, q, Y, None, ref_meas.init_extras(r0.position(q), Y, None))
-        names = robot.param_names()
-        groups = self._robot_groups(names, robot.n_joints)
+        init = ref_meas.init_extras(r0.position(q), Y, None) if not getattr(ref_meas, "needs_frames", False) \
+            else ref_meas.init_extras_from_frames(r0.fk(q), Y, None)
+        theta[D:] = self._refine_extras(ref_meas, r0, q, Y, None, init)
+        groups = self._robot_groups(robot)
         free = np.array([i for i, g in enumerate(groups) if g in ref_meas.robot_groups] +
                         [D + k for k in range(len(ref_meas.extra_names()))], int)
         M = q.shape[0]
@@ -573,7 +657,7 @@ class GeometricCalibrator:
 
             def fun(x):
                 th, rb = at(x)
-                return (ref_meas.predict(rb, q, th[D:], None) - Y).ravel()
+                return ref_meas.residual_vector(ref_meas.predict(rb, q, th[D:], None), Y)
 
             def jac(x):
                 th, rb = at(x)
@@ -589,12 +673,12 @@ class GeometricCalibrator:
         """Least-squares fit of the measurement extras alone, the robot held nominal."""
         if extras0.size == 0:
             return extras0
-        D = len(robot.param_names())
         M = q.shape[0]
-        pos = robot.position(q)
 
         def fun(e):
-            return (meas.from_positions(pos, e, groups) - Y).ravel()
+            return meas.residual_vector(meas.predict(robot, q, e, groups), Y)
+
+        D = len(robot.param_names())
 
         def jac(e):
             return meas.jacobian(robot, q, e, groups).reshape(M * meas.n_values, -1)[:, D:]
@@ -616,6 +700,8 @@ class GeometricCalibrator:
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = yc - R @ pc
+        if hasattr(robot, "chain"):  # a chain's base parameters are errors right-multiplied onto its base
+            return matrix_to_pose(np.linalg.solve(robot.base, T))
         return matrix_to_pose(T)
 
     def _fit_lm(self, robot, meas, q, Y, groups, theta0, free, lb, ub):
@@ -674,9 +760,12 @@ class GeometricCalibrator:
             P = X.shape[0]
             th = np.broadcast_to(theta0, (P, theta0.size)).copy()
             th[:, free] += X
-            pos = tool_positions_batch(robot, q, th[:, :D])
-            pred = meas.from_positions(pos, th[:, D:], groups)
-            return np.sqrt(np.sum((pred - Y) ** 2, axis=(1, 2)) / M)
+            if getattr(meas, "needs_frames", False):
+                pred = meas.from_frames(robot.fk_from_params(q, th[:, :D]), th[:, D:], groups)
+            else:
+                pred = meas.from_positions(tool_positions_batch(robot, q, th[:, :D]), th[:, D:], groups)
+            r = meas.residual_vector(pred, Y).reshape(P, -1)
+            return np.sqrt(np.sum(r**2, axis=1) / M)
 
         prob = Problem(f, lb, ub, name=f"geometric-{meas.kind}")
         res = minimize(prob, method, pop_size=self.pop_size, max_iter=self.max_iter, tol=self.tol,
@@ -738,10 +827,10 @@ class GeometricCalibrator:
         ``groups`` is accepted for symmetry with :meth:`predict` and ignored.
         """
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot, "revolute", None))
-        D = len(self.robot.param_names())
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        D = len(self.robot_nominal_.param_names())
         th = self._theta_reference
-        rb = self.robot.from_param_vector(th[:D])
+        rb = self.robot_nominal_.from_param_vector(th[:D])
         out = self._reference_measurement.predict(rb, q, th[D:], None)
         return out[:, 0] if self.measurement_.n_values == 1 else out
 
@@ -750,7 +839,8 @@ class GeometricCalibrator:
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
         Y = self.measurement_.check_y(y, q.shape[0], "y")
-        r = Y - self.measurement_.predict(self.robot_, q, self.theta_[len(self.robot_.param_names()):], groups)
+        pred = self.measurement_.predict(self.robot_, q, self.theta_[len(self.robot_.param_names()):], groups)
+        r = self.measurement_.difference(Y, pred)
         return r[:, 0] if self.measurement_.n_values == 1 else r
 
     def score(self, q, y, groups=None) -> float:
@@ -762,7 +852,11 @@ class GeometricCalibrator:
     def dh_table(self) -> list[dict]:
         """Calibrated DH table, one row per joint: nominal, calibrated and error (mm, deg)."""
         self._check_fitted()
-        nom = np.asarray(self.robot.dh, float)
+        if not hasattr(self.robot_nominal_, "dh"):
+            raise DataError("this calibration uses the general chain parameterisation, which has no DH table; "
+                            "use parameter rows (robocal.calibrate.runner.parameter_rows) or export it "
+                            "(robocal.calibrate.export).")
+        nom = np.asarray(self.robot_nominal_.dh, float)
         cal = np.asarray(self.robot_.dh, float)
         rows = []
         for j in range(nom.shape[0]):
@@ -779,7 +873,7 @@ class GeometricCalibrator:
     def to_json(self) -> dict:
         """JSON-able dict of the fitted calibration (versioned)."""
         self._check_fitted()
-        rb = self.robot
+        rb = self.robot_nominal_
         return {
             "format": FORMAT,
             "version": FORMAT_VERSION,
@@ -790,7 +884,8 @@ class GeometricCalibrator:
                 "session_offsets": bool(self.session_offsets), "pop_size": self.pop_size,
                 "max_iter": self.max_iter, "tol": self.tol, "patience": self.patience,
                 "seed": self.seed if isinstance(self.seed, (int, type(None))) else None,
-                "rank_tol": self.rank_tol,
+                "rank_tol": self.rank_tol, "parameterization": self.parameterization,
+                "rotation_weight": self.rotation_weight, "n_markers": self.n_markers,
             },
             "robot": _robot_to_dict(rb),
             "calibrated_robot": _robot_to_dict(self.robot_),
@@ -806,7 +901,7 @@ class GeometricCalibrator:
             "condition_number": self.condition_number_ if np.isfinite(self.condition_number_) else None,
             "errors": self.errors_,
             "extras": self.extras_,
-            "dh_table": self.dh_table(),
+            "dh_table": self.dh_table() if hasattr(rb, "dh") else None,
             "history": self.history_,
             "train_rmse_mm": self.train_rmse_,
             "n_samples": self.n_samples_,
@@ -845,10 +940,12 @@ class GeometricCalibrator:
                 meas = DistanceMeasurement(sessions=mdesc.get("sessions") or None,
                                            default_offset=mdesc.get("default_offset", 0.0))
             else:
-                meas = get_measurement(mdesc["kind"])
+                meas = get_measurement(mdesc["kind"], **{k: v for k, v in mdesc.items() if k != "kind"})
             self = cls(robot, measurement=hp["measurement"], method=hp["method"], identify=hp["identify"],
                        session_offsets=hp["session_offsets"], pop_size=hp["pop_size"], max_iter=hp["max_iter"],
-                       tol=hp["tol"], patience=hp.get("patience"), seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6))
+                       tol=hp["tol"], patience=hp.get("patience"), seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6),
+                       parameterization=hp.get("parameterization", "auto"), rotation_weight=hp.get("rotation_weight", 100.0),
+                       n_markers=hp.get("n_markers", 3))
             theta = np.asarray(obj["theta"], float)
             D = len(robot.param_names())
             self.theta_ = theta
@@ -856,9 +953,8 @@ class GeometricCalibrator:
             self._theta_initial = np.asarray(obj["theta_initial"], float)
             ref = obj.get("theta_reference")
             self._theta_reference = np.asarray(obj["theta_initial"] if ref is None else ref, float)
-            self._reference_measurement = get_measurement(mdesc["kind"]) if mdesc["kind"] != "distance" \
-                else DistanceMeasurement()
-            if ref is None:  # files of robocal < 0.2: the reference had the session offsets
+            self._reference_measurement = meas.without_sessions()
+            if ref is None:  # older files: the reference had the session offsets
                 self._reference_measurement = meas
             self.param_names_ = list(obj["param_names"])
             self.identified_ = list(obj["identified"])
@@ -868,6 +964,7 @@ class GeometricCalibrator:
             self.condition_number_ = float("inf") if cn is None else float(cn)
             self.measurement_ = meas
             self.method_ = hp["method"]
+            self.robot_nominal_ = robot
             self.robot_ = robot.from_param_vector(theta[:D])
             self.extras_ = dict(obj["extras"])
             self.errors_ = {k: float(v) for k, v in obj["errors"].items()}
@@ -910,6 +1007,8 @@ def load_calibration(path) -> GeometricCalibrator:
 
 
 def _robot_to_dict(r) -> dict:
+    if hasattr(r, "chain"):
+        return r.to_dict()
     return {
         "name": getattr(r, "name", ""),
         "convention": getattr(r, "convention", "dh"),
@@ -924,6 +1023,10 @@ def _robot_to_dict(r) -> dict:
 def _robot_from_dict(d: dict):
     from ..kinematics import SerialRobot
 
+    if d.get("type") == "chain":
+        from ..kinematics.chain_robot import ChainRobot
+
+        return ChainRobot.from_dict(d)
     return SerialRobot(d["name"], np.asarray(d["dh"], float), convention=d["convention"],
                        joint_types=d["joint_types"],
                        limits=None if d["limits"] is None else np.asarray(d["limits"], float),

@@ -1,13 +1,15 @@
-"""robocal.measure: measurement models (instrument frame position, draw-wire distance, base-frame position)."""
+"""robocal.measure: measurement models (instrument frame position, full pose, several markers, draw-wire distance, base-frame position)."""
 
-from .models import (MEASUREMENTS, BasePositionMeasurement, DistanceMeasurement, Measurement,
-                     PositionMeasurement, get_measurement, tool_positions_batch)
+from .models import (MEASUREMENTS, BasePositionMeasurement, DistanceMeasurement, MarkersMeasurement, Measurement,
+                     PoseMeasurement, PositionMeasurement, get_measurement, tool_positions_batch)
 
 __all__ = [
     "Measurement",
     "PositionMeasurement",
     "DistanceMeasurement",
     "BasePositionMeasurement",
+    "PoseMeasurement",
+    "MarkersMeasurement",
     "MEASUREMENTS",
     "get_measurement",
     "tool_positions_batch",

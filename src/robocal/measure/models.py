@@ -41,6 +41,8 @@ __all__ = [
     "PositionMeasurement",
     "DistanceMeasurement",
     "BasePositionMeasurement",
+    "PoseMeasurement",
+    "MarkersMeasurement",
     "MEASUREMENTS",
     "get_measurement",
     "tool_positions_batch",
@@ -94,6 +96,29 @@ class Measurement:
     robot_groups: tuple[str, ...] = ()
     robot_excluded: tuple[str, ...] = ()
     description = ""
+    #: the model needs tool frames (orientation), not only tool points: general chains only
+    needs_frames = False
+
+    # ---------------------------------------------------------------- residuals
+    def difference(self, y: np.ndarray, pred: np.ndarray) -> np.ndarray:
+        """Measured minus predicted values, (M, n_values) (mm; rad for orientations)."""
+        return np.asarray(y, float) - np.asarray(pred, float)
+
+    def residual_vector(self, pred: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Least-squares residuals (predicted minus measured, weighted), flattened over (M, n_values).
+
+        ``pred`` may carry leading population axes: (..., M, n_values) -> (..., M * n_values).
+        """
+        r = np.asarray(pred, float) - np.asarray(y, float)
+        return r.reshape(*r.shape[:-2], -1)
+
+    def without_sessions(self) -> "Measurement":
+        """The same model without per-session parameters (the "before" reference's model)."""
+        return self
+
+    def registration_points(self, y: np.ndarray) -> np.ndarray:
+        """Points (M, 3) that a rigid registration of the nominal tool points should match (mm)."""
+        return np.asarray(y, float)[:, :3]
 
     # ---------------------------------------------------------------- extras
     def extra_names(self) -> list[str]:
@@ -375,6 +400,9 @@ class DistanceMeasurement(Measurement):
     def to_dict(self) -> dict:
         return {"kind": self.kind, "sessions": list(self.sessions), "default_offset": self.default_offset}
 
+    def without_sessions(self) -> "DistanceMeasurement":
+        return DistanceMeasurement()
+
     def __repr__(self) -> str:
         return f"DistanceMeasurement(sessions={len(self.sessions)})"
 
@@ -437,7 +465,7 @@ class LeastSquaresProblem:
     def residuals(self, x) -> np.ndarray:
         """Predicted minus measured values, flattened (M * n_values,), mm."""
         chain, ex = self._state(x)
-        return (self.meas.values_from_chain(chain, ex, self.sidx) - self.y).ravel()
+        return self.meas.residual_vector(self.meas.values_from_chain(chain, ex, self.sidx), self.y)
 
     def jacobian_t(self, x) -> np.ndarray:
         """Transposed Jacobian of :meth:`residuals`, shape (k, M * n_values), C-contiguous."""
@@ -454,10 +482,202 @@ def _label(x) -> str:
     return str(x)
 
 
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) of rotation matrices (..., 3, 3), rad."""
+    from scipy.spatial.transform import Rotation
+
+    sh = R.shape[:-2]
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(*sh, 3)
+
+
+class PoseMeasurement(Measurement):
+    """Full tool pose in an external instrument frame (laser tracker with a 6-DoF probe).
+
+    Values per sample: ``x, y, z`` (mm) and the orientation ``rx, ry, rz`` of the
+    tool frame in the instrument frame, rad, in robocal's pose convention
+    (``R = Rz(rz) Ry(ry) Rx(rx)``, :func:`robocal.kinematics.frames.pose_to_matrix`).
+    Orientation residuals are rotation vectors ``log(R_measured R_predicted^T)``
+    (world frame, rad); in the least-squares problem they are weighted by
+    ``rotation_weight`` mm per rad against the position residuals (default 100:
+    1 mrad of orientation error counts as 0.1 mm, roughly a tracker's 6-DoF probe
+    accuracy ratio). Unknowns: the instrument frame (robot ``base``) and the tool
+    frame (``tool``, all six for a general chain).
+
+    Parameters
+    ----------
+    rotation_weight : float
+        mm per rad; positive.
+    """
+
+    kind = "pose"
+    n_values = 6
+    columns = ("x", "y", "z", "rx", "ry", "rz")
+    robot_groups = ("base", "tool")
+    description = "tool x, y, z (mm) and orientation rx, ry, rz in the instrument frame"
+    needs_frames = True
+
+    def __init__(self, rotation_weight: float = 100.0):
+        w = float(rotation_weight)
+        if not np.isfinite(w) or w <= 0:
+            raise DataError(f"rotation_weight must be a positive number (mm per rad), got {rotation_weight!r}.")
+        self.rotation_weight = w
+
+    @staticmethod
+    def _pose(p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        from ..kinematics.frames import matrix_to_pose
+
+        T = np.zeros(R.shape[:-2] + (4, 4))
+        T[..., :3, :3] = R
+        T[..., :3, 3] = p
+        T[..., 3, 3] = 1.0
+        return matrix_to_pose(T)
+
+    @staticmethod
+    def _R(y: np.ndarray) -> np.ndarray:
+        from ..kinematics.frames import pose_to_matrix
+
+        return pose_to_matrix(np.concatenate([np.zeros(y.shape[:-1] + (3,)), y[..., 3:6]], axis=-1))[..., :3, :3]
+
+    def from_frames(self, frames, extras, groups=None):
+        frames = np.asarray(frames, float)
+        return self._pose(frames[..., :3, 3], frames[..., :3, :3])
+
+    def from_positions(self, positions, extras, groups=None):
+        raise DataError("the pose measurement needs tool frames, not only positions; calibrate a general chain "
+                        "(parameterization='chain').")
+
+    def predict(self, robot, q, extras=None, groups=None):
+        return self.from_frames(robot.fk(q), None)
+
+    def values_from_chain(self, chain, extras, sidx):
+        return self._pose(chain.position, chain.R)
+
+    def difference(self, y, pred):
+        y, pred = np.asarray(y, float), np.asarray(pred, float)
+        rot = _rotvec(self._R(y) @ np.swapaxes(self._R(pred), -1, -2))
+        return np.concatenate([y[..., :3] - pred[..., :3], rot], axis=-1)
+
+    def residual_vector(self, pred, y):
+        d = -self.difference(y, pred)  # predicted minus measured
+        d[..., 3:] *= self.rotation_weight
+        return d.reshape(*d.shape[:-2], -1)
+
+    def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns):
+        if len(extra_columns):
+            raise ShapeError(f"measurement {self.kind!r} has no extra parameters; got extra columns {list(extra_columns)}.")
+        Jt = chain.jacobian_t(robot_columns, rows="pose").copy()  # (k, 6, M): velocity, world angular velocity
+        Jt[:, 3:] *= self.rotation_weight
+        return np.ascontiguousarray(Jt.transpose(0, 2, 1)).reshape(Jt.shape[0], -1)
+
+    def jacobian(self, robot, q, extras=None, groups=None):
+        chain = robot.chain_frames(q)
+        JT = self.jacobian_t_from_chain(chain, extras, None, np.arange(robot.n_params), [])
+        return JT.T.reshape(q.shape[0], 6, -1)
+
+    def init_extras_from_frames(self, frames, y, groups=None):
+        return np.zeros(0)
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "rotation_weight": self.rotation_weight}
+
+    def __repr__(self) -> str:
+        return f"PoseMeasurement(rotation_weight={self.rotation_weight:g})"
+
+
+class MarkersMeasurement(Measurement):
+    """Several markers on one tool, each measured in one instrument frame (tracker, camera system).
+
+    Values per sample: ``x1, y1, z1, ..., xm, ym, zm`` (mm), the positions of the
+    ``m`` markers in the instrument frame. Unknowns: the instrument frame (robot
+    ``base``) and each marker's offset on the flange (extras ``marker<k>_x, _y,
+    _z``, mm, in the tool frame); the robot's ``tool`` is redundant with the
+    offsets and never identified.
+
+    Parameters
+    ----------
+    n_markers : int
+        Number of markers, at least 1.
+    """
+
+    kind = "markers"
+    robot_groups = ("base",)
+    robot_excluded = ("tool",)
+    description = "x, y, z of each marker in the instrument frame, mm"
+    needs_frames = True
+
+    def __init__(self, n_markers: int = 3):
+        if isinstance(n_markers, bool) or not isinstance(n_markers, (int, np.integer)) or n_markers < 1:
+            raise DataError(f"n_markers must be a positive integer, got {n_markers!r}.")
+        self.n_markers = int(n_markers)
+        self.n_values = 3 * self.n_markers
+        self.columns = tuple(f"{c}{k + 1}" for k in range(self.n_markers) for c in "xyz")
+
+    def extra_names(self) -> list[str]:
+        return [f"marker{k + 1}_{c}" for k in range(self.n_markers) for c in "xyz"]
+
+    def registration_points(self, y):
+        return np.asarray(y, float).reshape(len(y), self.n_markers, 3).mean(axis=1)
+
+    def from_frames(self, frames, extras, groups=None):
+        frames = np.asarray(frames, float)
+        o = np.asarray(extras, float).reshape(*np.shape(extras)[:-1], self.n_markers, 3)  # (..., m, 3)
+        R, p = frames[..., :3, :3], frames[..., :3, 3]  # (..., M, 3, 3), (..., M, 3)
+        pts = p[..., None, :] + np.einsum("...mij,...kj->...mki", R, o)
+        return pts.reshape(*pts.shape[:-2], -1)
+
+    def from_positions(self, positions, extras, groups=None):
+        raise DataError("the markers measurement needs tool frames; calibrate a general chain (parameterization='chain').")
+
+    def predict(self, robot, q, extras=None, groups=None):
+        return self.from_frames(robot.fk(q), extras)
+
+    def values_from_chain(self, chain, extras, sidx):
+        o = np.asarray(extras, float).reshape(self.n_markers, 3)
+        pts = chain.position[:, None, :] + np.einsum("mij,kj->mki", chain.R, o)
+        return pts.reshape(pts.shape[0], -1)
+
+    def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns):
+        o = np.asarray(extras, float).reshape(self.n_markers, 3)
+        R = chain.R  # (M, 3, 3)
+        M = R.shape[0]
+        rc, ec = np.asarray(robot_columns, np.intp), np.asarray(extra_columns, np.intp)
+        JT = np.zeros((rc.size + ec.size, M, self.n_markers, 3))
+        if rc.size:
+            Jt = chain.jacobian_t(rc, rows="pose")  # (k, 6, M)
+            v, w = Jt[:, :3].transpose(0, 2, 1), Jt[:, 3:].transpose(0, 2, 1)  # (k, M, 3)
+            for k in range(self.n_markers):
+                d = R @ o[k]  # (M, 3): marker arm from the tool point
+                JT[: rc.size, :, k] = v + np.cross(w, d[None])
+        for j, c in enumerate(ec, start=rc.size):
+            k, comp = divmod(int(c), 3)
+            JT[j, :, k] = R[:, :, comp]
+        return np.ascontiguousarray(JT.reshape(JT.shape[0], -1))
+
+    def jacobian(self, robot, q, extras=None, groups=None):
+        chain = robot.chain_frames(q)
+        JT = self.jacobian_t_from_chain(chain, extras, None, np.arange(robot.n_params), np.arange(3 * self.n_markers))
+        return JT.T.reshape(q.shape[0], self.n_values, -1)
+
+    def init_extras_from_frames(self, frames, y, groups=None):
+        """Marker offsets from the registered nominal frames: mean of R^T (y_k - p), mm."""
+        frames = np.asarray(frames, float)
+        R, p = frames[:, :3, :3], frames[:, :3, 3]
+        Y = np.asarray(y, float).reshape(len(y), self.n_markers, 3)
+        return np.einsum("mji,mkj->mki", R, Y - p[:, None, :]).mean(axis=0).ravel()
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "n_markers": self.n_markers}
+
+    def __repr__(self) -> str:
+        return f"MarkersMeasurement(n_markers={self.n_markers})"
+
+
 MEASUREMENTS = {
     "position": PositionMeasurement,
     "distance": DistanceMeasurement,
     "base_position": BasePositionMeasurement,
+    "pose": PoseMeasurement,
+    "markers": MarkersMeasurement,
 }
 
 
