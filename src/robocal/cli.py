@@ -251,6 +251,20 @@ class Measurement(str, Enum):
     distance = "distance"
     position = "position"
     base_position = "base_position"
+    pose = "pose"
+    markers = "markers"
+
+
+class Parameterization(str, Enum):
+    auto = "auto"
+    dh = "dh"
+    chain = "chain"
+
+
+_ROBOT_HELP = "Catalog robot name (see `robocal robots`) or a robot file: URDF, DH/MDH table (YAML/CSV), transform sequence."
+_MEAS_HELP = ("distance (draw wire: column L), position (tracker: x, y, z), base_position (x, y, z in the base frame), "
+              "pose (6-DoF probe: x, y, z and rx, ry, rz in --angle-unit), markers (x1, y1, z1, ..., per marker; "
+              "see --markers).")
 
 
 class SplitKind(str, Enum):
@@ -262,8 +276,13 @@ class SplitKind(str, Enum):
 @app.command()
 def calibrate(
     data: Path = typer.Argument(..., help="CSV/xlsx/parquet of joint values and measurements."),
-    robot: str = typer.Option("abb_irb120", help="Catalog robot name (see `robocal robots`)."),
-    measurement: Measurement = typer.Option(Measurement.distance, help="distance (draw wire), position (laser tracker), base_position."),
+    robot: str = typer.Option("abb_irb120", help=_ROBOT_HELP),
+    measurement: Measurement = typer.Option(Measurement.distance, help=_MEAS_HELP),
+    markers: int = typer.Option(3, min=1, help="markers only: number of markers on the tool (columns x1..zN)."),
+    rotation_weight: float = typer.Option(100.0, min=1e-9, help="pose only: mm per rad of orientation residual."),
+    parameterization: Parameterization = typer.Option(Parameterization.auto, help="dh (DH parameters), chain (six errors per joint frame, continuous at parallel axes) or auto (dh for DH robots with position/distance data)."),
+    base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain (default: the root)."),
+    tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain (default: the single leaf)."),
     method: str = typer.Option("lm", help="Optimizer name (see `robocal optimizers`)."),
     out: Path = typer.Option(Path("results/calibrate"), help="Output folder."),
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP + " Canonical names q1..qn, L, x, y, z, run."),
@@ -275,7 +294,7 @@ def calibrate(
     bounds: Optional[str] = typer.Option(None, help="Search box around nominal: 'box' (the default box), 'MM,DEG' DH half-widths (e.g. 5,2), or omit for unbounded LM."),
     pop_size: int = typer.Option(50, min=1, help="Population size (population methods)."),
     max_iter: int = typer.Option(50, min=1, help="Iteration budget (population methods)."),
-    relinearize: int = typer.Option(0, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (reaches the full least-squares optimum; freed parameters may take implausible values)."),
+    relinearize: Optional[int] = typer.Option(None, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (default: 0 for DH, 2 for the chain; on DH freed parameters may take implausible values)."),
     seed: int = typer.Option(0, min=0, help="Random seed."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
@@ -302,15 +321,18 @@ def calibrate(
         angle_unit=angle_unit.value, split=split.value, session_offsets=session_offsets,
         run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
         bounds=box, pop_size=pop_size, max_iter=max_iter, relinearize=relinearize, unit_check=not no_unit_check,
+        base_link=base_link, tip_link=tip_link, n_markers=markers, rotation_weight=rotation_weight,
+        parameterization=parameterization.value,
     )
-    console.print(_table(f"{robot} calibration, {measurement.value}, {method} ({res['split']})", res["table"]))
+    console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
+                         f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
     console.print(_files_line(res["files"]), soft_wrap=True)
 
 
 @app.command()
 def simulate(
-    robot: str = typer.Option("abb_irb120", help="Catalog robot name."),
+    robot: str = typer.Option("abb_irb120", help=_ROBOT_HELP),
     n: int = typer.Option(300, help="Number of poses (1 to 1,000,000)."),
     measurement: Measurement = typer.Option(Measurement.position),
     out: Path = typer.Option(Path("results/simulate"), help="Output folder (writes data.csv and data_truth.json)."),

@@ -25,11 +25,28 @@ from ..validation import check_finite
 __all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
            "parameter_rows", "residual_table"]
 
-_MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"]}
+_MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"],
+              "pose": ["x", "y", "z", "rx", "ry", "rz"], "markers": None}
+#: orientation columns of a pose file: angles in the file's --angle-unit
+_POSE_ANGLES = ["rx", "ry", "rz"]
+
+
+def measurement_columns(measurement: str, n_markers: int = 3) -> list[str]:
+    """Canonical measured-value columns of a measurement kind.
+
+    ``distance``: ``L``; ``position`` and ``base_position``: ``x, y, z`` (mm); ``pose``:
+    ``x, y, z`` (mm) and ``rx, ry, rz`` (the tool frame's orientation, ``R = Rz(rz) Ry(ry) Rx(rx)``,
+    in the file's angle unit); ``markers``: ``x1, y1, z1, ..., xm, ym, zm`` (mm), one triple per marker.
+    """
+    if measurement not in _MEAS_COLS:
+        raise DataError(f"measurement must be one of {sorted(_MEAS_COLS)}, got {measurement!r}.")
+    if measurement == "markers":
+        return [f"{c}{k + 1}" for k in range(int(n_markers)) for c in "xyz"]
+    return list(_MEAS_COLS[measurement])
 
 
 def _require_serial(robot, name: str) -> None:
-    if not hasattr(robot, "param_jacobian") or not hasattr(robot, "revolute"):
+    if not hasattr(robot, "revolute") or not (hasattr(robot, "param_jacobian") or hasattr(robot, "layout")):
         raise DataError(
             f"robot {name!r} is a {type(robot).__name__} (a parallel robot): `calibrate` identifies serial chains "
             "only. Pass a serial robot (see `robocal robots`); for the Delta robot's angle compensation run "
@@ -39,7 +56,7 @@ def _require_serial(robot, name: str) -> None:
 
 def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, str] | None = None,
                       angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None,
-                      unit_check: bool = True):
+                      unit_check: bool = True, n_markers: int = 3):
     """Read joint values, measurements and optional run labels for ``robot``.
 
     Parameters
@@ -65,23 +82,33 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
     y : ndarray, shape (M,) or (M, 3), mm
     run : ndarray, shape (M,) or None
     """
-    if measurement not in _MEAS_COLS:
-        raise DataError(f"measurement must be one of {sorted(_MEAS_COLS)}, got {measurement!r}.")
+    ycols = measurement_columns(measurement, n_markers)
     _require_serial(robot, getattr(robot, "name", "robot"))
     n = robot.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
     revolute = [c for c, r in zip(qcols, robot.revolute) if r]
-    ycols = _MEAS_COLS[measurement]
     df = read_table(path, columns=columns, required=qcols, angle_columns=revolute, angle_unit=angle_unit,
                     angle_limits=_limits(robot, revolute), unit_check=unit_check, numeric=ycols)
     missing = [c for c in ycols if c not in df.columns]
+    if measurement == "markers":
+        import re as _re
+
+        found = sorted({int(m.group(1)) for c in df.columns if (m := _re.fullmatch(r"[xyz]([1-9][0-9]*)", c))})
+        if missing or (found and max(found) != int(n_markers)):
+            raise DataError(
+                f"{path}: --markers {n_markers} needs columns {', '.join(ycols)}; the file has marker columns for "
+                f"marker(s) {found or 'none'} ({[c for c in df.columns if c[:1] in 'xyz' and c[1:].isdigit()]}). "
+                f"Pass --markers {max(found) if found else 'N'} or map the columns with --col x1=..., y1=....")
     if missing:
-        other = [k for k, v in _MEAS_COLS.items() if all(c in df.columns for c in v)]
+        other = [k for k, v in _MEAS_COLS.items() if v is not None and all(c in df.columns for c in v)]
         hint = f" The file has the columns of {other}: did you mean --measurement {other[0]}?" if other else \
             " Map them with --col (e.g. --col L=wire)."
         raise DataError(f"{path}: measurement kind {measurement!r} needs column(s) {ycols}, missing {missing}; "
                         f"the file has {list(df.columns)}.{hint}")
     y = check_finite(df[ycols].to_numpy(dtype=float), f"{path} columns {ycols}")
+    if measurement == "pose" and angle_unit == "deg":
+        y = y.copy()
+        y[:, 3:6] = np.deg2rad(y[:, 3:6])
     y = y[:, 0] if len(ycols) == 1 else y
     run = None
     if "run" in df.columns:
@@ -109,8 +136,13 @@ def _limits(robot, cols: Sequence[str]) -> dict | None:
 
 
 def _point_errors(e: np.ndarray) -> np.ndarray:
-    """Per-point error (mm): |residual| for distances (M,), its norm for positions (M, 3)."""
-    return np.linalg.norm(e, axis=1) if e.ndim == 2 else e
+    """Per-point error (mm): |residual| for distances (M,), the norm of the position part for positions (M, 3)
+    and poses (M, 6; orientation left out), the RMS over markers of their position errors (M, 3m)."""
+    if e.ndim == 1:
+        return e
+    if e.shape[1] == 6:
+        return np.linalg.norm(e[:, :3], axis=1)
+    return np.sqrt(np.mean(np.sum(e.reshape(len(e), -1, 3) ** 2, axis=-1), axis=1))
 
 
 def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -139,10 +171,6 @@ def _fold_stats(errs: list[np.ndarray]) -> dict:
     return {**out, "n": pooled.get("n"), "pooled": pooled, "per_fold_rmse": [p["rmse"] for p in per], "n_folds": len(per)}
 
 
-def _angle_param(name: str) -> bool:
-    return name.startswith(("theta", "alpha", "base_r"))
-
-
 def parameter_rows(cal) -> list[dict]:
     """Every parameter of a fitted calibrator: nominal, calibrated, difference and unit (mm or deg).
 
@@ -160,18 +188,20 @@ def parameter_rows(cal) -> list[dict]:
         (the "before" reference).
     """
     names = cal.param_names_
-    n = cal.robot.n_joints
-    D = len(cal.robot.param_names())
+    model = getattr(cal, "robot_nominal_", cal.robot)
+    lay = cal._layout(model)
+    D = lay.size
     ident = set(cal.identified_)
     ref = np.asarray(getattr(cal, "_theta_reference", cal._theta_initial), float)
     rows = []
     for i, nm in enumerate(names):
-        grp = "dh" if i < 4 * n else ("base" if i < 4 * n + 6 else ("tool" if i < D else "measurement"))
+        grp = (lay.groups[i] if lay.groups[i] in ("base", "tool") else ("dh" if hasattr(model, "dh") else lay.groups[i])) \
+            if i < D else "measurement"
         if i < D:
             nom = float(cal._theta_nominal[i])
         else:  # the "before" reference's value: its fixed point; it has no session offsets
             nom = float(ref[i]) if nm.startswith("pd_") and i < ref.size else 0.0
-        ang = _angle_param(nm)
+        ang = bool(lay.is_angle[i]) if i < D else False
         f = np.rad2deg if ang else float
         cval = float(cal.theta_[i])
         rows.append({"name": nm, "group": grp, "unit": "deg" if ang else "mm", "nominal": float(f(nom)),
@@ -183,16 +213,23 @@ def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, r
     """Header and rows of ``residuals.csv``: inputs and residuals ready for ``robocal compensate fit``.
 
     Joint columns ``q1..qn`` are written in degrees (revolute) and mm (prismatic), the
-    measured columns as read, then ``residual`` (distance) or ``residual_x, residual_y,
-    residual_z`` (positions), mm, and ``run`` when known.
+    measured columns as read (pose orientations in degrees), then ``residual`` (distance) or
+    ``residual_<column>`` per measured column (mm; degrees for a pose's rotation-vector residual),
+    and ``run`` when known.
     """
     n = robot.n_joints
     rev = np.asarray(robot.revolute)
     qout = np.where(rev, np.rad2deg(q), q)
     y2 = y[:, None] if y.ndim == 1 else y
     r2 = residuals[:, None] if residuals.ndim == 1 else residuals
-    ycols = ["L"] if y2.shape[1] == 1 else ["x", "y", "z"]
-    rcols = ["residual"] if r2.shape[1] == 1 else ["residual_x", "residual_y", "residual_z"]
+    if y2.shape[1] == 6:  # pose: orientation in degrees at the border
+        y2, r2 = y2.copy(), r2.copy()
+        y2[:, 3:] = np.rad2deg(y2[:, 3:])
+        r2[:, 3:] = np.rad2deg(r2[:, 3:])
+    k = y2.shape[1]
+    ycols = {1: ["L"], 3: ["x", "y", "z"], 6: ["x", "y", "z", "rx", "ry", "rz"]}.get(
+        k, [f"{c}{m + 1}" for m in range(k // 3) for c in "xyz"])
+    rcols = ["residual"] if k == 1 else [f"residual_{c}" for c in ycols]
     header = [f"q{i + 1}" for i in range(n)] + ycols + rcols
     cols = [qout, y2, r2]
     if run is not None:
@@ -205,7 +242,8 @@ def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, r
 def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
                     out="results/calibrate", columns=None, angle_unit: str = "deg", split: str = "random",
                     session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
-                    progress: bool = False, unit_check: bool = True, **calibrator_kw) -> dict:
+                    progress: bool = False, unit_check: bool = True, base_link: str | None = None,
+                    tip_link: str | None = None, **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
 
     The held-out figures come from calibrations fitted without the test
@@ -229,13 +267,13 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     from .. import robots
     from .geometric import GeometricCalibrator
 
-    rb = robots.get(robot)
-    _require_serial(rb, robot)
+    rb = robots.get(robot, base_link=base_link, tip_link=tip_link) if (base_link or tip_link) else robots.get(robot)
+    _require_serial(rb, str(robot))
     out = Path(out)
     check_writable_dir(out)
     q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
                                   need_run=(split == "grouped" or session_offsets), run_from=run_from,
-                                  unit_check=unit_check)
+                                  unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3))
     t0 = time.perf_counter()
     kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
               progress=progress, **calibrator_kw)
@@ -255,9 +293,10 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
              {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
     res_final = final.residuals(q, y, run)
+    has_dh = hasattr(final.robot_nominal_, "dh")
     files = {
         "calibration": out / "calibration.json",
-        "dh_table": out / "dh_calibrated.csv",
+        **({"dh_table": out / "dh_calibrated.csv"} if has_dh else {}),
         "parameters": out / "parameters.csv",
         "residuals": out / "residuals.csv",
         "figure": out / "point_errors.png",
@@ -265,7 +304,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     }
     results = {
         "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
-        "config": {"robot": robot, "measurement": measurement, "method": method, "angle_unit": angle_unit,
+        "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link,
+                   "parameterization": "dh" if has_dh else "chain", "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
                    "unit_check": unit_check, **{k: v for k, v in calibrator_kw.items()}},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
@@ -278,15 +318,16 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "files": {k: str(v) for k, v in files.items()},
     }
     final.save(files["calibration"])
-    rows = final.dh_table()
-    _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
+    if has_dh:
+        rows = final.dh_table()
+        _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
     prow = parameter_rows(final)
     _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
     header, table_rows = residual_table(rb, q, y, res_final, run)
     _write_csv(files["residuals"], header, table_rows)
     fold_note = "" if n_f == 1 else f", all {n_f} folds' test points"
     plot_point_errors({"nominal": _point_errors(np.concatenate(before)), "calibrated": _point_errors(np.concatenate(after))},
-                      files["figure"], title=f"{robot}: held-out errors ({split_desc.split(' (')[0]}{fold_note})",
+                      files["figure"], title=f"{getattr(rb, 'name', robot)}: held-out errors ({split_desc.split(' (')[0]}{fold_note})",
                       legend_rmse={"nominal": stats_b["rmse"], "calibrated": stats_a["rmse"]},
                       legend_label="RMSE" if n_f == 1 else f"RMSE, mean of {n_f} folds")
     write_json_atomic(files["results"], results)

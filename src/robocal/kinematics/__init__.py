@@ -1,7 +1,8 @@
-"""robocal.kinematics: batched serial (DH / modified DH) and Delta kinematics, frames.
+"""robocal.kinematics: batched serial (DH / modified DH), general-chain and Delta kinematics, frames,
+URDF and robot-file readers.
 
-Units: mm and radians. See :mod:`robocal.kinematics.serial` for the DH
-conventions and :mod:`robocal.kinematics.frames` for pose conventions.
+Units: mm and radians (readers convert declared file units, and URDF metres, once).
+See :mod:`robocal.kinematics.serial` for the DH conventions and :mod:`robocal.kinematics.frames` for pose conventions.
 """
 
 from .frames import (
@@ -43,3 +44,12 @@ __all__ = [
 from .delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta  # noqa: E402
 
 __all__ += ["DeltaRobot", "DeltaErrors", "DeltaWorkspace", "default_delta", "ERROR_PARAM_NAMES"]
+
+# --- general chains, URDF and robot files -----------------------------------
+from .chain import Chain, ChainPass, Joint  # noqa: E402
+from .layout import ParamLayout  # noqa: E402
+from .robotfile import catalog_file, export_catalog, load_robot_file, save_robot_file  # noqa: E402
+from .urdf import load_urdf, urdf_tree  # noqa: E402
+
+__all__ += ["Chain", "ChainPass", "Joint", "ParamLayout", "load_urdf", "urdf_tree", "load_robot_file",
+            "save_robot_file", "export_catalog", "catalog_file"]

@@ -18,7 +18,12 @@ __all__ = ["simulate_dataset", "MEASURED_COLUMNS"]
 #: largest dataset one call writes (poses); a CSV row is about 200 bytes
 MAX_POSES = 1_000_000
 
-MEASURED_COLUMNS = {"position": ("x", "y", "z"), "base_position": ("x", "y", "z"), "distance": ("L",)}
+MEASURED_COLUMNS = {"position": ("x", "y", "z"), "base_position": ("x", "y", "z"), "distance": ("L",),
+                    "pose": ("x", "y", "z", "rx", "ry", "rz"), "markers": ("x1", "y1", "z1", "x2", "y2", "z2",
+                                                                          "x3", "y3", "z3")}
+
+#: marker offsets on the flange of the simulated marker tool (mm, tool frame)
+SIM_MARKERS = ((50.0, 0.0, 30.0), (0.0, 60.0, 40.0), (-40.0, -40.0, 20.0))
 
 
 def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "position", out_dir="results/simulate",
@@ -71,6 +76,14 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
                         f"about {MAX_POSES * 200 / 1e6:.0f} MB of CSV); simulate several files with different seeds.")
     if int(n_sessions) < 1 or int(n_sessions) > int(n):
         raise DataError(f"n_sessions must lie in 1..n ({n}), got {n_sessions}.")
+    if isinstance(robot, str):
+        from .. import robots as _robots
+
+        robot = _robots.get(robot)
+    if measurement in ("pose", "markers") or hasattr(robot, "layout") and not hasattr(robot, "dh"):
+        return _simulate_chain(robot, n=int(n), measurement=measurement, out_dir=out_dir, dh_error_mm=dh_error_mm,
+                               dh_error_deg=dh_error_deg, noise_mm=noise_mm, plan=plan, margin=margin, seed=seed,
+                               stem=stem)
     rng = np.random.default_rng(seed)
     s_twin, s_pose, s_noise = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
     twin = make_twin(robot, dh_error_mm=dh_error_mm, dh_error_deg=dh_error_deg, measurement=measurement,
@@ -97,6 +110,68 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     truth = twin.truth()
     truth.update({"n": int(n), "plan": plan, "margin": margin, "columns": cols, "angle_unit": "deg",
                   "session_offsets_mm": offsets, "thermal_ramp_k": [0.0, float(thermal)], "seed": seed})
+    write_text_atomic(csv_path, "\n".join(lines) + "\n")
+    write_text_atomic(json_path, json.dumps(truth, indent=2))
+    return [csv_path, json_path]
+
+
+def _simulate_chain(robot, *, n, measurement, out_dir, dh_error_mm, dh_error_deg, noise_mm, plan, margin, seed,
+                    stem) -> list[Path]:
+    """Digital twin of a general chain (URDF, transform sequence, or a DH robot compiled to one).
+
+    True robot: the nominal chain with every joint frame's six errors drawn uniformly in
+    +-``dh_error_mm`` / +-``dh_error_deg``, the tool's likewise, and (position, pose and
+    marker data) an instrument frame drawn in +-1000 mm / +-30 deg. Noise: ``noise_mm`` per
+    coordinate, and ``noise_mm / 100`` rad per axis on pose orientations (robocal's default
+    rotation weight of 100 mm per rad). Markers: :data:`SIM_MARKERS` on the flange.
+    """
+    from ..kinematics.chain_robot import as_chain_robot
+    from ..kinematics.frames import matrix_to_pose, pose_to_matrix
+
+    if measurement == "distance":
+        raise DataError("simulating draw-wire distances is available for DH robots; for a general chain use "
+                        "measurement 'position', 'pose' or 'markers'.")
+    nominal = as_chain_robot(robot)
+    lay = nominal.layout
+    rng = np.random.default_rng(seed)
+    s_err, s_pose, s_noise = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
+    er = np.random.default_rng(s_err)
+    ang = np.asarray(lay.is_angle)
+    e = np.where(ang, er.uniform(-1, 1, lay.size) * np.deg2rad(dh_error_deg), er.uniform(-1, 1, lay.size) * dh_error_mm)
+    base = lay.slice("base")
+    if measurement == "base_position":
+        e[base] = 0.0
+    else:
+        e[base] = np.concatenate([er.uniform(-1000, 1000, 3), er.uniform(-1, 1, 3) * np.deg2rad(30.0)])
+    true = nominal.from_param_vector(e)
+    q = sample_joints(nominal, int(n), method=plan, margin=margin, seed=s_pose)
+    T = true.fk(q)
+    nr = np.random.default_rng(s_noise)
+    if measurement in ("position", "base_position"):
+        y = T[:, :3, 3] + nr.normal(0, noise_mm, (n, 3))
+    elif measurement == "pose":
+        dR = pose_to_matrix(np.column_stack([np.zeros((n, 3)), nr.normal(0, noise_mm / 100.0, (n, 3))]))[:, :3, :3]
+        Tm = T.copy()
+        Tm[:, :3, :3] = dR @ T[:, :3, :3]
+        Tm[:, :3, 3] += nr.normal(0, noise_mm, (n, 3))
+        y = matrix_to_pose(Tm)
+        y[:, 3:] = np.rad2deg(y[:, 3:])
+    else:
+        off = np.asarray(SIM_MARKERS)
+        pts = T[:, None, :3, 3] + np.einsum("mij,kj->mki", T[:, :3, :3], off)
+        y = (pts + nr.normal(0, noise_mm, pts.shape)).reshape(n, -1)
+    rev = np.asarray(nominal.revolute)
+    qout = np.where(rev, np.rad2deg(q), q)
+    cols = [f"q{i + 1}" for i in range(q.shape[1])] + list(MEASURED_COLUMNS[measurement])
+    data = np.column_stack([qout, y])
+    lines = [",".join(cols)] + [",".join(repr(float(v)) for v in row) for row in data]
+    out = Path(out_dir)
+    csv_path, json_path = out / f"{stem}.csv", out / f"{stem}_truth.json"
+    truth = {"robot": nominal.name, "kind": "chain", "measurement": measurement, "n": int(n), "plan": plan,
+             "margin": margin, "seed": seed, "columns": cols, "angle_unit": "deg", "noise_mm": noise_mm,
+             "true_errors": dict(zip(lay.names, e.tolist())),
+             "units": {nm: u for nm, u in zip(lay.names, lay.units)},
+             "markers_mm": [list(m) for m in SIM_MARKERS] if measurement == "markers" else None}
     write_text_atomic(csv_path, "\n".join(lines) + "\n")
     write_text_atomic(json_path, json.dumps(truth, indent=2))
     return [csv_path, json_path]
