@@ -11,6 +11,7 @@ the UR10 it must be at least as accurate as the DH path.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,3 +136,60 @@ def test_frame_measurements_bad_input(ur10_chain):
         GeometricCalibrator(ur10_chain, measurement="pose", rotation_weight=-1).fit(q, np.zeros((40, 6)))
     with pytest.raises(DataError, match="parameterization"):
         GeometricCalibrator(rb, measurement="position", parameterization="pox").fit(q, np.zeros((40, 3)))
+
+
+# ---------------------------------------------------------------- through a URDF file and the CLI
+ARM_URDF = Path(__file__).resolve().parents[1] / "kinematics"
+
+
+@pytest.fixture(scope="module")
+def arm_urdf(tmp_path_factory):
+    import sys
+
+    sys.path.insert(0, str(ARM_URDF))
+    from test_urdf import ARM  # the test arm: tilted axes, rpy origins, fixed joints, a prismatic joint
+
+    p = tmp_path_factory.mktemp("urdf") / "arm.urdf"
+    p.write_text(ARM)
+    return p
+
+
+@pytest.mark.parametrize("kind", ["position", "pose", "markers"])
+def test_urdf_twin_calibrates_to_the_noise_floor(arm_urdf, tmp_path, kind):
+    """simulate from a URDF (errors in every joint origin), calibrate through the CLI, held out."""
+    pytest.importorskip("yourdfpy")
+    from typer.testing import CliRunner
+
+    from robocal.cli import app
+
+    run = CliRunner()
+    r = run.invoke(app, ["simulate", "--robot", str(arm_urdf), "--measurement", kind, "--n", "400",
+                         "--noise-mm", str(NOISE), "--out", str(tmp_path / "sim")])
+    assert r.exit_code == 0, r.output
+    r = run.invoke(app, ["calibrate", str(tmp_path / "sim" / "data.csv"), "--robot", str(arm_urdf),
+                         "--measurement", kind, "--out", str(tmp_path / "cal")], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    import json
+
+    res = json.loads((tmp_path / "cal" / "results.json").read_text())
+    assert res["config"]["parameterization"] == "chain"
+    floor = NOISE * np.sqrt(3)
+    assert res["held_out"]["calibrated"]["rmse"] <= 1.1 * floor, res["held_out"]
+    assert res["held_out"]["nominal"]["rmse"] > 5 * floor
+
+
+def test_marker_columns_must_match_markers(arm_urdf, tmp_path):
+    pytest.importorskip("yourdfpy")
+    from typer.testing import CliRunner
+
+    from robocal.cli import app
+
+    run = CliRunner()
+    r = run.invoke(app, ["simulate", "--robot", str(arm_urdf), "--measurement", "markers", "--n", "50",
+                         "--out", str(tmp_path / "sim")])
+    assert r.exit_code == 0, r.output
+    r = run.invoke(app, ["calibrate", str(tmp_path / "sim" / "data.csv"), "--robot", str(arm_urdf),
+                         "--measurement", "markers", "--markers", "2", "--out", str(tmp_path / "cal")],
+                   env={"COLUMNS": "200"})
+    assert r.exit_code == 2
+    assert "--markers 2 needs columns" in r.output and "Pass --markers 3" in r.output

@@ -304,10 +304,10 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     }
     results = {
         "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
-        "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link,
-                   "parameterization": "dh" if has_dh else "chain", "measurement": measurement, "method": method, "angle_unit": angle_unit,
+        "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link, "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
-                   "unit_check": unit_check, **{k: v for k, v in calibrator_kw.items()}},
+                   "unit_check": unit_check, **{k: v for k, v in calibrator_kw.items()},
+                   "parameterization": "dh" if has_dh else "chain"},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
         "nominal_definition": "nominal geometry with only the measurement setup (instrument frame and tool offset, "
                               "or the draw-wire fixed point) fitted on the training samples",
