@@ -88,8 +88,17 @@ def test_tour_chain(tmp_path):
         _check(cmd, p)
     # what the commands said they wrote is there
     for f in ["sim/data.csv", "sim/data_truth.json", "cal/calibration.json", "cal/residuals.csv", "cal/parameters.csv",
-              "model/compensator.pt", "predicted.csv", "corrected.csv", "cal_wire/results.json"]:
+              "model/compensator.pt", "predicted.csv", "corrected.csv", "cal_wire/results.json", "ur10.urdf",
+              "ur10_calibrated.urdf", "cal_urdf/calibration.json"]:
         assert (tmp_path / f).is_file(), f"the tour did not write {f}"
+    # the exported URDF, loaded back as the nominal robot, already explains the data: its "nominal" is calibrated
+    import json
+
+    cal_urdf = json.loads((tmp_path / "cal_urdf" / "results.json").read_text())
+    check = json.loads((tmp_path / "cal_check" / "results.json").read_text())
+    assert check["held_out"]["nominal"]["rmse"] < 1.2 * cal_urdf["held_out"]["calibrated"]["rmse"] + 0.005
+    assert cal_urdf["held_out"]["nominal"]["rmse"] > 10 * cal_urdf["held_out"]["calibrated"]["rmse"]
+    assert (tmp_path / "ur10_kinematics.yaml").read_text().count("yaw:") == 6
     pred = pd.read_csv(tmp_path / "predicted.csv")
     assert [c for c in pred.columns[:6]] == [f"q{i}" for i in range(1, 7)]
     assert {"residual_x_pred", "residual_y_pred", "residual_z_pred"} <= set(pred.columns)

@@ -354,6 +354,61 @@ def simulate(
     console.print(f"wrote {', '.join(str(p) for p in paths)}", soft_wrap=True)
 
 
+class ExportFormat(str, Enum):
+    urdf = "urdf"
+    dh = "dh"
+    mdh = "mdh"
+    ur = "ur"
+    csv = "csv"
+
+
+@app.command()
+def export(
+    cal_dir: Path = typer.Argument(..., help="Folder written by `robocal calibrate` (or its calibration.json)."),
+    format: ExportFormat = typer.Option(..., "--format", help="urdf (the source URDF with the changed joint origins rewritten, or a fresh one), dh / mdh (a DH table file, where the model is one), ur (Universal Robots' kinematics_params_file), csv (every parameter)."),
+    out: Path = typer.Option(..., help="File to write."),
+    without_instrument_frame: bool = typer.Option(False, "--without-instrument-frame", help="Leave the identified instrument frame (world <- robot base) out: the robot alone, for a controller or ROS."),
+    position_only: bool = typer.Option(False, "--position-only", help="dh / mdh only: keep the tool point, not the tool orientation (DH cannot hold a general tool frame)."),
+) -> None:
+    """Write a calibration in a format a controller or ROS reads."""
+    from .calibrate.export import export_calibration
+
+    _out_file(out)
+    kw = {"position_only": True} if position_only and format.value in ("dh", "mdh") else {}
+    path = export_calibration(cal_dir, format.value, out, include_base=not without_instrument_frame, **kw)
+    console.print(f"wrote {path}", soft_wrap=True)
+
+
+class RobotFileFormat(str, Enum):
+    yaml = "yaml"
+    urdf = "urdf"
+
+
+@app.command("robot-file")
+def robot_file(
+    name: str = typer.Argument(..., help="Catalog robot name (see `robocal robots`)."),
+    format: RobotFileFormat = typer.Option(RobotFileFormat.yaml, "--format", help="yaml (DH table, units declared) or urdf."),
+    out: Path = typer.Option(..., help="File to write; copy and edit it for your own robot."),
+) -> None:
+    """Write a catalog robot as a robot file (DH table YAML or URDF), the start of your own robot's file."""
+    from . import robots as catalog
+    from .kinematics.chain import Chain
+
+    rb = catalog.get(name)
+    if not hasattr(rb, "dh"):
+        _fail(f"{name!r} is not a serial robot; only serial catalog robots are written as DH or URDF files.")
+    _out_file(out)
+    if format.value == "yaml":
+        from .kinematics.robotfile import save_robot_file
+
+        path = save_robot_file(rb, out)
+    else:
+        from .calibrate.export import export_urdf
+
+        path = export_urdf(Chain.from_serial(rb), out, source_urdf=False, robot_name=rb.name)
+    console.print(f"wrote {path}", soft_wrap=True)
+
+
 # ------------------------------------------------------------------ reproduce: one table of experiments
 #: command name -> (experiment module, one-line description)
 EXPERIMENTS = {

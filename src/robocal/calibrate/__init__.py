@@ -1,6 +1,10 @@
 """robocal.calibrate: what a user calls on their own robot."""
 
 from .compensate import ErrorCompensator, read_model_meta
+from .export import (EXPORT_FORMATS, calibrated_model, export_calibration, export_dh, export_parameters_csv,
+                     export_ur_params, export_urdf, fit_dh, parameter_table, ur_kinematics)
 from .geometric import GeometricCalibrator, load_calibration
 
-__all__ = ["GeometricCalibrator", "load_calibration", "ErrorCompensator", "read_model_meta"]
+__all__ = ["GeometricCalibrator", "load_calibration", "ErrorCompensator", "read_model_meta", "export_calibration",
+           "calibrated_model", "export_urdf", "export_dh", "fit_dh", "export_ur_params", "ur_kinematics",
+           "parameter_table", "export_parameters_csv", "EXPORT_FORMATS"]
