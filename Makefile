@@ -32,7 +32,7 @@ test-full: $(STAMP)
 bench-peers:
 	sh bench/peers/setup.sh
 	test -x .venv-kin-peers/bin/python || $(PYTHON) -m venv .venv-kin-peers
-	.venv-kin-peers/bin/pip install -q roboticstoolbox-python pybotics pin example-robot-data
+	.venv-kin-peers/bin/pip install -q roboticstoolbox-python pybotics pin example-robot-data pytorch-kinematics
 
 bench: $(STAMP)
 	mkdir -p bench/out
