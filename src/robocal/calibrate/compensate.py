@@ -553,12 +553,28 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         return est
 
 
+def _analytic_position_jacobian(robot):
+    """``q (M, n) -> (M, 3, n)``: the analytic joint Jacobian of the tool position, or None.
+
+    A SerialRobot is compiled once into the general chain (:meth:`Chain.from_serial`, equal
+    to the DH kernel to 1e-9 mm); a ChainRobot or Chain has its own.
+    """
+    from ..kinematics.chain import Chain
+    from ..kinematics.chain_robot import ChainRobot, as_chain_robot
+
+    if isinstance(robot, (Chain, ChainRobot)) or (hasattr(robot, "dh") and hasattr(robot, "convention")):
+        cr = as_chain_robot(robot)
+        return lambda qq: cr.joint_jacobian(qq, rows="position")
+    return None
+
+
 def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_iter: int = 30, fd_step: float = 1e-6):
     """Iterate joint commands until ``robot.position(q) + predict(q)`` is within ``tol`` of ``p_star``.
 
     Each row takes the step ``dq = J(q)^+ (p* - robot.position(q) - predict(q))``
-    (``J`` the central-difference position Jacobian of ``robot``, ``^+`` the
-    pseudo-inverse). A step that does not lower the row's predicted error is
+    (``J`` the analytic joint Jacobian of ``robot``'s tool position, from the general
+    chain; central differences only for a robot-like object with nothing but
+    ``position``; ``^+`` the pseudo-inverse). A step that does not lower the row's predicted error is
     halved and retried from the best command so far (backtracking): near a
     singularity, or for a target just out of reach, the full step overshoots
     and the plain iteration oscillates or wanders off to a joint limit. The
@@ -578,6 +594,7 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
         mm.
     max_iter : int
     fd_step : float
+        Step of the central differences, used only without analytic geometry.
 
     Returns
     -------
@@ -592,6 +609,7 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
     lim = None if lim is None else np.asarray(lim, dtype=float)
     m = len(q)
     eye = np.eye(n) * fd_step
+    jac = _analytic_position_jacobian(robot)
 
     def resid(qq, target):
         return target - (np.asarray(robot.position(qq), dtype=float) + np.asarray(predict(qq), dtype=float))
@@ -606,10 +624,13 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
             it -= 1
             break
         qa = q[active]
-        qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
-        qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
-        diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
-        J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)  # (Ma, 3, n)
+        if jac is not None:
+            J = jac(qa)  # (Ma, 3, n), analytic
+        else:  # a robot-like object without geometry (only position(q)): central differences
+            qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
+            qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
+            diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
+            J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)
         dq = np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active])
         trial = qa + scale[active, None] * dq
         if lim is not None:

@@ -87,9 +87,9 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
     """Batched damped least-squares inverse kinematics.
 
     Each iteration solves ``(J^T W J + lambda^2 I) dq = J^T W e`` for all targets
-    at once, with the pose Jacobian ``J`` (6, n) from forward differences in one
-    batched FK call and a per-target adaptive ``lambda`` (raised when a step does
-    not reduce the error).
+    at once, with the analytic pose Jacobian ``J`` (6, n) of the general chain
+    (:meth:`ChainRobot.joint_jacobian`) and a per-target adaptive ``lambda``
+    (raised when a step does not reduce the error).
 
     Parameters
     ----------
@@ -106,7 +106,7 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
     tol_mm, tol_rad : float
         Convergence tolerances on position and orientation error.
     step : float
-        Finite-difference step (rad or mm).
+        Unused (kept for callers of the finite-difference version).
 
     Returns
     -------
@@ -128,6 +128,9 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
         q = np.broadcast_to(lim.mean(axis=1), (M, n)).copy()
     else:
         q = np.broadcast_to(np.asarray(q0, float), (M, n)).copy()
+    from ..kinematics.chain_robot import as_chain_robot
+
+    chain = as_chain_robot(robot)  # one compile; equal to the DH kernel to 1e-9 mm
     k = 3 if position_only else 6
     w = np.ones(6)
     w[3:] = orientation_weight
@@ -147,14 +150,8 @@ def ik_dls(robot, targets: np.ndarray, q0=None, *, position_only: bool = False, 
             done &= np.linalg.norm(e[:, 3:], axis=1) < tol_rad
         if done.all():
             break
-        # forward-difference pose Jacobian, all joints and targets in one FK call
-        qs = np.concatenate([q[None]] + [(q + step * eye[j])[None] for j in range(n)], axis=0).reshape(-1, n)
-        Ts = robot.fk(qs).reshape(n + 1, M, 4, 4)
-        T0 = Ts[0]
-        J = np.empty((M, k, n))
-        for j in range(n):  # loop over joints (n <= 7), not samples
-            d = _pose_error(T0, Ts[j + 1])[:, :k]
-            J[:, :, j] = d / step
+        # analytic geometric Jacobian (tool-point velocity, world angular velocity): the rows of _pose_error
+        J = chain.joint_jacobian(q, rows="pose")[:, :k]
         Jw = J * w[None, :, None]
         ew = e * w
         JtJ = np.einsum("mki,mkj->mij", Jw, Jw)
