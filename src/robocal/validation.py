@@ -25,6 +25,7 @@ __all__ = [
     "check_radians",
     "check_seed",
     "check_seed_int",
+    "check_joint_limits",
 ]
 
 
@@ -184,3 +185,35 @@ def check_seed(seed) -> np.random.Generator:
     if isinstance(seed, (bool, np.bool_, int, np.integer)):
         return np.random.default_rng(check_seed_int(seed))
     raise DataError(f"seed must be an int, None or numpy.random.Generator, got {type(seed).__name__}.")
+
+
+def check_joint_limits(limits, revolute: np.ndarray, name: str) -> np.ndarray:
+    """Joint limits as an (n, 2) array: default +-pi for revolute and unbounded for prismatic joints.
+
+    Parameters
+    ----------
+    limits : array_like, shape (n, 2), or None
+        (low, high) per joint, rad (revolute) or mm (prismatic); infinite values allowed.
+    revolute : ndarray of bool, shape (n,)
+    name : str
+        The robot's name, for messages.
+
+    Raises
+    ------
+    ShapeError, DataError
+        Wrong shape, NaN, or low > high (naming the joint).
+    """
+    rev = np.asarray(revolute, bool)
+    n = rev.size
+    if limits is None:
+        return np.where(rev[:, None], [-np.pi, np.pi], [-np.inf, np.inf])
+    lim = as_array(limits, f"{name}: limits", finite=False)
+    if lim.shape != (n, 2):
+        raise ShapeError(f"{name}: limits must have shape ({n}, 2) (low, high per joint), got {lim.shape}.")
+    if np.isnan(lim).any():
+        raise DataError(f"{name}: limits contain NaN; give a (low, high) pair for every joint.")
+    bad = np.flatnonzero(lim[:, 0] > lim[:, 1])
+    if bad.size:
+        j = int(bad[0])
+        raise DataError(f"{name}: joint {j + 1} limits have low > high ({lim[j, 0]:g} > {lim[j, 1]:g}); swap them.")
+    return lim

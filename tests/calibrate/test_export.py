@@ -87,63 +87,23 @@ def _frame_diff(Ta, Tb):
 # --------------------------------------------------------------------------- URDF
 
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1] / "kinematics"))
+from test_urdf import ARM as _URDF_ARM  # noqa: E402  the test arm of the URDF reader
+
+
 # A small arm with everything a real description has: comments, a world->base fixed joint,
 # a fixed joint between moving joints, tilted axes, visuals and inertials, a transmission.
-ARM = """<?xml version="1.0"?>
-<!-- test arm: this comment must survive the export -->
-<robot name="test_arm">
-  <link name="world"/>
-  <link name="base">
-    <visual><geometry><box size="0.2 0.2 0.1"/></geometry></visual>
-  </link>
-  <link name="l1">
-    <inertial><mass value="3.5"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.05"/></inertial>
-  </link>
-  <link name="l1b"/>
-  <link name="l2"/>
-  <link name="l3"/>
-  <link name="l4"/>
-  <link name="tool"/>
-  <joint name="world_to_base" type="fixed">
-    <parent link="world"/><child link="base"/>
-    <origin xyz="0.1 -0.2 0.05" rpy="0.1 -0.2 0.3"/>
-  </joint>
-  <!-- the shoulder -->
-  <joint name="shoulder" type="revolute">
-    <parent link="base"/><child link="l1"/>
-    <origin xyz="0 0 0.3" rpy="0.0 0.0 0.5"/>
-    <axis xyz="0 0.6 0.8"/>
-    <limit lower="-2.5" upper="2.5" effort="10" velocity="1"/>
-  </joint>
-  <joint name="mid_fixed" type="fixed">
-    <parent link="l1"/><child link="l1b"/>
-    <origin xyz="0.05 0 0.1" rpy="1.2 0 -0.4"/>
-  </joint>
-  <joint name="slide" type="prismatic">
-    <parent link="l1b"/><child link="l2"/>
-    <origin xyz="0.2 0.01 0" rpy="0 0.7 0"/>
-    <axis xyz="0.8 0 0.6"/>
-    <limit lower="-0.1" upper="0.4" effort="10" velocity="1"/>
-  </joint>
-  <joint name="elbow" type="revolute">
-    <parent link="l2"/><child link="l3"/>
-    <origin xyz="0.0 0.0 0.25" rpy="-0.3 0.2 0.1"/>
-    <axis xyz="0 -1 0"/>
-    <limit lower="-1.5" upper="2.0" effort="10" velocity="1"/>
-  </joint>
-  <joint name="wrist" type="continuous">
-    <parent link="l3"/><child link="l4"/>
-    <origin xyz="0.12 0.03 -0.02" rpy="0.4 0.5 0.6"/>
-    <axis xyz="1 0 0"/>
-    <limit lower="-3.0" upper="3.0" effort="10" velocity="1"/>
-  </joint>
-  <joint name="tool_fixed" type="fixed">
-    <parent link="l4"/><child link="tool"/>
-    <origin xyz="0.0 0.0 0.08" rpy="0 0.3 0"/>
-  </joint>
-  <transmission name="t1"><type>transmission_interface/SimpleTransmission</type></transmission>
-</robot>
-"""
+ARM = (_URDF_ARM
+       .replace('<?xml version="1.0"?>\n', '<?xml version="1.0"?>\n<!-- test arm: this comment must survive the export -->\n')
+       .replace('<link name="base"/>', '<link name="base">\n    <visual><geometry><box size="0.2 0.2 0.1"/></geometry></visual>\n  </link>')
+       .replace('<link name="l1"/>', '<link name="l1">\n    <inertial><mass value="3.5"/><inertia ixx="0.1" ixy="0" ixz="0" '
+                'iyy="0.1" iyz="0" izz="0.05"/></inertial>\n  </link>')
+       .replace('  <joint name="shoulder"', '  <!-- the shoulder -->\n  <joint name="shoulder"')
+       .replace('</robot>', '  <transmission name="t1"><type>transmission_interface/SimpleTransmission</type></transmission>\n</robot>'))
+assert ARM.count("<!--") == 2 and "<transmission" in ARM
 
 
 @pytest.mark.parametrize("name", CATALOG)

@@ -261,8 +261,12 @@ def _plots(out: Path, proto: dict, cfg: dict) -> list[str]:
 
 
 def _table3(robot, proto, random_res) -> list[dict]:
-    names = robot.param_names()[: 4 * robot.n_joints]
-    nom = robot.param_vector()[: 4 * robot.n_joints]
+    from ..kinematics.layout import serial_layout
+
+    lay = serial_layout(robot)
+    dh = np.flatnonzero([g not in ("base", "tool") for g in lay.groups])  # the DH rows, from the layout
+    names = [lay.names[i] for i in dh]
+    nom = robot.param_vector()[dh]
     rows = []
     lm_err = (random_res.get("lm") or {}).get("errors") or {}
     relin_err = (random_res.get("lm_relin") or {}).get("errors") or {}

@@ -65,7 +65,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import DataError, ModelFileError, ShapeError
-from ..validation import as_array, check_radians
+from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, pose_to_matrix, rpy_to_matrix
 from .layout import DEFAULT_HALF_WIDTHS, ParamLayout
 
@@ -579,18 +579,7 @@ class Chain:
         off = np.zeros(n) if self.offsets is None else as_array(self.offsets, f"{nm}: offsets")
         if off.shape != (n,):
             raise ShapeError(f"{nm}: offsets must have shape ({n},), got {off.shape}.")
-        if self.limits is None:
-            lim = np.where(rev[:, None], [-np.pi, np.pi], [-np.inf, np.inf])
-        else:
-            lim = as_array(self.limits, f"{nm}: limits", finite=False)
-            if lim.shape != (n, 2):
-                raise ShapeError(f"{nm}: limits must have shape ({n}, 2) (low, high per joint), got {lim.shape}.")
-            if np.isnan(lim).any():
-                raise DataError(f"{nm}: limits contain NaN; give a (low, high) pair for every joint.")
-            bad = np.flatnonzero(lim[:, 0] > lim[:, 1])
-            if bad.size:
-                j = int(bad[0])
-                raise DataError(f"{nm}: joint {j + 1} limits have low > high ({lim[j, 0]:g} > {lim[j, 1]:g}); swap them.")
+        lim = check_joint_limits(self.limits, rev, nm)
         names = tuple(f"j{i + 1}" for i in range(n)) if self.joint_names is None else tuple(map(str, self.joint_names))
         if len(names) != n:
             raise ShapeError(f"{nm}: joint_names must have {n} entries, got {len(names)}.")

@@ -41,7 +41,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import DataError, ShapeError, WorkspaceWarning
-from ..validation import as_array, check_radians
+from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, matrix_to_rpy, pose_to_matrix
 
 __all__ = ["SerialRobot", "ChainFrames", "chain_frames", "fk_frames", "fk_positions", "param_jacobian"]
@@ -645,20 +645,7 @@ class SerialRobot:
                 f"got {self.joint_types!r}."
             )
         rev = np.array([c == "R" for c in jt])
-        if self.limits is None:
-            lim = np.where(rev[:, None], [-np.pi, np.pi], [-np.inf, np.inf])
-        else:
-            lim = as_array(self.limits, f"{self.name}: limits", finite=False)
-            if lim.shape != (n, 2):
-                raise ShapeError(f"{self.name}: limits must have shape ({n}, 2) (low, high per joint), got {lim.shape}.")
-            if np.isnan(lim).any():
-                raise DataError(f"{self.name}: limits contain NaN; give a (low, high) pair for every joint.")
-            bad = np.flatnonzero(lim[:, 0] > lim[:, 1])
-            if bad.size:
-                j = int(bad[0])
-                raise DataError(
-                    f"{self.name}: joint {j + 1} limits have low > high ({lim[j, 0]:g} > {lim[j, 1]:g}); swap them."
-                )
+        lim = check_joint_limits(self.limits, rev, self.name)
         base = np.eye(4) if self.base is None else check_transform(self.base, f"{self.name}: base")
         tool = np.zeros(3) if self.tool is None else as_array(self.tool, f"{self.name}: tool")
         if tool.shape != (3,):

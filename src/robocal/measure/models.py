@@ -60,7 +60,7 @@ def tool_positions_batch(robot, q: np.ndarray, params: np.ndarray) -> np.ndarray
         tool values are ignored.
     q : ndarray, shape (M, n)
         Joint values (rad for revolute joints, mm for prismatic).
-    params : ndarray, shape (P, 4n + 9)
+    params : ndarray, shape (P, robot.n_params)
         Full parameter vectors in ``robot.param_names()`` order: DH row-major,
         base pose (x, y, z mm, rx, ry, rz rad), tool offset (mm).
 
@@ -193,7 +193,7 @@ class Measurement:
 
         Returns
         -------
-        ndarray, shape (M, n_values, 4n + 9 + e)
+        ndarray, shape (M, n_values, robot.n_params + e)
             Derivatives with respect to ``robot.param_names()`` then
             :meth:`extra_names` (mm per mm, mm per rad).
         """
