@@ -24,6 +24,8 @@ __all__ = [
     "IdentifiabilityWarning",
     "UnitsWarning",
     "WorkspaceWarning",
+    "ParameterError",
+    "DuplicateNameError",
 ]
 
 try:  # scikit-learn's NotFittedError, so sklearn's checks recognise ours
@@ -93,3 +95,11 @@ class UnitsWarning(UserWarning):
 
 class WorkspaceWarning(UserWarning):
     """A target or correction lies at or beyond the workspace border."""
+
+
+class ParameterError(DataError):
+    """A hyperparameter (an estimator's or optimizer's setting) has a value outside its declared constraints."""
+
+
+class DuplicateNameError(RobocalError, ValueError):
+    """A name is already taken in a registry (optimizers, models); pass ``replace=True`` to override on purpose."""

@@ -26,6 +26,13 @@ __all__ = [
     "check_seed",
     "check_seed_int",
     "check_joint_limits",
+    "Interval",
+    "Options",
+    "Satisfies",
+    "check_param",
+    "validate_params",
+    "encode_param",
+    "decode_param",
 ]
 
 
@@ -217,3 +224,202 @@ def check_joint_limits(limits, revolute: np.ndarray, name: str) -> np.ndarray:
         j = int(bad[0])
         raise DataError(f"{name}: joint {j + 1} limits have low > high ({lim[j, 0]:g} > {lim[j, 1]:g}); swap them.")
     return lim
+
+
+# --------------------------------------------------------------------------- declared hyperparameter constraints
+#
+# An estimator declares, per hyperparameter, a list of constraints (the value is valid when it
+# satisfies at least one), in the spirit of scikit-learn's ``_parameter_constraints`` but raising
+# robocal errors:
+#
+#     _param_constraints = {"pop_size": [Interval(int, 1, None)], "bounds": [None, Options({"box"}), dict]}
+#
+# and ``fit`` starts with ``validate_params(self)``. Entries: ``None`` (the value None), a type
+# (isinstance), "boolean", an :class:`Interval`, an :class:`Options` or a :class:`Satisfies`.
+
+
+class Interval:
+    """Numbers in ``[left, right]`` (``closed`` says which ends are included); ``kind`` int or float.
+
+    ``kind=int`` accepts Python and numpy integers (not bools); ``kind=float`` accepts any finite
+    real number (ints included, bools not). ``None`` for an end means unbounded on that side.
+    """
+
+    def __init__(self, kind, left=None, right=None, closed: str = "both"):
+        if kind not in (int, float):
+            raise ValueError("Interval kind must be int or float")
+        if closed not in ("both", "left", "right", "neither"):
+            raise ValueError("closed must be 'both', 'left', 'right' or 'neither'")
+        self.kind, self.left, self.right, self.closed = kind, left, right, closed
+
+    def is_satisfied_by(self, v) -> bool:
+        if isinstance(v, (bool, np.bool_)):
+            return False
+        if self.kind is int:
+            if not isinstance(v, (int, np.integer)):
+                return False
+        else:
+            if not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                return False
+        lo_ok = self.left is None or (v >= self.left if self.closed in ("both", "left") else v > self.left)
+        hi_ok = self.right is None or (v <= self.right if self.closed in ("both", "right") else v < self.right)
+        return bool(lo_ok and hi_ok)
+
+    def __str__(self) -> str:
+        what = "an integer" if self.kind is int else "a finite number"
+        lb = "[" if self.closed in ("both", "left") and self.left is not None else "("
+        rb = "]" if self.closed in ("both", "right") and self.right is not None else ")"
+        if self.left is None and self.right is None:
+            return what
+        lo = "-inf" if self.left is None else f"{self.left:g}"
+        hi = "inf" if self.right is None else f"{self.right:g}"
+        return f"{what} in {lb}{lo}, {hi}{rb}"
+
+
+class Options:
+    """One of a set of values; ``values`` may be a callable returning them (read at validation time,
+    e.g. the optimizer registry). Strings compare case-insensitively when ``ignore_case``."""
+
+    def __init__(self, values, *, ignore_case: bool = False):
+        self._values = values
+        self.ignore_case = ignore_case
+
+    @property
+    def values(self) -> list:
+        vals = self._values() if callable(self._values) else self._values
+        return list(vals)
+
+    def is_satisfied_by(self, v) -> bool:
+        vals = self.values
+        if self.ignore_case and isinstance(v, str):
+            return v.lower() in {x.lower() for x in vals if isinstance(x, str)}
+        try:
+            return any(v == x and type(v) is type(x) for x in vals) or (isinstance(v, str) and v in vals)
+        except Exception:  # e.g. an array compared with a string
+            return False
+
+    def __str__(self) -> str:
+        return "one of " + ", ".join(repr(x) for x in self.values)
+
+
+class Satisfies:
+    """A value for which ``func(value)`` is true; ``description`` says what that means."""
+
+    def __init__(self, func, description: str):
+        self.func, self.description = func, description
+
+    def is_satisfied_by(self, v) -> bool:
+        try:
+            return bool(self.func(v))
+        except Exception:
+            return False
+
+    def __str__(self) -> str:
+        return self.description
+
+
+def _describe_constraint(c) -> str:
+    if c is None:
+        return "None"
+    if c == "boolean":
+        return "a bool"
+    if isinstance(c, type):
+        return f"a {c.__name__}"
+    return str(c)
+
+
+def _satisfies(c, v) -> bool:
+    if c is None:
+        return v is None
+    if c == "boolean":
+        return isinstance(v, (bool, np.bool_))
+    if isinstance(c, type):
+        return isinstance(v, c)
+    return c.is_satisfied_by(v)
+
+
+def check_param(owner: str, name: str, value, constraints: Sequence) -> None:
+    """Raise unless ``value`` satisfies one of ``constraints`` (see :class:`Interval`, :class:`Options`).
+
+    Raises
+    ------
+    UnknownNameError
+        A string that is not among the allowed names (every string constraint is an :class:`Options`).
+    ParameterError
+        Any other value outside the declared constraints (a :class:`DataError`, so ``ValueError``).
+    """
+    from .errors import ParameterError, UnknownNameError
+
+    if any(_satisfies(c, value) for c in constraints):
+        return
+    allowed = " or ".join(_describe_constraint(c) for c in constraints)
+    msg = f"{owner}: {name} must be {allowed}; got {value!r}. Pass a valid {name} (see help({owner}))."
+    if isinstance(value, str) and any(isinstance(c, Options) for c in constraints):
+        raise UnknownNameError(f"{owner}: {name} {value!r} is not known; choose {allowed}.")
+    raise ParameterError(msg)
+
+
+def validate_params(estimator, constraints: dict | None = None) -> None:
+    """Check every hyperparameter of ``estimator`` against its declared constraints.
+
+    Parameters
+    ----------
+    estimator : object
+        With ``get_params()`` and a class attribute ``_param_constraints`` (name -> list of
+        constraints), unless ``constraints`` is given. A hyperparameter without an entry is an
+        error of the estimator's author, reported as ``TypeError``.
+    """
+    table = type(estimator)._param_constraints if constraints is None else constraints
+    owner = type(estimator).__name__
+    params = estimator.get_params(deep=False)
+    missing = set(params) - set(table)
+    if missing:
+        raise TypeError(f"{owner} declares no constraints for hyperparameter(s) {sorted(missing)}.")
+    for name, value in params.items():
+        check_param(owner, name, value, table[name])
+
+
+# --------------------------------------------------------------------------- hyperparameter (de)serialisation
+def encode_param(v):
+    """JSON form of a hyperparameter value that :func:`decode_param` restores exactly.
+
+    Tuples, numpy arrays and numpy scalars are tagged (``{"__tuple__": [...]}``, ``{"__ndarray__":
+    [...]}``) so that a round trip returns the same types; dicts and lists are encoded element-wise.
+    Other objects raise ``TypeError``.
+    """
+    if v is None or isinstance(v, (bool, str)):
+        return v
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, (int, float)):
+        return v
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, tuple):
+        return {"__tuple__": [encode_param(x) for x in v]}
+    if isinstance(v, list):
+        return [encode_param(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return {"__ndarray__": v.tolist(), "dtype": str(v.dtype)}
+    if isinstance(v, dict):
+        if any(not isinstance(k, str) for k in v):
+            raise TypeError(f"dict hyperparameters need string keys, got {list(v)!r}")
+        return {"__dict__": {k: encode_param(x) for k, x in v.items()}}
+    raise TypeError(f"cannot encode a {type(v).__name__} hyperparameter as JSON")
+
+
+def decode_param(v):
+    """Inverse of :func:`encode_param`."""
+    if isinstance(v, list):
+        return [decode_param(x) for x in v]
+    if isinstance(v, dict):
+        if "__tuple__" in v:
+            return tuple(decode_param(x) for x in v["__tuple__"])
+        if "__ndarray__" in v:
+            return np.asarray(v["__ndarray__"], dtype=v.get("dtype", "float64"))
+        if "__dict__" in v:
+            return {k: decode_param(x) for k, x in v["__dict__"].items()}
+        return {k: decode_param(x) for k, x in v.items()}
+    return v

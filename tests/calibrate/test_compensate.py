@@ -11,14 +11,6 @@ from sklearn.exceptions import NotFittedError as SkNotFittedError
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 FAST = dict(epochs=5, batch_size=None, seed=0)
-_POOR = ("5 training epochs (a fast configuration for the estimator checks) cannot reach R^2 > 0.5 on "
-         "sklearn's regression data; learning itself is tested in test_networks_learn_residuals")
-
-
-def _expected_failures(est):
-    if est.model == "gp":
-        return {}
-    return {"check_regressors_train": _POOR}
 
 
 @parametrize_with_checks(
@@ -26,7 +18,6 @@ def _expected_failures(est):
      ErrorCompensator(model="gnn", hidden=(4, 4), **FAST),
      ErrorCompensator(model="resmlp", hidden=(4, 4), **FAST),
      ErrorCompensator(model="gp", gp_subsample=40, seed=0)],
-    expected_failed_checks=_expected_failures,
 )
 def test_sklearn_estimator_checks(estimator, check):
     torch.set_num_threads(1)

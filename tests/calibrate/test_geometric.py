@@ -289,3 +289,13 @@ def test_chain_frames_columns_and_bad_input(robot):
         cf.jacobian_dot(u, [-1])
     with pytest.raises(ShapeError, match=r"params must have shape \(33,\)"):
         robot.chain_frames(q, np.zeros(32))
+
+
+def test_bad_hyperparameters_are_named_errors(robot):
+    from robocal.errors import ParameterError
+
+    tw, qtr, ytr, *_ = _twin_data(robot, "distance", n_train=40, n_test=1)
+    for bad, name in (({"relinearize": -1}, "relinearize"), ({"rank_tol": -1}, "rank_tol"),
+                      ({"bounds": (2.0, 0.0)}, "bounds"), ({"n_markers": 0}, "n_markers")):
+        with pytest.raises(ParameterError, match=name):
+            GeometricCalibrator(tw.nominal, **bad).fit(qtr, ytr)

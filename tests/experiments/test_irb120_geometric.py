@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from robocal.experiments import irb120_geometric as exp
@@ -48,10 +49,17 @@ def test_numbers_are_physically_sane(result):
     # the spread over random split seeds is consistent with the per-seed values and names the reference RMSE
     per_seed = [v["lm"] for v in res["random_split_lm_over_seeds"].values()]
     assert s["lm_random_n_splits"] == len(per_seed) == len(res["config"]["random_split_seeds"])
+    seeds = [str(v) for v in res["config"]["random_split_seeds"]]
+    assert list(res["random_split_lm_over_seeds"]) == seeds  # one entry per configured split seed, in order
     lo, med, hi = (s[f"lm_random_rmse_{k}_over_seeds_mm"] for k in ("min", "median", "max"))
-    assert lo <= med <= hi and s["lm_random_rmse_mean_over_seeds_mm"] == pytest.approx(sum(per_seed) / len(per_seed))
+    # the summary's spread is numpy's, recomputed from the stored per-split list
+    assert med == pytest.approx(float(np.median(per_seed)), rel=1e-12)
+    assert lo == pytest.approx(float(np.min(per_seed)), rel=1e-12)
+    assert hi == pytest.approx(float(np.max(per_seed)), rel=1e-12)
+    assert s["lm_random_rmse_mean_over_seeds_mm"] == pytest.approx(float(np.mean(per_seed)), rel=1e-12)
     assert s["lm_random_n_splits_at_most_reference"] == sum(v <= s["reference_lm_random_rmse_mm"] for v in per_seed)
-    assert lo <= s["lm_random_rmse_mm"] <= hi
+    # the headline random-split number is the first seed's split, the same fit as in the per-seed list
+    assert s["lm_random_rmse_mm"] == pytest.approx(res["random_split_lm_over_seeds"][seeds[0]]["lm"], rel=1e-12)
     w = res["protocol"]["wilcoxon"]["lm"]["rmse"]
     n = res["config"]["n_cases"]
     assert w["R+"] + w["R-"] == pytest.approx(n * (n + 1) / 2)

@@ -73,9 +73,23 @@ def test_results_file_has_every_stage_split_and_the_paper(quick_results):
     for kind in ("protocol", "random", "grouped"):
         ev = on_disk["evaluations"][kind]
         assert ev["split"] and ev["geometric_method"]
+        fig = POINT_FIGURES[f"point_errors_{kind}.png"]  # the held-out errors the experiment plotted, pooled
         for stage in ("before", "geometric", *on_disk["config"]["models"]):
             s = ev["stats"][stage]
-            assert s["rmse"] >= s["std"] - 1e-12 and s["max"] >= s["mean"]
+            # the reported statistics are those of the saved errors, recomputed here with numpy
+            e = np.asarray(fig["series"][stage], float)
+            pooled = s["pooled"]
+            assert pooled["n"] == e.size
+            assert pooled["rmse"] == pytest.approx(float(np.sqrt(np.mean(e**2))), rel=1e-12)
+            assert pooled["std"] == pytest.approx(float(np.std(e)), rel=1e-12)
+            assert pooled["max"] == pytest.approx(float(np.max(np.abs(e))), rel=1e-12)
+            assert pooled["mean"] == pytest.approx(float(np.mean(np.abs(e))), rel=1e-12)
+            # the table's rmse is the mean over the splits, one value per split
+            assert len(s["rmse_per_case"]) == ev["n_splits"]
+            assert s["rmse"] == pytest.approx(float(np.mean(s["rmse_per_case"])), rel=1e-12)
+            if ev["n_splits"] == 1:
+                for k in ("rmse", "std", "max", "mean"):
+                    assert s[k] == pytest.approx(pooled[k], rel=1e-12), (kind, stage, k)
     assert (out / "tables.md").read_text().count("| before |") == 4  # three evaluations + the paper's table
     for name in ("point_errors_random.png", "boxplot_grouped.png"):
         assert (out / name).stat().st_size > 1000

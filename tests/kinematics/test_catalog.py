@@ -10,11 +10,33 @@ from robocal.kinematics import SerialRobot
 EXPECTED = ["abb_irb120", "g3zi", "heavy6", "ur10", "delta"]
 
 
+# tool position at q = 0 (mm), computed by hand from each entry's published geometry (DH rows, Delta sizes)
+HOME = {
+    # forward d4 + d6, up d1 + a2 + a3
+    "abb_irb120": [302.0 + 72.0, 0.0, 290.0 + 270.0 + 70.0],
+    # x = a1 + d3 + a5 + d7 (boom and feed along x), y = d5 + a6, z = -a2 + d6
+    "g3zi": [200.0 + 4297.0 + 80.0 + 3058.0, 650.0 + 241.0, 35.0 + 679.5],
+    # forward a1 + d4 + d6, up d1 + a2 + a3
+    "heavy6": [350.0 + 1650.0 + 240.0, 0.0, 645.0 + 1500.0 + 82.0],
+    # x = a2 + a3, y = -(d4 + d6), z = d1 - d5
+    "ur10": [-612.0 - 572.3, -(163.941 + 92.2), 127.3 - 115.7],
+    # arms horizontal: platform centred below the base at z = -sqrt(Lb^2 - (R + La - r)^2)
+    "delta": [0.0, 0.0, -np.sqrt(950.0**2 - (200.0 + 400.0 - 50.0) ** 2)],
+}
+
+
 def test_names_and_lookup():
     assert robots.names() == EXPECTED
-    for name in EXPECTED:
-        assert robots.get(name) is not None
+    assert set(HOME) == set(EXPECTED)
     assert robots.get("ABB-IRB120").name == "abb_irb120"
+
+
+@pytest.mark.parametrize("name", EXPECTED)
+def test_catalog_robot_home_position_matches_hand_computation(name):
+    r = robots.get(name)
+    assert r.name == name
+    p = np.asarray(r.position(np.zeros((1, r.n_joints))), float).reshape(-1)
+    np.testing.assert_allclose(p, HOME[name], rtol=0, atol=1e-9)
 
 
 def test_unknown_name_lists_known_ones():

@@ -56,6 +56,8 @@ def test_bad_candidates_are_clear():
 
 
 def _assert_same_nets(a, b, q):
+    a, b = list(a), list(b)
+    assert len(a) == len(b) > 0, f"{len(a)} batched vs {len(b)} sequential nets"
     for ra, rb in zip(a, b):
         assert ra.history["n_epochs"] == rb.history["n_epochs"]
         np.testing.assert_allclose(ra.history["train_loss"], rb.history["train_loss"], rtol=1e-9, atol=1e-12)

@@ -56,12 +56,29 @@ def test_optimizer_chosen_initial_weights_beat_random_init():
     np.testing.assert_array_equal(flatten_weights(again), flatten_weights(m))  # seeded
 
 
-@pytest.mark.parametrize("method", ["ooa", "aswo", "ga"])
+def _population_methods():
+    from robocal import optim
+
+    return [n for n in optim.names() if not optim.get(n).least_squares]
+
+
+def test_every_population_method_is_an_initialiser():
+    from robocal import optim
+
+    assert {"ooa", "aswo", "ga", "pso"} <= set(_population_methods())
+    assert set(_population_methods()) | {n for n in optim.names() if optim.get(n).least_squares} == set(optim.names())
+
+
+@pytest.mark.parametrize("method", _population_methods())
 def test_train_with_registry_initialisers(method):
-    optim = pytest.importorskip("robocal.optim")
-    if method not in optim.names():
-        pytest.skip(f"{method} not registered yet")
     q, y = smooth6(120, seed=2)
+    y = (y - y.mean()) / y.std()
+    m = build_model("mlp", 6, 1, hidden=(5,), seed=0).double()
+    info = init_weights_with_optimizer(m, q / 2, y, method=method, pop_size=10, max_iter=8, seed=0)
+    # the search improves on its initial population, and the weights kept are never worse than the initial ones
+    assert info["history_best"][-1] < info["history_best"][0], info["history_best"]
+    assert info["mse_after"] <= info["mse_before"]
+    assert info["mse_after"] == pytest.approx(population_mse(m, flatten_weights(m)[None], q / 2, y)[0])
     net = train(build_model("mlp", 6, 1, hidden=(5,), seed=0), q, y, TrainConfig(epochs=5), seed=0,
                 init=method, init_params={"pop_size": 10, "max_iter": 5})
     assert np.isfinite(net.predict(q)).all()

@@ -164,3 +164,67 @@ def test_fixed_dimension_lb_equals_ub():
     for m in ("pso", "lm"):
         res = minimize(prob, m, seed=0)
         assert res.x[0] == 1.0 and res.fun == pytest.approx(1.0, abs=1e-6)
+
+
+# ---------------------------------------------------------------- abstract base and registry rules
+def test_optimizer_is_abstract():
+    import abc
+
+    from robocal.optim.base import Optimizer as Base
+
+    assert isinstance(Base, abc.ABCMeta)
+    with pytest.raises(TypeError, match="abstract"):
+        Base(Problem(functions.sphere, LB, UB))
+
+    class Half(Base):  # no algorithm
+        name = "half"
+
+    with pytest.raises(TypeError, match="_steps"):
+        Half(Problem(functions.sphere, LB, UB))
+
+
+def test_registering_a_taken_name_is_an_error():
+    from robocal.errors import DuplicateNameError, RobocalError
+    from robocal.optim import REGISTRY, register
+
+    pso = get("pso")
+
+    class Other(pso):
+        name = "pso"
+
+    with pytest.raises(DuplicateNameError, match=r"'pso' is already registered by robocal\.optim\.pso\.") as info:
+        register(Other)
+    assert isinstance(info.value, RobocalError) and "replace=True" in str(info.value)
+    assert get("pso") is pso
+    try:
+        assert register(replace=True)(Other) is Other and get("pso") is Other
+    finally:
+        REGISTRY["pso"] = pso
+    assert register(pso) is pso  # the same class again (a module reload) is fine
+
+
+def test_least_squares_names_say_what_runs(monkeypatch):
+    import robocal.optim.lm as lm_mod
+
+    seen = []
+    real = lm_mod.least_squares
+
+    def spy(*a, **kw):
+        seen.append(kw["method"])
+        return real(*a, **kw)
+
+    monkeypatch.setattr(lm_mod, "least_squares", spy)
+    A = np.random.default_rng(0).normal(size=(12, 4))
+    prob = Problem(None, LB, UB, residuals=lambda x: A @ x - 1.0)
+    for name, scipy_method in (("lm", "lm"), ("trf", "trf")):
+        cls = get(name)
+        assert cls.least_squares and cls.scipy_method == scipy_method
+        minimize(prob, name)
+        assert seen[-1] == scipy_method
+    assert "lm" in names() and "trf" in names()
+    from robocal.optim.base import population_names
+
+    assert "lm" not in population_names() and "trf" not in population_names() and "pso" in population_names()
+    with pytest.raises(DataError, match="at least as many residuals"):
+        minimize(Problem(None, LB, UB, residuals=lambda x: x[:2]), "lm")
+    assert np.isfinite(minimize(Problem(None, LB, UB, residuals=lambda x: x[:2]), "trf").fun)

@@ -59,7 +59,7 @@ def test_seeded_determinism(method):
         np.testing.assert_array_equal(getattr(a.history, k), getattr(b.history, k))
     np.testing.assert_array_equal(a.x, b.x)
     assert a.fun == b.fun and a.n_evals == b.n_evals
-    if method != "lm":
+    if not get(method).least_squares:  # deterministic methods: no seed to vary
         c = minimize(prob, method, max_iter=20, seed=124)
         assert not np.array_equal(a.history.mean, c.history.mean)
 
@@ -92,12 +92,14 @@ def test_nan_and_inf_losses(method):
 @pytest.mark.parametrize("method", names())
 @pytest.mark.parametrize("budget", [1, 37, 101])
 def test_budget_exact(method, budget):
-    # Rosenbrock: no method (lm included) converges within 101 evaluations (lm needs 122)
+    # Rosenbrock: no method converges within 101 evaluations (the least-squares ones start at
+    # x0 = -1.2: from the box centre MINPACK's lm converges in 77, trf in 122; from -1.2 they need ~300)
     cnt = Counting(functions.rosenbrock)
     prob = Problem(cnt, LB, UB, residuals=lambda x: np.concatenate(
         [10.0 * (x[1:] - x[:-1] ** 2), 1.0 - x[:-1]]) + 0 * cnt(x[None, :])[0])
-    res = minimize(prob, method, max_evals=budget, seed=0)
-    seen = cnt.X.shape[0] - (1 if method == "lm" else 0)  # lm: one final f(x) for fun
+    kw = {"x0": np.full(D, -1.2)} if get(method).least_squares else {}
+    res = minimize(prob, method, max_evals=budget, seed=0, **kw)
+    seen = cnt.X.shape[0] - (1 if get(method).least_squares else 0)  # lm, trf: one final f(x) for fun
     assert res.n_evals == budget
     assert seen == budget
     assert res.stop_reason == "max_evals"

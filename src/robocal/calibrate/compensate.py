@@ -42,7 +42,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 
 from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
 from ..report.io import atomic_write
-from ..validation import check_2d, check_finite
+from ..validation import Interval, Options, Satisfies, check_2d, check_finite, decode_param, encode_param, validate_params
 
 __all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
 
@@ -52,12 +52,30 @@ MODEL_KINDS = ("gnn", "mlp", "resmlp", "dnn", "gp")
 _TUNERS = (None, "ampso", "optuna")
 
 
+def _activations() -> list[str]:
+    from ..nn import ACTIVATIONS
+
+    return list(ACTIVATIONS)
+
+
+def _is_widths(v) -> bool:
+    pos = Interval(int, 1, None)
+    if pos.is_satisfied_by(v):
+        return True
+    return isinstance(v, (list, tuple)) and len(v) > 0 and all(pos.is_satisfied_by(h) for h in v)
+
+
 def _validate_data(est, X, y=None, reset=True, fit=False):
     """sklearn's input validation (sparse, dtype, n_features) then robocal's finiteness message."""
     from sklearn.utils.validation import validate_data
 
     if not fit:
-        X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
+        try:
+            X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
+        except ValueError as exc:
+            if "features" in str(exc) and "expecting" in str(exc):
+                raise ShapeError(f"{exc} Pass X with one column per input the compensator was fitted on.") from None
+            raise
         check_finite(X, "X")
         return X
     X, y = validate_data(est, X, y, reset=reset, multi_output=True, y_numeric=True, dtype=np.float64,
@@ -123,6 +141,15 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     progress : bool
         Show a rich progress bar while training.
 
+    Notes
+    -----
+    Hyperparameters are declared with their constraints in ``_param_constraints``
+    and checked in one place (:func:`robocal.validation.validate_params`) at the
+    start of :meth:`fit`: a bad value raises :class:`robocal.errors.ParameterError`
+    (a :class:`DataError`) or, for an unknown name, :class:`UnknownNameError`.
+    :meth:`score` is the negative RMSE in mm (higher is better), not
+    scikit-learn's R^2, as for every robocal estimator.
+
     Attributes
     ----------
     model_ : TrainedNet or sklearn GaussianProcessRegressor
@@ -164,12 +191,60 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.dtype = dtype
         self.progress = progress
 
+    #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
+    _param_constraints = {
+        "model": [Options(MODEL_KINDS, ignore_case=True)],
+        "hidden": [Satisfies(_is_widths, "a positive int or a non-empty tuple of positive ints (hidden widths)")],
+        "activation": [Options(_activations, ignore_case=True)],
+        "init": [None, str],  # a scheme or an optimizer name, resolved in _init_choice
+        "epochs": [Interval(int, 1, None)],
+        "lr": [Interval(float, 0, None, closed="neither")],
+        "batch_size": [None, Interval(int, 1, None)],
+        "val_fraction": [Interval(float, 0, 1, closed="left")],
+        "patience": [None, Interval(int, 1, None)],
+        "weight_decay": [Interval(float, 0, None)],
+        "tune": [Options(_TUNERS)],
+        "tune_budget": [None, Interval(int, 2, None)],
+        "init_params": [None, dict],
+        "model_params": [None, dict],
+        "gp_subsample": [None, Interval(int, 1, None)],
+        "seed": [None, Interval(int, 0, None)],
+        "device": [Satisfies(lambda v: v == "cpu", "'cpu' (robocal trains these small networks on the CPU)")],
+        "dtype": [Options(["float64", "float32"])],
+        "progress": ["boolean"],
+    }
+
     # ------------------------------------------------------------------ sklearn plumbing
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.target_tags.multi_output = True
         tags.target_tags.single_output = True
+        # score is the negative RMSE in mm, not R^2: sklearn's "score > 0.5" check does not apply
+        tags.regressor_tags.poor_score = True
         return tags
+
+    def score(self, X, y, sample_weight=None) -> float:
+        """Negative RMSE in mm of ``y - predict(X)`` (higher is better; 0 is a perfect fit).
+
+        The RMSE is ``sqrt(mean_i |r_i|^2)`` over the samples, ``|r_i|`` the
+        Euclidean norm of sample i's residual vector (the absolute value for a
+        1-D residual), the same definition as :meth:`GeometricCalibrator.score`.
+        It is not scikit-learn's R^2.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, d)
+        y : array_like, shape (N,) or (N, k)
+            True residual errors, mm.
+        sample_weight : array_like, shape (N,), optional
+            Weights of the mean over samples.
+        """
+        pred = np.asarray(self.predict(X), dtype=float)
+        yt = np.asarray(y, dtype=float).reshape(pred.shape)
+        d = yt - pred
+        sq = d**2 if d.ndim == 1 else np.sum(d**2, axis=1)
+        w = None if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        return -float(np.sqrt(np.average(sq, weights=w)))
 
     def __sklearn_is_fitted__(self) -> bool:
         return hasattr(self, "model_")
@@ -200,12 +275,14 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         key = str(self.init).lower()
         if key in INITS:
             return key, None
-        if key in optim.names():
+        pop = [n for n in optim.names() if not getattr(optim.get(n), "least_squares", False)]
+        if key in pop:
             return "xavier", key
         raise UnknownNameError(f"init {self.init!r} is neither an initialisation scheme ({', '.join(INITS)}) nor a "
-                               f"robocal.optim optimizer ({', '.join(optim.names())}); pick one of those.")
+                               f"robocal.optim population method ({', '.join(pop)}); pick one of those.")
 
     def _check_params(self) -> str:
+        validate_params(self)
         kind = str(self.model).lower()
         if kind not in MODEL_KINDS:
             raise UnknownNameError(f"model {self.model!r} is not known; choose one of {', '.join(MODEL_KINDS)}.")
@@ -470,7 +547,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ save / load
     def _meta(self) -> dict:
-        meta = {"format": FORMAT, "version": FORMAT_VERSION, "params": _jsonable(self.get_params()),
+        meta = {"format": FORMAT, "version": FORMAT_VERSION,
+                "params": {k: encode_param(v) for k, v in self.get_params(deep=False).items()},
                 "n_features_in": int(self.n_features_in_), "n_outputs": int(self.n_outputs_),
                 "y_1d": bool(self._y_1d), "hyperparameters": _jsonable(self.hyperparameters_),
                 "tuning": _jsonable(self.tuning_)}
@@ -520,8 +598,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
 
         payload = _read_payload(path)
         meta = _parse_meta(payload, path)
-        params = dict(meta["params"])
-        if isinstance(params.get("hidden"), list):
+        params = {k: decode_param(v) for k, v in meta["params"].items()}
+        if isinstance(params.get("hidden"), list):  # files before tagged tuples
             params["hidden"] = tuple(params["hidden"])
         est = cls(**params)
         est.n_features_in_ = int(meta["n_features_in"])

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares, leastsq
+from sklearn.base import BaseEstimator
 from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
@@ -42,7 +43,7 @@ from ..errors import ConvergenceWarning, DataError, IdentifiabilityWarning, Mode
 from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
 from ..measure.models import MEASUREMENTS, LeastSquaresProblem
 from ..report.io import write_text_atomic
-from ..validation import check_joints
+from ..validation import Interval, Options, Satisfies, check_joints, decode_param, encode_param, validate_params
 
 __all__ = ["GeometricCalibrator", "load_calibration", "FORMAT", "FORMAT_VERSION"]
 
@@ -66,12 +67,54 @@ _IDENTIFY_PRESETS = {"dh": ("dh",), "dh+tool": ("dh", "tool"), "dh+base": ("dh",
 
 
 def _optim_names() -> list[str]:
+    """Registered population methods (the least-squares entries need residuals, not a batched loss)."""
     from .. import optim
 
-    return [n for n in optim.names()]
+    return [n for n in optim.names() if not getattr(optim.get(n), "least_squares", False)]
 
 
-class GeometricCalibrator:
+def _method_names() -> list[str]:
+    return ["lm"] + _optim_names()
+
+
+def _is_robot(r) -> bool:
+    from ..kinematics.chain import Chain
+    from ..kinematics.chain_robot import ChainRobot
+
+    return isinstance(r, (Chain, ChainRobot)) or (hasattr(r, "param_jacobian") and hasattr(r, "revolute"))
+
+
+def _is_measurement(m) -> bool:
+    from ..measure.models import Measurement
+
+    return isinstance(m, Measurement)
+
+
+def _is_name_list(v) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) > 0 and all(isinstance(x, str) for x in v)
+
+
+def _is_pair(v) -> bool:
+    return (isinstance(v, (list, tuple)) and len(v) == 2
+            and all(Interval(float, 0, None, closed="neither").is_satisfied_by(x) for x in v))
+
+
+def _is_bounds_dict(v) -> bool:
+    if not isinstance(v, dict) or not all(isinstance(k, str) for k in v):
+        return False
+    pos = Interval(float, 0, None, closed="neither")
+    fin = Interval(float)
+    for k, x in v.items():
+        if k in DEFAULT_BOUNDS or np.ndim(x) == 0:
+            if not pos.is_satisfied_by(x):
+                return False
+        elif not (isinstance(x, (list, tuple)) and len(x) == 2 and all(fin.is_satisfied_by(t) for t in x)
+                  and x[0] <= x[1]):
+            return False
+    return True
+
+
+class GeometricCalibrator(BaseEstimator):
     """Identify a serial robot's geometry from measurements (scikit-learn style).
 
     Parameters
@@ -84,9 +127,13 @@ class GeometricCalibrator:
         external instrument frame, (M, 3)), ``"base_position"`` (tool x, y, z in
         the robot base frame, (M, 3)).
     method : str
-        ``"lm"`` (Levenberg-Marquardt, analytic Jacobian; trust-region reflective when bounded) or any
-        :func:`robocal.optim.names` population method ("pso", "ga", "acor",
-        "rbmo", "mrbmo", ...).
+        ``"lm"``: MINPACK's Levenberg-Marquardt with the analytic Jacobian when
+        ``bounds`` is None; with a search box (``bounds`` set) scipy's
+        trust-region reflective method, MINPACK taking no bounds. Or any
+        population method of the :mod:`robocal.optim` registry ("pso", "ga",
+        "acor", "rbmo", "mrbmo", ...); the registry's least-squares entries
+        (``"lm"``, ``"trf"`` there) are not population methods and are not
+        accepted here.
     identify : {"dh", "dh+tool", "dh+base", "all"} or list of str
         Robot parameters to identify (``robot.param_names()``). Whatever the
         measurement needs (base and tool for ``"position"``) is added; what it
@@ -142,6 +189,18 @@ class GeometricCalibrator:
     method_params : dict, optional
         Extra parameters for the optimizer.
 
+    Notes
+    -----
+    Hyperparameters are declared with their constraints in ``_param_constraints``
+    and checked in one place (:func:`robocal.validation.validate_params`) at the
+    start of :meth:`fit`; a bad value raises :class:`robocal.errors.ParameterError`
+    (a :class:`DataError`) or, for an unknown name, :class:`UnknownNameError`.
+    ``get_params``, ``set_params`` and ``sklearn.base.clone`` come from
+    :class:`sklearn.base.BaseEstimator`; :meth:`save` stores every
+    hyperparameter and :meth:`load` restores it (a ``numpy.random.Generator``
+    seed cannot be stored and comes back as None). :meth:`score` is the
+    negative RMSE in mm (higher is better), as for every robocal estimator.
+
     Attributes
     ----------
     identified_ : list of str
@@ -193,21 +252,35 @@ class GeometricCalibrator:
         self.rotation_weight = rotation_weight
         self.n_markers = n_markers
 
-    # ------------------------------------------------------------------ sklearn plumbing
-    def get_params(self, deep: bool = True) -> dict:
-        """Hyperparameters as a dict (scikit-learn protocol)."""
-        keys = ["robot", "measurement", "method", "identify", "session_offsets", "bounds", "pop_size",
-                "max_iter", "tol", "patience", "seed", "progress", "rank_tol", "relinearize", "fallback_to_initial", "method_params",
-                "parameterization", "rotation_weight", "n_markers"]
-        return {k: getattr(self, k) for k in keys}
-
-    def set_params(self, **params) -> "GeometricCalibrator":
-        """Set hyperparameters (scikit-learn protocol)."""
-        for k, v in params.items():
-            if k not in self.get_params():
-                raise DataError(f"GeometricCalibrator has no parameter {k!r}; valid ones: {sorted(self.get_params())}.")
-            setattr(self, k, v)
-        return self
+    # ------------------------------------------------------------------ declared hyperparameters
+    #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
+    _param_constraints = {
+        "robot": [Satisfies(_is_robot, "a SerialRobot, Chain or ChainRobot (a serial chain)")],
+        "measurement": [Options(lambda: list(MEASUREMENTS)),
+                        Satisfies(_is_measurement, "a robocal.measure Measurement")],
+        "method": [Options(_method_names, ignore_case=True)],
+        "identify": [Options(lambda: list(_IDENTIFY_PRESETS)), Satisfies(_is_name_list, "a non-empty list of "
+                     "parameter names (robot.param_names()) or groups 'dh', 'base', 'tool'"),
+                     Satisfies(lambda v: isinstance(v, str), "a parameter name")],
+        "session_offsets": ["boolean"],
+        "bounds": [None, Options(["box"]), Satisfies(_is_pair, "a (length_mm, angle_deg) pair of positive numbers"),
+                   Satisfies(_is_bounds_dict, "a dict of parameter name -> (lo, hi) with lo <= hi, or "
+                             "DEFAULT_BOUNDS key -> positive half-width")],
+        "pop_size": [Interval(int, 1, None)],
+        "max_iter": [Interval(int, 1, None)],
+        "tol": [None, Interval(float, 0, None)],
+        "patience": [None, Interval(int, 1, None)],
+        "seed": [None, Interval(int, 0, None), np.random.Generator],
+        "progress": ["boolean"],
+        "rank_tol": [Interval(float, 0, 1, closed="neither")],
+        "relinearize": [None, Interval(int, 0, None)],
+        "fallback_to_initial": ["boolean"],
+        "method_params": [None, dict],
+        # a DataError (not UnknownNameError), as before the declared table
+        "parameterization": [Satisfies(lambda v: v in ("auto", "dh", "chain"), "one of 'auto', 'dh', 'chain'")],
+        "rotation_weight": [Interval(float, 0, None, closed="neither")],
+        "n_markers": [Interval(int, 1, None)],
+    }
 
     def __repr__(self) -> str:
         return (f"GeometricCalibrator(robot={getattr(self.robot, 'name', self.robot)!r}, "
@@ -452,6 +525,7 @@ class GeometricCalibrator:
 
     def _fit(self, q, y, groups):
         t_start = time.perf_counter()
+        validate_params(self)
         kind0 = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", None)
         robot = self._model_robot(kind0)
         method = self._check_method()
@@ -844,7 +918,12 @@ class GeometricCalibrator:
         return r[:, 0] if self.measurement_.n_values == 1 else r
 
     def score(self, q, y, groups=None) -> float:
-        """Negative RMSE (mm) of :meth:`residuals` (higher is better)."""
+        """Negative RMSE in mm of :meth:`residuals` (higher is better; 0 is a perfect fit).
+
+        The RMSE is ``sqrt(mean_i |r_i|^2)`` over the samples, ``|r_i|`` the
+        Euclidean norm of sample i's residual (the absolute value for distances).
+        Every robocal estimator's ``score`` has this meaning (not scikit-learn's R^2).
+        """
         r = self.residuals(q, y, groups)
         return -float(np.sqrt(np.mean(r**2 if r.ndim == 1 else np.sum(r**2, axis=1))))
 
@@ -878,15 +957,7 @@ class GeometricCalibrator:
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "robocal_version": __version__,
-            "hyperparameters": {
-                "measurement": self.measurement_.kind, "method": self.method_,
-                "identify": self.identify if isinstance(self.identify, str) else list(self.identify),
-                "session_offsets": bool(self.session_offsets), "pop_size": self.pop_size,
-                "max_iter": self.max_iter, "tol": self.tol, "patience": self.patience,
-                "seed": self.seed if isinstance(self.seed, (int, type(None))) else None,
-                "rank_tol": self.rank_tol, "parameterization": self.parameterization,
-                "rotation_weight": self.rotation_weight, "n_markers": self.n_markers,
-            },
+            "hyperparameters": _params_to_json(self.get_params(deep=False)),
             "robot": _robot_to_dict(rb),
             "calibrated_robot": _robot_to_dict(self.robot_),
             "measurement": self.measurement_.to_dict(),
@@ -941,11 +1012,7 @@ class GeometricCalibrator:
                                            default_offset=mdesc.get("default_offset", 0.0))
             else:
                 meas = get_measurement(mdesc["kind"], **{k: v for k, v in mdesc.items() if k != "kind"})
-            self = cls(robot, measurement=hp["measurement"], method=hp["method"], identify=hp["identify"],
-                       session_offsets=hp["session_offsets"], pop_size=hp["pop_size"], max_iter=hp["max_iter"],
-                       tol=hp["tol"], patience=hp.get("patience"), seed=hp["seed"], rank_tol=hp.get("rank_tol", 1e-6),
-                       parameterization=hp.get("parameterization", "auto"), rotation_weight=hp.get("rotation_weight", 100.0),
-                       n_markers=hp.get("n_markers", 3))
+            self = cls(**_params_from_json(hp, robot))
             theta = np.asarray(obj["theta"], float)
             D = len(robot.param_names())
             self.theta_ = theta
@@ -963,7 +1030,7 @@ class GeometricCalibrator:
             cn = obj["condition_number"]
             self.condition_number_ = float("inf") if cn is None else float(cn)
             self.measurement_ = meas
-            self.method_ = hp["method"]
+            self.method_ = str(self.method).lower()
             self.robot_nominal_ = robot
             self.robot_ = robot.from_param_vector(theta[:D])
             self.extras_ = dict(obj["extras"])
@@ -1004,6 +1071,65 @@ class GeometricCalibrator:
 def load_calibration(path) -> GeometricCalibrator:
     """Read a calibration file written by :meth:`GeometricCalibrator.save`."""
     return GeometricCalibrator.load(path)
+
+
+def _params_to_json(params: dict) -> dict:
+    """Every hyperparameter in a JSON form that :func:`_params_from_json` restores exactly."""
+    out = {}
+    for k, v in params.items():
+        if k == "robot":
+            out[k] = _robot_param_to_dict(v)
+        elif k == "measurement" and not isinstance(v, str):
+            out[k] = {"__measurement__": v.to_dict()}
+        elif k == "seed" and isinstance(v, np.random.Generator):
+            out[k] = None  # a Generator's state is not stored
+        else:
+            out[k] = encode_param(v)
+    return out
+
+
+def _params_from_json(hp: dict, nominal) -> dict:
+    """Constructor keywords from a file's ``hyperparameters`` (older files: defaults, nominal robot)."""
+    params = {}
+    for k, v in hp.items():
+        if k == "robot":
+            params[k] = _robot_param_from_dict(v)
+        elif k == "measurement" and isinstance(v, dict) and "__measurement__" in v:
+            d = dict(v["__measurement__"])
+            params[k] = get_measurement(d.pop("kind"), **d)
+        else:
+            params[k] = decode_param(v)
+    params.setdefault("robot", nominal)
+    return params
+
+
+def _robot_param_to_dict(r) -> dict:
+    """The ``robot`` hyperparameter as given (SerialRobot, ChainRobot or Chain), tagged with its type."""
+    from ..kinematics.chain import Chain
+    from ..kinematics.chain_robot import ChainRobot
+
+    if isinstance(r, ChainRobot):
+        return {"class": "ChainRobot", "robot": r.to_dict()}
+    if isinstance(r, Chain):
+        return {"class": "Chain", "robot": r.to_dict()}
+    if hasattr(r, "to_dict"):
+        return {"class": "SerialRobot", "robot": r.to_dict()}
+    return {"class": "SerialRobot", "robot": _robot_to_dict(r)}
+
+
+def _robot_param_from_dict(d: dict):
+    from ..kinematics import SerialRobot
+    from ..kinematics.chain import Chain
+    from ..kinematics.chain_robot import ChainRobot
+
+    kind = d["class"]
+    if kind == "ChainRobot":
+        return ChainRobot.from_dict(d["robot"])
+    if kind == "Chain":
+        return Chain.from_dict(d["robot"])
+    if kind == "SerialRobot":
+        return SerialRobot.from_dict(d["robot"])
+    raise ValueError(f"unknown robot class {kind!r}")
 
 
 def _robot_to_dict(r) -> dict:

@@ -19,6 +19,7 @@ never the best and is never accepted over a finite one.
 
 from __future__ import annotations
 
+import abc
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,7 +27,7 @@ from typing import Any, Callable, Generator
 
 import numpy as np
 
-from ..errors import DataError, ShapeError, UnknownNameError
+from ..errors import DataError, DuplicateNameError, ShapeError, UnknownNameError
 from ..validation import check_bounds, check_seed
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "register",
     "get",
     "names",
+    "population_names",
     "describe",
     "REGISTRY",
     "STOP_REASONS",
@@ -224,8 +226,12 @@ class OptimizeResult:
 
 
 # --------------------------------------------------------------------------- optimizer base
-class Optimizer:
-    """Base class of the batched ask/tell optimizers.
+class Optimizer(abc.ABC):
+    """Abstract base class of the batched ask/tell optimizers.
+
+    A subclass that does not implement the algorithm (``_steps``, or ``ask``
+    and ``tell`` themselves) cannot be instantiated: ``TypeError`` names the
+    missing methods at construction, not at the first call.
 
     Parameters
     ----------
@@ -243,13 +249,19 @@ class Optimizer:
 
     Notes
     -----
-    Subclasses implement ``_steps()``, a generator that yields each batch
-    to evaluate and receives ``(X, f)`` back, and calls ``self._mark()``
-    once after evaluating the initial population and once at the end of
-    each complete iteration.
+    The protocol is :meth:`ask` and :meth:`tell`. Population methods implement
+    the abstract ``_steps()``, a generator that yields each batch to evaluate
+    and receives ``(X, f)`` back, and calls ``self._mark()`` once after
+    evaluating the initial population and once at the end of each complete
+    iteration; :meth:`ask` and :meth:`tell` drive it. A method that drives its
+    own loop (the least-squares adapters, ``least_squares = True``) implements
+    ``_run_direct`` instead, which :func:`minimize` calls, and its ``ask`` /
+    ``tell`` raise ``NotImplementedError`` naming the way to run it.
     """
 
     name: str = ""
+    #: True for methods that need ``Problem.residuals`` and run their own loop (not a population method)
+    least_squares: bool = False
     defaults: dict[str, Any] = {}
     min_pop_size: int = 1
     default_pop_size: int = 50
@@ -298,8 +310,9 @@ class Optimizer:
     def _validate_params(self) -> None:
         """Subclasses check ``self.params`` here."""
 
+    @abc.abstractmethod
     def _steps(self) -> Generator[np.ndarray, tuple[np.ndarray, np.ndarray], None]:  # pragma: no cover
-        raise NotImplementedError
+        """The algorithm: a generator yielding batches X (n, d) and receiving ``(X, f)`` back."""
 
     # -- helpers for subclasses ---------------------------------------------
     @property
@@ -370,10 +383,38 @@ class Optimizer:
 REGISTRY: dict[str, type[Optimizer]] = {}
 
 
-def register(cls: type[Optimizer]) -> type[Optimizer]:
-    """Class decorator adding an optimizer to :data:`REGISTRY` under ``cls.name``."""
-    if not cls.name:
-        raise ValueError("optimizer class needs a non-empty name")
+def register(cls: type[Optimizer] | None = None, *, replace: bool = False):
+    """Class decorator adding an optimizer to :data:`REGISTRY` under ``cls.name``.
+
+    ``@register`` or ``@register(replace=True)``.
+
+    Parameters
+    ----------
+    cls : subclass of Optimizer
+    replace : bool
+        Allow overriding a name that is already registered by another class.
+
+    Raises
+    ------
+    DuplicateNameError
+        ``cls.name`` is taken by another class and ``replace`` is False (re-registering the
+        same class, e.g. on a module reload, is allowed).
+    DataError
+        ``cls`` is not an Optimizer subclass or has no name.
+    """
+    if cls is None:
+        return lambda c: register(c, replace=replace)
+    if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
+        raise DataError(f"register needs a subclass of robocal.optim.Optimizer, got {cls!r}.")
+    if not cls.name or cls.name != str(cls.name).lower():
+        raise DataError(f"optimizer class {cls.__qualname__} needs a non-empty lower-case name, got {cls.name!r}.")
+    old = REGISTRY.get(cls.name)
+    same = old is not None and (old is cls or (old.__module__, old.__qualname__) == (cls.__module__, cls.__qualname__))
+    if old is not None and not same and not replace:
+        raise DuplicateNameError(
+            f"optimizer name {cls.name!r} is already registered by {old.__module__}.{old.__qualname__}; "
+            f"give {cls.__module__}.{cls.__qualname__} another name, or pass register(replace=True) to override it."
+        )
     REGISTRY[cls.name] = cls
     return cls
 
@@ -381,6 +422,11 @@ def register(cls: type[Optimizer]) -> type[Optimizer]:
 def names() -> list[str]:
     """Registered optimizer names, in registration order."""
     return list(REGISTRY)
+
+
+def population_names() -> list[str]:
+    """Registered population (ask/tell) methods: :func:`names` without the least-squares entries."""
+    return [n for n, c in REGISTRY.items() if not c.least_squares]
 
 
 def get(name: str) -> type[Optimizer]:
@@ -427,6 +473,13 @@ def _check_positive(name, value, integer=True):
     if not math.isfinite(value) or value < 0:
         raise DataError(f"{name} must be a finite number >= 0, got {value!r}.")
     return value
+
+
+def _stop_rules(max_iter, max_evals, patience, stagnation, tol, target):
+    """Validated stop rules of :func:`minimize` and :func:`robocal.optim.minimize_many` (patience defaults to 1)."""
+    return (_check_positive("max_iter", max_iter), _check_positive("max_evals", max_evals),
+            _check_positive("patience", patience) or 1, _check_positive("stagnation", stagnation),
+            _check_positive("tol", tol, integer=False), None if target is None else float(target))
 
 
 def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int | None = None,
@@ -476,13 +529,8 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
     -------
     OptimizeResult
     """
-    max_iter = _check_positive("max_iter", max_iter)
-    max_evals = _check_positive("max_evals", max_evals)
-    patience = _check_positive("patience", patience) or 1
-    stagnation = _check_positive("stagnation", stagnation)
-    tol = _check_positive("tol", tol, integer=False)
-    if target is not None:
-        target = float(target)
+    max_iter, max_evals, patience, stagnation, tol, target = _stop_rules(max_iter, max_evals, patience, stagnation,
+                                                                         tol, target)
 
     if isinstance(method, Optimizer):
         opt = method

@@ -1,7 +1,17 @@
-"""Levenberg-Marquardt / trust-region adapter over :func:`scipy.optimize.least_squares`.
+"""Least-squares adapters over :func:`scipy.optimize.least_squares`: ``"lm"`` and ``"trf"``.
 
-It lets gradient-based least squares share :func:`robocal.optim.minimize`
-with the population methods. It needs ``Problem.residuals``.
+They let gradient-based least squares share :func:`robocal.optim.minimize`
+with the population methods; both need ``Problem.residuals``. Each registry
+name says what runs:
+
+* ``"lm"`` (:class:`LevenbergMarquardt`): MINPACK's Levenberg-Marquardt
+  (``least_squares(method="lm")``), the same algorithm as
+  :class:`robocal.calibrate.GeometricCalibrator`'s ``method="lm"``. MINPACK
+  takes no bounds: residuals are evaluated at the point clipped into the box,
+  so every evaluated point lies in ``[lb, ub]``. Needs at least as many
+  residuals as free dimensions.
+* ``"trf"`` (:class:`TrustRegionReflective`): scipy's trust-region reflective
+  method, which honours the box bounds itself.
 """
 
 from __future__ import annotations
@@ -14,16 +24,15 @@ from scipy.optimize import least_squares
 from ..errors import DataError, ShapeError
 from .base import OptimizeResult, Optimizer, _Recorder, _progress_bar, register
 
-__all__ = ["LeastSquares"]
+__all__ = ["LeastSquares", "LevenbergMarquardt", "TrustRegionReflective"]
 
 
 class _Halt(Exception):
     pass
 
 
-@register
 class LeastSquares(Optimizer):
-    """scipy ``least_squares`` on ``Problem.residuals``.
+    """scipy ``least_squares`` on ``Problem.residuals`` (base of the registered ``"lm"`` and ``"trf"``).
 
     Parameters (``defaults``)
     -------------------------
@@ -31,8 +40,9 @@ class LeastSquares(Optimizer):
         Start point; None takes the centre of the box. Clipped into the box.
     ls_method : {"auto", "trf", "dogbox", "lm"}
         scipy's ``method`` (named ``ls_method`` here because ``method`` is
-        :func:`minimize`'s own argument).
-        ``"auto"`` uses ``"trf"`` with the problem's bounds. ``"lm"``
+        :func:`minimize`'s own argument). ``"auto"`` (default) is the class's
+        own algorithm (:attr:`scipy_method`: ``"lm"`` for the registry's
+        ``"lm"``, ``"trf"`` for ``"trf"``); another value overrides it. ``"lm"``
         (MINPACK) ignores bounds; the adapter then evaluates the residuals
         at the point clipped into the box, so every evaluated point still
         lies inside ``[lb, ub]``.
@@ -56,7 +66,9 @@ class LeastSquares(Optimizer):
     its own tolerances, otherwise the budget, target or callback.
     """
 
-    name = "lm"
+    least_squares = True
+    #: scipy ``least_squares`` method that ``ls_method="auto"`` runs
+    scipy_method: str = "trf"
     defaults = {"x0": None, "ls_method": "auto", "jac": "2-point", "x_scale": 1.0, "loss": "linear",
                 "f_scale": 1.0, "ftol": 1e-12, "xtol": 1e-12, "gtol": 1e-12}
     min_pop_size = 1
@@ -66,14 +78,17 @@ class LeastSquares(Optimizer):
     def _validate_params(self) -> None:
         if self.problem.residuals is None:
             raise DataError(
-                "method 'lm' needs residuals: build the problem as Problem(f, lb, ub, residuals=r) "
+                f"method {self.name!r} needs residuals: build the problem as Problem(f, lb, ub, residuals=r) "
                 "with r(x (d,)) -> (m,); or choose a population method."
             )
         if self.params["ls_method"] not in ("auto", "trf", "dogbox", "lm"):
             raise DataError(f"ls_method must be 'auto', 'trf', 'dogbox' or 'lm', got {self.params['ls_method']!r}.")
 
+    def _steps(self):  # pragma: no cover - documented limitation
+        raise NotImplementedError(f"{self.name!r} drives scipy least_squares itself; call minimize(problem, {self.name!r}).")
+
     def ask(self):  # pragma: no cover - documented limitation
-        raise NotImplementedError("'lm' drives scipy least_squares itself; call minimize(problem, 'lm').")
+        raise NotImplementedError(f"{self.name!r} drives scipy least_squares itself; call minimize(problem, {self.name!r}).")
 
     tell = ask
 
@@ -83,9 +98,9 @@ class LeastSquares(Optimizer):
             return 0.5 * (self.lb + self.ub)
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (self.dim,):
-            raise ShapeError(f"lm x0 must have shape ({self.dim},), got {x0.shape}.")
+            raise ShapeError(f"{self.name} x0 must have shape ({self.dim},), got {x0.shape}.")
         if not np.all(np.isfinite(x0)):
-            raise DataError("lm x0 has NaN or infinite values; pass a finite start point.")
+            raise DataError(f"{self.name} x0 has NaN or infinite values; pass a finite start point.")
         return np.clip(x0, self.lb, self.ub)
 
     def _run_direct(self, *, max_iter, max_evals, target, tol, patience, stagnation, callback, progress):
@@ -94,7 +109,7 @@ class LeastSquares(Optimizer):
         method = p["ls_method"]
         fixed = lb == ub
         if method == "auto":
-            method = "trf"
+            method = self.scipy_method
         # scipy requires lb < ub strictly: optimise only the free coordinates
         free = ~fixed
         base = self._x0()
@@ -104,7 +119,7 @@ class LeastSquares(Optimizer):
         t0 = time.perf_counter()
         state = {"n": 0, "best": np.inf, "x": base.copy(), "reason": None, "m": None}
         budget = max_evals
-        bar = _progress_bar(progress, max_iter, max_evals, "lm")
+        bar = _progress_bar(progress, max_iter, max_evals, self.name)
 
         def full(z):
             x = base.copy()
@@ -127,7 +142,7 @@ class LeastSquares(Optimizer):
                 state["best"], state["x"] = s, x.copy()
             rec.add(state["best"], s if np.isfinite(s) else np.nan, state["n"], time.perf_counter() - t0)
             if bar is not None:
-                bar[0].update(bar[1], completed=state["n"], description=f"lm best={state['best']:.4g}")
+                bar[0].update(bar[1], completed=state["n"], description=f"{self.name} best={state['best']:.4g}")
             if target is not None and state["best"] <= target:
                 state["reason"] = "target"
                 raise _Halt
@@ -164,6 +179,14 @@ class LeastSquares(Optimizer):
                 reason = "tol"
         except _Halt:
             reason = state["reason"]
+        except ValueError as exc:
+            if method == "lm" and "number of residuals" in str(exc):
+                raise DataError(
+                    f"method {self.name!r} runs MINPACK's Levenberg-Marquardt, which needs at least as many residuals "
+                    f"as free dimensions; residuals gives {state['m']} for {int(free.sum())} dimensions. Use method "
+                    "'trf' (trust-region reflective) or add residuals."
+                ) from None
+            raise
         finally:
             if bar is not None:
                 bar[0].stop()
@@ -175,3 +198,27 @@ class LeastSquares(Optimizer):
         return OptimizeResult(x=x.copy(), fun=fval, history=hist, n_evals=int(state["n"]),
                               n_iter=int(state["n"]), stop_reason=reason, method=self.name,
                               time_s=time.perf_counter() - t0)
+
+
+@register
+class LevenbergMarquardt(LeastSquares):
+    """``"lm"``: MINPACK's Levenberg-Marquardt (``scipy.optimize.least_squares(method="lm")``).
+
+    MINPACK takes no bounds: each residual evaluation is at the point clipped
+    into the box. It needs at least as many residuals as free dimensions.
+    Options: see :class:`LeastSquares`.
+    """
+
+    name = "lm"
+    scipy_method = "lm"
+
+
+@register
+class TrustRegionReflective(LeastSquares):
+    """``"trf"``: scipy's trust-region reflective least squares, which honours the box bounds.
+
+    Options: see :class:`LeastSquares`.
+    """
+
+    name = "trf"
+    scipy_method = "trf"

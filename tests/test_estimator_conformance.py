@@ -1,0 +1,283 @@
+"""Estimator conformance, in the spirit of scikit-learn's ``check_estimator``, over every robocal
+calibrator and compensator.
+
+Each estimator is a :class:`Case` in :data:`CASES`: how to build it unfitted, a small data set, and
+hyperparameter values that must be refused. Adding an estimator is adding a Case. Checked for each:
+clone, get/set params, ``fit`` returns self and leaves the hyperparameters alone, predict shapes,
+``score`` is the negative RMSE in mm, save/load round trip (equal params, equal predictions),
+NotFittedError before fit, bad hyperparameters raise a named robocal error.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import warnings
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pytest
+import torch
+from sklearn.base import clone
+
+from robocal.calibrate import GeometricCalibrator
+from robocal.calibrate.compensate import ErrorCompensator
+from robocal.errors import NotFittedError, ParameterError, RobocalError, UnknownNameError
+from robocal.robots import get as get_robot
+from robocal.measure import get_measurement
+from robocal.simulate import make_twin, sample_joints
+
+
+# ---------------------------------------------------------------- data
+def _twin(measurement, n=80, seed=3):
+    tw = make_twin(get_robot("abb_irb120"), dh_error_mm=0.5, dh_error_deg=0.2, measurement=measurement,
+                   noise_mm=0.02, seed=seed)
+    q = sample_joints(tw.nominal, n + 20, seed=seed + 1, margin=0.05)
+    y = tw.measure(q, seed=seed + 2)
+    return tw, q[:n], y[:n], q[n:], y[n:]
+
+
+_CACHE: dict = {}
+
+
+def _data(key):
+    if key not in _CACHE:
+        if key in ("position", "distance"):
+            tw, qtr, ytr, qte, yte = _twin(key)
+            _CACHE[key] = {"nominal": tw.nominal, "fit": (qtr, ytr), "test": (qte, yte)}
+        else:  # a smooth residual on joint angles, (N, 3) mm
+            rng = np.random.default_rng(0)
+            q = rng.uniform(-1.5, 1.5, (60, 6))
+            y = np.stack([np.sin(q[:, 0]) + 0.3 * q[:, 1], np.cos(q[:, 2]), 0.5 * q[:, 3] * q[:, 4]], 1)
+            _CACHE[key] = {"fit": (q[:45], y[:45]), "test": (q[45:], y[45:])}
+    return _CACHE[key]
+
+
+# ---------------------------------------------------------------- cases
+@dataclass
+class Case:
+    id: str
+    make: Callable[[], object]                 # unfitted estimator
+    data: str                                  # key of _data
+    y_shape: Callable[[int], tuple]            # predict shape for M rows
+    bad: list[dict] = field(default_factory=list)  # hyperparameters that must raise a named robocal error
+    suffix: str = ".json"                      # save file suffix
+
+
+def _geo(measurement, **kw):
+    return lambda: GeometricCalibrator(_data(measurement)["nominal"], measurement=measurement, **kw)
+
+
+_GEO_BAD = [{"rank_tol": -1}, {"rank_tol": 2.0}, {"relinearize": -1}, {"relinearize": 1.5}, {"pop_size": 0},
+            {"max_iter": 0}, {"bounds": (1.0, -1.0)}, {"bounds": "wide"}, {"bounds": {"d2": (1.0, -1.0)}},
+            {"method": "simplex"}, {"method": "trf"}, {"parameterization": "mdh"}, {"rotation_weight": 0.0},
+            {"n_markers": 0}, {"session_offsets": "yes"}, {"seed": -3}, {"method_params": [1]},
+            {"robot": "abb_irb120"}, {"measurement": "laser"}, {"identify": []}, {"tol": -1.0}]
+_COMP_BAD = [{"model": "svm"}, {"epochs": 0}, {"lr": 0.0}, {"val_fraction": 1.0}, {"batch_size": 0},
+             {"hidden": (8, 0)}, {"activation": "swish"}, {"tune": "grid"}, {"tune_budget": 1},
+             {"device": "cuda"}, {"dtype": "float16"}, {"seed": -1}, {"weight_decay": -0.1}, {"progress": 1}]
+
+CASES = [
+    Case("geometric-position", _geo("position"), "position", lambda m: (m, 3), _GEO_BAD),
+    Case("geometric-distance", _geo("distance"), "distance", lambda m: (m,), _GEO_BAD),
+    Case("compensator-gp", lambda: ErrorCompensator(model="gp", gp_subsample=30, seed=0), "residual",
+         lambda m: (m, 3), _COMP_BAD, ".pt"),
+    Case("compensator-mlp", lambda: ErrorCompensator(model="mlp", hidden=(8, 8), epochs=5, batch_size=None,
+                                                     seed=0), "residual", lambda m: (m, 3), _COMP_BAD, ".pt"),
+]
+
+if importlib.util.find_spec("robocal.calibrate.delta") is not None:  # pragma: no branch
+    pass  # the Delta calibrator joins CASES here once it follows the estimator contract (see the report)
+
+IDS = [c.id for c in CASES]
+
+
+# ---------------------------------------------------------------- helpers
+def _fit(est, X, y):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.set_num_threads(1)
+        return est.fit(X, y)
+
+
+def _fk_equal(a, b) -> bool:
+    q = sample_joints(a, 7, seed=5) if hasattr(a, "n_joints") else None
+    if q is None:
+        return a is b
+    return type(a) is type(b) and np.allclose(np.asarray(a.fk(q)), np.asarray(b.fk(q)), rtol=0, atol=1e-9)
+
+
+def assert_params_equal(p1: dict, p2: dict) -> None:
+    """Equal hyperparameters: same keys, same types, equal values; robots by their FK, measurements by to_dict."""
+    assert p1.keys() == p2.keys()
+    for k in p1:
+        a, b = p1[k], p2[k]
+        if k == "robot":
+            assert _fk_equal(a, b), f"robot differs ({a!r} vs {b!r})"
+        elif hasattr(a, "to_dict") and hasattr(a, "kind"):
+            assert type(a) is type(b) and a.to_dict() == b.to_dict(), k
+        else:
+            assert type(a) is type(b), f"{k}: {type(a).__name__} vs {type(b).__name__}"
+            assert a == b, f"{k}: {a!r} vs {b!r}"
+
+
+def _rmse(r):
+    r = np.asarray(r, float)
+    return float(np.sqrt(np.mean(r**2 if r.ndim == 1 else np.sum(r**2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    cache = {}
+
+    def get(case):
+        if case.id not in cache:
+            X, y = _data(case.data)["fit"]
+            cache[case.id] = _fit(case.make(), X, y)
+        return cache[case.id]
+
+    return get
+
+
+# ---------------------------------------------------------------- checks
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_clone_and_get_set_params(case):
+    est = case.make()
+    params = est.get_params()
+    twin = clone(est)
+    assert twin is not est
+    assert_params_equal(twin.get_params(), params)
+    for k, v in params.items():  # clone copies mutable hyperparameters, it does not share them
+        if isinstance(v, (dict, list)) or hasattr(v, "n_joints"):
+            assert twin.get_params()[k] is not v
+    key = next(k for k, v in params.items() if isinstance(v, bool) or k == "seed")
+    new = (not params[key]) if isinstance(params[key], bool) else 11
+    assert twin.set_params(**{key: new}) is twin
+    assert twin.get_params()[key] == new and est.get_params()[key] == params[key]
+    with pytest.raises(ValueError, match="no_such_param"):
+        twin.set_params(no_such_param=1)
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_not_fitted_before_fit(case):
+    est = case.make()
+    X, _ = _data(case.data)["test"]
+    with pytest.raises(NotFittedError):
+        est.predict(X)
+    from sklearn.exceptions import NotFittedError as SkNotFitted
+
+    with pytest.raises(SkNotFitted):
+        est.predict(X)
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_fit_returns_self_keeps_params_and_predicts_shapes(case):
+    est = case.make()
+    before = clone(est).get_params()
+    X, y = _data(case.data)["fit"]
+    assert _fit(est, X, y) is est
+    assert_params_equal(est.get_params(), before)  # fit does not change a hyperparameter
+    assert est.n_features_in_ == X.shape[1]
+    Xte, yte = _data(case.data)["test"]
+    pred = est.predict(Xte)
+    assert pred.shape == case.y_shape(len(Xte))
+    assert np.all(np.isfinite(pred))
+    assert est.predict(Xte[:1]).shape == case.y_shape(1)
+    # score: the negative RMSE in mm of the held-out residuals
+    assert est.score(Xte, yte) == pytest.approx(-_rmse(np.asarray(yte) - pred), rel=1e-9, abs=1e-12)
+    with pytest.raises(RobocalError):
+        est.predict(Xte[:, :-1])  # wrong column count
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_save_load_roundtrip(case, fitted, tmp_path):
+    est = fitted(case)
+    path = est.save(tmp_path / f"est{case.suffix}")
+    back = type(est).load(path)
+    assert_params_equal(back.get_params(), est.get_params())
+    Xte, _ = _data(case.data)["test"]
+    np.testing.assert_allclose(back.predict(Xte), est.predict(Xte), rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_bad_hyperparameters_raise_named_errors(case):
+    X, y = _data(case.data)["fit"]
+    assert case.bad, "every estimator declares refused hyperparameter values"
+    for bad in case.bad:
+        (name, value), = bad.items()
+        est = case.make().set_params(**bad)
+        with pytest.raises((ParameterError, UnknownNameError)) as info:
+            _fit(est, X, y)
+        assert name in str(info.value), f"{bad}: message does not name the parameter: {info.value}"
+
+
+# ---------------------------------------------------------------- every hyperparameter survives save/load
+def _all_non_default(nominal) -> dict:
+    return {
+        "robot": nominal,
+        "measurement": get_measurement("distance"),  # an instance: the default is the string "distance"
+        "method": "pso",
+        "identify": ["dh", "tool"],
+        "session_offsets": True,
+        "bounds": {"dh_length_mm": 1.5, "dh_angle_deg": 0.4, "d2": (-0.5, 0.8), "alpha3": (-0.2, 0.1)},
+        "pop_size": 12,
+        "max_iter": 4,
+        "tol": 1e-5,
+        "patience": 3,
+        "seed": 7,
+        "progress": True,
+        "rank_tol": 1e-5,
+        "relinearize": 1,
+        "fallback_to_initial": False,
+        "method_params": {"w": 0.6, "c1": 1.2},
+        "parameterization": "dh",
+        "rotation_weight": 50.0,
+        "n_markers": 2,
+    }
+
+
+def test_every_geometric_hyperparameter_survives_save_and_load(tmp_path):
+    d = _data("distance")
+    params = _all_non_default(d["nominal"])
+    defaults = GeometricCalibrator(d["nominal"]).get_params()
+    assert params.keys() == defaults.keys(), "the test must set every hyperparameter"
+    for k, v in params.items():
+        if k != "robot":
+            assert type(v) is not type(defaults[k]) or v != defaults[k], f"{k} is at its default"
+    q, y = d["fit"]
+    groups = np.arange(len(q)) % 2
+    est = GeometricCalibrator(**params)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est.fit(q, y, groups)
+    back = GeometricCalibrator.load(est.save(tmp_path / "all.json"))
+    assert_params_equal(back.get_params(), est.get_params())
+    assert_params_equal(back.get_params(), params)
+    qte, _ = d["test"]
+    g = np.arange(len(qte)) % 2
+    np.testing.assert_allclose(back.predict(qte, g), est.predict(qte, g), rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("extra", [{"bounds": (1.0, 0.3)}, {"bounds": "box", "identify": ("d2", "a2", "tool")},
+                                   {"relinearize": 0, "parameterization": "chain"},
+                                   {"identify": "dh+tool", "bounds": {"tool_mm": 5.0}, "tol": None}])
+def test_geometric_variants_survive_save_and_load(extra, tmp_path):
+    d = _data("position")
+    est = GeometricCalibrator(d["nominal"], measurement="position", **extra)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est.fit(*d["fit"])
+    back = GeometricCalibrator.load(est.save(tmp_path / "v.json"))
+    assert_params_equal(back.get_params(), est.get_params())
+    np.testing.assert_allclose(back.predict(d["test"][0]), est.predict(d["test"][0]), rtol=0, atol=1e-10)
+
+
+def test_measurement_object_and_generator_seed_are_stored(tmp_path):
+    d = _data("position")
+    est = GeometricCalibrator(d["nominal"], measurement=get_measurement("position"), seed=np.random.default_rng(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est.fit(*d["fit"])
+    back = GeometricCalibrator.load(est.save(tmp_path / "m.json"))
+    assert type(back.measurement) is type(est.measurement)
+    assert back.seed is None  # a Generator's state is not stored (documented)
