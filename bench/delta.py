@@ -2,9 +2,10 @@
 
 Runs, in one process, on the same 200 targets of one true Delta robot:
 
-* ``batched``: :func:`robocal.experiments.delta_psoga_bp.multi_swarm_minimize`,
-  all 200 swarms advanced together (array (200, N, 3));
-* ``loop_engine``: the same engine called once per point (K = 1), same rules;
+* ``batched``: :func:`robocal.calibrate.delta.search_angle_corrections`
+  (:func:`robocal.optim.minimize_many`), all 200 swarms advanced together
+  (array (200, N, 3));
+* ``loop_engine``: the same function called once per point (K = 1);
 * ``loop_optim``: ``robocal.optim.minimize(..., "psoga")`` once per point
   (the library's ask/tell class, one Problem per point);
 * ``exact_newton``: the batched Newton reference.
@@ -31,7 +32,8 @@ except ImportError:  # pragma: no cover
     pass
 
 from robocal import __version__
-from robocal.experiments.delta_psoga_bp import compensation_fitness, exact_corrections, multi_swarm_minimize
+from robocal.calibrate.delta import exact_angle_corrections as exact_corrections
+from robocal.calibrate.delta import search_angle_corrections
 from robocal.kinematics.delta import DeltaErrors, default_delta
 from robocal.optim import Problem, minimize
 from robocal.report import write_json_atomic
@@ -51,19 +53,19 @@ def main() -> None:
     theta = robot.ik(targets)
     b = np.deg2rad(0.5)
     lb, ub = np.full(3, -b), np.full(3, b)
-    fit = compensation_fitness(robot, errors, theta, targets)
     rows = {}
 
     t = time.perf_counter()
-    r = multi_swarm_minimize(fit, a.points, lb, ub, method="psoga", pop_size=a.pop, max_iter=a.iter, seed=a.seed)
+    r = search_angle_corrections(robot, errors, theta, targets, method="psoga", pop_size=a.pop, max_iter=a.iter,
+                                 seed=a.seed)
     rows["batched"] = {"time_s": time.perf_counter() - t, "mean_fitness_mm": float(r["f"].mean()),
                        "max_fitness_mm": float(r["f"].max())}
 
     t = time.perf_counter()
     f_loop = []
     for k in range(a.points):
-        fk = compensation_fitness(robot, errors, theta[k:k + 1], targets[k:k + 1])
-        rk = multi_swarm_minimize(fk, 1, lb, ub, method="psoga", pop_size=a.pop, max_iter=a.iter, seed=a.seed + k)
+        rk = search_angle_corrections(robot, errors, theta[k:k + 1], targets[k:k + 1], method="psoga",
+                                      pop_size=a.pop, max_iter=a.iter, seed=a.seed + k)
         f_loop.append(rk["f"][0])
     rows["loop_engine"] = {"time_s": time.perf_counter() - t, "mean_fitness_mm": float(np.mean(f_loop)),
                            "max_fitness_mm": float(np.max(f_loop))}

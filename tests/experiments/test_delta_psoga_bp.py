@@ -12,13 +12,18 @@ from robocal.experiments.delta_psoga_bp import (
     DeltaExperimentConfig,
     compensation_fitness,
     exact_corrections,
-    multi_swarm_minimize,
     predict_bp,
     run,
     train_bp,
 )
 from robocal.kinematics.delta import DeltaErrors, default_delta
-from robocal.optim import Problem, minimize
+from robocal.optim import Problem, minimize, minimize_many
+
+
+def multi_swarm_minimize(f, K, lb, ub, *, method, pop_size=30, max_iter=100, seed=None, params=None):
+    r = minimize_many(f, lb, ub, method, n_problems=K, pop_size=pop_size, max_iter=max_iter, seed=seed,
+                      **(params or {}))
+    return {"x": r.x, "f": r.fun, "history": r.best_history(), "n_evals": r.n_evals}
 
 FULL = os.environ.get("ROBOCAL_FULL") == "1"
 ROB = default_delta()
@@ -109,8 +114,9 @@ def test_train_bp_reaches_goal_and_predicts():
     X = rng.uniform(-300, 300, (400, 3))
     Y = np.column_stack([np.sin(X[:, 0] / 200), X[:, 1] / 300 * X[:, 2] / 300, np.cos(X[:, 2] / 150)])
     net = train_bp(X, Y, hidden=10, mse_goal=0.0025, max_epochs=500, seed=0)
-    assert net["reached_goal"] and net["mse_curve"][-1] <= 0.0025
-    assert net["epochs"] == len(net["mse_curve"]) < 500
+    curve = net.history["lbfgs_loss"]
+    assert net.history["stop_reason"] == "goal" and curve[-1] <= 0.0025
+    assert len(curve) < 500
     pred = predict_bp(net, X)
     assert pred.shape == (400, 3)
     assert np.sqrt(np.mean((pred - Y) ** 2)) < 0.1 * Y.std()

@@ -12,11 +12,11 @@ Pipeline (seed 000, sections 3-5):
    comprehensive error when the true robot is commanded ideal + correction.
    Standard PSO, improved PSO (each inertia strategy, time-varying learning
    factors) and improved PSO-GA. All points of a run are one batched problem:
-   :func:`multi_swarm_minimize` runs K independent swarms with array shape
-   (K points, N particles, 3) and the same update rules and parameters as
-   ``robocal.optim``'s ``pso`` / ``ipso`` / ``psoga``.
+   :func:`robocal.calibrate.delta.search_angle_corrections` runs K independent
+   swarms through :func:`robocal.optim.minimize_many` (``robocal.optim``'s own
+   ``pso`` / ``ipso`` / ``psoga``, their defaults, one seed stream per point).
 4. The exact reference: batched Newton on the three angles of every point
-   (:func:`exact_corrections`), the physical limit of angle-only compensation.
+   (:func:`robocal.calibrate.delta.exact_angle_corrections`), the physical limit of angle-only compensation.
 5. Network stage: PSO-GA corrections for 5000 new points, a 3-h-3 BP network
    (h from the seed's empirical rule, 8..13), 4:1 split, trained to the seed's
    MSE goal or the epoch limit, predictive compensation on held-out points.
@@ -32,7 +32,6 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -42,14 +41,15 @@ from ..kinematics.delta import DeltaErrors, DeltaRobot, default_delta
 from ..optim import functions as _testfns
 from ..optim import minimize as _minimize
 from ..optim.base import Problem
-from ..optim.pso import INERTIA_STRATEGIES, PSO, PSOGA, ImprovedPSO, inertia_weight
+from ..optim.pso import ImprovedPSO, inertia_weight
+from ..calibrate.delta import (angle_fitness as compensation_fitness, bp_scaled_mse as _scaled_mse,
+                               exact_angle_corrections as exact_corrections, predict_bp, safe_corrections,
+                               search_angle_corrections, train_bp)
 from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
-from ..validation import check_seed
 
 __all__ = [
     "DeltaExperimentConfig",
     "PAPER",
-    "multi_swarm_minimize",
     "compensation_fitness",
     "exact_corrections",
     "train_bp",
@@ -88,8 +88,9 @@ INTERPRETATION = {
                  "convention); corrections themselves are in degrees at the border, radians inside",
     "optimizer_parameters": "the seed's parameter values were lost in text extraction; the defaults of "
                             "robocal.optim's pso/ipso/psoga are used with pop_size/max_iter from config",
-    "batching": "all points of a run are independent swarms advanced together in one array (K, N, 3), "
-                "same update rules as robocal.optim's classes",
+    "batching": "all points of a run are independent swarms advanced together in one array (K, N, 3) by "
+                "robocal.optim.minimize_many: robocal.optim's pso/ipso/psoga with their own defaults (pso wraps "
+                "periodically at the box, ipso/psoga absorb), point k drawing from its own spawned seed stream",
 }
 
 
@@ -191,267 +192,14 @@ class DeltaExperimentConfig:
                    rastrigin_runs=2, rastrigin_iter=30)
 
 
-# ----------------------------------------------------------------------------- multi-swarm engine
-def _method_params(method: str, params: dict | None) -> dict:
-    cls = {"pso": PSO, "ipso": ImprovedPSO, "psoga": PSOGA}.get(method)
-    if cls is None:
-        raise DataError(f"method {method!r} is not a swarm method here; choose 'pso', 'ipso' or 'psoga'.")
-    p = dict(cls.defaults)
-    for k, v in (params or {}).items():
-        if k not in p:
-            raise DataError(f"unknown parameter {k!r} for {method}; known: {', '.join(sorted(p))}.")
-        p[k] = v
-    return p
-
-
-def _coefficients(method: str, p: dict, tau: float) -> tuple[float, float, float]:
-    if method == "pso":
-        return p["w"], p["c1"], p["c2"]
-    w = inertia_weight(p["strategy"], tau, p["w_max"], p["w_min"], p["c"])
-    c1 = p["c1_start"] + (p["c1_end"] - p["c1_start"]) * tau
-    c2 = p["c2_start"] + (p["c2_end"] - p["c2_start"]) * tau
-    return w, c1, c2
-
-
-def _ga_operators(X, F, V, p: dict, tau: float, span: np.ndarray, lb, ub, rng):
-    """PSO-GA selection, crossover and adaptive mutation for K swarms at once (robocal.optim.psoga rules)."""
-    K, N, d = X.shape
-    kk = np.arange(K)[:, None]
-    order = np.argsort(F, axis=1, kind="stable")
-    X, F, V = X.copy(), F.copy(), V.copy()
-    k = int(np.floor(p["selection_frac"] * N))
-    if k > 0:
-        worst, best = order[:, N - k:], order[:, :k]
-        X[kk, worst], V[kk, worst], F[kk, worst] = X[kk, best], V[kk, best], F[kk, best]
-    elite = order[:, 0]
-    pc = p["pc_max"] - (p["pc_max"] - p["pc_min"]) * tau
-    keys = rng.random((K, N))
-    keys[np.arange(K), elite] = np.inf  # the elite sorts last and is left out of the pairs
-    perm = np.argsort(keys, axis=1)[:, : N - 1]
-    m = (N - 1) // 2
-    a, b = perm[:, :m], perm[:, m:2 * m]
-    do = (rng.random((K, m)) < pc)[..., None]
-    r = rng.random((K, m, 1))
-    xa, xb, va, vb = X[kk, a], X[kk, b], V[kk, a], V[kk, b]
-    X[kk, a] = np.where(do, r * xa + (1 - r) * xb, xa)
-    X[kk, b] = np.where(do, r * xb + (1 - r) * xa, xb)
-    V[kk, a] = np.where(do, r * va + (1 - r) * vb, va)
-    V[kk, b] = np.where(do, r * vb + (1 - r) * va, vb)
-    fin = np.isfinite(F)
-    fu = np.where(fin, F, np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"), _quiet():
-        f_avg = np.where(fin.any(1), np.nanmean(fu, axis=1), 0.0)[:, None]
-        f_min = np.where(fin.any(1), np.nanmin(fu, axis=1), 0.0)[:, None]
-        denom = f_avg - f_min
-        frac = np.where(denom > 0, (f_avg - F) / denom, 0.0)
-    pm = np.where(fin & (F <= f_avg), p["pm_max"] - (p["pm_max"] - p["pm_min"]) * np.clip(frac, 0, 1), p["pm_max"])
-    pm[np.arange(K), elite] = 0.0
-    mask = rng.random((K, N, d)) < pm[..., None]
-    sigma = p["mutation_sigma"] * span * max(1.0 - tau, 1e-3)
-    X = np.where(mask, X + rng.standard_normal((K, N, d)) * sigma, X)
-    return np.clip(X, lb, ub), F, V
-
-
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *a):
-        return self._w.__exit__(*a)
-
-
-def multi_swarm_minimize(
-    fitness: Callable[[np.ndarray], np.ndarray],
-    n_problems: int,
-    lb,
-    ub,
-    *,
-    method: str = "psoga",
-    pop_size: int = 30,
-    max_iter: int = 100,
-    seed=None,
-    params: dict | None = None,
-) -> dict:
-    """Minimise K independent box-bounded problems with K swarms advanced together.
-
-    The update rules and default parameters are those of ``robocal.optim``'s
-    ``pso`` (constant inertia), ``ipso`` (dynamic inertia ``strategy`` and
-    time-varying learning factors) and ``psoga`` (ipso plus GA selection,
-    decaying-probability crossover and adaptive mutation), applied with a
-    leading problem axis; there is no Python loop over problems or particles.
-
-    Parameters
-    ----------
-    fitness : callable
-        ``fitness(X)`` with ``X`` of shape (K, N, d) returns losses (K, N);
-        row k is evaluated for problem k only. Non-finite losses count as +inf.
-    n_problems : int
-        K.
-    lb, ub : array_like, shape (d,) or (K, d)
-        Bounds, shared or per problem.
-    method : {"pso", "ipso", "psoga"}
-    pop_size, max_iter : int
-        Particles per swarm N and iterations T (T + 1 batched evaluations).
-    seed : int, Generator or None
-    params : dict, optional
-        Overrides of the method's defaults (e.g. ``{"strategy": "linear"}``).
-
-    Returns
-    -------
-    dict
-        ``x`` (K, d) best positions, ``f`` (K,) best losses, ``history`` (T + 1, K)
-        best-so-far per iteration, ``n_evals`` per problem, ``time_s``.
-    """
-    t0 = time.perf_counter()
-    p = _method_params(method, params)
-    if method != "pso" and p["strategy"] not in INERTIA_STRATEGIES:
-        raise DataError(f"unknown inertia strategy {p['strategy']!r}; choose one of {', '.join(INERTIA_STRATEGIES)}.")
-    rng = check_seed(seed)
-    K, N, T = int(n_problems), int(pop_size), int(max_iter)
-    if K < 1 or N < 4 or T < 1:
-        raise DataError(f"need n_problems >= 1, pop_size >= 4 and max_iter >= 1, got {K}, {N}, {T}.")
-    lb = np.broadcast_to(np.asarray(lb, float), (K, np.shape(lb)[-1]))[:, None, :]
-    ub = np.broadcast_to(np.asarray(ub, float), (K, np.shape(ub)[-1]))[:, None, :]
-    if np.any(lb > ub) or not (np.all(np.isfinite(lb)) and np.all(np.isfinite(ub))):
-        raise DataError("bounds must be finite with lb <= ub for every problem.")
-    d = lb.shape[-1]
-    span = ub - lb
-    vmax = p["vmax_frac"] * span
-
-    def evaluate(X):
-        f = np.asarray(fitness(X), dtype=float)
-        if f.shape != (K, N):
-            raise DataError(f"fitness must return shape ({K}, {N}), got {f.shape}.")
-        return np.where(np.isfinite(f), f, np.inf)
-
-    X = lb + rng.random((K, N, d)) * span
-    V = (rng.random((K, N, d)) * 2.0 - 1.0) * vmax
-    F = evaluate(X)
-    P, PF = X.copy(), F.copy()
-    hist = np.empty((T + 1, K))
-    hist[0] = PF.min(axis=1)
-    ar = np.arange(K)
-    for t in range(1, T + 1):
-        tau = min(1.0, t / T)
-        if method == "psoga":
-            X, F, V = _ga_operators(X, F, V, p, tau, span, lb, ub, rng)
-        g = P[ar, np.argmin(PF, axis=1)][:, None, :]
-        w, c1, c2 = _coefficients(method, p, tau)
-        r1, r2 = rng.random((K, N, d)), rng.random((K, N, d))
-        V = np.clip(w * V + c1 * r1 * (P - X) + c2 * r2 * (g - X), -vmax, vmax)
-        Xn = X + V
-        hit = (Xn < lb) | (Xn > ub)
-        X = np.clip(Xn, lb, ub)
-        V = np.where(hit, 0.0, V)
-        F = evaluate(X)
-        better = F < PF
-        P[better] = X[better]
-        PF[better] = F[better]
-        hist[t] = PF.min(axis=1)
-    bi = np.argmin(PF, axis=1)
-    return {"x": P[ar, bi], "f": PF[ar, bi], "history": hist, "n_evals": N * (T + 1),
-            "time_s": time.perf_counter() - t0}
-
-
-# ----------------------------------------------------------------------------- problem pieces
-def compensation_fitness(robot: DeltaRobot, errors: DeltaErrors, theta_ideal: np.ndarray,
-                         targets: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """Batched fitness of seed 000: comprehensive error after angle correction.
-
-    Parameters
-    ----------
-    robot, errors : the nominal robot and the true robot's errors
-    theta_ideal : ndarray, shape (K, 3)
-        Ideal (nominal-IK) angles per point (rad).
-    targets : ndarray, shape (K, 3)
-        Target positions (mm).
-
-    Returns
-    -------
-    callable
-        ``f(X)``, X (K, N, 3) corrections (rad) -> (K, N) errors (mm);
-        +inf where the command leaves the joint limits or cannot be assembled.
-    """
-    theta_ideal = np.asarray(theta_ideal, float)
-    targets = np.asarray(targets, float)
-    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
-
-    def f(X):
-        K, N, _ = X.shape
-        cmd = (theta_ideal[:, None, :] + X).reshape(K * N, 3)
-        P, ok = robot.fk_reachable(cmd, errors)
-        ok &= np.all((cmd >= lo) & (cmd <= hi), axis=1)
-        e = np.linalg.norm(P.reshape(K, N, 3) - targets[:, None, :], axis=2)
-        return np.where(ok.reshape(K, N), e, np.inf)
-
-    return f
-
-
-def exact_corrections(robot: DeltaRobot, errors: DeltaErrors, theta_ideal: np.ndarray, targets: np.ndarray,
-                      *, max_iter: int = 20, tol_mm: float = 1e-10) -> dict:
-    """Exact angle-only compensation: batched Newton on FK_true(theta_ideal + x) = target.
-
-    Uses the true robot's analytic angle Jacobian (3 x 3 per point); the
-    physical limit no metaheuristic can beat.
-
-    Parameters
-    ----------
-    theta_ideal : ndarray, shape (K, 3)  rad
-    targets : ndarray, shape (K, 3)  mm
-
-    Returns
-    -------
-    dict
-        ``x`` (K, 3) corrections (rad), ``residual_mm`` (K,), ``converged`` (K,)
-        bool, ``within_limits`` (K,) bool, ``n_iter``.
-    """
-    theta_ideal = np.asarray(theta_ideal, float)
-    targets = np.asarray(targets, float)
-    x = np.zeros_like(theta_ideal)
-    res = np.full(len(x), np.inf)
-    it = 0
-    for it in range(1, max_iter + 1):
-        cmd = theta_ideal + x
-        P, ok = robot.fk_reachable(cmd, errors)
-        r = P - targets
-        res = np.where(ok, np.linalg.norm(r, axis=1), np.inf)
-        active = ok & (res > tol_mm)
-        if not active.any():
-            break
-        J = robot.jacobian(cmd[active], errors)
-        x[active] -= np.linalg.solve(J, r[active][..., None])[..., 0]
-    P, ok = robot.fk_reachable(theta_ideal + x, errors)
-    res = np.where(ok, np.linalg.norm(P - targets, axis=1), np.inf)
-    cmd = theta_ideal + x
-    within = np.all((cmd >= robot.limits[:, 0]) & (cmd <= robot.limits[:, 1]), axis=1)
-    return {"x": x, "residual_mm": res, "converged": ok & (res <= 1e-6), "within_limits": within, "n_iter": it}
-
-
-def safe_corrections(x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Replace corrections whose best loss is not finite by zero and say so per point.
-
-    Parameters
-    ----------
-    x : ndarray, shape (K, 3)
-        Best corrections (rad).
-    f : ndarray, shape (K,)
-        Their losses (mm); +inf where no particle found a command inside the
-        joint limits that the true robot can assemble.
-
-    Returns
-    -------
-    x : ndarray, shape (K, 3)
-        Corrections, zero where none was valid (the point is left uncompensated).
-    status : ndarray of str, shape (K,)
-        ``"ok"`` or ``"no valid correction (left uncompensated)"``.
-    """
-    ok = np.isfinite(np.asarray(f, float))
-    status = np.where(ok, "ok", "no valid correction (left uncompensated)")
-    return np.where(ok[:, None], x, 0.0), status
+# ----------------------------------------------------------------------------- library calls
+def _swarm(robot, errors, theta, targets, method, cfg, seed_rng, params) -> dict:
+    """Per-point corrections with robocal.calibrate.delta.search_angle_corrections (one batched run)."""
+    r = search_angle_corrections(robot, errors, theta, targets, method=method, bound_deg=cfg.correction_bound_deg,
+                                 pop_size=cfg.pop_size, max_iter=cfg.max_iter if "max_iter" not in params else params.pop("max_iter"),
+                                 seed=int(seed_rng.integers(2**31)), **params)
+    r["history"] = r["result"].best_history()
+    return r
 
 
 def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
@@ -486,106 +234,6 @@ def _compare(before: np.ndarray, after: np.ndarray, after_model: np.ndarray | No
             "y_reduction_pct": red("mean_abs_y_mm"), "z_reduction_pct": red("mean_abs_z_mm"),
             "points_made_worse": int(np.sum(ca > cb)), "n_points": int(len(cb)),
             **({"model_after": _err_summary(after_model)} if after_model is not None else {})}
-
-
-# ----------------------------------------------------------------------------- BP network
-def _minmax(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = a.min(axis=0), a.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    return lo, span
-
-
-def _make_mlp(hidden: int, seed: int):
-    from ..nn import MLP
-
-    return MLP(3, 3, hidden=(hidden,), activation="tanh", init="xavier", seed=seed), "robocal.nn.MLP"
-
-
-def train_bp(X: np.ndarray, Y: np.ndarray, *, hidden: int = 10, mse_goal: float = 0.0025, max_epochs: int = 2000,
-             seed: int = 0) -> dict:
-    """Train a 3-hidden-3 BP network (tanh hidden layer, linear output), full batch, L-BFGS.
-
-    Inputs and outputs are min-max scaled to [-1, 1] on the training data
-    (MATLAB ``mapminmax``); the MSE goal is on the scaled outputs. Gradients
-    come from torch autograd; the optimiser is scipy's L-BFGS-B on the flat
-    weight vector. One epoch = one L-BFGS iteration over the whole training
-    set; training stops at the goal or the epoch limit.
-
-    Parameters
-    ----------
-    X : ndarray, shape (n, 3)
-        Inputs (mm).
-    Y : ndarray, shape (n, 3)
-        Targets (corrections; any unit, e.g. deg).
-
-    Returns
-    -------
-    dict
-        ``model`` (torch module), ``scaling`` arrays, ``mse_curve`` (epochs,), ``epochs``,
-        ``reached_goal``, ``time_s``, ``impl``.
-    """
-    import torch
-
-    t0 = time.perf_counter()
-    X = np.asarray(X, float)
-    Y = np.asarray(Y, float)
-    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or X.shape[0] < 2:
-        raise DataError(f"train_bp needs X (n, d) and Y (n, k) with the same n >= 2, got {X.shape} and {Y.shape}.")
-    xlo, xsp = _minmax(X)
-    ylo, ysp = _minmax(Y)
-    xs = torch.as_tensor(2 * (X - xlo) / xsp - 1, dtype=torch.float64)
-    ys = torch.as_tensor(2 * (Y - ylo) / ysp - 1, dtype=torch.float64)
-    model, impl = _make_mlp(int(hidden), int(seed))
-    model = model.double()
-    from scipy.optimize import minimize as _sp_minimize
-    from torch.nn.utils import parameters_to_vector, vector_to_parameters
-
-    params = list(model.parameters())
-    curve: list[float] = []
-
-    def loss_grad(w):
-        vector_to_parameters(torch.tensor(w, dtype=torch.float64), params)
-        for q in params:
-            q.grad = None
-        loss = torch.mean((model(xs) - ys) ** 2)
-        loss.backward()
-        return float(loss.detach()), np.concatenate([q.grad.detach().numpy().ravel() for q in params])
-
-    def callback(intermediate_result):
-        curve.append(float(intermediate_result.fun))
-        if curve[-1] <= mse_goal:
-            raise StopIteration
-
-    w0 = parameters_to_vector(params).detach().numpy().copy()
-    res = _sp_minimize(loss_grad, w0, jac=True, method="L-BFGS-B", callback=callback,
-                       options={"maxiter": int(max_epochs), "maxcor": 30, "ftol": 0.0, "gtol": 1e-12})
-    vector_to_parameters(torch.tensor(res.x, dtype=torch.float64), params)
-    with torch.no_grad():
-        final = float(torch.mean((model(xs) - ys) ** 2))
-    if not curve:
-        curve.append(final)
-    reached = final <= mse_goal
-    loss = final
-    return {"model": model, "scaling": (xlo, xsp, ylo, ysp), "mse_curve": np.array(curve), "epochs": len(curve),
-            "reached_goal": reached, "time_s": time.perf_counter() - t0, "impl": impl, "hidden": int(hidden),
-            "final_loss": loss}
-
-
-def predict_bp(net: dict, X: np.ndarray) -> np.ndarray:
-    """Predict with a network from :func:`train_bp`; X (n, 3) -> (n, 3) in Y's unit."""
-    import torch
-
-    xlo, xsp, ylo, ysp = net["scaling"]
-    xs = torch.as_tensor(2 * (np.asarray(X, float) - xlo) / xsp - 1, dtype=torch.float64)
-    with torch.no_grad():
-        ys = net["model"](xs).numpy()
-    return (ys + 1) / 2 * ysp + ylo
-
-
-def _scaled_mse(net, X, Y) -> float:
-    _, _, ylo, ysp = net["scaling"]
-    pred = predict_bp(net, X)
-    return float(np.mean(((pred - Y) / ysp * 2) ** 2))
 
 
 # ----------------------------------------------------------------------------- the experiment
@@ -650,7 +298,6 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     # ---- 40-point study -----------------------------------------------------
     rng_pts = np.random.default_rng(s_pts)
     targets, theta, before = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
-    fit = compensation_fitness(robot, errors, theta, targets)
     opt_seeds = np.random.default_rng(s_opt)
     runs = {"pso": ("pso", {})}
     for s in cfg.ipso_strategies:
@@ -659,9 +306,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     point_results, methods = {}, {}
     noise_after = rng_pts.normal(0.0, sigma, targets.shape)  # one "after" measurement noise shared by all methods
     for key, (meth, prm) in runs.items():
-        r = multi_swarm_minimize(fit, cfg.n_points, lb, ub, method=meth, pop_size=cfg.pop_size,
-                                 max_iter=cfg.max_iter, seed=opt_seeds, params=prm)
-        r["x"], r["status"] = safe_corrections(r["x"], r["f"])
+        r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, dict(prm))
         after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
         cmp = _compare(before, after, after_m)
         cmp["n_no_valid_correction"] = int(np.sum(r["status"] != "ok"))
@@ -687,8 +332,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         prm = {} if meth == "pso" else {"strategy": ipso_default}
         sweep[meth] = {}
         for T in cfg.budget_sweep_iters:
-            r = multi_swarm_minimize(fit, cfg.n_points, lb, ub, method=meth, pop_size=cfg.pop_size, max_iter=T,
-                                     seed=opt_seeds, params=prm)
+            r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, {**prm, "max_iter": T})
             after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
             c = _compare(before, after, after_m)
             sweep[meth][str(T)] = {"mean_reduction_pct": c["mean_reduction_pct"],
@@ -702,10 +346,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     t_net = time.perf_counter()
     rng_net = np.random.default_rng(s_net)
     nt, nth, nbefore = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
-    nfit = compensation_fitness(robot, errors, nth, nt)
-    rn = multi_swarm_minimize(nfit, cfg.n_network_points, lb, ub, method="psoga", pop_size=cfg.pop_size,
-                              max_iter=cfg.max_iter, seed=rng_net, params={"strategy": ipso_default})
-    rn["x"], rn["status"] = safe_corrections(rn["x"], rn["f"])
+    rn = _swarm(robot, errors, nth, nt, "psoga", cfg, rng_net, {"strategy": ipso_default})
     timings["network_psoga_s"] = rn["time_s"]
     say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
     actual_meas = nt + nbefore  # measured actual positions of the uncompensated robot
@@ -731,7 +372,9 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     net = train_bp(Xin[tr], Ydeg[tr], hidden=hidden, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
                    seed=int(np.random.default_rng(s_nn).integers(2**31)))
     timings["network_training_s"] = time.perf_counter() - t_tr
-    say(f"BP 3-{hidden}-3: {net['epochs']} epochs, goal reached {net['reached_goal']}, {net['time_s']:.1f}s")
+    net_curve = np.asarray(net.history["lbfgs_loss"] or [net.history["train_loss"][-1]])
+    net_epochs, net_goal = int(net_curve.size), net.history["stop_reason"] == "goal"
+    say(f"BP 3-{hidden}-3: {net_epochs} epochs, goal reached {net_goal}, {net.history['time_s']:.1f}s")
     pred_deg = predict_bp(net, Xin[te])
     pred = np.deg2rad(pred_deg)
     # predicted corrections that leave the search box or the joint limits are reported, then clipped to the box
@@ -749,9 +392,10 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     opt40 = _compare(nbefore[te][:k40], after_opt[:k40], after_opt_m[:k40])
     network = {
         "n_points": cfg.n_network_points, "n_train": int(len(tr)), "n_test": int(n_test), "hidden": hidden,
-        "hidden_validation_mse": hid_scores, "epochs": net["epochs"], "reached_goal": net["reached_goal"],
-        "final_train_mse_scaled": float(net["mse_curve"][-1]), "test_mse_scaled": _scaled_mse(net, Xin[te], Ydeg[te]),
-        "impl": net["impl"], "train_time_s": net["time_s"],
+        "hidden_validation_mse": hid_scores, "epochs": net_epochs, "reached_goal": bool(net_goal),
+        "final_train_mse_scaled": float(net_curve[-1]), "test_mse_scaled": _scaled_mse(net, Xin[te], Ydeg[te]),
+        "impl": "robocal.nn.MLP + robocal.nn.train (L-BFGS, minmax scaling, MSE goal)",
+        "train_time_s": net.history["time_s"],
         "psoga_model_error_mean_mm": float(rn["f"].mean()), "psoga_model_error_max_mm": float(rn["f"].max()),
         "held_out": {"bp_predicted": bp_cmp, "psoga_optimised": opt_cmp},
         "table7_points": {"bp_predicted": bp40, "psoga_optimised": opt40},
@@ -815,7 +459,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     }
     _write_tables(out, results, ipso_key)
     _write_figures(out, cfg, results, point_results, ipso_key, before, after_ex, nbefore[te][:k40],
-                   after_opt[:k40], after_bp[:k40], net)
+                   after_opt[:k40], after_bp[:k40], net_curve)
     time_s = time.perf_counter() - t_start  # includes tables and figures
     summary["time_s"] = time_s
     write_json_atomic(out / "results.json", results)
@@ -873,7 +517,7 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
     write_text_atomic(out / "tables.md", "\n".join(text))
 
 
-def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, o40, p40, net) -> None:
+def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, o40, p40, curve) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -924,7 +568,7 @@ def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, 
     save_figure_atomic(fig, out / "fig_budget_sweep.png")
     # Figure 11: training MSE
     fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.plot(np.arange(1, net["epochs"] + 1), net["mse_curve"])
+    ax.plot(np.arange(1, curve.size + 1), curve)
     ax.axhline(cfg.mse_goal, color="k", ls="--", lw=0.8, label="goal")
     ax.set_yscale("log"); ax.set_xlabel("epoch"); ax.set_ylabel("MSE (scaled outputs)"); ax.legend(); ax.grid(alpha=0.3)
     save_figure_atomic(fig, out / "fig11_training.png")

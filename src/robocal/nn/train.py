@@ -74,6 +74,14 @@ class Standardizer:
         return cls(mean.astype(float), scale.astype(float))
 
     @classmethod
+    def fit_minmax(cls, x: np.ndarray) -> "Standardizer":
+        """Fit to x (N, d) so that each column's training range maps to [-1, 1] (MATLAB ``mapminmax``)."""
+        lo, hi = x.min(axis=0), x.max(axis=0)
+        half = (hi - lo) / 2.0
+        half = np.where(half > 1e-12 * max(1.0, float(np.abs(hi).max(initial=0.0))), half, 1.0)
+        return cls(((lo + hi) / 2.0).astype(float), half.astype(float))
+
+    @classmethod
     def identity(cls, d: int) -> "Standardizer":
         """No scaling, d columns."""
         return cls(np.zeros(d), np.ones(d))
@@ -116,6 +124,14 @@ class TrainConfig:
         L-BFGS iterations after Adam (full batch); 0 disables.
     standardize : bool
         Standardise inputs and outputs with training-set statistics.
+    scaling : {"standard", "minmax"}
+        With ``standardize``: z-scores, or each column's training range mapped
+        to [-1, 1] (MATLAB ``mapminmax``, seed 000's BP convention).
+    loss_goal : float or None
+        Stop as soon as the training MSE (scaled units) is <= this goal, in the
+        Adam epochs and in the L-BFGS iterations (seed 000's MSE goal). With a
+        goal, L-BFGS runs one iteration at a time and ``history["lbfgs_loss"]``
+        records the loss after each.
     dtype : str
         ``"float32"`` or ``"float64"``.
     progress : bool
@@ -130,12 +146,18 @@ class TrainConfig:
     weight_decay: float = 0.0
     lbfgs_iter: int = 0
     standardize: bool = True
+    scaling: str = "standard"
+    loss_goal: float | None = None
     dtype: str = "float32"
     progress: bool = False
 
     def validate(self) -> "TrainConfig":
-        if int(self.epochs) < 1:
-            raise DataError(f"epochs must be >= 1, got {self.epochs}.")
+        if int(self.epochs) < (0 if int(self.lbfgs_iter) > 0 else 1):
+            raise DataError(f"epochs must be >= 1 (or 0 with lbfgs_iter > 0: L-BFGS only), got {self.epochs}.")
+        if self.scaling not in ("standard", "minmax"):
+            raise DataError(f"scaling must be 'standard' or 'minmax', got {self.scaling!r}.")
+        if self.loss_goal is not None and not float(self.loss_goal) >= 0:
+            raise DataError(f"loss_goal must be a number >= 0 or None, got {self.loss_goal}.")
         if not (float(self.lr) > 0 and np.isfinite(self.lr)):
             raise DataError(f"lr must be a positive finite number, got {self.lr}.")
         if self.batch_size is not None and int(self.batch_size) < 1:
@@ -223,10 +245,11 @@ def prepare_data(x, y, config: TrainConfig, rng: np.random.Generator, x_val=None
         xt, yt, xv, yv = x[tr], y[tr], x[va], y[va]
     if len(xt) < 1:
         raise DataError("training data are empty; pass at least one sample.")
+    fit = Standardizer.fit_minmax if getattr(config, "scaling", "standard") == "minmax" else Standardizer.fit
     if x_scaler is None:
-        x_scaler = Standardizer.fit(xt) if config.standardize else Standardizer.identity(x.shape[1])
+        x_scaler = fit(xt) if config.standardize else Standardizer.identity(x.shape[1])
     if y_scaler is None:
-        y_scaler = Standardizer.fit(yt) if config.standardize else Standardizer.identity(y.shape[1])
+        y_scaler = fit(yt) if config.standardize else Standardizer.identity(y.shape[1])
     dt = torch_dtype(config.dtype)
     t = lambda a: torch.as_tensor(a, dtype=dt)  # noqa: E731
     return (t(x_scaler.transform(xt)), t(y_scaler.transform(yt)), t(x_scaler.transform(xv)),
@@ -267,7 +290,9 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
         (``"aswo"``, ``"ooa"``, ``"pso"``, ``"ga"``, ...); see
         :func:`robocal.nn.population.init_weights_with_optimizer`.
     init_params : dict, optional
-        Keyword arguments for that (``pop_size``, ``max_iter``, ``bound``).
+        Keyword arguments for that (``pop_size``, ``max_iter``, ``bound``, optimizer options; a ``seed``
+        entry seeds the weight search instead of ``seed``). Its result dict (``mse_before``,
+        ``mse_after``, ``n_evals``, ``history_best``) is returned as ``history["init"]``.
     frozen : list of str, optional
         Parameter names kept fixed (transfer learning).
     unfreeze_epoch : int, optional
@@ -290,10 +315,12 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
             f"data have {xt.shape[1]} inputs and {yt.shape[1]} outputs but the model expects "
             f"{model.config['n_in']} and {model.config['n_out']}; build the model for these data."
         )
+    init_info = None
     if init is not None:
         from .population import init_weights_with_optimizer
 
-        init_weights_with_optimizer(model, xt, yt, method=init, seed=rng, **(init_params or {}))
+        kw = {"seed": rng, **(init_params or {})}  # a "seed" in init_params seeds the weight search alone
+        init_info = init_weights_with_optimizer(model, xt, yt, method=init, **kw)
 
     frozen_set = set(frozen or [])
     named = dict(model.named_parameters())
@@ -346,6 +373,11 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
             if not np.isfinite(score):
                 stop_reason = "non-finite loss"
                 break
+            if config.loss_goal is not None and train_loss[-1] <= float(config.loss_goal):
+                best, best_epoch = score, epoch
+                best_state = copy.deepcopy(model.state_dict())
+                stop_reason = "goal"
+                break
             if score < best:
                 best, best_epoch = score, epoch
                 best_state = copy.deepcopy(model.state_dict())
@@ -361,6 +393,7 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
     model.load_state_dict(best_state)
     for p in named.values():
         p.requires_grad_(True)
+    lbfgs_loss: list[float] = []
     if int(config.lbfgs_iter) > 0:
         lb = torch.optim.LBFGS(list(named.values()), max_iter=int(config.lbfgs_iter), line_search_fn="strong_wolfe")
 
@@ -371,7 +404,20 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
             return loss
 
         before = copy.deepcopy(model.state_dict())
-        lb.step(closure)
+        if config.loss_goal is not None:  # one iteration at a time, stopping at the goal
+            lb = torch.optim.LBFGS(list(named.values()), max_iter=1, max_eval=25, line_search_fn="strong_wolfe",
+                                   tolerance_grad=1e-12, tolerance_change=0.0, history_size=30)
+            if stop_reason != "goal":
+                for _ in range(int(config.lbfgs_iter)):
+                    lb.step(closure)
+                    with torch.no_grad():
+                        cur = float(torch.mean((model(xt) - yt) ** 2))
+                    lbfgs_loss.append(cur)
+                    if not np.isfinite(cur) or cur <= float(config.loss_goal):
+                        stop_reason = "goal" if np.isfinite(cur) else "non-finite loss"
+                        break
+        else:
+            lb.step(closure)
         with torch.no_grad():
             ref = (xv, yv) if has_val else (xt, yt)
             new = float(torch.mean((model(ref[0]) - ref[1]) ** 2))
@@ -379,5 +425,8 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
             model.load_state_dict(before)  # keep Adam's weights when L-BFGS does not help
     model.eval()
     history = {"train_loss": train_loss, "val_loss": val_loss, "best_epoch": int(best_epoch),
-               "n_epochs": len(train_loss), "stop_reason": stop_reason, "time_s": time.perf_counter() - t0}
+               "n_epochs": len(train_loss), "stop_reason": stop_reason, "time_s": time.perf_counter() - t0,
+               "lbfgs_loss": lbfgs_loss}
+    if init_info is not None:
+        history["init"] = init_info
     return TrainedNet(model, xs, ys, history)
