@@ -148,11 +148,19 @@ def test_unwritable_out_as_a_user(sim, tmp_path):
     assert r.exit_code == 2 and "not writable" in _err(r)
 
 
-def test_calibrate_delta_is_a_clear_error(sim, tmp_path):
+def test_calibrate_delta_takes_delta_data_and_says_what_it_needs(sim, tmp_path):
+    """--robot delta once ended in an AttributeError; now it calibrates Delta files and names their columns."""
     r = _invoke(["calibrate", sim / "data.csv", "--robot", "delta", "--measurement", "position", "--out", tmp_path / "d"])
     assert r.exit_code == 2
     msg = _err(r)
-    assert "parallel robot" in msg and "reproduce delta" in msg and "AttributeError" not in msg
+    assert "a1" in msg and "AttributeError" not in msg and "Traceback" not in msg
+    r = _invoke(["simulate", "--robot", "delta", "--n", 120, "--out", tmp_path / "ds"])
+    assert r.exit_code == 0, _err(r)
+    r = _invoke(["calibrate", tmp_path / "ds" / "delta_measurements.csv", "--robot", "delta", "--out", tmp_path / "dc"])
+    assert r.exit_code == 0, _err(r)
+    res = json.loads((tmp_path / "dc" / "results.json").read_text())
+    rows = {row["stage"]: row for row in res["table"]}
+    assert rows["nominal"]["rmse"] > 10 * rows[next(k for k in rows if k != "nominal")]["rmse"]
 
 
 @pytest.mark.parametrize("n", ["1000000000", "-5", "0"])

@@ -171,8 +171,10 @@ def _out_file(path: Path, name: str = "--out") -> Path:
 app = _App(add_completion=False, no_args_is_help=True, help="robocal: calibrate robots and compensate their errors.")
 reproduce_app = _App(no_args_is_help=True, help="Reproduce a seed paper's experiment end to end.")
 compensate_app = _App(no_args_is_help=True, help="Learned residual compensation: fit, predict, correct.")
+ik_app = _App(no_args_is_help=True, help="Learned inverse kinematics: measured positions (or poses) -> joint commands.")
 app.add_typer(reproduce_app, name="reproduce")
 app.add_typer(compensate_app, name="compensate")
+app.add_typer(ik_app, name="ik")
 
 
 def main() -> None:
@@ -198,6 +200,15 @@ def _parse_cols(cols: list[str] | None) -> dict[str, str]:
         k, v = c.split("=", 1)
         out[k.strip()] = v.strip()
     return out
+
+
+def _is_delta(robot: str) -> bool:
+    from . import robots as catalog
+
+    try:
+        return type(catalog.get(robot)).__name__ == "DeltaRobot"
+    except RobocalError:
+        return False
 
 
 def _files_line(files: dict) -> str:
@@ -299,7 +310,8 @@ def calibrate(
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
-    Writes calibration.json, dh_calibrated.csv, parameters.csv, residuals.csv (input of
+    For the Delta robot (--robot delta) the file holds a1, a2, a3 (actuation angles) and x, y, z.
+    Otherwise it writes calibration.json, dh_calibrated.csv, parameters.csv, residuals.csv (input of
     `robocal compensate fit`), point_errors.png and results.json to --out.
     """
     from .calibrate.runner import run_calibration
@@ -316,6 +328,16 @@ def calibrate(
             box = (mm, deg)
     columns = _parse_cols(col)
     _out_dir(out)
+    if _is_delta(robot):
+        from .calibrate.delta import run_delta_calibration
+
+        if split == SplitKind.grouped:
+            _fail("--split grouped is not available for the Delta robot yet; use --split random or none.")
+        res = run_delta_calibration(data, out=out, columns=columns, angle_unit=angle_unit.value, split=split.value,
+                                    seed=seed)
+        console.print(_table(f"delta calibration, platform positions ({res['split']})", res["table"]))
+        console.print(_files_line(res["files"]), soft_wrap=True)
+        return
     res = run_calibration(
         data, robot=robot, measurement=measurement.value, method=method, out=out, columns=columns,
         angle_unit=angle_unit.value, split=split.value, session_offsets=session_offsets,
@@ -347,6 +369,14 @@ def simulate(
     if not 1 <= n <= MAX_POSES:
         _fail(f"--n must lie in 1..{MAX_POSES:,} (number of poses), got {n}; pass e.g. --n 300.")
     _out_dir(out)
+    if _is_delta(robot):
+        from .calibrate.delta import simulate_delta_dataset
+
+        if measurement != Measurement.position:
+            _fail("the Delta twin measures platform positions: pass --measurement position.")
+        info = simulate_delta_dataset(n=n, out_dir=out, seed=seed, noise_mm=noise_mm)
+        console.print(f"wrote {info['data']}, {info['truth']} (a1..a3 in degrees, x, y, z in mm)", soft_wrap=True)
+        return
     paths = simulate_dataset(
         robot, n=n, measurement=measurement.value, out_dir=out, dh_error_mm=dh_error_mm,
         dh_error_deg=dh_error_deg, noise_mm=noise_mm, payload_kg=payload_kg, seed=seed,
@@ -529,6 +559,35 @@ def compensate_correct(
     info = correct_commands(model_dir, targets, robot=robot, calibration=calibration, out=out,
                             angle_unit=angle_unit.value, tol=tol, columns=columns, unit_check=not no_unit_check)
     console.print(f"wrote {out}; predicted landing error after correction: max {info['max_residual_mm']:.4f} mm")
+
+
+@ik_app.command("fit")
+def ik_fit(
+    data: Path = typer.Argument(..., help="Table of measured tool positions x, y, z (mm) and the joint values q1..qn."),
+    robot: str = typer.Option("g3zi", help=_ROBOT_HELP + " Used for the held-out landing errors."),
+    inputs: str = typer.Option("x,y,z", help="Comma-separated input columns (positions, mm)."),
+    init: str = typer.Option("aswo", help="Weight initialisation: a registry method (see `robocal optimizers`) or 'none'."),
+    col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
+    angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
+    no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
+    epochs: int = typer.Option(300, min=1), seed: int = typer.Option(0, min=0),
+    out: Path = typer.Option(Path("results/learned_ik"), help="Folder to write (learned_ik.pt, results.json)."),
+) -> None:
+    """Fit a network from measured positions to joints (seed 003's learned IK), held out through the robot model."""
+    from .calibrate.ik import run_learned_ik
+
+    columns = _parse_cols(col)
+    _out_dir(out)
+    if _quick_env():
+        epochs = min(epochs, 30)
+    res = run_learned_ik(data, robot=robot, out=out, inputs=tuple(c.strip() for c in inputs.split(",")),
+                         columns=columns, angle_unit=angle_unit.value, init=None if init.lower() == "none" else init,
+                         seed=seed, epochs=epochs,
+                         unit_check=not no_unit_check)
+    h = res["held_out"]
+    console.print(f"learned IK ({init}): held-out landing error through {robot}: RMSE {h['rmse']:.3f} mm, "
+                  f"mean {h['mean']:.3f}, max {h['max']:.3f} ({res['n_test']} targets)")
+    console.print(_files_line(res["files"]), soft_wrap=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,16 +8,18 @@ import numpy as np
 import pytest
 
 from robocal.errors import DataError
-from robocal.experiments.g3zi_aswo_bp import G3ziConfig, branch_ik, branch_joints, branch_map, run
+from robocal.calibrate.ik import branch_ik, branch_joints
+from robocal.experiments.g3zi_aswo_bp import G3ziConfig, g3zi_branch, run
 from robocal.robots import get
 
 FULL = os.environ.get("ROBOCAL_FULL") == "1"
 ROB = get("g3zi")
 CFG = G3ziConfig()
+BR = g3zi_branch(ROB, CFG)
 
 
 def test_branch_joints_within_limits_and_follow_the_rule():
-    q = branch_joints(ROB, 300, CFG, seed=0)
+    q = branch_joints(BR, 300, seed=0)
     lim = ROB.limits
     assert q.shape == (300, 7)
     assert np.all(q >= lim[:, 0]) and np.all(q <= lim[:, 1])
@@ -26,13 +28,13 @@ def test_branch_joints_within_limits_and_follow_the_rule():
     # the free coordinates fill their ranges (Latin hypercube)
     span = (q[:, :3].max(0) - q[:, :3].min(0)) / (lim[:3, 1] - lim[:3, 0])
     assert np.all(span > 0.95)
-    np.testing.assert_array_equal(q, branch_joints(ROB, 300, CFG, seed=0))
+    np.testing.assert_array_equal(q, branch_joints(BR, 300, seed=0))
 
 
 def test_branch_ik_recovers_branch_configurations():
-    q = branch_joints(ROB, 200, CFG, seed=1)
+    q = branch_joints(BR, 200, seed=1)
     p = ROB.position(q)
-    qi, ok = branch_ik(ROB, p, CFG, q[:, :3].mean(0), max_iter=60)
+    qi, ok = branch_ik(ROB, p, BR, q[:, :3].mean(0), max_iter=60)
     assert ok.all()
     np.testing.assert_allclose(ROB.position(qi), p, atol=1e-2)
     np.testing.assert_allclose(qi, q, atol=1e-3)  # one solution per position on the branch
@@ -40,9 +42,11 @@ def test_branch_ik_recovers_branch_configurations():
 
 def test_branch_rejects_other_robots_and_bad_targets():
     with pytest.raises(DataError, match="g3zi"):
-        branch_map(np.zeros((2, 3)), get("abb_irb120"), CFG)
+        g3zi_branch(get("abb_irb120"), CFG)
+    with pytest.raises(DataError, match="joints"):
+        branch_ik(get("abb_irb120"), np.zeros((4, 3)), BR, [0, 0, 1000])  # a branch built for another arm
     with pytest.raises(DataError, match="targets"):
-        branch_ik(ROB, np.zeros((4, 2)), CFG, [0, 0, 1000])
+        branch_ik(ROB, np.zeros((4, 2)), BR, [0, 0, 1000])
 
 
 def test_config_validation():
@@ -72,17 +76,17 @@ def test_config_validation():
 
 
 def test_branch_ik_converged_flag_follows_converged_mm():
-    q = branch_joints(ROB, 50, CFG, seed=2)
+    q = branch_joints(BR, 50, seed=2)
     p = ROB.position(q)
     far = p + np.array([0.0, 0.0, 5.0e4])  # 50 m above the arm: unreachable
-    _, ok = branch_ik(ROB, np.vstack([p, far[:3]]), CFG, q[:, :3].mean(0), max_iter=60)
+    _, ok = branch_ik(ROB, np.vstack([p, far[:3]]), BR, q[:, :3].mean(0), max_iter=60)
     assert ok[:50].all() and not ok[50:].any()
     # a loose acceptance counts a 1 mm miss as reached; the default (10 x tol_mm) does not
-    _, ok_strict = branch_ik(ROB, p, CFG, q[:, :3].mean(0), max_iter=1, restarts=False)
-    _, ok_loose = branch_ik(ROB, p, CFG, q[:, :3].mean(0), max_iter=1, restarts=False, converged_mm=1e6)
+    _, ok_strict = branch_ik(ROB, p, BR, q[:, :3].mean(0), max_iter=1, restarts=False)
+    _, ok_loose = branch_ik(ROB, p, BR, q[:, :3].mean(0), max_iter=1, restarts=False, converged_mm=1e6)
     assert ok_loose.all() and not ok_strict.all()
     with pytest.raises(DataError, match="tol_mm"):
-        branch_ik(ROB, p, CFG, q[:, :3].mean(0), tol_mm=0.0)
+        branch_ik(ROB, p, BR, q[:, :3].mean(0), tol_mm=0.0)
 
 
 TINY = dict(n_samples=300, adam_epochs=20, lbfgs_iter=30, patience=20, init_pop=8, init_iter=4, ik_max_iter=40)

@@ -13,7 +13,7 @@ Pipeline (seed 003, sections 2, 4 and 5):
    positions in the robot base frame (total-station noise ``noise_mm``).
 3. Forward error model: a :class:`robocal.calibrate.GeometricCalibrator`
    (``measurement="base_position"``, Levenberg-Marquardt) fitted on the
-   training measurements; its inverse (:func:`branch_ik`, batched damped
+   training measurements; its inverse (:func:`robocal.calibrate.ik.branch_ik`, batched damped
    Newton on the sampled redundancy branch, of the calibrated model) is the
    model-based baseline; the same IK on the nominal model is "before".
 4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
@@ -63,10 +63,11 @@ import numpy as np
 from .. import __version__
 from ..errors import DataError, IdentifiabilityWarning
 from ..report import error_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..calibrate.ik import LearnedIK, branch_ik, branch_joints, linear_branch
 from ..nn import torch_threads
 from ..validation import check_seed, check_seed_int
 
-__all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "branch_map", "branch_joints", "branch_ik", "landing_errors", "run"]
+__all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "g3zi_branch", "landing_errors", "run"]
 
 #: Seed 003's own figures (mm, %), shown beside ours.
 PAPER = {
@@ -220,7 +221,9 @@ class G3ziConfig:
         if not hid or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hid):
             raise DataError(f"config.hidden must be a non-empty tuple of positive integer widths, got "
                             f"{self.hidden!r}; pass e.g. hidden=(22, 18) (the seed's layers).")
-        valid = [m for m in optim.names() if m != "lm"]  # lm needs residuals, not a weight search
+        from ..optim.base import population_names
+
+        valid = population_names()  # least-squares methods need residuals, not a weight search
         bad = [m for m in self.init_methods if m not in valid]
         if bad or len(set(self.init_methods)) != len(self.init_methods):
             raise DataError(f"config.init_methods: unknown or repeated name(s) {bad or list(self.init_methods)}; "
@@ -258,155 +261,32 @@ class G3ziConfig:
 
 
 # ----------------------------------------------------------------------------- building blocks
-def _check_arm(robot) -> np.ndarray:
+def g3zi_branch(robot, cfg: G3ziConfig | None = None):
+    """The sampled redundancy branch of the ``g3zi`` arm (``INTERPRETATION["branch"]``) as a library branch.
+
+    Free coordinates ``u`` = (theta1 rad, theta2 rad, d3 mm) within their limits;
+    theta4 = 0, theta5 = -theta1, theta6 = theta6_0 - k6 theta2,
+    d7 = (d3 - low3) * span7 / span3 + low7 (telescopes in proportion).
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        The ``g3zi`` arm (7 joints, RRPRRRP), for its limits.
+    cfg : G3ziConfig, optional
+        Holding-rule constants ``theta6_0_deg``, ``k6`` (default the seed's).
+
+    Returns
+    -------
+    robocal.kinematics.ik.JointBranch
+    """
+    cfg = cfg or G3ziConfig()
     if robot.n_joints != 7 or robot.joint_types != "RRPRRRP":
         raise DataError(f"the branch needs the 7-joint g3zi arm (joint types RRPRRRP), got {robot.joint_types!r}.")
-    return np.asarray(robot.limits, float)
-
-
-def branch_map(u, robot, cfg: G3ziConfig) -> np.ndarray:
-    """Joint values of the branch from its free coordinates.
-
-    Parameters
-    ----------
-    u : array_like, shape (M, 3)
-        (theta1 rad, theta2 rad, d3 mm).
-    robot : SerialRobot
-        The ``g3zi`` arm (for its limits).
-    cfg : G3ziConfig
-        Holding-rule constants.
-
-    Returns
-    -------
-    ndarray, shape (M, 7)
-        theta4 = 0, theta5 = -theta1, theta6 = theta6_0 - k6 theta2,
-        d7 = d3 * span7 / span3 (+ low limit), clipped to the limits.
-    """
-    lim = _check_arm(robot)
-    u = np.asarray(u, float)
-    q = np.zeros((u.shape[0], 7))
-    q[:, :3] = u
-    q[:, 4] = -u[:, 0]
-    q[:, 5] = np.deg2rad(cfg.theta6_0_deg) - cfg.k6 * u[:, 1]
-    q[:, 6] = (u[:, 2] - lim[2, 0]) * (lim[6, 1] - lim[6, 0]) / (lim[2, 1] - lim[2, 0]) + lim[6, 0]
-    return np.clip(q, lim[:, 0], lim[:, 1])
-
-
-def branch_joints(robot, n: int, cfg: G3ziConfig, seed=None) -> np.ndarray:
-    """Joint values on the sampled redundancy branch (``INTERPRETATION["branch"]``).
-
-    Parameters
-    ----------
-    robot : SerialRobot
-        The ``g3zi`` arm (7 joints).
-    n : int
-        Number of configurations.
-    cfg : G3ziConfig
-        Holding-rule constants.
-    seed : int, Generator or None
-
-    Returns
-    -------
-    ndarray, shape (n, 7)
-        rad for theta joints, mm for d3 and d7; (theta1, theta2, d3) by Latin
-        hypercube within their limits (:func:`robocal.simulate.sample_joints`),
-        the others from :func:`branch_map`.
-    """
-    from ..simulate import sample_joints
-
-    lim = _check_arm(robot)
-    sub = robot.replace(dh=robot.dh[:3], joint_types=robot.joint_types[:3], limits=lim[:3])
-    return branch_map(sample_joints(sub, int(n), seed=seed), robot, cfg)
-
-
-def branch_ik(robot, targets, cfg: G3ziConfig, u0, *, max_iter: int = 100, tol_mm: float = 1e-3,
-              restarts: bool = True, converged_mm: float | None = None):
-    """Position IK on the branch: batched damped Newton on (theta1, theta2, d3).
-
-    The controller's Jacobi iteration with the redundancy resolved as in the
-    data: the 3 x 3 Jacobian of the tool position with respect to the branch
-    coordinates (forward differences, one FK call for all targets), a
-    per-target adaptive damping, steps kept inside the limits. (The general
-    :func:`robocal.simulate.ik_dls` moves all 7 joints and leaves the branch.)
-
-    Parameters
-    ----------
-    robot : SerialRobot
-        Model to invert (nominal or calibrated ``g3zi``).
-    targets : ndarray, shape (M, 3)
-        Target positions, mm.
-    cfg : G3ziConfig
-    u0 : array_like, shape (3,) or (M, 3)
-        Start (theta1 rad, theta2 rad, d3 mm).
-    max_iter : int
-    tol_mm : float
-        Stopping tolerance: the iteration stops once every target's position
-        error is below ``tol_mm``.
-    restarts : bool
-        Targets not reached (error >= ``converged_mm``) from ``u0`` are
-        retried from the 27 points of a 3 x 3 x 3 grid inside the limits (the
-        best result is kept).
-    converged_mm : float, optional
-        A target counts as converged (reached) when its final position error
-        is below ``converged_mm``; default ``10 * tol_mm``, a margin for
-        targets where the damped step stalls just above the stopping
-        tolerance (a target outside the model's reach stays far above it).
-
-    Returns
-    -------
-    q : ndarray, shape (M, 7)
-    converged : ndarray of bool, shape (M,)
-    """
-    lim = _check_arm(robot)[:3]
-    if not (np.isfinite(tol_mm) and tol_mm > 0):
-        raise DataError(f"tol_mm must be finite and > 0 (mm), got {tol_mm}.")
-    acc = 10.0 * float(tol_mm) if converged_mm is None else float(converged_mm)
-    if not (np.isfinite(acc) and acc > 0):
-        raise DataError(f"converged_mm must be finite and > 0 (mm), got {converged_mm}.")
-    q, ok, cost = _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm, acc)
-    if restarts and not ok.all():
-        g = lim[:, 0] + np.array([0.2, 0.5, 0.8])[:, None] * (lim[:, 1] - lim[:, 0])  # (3 levels, 3 coords)
-        for i in range(3):
-            for j in range(3):
-                for k in range(3):  # 27 starts, each batched over the unreached targets
-                    bad = np.flatnonzero(~ok)
-                    if bad.size == 0:
-                        break
-                    qb, okb, cb = _branch_newton(robot, np.asarray(targets, float)[bad], cfg,
-                                                 [g[i, 0], g[j, 1], g[k, 2]], lim, max_iter, tol_mm, acc)
-                    imp = cb < cost[bad]
-                    q[bad[imp]], cost[bad[imp]], ok[bad[imp]] = qb[imp], cb[imp], okb[imp]
-    return q, ok
-
-
-def _branch_newton(robot, targets, cfg, u0, lim, max_iter, tol_mm, acc_mm):
-    tg = np.asarray(targets, float)
-    if tg.ndim != 2 or tg.shape[1] != 3:
-        raise DataError(f"targets must have shape (M, 3) (x, y, z mm), got {tg.shape}.")
-    M = tg.shape[0]
-    u = np.broadcast_to(np.asarray(u0, float), (M, 3)).copy()
-    h = np.array([1e-6, 1e-6, 1e-3])
-    e = robot.position(branch_map(u, robot, cfg)) - tg
-    cost = np.sum(e**2, axis=1)
-    lam = np.full(M, 1e-3)
-    eye = np.eye(3)
-    for _ in range(int(max_iter)):
-        if np.all(cost < tol_mm**2):
-            break
-        us = np.concatenate([u + h[j] * eye[j] for j in range(3)], axis=0)
-        P = robot.position(branch_map(us, robot, cfg)).reshape(3, M, 3)
-        J = np.stack([(P[j] - (e + tg)) / h[j] for j in range(3)], axis=-1)  # (M, 3 xyz, 3 coords)
-        JtJ = np.einsum("mki,mkj->mij", J, J)
-        diag = np.einsum("mii->mi", JtJ)
-        A = JtJ + lam[:, None, None] * diag[:, None, :] * eye + 1e-12 * eye
-        du = -np.linalg.solve(A, np.einsum("mki,mk->mi", J, e)[..., None])[..., 0]
-        un = np.clip(u + du, lim[:, 0], lim[:, 1])
-        en = robot.position(branch_map(un, robot, cfg)) - tg
-        cn = np.sum(en**2, axis=1)
-        better = cn < cost
-        u[better], e[better], cost[better] = un[better], en[better], cn[better]
-        lam = np.where(better, np.maximum(lam / 3.0, 1e-9), np.minimum(lam * 5.0, 1e6))
-    return branch_map(u, robot, cfg), np.sqrt(cost) < acc_mm, cost
+    lim = np.asarray(robot.limits, float)
+    span3, span7 = lim[2, 1] - lim[2, 0], lim[6, 1] - lim[6, 0]
+    return linear_branch(robot, free=(0, 1, 2),
+                         rules={3: (0.0, {}), 4: (0.0, {0: -1.0}), 5: (np.deg2rad(cfg.theta6_0_deg), {1: -cfg.k6}),
+                                6: (lim[6, 0] - lim[2, 0] * span7 / span3, {2: span7}, span3)})
 
 
 def landing_errors(twin, q_cmd, targets) -> np.ndarray:
@@ -437,27 +317,6 @@ def _axis_stats(err: np.ndarray) -> dict:
             "range_mm": {ax: [float(err[:, i].min()), float(err[:, i].max())] for i, ax in enumerate("xyz")},
             "mean_euclidean_mm": float(e.mean()), "rmse_euclidean_mm": float(np.sqrt(np.mean(e**2))),
             "max_euclidean_mm": float(e.max())}
-
-
-def _train_net(x, y, x_val, y_val, cfg: G3ziConfig, init: str | None, seed: int) -> tuple:
-    """One BP network; ``init`` in {None, "swo", "aswo"}; returns (TrainedNet, init info)."""
-    import torch
-
-    from ..nn import Standardizer, TrainConfig, build_model, init_weights_with_optimizer, train
-
-    xs, ys = Standardizer.fit(x), Standardizer.fit(y)
-    model = build_model("mlp", x.shape[1], y.shape[1], hidden=cfg.hidden, activation=cfg.activation,
-                        init="xavier", seed=seed).to(torch.float64)
-    info = None
-    if init is not None:
-        extra = {"N_min": max(5, int(round(0.8 * cfg.init_pop)))} if init in ("swo", "aswo") else {}
-        info = init_weights_with_optimizer(model, xs.transform(x), ys.transform(y), method=init,
-                                           pop_size=cfg.init_pop, max_iter=cfg.init_iter, bound=cfg.init_bound,
-                                           seed=seed + 1, **extra)
-    tc = TrainConfig(epochs=cfg.adam_epochs, lr=cfg.lr, batch_size=None, patience=cfg.patience,
-                     lbfgs_iter=cfg.lbfgs_iter, dtype="float64")
-    net = train(model, x, y, tc, x_val=x_val, y_val=y_val, x_scaler=xs, y_scaler=ys, seed=seed + 2)
-    return net, info
 
 
 # ----------------------------------------------------------------------------- the experiment
@@ -512,7 +371,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                       compliance=0.0, noise_mm=0.0, seed=s_twin)
 
     # ---- data set ---------------------------------------------------------------------------
-    q = branch_joints(nominal, cfg.n_samples, cfg, seed=s_data)
+    branch = g3zi_branch(nominal, cfg)
+    q = branch_joints(branch, cfg.n_samples, seed=s_data)
     p_meas = twin.measure(q, seed=s_noise)
     p_true = twin.true_values(q)
     p_theo = nominal.position(q)
@@ -541,7 +401,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
 
     # ---- before: nominal IK (the seed's Jacobi iteration method) ----------------------------
     t0 = time.perf_counter()
-    q_nom, ok_nom = branch_ik(nominal, targets, cfg, u_start, max_iter=cfg.ik_max_iter)
+    q_nom, ok_nom = branch_ik(nominal, targets, branch, u_start, max_iter=cfg.ik_max_iter)
     errs["before"] = landing_errors(twin, q_nom, targets)
     methods["before"] = {**_axis_stats(errs["before"]), "ik_converged": int(ok_nom.sum())}
     timings["nominal_ik_s"] = time.perf_counter() - t0
@@ -553,7 +413,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         cal = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh",
                                   max_iter=100).fit(q[trall], p_meas[trall])
-    q_cal, ok_cal = branch_ik(cal.robot_, targets, cfg, u_start, max_iter=cfg.ik_max_iter)
+    q_cal, ok_cal = branch_ik(cal.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
     errs["calibrated_ik"] = landing_errors(twin, q_cal, targets)
     cal_resid = p_meas[te] - cal.predict(q[te])
     methods["calibrated_ik"] = {**_axis_stats(errs["calibrated_ik"]), "ik_converged": int(ok_cal.sum()),
@@ -580,8 +440,12 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         if cfg.network_input != "position":  # measured attitude (noisy) / nominal-FK attitude for training
             X = np.hstack([X, att_meas if inp == "actual" else att_theo])
         # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
-        net, info = _train_net(X[tr], q[tr], X[va], q[va], cfg, init, s_net)
-        q_hat = net.predict(targets if query_att is None else np.hstack([targets, query_att]))
+        ik = LearnedIK(hidden=tuple(cfg.hidden), activation=cfg.activation, init=init, init_pop=cfg.init_pop,
+                       init_iter=cfg.init_iter, init_bound=cfg.init_bound, epochs=cfg.adam_epochs, lr=cfg.lr,
+                       batch_size=None, patience=cfg.patience, lbfgs_iter=cfg.lbfgs_iter, dtype="float64",
+                       seed=s_net).fit(X[tr], q[tr], X_val=X[va], q_val=q[va])
+        net, info = ik.net_, ik.init_info_
+        q_hat = ik.predict(targets if query_att is None else np.hstack([targets, query_att]))
         outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
         q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
         errs[name] = landing_errors(twin, q_cmd, targets)

@@ -209,8 +209,9 @@ class HeavyLoadConfig:
 
     @classmethod
     def quick(cls) -> "HeavyLoadConfig":
-        """Reduced sizes for tests (well under 30 s on one core)."""
-        return cls(n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=1,
+        """Reduced sizes for tests: 3 heavy-load draws (the median of one draw at 20 samples is not a
+        result: one unlucky draw doubled it), about 45 s on one core."""
+        return cls(n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=3,
                    n_source_repeats=1, epochs=600, patience=200, ooa_pop=16, ooa_iter=10, fine_tune_epochs=300,
                    unfreeze_epoch=100, strategy_n=100)
 
