@@ -35,13 +35,12 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import rankdata
 
 from .. import __version__
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
-from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
+from ..report import error_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
 
 __all__ = ["run", "PAPER", "METHODS", "config", "REFERENCE_LM_RANDOM_MM"]
@@ -118,16 +117,6 @@ def _evaluate(cal, q, L, groups=None):
     return r, error_stats(r)
 
 
-def _signed_ranks(a, b) -> tuple[float, float]:
-    """Wilcoxon rank sums R+ (b > a, i.e. a better) and R- over non-zero differences."""
-    d = np.asarray(b, float) - np.asarray(a, float)
-    d = d[d != 0]
-    if d.size == 0:
-        return 0.0, 0.0
-    rk = rankdata(np.abs(d))
-    return float(rk[d > 0].sum()), float(rk[d < 0].sum())
-
-
 #: Held-out RMSE (mm) of LM on a random 80/20 split of RobotCali that the dataset supports: an independent
 #: scipy least-squares fit of the 24 DH errors and the fixed point Pd reaches 1.38-1.40 mm there (nominal
 #: 2.66 mm; shared/data/robotcali/SOURCE.md), and 1.45 mm leaves room for the split-to-split spread.
@@ -199,7 +188,7 @@ def _protocol(robot, data, cfg, patience, progress, tag):
         for k in ("rmse", "std", "max"):
             a = [s[k] for s in per["mrbmo"]]
             b = [s[k] for s in per[m]]
-            rp, rm = _signed_ranks(a, b)
+            rm, rp = signed_rank_sums(a, b)  # R+: b > a (mrbmo better), R-: a > b
             w = wilcoxon(a, b) if len(a) > 1 else {"p_value": float("nan")}
             wil[m][k] = {"R+": rp, "R-": rm, "p_value": w["p_value"]}
     return {"cases": [{"train": tr.tolist(), "test": te.tolist()} for tr, te in cases], "per_case": per,

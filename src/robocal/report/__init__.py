@@ -2,7 +2,7 @@
 
 from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
 from .metrics import error_stats, per_axis_stats, percent_reduction, rmse
-from .stats import wilcoxon
+from .stats import signed_rank_sums, wilcoxon
 from .tables import markdown_table
 
 __all__ = [
@@ -11,6 +11,7 @@ __all__ = [
     "percent_reduction",
     "rmse",
     "wilcoxon",
+    "signed_rank_sums",
     "markdown_table",
     "write_json_atomic",
     "write_text_atomic",
