@@ -539,6 +539,25 @@ def compensate_predict(
     console.print(f"wrote {out}", soft_wrap=True)
 
 
+@compensate_app.command("delta")
+def compensate_delta(
+    cal_dir: Path = typer.Argument(..., help="Folder written by `robocal calibrate --robot delta` (or its calibration.json)."),
+    targets: Path = typer.Argument(..., help="Table of target platform positions x, y, z (mm)."),
+    method: str = typer.Option("newton", help="Per-point correction: newton (exact) or a swarm method (ipso, psoga, pso, ga)."),
+    col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
+    out: Path = typer.Option(Path("results/delta_corrected.csv"), help="CSV of nominal and corrected commands a1..a3 (deg)."),
+    seed: int = typer.Option(0, min=0),
+) -> None:
+    """Delta robot: corrected actuation commands for target positions, from the identified model (seed 000)."""
+    from .calibrate.delta import correct_delta_commands
+
+    _out_file(out)
+    info = correct_delta_commands(cal_dir, targets, out=out, method=method, columns=_parse_cols(col), seed=seed)
+    console.print(f"corrected {info['n']} targets ({method}); identified model's landing error after correction: "
+                  f"mean {info['mean_predicted_error_mm']:.2e} mm, max {info['max_predicted_error_mm']:.2e} mm")
+    console.print(_files_line(info["files"]), soft_wrap=True)
+
+
 @compensate_app.command("correct")
 def compensate_correct(
     model_dir: Path = typer.Argument(..., help="Folder written by `robocal compensate fit` with position residuals (x, y, z)."),

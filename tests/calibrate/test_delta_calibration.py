@@ -117,3 +117,33 @@ def test_bad_hyperparameters_named(fitted, bad):
     q, y = meas(30)
     with pytest.raises(DataError, match=next(iter(bad))):
         DeltaCalibrator(**bad).fit(q, y)
+
+
+def test_delta_cli_simulate_calibrate_compensate_on_the_true_robot(tmp_path):
+    """The whole Delta workflow from the CLI; the corrected commands are executed on the twin's TRUE robot."""
+    import json
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from robocal.cli import app
+    from robocal.kinematics.delta import DeltaErrors, default_delta
+
+    run = CliRunner()
+    for args in (["simulate", "--robot", "delta", "--n", "200", "--noise-mm", "0.01", "--seed", "3", "--out", tmp_path / "sim"],
+                 ["calibrate", tmp_path / "sim" / "delta_measurements.csv", "--robot", "delta", "--out", tmp_path / "cal"],
+                 ["simulate", "--robot", "delta", "--n", "100", "--noise-mm", "0.01", "--seed", "3", "--out", tmp_path / "tgt"],
+                 ["compensate", "delta", tmp_path / "cal", tmp_path / "tgt" / "delta_measurements.csv", "--out",
+                  tmp_path / "cmd.csv"]):
+        r = run.invoke(app, [str(a) for a in args], env={"COLUMNS": "200"})
+        assert r.exit_code == 0, r.output
+    truth = json.loads((tmp_path / "sim" / "truth.json").read_text())
+    robot = default_delta()
+    errors = DeltaErrors.from_vector(np.asarray(truth["error_vector"], float))
+    cmd = pd.read_csv(tmp_path / "cmd.csv")
+    targets = cmd[["x", "y", "z"]].to_numpy()
+    nominal = np.deg2rad(cmd[["a1_nominal", "a2_nominal", "a3_nominal"]].to_numpy())
+    corrected = np.deg2rad(cmd[["a1", "a2", "a3"]].to_numpy())
+    before = np.linalg.norm(robot.fk(nominal, errors) - targets, axis=1).mean()
+    after = np.linalg.norm(robot.fk(corrected, errors) - targets, axis=1).mean()
+    assert after < 0.02 * before, (before, after)  # >= 98 % of the mean error removed, from the identified model

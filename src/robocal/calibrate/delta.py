@@ -33,7 +33,7 @@ from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFitte
 from ..kinematics.delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta
 from ..validation import check_seed
 
-__all__ = ["DeltaCalibrator", "DeltaCompensator", "angle_fitness", "exact_angle_corrections",
+__all__ = ["DeltaCalibrator", "DeltaCompensator", "correct_delta_commands", "angle_fitness", "exact_angle_corrections",
            "search_angle_corrections", "safe_corrections", "train_bp", "predict_bp", "bp_scaled_mse",
            "run_delta_calibration", "simulate_delta_dataset", "robot_from_dict", "FORMAT_VERSION"]
 
@@ -704,3 +704,50 @@ def run_delta_calibration(data_path, *, out="results/delta_calibrate", columns=N
     write_json_atomic(files["results"], results)
     results["files"] = files
     return results
+
+
+def correct_delta_commands(calibration, targets, *, out="results/delta_corrected.csv", method: str = "newton",
+                           columns=None, seed: int = 0, **compensator_kw) -> dict:
+    """Corrected actuation commands for target platform positions, from a saved Delta calibration.
+
+    Parameters
+    ----------
+    calibration : str or Path
+        ``calibration.json`` written by :func:`run_delta_calibration` (or its folder).
+    targets : str or Path
+        Table with target positions ``x, y, z`` (mm; ``columns`` maps names).
+    out : str or Path
+        CSV to write: the targets, the nominal commands ``a1_nominal..a3_nominal`` and the
+        corrected commands ``a1, a2, a3`` (deg), and the identified model's landing error after
+        correction ``predicted_error_mm``.
+    method : str
+        ``"newton"`` (exact) or a swarm method of :data:`robocal.optim.MULTI_METHODS` (e.g. ``"ipso"``,
+        ``"psoga"``), per point (:meth:`DeltaCompensator.corrections`).
+
+    Returns
+    -------
+    dict
+        ``{"n", "max_predicted_error_mm", "mean_predicted_error_mm", "method", "files"}``.
+    """
+    import pandas as pd
+
+    from ..data import read_table
+    from ..report import check_writable_file, write_text_atomic
+
+    check_writable_file(out)
+    p = Path(calibration)
+    cal = DeltaCalibrator.load(p / "calibration.json" if p.is_dir() else p)
+    df = read_table(targets, columns=columns, required=["x", "y", "z"], angle_columns=(), unit_check=False)
+    P = df[["x", "y", "z"]].to_numpy(dtype=float)
+    comp = DeltaCompensator(cal, method=method, seed=seed, **compensator_kw)
+    res = comp.corrections(P)
+    theta0 = res["theta_nominal"]
+    cmd = theta0 + res["x"]
+    err = res.get("residual_mm", res.get("f"))
+    err = np.asarray(err, float).reshape(-1)
+    table = pd.DataFrame({"x": P[:, 0], "y": P[:, 1], "z": P[:, 2],
+                          **{f"a{i + 1}_nominal": np.rad2deg(theta0[:, i]) for i in range(3)},
+                          **{f"a{i + 1}": np.rad2deg(cmd[:, i]) for i in range(3)}, "predicted_error_mm": err})
+    write_text_atomic(Path(out), table.to_csv(index=False, float_format="%.12g"))
+    return {"n": int(len(P)), "max_predicted_error_mm": float(err.max()), "mean_predicted_error_mm": float(err.mean()),
+            "method": method, "files": {"commands": str(out)}}
