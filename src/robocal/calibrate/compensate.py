@@ -738,22 +738,27 @@ def _jsonable(obj):
     return obj
 
 
-def _read_payload(path) -> dict:
+def _read_payload(path, fmt: str = FORMAT, owner: str = "ErrorCompensator") -> dict:
+    """The dict a robocal torch model file holds (``weights_only``), checked to be of format ``fmt``.
+
+    Shared by :class:`ErrorCompensator` and :class:`robocal.calibrate.ik.LearnedIK` (``owner`` names
+    the class in the messages).
+    """
     import torch
 
     path = Path(path)
     if not path.is_file():
-        raise ModelFileError(f"model file {path} does not exist; check the path or save a compensator there first.")
+        raise ModelFileError(f"model file {path} does not exist; check the path or save a {owner} there first.")
     try:
         payload = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
     except Exception as exc:
         raise ModelFileError(f"model file {path} is corrupt or not a robocal model file ({type(exc).__name__}: "
                              f"{str(exc).splitlines()[0][:200] if str(exc) else ''}); re-save it with "
-                             "ErrorCompensator.save.") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ModelFileError(f"model file {path} is not a robocal ErrorCompensator file (format "
+                             f"{owner}.save.") from None
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise ModelFileError(f"model file {path} is not a robocal {owner} file (format "
                              f"{payload.get('format') if isinstance(payload, dict) else type(payload).__name__!r}); "
-                             "pass a file written by ErrorCompensator.save.")
+                             f"pass a file written by {owner}.save.")
     return payload
 
 

@@ -26,7 +26,6 @@ Units: mm and radians (prismatic joints in mm).
 
 from __future__ import annotations
 
-import io
 import json
 import time
 from pathlib import Path
@@ -355,22 +354,12 @@ class LearnedIK:
         ModelFileError
             Missing, corrupt, not a LearnedIK file, or another format version.
         """
-        import torch
-
         from ..nn import Standardizer, TrainedNet, build_model
         from ..nn.train import torch_dtype
+        from .compensate import _read_payload
 
         path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"model file {path} does not exist; save a LearnedIK there first.")
-        try:
-            payload = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise ModelFileError(f"model file {path} is corrupt or not a robocal model file "
-                                 f"({type(exc).__name__}); re-save it with LearnedIK.save.") from None
-        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-            raise ModelFileError(f"model file {path} is not a robocal LearnedIK file; pass a file written by "
-                                 "LearnedIK.save.")
+        payload = _read_payload(path, FORMAT, "LearnedIK")
         if payload.get("version") != FORMAT_VERSION:
             raise ModelFileError(f"model file {path} has format version {payload.get('version')!r}; this robocal "
                                  f"reads version {FORMAT_VERSION}.")

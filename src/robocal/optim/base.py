@@ -475,6 +475,17 @@ def _check_positive(name, value, integer=True):
     return value
 
 
+def _planned_iterations(cls, max_iter, max_evals, pop_size) -> int:
+    """Iterations an optimizer of class ``cls`` plans for (its schedules depend on it): ``max_iter``, else
+    what ``max_evals`` allows at the population size, else the class default."""
+    if max_iter is not None:
+        return max_iter
+    if max_evals is not None:
+        ps = pop_size if pop_size is not None else cls.default_pop_size
+        return max(1, math.ceil((max_evals - ps) / max(1.0, cls.evals_per_iter * ps)))
+    return cls.default_max_iter
+
+
 def _stop_rules(max_iter, max_evals, patience, stagnation, tol, target):
     """Validated stop rules of :func:`minimize` and :func:`robocal.optim.minimize_many` (patience defaults to 1)."""
     return (_check_positive("max_iter", max_iter), _check_positive("max_evals", max_evals),
@@ -543,14 +554,8 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
             raise DataError("the optimizer instance was built for a different Problem; build it with this problem.")
     else:
         cls = get(method)
-        planned = max_iter
-        if planned is None:
-            if max_evals is not None:
-                ps = pop_size if pop_size is not None else cls.default_pop_size
-                planned = max(1, math.ceil((max_evals - ps) / max(1.0, cls.evals_per_iter * ps)))
-            else:
-                planned = cls.default_max_iter
-        opt = cls(problem, pop_size=pop_size, seed=seed, max_iter=planned, **params)
+        opt = cls(problem, pop_size=pop_size, seed=seed, max_iter=_planned_iterations(cls, max_iter, max_evals, pop_size),
+                  **params)
     if max_iter is None and max_evals is None:
         max_iter = opt.max_iter
 

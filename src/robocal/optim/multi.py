@@ -26,7 +26,6 @@ Generator per problem (``seeds=range(K)`` reproduces K single runs with
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -35,7 +34,7 @@ import numpy as np
 
 from ..errors import DataError, ShapeError
 from ..validation import check_bounds
-from .base import OptimizeResult, Problem, _Recorder, _stop_rules, get, sanitize
+from .base import OptimizeResult, Problem, _Recorder, _planned_iterations, _stop_rules, get, sanitize
 
 __all__ = ["MultiResult", "minimize_many", "MULTI_METHODS"]
 
@@ -208,13 +207,7 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
     if len(dims) != 1:
         raise ShapeError(f"all problems must have the same dimension, got {sorted(dims)}.")
     rngs = _child_generators(K, seed, seeds)
-    planned = max_iter
-    if planned is None:
-        if max_evals is not None:
-            ps = pop_size if pop_size is not None else cls.default_pop_size
-            planned = max(1, math.ceil((max_evals - ps) / max(1.0, cls.evals_per_iter * ps)))
-        else:
-            planned = cls.default_max_iter
+    planned = _planned_iterations(cls, max_iter, max_evals, pop_size)
     opts = [cls(Problem(_never, b[0], b[1]), pop_size=pop_size, seed=rngs[k], max_iter=planned, **params)
             for k, b in enumerate(bounds)]
     if max_iter is None and max_evals is None:
