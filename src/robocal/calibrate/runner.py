@@ -267,7 +267,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     from .. import robots
     from .geometric import GeometricCalibrator
 
-    rb = robots.get(robot, base_link=base_link, tip_link=tip_link) if (base_link or tip_link) else robots.get(robot)
+    rb = robots.get(robot, base_link=base_link, tip_link=tip_link)
     _require_serial(rb, str(robot))
     out = Path(out)
     check_writable_dir(out)
