@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import DataError
 from ..validation import as_array
 
-__all__ = ["error_stats", "per_axis_stats", "percent_reduction", "rmse"]
+__all__ = ["error_stats", "fold_stats", "landing_stats", "per_axis_stats", "percent_reduction", "rmse"]
 
 
 def _magnitudes(err) -> np.ndarray:
@@ -69,3 +69,94 @@ def percent_reduction(before: float, after: float) -> float:
     if not before > 0:
         raise DataError(f"before must be positive to compute a reduction, got {before}.")
     return float(100.0 * (before - after) / before)
+
+
+def _axis_names(k: int) -> list[str]:
+    return list("xyz"[:k]) if k <= 3 else [str(i) for i in range(k)]
+
+
+def landing_stats(err, *, before=None, true_err=None, allow_empty: bool = False) -> dict:
+    """The one record of landing (position) error statistics that every experiment and command reports.
+
+    Parameters
+    ----------
+    err : array_like, shape (N, 3) or (N,)
+        Error vectors (landed minus target, mm) or signed scalar errors (mm).
+    before : array_like or dict, optional
+        The uncompensated errors (same shape as ``err``) or their ``landing_stats``; adds
+        ``reduction_pct`` and, for an array of the same length, ``points_made_worse``.
+    true_err : array_like, optional
+        Noise-free errors of the same points (what the instrument noise hides); adds ``true``.
+    allow_empty : bool
+        Return NaN statistics with ``n = 0`` for an empty ``err`` instead of raising.
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``std``, ``max``, ``mean``, ``n``: :func:`error_stats` of the Euclidean norms
+        (``std`` with ddof 0), mm. For vectors also ``axis``: per axis ``{"mean_abs", "max_abs",
+        "min", "max"}`` mm. With ``before``: ``reduction_pct`` ``{"mean", "max", "std", "rmse"}``
+        (and ``"x"``, ``"y"``, ``"z"`` of the mean absolute per-axis error), %. With ``true_err``:
+        ``true``, the :func:`error_stats` of the noise-free errors.
+    """
+    e = as_array(err, "err")
+    if e.ndim not in (1, 2):
+        raise DataError(f"err must be (N,) errors or (N, 3) error vectors, got shape {e.shape}.")
+    if len(e) == 0:
+        if not allow_empty:
+            raise DataError("err is empty; nothing to evaluate.")
+        nan = float("nan")
+        return {"rmse": nan, "std": nan, "max": nan, "mean": nan, "n": 0}
+    s: dict = dict(error_stats(e))
+    if e.ndim == 2:
+        a = np.abs(e)
+        s["axis"] = {ax: {"mean_abs": float(a[:, i].mean()), "max_abs": float(a[:, i].max()),
+                          "min": float(e[:, i].min()), "max": float(e[:, i].max())}
+                     for i, ax in enumerate(_axis_names(e.shape[1]))}
+    if before is not None:
+        b = before if isinstance(before, dict) else landing_stats(before)
+        red = lambda x, y: float(100.0 * (x - y) / x) if x > 0 else float("nan")  # noqa: E731
+        r = {k: red(b[k], s[k]) for k in ("mean", "max", "std", "rmse")}
+        if "axis" in s and "axis" in b:
+            r.update({ax: red(b["axis"][ax]["mean_abs"], v["mean_abs"]) for ax, v in s["axis"].items() if ax in b["axis"]})
+        s["reduction_pct"] = r
+        if not isinstance(before, dict):
+            be = as_array(before, "before")
+            if be.shape != e.shape:
+                raise DataError(f"before has shape {be.shape} but err has {e.shape}; pass the same points.")
+            s["points_made_worse"] = int(np.sum(_magnitudes(np.abs(e)) > _magnitudes(np.abs(be))))
+    if true_err is not None:
+        t = as_array(true_err, "true_err")
+        if t.shape != e.shape:
+            raise DataError(f"true_err has shape {t.shape} but err has {e.shape}; pass the same points.")
+        s["true"] = error_stats(t)
+    return s
+
+
+def fold_stats(errs) -> dict:
+    """Held-out statistics over several splits (folds, cases): the mean of the per-split figures.
+
+    The one aggregation behind every table of held-out results (``robocal calibrate``, ``demo``,
+    ``reproduce``), so one data set and split give the same numbers everywhere.
+
+    Parameters
+    ----------
+    errs : sequence of array_like, each (M_i,) or (M_i, 3)
+        Each split's held-out errors (signed scalars or vectors), mm.
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``std``, ``max``, ``mean``: the mean over splits of each split's
+        :func:`landing_stats` figure (one split: its own); ``n`` (all held-out samples),
+        ``n_folds``, ``per_fold_rmse`` (one RMSE per split) and ``pooled`` (:func:`landing_stats`
+        of all held-out errors together).
+    """
+    errs = [as_array(e, "errs[%d]" % i) for i, e in enumerate(errs)]
+    if not errs:
+        raise DataError("errs is empty: pass one array of held-out errors per split.")
+    per = [landing_stats(e) for e in errs]
+    pooled = landing_stats(np.concatenate(errs))
+    out = {k: float(np.mean([p[k] for p in per])) for k in ("rmse", "std", "max", "mean")}
+    return {**out, "n": pooled["n"], "n_folds": len(per), "per_fold_rmse": [p["rmse"] for p in per],
+            "pooled": pooled}
