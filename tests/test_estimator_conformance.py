@@ -10,7 +10,6 @@ NotFittedError before fit, bad hyperparameters raise a named robocal error.
 
 from __future__ import annotations
 
-import importlib.util
 import warnings
 from dataclasses import dataclass, field
 from typing import Callable
@@ -18,13 +17,14 @@ from typing import Callable
 import numpy as np
 import pytest
 import torch
-from sklearn.base import clone
+from sklearn.base import BaseEstimator, clone
 
-from robocal.calibrate import GeometricCalibrator
+from robocal.calibrate import DeltaCalibrator, DeltaCompensator, GeometricCalibrator
 from robocal.calibrate.compensate import ErrorCompensator
 from robocal.errors import NotFittedError, ParameterError, RobocalError, UnknownNameError
 from robocal.robots import get as get_robot
 from robocal.measure import get_measurement
+from robocal.kinematics.delta import DeltaErrors, DeltaRobot, default_delta
 from robocal.simulate import make_twin, sample_joints
 
 
@@ -45,6 +45,17 @@ def _data(key):
         if key in ("position", "distance"):
             tw, qtr, ytr, qte, yte = _twin(key)
             _CACHE[key] = {"nominal": tw.nominal, "fit": (qtr, ytr), "test": (qte, yte)}
+        elif key == "delta":  # a Delta twin: commanded angles (M, 3) rad -> measured positions (M, 3) mm
+            rng = np.random.default_rng(4)
+            robot = default_delta()
+            err = DeltaErrors.random(rng, phi_range_deg=(0.0, 0.1))
+            th = robot.ik(robot.workspace.sample(100, seed=rng))
+            y = robot.fk(th, err) + rng.normal(0.0, 0.01, th.shape)
+            _CACHE[key] = {"nominal": robot, "fit": (th[:80], y[:80]), "test": (th[80:], y[80:])}
+        elif key == "delta-targets":  # workspace targets (K, 3) mm; the corrections come from the calibration
+            robot = _data("delta")["nominal"]
+            T = robot.workspace.sample(70, seed=6)
+            _CACHE[key] = {"nominal": robot, "fit": (T[:50], None), "test": (T[50:], None)}
         else:  # a smooth residual on joint angles, (N, 3) mm
             rng = np.random.default_rng(0)
             q = rng.uniform(-1.5, 1.5, (60, 6))
@@ -62,6 +73,8 @@ class Case:
     y_shape: Callable[[int], tuple]            # predict shape for M rows
     bad: list[dict] = field(default_factory=list)  # hyperparameters that must raise a named robocal error
     suffix: str = ".json"                      # save file suffix
+    # the score it must give, computed independently (est, X, y, predict(X)) -> float; None: -RMSE(y - predict(X))
+    score_ref: Callable | None = None
 
 
 def _geo(measurement, **kw):
@@ -77,6 +90,27 @@ _COMP_BAD = [{"model": "svm"}, {"epochs": 0}, {"lr": 0.0}, {"val_fraction": 1.0}
              {"hidden": (8, 0)}, {"activation": "swish"}, {"tune": "grid"}, {"tune_budget": 1},
              {"device": "cuda"}, {"dtype": "float16"}, {"seed": -1}, {"weight_decay": -0.1}, {"progress": 1}]
 
+_DELTA_CAL_BAD = [{"method": "simplex"}, {"method": "trf"}, {"max_iter": 0}, {"max_iter": 2.5}, {"rank_tol": 0.0},
+                  {"rank_tol": 2.0}, {"params": ("dX",)}, {"params": "dR"}, {"params": ()}, {"bound": 0.0},
+                  {"seed": -1}, {"robot": "delta"}]
+_DELTA_COMP_BAD = [{"method": "lm"}, {"bound_deg": 0.0}, {"pop_size": 0}, {"max_iter": 0}, {"hidden": 0},
+                   {"mse_goal": -1e-3}, {"max_epochs": 0}, {"seed": -1}, {"calibrator": "calibration.json"}]
+
+
+def _delta_calibrator():
+    """One fitted DeltaCalibrator (the compensator's model), shared by the compensator cases."""
+    if "delta-calibrator" not in _CACHE:
+        _CACHE["delta-calibrator"] = _fit(DeltaCalibrator(), *_data("delta")["fit"])
+    return _CACHE["delta-calibrator"]
+
+
+def _delta_comp_score(est, X, y, pred):
+    """-RMSE (mm) of the identified model's landing error under nominal IK + predicted corrections."""
+    cal = est.calibrator
+    P = cal.robot_.fk(cal.robot_.ik(X) + pred, cal.errors_)
+    return -_rmse(P - X)
+
+
 CASES = [
     Case("geometric-position", _geo("position"), "position", lambda m: (m, 3), _GEO_BAD),
     Case("geometric-distance", _geo("distance"), "distance", lambda m: (m,), _GEO_BAD),
@@ -84,10 +118,19 @@ CASES = [
          lambda m: (m, 3), _COMP_BAD, ".pt"),
     Case("compensator-mlp", lambda: ErrorCompensator(model="mlp", hidden=(8, 8), epochs=5, batch_size=None,
                                                      seed=0), "residual", lambda m: (m, 3), _COMP_BAD, ".pt"),
+    Case("delta-calibrator", lambda: DeltaCalibrator(), "delta", lambda m: (m, 3), _DELTA_CAL_BAD),
+    Case("delta-calibrator-robot-pso", lambda: DeltaCalibrator(_data("delta")["nominal"], params=("dLa", "dtheta"),
+                                                               method="pso", max_iter=5, bound=0.5, rank_tol=1e-7,
+                                                               seed=2),  # every hyperparameter off its default
+         "delta", lambda m: (m, 3), _DELTA_CAL_BAD),
+    Case("delta-compensator", lambda: DeltaCompensator(_delta_calibrator(), hidden=6, mse_goal=1e-3, max_epochs=60,
+                                                       seed=1),
+         "delta-targets", lambda m: (m, 3), _DELTA_COMP_BAD, ".pt", _delta_comp_score),
+    Case("delta-compensator-psoga", lambda: DeltaCompensator(_delta_calibrator(), method="psoga", pop_size=10,
+                                                             max_iter=15, bound_deg=0.4, hidden=5, mse_goal=0.0,
+                                                             max_epochs=20, seed=3),  # every one off its default
+         "delta-targets", lambda m: (m, 3), _DELTA_COMP_BAD, ".pt", _delta_comp_score),
 ]
-
-if importlib.util.find_spec("robocal.calibrate.delta") is not None:  # pragma: no branch
-    pass  # the Delta calibrator joins CASES here once it follows the estimator contract (see the report)
 
 IDS = [c.id for c in CASES]
 
@@ -101,6 +144,10 @@ def _fit(est, X, y):
 
 
 def _fk_equal(a, b) -> bool:
+    if isinstance(a, DeltaRobot):  # every field, exactly
+        return type(b) is DeltaRobot and all(np.array_equal(getattr(a, k), getattr(b, k)) if k in ("phi", "limits")
+                                             else getattr(a, k) == getattr(b, k)
+                                             for k in ("R", "r", "La", "Lb", "phi", "limits", "workspace", "name"))
     q = sample_joints(a, 7, seed=5) if hasattr(a, "n_joints") else None
     if q is None:
         return a is b
@@ -108,12 +155,20 @@ def _fk_equal(a, b) -> bool:
 
 
 def assert_params_equal(p1: dict, p2: dict) -> None:
-    """Equal hyperparameters: same keys, same types, equal values; robots by their FK, measurements by to_dict."""
+    """Equal hyperparameters: same keys, same types, equal values; robots by their FK, measurements by to_dict,
+    estimators (a compensator's calibrator) by their own hyperparameters and fitted record."""
     assert p1.keys() == p2.keys()
     for k in p1:
         a, b = p1[k], p2[k]
-        if k == "robot":
-            assert _fk_equal(a, b), f"robot differs ({a!r} vs {b!r})"
+        if k.split("__")[-1] == "robot":
+            assert _fk_equal(a, b), f"{k} differs ({a!r} vs {b!r})"
+        elif isinstance(a, BaseEstimator):
+            assert type(a) is type(b), k
+            assert_params_equal(a.get_params(deep=False), b.get_params(deep=False))
+            fitted_a, fitted_b = a.__sklearn_is_fitted__(), b.__sklearn_is_fitted__()
+            assert fitted_a == fitted_b, f"{k}: fitted {fitted_a} vs {fitted_b}"
+            if fitted_a and hasattr(a, "to_dict"):
+                assert a.to_dict() == b.to_dict(), f"{k}: fitted state differs"
         elif hasattr(a, "to_dict") and hasattr(a, "kind"):
             assert type(a) is type(b) and a.to_dict() == b.to_dict(), k
         else:
@@ -183,8 +238,10 @@ def test_fit_returns_self_keeps_params_and_predicts_shapes(case):
     assert pred.shape == case.y_shape(len(Xte))
     assert np.all(np.isfinite(pred))
     assert est.predict(Xte[:1]).shape == case.y_shape(1)
-    # score: the negative RMSE in mm of the held-out residuals
-    assert est.score(Xte, yte) == pytest.approx(-_rmse(np.asarray(yte) - pred), rel=1e-9, abs=1e-12)
+    # score: the negative RMSE in mm of the held-out residuals (or of the landing error, for compensators of commands)
+    want = case.score_ref(est, Xte, yte, pred) if case.score_ref else -_rmse(np.asarray(yte) - pred)
+    assert est.score(Xte, yte) == pytest.approx(want, rel=1e-9, abs=1e-12)
+    assert want < 0
     with pytest.raises(RobocalError):
         est.predict(Xte[:, :-1])  # wrong column count
 
@@ -233,6 +290,7 @@ def _all_non_default(nominal) -> dict:
         "parameterization": "dh",
         "rotation_weight": 50.0,
         "n_markers": 2,
+        "cable_gain": True,
     }
 
 

@@ -17,6 +17,7 @@ FAST = dict(epochs=5, batch_size=None, seed=0)
     [ErrorCompensator(model="mlp", hidden=(8,), **FAST),
      ErrorCompensator(model="gnn", hidden=(4, 4), **FAST),
      ErrorCompensator(model="resmlp", hidden=(4, 4), **FAST),
+     ErrorCompensator(model="elm", hidden=20, seed=0),
      ErrorCompensator(model="gp", gp_subsample=40, seed=0)],
 )
 def test_sklearn_estimator_checks(estimator, check):
@@ -67,10 +68,10 @@ def test_gp_returns_std_and_networks_refuse():
         net.predict(q, return_std=True)
 
 
-@pytest.mark.parametrize("model", ["gnn", "mlp", "gp"])
+@pytest.mark.parametrize("model", ["gnn", "mlp", "elm", "gp"])
 def test_save_load_roundtrip_exact(tmp_path, model):
     q, y = _smooth(80, seed=3, k=3)
-    est = ErrorCompensator(model=model, hidden=(5, 5), **FAST).fit(q, y)
+    est = ErrorCompensator(model=model, hidden=(5,) if model == "elm" else (5, 5), **FAST).fit(q, y)
     path = est.save(tmp_path / "sub" / "comp.pt")
     back = ErrorCompensator.load(path)
     np.testing.assert_array_equal(back.predict(q), est.predict(q))
@@ -128,6 +129,37 @@ def test_bad_parameters_are_named():
     q[0, 0] = np.inf
     with pytest.raises(DataError, match="X has 1 NaN or infinite"):
         ErrorCompensator(**FAST).fit(q, y)
+
+
+def test_elm_is_robocal_nn_elm_with_the_compensator_settings():
+    from robocal.nn import ELM
+
+    q, y = _smooth(150, seed=6, k=3)
+    est = ErrorCompensator(model="elm", hidden=40, activation="sigmoid", model_params={"alpha": 0.1},
+                           seed=3).fit(q, y)
+    ref = ELM(n_hidden=40, activation="sigmoid", alpha=0.1, seed=3).fit(q, y)
+    np.testing.assert_array_equal(est.predict(q), ref.predict(q))
+    assert est.hyperparameters_ == {"model": "elm", "n_hidden": 40, "activation": "sigmoid", "alpha": 0.1}
+    one = ErrorCompensator(model="elm", hidden=(40,), seed=3).fit(q, y[:, 0])
+    assert one.predict(q).shape == (150,)  # a 1-D residual stays 1-D
+    assert one.hyperparameters_["alpha"] == 1e-3  # the default penalty
+
+
+def test_elm_bad_settings_are_named():
+    q, y = _smooth(30)
+    with pytest.raises(DataError, match="one hidden layer"):
+        ErrorCompensator(model="elm", hidden=(10, 10)).fit(q, y)
+    with pytest.raises(DataError, match="tune and init do not apply"):
+        ErrorCompensator(model="elm", hidden=10, init="pso").fit(q, y)
+    with pytest.raises(DataError, match="tune and init do not apply"):
+        ErrorCompensator(model="elm", hidden=10, tune="ampso").fit(q, y)
+    with pytest.raises(UnknownNameError, match="only option is 'alpha'"):
+        ErrorCompensator(model="elm", hidden=10, model_params={"lambda": 1.0}).fit(q, y)
+    with pytest.raises(DataError, match="alpha"):
+        ErrorCompensator(model="elm", hidden=10, model_params={"alpha": -1.0}).fit(q, y)
+    est = ErrorCompensator(model="elm", hidden=10, seed=0).fit(q, y)
+    with pytest.raises(DataError, match="return_std=True needs model='gp'"):
+        est.predict(q, return_std=True)
 
 
 def test_tuned_and_optimizer_initialised_fits():

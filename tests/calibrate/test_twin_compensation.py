@@ -4,7 +4,8 @@ Scenario (robocal.experiments.twin_closed_loop.SCENARIO, fixed before measuring)
 IRB 120, DH errors +-0.5 mm / +-0.2 deg, joint compliance 1e-5 rad/(N m) under
 gravity + 3 kg payload (0.31 mm RMS tool deflection), tracker noise 0.02 mm per
 coordinate (0.035 mm 3-D RMSE); 500 LHS training poses, 200 held-out poses.
-The default learned model: one GP per residual component in the joint-1 frame.
+The default learned model: one GP per residual component in the joint-1 frame
+(robocal.calibrate.ResidualModel).
 """
 
 import warnings
@@ -13,17 +14,16 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from robocal.calibrate import ErrorCompensator, GeometricCalibrator
-from robocal.errors import ConvergenceWarning, DataError, ShapeError
-from robocal.experiments.twin_closed_loop import (SCENARIO, TwinResidualModel, corrected_commands, rmse3,
-                                                  run_twin_compensation)
+from robocal.calibrate import ErrorCompensator, GeometricCalibrator, ResidualModel
+from robocal.calibrate.compensate import fixed_point_commands
+from robocal.experiments.twin_closed_loop import SCENARIO, Config, run_twin_compensation
 from robocal.robots import get
 from robocal.simulate import make_twin, sample_joints
 
 
 @pytest.fixture(scope="module")
 def result():
-    return run_twin_compensation(n_train=500, n_test=200, seed=0)
+    return run_twin_compensation(Config(n_train=500, n_test=200, seed=0))
 
 
 def test_scenario_has_non_geometric_errors_well_above_noise(result):
@@ -66,40 +66,22 @@ def _small_setup(n=120, seed=0):
     return robot, twin, q, cal, cal.residuals(q, y)
 
 
-def test_corrected_commands_matches_error_compensator_compensate():
+def test_residual_model_compensate_matches_error_compensator_compensate():
+    """One instrument-frame compensator inside a ResidualModel gives the commands of the compensator itself."""
     robot, twin, q, cal, res = _small_setup()
     with threadpool_limits(limits=1):
         comp = ErrorCompensator(model="gp", gp_subsample=60, seed=0).fit(q, res)
+    m = ResidualModel(model="gp", frame="instrument", per_output=False, compensator_params={"gp_subsample": 60},
+                      seed=0).fit(q, res)
     qt = sample_joints(robot, 20, seed=9, margin=0.05)
     targets = twin.nominal.replace(base=twin.true.base).position(qt)
+    np.testing.assert_allclose(m.predict(qt), comp.predict(qt), atol=1e-12)
     q_lib, info = comp.compensate(cal.robot_, targets, q0=qt, tol=1e-4, return_info=True)
-    q_own, own = corrected_commands(cal.robot_, targets, qt, comp.predict, tol=1e-4)
+    q_own, own = m.compensate(cal.robot_, targets, q0=qt, tol=1e-4, return_info=True)
     assert info["converged"].all() and own["converged"].all()
     np.testing.assert_allclose(q_own, q_lib, atol=1e-9)
-    landing = cal.robot_.position(q_own) + comp.predict(q_own)
+    landing = cal.robot_.position(q_own) + m.predict(q_own)
     assert np.linalg.norm(landing - targets, axis=1).max() < 1e-4
-
-
-def test_joint1_frame_round_trip_and_inputs():
-    robot, twin, q, cal, res = _small_setup(60)
-    B = np.asarray(cal.robot_.base)[:3, :3]
-    m = TwinResidualModel("gp", frame="joint1", base_rotation=B, gp_subsample=30)
-    np.testing.assert_allclose(m._from_model(q, m._to_model(q, res)), res, atol=1e-12)
-    # the frame turns with q1: a residual fixed in the joint-1 frame is not fixed in the tracker frame
-    r1 = m._to_model(q, res)
-    assert not np.allclose(r1, res)
-    with pytest.raises(DataError, match="base_rotation"):
-        TwinResidualModel("gp", frame="joint1")
-    with pytest.raises(DataError, match="frame"):
-        TwinResidualModel("gp", frame="tool")
-    with pytest.raises(ShapeError, match="one residual per pose"):
-        TwinResidualModel("gp", frame="instrument").fit(q, res[:-1])
-    with pytest.raises(ShapeError, match="one start per target"):
-        corrected_commands(cal.robot_, res[:5], q[:4])
-
-
-def test_rmse3_is_3d():
-    assert rmse3(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]])) == pytest.approx(np.sqrt(12.5))
 
 
 def test_fixed_point_backtracks_on_an_out_of_reach_target():
@@ -112,8 +94,7 @@ def test_fixed_point_backtracks_on_an_out_of_reach_target():
     reach = 270.0 + np.hypot(302.0, 70.0) + 72.0  # upper arm + forearm to wrist + flange, from the shoulder
     far = c + (p[0] - c) / np.linalg.norm(p[0] - c) * (reach + 5.0)
     zero = lambda qq: np.zeros((len(qq), 3))  # noqa: E731
-    with pytest.warns(ConvergenceWarning, match="did not reach"):
-        qc, info = corrected_commands(robot, far[None], q, zero, max_iter=30)
+    qc, info = fixed_point_commands(robot, far[None], q, zero, tol=1e-4, max_iter=30)
     assert not info["converged"][0]
     start_err = np.linalg.norm(robot.position(q) - far)
     assert info["predicted_error_mm"][0] <= start_err  # never worse than the start

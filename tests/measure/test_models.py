@@ -102,3 +102,26 @@ def test_get_measurement_unknown():
     with pytest.raises(UnknownNameError, match="distance"):
         get_measurement("laser")
     assert isinstance(get_measurement("base_position"), BasePositionMeasurement)
+
+
+def test_distance_gain_error_jacobian_and_values(robot, q):
+    """With gain=True the sensor reads (1 + gain_error) |p - Pd| + offset; the Jacobian (gain column included)
+    matches finite differences, and a population batch of extras gives the same values."""
+    groups = np.repeat([3, 7], 10)
+    m = DistanceMeasurement(sessions=[3, 7], gain=True)
+    assert m.extra_names()[-1] == "gain_error" and len(m.extra_names()) == 6
+    extras = np.array([400.0, -300.0, 50.0, 1.5, -0.7, -0.012])
+    D = robot.n_params
+    theta = np.concatenate([robot.param_vector(), extras])
+
+    def fun(th):
+        return m.predict(robot.from_param_vector(th[:D]), q, th[D:], groups)[:, 0]
+
+    L = fun(theta)
+    dist = np.linalg.norm(robot.position(q) - extras[:3], axis=1)
+    np.testing.assert_allclose(L, 0.988 * dist + np.where(groups == 3, 1.5, -0.7), rtol=1e-12)
+    J = m.jacobian(robot, q, extras, groups)[:, 0, :]
+    np.testing.assert_allclose(J, _fd(fun, theta), atol=1e-5)
+    np.testing.assert_allclose(J[:, -1], dist, rtol=1e-12)
+    batch = m.from_positions(robot.position(q)[None].repeat(2, 0), np.stack([extras, extras]), groups)
+    np.testing.assert_allclose(batch[1, :, 0], L, rtol=1e-12)

@@ -8,9 +8,17 @@ stored as given, ``fit`` validates and sets trailing-underscore attributes,
 ``predict`` before ``fit`` raises :class:`robocal.errors.NotFittedError`.
 
 Models: ``"gnn"`` (seed 002's chain GNN), ``"mlp"`` (BP), ``"resmlp"``
-(ResNN), ``"dnn"`` (seed 004) and ``"gp"`` (scikit-learn Gaussian process
-with a Matern(5/2) ARD kernel plus white noise, a strong baseline that also
-gives a predictive standard deviation).
+(ResNN), ``"dnn"`` (seed 004), ``"elm"`` (extreme learning machine,
+:class:`robocal.nn.ELM`, seed 004's baseline) and ``"gp"`` (scikit-learn
+Gaussian process with a Matern(5/2) ARD kernel plus white noise, a strong
+baseline that also gives a predictive standard deviation).
+
+Inputs: ``inputs="joints"`` takes X (N, d) as it is (joint angles in rad, or
+any features); ``inputs="pose"`` takes commanded tool poses, frames (N, 4, 4)
+or ``(x, y, z, rx, ry, rz)`` (N, 6), and turns them into seed 004's features
+(position and the roll-pitch-yaw of the rotation relative to
+``reference_rpy``, :func:`robocal.calibrate.poses.relative_pose_features`)
+inside ``fit`` and ``predict``.
 
 Fitted compensators save to one file written atomically: a torch archive
 holding only tensors, strings and numbers (loaded back with
@@ -44,12 +52,15 @@ from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedErr
 from ..report.io import atomic_write
 from ..validation import Interval, Options, Satisfies, check_2d, check_finite, decode_param, encode_param, validate_params
 
-__all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS"]
+__all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS",
+           "INPUT_KINDS"]
 
 FORMAT = "robocal.ErrorCompensator"
 FORMAT_VERSION = 1
-MODEL_KINDS = ("gnn", "mlp", "resmlp", "dnn", "gp")
+MODEL_KINDS = ("gnn", "mlp", "resmlp", "dnn", "elm", "gp")
+INPUT_KINDS = ("joints", "pose")
 _TUNERS = (None, "ampso", "optuna")
+_ELM_ALPHA = 1e-3  # default ridge penalty of model="elm" (model_params={"alpha": ...})
 
 
 def _activations() -> list[str]:
@@ -63,6 +74,11 @@ def _is_widths(v) -> bool:
     if pos.is_satisfied_by(v):
         return True
     return isinstance(v, (list, tuple)) and len(v) > 0 and all(pos.is_satisfied_by(h) for h in v)
+
+
+def _is_rpy(v) -> bool:
+    return (isinstance(v, (list, tuple, np.ndarray)) and len(v) == 3
+            and all(Interval(float).is_satisfied_by(x) for x in v))
 
 
 def _validate_data(est, X, y=None, reset=True, fit=False):
@@ -90,11 +106,30 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
 
     Parameters
     ----------
-    model : {"gnn", "mlp", "resmlp", "dnn", "gp"}
-        Network (or Gaussian process) used.
+    model : {"gnn", "mlp", "resmlp", "dnn", "elm", "gp"}
+        Network (or Gaussian process) used. ``"elm"`` is an extreme learning
+        machine (:class:`robocal.nn.ELM`): one random hidden layer of
+        ``hidden`` neurons (an int or a 1-tuple), output weights by ridge
+        regression with penalty ``model_params["alpha"]`` (default 1e-3); no
+        epochs, learning rate, ``init`` or ``tune``.
+    inputs : {"joints", "pose"}
+        What X holds. ``"joints"``: features (N, d) used as given (joint
+        angles in rad, or anything else). ``"pose"``: commanded tool poses,
+        either frames (N, 4, 4) (mm) or ``(x, y, z, rx, ry, rz)`` (N, 6) (mm,
+        rad, ``R = Rz Ry Rx``); ``fit`` and ``predict`` turn them into seed
+        004's features ``(x, y, z, u, v, w)``: the position and the
+        roll-pitch-yaw angles of ``R_ref^T R``, the rotation relative to
+        ``reference_rpy`` (:func:`robocal.calibrate.poses.relative_pose_features`),
+        so ``n_features_in_`` is 6. :meth:`compensate` (joint commands) needs
+        ``"joints"``; :meth:`correct_cartesian` takes poses.
+    reference_rpy : tuple of 3 floats
+        Reference orientation ``(rx, ry, rz)`` of ``inputs="pose"``, rad (seed
+        004: the tool pointing down, ``(pi, 0, 0)``). Choose it inside the
+        working range of orientations, so that the relative angles stay
+        continuous (far from +-pi and from ``|v| = pi/2``). Unused with ``"joints"``.
     hidden : tuple of int
         Hidden widths (seed 002 baselines: (30, 30, 30)). For ``"dnn"`` use
-        e.g. ``(13,) * 6``.
+        e.g. ``(13,) * 6``; for ``"elm"`` one width, e.g. ``400``.
     activation : str
         Hidden activation (``tanh``/``tansig``, ``relu``, ``leaky_relu``, ``sigmoid``).
     init : str or None
@@ -126,7 +161,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     init_params : dict or None
         Options for optimizer-chosen initial weights (``pop_size``, ``max_iter``, ``bound``).
     model_params : dict or None
-        Extra model options (e.g. ``{"root_weight": True}`` for the GNN).
+        Extra model options (e.g. ``{"root_weight": True}`` for the GNN,
+        ``{"alpha": 1e-2}`` for the ELM).
     gp_subsample : int or None
         The GP's kernel hyperparameters are fitted by maximum likelihood on a
         seeded random subset of at most this many samples (the cost grows as
@@ -152,8 +188,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
 
     Attributes
     ----------
-    model_ : TrainedNet or sklearn GaussianProcessRegressor
+    model_ : TrainedNet, ELM or sklearn GaussianProcessRegressor
     n_features_in_ : int
+        Columns of the features (6 for ``inputs="pose"``).
     n_outputs_ : int
     hyperparameters_ : dict
         The settings actually used (after tuning).
@@ -165,13 +202,16 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         Input scaling (GP; networks keep theirs inside ``model_``).
     """
 
-    def __init__(self, *, model: str = "gnn", hidden=(30, 30, 30), activation: str = "tanh", init: str | None = None,
+    def __init__(self, *, model: str = "gnn", inputs: str = "joints", reference_rpy=(0.0, 0.0, 0.0),
+                 hidden=(30, 30, 30), activation: str = "tanh", init: str | None = None,
                  epochs: int = 500, lr: float = 1e-3, batch_size: int | None = 64, val_fraction: float = 0.1,
                  patience: int | None = 100, weight_decay: float = 0.0, tune: str | None = None,
                  tune_budget: int | None = None, init_params: dict | None = None, model_params: dict | None = None,
                  gp_subsample: int | None = 400, seed: int | None = None, device: str = "cpu",
                  dtype: str = "float64", progress: bool = False):
         self.model = model
+        self.inputs = inputs
+        self.reference_rpy = reference_rpy
         self.hidden = hidden
         self.activation = activation
         self.init = init
@@ -194,6 +234,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
     _param_constraints = {
         "model": [Options(MODEL_KINDS, ignore_case=True)],
+        "inputs": [Options(INPUT_KINDS)],
+        "reference_rpy": [Satisfies(_is_rpy, "three finite angles (rx, ry, rz) in radians")],
         "hidden": [Satisfies(_is_widths, "a positive int or a non-empty tuple of positive ints (hidden widths)")],
         "activation": [Options(_activations, ignore_case=True)],
         "init": [None, str],  # a scheme or an optimizer name, resolved in _init_choice
@@ -291,7 +333,13 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         if self.tune is not None and kind == "gp":
             raise DataError("tune applies to the networks; the GP tunes its kernel by maximum likelihood. "
                             "Use tune=None with model='gp'.")
-        if kind != "gp":
+        if kind == "elm":
+            if self.tune is not None or self.init is not None:
+                raise DataError("model='elm' draws its hidden layer at random and solves its output layer by least "
+                                "squares: tune and init do not apply; use tune=None and init=None (choose hidden "
+                                "and model_params={'alpha': ...} by validation instead).")
+            self._elm_params()
+        elif kind != "gp":
             self._init_choice()
         if self.tune_budget is not None and int(self.tune_budget) < 2:
             raise DataError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
@@ -300,14 +348,41 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                             "on the CPU; use device='cpu'.")
         return kind
 
+    def _elm_params(self) -> dict:
+        """ELM keyword arguments from ``hidden``, ``activation``, ``model_params`` and ``seed``."""
+        h = self.hidden
+        widths = [h] if isinstance(h, (int, np.integer)) else list(h)
+        if len(widths) != 1:
+            raise DataError(f"model='elm' has one hidden layer; pass hidden as one width (e.g. hidden=400), got "
+                            f"{self.hidden!r}.")
+        mp = dict(self.model_params or {})
+        unknown = sorted(set(mp) - {"alpha"})
+        if unknown:
+            raise UnknownNameError(f"model_params {unknown} do not apply to model='elm'; its only option is 'alpha' "
+                                   "(ridge penalty of the output weights).")
+        alpha = mp.get("alpha", _ELM_ALPHA)
+        if not Interval(float, 0, None).is_satisfied_by(alpha):
+            raise DataError(f"model_params['alpha'] of model='elm' must be a finite number >= 0, got {alpha!r}.")
+        return {"n_hidden": int(widths[0]), "activation": str(self.activation).lower(), "alpha": float(alpha),
+                "seed": None if self.seed is None else int(self.seed)}
+
+    def _features(self, X):
+        """X as the model's input features: unchanged for ``inputs="joints"``, pose features for ``"pose"``."""
+        if self.inputs != "pose":
+            return X
+        from .poses import relative_pose_features
+
+        return relative_pose_features(X, self.reference_rpy, name="X")
+
     # ------------------------------------------------------------------ fit / predict
     def fit(self, X, y):
         """Learn the residual error.
 
         Parameters
         ----------
-        X : array_like, shape (N, d)
-            Inputs: joint angles (rad) or poses (mm, rad).
+        X : array_like, shape (N, d), or (N, 4, 4) / (N, 6) with ``inputs="pose"``
+            Inputs: joint angles (rad) or other features; with ``inputs="pose"``
+            tool frames (mm) or poses ``(x, y, z, rx, ry, rz)`` (mm, rad).
         y : array_like, shape (N,) or (N, k)
             The residual: errors left after geometric calibration (mm), e.g.
             measured minus model-predicted cable length, or a position error (N, 3).
@@ -317,7 +392,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self
         """
         kind = self._check_params()
-        X, y = _validate_data(self, X, y, reset=True, fit=True)
+        X, y = _validate_data(self, self._features(X), y, reset=True, fit=True)
         self._y_1d = y.ndim == 1
         Y = y[:, None] if y.ndim == 1 else y
         self.n_outputs_ = int(Y.shape[1])
@@ -325,6 +400,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.tuning_ = None
         if kind == "gp":
             self._fit_gp(X, Y)
+        elif kind == "elm":
+            self._fit_elm(X, Y)
         else:
             self._fit_net(kind, X, Y)
         self.fit_time_s_ = time.perf_counter() - t0
@@ -360,6 +437,15 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.model_ = net
         self.hyperparameters_ = {**hp, "model": kind, "model_params": mp, "weight_init": weight_init}
         self.history_ = net.history
+
+    def _fit_elm(self, X: np.ndarray, Y: np.ndarray) -> None:
+        from ..nn import ELM
+
+        p = self._elm_params()
+        elm = ELM(**p).fit(X, Y)
+        self.model_ = elm
+        self.hyperparameters_ = {"model": "elm", **{k: v for k, v in p.items() if k != "seed"}}
+        self.history_ = {"train_mse": float(elm.train_mse_)}
 
     def _gp_kernel(self, d: int):
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -398,7 +484,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array_like, shape (M, d)
+        X : array_like, shape (M, d), or (M, 4, 4) / (M, 6) with ``inputs="pose"``
         return_std : bool
             Also return the GP's predictive standard deviation (``model="gp"`` only).
 
@@ -409,7 +495,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         std : ndarray, same shape (with ``return_std``)
         """
         self._check_fitted()
-        X = _validate_data(self, X, reset=False)
+        X = _validate_data(self, self._features(X), reset=False)
         if str(self.hyperparameters_["model"]) == "gp":
             z = self.x_scaler_.transform(X)
             out = self.model_.predict(z, return_std=return_std)
@@ -420,7 +506,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         else:
             if return_std:
                 raise DataError("return_std=True needs model='gp'; networks give no predictive uncertainty.")
-            mean, std = self.model_.predict(X), None
+            mean, std = np.asarray(self.model_.predict(X), dtype=float).reshape(len(X), -1), None
         if self._y_1d:
             mean = mean[:, 0]
             std = None if std is None else std[:, 0]
@@ -473,6 +559,10 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             Some rows did not reach ``tol``.
         """
         self._check_fitted()
+        if self.inputs == "pose":
+            raise DataError("compensate() iterates joint commands and needs a compensator with inputs='joints'; this "
+                            "one takes poses: use correct_cartesian(target_poses) (or landing-error compensation "
+                            "with robocal.calibrate.poses) instead.")
         n = int(getattr(robot, "n_joints"))
         if self.n_features_in_ != n or self.n_outputs_ != 3:
             raise ShapeError(
@@ -513,19 +603,34 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         first k coordinates when it has k < d outputs, e.g. position error of
         a pose command).
 
+        With ``inputs="pose"`` the targets are poses ``(x, y, z, rx, ry, rz)``
+        (M, 6) or frames (M, 4, 4) (returned as frames); the first ``k``
+        coordinates (the position for a position-error model) are corrected,
+        the others kept.
+
         Parameters
         ----------
-        targets : array_like, shape (M, d)
+        targets : array_like, shape (M, d), or (M, 6) / (M, 4, 4) with ``inputs="pose"``
         tol : float
             Stop when successive commands change by less than this (mm).
         max_iter : int
 
         Returns
         -------
-        x_cmd : ndarray, shape (M, d)
+        x_cmd : ndarray, shape (M, d) (frames (M, 4, 4) for frame targets)
         info : dict (with ``return_info``): ``{"change", "n_iter"}``
         """
         self._check_fitted()
+        frames = False
+        if self.inputs == "pose":
+            from ..kinematics.frames import matrix_to_pose
+
+            a = np.asarray(targets, dtype=float)
+            if a.ndim == 3:
+                from ..kinematics.frames import check_transform
+
+                frames = True
+                targets = matrix_to_pose(check_transform(a, "targets", batch=True))
         t = check_2d(targets, "targets", self.n_features_in_)
         k = self.n_outputs_
         if k > t.shape[1]:
@@ -543,6 +648,14 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         if change >= tol:
             warnings.warn(f"correct_cartesian did not settle to {tol} in {max_iter} iterations "
                           f"(last change {change:.3g}).", ConvergenceWarning, stacklevel=2)
+        if frames:
+            from ..kinematics.frames import pose_to_matrix
+
+            Tx = np.array(a, dtype=float, copy=True)
+            Tx[:, :3, 3] = x[:, :3]
+            if k > 3:
+                Tx[:, :3, :3] = pose_to_matrix(x)[:, :3, :3]
+            x = Tx
         return (x, {"change": change, "n_iter": it}) if return_info else x
 
     # ------------------------------------------------------------------ save / load
@@ -554,6 +667,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                 "tuning": _jsonable(self.tuning_)}
         if self.hyperparameters_["model"] == "gp":
             meta["x_scaler"] = self.x_scaler_.to_dict()
+        elif self.hyperparameters_["model"] == "elm":
+            meta["history"] = _jsonable(self.history_)
         else:
             net = self.model_
             meta["net_config"] = _jsonable(net.model.config)
@@ -579,6 +694,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             X, Y = self._gp_train
             payload["gp_X"] = torch.as_tensor(X, dtype=torch.float64)
             payload["gp_Y"] = torch.as_tensor(Y, dtype=torch.float64)
+        elif self.hyperparameters_["model"] == "elm":
+            state = self.model_.state_dict()
+            payload["elm"] = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in state.items() if k != "y_1d"}
         else:
             payload["state_dict"] = {k: v.detach().cpu().clone() for k, v in self.model_.model.state_dict().items()}
         return atomic_write(path, lambda fh: torch.save(payload, fh))
@@ -611,6 +729,14 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                 X = payload["gp_X"].numpy()
                 Y = payload["gp_Y"].numpy()
                 est._fit_gp(X, Y, theta=meta["hyperparameters"]["theta"])
+            elif meta["hyperparameters"]["model"] == "elm":
+                from ..nn import ELM
+
+                state = {k: v.numpy() for k, v in payload["elm"].items()}
+                hp = {k: meta["hyperparameters"][k] for k in ("n_hidden", "activation", "alpha")}
+                est.model_ = ELM.from_state_dict(state, **hp, seed=est.seed)
+                est.hyperparameters_ = meta["hyperparameters"]
+                est.history_ = meta.get("history", {})
             else:
                 cfg = dict(meta["net_config"])
                 kind = cfg.pop("kind")

@@ -14,13 +14,23 @@
   trains a BP network (:class:`robocal.nn.MLP`, :func:`robocal.nn.train.train`)
   that predicts them over the workspace.
 * :func:`run_delta_calibration` (a measurement table -> calibration.json +
-  results.json) and :func:`simulate_delta_dataset` (a twin's CSV).
+  results.json), :func:`correct_delta_commands` (a saved calibration and a
+  targets table -> corrected commands, per point or through a fitted or saved
+  workspace network) and :func:`simulate_delta_dataset` (a twin's CSV).
+
+Both estimators follow the scikit-learn contract of robocal (declared
+``_param_constraints`` checked by :func:`robocal.validation.validate_params`,
+``NotFittedError`` before ``fit``, ``score`` the negative RMSE in mm) and save
+completely: the calibrator as JSON (:meth:`DeltaCalibrator.save`), the
+compensator as one torch archive holding its network, hyperparameters and
+calibrator (:meth:`DeltaCompensator.save`), both written atomically.
 
 Angles are radians inside, lengths mm.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 import warnings
@@ -28,22 +38,63 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
 
-from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, ShapeError
+from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, ParameterError, ShapeError
 from ..kinematics.delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta
-from ..validation import check_seed
+from ..validation import Interval, Options, Satisfies, check_seed, decode_param, encode_param, validate_params
 
 __all__ = ["DeltaCalibrator", "DeltaCompensator", "correct_delta_commands", "angle_fitness", "exact_angle_corrections",
            "search_angle_corrections", "safe_corrections", "train_bp", "predict_bp", "bp_scaled_mse",
-           "run_delta_calibration", "simulate_delta_dataset", "robot_from_dict", "FORMAT_VERSION"]
+           "run_delta_calibration", "simulate_delta_dataset", "robot_from_dict", "FORMAT_VERSION",
+           "COMPENSATOR_FORMAT", "COMPENSATOR_FORMAT_VERSION"]
 
-try:  # the declared-constraint error, where the errors module has it
-    from ..errors import ParameterError as _ParamError
-except ImportError:  # pragma: no cover
-    _ParamError = DataError
 
-FORMAT_VERSION = 1
+#: version of the calibration JSON (1: hyperparameters without the robot; 2: every hyperparameter, exact)
+FORMAT_VERSION = 2
+#: the DeltaCompensator model file (torch archive, ``weights_only``)
+COMPENSATOR_FORMAT = "robocal.DeltaCompensator"
+COMPENSATOR_FORMAT_VERSION = 1
 _GROUPS = ("dR", "dr", "dLa", "dLb", "dtheta", "dphi", "dc")
+
+
+def _robot_to_json(robot: DeltaRobot | None):
+    """The ``robot`` hyperparameter as JSON that :func:`_robot_from_json` restores bit for bit (rad, mm)."""
+    if robot is None:
+        return None
+    ws = robot.workspace
+    return {"__delta_robot__": {"R": robot.R, "r": robot.r, "La": robot.La, "Lb": robot.Lb,
+                                "phi_rad": robot.phi.tolist(), "limits_rad": robot.limits.tolist(),
+                                "workspace": None if ws is None else [ws.radius, ws.z_min, ws.z_max],
+                                "name": robot.name}}
+
+
+def _robot_from_json(d) -> DeltaRobot | None:
+    if d is None:
+        return None
+    r = d["__delta_robot__"]
+    ws = r["workspace"]
+    return DeltaRobot(R=r["R"], r=r["r"], La=r["La"], Lb=r["Lb"], phi=np.asarray(r["phi_rad"], float),
+                      limits=np.asarray(r["limits_rad"], float),
+                      workspace=None if ws is None else DeltaWorkspace(*ws), name=r["name"])
+
+
+def _is_groups(v) -> bool:
+    return (not isinstance(v, str) and isinstance(v, (tuple, list)) and len(v) > 0
+            and all(isinstance(g, str) and g in _GROUPS for g in v))
+
+
+def _calibrator_methods() -> list[str]:
+    """'lm' (scipy's MINPACK on the analytic Jacobian) and every population method of the registry."""
+    from .. import optim
+
+    return ["lm", *(n for n in optim.names() if not getattr(optim.get(n), "least_squares", False))]
+
+
+def _compensator_methods() -> list[str]:
+    from ..optim import MULTI_METHODS
+
+    return ["newton", *MULTI_METHODS]
 
 
 def robot_from_dict(d: dict) -> DeltaRobot:
@@ -81,8 +132,18 @@ def _check_xy(X, y=None, *, min_rows: int = 1):
 
 
 # ============================================================================ calibrator
-class DeltaCalibrator:
+class DeltaCalibrator(RegressorMixin, BaseEstimator):
     """Identify a Delta robot's per-chain errors from measured platform positions.
+
+    A scikit-learn regressor from commanded actuation angles (M, 3) rad to
+    platform positions (M, 3) mm: hyperparameters are stored as given,
+    :meth:`fit` validates them against ``_param_constraints``
+    (:func:`robocal.validation.validate_params`; a bad value is a
+    :class:`~robocal.errors.ParameterError`, an unknown name an
+    :class:`~robocal.errors.UnknownNameError`), :meth:`predict` before
+    :meth:`fit` raises :class:`~robocal.errors.NotFittedError`, and
+    :meth:`score` is the negative RMSE in mm (not R^2), as for every robocal
+    estimator.
 
     Parameters
     ----------
@@ -95,7 +156,7 @@ class DeltaCalibrator:
         separable from R, nor clearance from Lb).
     method : str
         ``"lm"`` (scipy ``least_squares`` with the analytic Jacobian) or any
-        registry name of :mod:`robocal.optim` (searching ``+- bound`` around 0).
+        population method of the :mod:`robocal.optim` registry (searching ``+- bound`` around 0).
     max_iter : int
         LM iterations (function evaluations ``max_iter * n``) or metaheuristic iterations.
     rank_tol : float
@@ -117,6 +178,10 @@ class DeltaCalibrator:
     cost_ : float
         Final RMSE of the training positions (mm).
     n_points_ : int
+    n_features_in_ : int
+        3 (the actuation angles).
+    n_iter_ : int
+    time_s_ : float
     """
 
     def __init__(self, robot: DeltaRobot | None = None, *, params: Sequence[str] = _GROUPS, method: str = "lm",
@@ -129,54 +194,46 @@ class DeltaCalibrator:
         self.bound = bound
         self.seed = seed
 
-    # -- scikit-learn protocol --------------------------------------------------
-    _param_names = ("robot", "params", "method", "max_iter", "rank_tol", "bound", "seed")
-
-    def get_params(self, deep: bool = True) -> dict:
-        return {k: getattr(self, k) for k in self._param_names}
-
-    def set_params(self, **kw) -> "DeltaCalibrator":
-        for k, v in kw.items():
-            if k not in self._param_names:
-                raise DataError(f"unknown parameter {k!r} for DeltaCalibrator; valid ones are {list(self._param_names)}.")
-            setattr(self, k, v)
-        return self
+    #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
+    _param_constraints = {
+        "robot": [None, DeltaRobot],
+        "params": [Satisfies(_is_groups, f"a non-empty tuple or list of error groups from {_GROUPS}")],
+        "method": [Options(_calibrator_methods)],
+        "max_iter": [Interval(int, 1, None)],
+        "rank_tol": [Interval(float, 0, 1, closed="neither")],
+        "bound": [Interval(float, 0, None, closed="neither")],
+        "seed": [Interval(int, 0, None)],
+    }
 
     def __repr__(self) -> str:
         return f"DeltaCalibrator(method={self.method!r}, params={tuple(self.params)!r})"
 
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = False
+        tags.regressor_tags.poor_score = True  # score is the negative RMSE in mm, not R^2
+        return tags
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "errors_")
+
     @property
     def robot_(self) -> DeltaRobot:
+        """The nominal robot: ``robot``, or :func:`~robocal.kinematics.delta.default_delta` when None."""
         return self.robot if self.robot is not None else default_delta()
 
     def _check_fitted(self):
         if not hasattr(self, "errors_"):
-            raise NotFittedError("this DeltaCalibrator is not fitted yet; call fit(X, y) first.")
-
-    def _validate(self) -> None:
-        from ..optim import names
-
-        if self.robot is not None and not isinstance(self.robot, DeltaRobot):
-            raise _ParamError(f"DeltaCalibrator robot must be a DeltaRobot or None, got {type(self.robot).__name__}.")
-        if self.method != "lm" and self.method not in names():
-            raise _ParamError(f"DeltaCalibrator method must be 'lm' or one of {', '.join(names())}, got {self.method!r}.")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
-            raise _ParamError(f"DeltaCalibrator max_iter must be an integer >= 1, got {self.max_iter!r}.")
-        if not isinstance(self.rank_tol, (int, float)) or not 0 < float(self.rank_tol) < 1:
-            raise _ParamError(f"DeltaCalibrator rank_tol must lie in (0, 1), got {self.rank_tol!r}.")
-        if not isinstance(self.bound, (int, float)) or not float(self.bound) > 0:
-            raise _ParamError(f"DeltaCalibrator bound must be > 0, got {self.bound!r}.")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise _ParamError(f"DeltaCalibrator seed must be a non-negative integer, got {self.seed!r}.")
-        if isinstance(self.params, str):
-            raise _ParamError(f"DeltaCalibrator params must be a sequence of group names, got the string {self.params!r}.")
+            raise NotFittedError("this DeltaCalibrator is not fitted yet; call fit(X, y) first (or "
+                                 "DeltaCalibrator.load(path) a saved one).")
 
     # -- identifiability ----------------------------------------------------------
     def _candidate_index(self) -> np.ndarray:
         groups = list(self.params)
         unknown = [g for g in groups if g not in _GROUPS]
         if unknown or not groups:
-            raise _ParamError(f"params must be a non-empty subset of {_GROUPS}, got {groups!r}.")
+            raise ParameterError(f"params must be a non-empty subset of {_GROUPS}, got {groups!r}.")
         return np.array([3 * _GROUPS.index(g) + i for g in _GROUPS if g in groups for i in range(3)])
 
     def identifiable(self, X) -> tuple[np.ndarray, list[str], int]:
@@ -232,7 +289,7 @@ class DeltaCalibrator:
         self
         """
         t0 = time.perf_counter()
-        self._validate()
+        validate_params(self)
         idx = self._candidate_index()
         X, y = _check_xy(X, y, min_rows=max(2, int(np.ceil(idx.size / 3)) + 1))
         robot = self.robot_
@@ -279,6 +336,7 @@ class DeltaCalibrator:
         self.fixed_ = fixed
         self.rank_ = int(rank)
         self.n_points_ = int(len(X))
+        self.n_features_in_ = 3
         self.cost_ = float(np.sqrt(np.mean(np.sum((self.predict(X) - y) ** 2, axis=1))))
         self.time_s_ = time.perf_counter() - t0
         return self
@@ -292,10 +350,16 @@ class DeltaCalibrator:
         """Positions (M, 3) mm of the nominal robot (no calibration)."""
         return self.robot_.fk(_check_xy(X))
 
-    def score(self, X, y) -> float:
-        """Negative RMSE of the 3-D position error (mm); higher is better."""
+    def score(self, X, y, sample_weight=None) -> float:
+        """Negative RMSE in mm of the 3-D position error ``y - predict(X)`` (higher is better; 0 is perfect).
+
+        ``sqrt(mean_i |y_i - predict(X)_i|^2)`` over the M points (Euclidean norms), optionally
+        weighted by ``sample_weight`` (M,); robocal's one meaning of ``score``, not R^2.
+        """
         X, y = _check_xy(X, y)
-        return -float(np.sqrt(np.mean(np.sum((self.predict(X) - y) ** 2, axis=1))))
+        sq = np.sum((self.predict(X) - y) ** 2, axis=1)
+        w = None if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        return -float(np.sqrt(np.average(sq, weights=w)))
 
     def ik(self, P) -> np.ndarray:
         """Commands (M, 3) rad that bring the identified robot to positions P (M, 3) mm."""
@@ -304,14 +368,59 @@ class DeltaCalibrator:
 
     # -- persistence ----------------------------------------------------------------
     def to_dict(self) -> dict:
+        """JSON-able record of the fitted calibration (versioned; :meth:`from_dict` restores it exactly).
+
+        ``robot`` is the nominal robot in mm and degrees, for reading; the ``hyperparameters`` hold
+        every constructor argument exactly (the robot in rad, None when it was None).
+        """
         self._check_fitted()
         e = self.errors_
+        hp = {k: (_robot_to_json(v) if k == "robot" else encode_param(v))
+              for k, v in self.get_params(deep=False).items()}
         return {"format": "robocal.delta_calibration", "version": FORMAT_VERSION,
-                "robot": self.robot_.to_dict(), "hyperparameters": {k: (list(v) if k == "params" else v)
-                                                                    for k, v in self.get_params().items() if k != "robot"},
+                "robot": self.robot_.to_dict(), "hyperparameters": hp,
                 "errors": e.to_dict(), "error_vector": e.vector().tolist(), "error_names": list(ERROR_PARAM_NAMES),
                 "clearance_mm": e.clearance.tolist(), "free": self.free_, "fixed": self.fixed_, "rank": self.rank_,
-                "n_points": self.n_points_, "train_rmse_mm": self.cost_}
+                "n_points": self.n_points_, "train_rmse_mm": self.cost_,
+                "n_iter": int(getattr(self, "n_iter_", 0)), "time_s": float(getattr(self, "time_s_", 0.0))}
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "the calibration") -> "DeltaCalibrator":
+        """Rebuild a fitted calibrator from :meth:`to_dict` output (``source`` names it in errors).
+
+        Raises
+        ------
+        ModelFileError
+            Not a Delta calibration, a newer version, or missing/damaged fields.
+        """
+        if not isinstance(d, dict) or d.get("format") != "robocal.delta_calibration":
+            got = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise ModelFileError(f"{source} is not a robocal Delta calibration (format {got!r}); pass a file "
+                                 "written by DeltaCalibrator.save or `robocal calibrate --robot delta`.")
+        version = d.get("version")
+        if not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+            raise ModelFileError(f"{source} has Delta calibration format version {version!r}; this robocal reads "
+                                 f"versions 1 to {FORMAT_VERSION}. Calibrate again with this robocal.")
+        try:
+            hp = dict(d["hyperparameters"])
+            if version == 1:  # no robot among the hyperparameters, params as a list
+                params = {k: (tuple(v) if k == "params" else v) for k, v in hp.items()}
+                params["robot"] = robot_from_dict(d["robot"])
+            else:
+                params = {k: (_robot_from_json(v) if k == "robot" else decode_param(v)) for k, v in hp.items()}
+            c = cls(**params)
+            v = np.asarray(d["error_vector"], float)
+            if v.shape != (21,):
+                raise ValueError(f"error_vector has shape {v.shape}, expected (21,)")
+            c.errors_ = _errors_signed_dc(v)
+            c.free_, c.fixed_, c.rank_ = list(d["free"]), list(d["fixed"]), int(d["rank"])
+            c.n_points_, c.cost_ = int(d["n_points"]), float(d["train_rmse_mm"])
+            c.n_iter_, c.time_s_ = int(d.get("n_iter", 0)), float(d.get("time_s", 0.0))
+            c.n_features_in_ = 3
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelFileError(f"{source} is an incomplete or damaged Delta calibration ({type(exc).__name__}: "
+                                 f"{exc}); calibrate and save again.") from None
+        return c
 
     def save(self, path) -> Path:
         """Write the calibration as JSON (atomically); read back with :meth:`load`."""
@@ -321,21 +430,23 @@ class DeltaCalibrator:
 
     @classmethod
     def load(cls, path) -> "DeltaCalibrator":
-        """Read a calibration written by :meth:`save`."""
+        """Read a calibration written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            The file is missing, not JSON, not a Delta calibration, or damaged (the message names it).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelFileError(f"Delta calibration file {str(path)!r} does not exist; check the path (a folder "
+                                 "written by `robocal calibrate --robot delta` holds calibration.json).")
         try:
-            d = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as exc:
-            raise ModelFileError(f"cannot read Delta calibration {path}: {exc}") from None
-        if d.get("format") != "robocal.delta_calibration" or int(d.get("version", 0)) > FORMAT_VERSION:
-            raise ModelFileError(f"{path} is not a robocal Delta calibration of version <= {FORMAT_VERSION}.")
-        hp = d["hyperparameters"]
-        c = cls(robot_from_dict(d["robot"]), **{k: (tuple(v) if k == "params" else v) for k, v in hp.items()})
-        v = np.asarray(d["error_vector"], float)
-        e = _errors_signed_dc(v)
-        c.errors_ = e
-        c.free_, c.fixed_, c.rank_ = list(d["free"]), list(d["fixed"]), int(d["rank"])
-        c.n_points_, c.cost_ = int(d["n_points"]), float(d["train_rmse_mm"])
-        return c
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ModelFileError(f"cannot read Delta calibration {str(path)!r}: it is not valid JSON "
+                                 f"({type(exc).__name__}: {str(exc)[:200]}); calibrate and save again.") from None
+        return cls.from_dict(d, source=f"file {str(path)!r}")
 
 
 def _errors_signed_dc(e: np.ndarray) -> DeltaErrors:
@@ -481,25 +592,59 @@ def bp_scaled_mse(net, X, Y) -> float:
 
 
 # ============================================================================ compensator
-class DeltaCompensator:
-    """Actuation-angle compensation of a Delta robot from an identified model.
+class DeltaCompensator(BaseEstimator):
+    """Actuation-angle compensation of a Delta robot over its workspace: a BP network of corrections.
+
+    :meth:`fit` computes, from an identified model (a fitted :class:`DeltaCalibrator`), the
+    per-point corrections that bring the model to each training target (Newton or a swarm
+    method) and trains seed 000's 3-h-3 BP network on them (:func:`train_bp`); :meth:`predict`
+    then gives corrections for any target without a per-point search, and :meth:`command` the
+    corrected actuation commands.
+
+    A scikit-learn estimator: hyperparameters are stored as given and validated at the start of
+    :meth:`fit` and :meth:`corrections` (``_param_constraints``,
+    :func:`robocal.validation.validate_params`); :meth:`predict` before :meth:`fit` raises
+    :class:`~robocal.errors.NotFittedError`; :meth:`score` is the negative RMSE in mm of the
+    identified model's landing error under the predicted commands. ``y`` is ignored in
+    :meth:`fit` and :meth:`score` (the corrections come from the model).
 
     Parameters
     ----------
     calibrator : DeltaCalibrator
-        A fitted calibrator (its robot and ``errors_`` are the model).
+        A fitted calibrator (its robot and ``errors_`` are the model). It is part of the
+        compensator's model, not something to refit: :func:`sklearn.base.clone` keeps a fitted
+        copy of it (``__sklearn_clone__``), so the compensator's own hyperparameters can be
+        searched with scikit-learn tools.
     method : str
-        How the training corrections are computed: ``"newton"`` (exact) or a
-        swarm method (``"ipso"``, ``"psoga"``, ``"pso"``, ...) via
-        :func:`search_angle_corrections`.
-    bound_deg, pop_size, max_iter : search box (deg), swarm size and iterations
-    hidden, mse_goal, max_epochs : the BP network (3-hidden-3)
+        How the training corrections are computed: ``"newton"`` (exact) or a swarm
+        method of :data:`robocal.optim.MULTI_METHODS` (``"ipso"``, ``"psoga"``, ``"pso"``, ...)
+        via :func:`search_angle_corrections`.
+    bound_deg : float
+        Search box of every angle correction, +- this many degrees (swarm methods).
+    pop_size, max_iter : int
+        Swarm size and iterations (swarm methods).
+    hidden : int
+        Hidden width of the 3-h-3 BP network.
+    mse_goal : float
+        Training goal on the [-1, 1]-scaled corrections.
+    max_epochs : int
+        L-BFGS iteration limit.
     seed : int
+        Seeds the swarms and the network's initial weights.
 
     Attributes
     ----------
     net_ : TrainedNet
         The BP network: targets (mm) -> corrections (deg).
+    train_targets_ : ndarray, shape (K, 3)
+        Training targets (mm) kept after dropping points without a valid correction.
+    train_corrections_ : ndarray, shape (K, 3)
+        Their corrections (rad).
+    history_ : dict
+        Training history of the network (``lbfgs_loss``, ``stop_reason``, ...).
+    n_features_in_ : int
+        3 (target x, y, z).
+    time_s_ : float
     """
 
     def __init__(self, calibrator: DeltaCalibrator | None = None, *, method: str = "newton", bound_deg: float = 0.5,
@@ -515,39 +660,65 @@ class DeltaCompensator:
         self.max_epochs = max_epochs
         self.seed = seed
 
-    _param_names = ("calibrator", "method", "bound_deg", "pop_size", "max_iter", "hidden", "mse_goal",
-                    "max_epochs", "seed")
+    #: name -> constraints (any one satisfied); checked by validate_params in fit and corrections
+    _param_constraints = {
+        "calibrator": [None, DeltaCalibrator],
+        "method": [Options(_compensator_methods)],
+        "bound_deg": [Interval(float, 0, None, closed="neither")],
+        "pop_size": [Interval(int, 1, None)],
+        "max_iter": [Interval(int, 1, None)],
+        "hidden": [Interval(int, 1, None)],
+        "mse_goal": [Interval(float, 0, None)],
+        "max_epochs": [Interval(int, 1, None)],
+        "seed": [Interval(int, 0, None)],
+    }
 
-    def get_params(self, deep: bool = True) -> dict:
-        return {k: getattr(self, k) for k in self._param_names}
+    # -- scikit-learn protocol ----------------------------------------------------
+    def __sklearn_clone__(self) -> "DeltaCompensator":
+        """An unfitted copy that keeps a fitted copy of ``calibrator`` (the model, not a hyperparameter to refit)."""
+        from sklearn.base import clone
 
-    def set_params(self, **kw) -> "DeltaCompensator":
-        for k, v in kw.items():
-            if k not in self._param_names:
-                raise DataError(f"unknown parameter {k!r} for DeltaCompensator; valid ones are {list(self._param_names)}.")
-            setattr(self, k, v)
-        return self
+        params = self.get_params(deep=False)
+        return type(self)(**{k: (copy.deepcopy(v) if k == "calibrator" else clone(v, safe=False))
+                             for k, v in params.items()})
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "net_")
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "net_"):
+            raise NotFittedError("this DeltaCompensator is not fitted yet; call fit(targets) first (or "
+                                 "DeltaCompensator.load(path) a saved one).")
 
     def _model(self):
         c = self.calibrator
         if c is None or not hasattr(c, "errors_"):
-            raise NotFittedError("DeltaCompensator needs a fitted DeltaCalibrator; pass calibrator=DeltaCalibrator().fit(X, y).")
+            raise NotFittedError("DeltaCompensator needs a fitted DeltaCalibrator; pass "
+                                 "calibrator=DeltaCalibrator().fit(X, y) (or DeltaCalibrator.load(path)).")
         return c.robot_, c.errors_
 
+    @staticmethod
+    def _targets(targets) -> np.ndarray:
+        from ..validation import check_2d
+
+        return check_2d(targets, "targets", 3)
+
+    # -- per-point corrections ---------------------------------------------------------
     def corrections(self, targets, method: str | None = None) -> dict:
         """Per-point corrections (rad) that bring the identified model to ``targets`` (K, 3) mm.
 
-        The uncorrected command is the nominal IK of each target. Returns the
-        dict of :func:`exact_angle_corrections` or :func:`search_angle_corrections`
-        plus ``theta_nominal``.
+        The uncorrected command is the nominal IK of each target. ``method`` overrides the
+        hyperparameter for this call. Returns the dict of :func:`exact_angle_corrections` or
+        :func:`search_angle_corrections` plus ``theta_nominal`` (K, 3) rad.
         """
+        from ..validation import check_param
+
         robot, errors = self._model()
-        self._validate()
-        targets = np.asarray(targets, float)
-        if targets.ndim != 2 or targets.shape[1] != 3 or not np.isfinite(targets).all():
-            raise ShapeError(f"targets must be finite positions of shape (K, 3) mm, got shape {targets.shape}.")
-        theta = robot.ik(targets)
+        validate_params(self)
         m = self.method if method is None else method
+        check_param(type(self).__name__, "method", m, self._param_constraints["method"])
+        targets = self._targets(targets)
+        theta = robot.ik(targets)
         if m == "newton":
             out = exact_angle_corrections(robot, errors, theta, targets)
         else:
@@ -556,45 +727,151 @@ class DeltaCompensator:
         out["theta_nominal"] = theta
         return out
 
-    def _validate(self) -> None:
-        from ..optim import MULTI_METHODS
-
-        if self.method != "newton" and self.method not in MULTI_METHODS:
-            raise _ParamError(f"DeltaCompensator method must be 'newton' or one of {', '.join(MULTI_METHODS)}, "
-                              f"got {self.method!r}.")
-        for k in ("pop_size", "max_iter", "hidden", "max_epochs"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise _ParamError(f"DeltaCompensator {k} must be an integer >= 1, got {v!r}.")
-        if not float(self.bound_deg) > 0 or not float(self.mse_goal) >= 0:
-            raise _ParamError(f"DeltaCompensator needs bound_deg > 0 and mse_goal >= 0, got {self.bound_deg}, {self.mse_goal}.")
-
+    # -- fit / predict --------------------------------------------------------------------
     def fit(self, targets, y=None) -> "DeltaCompensator":
         """Compute corrections for ``targets`` (K, 3) mm with ``method`` and train the BP network on them.
 
-        ``y`` is ignored (scikit-learn signature): the corrections come from the identified model.
+        Targets without a valid correction (the identified model cannot be assembled there)
+        are left out, with a :class:`~robocal.errors.ConvergenceWarning`. ``y`` is ignored
+        (scikit-learn signature): the corrections come from the identified model.
+
+        Returns
+        -------
+        self
         """
+        from ..errors import ConvergenceWarning
+        from ..nn import torch_threads
+
         t0 = time.perf_counter()
-        self._validate()
-        targets = np.asarray(targets, float)
+        validate_params(self)
+        self._model()
+        targets = self._targets(targets)
         out = self.corrections(targets)
-        self.train_targets_ = targets
-        self.train_corrections_ = out["x"]
-        self.net_ = train_bp(targets, np.rad2deg(out["x"]), hidden=self.hidden, mse_goal=self.mse_goal,
-                             max_epochs=self.max_epochs, seed=self.seed)
+        res = np.asarray(out["residual_mm"] if "residual_mm" in out else out["f"], float)
+        keep = np.isfinite(res)
+        if not keep.all():
+            warnings.warn(f"DeltaCompensator.fit: {int((~keep).sum())} of {len(targets)} targets have no valid "
+                          f"correction (rows {np.flatnonzero(~keep)[:8].tolist()}); they are left out of the "
+                          "training set.", ConvergenceWarning, stacklevel=2)
+        if keep.sum() < 2:
+            raise DataError(f"DeltaCompensator.fit needs at least 2 targets with a valid correction, got "
+                            f"{int(keep.sum())} of {len(targets)}; pass targets inside the workspace.")
+        with torch_threads(1):
+            net = train_bp(targets[keep], np.rad2deg(out["x"][keep]), hidden=self.hidden, mse_goal=self.mse_goal,
+                           max_epochs=self.max_epochs, seed=self.seed)
+        self.net_ = net
+        self.history_ = net.history
+        self.train_targets_ = targets[keep]
+        self.train_corrections_ = out["x"][keep]
+        self.n_features_in_ = 3
         self.time_s_ = time.perf_counter() - t0
         return self
 
     def predict(self, targets) -> np.ndarray:
         """Predicted corrections (K, 3) rad for targets (K, 3) mm."""
-        if not hasattr(self, "net_"):
-            raise NotFittedError("this DeltaCompensator is not fitted yet; call fit(targets) first.")
-        return np.deg2rad(predict_bp(self.net_, targets))
+        self._check_fitted()
+        return np.deg2rad(predict_bp(self.net_, self._targets(targets)))
 
     def command(self, targets) -> np.ndarray:
-        """Corrected commands (K, 3) rad: nominal IK plus the predicted correction."""
+        """Corrected commands (K, 3) rad: nominal IK of the targets (K, 3) mm plus the predicted correction."""
+        self._check_fitted()
         robot, _ = self._model()
-        return robot.ik(np.asarray(targets, float)) + self.predict(targets)
+        t = self._targets(targets)
+        return robot.ik(t) + self.predict(t)
+
+    def landing_error(self, targets) -> np.ndarray:
+        """The identified model's landing error (K,) mm under :meth:`command` (inf where it cannot be assembled)."""
+        t = self._targets(targets)
+        cmd = self.command(t)
+        robot, errors = self._model()
+        P, ok = robot.fk_reachable(cmd, errors)
+        return np.where(ok, np.linalg.norm(P - t, axis=1), np.inf)
+
+    def score(self, targets, y=None, sample_weight=None) -> float:
+        """Negative RMSE in mm of :meth:`landing_error` over the targets (higher is better; 0 is perfect).
+
+        ``sqrt(mean_k e_k^2)`` (weighted by ``sample_weight`` (K,) when given), robocal's one meaning
+        of ``score``; ``y`` is ignored, as in :meth:`fit`.
+        """
+        e = self.landing_error(targets)
+        w = None if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        return -float(np.sqrt(np.average(e**2, weights=w)))
+
+    # -- persistence --------------------------------------------------------------------------
+    def _meta(self) -> dict:
+        from ..report.io import to_jsonable
+
+        net = self.net_
+        return {"format": COMPENSATOR_FORMAT, "version": COMPENSATOR_FORMAT_VERSION,
+                "params": {k: encode_param(v) for k, v in self.get_params(deep=False).items() if k != "calibrator"},
+                "calibrator": None if self.calibrator is None else self.calibrator.to_dict(),
+                "net_config": to_jsonable(net.model.config), "x_scaler": net.x_scaler.to_dict(),
+                "y_scaler": net.y_scaler.to_dict(), "net_dtype": str(net.dtype).replace("torch.", ""),
+                "history": to_jsonable(self.history_), "time_s": float(self.time_s_)}
+
+    def save(self, path) -> Path:
+        """Write the fitted compensator to ``path`` atomically: one torch archive (no pickle).
+
+        It holds a JSON header (every hyperparameter, the calibrator's full record, the network
+        configuration, scalers and training history), the network's ``state_dict`` and the
+        training targets and corrections; :meth:`load` reads it back with ``weights_only=True``.
+        """
+        import torch
+
+        from ..report.io import atomic_write
+
+        self._check_fitted()
+        payload = {"format": COMPENSATOR_FORMAT, "version": COMPENSATOR_FORMAT_VERSION, "meta": json.dumps(self._meta()),
+                   "state_dict": {k: v.detach().cpu().clone() for k, v in self.net_.model.state_dict().items()},
+                   "train_targets": torch.as_tensor(self.train_targets_, dtype=torch.float64),
+                   "train_corrections": torch.as_tensor(self.train_corrections_, dtype=torch.float64)}
+        return atomic_write(Path(path), lambda fh: torch.save(payload, fh))
+
+    @classmethod
+    def load(cls, path) -> "DeltaCompensator":
+        """Read a compensator written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            The file is missing, corrupt, not a DeltaCompensator file, of another format version,
+            or its content does not match its header (the message names the file).
+        """
+        from ..nn import Standardizer, TrainedNet, build_model
+        from ..nn.train import torch_dtype
+        from .compensate import _read_payload
+
+        path = Path(path)
+        payload = _read_payload(path, COMPENSATOR_FORMAT, "DeltaCompensator")
+        if payload.get("version") != COMPENSATOR_FORMAT_VERSION:
+            raise ModelFileError(f"model file {path} has DeltaCompensator format version {payload.get('version')!r}; "
+                                 f"this robocal reads version {COMPENSATOR_FORMAT_VERSION}. Fit and save it again.")
+        try:
+            meta = json.loads(payload["meta"])
+            params = {k: decode_param(v) for k, v in meta["params"].items()}
+            cal = meta["calibrator"]
+            params["calibrator"] = None if cal is None else DeltaCalibrator.from_dict(
+                cal, source=f"the calibrator in model file {path}")
+            est = cls(**params)
+            cfg = dict(meta["net_config"])
+            model = build_model(cfg.pop("kind"), cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
+            model.to(torch_dtype(meta["net_dtype"]))
+            model.load_state_dict(payload["state_dict"])
+            model.eval()
+            est.net_ = TrainedNet(model, Standardizer.from_dict(meta["x_scaler"]),
+                                  Standardizer.from_dict(meta["y_scaler"]), meta["history"])
+            est.history_ = meta["history"]
+            est.train_targets_ = payload["train_targets"].numpy().astype(float)
+            est.train_corrections_ = payload["train_corrections"].numpy().astype(float)
+            est.time_s_ = float(meta["time_s"])
+            est.n_features_in_ = 3
+        except ModelFileError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - missing keys, wrong shapes: the file does not match its header
+            raise ModelFileError(f"model file {path} is damaged: its content does not match its header "
+                                 f"({type(exc).__name__}: {str(exc)[:200]}); fit and save the DeltaCompensator "
+                                 "again.") from None
+        return est
 
 
 # ============================================================================ file workflow
@@ -707,8 +984,19 @@ def run_delta_calibration(data_path, *, out="results/delta_calibrate", columns=N
 
 
 def correct_delta_commands(calibration, targets, *, out="results/delta_corrected.csv", method: str = "newton",
-                           columns=None, seed: int = 0, **compensator_kw) -> dict:
+                           columns=None, seed: int = 0, network=None, fit_network=None, fit_targets=None,
+                           **compensator_kw) -> dict:
     """Corrected actuation commands for target platform positions, from a saved Delta calibration.
+
+    Three ways, one output:
+
+    * per point (default): a correction for every target from the identified model
+      (:meth:`DeltaCompensator.corrections`, ``method`` ``"newton"`` or a swarm method);
+    * ``fit_network=PATH``: fit the workspace BP network (:meth:`DeltaCompensator.fit`, training
+      corrections by ``method``) on ``fit_targets`` (default: ``targets``), save it to PATH, and
+      correct ``targets`` with it;
+    * ``network=PATH``: correct ``targets`` with a saved network (:meth:`DeltaCompensator.load`),
+      no per-point search. Its calibrator must be the one in ``calibration``.
 
     Parameters
     ----------
@@ -722,32 +1010,79 @@ def correct_delta_commands(calibration, targets, *, out="results/delta_corrected
         correction ``predicted_error_mm``.
     method : str
         ``"newton"`` (exact) or a swarm method of :data:`robocal.optim.MULTI_METHODS` (e.g. ``"ipso"``,
-        ``"psoga"``), per point (:meth:`DeltaCompensator.corrections`).
+        ``"psoga"``): the per-point corrections, or the network's training corrections.
+    seed : int
+        Seeds the swarms and the network.
+    network, fit_network : str or Path, optional
+        A saved :class:`DeltaCompensator` to use, or the file to save a newly fitted one to
+        (not both).
+    fit_targets : str or Path, optional
+        Training targets for ``fit_network`` (same columns as ``targets``).
+    **compensator_kw
+        Further :class:`DeltaCompensator` hyperparameters (``hidden``, ``max_epochs``, ``mse_goal``,
+        ``pop_size``, ``max_iter``, ``bound_deg``).
 
     Returns
     -------
     dict
-        ``{"n", "max_predicted_error_mm", "mean_predicted_error_mm", "method", "files"}``.
+        ``{"n", "max_predicted_error_mm", "mean_predicted_error_mm", "method", "source", "files"}``
+        (``source``: ``"per-point"`` or ``"network"``; with a network also ``"n_train"`` and
+        ``"n_outside_limits"``, the corrected commands beyond the joint limits).
     """
     import pandas as pd
 
     from ..data import read_table
     from ..report import check_writable_file, write_text_atomic
 
+    if network is not None and fit_network is not None:
+        raise DataError("pass either network (use a saved workspace network) or fit_network (fit one and save "
+                        "it), not both.")
+    if fit_targets is not None and fit_network is None:
+        raise DataError("fit_targets is the training set of fit_network; pass fit_network=PATH too.")
     check_writable_file(out)
+    if fit_network is not None:
+        check_writable_file(fit_network)
     p = Path(calibration)
     cal = DeltaCalibrator.load(p / "calibration.json" if p.is_dir() else p)
-    df = read_table(targets, columns=columns, required=["x", "y", "z"], angle_columns=(), unit_check=False)
-    P = df[["x", "y", "z"]].to_numpy(dtype=float)
-    comp = DeltaCompensator(cal, method=method, seed=seed, **compensator_kw)
-    res = comp.corrections(P)
-    theta0 = res["theta_nominal"]
-    cmd = theta0 + res["x"]
-    err = res.get("residual_mm", res.get("f"))
-    err = np.asarray(err, float).reshape(-1)
+
+    def read_targets(path):
+        df = read_table(path, columns=columns, required=["x", "y", "z"], angle_columns=(), unit_check=False)
+        return df[["x", "y", "z"]].to_numpy(dtype=float)
+
+    P = read_targets(targets)
+    files = {"commands": str(out)}
+    info: dict = {}
+    if network is None and fit_network is None:
+        comp = DeltaCompensator(cal, method=method, seed=seed, **compensator_kw)
+        res = comp.corrections(P)
+        theta0 = res["theta_nominal"]
+        cmd = theta0 + res["x"]
+        err = np.asarray(res.get("residual_mm", res.get("f")), float).reshape(-1)
+        source = "per-point"
+    else:
+        if network is not None:
+            comp = DeltaCompensator.load(network)
+            if comp.calibrator is None or not np.array_equal(comp.calibrator.errors_.vector(), cal.errors_.vector()) \
+                    or comp.calibrator.robot_.to_dict() != cal.robot_.to_dict():
+                raise DataError(f"the network {network} was fitted on another Delta calibration than {p}; use "
+                                "the calibration it was fitted on, or fit a new network with fit_network.")
+            method = comp.method
+            files["network"] = str(network)
+        else:
+            T = P if fit_targets is None else read_targets(fit_targets)
+            comp = DeltaCompensator(cal, method=method, seed=seed, **compensator_kw).fit(T)
+            comp.save(fit_network)
+            files["network"] = str(fit_network)
+        theta0 = cal.robot_.ik(P)
+        cmd = theta0 + comp.predict(P)
+        err = comp.landing_error(P)
+        lim = cal.robot_.limits
+        info = {"n_train": int(len(comp.train_targets_)),
+                "n_outside_limits": int(np.sum(~np.all((cmd >= lim[:, 0]) & (cmd <= lim[:, 1]), axis=1)))}
+        source = "network"
     table = pd.DataFrame({"x": P[:, 0], "y": P[:, 1], "z": P[:, 2],
                           **{f"a{i + 1}_nominal": np.rad2deg(theta0[:, i]) for i in range(3)},
                           **{f"a{i + 1}": np.rad2deg(cmd[:, i]) for i in range(3)}, "predicted_error_mm": err})
     write_text_atomic(Path(out), table.to_csv(index=False, float_format="%.12g"))
     return {"n": int(len(P)), "max_predicted_error_mm": float(err.max()), "mean_predicted_error_mm": float(err.mean()),
-            "method": method, "files": {"commands": str(out)}}
+            "method": method, "source": source, **info, "files": files}

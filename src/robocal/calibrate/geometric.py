@@ -45,7 +45,7 @@ from ..measure.models import MEASUREMENTS, LeastSquaresProblem
 from ..report.io import write_text_atomic
 from ..validation import Interval, Options, Satisfies, check_joints, decode_param, encode_param, validate_params
 
-__all__ = ["GeometricCalibrator", "load_calibration", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["GeometricCalibrator", "load_calibration", "new_session_residuals", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "robocal.GeometricCalibrator"
 FORMAT_VERSION = 1
@@ -60,6 +60,7 @@ DEFAULT_BOUNDS = {
     "tool_angle_deg": 1.0,
     "pd_mm": 20.0,
     "offset_mm": 20.0,
+    "gain": 0.05,
 }
 
 _IDENTIFY_PRESETS = {"dh": ("dh",), "dh+tool": ("dh", "tool"), "dh+base": ("dh", "base"),
@@ -181,6 +182,10 @@ class GeometricCalibrator(BaseEstimator):
         ``measurement="pose"``: mm per rad of orientation residual (default 100).
     n_markers : int
         ``measurement="markers"``: markers on the tool (default 3).
+    cable_gain : bool
+        ``measurement="distance"``: also identify the sensor's relative gain
+        error ``gain_error`` (``L = (1 + gain_error) |p - Pd| + offset``), a
+        property of the sensor that re-registration keeps (default False).
     fallback_to_initial : bool
         Population methods: if the best point found is not better on the
         training data than the initial values (nominal geometry, fitted
@@ -231,7 +236,7 @@ class GeometricCalibrator(BaseEstimator):
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
-                 parameterization="auto", rotation_weight=100.0, n_markers=3):
+                 parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -251,6 +256,7 @@ class GeometricCalibrator(BaseEstimator):
         self.parameterization = parameterization
         self.rotation_weight = rotation_weight
         self.n_markers = n_markers
+        self.cable_gain = cable_gain
 
     # ------------------------------------------------------------------ declared hyperparameters
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
@@ -280,6 +286,7 @@ class GeometricCalibrator(BaseEstimator):
         "parameterization": [Satisfies(lambda v: v in ("auto", "dh", "chain"), "one of 'auto', 'dh', 'chain'")],
         "rotation_weight": [Interval(float, 0, None, closed="neither")],
         "n_markers": [Interval(int, 1, None)],
+        "cable_gain": ["boolean"],
     }
 
     def __repr__(self) -> str:
@@ -440,6 +447,8 @@ class GeometricCalibrator(BaseEstimator):
                 hw[i] = cfg["pd_mm"]
             elif nm.startswith("marker"):
                 hw[i] = cfg["tool_mm"]
+            elif nm == "gain_error":
+                hw[i] = cfg["gain"]
             else:
                 hw[i] = cfg["offset_mm"]
         lo, hi = -hw, hw.copy()
@@ -547,7 +556,11 @@ class GeometricCalibrator(BaseEstimator):
             if groups is None:
                 raise DataError("session_offsets=True needs groups=<session label per sample> in fit(q, y, groups).")
             sessions = list(dict.fromkeys(groups.tolist()))
-            meas = DistanceMeasurement(sessions=sessions)
+            meas = DistanceMeasurement(sessions=sessions, gain=self.cable_gain)
+        elif self.cable_gain:
+            if kind != "distance":
+                raise DataError(f"cable_gain=True needs measurement='distance', got {kind!r}; drop cable_gain.")
+            meas = DistanceMeasurement(gain=True)
         elif isinstance(self.measurement, str) and self.measurement == "pose":
             meas = get_measurement("pose", rotation_weight=self.rotation_weight)
         elif isinstance(self.measurement, str) and self.measurement == "markers":
@@ -655,7 +668,7 @@ class GeometricCalibrator(BaseEstimator):
         if isinstance(meas, DistanceMeasurement) and meas.sessions:
             idx = meas._session_index(groups, M)
             counts = np.bincount(idx[idx >= 0], minlength=len(meas.sessions))
-            meas.default_offset = float(np.sum(theta[D + 3:] * counts) / max(counts.sum(), 1))
+            meas.default_offset = float(np.sum(theta[D + 3:D + 3 + len(meas.sessions)] * counts) / max(counts.sum(), 1))
         nominal = self._theta_nominal
         self.errors_ = {all_names[i]: float(theta[i] - (nominal[i] if i < D else 0.0)) for i in kept}
         self._warn_implausible(robot)
@@ -927,6 +940,170 @@ class GeometricCalibrator(BaseEstimator):
         r = self.residuals(q, y, groups)
         return -float(np.sqrt(np.mean(r**2 if r.ndim == 1 else np.sum(r**2, axis=1))))
 
+    # ------------------------------------------------------------------ re-registration
+    #: what each measurement kind can re-register, and its default
+    SESSION_PARAMS = {"distance": (("offset", "fixed_point"), ("offset",)),
+                      "position": (("base",), ("base",)), "pose": (("base",), ("base",)),
+                      "markers": (("base", "markers"), ("base",))}
+
+    def register(self, q, y, *, params="auto", session="registered", extra=None) -> "GeometricCalibrator":
+        """Re-register this calibration to a new measurement session from a few points.
+
+        The robot's identified geometry stays fixed; only what belongs to the
+        session is re-identified (least squares, analytic Jacobian): the
+        instrument frame (``"base"``, 6 parameters: a moved tracker or a
+        relocated robot), the cable's length offset (``"offset"``: a re-zeroed
+        draw-wire sensor), its fixed point (``"fixed_point"``: a re-mounted one)
+        or the marker offsets on the tool (``"markers"``). The original
+        calibrator is not changed.
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+            Joint values of the new session's points (rad).
+        y : array_like, shape (M,) or (M, k)
+            Their measurements, as for :meth:`fit` (mm).
+        params : "auto" or sequence of str
+            Session parameters to re-identify. ``"auto"``: ``("offset",)`` for
+            ``"distance"``, ``("base",)`` for ``"position"``, ``"pose"`` and
+            ``"markers"``. Allowed: distance ``"offset"``, ``"fixed_point"``;
+            position and pose ``"base"``; markers ``"base"``, ``"markers"``.
+        session : str
+            Label of the new session (distance: the name of its offset).
+        extra : array_like, shape like y, optional
+            A further predicted error to add to the geometric prediction during
+            the registration (e.g. a learned compensator's prediction at ``q``),
+            so that the session is registered for the full model.
+
+        Returns
+        -------
+        GeometricCalibrator
+            A new fitted calibrator for the new session (``predict(q)`` without
+            groups uses it), with ``registration_`` describing the fit
+            (parameters, points, RMSE on them, condition number).
+
+        Raises
+        ------
+        DataError
+            Fewer points than the session's parameters need (the message says
+            the minimum), points that cannot fix them (collinear, or all in one
+            place: a rank test), a measurement kind with nothing to register
+            (``"base_position"``), an unknown parameter name.
+        """
+        import copy
+
+        from ..kinematics.frames import matrix_to_pose
+
+        self._check_fitted()
+        kind = self.measurement_.kind
+        if kind not in self.SESSION_PARAMS:
+            raise DataError(f"measurement {kind!r} has no session parameters to re-register (positions are already in "
+                            "the robot base frame); nothing to do, or measure with an instrument frame (position).")
+        allowed, default = self.SESSION_PARAMS[kind]
+        wanted = default if (isinstance(params, str) and params == "auto") else \
+            ((params,) if isinstance(params, str) else tuple(params))
+        bad = [p for p in wanted if p not in allowed]
+        if bad or not wanted:
+            raise UnknownNameError(f"register: params {list(bad) or list(wanted)} are not session parameters of a "
+                                   f"{kind!r} calibration; choose from {list(allowed)} (or 'auto').")
+        robot = self.robot_
+        q = check_joints(q, self.n_features_in_, "q", getattr(robot, "revolute", None))
+        M = q.shape[0]
+        new = copy.deepcopy(self)
+        # ---- the new session's measurement model and starting values
+        D = len(robot.param_names())
+        theta = self.theta_.copy()
+        if kind == "distance":
+            label = str(session)
+            old = self.measurement_
+            meas = DistanceMeasurement(sessions=[label], default_offset=0.0, gain=old.gain)
+            start_off = old.default_offset if old.sessions else 0.0
+            theta = np.concatenate([theta[:D + 3], [start_off], theta[-1:] if old.gain else []])
+        else:
+            meas = self.measurement_
+        Y = meas.check_y(y, M, "y")
+        X = None if extra is None else meas.check_y(extra, M, "extra")
+        groups = np.full(M, str(session)) if kind == "distance" else None
+        lay = self._layout(robot)
+        free: list[int] = []
+        for p in wanted:
+            if p == "base":
+                sl = lay.slice("base")
+                free += list(range(sl.start, sl.stop))
+            elif p == "fixed_point":
+                free += [D, D + 1, D + 2]
+            elif p == "offset":
+                free += [D + 3]
+            elif p == "markers":
+                free += list(range(D, D + len(meas.extra_names())))
+        free = sorted(free)
+        need = {"base": 3 if kind in ("position",) else 1, "offset": 1, "fixed_point": 4 if "offset" in wanted else 3,
+                "markers": 2}
+        minimum = max(int(np.ceil(len(free) / meas.n_values)), max(need[p] for p in wanted))
+        if M < minimum:
+            raise DataError(f"register: {M} point(s) cannot re-register {', '.join(wanted)} of a {kind!r} calibration "
+                            f"({len(free)} parameters); measure at least {minimum} well-spread points "
+                            f"(several more are advisable).")
+        # ---- a rigid pre-alignment of the instrument frame (any move of the tracker, not only small ones)
+        if "base" in wanted:
+            pred = meas.registration_points(meas.predict(robot, q, theta[D:], groups))
+            tgt = meas.registration_points(Y)
+            pc, yc = pred.mean(axis=0), tgt.mean(axis=0)
+            if M >= 3 and np.linalg.matrix_rank(pred - pc, tol=1e-6) >= 2:
+                rot, _ = Rotation.align_vectors(tgt - yc, pred - pc)
+                R = rot.as_matrix()
+            else:
+                R = np.eye(3)
+            A = np.eye(4)
+            A[:3, :3], A[:3, 3] = R, yc - R @ pc
+            if hasattr(robot, "chain"):  # chain: base errors right-multiply the chain's base; move the base itself
+                nominal = self.robot_nominal_
+                moved = A @ nominal.base
+                new.robot_nominal_ = type(nominal)(nominal.chain.replace(base=moved), nominal.params, nominal.name)
+                robot = new.robot_nominal_.from_param_vector(theta[:D])
+            else:
+                sl = lay.slice("base")
+                theta[sl] = matrix_to_pose(A @ robot.base)
+                robot = robot.from_param_vector(theta[:D])
+        else:
+            nominal = self.robot_nominal_
+        # ---- rank test on the scaled Jacobian of the session parameters
+        J = meas.jacobian(robot, q, theta[D:], groups).reshape(M * meas.n_values, -1)[:, free]
+        norms = np.linalg.norm(J, axis=0)
+        s = np.linalg.svd(J / np.where(norms > 0, norms, 1.0), compute_uv=False)
+        if norms.min() <= 0 or s[-1] < max(self.rank_tol, 1e-6) * s[0]:
+            raise DataError(f"register: these {M} points cannot fix the {len(free)} session parameters "
+                            f"({', '.join(wanted)}): the points are collinear or too close together (scaled "
+                            f"Jacobian rank {int(np.sum(s >= max(self.rank_tol, 1e-6) * s[0]))} of {len(free)}); "
+                            "measure points spread in all three directions.")
+        cond = float(s[0] / s[-1])
+        prob = LeastSquaresProblem(meas, robot, q, Y if X is None else Y - X, groups, theta, np.asarray(free))
+        res = least_squares(prob.residuals, np.zeros(len(free)), jac=lambda x: prob.jacobian_t(x).T,
+                            method="lm" if M * meas.n_values >= len(free) + 1 else "trf",
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        theta = theta.copy()
+        theta[free] += res.x
+        # ---- the new calibrator
+        new.measurement_ = meas
+        if kind == "distance":
+            meas.default_offset = float(theta[D + 3])
+        new.theta_ = theta
+        new.robot_ = new.robot_nominal_.from_param_vector(theta[:D])
+        new.param_names_ = robot.param_names() + meas.extra_names()
+        new.extras_ = dict(zip(meas.extra_names(), theta[D:].tolist()))
+        if kind == "distance":
+            g = [0.0] if self.measurement_.gain else []
+            new._theta_nominal = np.concatenate([self._theta_nominal[:D + 3], [0.0], g])
+            new._theta_initial = np.concatenate([self._theta_initial[:D + 3], [0.0], g])
+        if "base" in wanted or "fixed_point" in wanted:  # the "before" reference follows a moved instrument
+            new._fit_reference(new.robot_nominal_, meas, q, Y)
+        r = res.fun
+        new.registration_ = {"params": list(wanted), "parameter_names": [new.param_names_[i] for i in free],
+                             "n_points": int(M), "rmse_mm": float(np.sqrt(np.sum(r**2) / M)),
+                             "condition_number": cond, "session": str(session),
+                             "values": {new.param_names_[i]: float(theta[i]) for i in free}}
+        return new
+
     # ------------------------------------------------------------------ reporting
     def dh_table(self) -> list[dict]:
         """Calibrated DH table, one row per joint: nominal, calibrated and error (mm, deg)."""
@@ -979,6 +1156,7 @@ class GeometricCalibrator(BaseEstimator):
             "n_iter": self.n_iter_,
             "stop_reason": self.stop_reason_,
             "time_s": self.time_s_,
+            "registration": getattr(self, "registration_", None),
         }
 
     def save(self, path) -> Path:
@@ -1009,7 +1187,8 @@ class GeometricCalibrator(BaseEstimator):
             mdesc = obj["measurement"]
             if mdesc["kind"] == "distance":
                 meas = DistanceMeasurement(sessions=mdesc.get("sessions") or None,
-                                           default_offset=mdesc.get("default_offset", 0.0))
+                                           default_offset=mdesc.get("default_offset", 0.0),
+                                           gain=bool(mdesc.get("gain", False)))
             else:
                 meas = get_measurement(mdesc["kind"], **{k: v for k, v in mdesc.items() if k != "kind"})
             self = cls(**_params_from_json(hp, robot))
@@ -1043,6 +1222,8 @@ class GeometricCalibrator(BaseEstimator):
             self.time_s_ = float(obj["time_s"])
             self.n_features_in_ = robot.n_joints
             self.implausible_ = []
+            if obj.get("registration") is not None:
+                self.registration_ = dict(obj["registration"])
             if theta.size != len(self.param_names_):
                 raise ValueError("theta length does not match param_names")
         except (KeyError, TypeError, ValueError) as exc:
@@ -1066,6 +1247,74 @@ class GeometricCalibrator(BaseEstimator):
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ModelFileError(f"calibration file {str(path)!r} is not valid JSON ({exc}); it is corrupt, refit and save again.") from None
         return cls.from_json(obj)
+
+
+def new_session_residuals(cal: GeometricCalibrator, q, y, groups, *, first: int, params="auto", extra=None,
+                          reference: bool = False):
+    """The "new session" protocol: each group re-registered from its first samples, the rest scored.
+
+    For every group (run, session) of the held-out data, ``cal`` is
+    re-registered (:meth:`GeometricCalibrator.register`) from the group's first
+    ``first`` samples in the given order, and the residuals of the remaining
+    samples are returned; nothing of the scored samples is used to fit.
+
+    Parameters
+    ----------
+    cal : GeometricCalibrator
+        Fitted on other groups.
+    q : array_like, shape (M, n)
+    y : array_like, shape (M,) or (M, k)
+    groups : array_like, shape (M,)
+        Group label per sample.
+    first : int
+        Samples per group used to re-register it (groups with no more than
+        ``first`` samples are skipped: nothing is left to score).
+    params : see :meth:`GeometricCalibrator.register`
+    extra : array_like, shape like y, optional
+        A learned stage's predicted error at ``q``, added to the geometric
+        prediction for the registration and the residuals (full model).
+    reference : bool
+        Also return the residuals of the re-registered "before" reference
+        (:meth:`GeometricCalibrator.predict_nominal`) on the scored samples.
+
+    Returns
+    -------
+    residuals : ndarray, shape (S,) or (S, k)
+        Measured minus predicted values of the scored samples, mm.
+    scored : ndarray of int, shape (S,)
+        Indices of the scored samples into ``q``.
+    before : ndarray
+        Only with ``reference=True``: nominal-reference residuals of the scored samples.
+    """
+    q = np.asarray(q, float)
+    y = np.asarray(y, float)
+    groups = np.asarray(groups)
+    if groups.shape != (len(q),) or len(y) != len(q):
+        raise DataError(f"q ({len(q)} rows), y ({len(y)} rows) and groups ({groups.shape}) must have one row per "
+                        "sample; pass matching arrays.")
+    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 1:
+        raise DataError(f"first must be a positive integer (samples per group that re-register it), got {first!r}.")
+    X = None if extra is None else np.asarray(extra, float)
+    res, scored, before = [], [], []
+    for g in dict.fromkeys(groups.tolist()):
+        idx = np.flatnonzero(groups == g)
+        if idx.size <= first:
+            continue
+        reg_i, rest = idx[:first], idx[first:]
+        reg = cal.register(q[reg_i], y[reg_i], params=params, session=str(g),
+                           extra=None if X is None else X[reg_i])
+        r = reg.residuals(q[rest], y[rest])
+        if X is not None:
+            r = r - (X[rest] if r.ndim == X.ndim else X[rest].reshape(r.shape))
+        res.append(r)
+        scored.append(rest)
+        if reference:
+            before.append(y[rest] - reg.predict_nominal(q[rest]))
+    if not res:
+        raise DataError(f"no group has more than first={first} samples; nothing is left to score. Use a smaller "
+                        "first (e.g. --register-first 3) or larger groups.")
+    out = (np.concatenate(res), np.concatenate(scored))
+    return out + (np.concatenate(before),) if reference else out
 
 
 def load_calibration(path) -> GeometricCalibrator:

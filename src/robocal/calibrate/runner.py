@@ -18,12 +18,12 @@ import numpy as np
 from .. import __version__
 from ..data import grouped_kfold, random_split, read_table
 from ..errors import DataError
-from ..report import check_writable_dir, check_writable_file, error_stats, write_json_atomic, write_text_atomic
+from ..report import check_writable_dir, check_writable_file, error_stats, fold_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
 from ..validation import check_finite
 
 __all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
-           "parameter_rows", "residual_table"]
+           "parameter_rows", "residual_table", "register_calibration"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"],
               "pose": ["x", "y", "z", "rx", "ry", "rz"], "markers": None}
@@ -157,18 +157,8 @@ def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]
 
 
 def _fold_stats(errs: list[np.ndarray]) -> dict:
-    """RMSE/std/max/mean over folds: a single fold as is, several as the mean of the per-fold figures.
-
-    The same aggregation as the experiments' tables (``robocal reproduce``, ``robocal demo``),
-    so one data set and split give the same numbers everywhere; ``pooled`` holds the
-    statistics of all held-out errors together.
-    """
-    per = [error_stats(_point_errors(e)) for e in errs]
-    pooled = error_stats(_point_errors(np.concatenate(errs)))
-    if len(per) == 1:
-        return {**per[0], "pooled": pooled, "n_folds": 1}
-    out = {k: float(np.mean([p[k] for p in per])) for k in ("rmse", "std", "max", "mean")}
-    return {**out, "n": pooled.get("n"), "pooled": pooled, "per_fold_rmse": [p["rmse"] for p in per], "n_folds": len(per)}
+    """:func:`robocal.report.fold_stats` of the per-point errors (:func:`_point_errors`) of each fold."""
+    return fold_stats([_point_errors(e) for e in errs])
 
 
 def parameter_rows(cal) -> list[dict]:
@@ -204,7 +194,8 @@ def parameter_rows(cal) -> list[dict]:
         ang = bool(lay.is_angle[i]) if i < D else False
         f = np.rad2deg if ang else float
         cval = float(cal.theta_[i])
-        rows.append({"name": nm, "group": grp, "unit": "deg" if ang else "mm", "nominal": float(f(nom)),
+        unit = "deg" if ang else ("1" if nm == "gain_error" else "mm")  # the cable gain error is a ratio
+        rows.append({"name": nm, "group": grp, "unit": unit, "nominal": float(f(nom)),
                      "calibrated": float(f(cval)), "difference": float(f(cval - nom)), "identified": nm in ident})
     return rows
 
@@ -243,7 +234,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                     out="results/calibrate", columns=None, angle_unit: str = "deg", split: str = "random",
                     session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
                     progress: bool = False, unit_check: bool = True, base_link: str | None = None,
-                    tip_link: str | None = None, **calibrator_kw) -> dict:
+                    tip_link: str | None = None, register_first: int | None = None, **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
 
     The held-out figures come from calibrations fitted without the test
@@ -251,6 +242,12 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     over folds as in ``robocal demo``); the saved calibration is then fitted
     on all samples. "nominal" is :meth:`GeometricCalibrator.predict_nominal`:
     the nominal geometry with only the measurement setup fitted.
+
+    ``register_first=K`` (grouped split only) evaluates the "new session"
+    protocol: every held-out run is re-registered from its first K samples
+    (:meth:`GeometricCalibrator.register`: the cable offset, or the instrument
+    frame) and only its remaining samples are scored, for the nominal reference
+    and the calibration alike (:func:`robocal.calibrate.new_session_residuals`).
 
     Files written to ``out`` (checked for writability before any work):
     ``calibration.json`` (load with :func:`load_calibration`), ``dh_calibrated.csv``
@@ -277,17 +274,33 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     t0 = time.perf_counter()
     kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
               progress=progress, **calibrator_kw)
+    if register_first is not None:
+        if split != "grouped":
+            raise DataError(f"register_first={register_first} re-registers each held-out run: it needs split='grouped' "
+                            f"(--split grouped), got split={split!r}.")
+        if isinstance(register_first, bool) or not isinstance(register_first, (int, np.integer)) or register_first < 1:
+            raise DataError(f"register_first must be a positive integer (samples per held-out run), got {register_first!r}.")
     folds = _folds(split, len(q), run, seed)
     before, after = [], []
     for tr, te in folds:
         g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr])
         grp = None if run is None else run[te]
+        if register_first is not None:
+            from .geometric import new_session_residuals
+
+            r, _, b = new_session_residuals(g, q[te], y[te], grp, first=int(register_first), reference=True)
+            before.append(b)
+            after.append(r)
+            continue
         before.append(y[te] - g.predict_nominal(q[te], grp))
         after.append(g.residuals(q[te], y[te], grp))
     final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run)
     n_f = len(folds)
     split_desc = {"random": "random 80/20 (held out)", "grouped": f"grouped {n_f}-fold by run (held out, mean over folds)",
                   "none": "none: in-sample (optimistic)"}[split]
+    if register_first is not None:
+        split_desc = (f"grouped {n_f}-fold by run, each held-out run re-registered from its first {register_first} "
+                      "samples, the rest scored (mean over folds)")
     stats_b, stats_a = _fold_stats(before), _fold_stats(after)
     keys = ("rmse", "std", "max", "mean")
     table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
@@ -306,7 +319,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
         "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link, "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
-                   "unit_check": unit_check, **{k: v for k, v in calibrator_kw.items()},
+                   "unit_check": unit_check, "register_first": register_first,
+                   **{k: v for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
         "nominal_definition": "nominal geometry with only the measurement setup (instrument frame and tool offset, "
@@ -510,3 +524,69 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     err = np.asarray(cinfo["predicted_error_mm"], dtype=float)
     _write_csv(out, [*qcols, "predicted_error_mm"], np.column_stack([shown, err]))
     return {"max_residual_mm": float(err.max()), "converged": int(np.sum(cinfo["converged"])), "n": int(len(q))}
+
+
+# ---------------------------------------------------------------------- register
+def register_calibration(calibration, data, *, out="results/registered", columns=None, angle_unit: str = "deg",
+                         params="auto", session: str = "registered", unit_check: bool = True) -> dict:
+    """Re-register a saved calibration to a new measurement session from a few points (``robocal register``).
+
+    Reads ``data`` (the new session's joint values and measurements, the same
+    columns as for ``robocal calibrate``), calls
+    :meth:`GeometricCalibrator.register` and writes a complete calibration
+    folder to ``out``: ``calibration.json`` (what ``compensate correct
+    --calibration`` and ``export`` take), ``parameters.csv``,
+    ``dh_calibrated.csv`` (DH robots), ``residuals.csv`` (the registration
+    points) and ``results.json``. The original calibration is not touched.
+
+    Parameters
+    ----------
+    calibration : str or Path
+        ``calibration.json`` written by ``robocal calibrate`` (or its folder).
+    data : str or Path
+        The new session's points.
+    params : "auto" or sequence of str
+        Session parameters (see :meth:`GeometricCalibrator.register`).
+
+    Returns
+    -------
+    dict
+        ``results.json`` content: the registration (parameters, their old and new
+        values, points, RMSE on them, condition number) and ``files``.
+    """
+    from .geometric import GeometricCalibrator
+
+    p = Path(calibration)
+    src = p / "calibration.json" if p.is_dir() else p
+    cal = GeometricCalibrator.load(src)
+    out = Path(out)
+    if out.resolve() == src.parent.resolve():
+        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
+                        "calibration to a new folder so that the original is kept.")
+    check_writable_dir(out)
+    kind = cal.measurement_.kind
+    q, y, _ = read_measurements(data, cal.robot_nominal_, kind, columns=columns, angle_unit=angle_unit,
+                                unit_check=unit_check, n_markers=getattr(cal.measurement_, "n_markers", 3))
+    t0 = time.perf_counter()
+    reg = cal.register(q, y, params=params, session=session)
+    info = reg.registration_
+    old = dict(zip(cal.param_names_, cal.theta_.tolist()))
+    rows = [{"parameter": nm, "before": old.get(nm), "after": info["values"][nm]} for nm in info["parameter_names"]]
+    files = {"calibration": out / "calibration.json", "parameters": out / "parameters.csv",
+             **({"dh_table": out / "dh_calibrated.csv"} if hasattr(reg.robot_nominal_, "dh") else {}),
+             "residuals": out / "residuals.csv", "results": out / "results.json"}
+    reg.save(files["calibration"])
+    prow = parameter_rows(reg)
+    _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
+    if "dh_table" in files:
+        drows = reg.dh_table()
+        _write_csv(files["dh_table"], list(drows[0]), [list(r.values()) for r in drows])
+    res = reg.residuals(q, y)
+    header, table_rows = residual_table(reg.robot_nominal_, q, y, res, None)
+    _write_csv(files["residuals"], header, table_rows)
+    results = {"robocal_version": __version__, "source_calibration": str(src), "data": str(data),
+               "measurement": kind, "registration": info, "parameters": rows,
+               "rmse_on_points_mm": info["rmse_mm"], "time_s": time.perf_counter() - t0,
+               "files": {k: str(v) for k, v in files.items()}}
+    write_json_atomic(files["results"], results)
+    return results

@@ -290,8 +290,12 @@ class BasePositionMeasurement(PositionMeasurement):
 class DistanceMeasurement(Measurement):
     """Distance from the tool point to an unknown fixed point ``Pd`` (draw-wire sensor).
 
-    ``L = |p(q) - Pd| + offset[session]`` in mm. Extras: ``pd_x, pd_y, pd_z``
-    and, when ``sessions`` is given, one length offset per session label.
+    ``L = (1 + gain_error) |p(q) - Pd| + offset[session]`` in mm. Extras:
+    ``pd_x, pd_y, pd_z``, when ``sessions`` is given one length offset per
+    session label (``offset_<label>``), and with ``gain=True`` the sensor's
+    relative gain error ``gain_error`` (a draw-wire drum whose circumference is
+    off by 1 % reads every length 1 % long; without it the fit bends the
+    geometry to explain it).
 
     Parameters
     ----------
@@ -302,6 +306,8 @@ class DistanceMeasurement(Measurement):
         ``default_offset``.
     default_offset : float
         Offset used for unknown sessions, mm.
+    gain : bool
+        Identify the relative gain error of the sensor (dimensionless).
     """
 
     kind = "distance"
@@ -310,14 +316,19 @@ class DistanceMeasurement(Measurement):
     robot_excluded = ("base",)
     description = "one cable length per sample, mm"
 
-    def __init__(self, sessions: Sequence | None = None, default_offset: float = 0.0):
+    def __init__(self, sessions: Sequence | None = None, default_offset: float = 0.0, gain: bool = False):
         self.sessions = tuple(_label(s) for s in sessions) if sessions is not None else ()
         if len(set(self.sessions)) != len(self.sessions):
             raise DataError("DistanceMeasurement sessions must be unique labels; pass each session once.")
         self.default_offset = float(default_offset)
+        self.gain = bool(gain)
 
     def extra_names(self) -> list[str]:
-        return ["pd_x", "pd_y", "pd_z"] + [f"offset_{s}" for s in self.sessions]
+        return ["pd_x", "pd_y", "pd_z"] + [f"offset_{s}" for s in self.sessions] + (["gain_error"] if self.gain else [])
+
+    def _scale(self, extras: np.ndarray):
+        """``1 + gain_error`` (shape extras.shape[:-1]), or 1.0 without a gain."""
+        return 1.0 + extras[..., -1] if self.gain else 1.0
 
     def _session_index(self, groups, M: int) -> np.ndarray:
         """Index into the offsets per sample; -1 for unknown sessions; (M,)."""
@@ -334,7 +345,7 @@ class DistanceMeasurement(Measurement):
     def _offsets(self, extras: np.ndarray, groups, M: int) -> np.ndarray:
         """Per-sample offsets, shape (..., M)."""
         idx = self._session_index(groups, M)
-        off = extras[..., 3:]
+        off = extras[..., 3:3 + len(self.sessions)]
         if off.shape[-1] == 0:
             return np.zeros(extras.shape[:-1] + (M,))
         full = np.concatenate([off, np.full(off.shape[:-1] + (1,), self.default_offset)], axis=-1)
@@ -349,19 +360,22 @@ class DistanceMeasurement(Measurement):
         b = np.einsum("ij,ij->i", p, p) - L**2
         sol, *_ = np.linalg.lstsq(A, b, rcond=None)
         pd = sol[:3]
+        g = [0.0] if self.gain else []
         if not self.sessions:
-            return pd
+            return np.concatenate([pd, g])
         r = L - np.linalg.norm(p - pd, axis=1)
         idx = self._session_index(groups, len(L))
         off = np.array([r[idx == i].mean() if np.any(idx == i) else 0.0 for i in range(len(self.sessions))])
-        return np.concatenate([pd, off])
+        return np.concatenate([pd, off, g])
 
     def from_positions(self, positions, extras, groups=None):
         positions = np.asarray(positions, float)
         extras = np.asarray(extras, float)
         M = positions.shape[-2]
         pd = extras[..., None, :3]
-        L = np.linalg.norm(positions - pd, axis=-1) + self._offsets(extras, groups, M)
+        scale = self._scale(extras)
+        scale = scale[..., None] if np.ndim(scale) else scale
+        L = scale * np.linalg.norm(positions - pd, axis=-1) + self._offsets(extras, groups, M)
         return L[..., None]
 
     def jacobian(self, robot, q, extras=None, groups=None):
@@ -378,33 +392,43 @@ class DistanceMeasurement(Measurement):
     def values_from_chain(self, chain, extras, sidx):
         diff = chain.p - extras[:3, None]  # (3, M)
         L = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
+        if self.gain:
+            L = L * (1.0 + extras[-1])
         if len(self.sessions):
-            L = L + np.append(extras[3:], self.default_offset)[sidx]
+            L = L + np.append(extras[3:3 + len(self.sessions)], self.default_offset)[sidx]
         return L[:, None]
 
     def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns):
         diff = chain.p - extras[:3, None]
-        u = diff / np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])  # (3, M) unit vectors
+        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
+        u = diff / dist  # (3, M) unit vectors
         rc, ec = np.asarray(robot_columns, np.intp), np.asarray(extra_columns, np.intp)
         M = u.shape[1]
+        S = len(self.sessions)
+        scale = 1.0 + extras[-1] if self.gain else 1.0
+        us = u * scale if self.gain else u
         JT = np.empty((rc.size + ec.size, M))
         if rc.size:
-            JT[: rc.size] = chain.jacobian_dot(u, rc)  # u . dp/dparam without the (kr, 3, M) Jacobian
+            JT[: rc.size] = chain.jacobian_dot(us, rc)  # u . dp/dparam without the (kr, 3, M) Jacobian
         for j, c in enumerate(ec, start=rc.size):
             if c < 3:
-                np.negative(u[c], out=JT[j])
-            else:  # session offset: 1 on that session's samples
+                np.negative(us[c], out=JT[j])
+            elif c < 3 + S:  # session offset: 1 on that session's samples
                 np.equal(sidx, c - 3, out=JT[j], casting="unsafe")
+            else:  # gain error: the distance itself
+                JT[j] = dist
         return JT
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "sessions": list(self.sessions), "default_offset": self.default_offset}
+        return {"kind": self.kind, "sessions": list(self.sessions), "default_offset": self.default_offset,
+                "gain": self.gain}
 
     def without_sessions(self) -> "DistanceMeasurement":
+        """The "before" reference's model: the fixed point only (no session offsets, no gain error)."""
         return DistanceMeasurement()
 
     def __repr__(self) -> str:
-        return f"DistanceMeasurement(sessions={len(self.sessions)})"
+        return f"DistanceMeasurement(sessions={len(self.sessions)}, gain={self.gain})"
 
 
 class LeastSquaresProblem:

@@ -1,8 +1,9 @@
 """robocal.nn: torch models, the training loop, population-batched weights,
-batched multi-candidate training, hyperparameter tuning (AMPSO, optuna) and
-transfer learning."""
+batched multi-candidate training, hyperparameter tuning (AMPSO, optuna),
+transfer learning and the extreme learning machine."""
 
 from .batched import Candidate, train_candidates, train_candidates_sequential
+from .elm import ELM, ELM_ACTIVATIONS
 from .models import (
     ACTIVATIONS,
     DNN,
@@ -37,4 +38,5 @@ __all__ = [
     "population_mse", "init_weights_with_optimizer",
     "STRATEGIES", "fine_tune", "transferred_parameters",
     "AMPSO_BOUNDS", "TuningResult", "ampso_tune", "decode_ampso", "frequency_table", "optuna_tune",
+    "ELM", "ELM_ACTIVATIONS",
 ]

@@ -217,6 +217,44 @@ class TwinRobot:
         return (y + noise, noise) if return_noise else y + noise
 
     # ------------------------------------------------------------------ truth
+    def new_session(self, *, base_pose=None, pd=None) -> "TwinRobot":
+        """The same robot measured in a new session: the instrument moved or the sensor re-mounted.
+
+        The robot itself (geometry, compliance, backlash, noise) is unchanged.
+
+        Parameters
+        ----------
+        base_pose : array_like, shape (6,), optional
+            New instrument <- robot-base pose ``(x, y, z mm, rx, ry, rz rad)``
+            (``"position"``: a moved tracker, or a relocated robot).
+        pd : array_like, shape (3,), optional
+            New fixed point of the distance sensor in the robot base frame, mm.
+
+        Returns
+        -------
+        TwinRobot
+        """
+        from dataclasses import replace as _replace
+
+        from ..kinematics.frames import pose_to_matrix
+
+        true = self.true
+        if base_pose is not None:
+            bp = np.asarray(base_pose, float)
+            if bp.shape != (6,) or not np.all(np.isfinite(bp)):
+                raise DataError(f"base_pose must be a finite (x, y, z, rx, ry, rz), shape (6,), got {bp.tolist()}.")
+            if self.measurement != "position":
+                raise DataError(f"base_pose moves an instrument frame, which a {self.measurement!r} twin does not "
+                                "have; use pd for a distance sensor.")
+            true = true.replace(base=pose_to_matrix(bp))
+        new_pd = self.pd
+        if pd is not None:
+            new_pd = np.asarray(pd, float)
+            if new_pd.shape != (3,) or not np.all(np.isfinite(new_pd)):
+                raise DataError(f"pd must be a finite point (x, y, z) in mm, got {new_pd.tolist()}.")
+        return _replace(self, true=true, pd=new_pd, compliance=self.compliance, backlash=self.backlash,
+                        link_mass_kg=self.link_mass_kg)
+
     def truth(self) -> dict:
         """JSON-able description of the true robot and effects."""
         from ..kinematics.frames import matrix_to_pose
