@@ -129,3 +129,22 @@ def test_reproduce_lists_every_seed_experiment_and_runs_one(tmp_path):
     res = json.loads((out / "results.json").read_text())
     assert res["summary"]["ooa_dnn_mean_error_mm"] < res["summary"]["before_mean_error_mm"]
     assert "heavy_transfer_mean_error_mm" in r.output
+
+
+def test_reproduce_config_file_set_and_show_config(tmp_path):
+    """One configuration type behind every `reproduce`: --show-config lists it, --config and --set change it
+    (validated, named errors), and a results.json's config is accepted as a --config file."""
+    r = runner.invoke(app, ["reproduce", "twin", "--quick", "--set", "n_train=120", "--set", "compliance=2e-5",
+                            "--show-config"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    assert "n_train" in r.output and "120" in r.output and "2e-05" in r.output
+    (tmp_path / "c.yaml").write_text("n_test: 77\n")
+    r = runner.invoke(app, ["reproduce", "twin", "--config", str(tmp_path / "c.yaml"), "--show-config"],
+                      env={"COLUMNS": "200"})
+    assert r.exit_code == 0 and "77" in r.output, r.output
+    r = runner.invoke(app, ["reproduce", "twin", "--set", "n_train=-3", "--show-config"])
+    assert r.exit_code == 2 and "n_train" in r.output, r.output
+    r = runner.invoke(app, ["reproduce", "twin", "--set", "epochs=3", "--show-config"])
+    assert r.exit_code == 2 and "valid ones are" in r.output, r.output
+    r = runner.invoke(app, ["reproduce", "twin", "--set", "n_train", "--show-config"])
+    assert r.exit_code == 2 and "NAME=VALUE" in r.output, r.output

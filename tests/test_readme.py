@@ -69,12 +69,13 @@ def _check(cmd: str, p: subprocess.CompletedProcess) -> None:
 
 _CMDS = tour_commands()
 _CHAIN = [c for c in _CMDS if not c.startswith("robocal reproduce")]
-_REPRODUCE = [c for c in _CMDS if c.startswith("robocal reproduce")]
+_REPRODUCE = [c for c in _CMDS if c.startswith("robocal reproduce") and "--show-config" not in c]
+_SHOW = [c for c in _CMDS if c.startswith("robocal reproduce") and "--show-config" in c]
 
 
 def test_tour_has_the_workflow():
     """The tour shows simulate -> calibrate -> compensate and every reproduce command."""
-    from robocal.cli import EXPERIMENTS
+    from robocal.experiments.base import EXPERIMENTS
 
     assert any(c.startswith("robocal simulate") for c in _CHAIN)
     assert any("compensate fit cal/residuals.csv" in c for c in _CHAIN)
@@ -89,7 +90,7 @@ def test_tour_chain(tmp_path):
     # what the commands said they wrote is there
     for f in ["sim/data.csv", "sim/data_truth.json", "cal/calibration.json", "cal/residuals.csv", "cal/parameters.csv",
               "model/compensator.pt", "predicted.csv", "corrected.csv", "cal_wire/results.json", "ur10.urdf",
-              "ur10_calibrated.urdf", "cal_urdf/calibration.json"]:
+              "ur10_calibrated.urdf", "cal_urdf/calibration.json", "cal_moved/calibration.json"]:
         assert (tmp_path / f).is_file(), f"the tour did not write {f}"
     # the exported URDF, loaded back as the nominal robot, already explains the data: its "nominal" is calibrated
     import json
@@ -111,6 +112,14 @@ def test_tour_reproduce(cmd, tmp_path):
     out = tmp_path / shlex.split(cmd)[shlex.split(cmd).index("--out") + 1]
     assert (out / "results.json").is_file() and (out / "tables.md").is_file()
     assert list(out.glob("*.png")), f"{cmd} wrote no figure"
+
+
+@pytest.mark.parametrize("cmd", _SHOW)
+def test_tour_show_config(cmd, tmp_path):
+    p = _run(cmd, tmp_path)
+    _check(cmd, p)
+    name, value = shlex.split(cmd)[shlex.split(cmd).index("--set") + 1].split("=")
+    assert any(name in line and value in line for line in p.stdout.splitlines()), p.stdout
 
 
 def test_python_snippet_runs_and_fits_plausibly():

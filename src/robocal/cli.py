@@ -306,6 +306,8 @@ def calibrate(
     pop_size: int = typer.Option(50, min=1, help="Population size (population methods)."),
     max_iter: int = typer.Option(50, min=1, help="Iteration budget (population methods)."),
     relinearize: Optional[int] = typer.Option(None, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (default: 0 for DH, 2 for the chain; on DH freed parameters may take implausible values)."),
+    cable_gain: bool = typer.Option(False, "--cable-gain", help="distance only: also identify the draw-wire sensor's relative gain error (L = (1 + g) |p - Pd| + offset)."),
+    register_first: Optional[int] = typer.Option(None, min=1, help="with --split grouped: re-register each held-out run from its first K samples (its cable offset or instrument frame) and score only the rest (the 'new session' protocol)."),
     seed: int = typer.Option(0, min=0, help="Random seed."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
@@ -344,11 +346,41 @@ def calibrate(
         run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
         bounds=box, pop_size=pop_size, max_iter=max_iter, relinearize=relinearize, unit_check=not no_unit_check,
         base_link=base_link, tip_link=tip_link, n_markers=markers, rotation_weight=rotation_weight,
-        parameterization=parameterization.value,
+        parameterization=parameterization.value, register_first=register_first,
+        **({"cable_gain": True} if cable_gain else {}),
     )
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
                          f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
+    console.print(_files_line(res["files"]), soft_wrap=True)
+
+
+@app.command()
+def register(
+    cal_dir: Path = typer.Argument(..., help="Folder written by `robocal calibrate` (or its calibration.json)."),
+    data: Path = typer.Argument(..., help="The new session's points: joint values and measurements, as for calibrate."),
+    out: Path = typer.Option(..., "--out", help="New calibration folder (the original is kept)."),
+    params: str = typer.Option("auto", help="Session parameters to re-identify, comma-separated: auto, base (instrument frame), offset, fixed_point (draw wire), markers."),
+    session: str = typer.Option("registered", help="Label of the new session."),
+    col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
+    angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
+    no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
+) -> None:
+    """Re-register a calibration to a new session from a few points: moved tracker, re-zeroed cable, relocated robot.
+
+    The identified geometry stays; only the session's parameters are re-identified. The new folder
+    works with `compensate correct --calibration` and `export` like any calibration.
+    """
+    from .calibrate.runner import register_calibration
+
+    _out_dir(out)
+    res = register_calibration(cal_dir, data, out=out, columns=_parse_cols(col), angle_unit=angle_unit.value,
+                               params=params if params == "auto" else [p.strip() for p in params.split(",")],
+                               session=session, unit_check=not no_unit_check)
+    reg = res["registration"]
+    console.print(_table(f"re-registered {', '.join(reg['params'])} from {reg['n_points']} points "
+                         f"(RMSE on them {reg['rmse_mm']:.4f} mm, condition {reg['condition_number']:.3g})",
+                         res["parameters"], floatfmt=".6g"))
     console.print(_files_line(res["files"]), soft_wrap=True)
 
 
@@ -440,15 +472,36 @@ def robot_file(
 
 
 # ------------------------------------------------------------------ reproduce: one table of experiments
-#: command name -> (experiment module, one-line description)
-EXPERIMENTS = {
-    "delta": ("delta_psoga_bp", "Seed 000: Delta robot angle compensation (IPSO, PSO-GA, exact) and the BP network."),
-    "irb120-geometric": ("irb120_geometric", "Seed 002 stage 1: geometric calibration of the IRB 120 on RobotCali (Tables 3-5, Figure 7)."),
-    "irb120": ("irb120_mrbmo_gnn", "Seed 002 full framework: MRBMO geometry, then BP/ResNN/GNN/AMPSO-GNN/GP residuals (Tables 6-7)."),
-    "g3zi": ("g3zi_aswo_bp", "Seed 003: G3Zi hydraulic arm, calibrated-model IK vs BP / SWO-BP / ASWO-BP inverse kinematics (digital twin)."),
-    "heavy-load": ("heavy_ooa_dnn", "Seed 004: heavy6 OOA-DNN error compensation and transfer to a heavier load (digital twin)."),
-    "twin": ("twin_closed_loop", "IRB 120 digital twin with payload compliance: geometric + learned compensation and the closed loop."),
-}
+class _RichReporter:
+    """The experiments' :class:`~robocal.experiments.base.Reporter` on the terminal: timed log lines and a
+    progress bar for counted stages (stderr, so stdout keeps the tables)."""
+
+    def __init__(self, name: str):
+        import time
+
+        self._name, self._t0, self._time, self._bar, self._task = name, time.perf_counter(), time.perf_counter, None, None
+
+    def log(self, message: str) -> None:
+        err_console.print(f"[dim][{self._name} {self._time() - self._t0:6.1f} s][/] {escape(str(message))}",
+                          soft_wrap=True, highlight=False)
+
+    def start(self, total: int, description: str) -> None:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.stop()
+        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             TimeElapsedColumn(), console=err_console)
+        self._bar.start()
+        self._task = self._bar.add_task(description, total=total)
+
+    def advance(self, n: int = 1) -> None:
+        if self._bar is not None:
+            self._bar.advance(self._task, n)
+
+    def stop(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = self._task = None
 
 
 def _print_summary(res: dict, out: Path) -> None:
@@ -463,33 +516,103 @@ def _print_summary(res: dict, out: Path) -> None:
                   soft_wrap=True)
 
 
-def _make_reproduce(name: str, module: str, doc: str):
-    def command(out: Path = typer.Option(Path(f"results/{name}"), help="Output folder."),
-                quick: bool = typer.Option(False, help="Reduced sizes (a smoke run, under 2 minutes)."),
-                seed: int = typer.Option(0, min=0, help="Random seed.")) -> None:
-        import importlib
+def _parse_setting(text: str) -> tuple[str, object]:
+    """``name=value`` of ``--set``: the value read as YAML (numbers, lists [1, 2], null, true), else a string."""
+    import yaml
 
+    from .errors import ParameterError
+
+    if "=" not in text:
+        raise ParameterError(f"--set {text!r}: write NAME=VALUE, e.g. --set n_train=200.")
+    k, v = text.split("=", 1)
+    try:
+        val = yaml.safe_load(v)
+    except yaml.YAMLError:
+        val = v
+    if isinstance(val, str):  # YAML 1.1 reads 2e-5 (no dot) as a string
+        try:
+            val = float(val) if val.strip().lower() not in ("nan", "inf", "-inf", "+inf") else val
+        except ValueError:
+            pass
+    return k.strip(), val
+
+
+def _experiment_config(exp, *, quick: bool, seed: int, config_file: Optional[Path], settings: List[str]):
+    """The experiment's Config: full or quick size for ``seed``, then a config file, then ``--set`` values."""
+    cls = exp.config_class
+    cfg = cls.quick(seed) if quick else cls(seed=seed)
+    if config_file is not None:
+        cfg = cls.from_file(config_file, base=cfg)
+    if settings:
+        cfg = cls.from_dict(dict(_parse_setting(t) for t in settings), base=cfg)
+    return cfg
+
+
+def _make_reproduce(exp):
+    def command(out: Path = typer.Option(Path(f"results/{exp.name}"), help="Output folder."),
+                quick: bool = typer.Option(False, help="Reduced sizes (a smoke run, under 2 minutes)."),
+                seed: int = typer.Option(0, min=0, help="Random seed."),
+                config: Optional[Path] = typer.Option(None, "--config", help="JSON or YAML file of configuration "
+                                                      "fields (a results.json's config is accepted); applied after "
+                                                      "--quick/--seed."),
+                set_: Optional[List[str]] = typer.Option(None, "--set", help="NAME=VALUE of one configuration field "
+                                                         "(repeatable), applied last; `--show-config` lists them."),
+                show_config: bool = typer.Option(False, "--show-config", help="Print the configuration and exit.")) -> None:
+        cfg = _experiment_config(exp, quick=quick or _quick_env(), seed=seed, config_file=config, settings=set_ or [])
+        if show_config:
+            console.print(_table(f"{exp.name}: {type(cfg).__name__}", [{"field": k, "value": v} for k, v in cfg.to_dict().items()],
+                                 floatfmt=".6g"))
+            return
         _out_dir(out)
-        mod = importlib.import_module(f".experiments.{module}", __package__)
-        res = mod.run(out, quick=quick or _quick_env(), seed=seed, progress=True)
+        rep = _RichReporter(exp.name)
+        try:
+            res = exp.run(cfg, out, reporter=rep)
+        finally:
+            rep.stop()
         _print_summary(res, out)
 
-    command.__doc__ = doc
-    command.__name__ = f"reproduce_{name.replace('-', '_')}"
+    command.__doc__ = exp.description
+    command.__name__ = f"reproduce_{exp.name.replace('-', '_')}"
     return command
 
 
-for _name, (_module, _doc) in EXPERIMENTS.items():
-    reproduce_app.command(_name)(_make_reproduce(_name, _module, _doc))
+def _register_experiments() -> None:
+    from .experiments.base import EXPERIMENTS
+
+    for exp in EXPERIMENTS.values():
+        reproduce_app.command(exp.name)(_make_reproduce(exp))
+
+
+_register_experiments()
+
+
+def _print_demo(res: dict, out: Path) -> None:
+    """The demo's before / geometric / full table beside the paper, and its notes."""
+    rows = res.get("demo_rows", [])
+    if rows:
+        console.print(_table("held-out cable-length RMSE (mm): before / geometric / full = geometric + learned residual",
+                             rows))
+    for line in res.get("demo_notes", []):
+        console.print(line, soft_wrap=True)
+    console.print(f"wrote {out / 'results.json'}, {out / 'tables.md'} and PNG figures in {out} "
+                  f"({res.get('time_s', float('nan')):.0f} s)", soft_wrap=True)
 
 
 @app.command()
 def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), seed: int = typer.Option(0, min=0)) -> None:
     """Two-stage calibration of the bundled RobotCali data (geometric + learned), beside the paper."""
-    from .experiments.irb120_mrbmo_gnn import demo as run_demo
+    from .data import load_robotcali
+    from .experiments.irb120_mrbmo_gnn import DEMO_CONFIG, demo as run_demo
 
     _out_dir(out)
-    run_demo(out, seed=seed, console=console)
+    console.print(f"[bold]robocal demo[/]: two-stage calibration of RobotCali ({len(load_robotcali())} samples, "
+                  f"ABB IRB 120, draw-wire lengths) -> {out}")
+    rep = _RichReporter("demo")
+    try:
+        res = run_demo(DEMO_CONFIG.replace(seed=seed), out, reporter=rep)
+    finally:
+        rep.stop()
+    _print_demo(res, out)
 
 
 # ------------------------------------------------------------------ compensate
@@ -543,7 +666,16 @@ def compensate_predict(
 def compensate_delta(
     cal_dir: Path = typer.Argument(..., help="Folder written by `robocal calibrate --robot delta` (or its calibration.json)."),
     targets: Path = typer.Argument(..., help="Table of target platform positions x, y, z (mm)."),
-    method: str = typer.Option("newton", help="Per-point correction: newton (exact) or a swarm method (ipso, psoga, pso, ga)."),
+    method: str = typer.Option("newton", help="Per-point correction (or the network's training corrections): newton "
+                               "(exact) or a swarm method (ipso, psoga, pso, ga)."),
+    fit_network: Optional[Path] = typer.Option(None, "--fit-network", metavar="MODEL_FILE",
+                                               help="Fit the workspace BP network on TARGETS (or --fit-targets), "
+                                               "save it to MODEL_FILE (.pt) and correct TARGETS with it."),
+    network: Optional[Path] = typer.Option(None, "--network", metavar="MODEL_FILE",
+                                           help="Correct TARGETS with a network saved by --fit-network (no per-point search)."),
+    fit_targets: Optional[Path] = typer.Option(None, help="Training targets x, y, z (mm) for --fit-network."),
+    hidden: int = typer.Option(10, min=1, help="Hidden width of the 3-h-3 network (--fit-network)."),
+    max_epochs: int = typer.Option(2000, min=1, help="L-BFGS iteration limit of the network (--fit-network)."),
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
     out: Path = typer.Option(Path("results/delta_corrected.csv"), help="CSV of nominal and corrected commands a1..a3 (deg)."),
     seed: int = typer.Option(0, min=0),
@@ -552,9 +684,18 @@ def compensate_delta(
     from .calibrate.delta import correct_delta_commands
 
     _out_file(out)
-    info = correct_delta_commands(cal_dir, targets, out=out, method=method, columns=_parse_cols(col), seed=seed)
-    console.print(f"corrected {info['n']} targets ({method}); identified model's landing error after correction: "
+    if fit_network is not None:
+        _out_file(fit_network, "--fit-network")
+        if _quick_env():
+            max_epochs = min(max_epochs, 50)
+    kw = {"hidden": hidden, "max_epochs": max_epochs} if fit_network is not None else {}
+    info = correct_delta_commands(cal_dir, targets, out=out, method=method, columns=_parse_cols(col), seed=seed,
+                                  network=network, fit_network=fit_network, fit_targets=fit_targets, **kw)
+    how = f"network trained on {info['n_train']} targets ({info['method']})" if info["source"] == "network" else method
+    console.print(f"corrected {info['n']} targets ({how}); identified model's landing error after correction: "
                   f"mean {info['mean_predicted_error_mm']:.2e} mm, max {info['max_predicted_error_mm']:.2e} mm")
+    if info.get("n_outside_limits"):
+        console.print(f"[yellow]{info['n_outside_limits']} corrected commands are outside the joint limits[/yellow]")
     console.print(_files_line(info["files"]), soft_wrap=True)
 
 

@@ -7,15 +7,11 @@ import time
 import numpy as np
 import pytest
 
-from robocal.errors import DataError
-from robocal.experiments.delta_psoga_bp import (
-    DeltaExperimentConfig,
-    compensation_fitness,
-    exact_corrections,
-    predict_bp,
-    run,
-    train_bp,
-)
+from robocal.calibrate.delta import angle_fitness as compensation_fitness
+from robocal.calibrate.delta import exact_angle_corrections as exact_corrections
+from robocal.calibrate.delta import predict_bp, safe_corrections, train_bp
+from robocal.errors import DataError, ParameterError, UnknownNameError
+from robocal.experiments.delta_psoga_bp import Config, DeltaExperimentConfig, run
 from robocal.kinematics.delta import DeltaErrors, default_delta
 from robocal.optim import Problem, minimize, minimize_many
 
@@ -125,12 +121,26 @@ def test_train_bp_reaches_goal_and_predicts():
 
 
 def test_config_validation():
-    with pytest.raises(DataError, match="pop_size"):
-        DeltaExperimentConfig(pop_size=2)
-    with pytest.raises(DataError, match="test_size"):
-        DeltaExperimentConfig(test_size=1.5)
-    with pytest.raises(DataError, match="network_input"):
-        DeltaExperimentConfig(network_input="joint")
+    assert Config is DeltaExperimentConfig
+    with pytest.raises(ParameterError, match="pop_size"):
+        Config(pop_size=2)
+    with pytest.raises(ParameterError, match="test_size"):
+        Config(test_size=1.5)
+    with pytest.raises(UnknownNameError, match="network_input"):
+        Config(network_input="joint")
+    with pytest.raises(UnknownNameError, match="ipso_strategy"):
+        Config(ipso_strategy="zigzag")
+    for bad in ({"n_points": 0}, {"n_points": 40.0}, {"hidden_candidates": ()}, {"hidden_candidates": (8, 0)},
+                {"length_error_mm": (0.1, 0.0)}, {"ipso_strategies": ("linear", "zigzag")}, {"seed": -1},
+                {"budget_sweep_iters": [3, 5]}, {"repeatability_sigma_mm": -0.01}, {"correction_bound_deg": 0.0}):
+        (name, _), = bad.items()
+        with pytest.raises(ParameterError, match=name):
+            Config(**bad)
+    with pytest.raises(ParameterError, match="n_network_points"):
+        Config(n_network_points=10)
+    q = Config.quick(3)
+    assert q.seed == 3 and q.n_network_points < Config().n_network_points
+    assert Config.from_dict(q.to_dict()) == q
     with pytest.raises(DataError, match="strategy"):
         multi_swarm_minimize(lambda X: X.sum(-1), 1, [0], [1], method="ipso", params={"strategy": "zigzag"})
     with pytest.raises(DataError, match="unknown parameter"):
@@ -148,8 +158,11 @@ def _no_none(obj, path="results"):
             _no_none(v, f"{path}[{i}]")
 
 
-def test_run_quick_end_to_end(tmp_path):
-    res = run(tmp_path, quick=True, seed=0)
+def test_run_quick_end_to_end(tmp_path, capsys):
+    messages = []
+    res = run(Config.quick(0), tmp_path, reporter=messages.append)
+    assert capsys.readouterr().out == ""  # experiments never print; progress goes to the reporter
+    assert any("PSO-GA on 400 points" in m for m in messages) and any("done in" in m for m in messages)
     R = json.loads((tmp_path / "results.json").read_text())
     s = R["summary"]
     for k in ("ipso_mean_reduction_pct", "psoga_mean_reduction_pct", "exact_mean_reduction_pct",
@@ -160,7 +173,14 @@ def test_run_quick_end_to_end(tmp_path):
     assert s["psoga_bp_mean_reduction_pct"] >= 90.0
     # the exact solver is the model-only floor: nothing beats it without noise
     fp = R["forty_points"]
-    assert fp["exact"]["model_after"]["mean_mm"] <= fp["psoga"]["model_after"]["mean_mm"] + 1e-12
+    assert fp["exact"]["after"]["true"]["mean"] <= fp["psoga"]["after"]["true"]["mean"] + 1e-12
+    # every error record is report.landing_stats, and the summary quotes it
+    assert s["psoga_mean_reduction_pct"] == fp["psoga"]["after"]["reduction_pct"]["mean"]
+    assert s["mean_error_before_mm"] == fp["psoga"]["before"]["mean"]
+    ho = R["network"]["held_out"]["bp_predicted"]
+    assert s["psoga_bp_mean_reduction_pct"] == ho["after"]["reduction_pct"]["mean"]
+    assert ho["after"]["n"] == R["network"]["n_test"] and set(ho["after"]["axis"]) == {"x", "y", "z"}
+    assert R["quick"] is True and R["config"] == Config.quick(0).to_dict()
     # at a small budget the improved PSO-GA is ahead of standard PSO (seen ~2x on seeds 0-3)
     sw = R["budget_sweep"]["by_method"]
     assert sw["psoga"]["10"]["model_after_mean_mm"] < sw["pso"]["10"]["model_after_mean_mm"]
@@ -177,11 +197,13 @@ def test_run_quick_end_to_end(tmp_path):
 
 
 def test_run_same_seed_same_numbers(tmp_path):
-    cfg = DeltaExperimentConfig(n_points=10, n_network_points=100, max_iter=15, pop_size=10, hidden_candidates=(8,),
-                                max_epochs=50, rastrigin_dims=(2,), rastrigin_runs=1, rastrigin_iter=5, n_table_points=10)
-    a = run(tmp_path / "a", config=cfg)["summary"]
-    b = run(tmp_path / "b", config=cfg)["summary"]
-    c = run(tmp_path / "c", config=DeltaExperimentConfig(**{**cfg.__dict__, "seed": 1}))["summary"]
+    cfg = Config(n_points=10, n_network_points=100, max_iter=15, pop_size=10, hidden_candidates=(8,),
+                 max_epochs=50, rastrigin_dims=(2,), rastrigin_runs=1, rastrigin_iter=5, n_table_points=10)
+    a_full = run(cfg, tmp_path / "a")
+    assert a_full["quick"] is False
+    a = a_full["summary"]
+    b = run(cfg, tmp_path / "b")["summary"]
+    c = run(cfg.replace(seed=1), tmp_path / "c")["summary"]
     a.pop("time_s"), b.pop("time_s"), c.pop("time_s")
     assert a == b
     assert a != c
@@ -190,9 +212,9 @@ def test_run_same_seed_same_numbers(tmp_path):
 @pytest.mark.slow
 def test_full_size_meets_targets_and_time(tmp_path):
     """Full size with ROBOCAL_FULL=1 (5000 PSO-GA problems + training, < 2 min); reduced otherwise."""
-    cfg = DeltaExperimentConfig() if FULL else DeltaExperimentConfig(n_network_points=1500)
+    cfg = Config() if FULL else Config(n_network_points=1500)
     t = time.perf_counter()
-    s = run(tmp_path, config=cfg)["summary"]
+    s = run(cfg, tmp_path)["summary"]
     elapsed = time.perf_counter() - t
     assert s["psoga_mean_reduction_pct"] >= 95.0 and s["points_made_worse"] == 0
     assert s["psoga_bp_mean_reduction_pct"] >= 90.0
@@ -200,8 +222,6 @@ def test_full_size_meets_targets_and_time(tmp_path):
 
 
 def test_safe_corrections_reports_points_without_valid_correction():
-    from robocal.experiments.delta_psoga_bp import safe_corrections
-
     def f(X):  # problem 1 has no valid point at all
         v = np.sum(X**2, axis=2)
         v[1] = np.inf

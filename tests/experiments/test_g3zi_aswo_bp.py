@@ -7,15 +7,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from robocal.errors import DataError
 from robocal.calibrate.ik import branch_ik, branch_joints
-from robocal.experiments.g3zi_aswo_bp import G3ziConfig, g3zi_branch, run
+from robocal.errors import DataError, ParameterError, UnknownNameError
+from robocal.experiments.base import ExperimentConfig
+from robocal.experiments.g3zi_aswo_bp import Config, G3ziConfig, g3zi_branch, run
 from robocal.robots import get
 
 FULL = os.environ.get("ROBOCAL_FULL") == "1"
 ROB = get("g3zi")
 CFG = G3ziConfig()
-BR = g3zi_branch(ROB, CFG)
+BR = g3zi_branch(ROB, theta6_0_deg=CFG.theta6_0_deg, k6=CFG.k6)
 
 
 def test_branch_joints_within_limits_and_follow_the_rule():
@@ -42,37 +43,51 @@ def test_branch_ik_recovers_branch_configurations():
 
 def test_branch_rejects_other_robots_and_bad_targets():
     with pytest.raises(DataError, match="g3zi"):
-        g3zi_branch(get("abb_irb120"), CFG)
+        g3zi_branch(get("abb_irb120"))
     with pytest.raises(DataError, match="joints"):
         branch_ik(get("abb_irb120"), np.zeros((4, 3)), BR, [0, 0, 1000])  # a branch built for another arm
     with pytest.raises(DataError, match="targets"):
         branch_ik(ROB, np.zeros((4, 2)), BR, [0, 0, 1000])
 
 
-def test_config_validation():
-    with pytest.raises(DataError, match="test_size"):
+def test_config_is_the_experiment_contract_and_validates():
+    assert Config is G3ziConfig and issubclass(Config, ExperimentConfig)
+    q = Config.quick(4)
+    assert q.seed == 4 and q.n_samples < Config().n_samples and Config.from_dict(q.to_dict()) == q
+    with pytest.raises(ParameterError, match="test_size"):
         G3ziConfig(test_size=0.9)
-    with pytest.raises(DataError, match="link_mass_kg"):
+    with pytest.raises(ParameterError, match="link_mass_kg"):
         G3ziConfig(link_mass_kg=(1.0, 2.0))
-    with pytest.raises(DataError, match="n_samples"):
+    with pytest.raises(ParameterError, match="n_samples"):
         G3ziConfig(n_samples=50)
-    with pytest.raises(DataError, match="network_input"):
+    with pytest.raises(ParameterError, match=r"n_samples \* test_size"):
+        G3ziConfig(n_samples=100, test_size=0.05)  # 5 held-out targets
+    with pytest.raises(UnknownNameError, match="network_input"):
         G3ziConfig(network_input="joints")
-    with pytest.raises(DataError, match="init_methods"):
+    with pytest.raises(ParameterError, match="init_methods"):
         G3ziConfig(init_methods=("ga",))
     # an unknown weight-search name fails at config time, naming the field, the name and the valid ones
-    with pytest.raises(DataError, match=r"init_methods.*'oaa'.*'ooa'"):
+    with pytest.raises(ParameterError, match=r"init_methods.*'oaa'.*'ooa'"):
         G3ziConfig(init_methods=("oaa", "swo", "aswo"))
-    with pytest.raises(DataError, match="init_methods"):
+    with pytest.raises(ParameterError, match="init_methods"):
         G3ziConfig(init_methods=("lm", "swo", "aswo"))  # needs residuals, not a population search
-    with pytest.raises(DataError, match=r"hidden.*hidden=\(22, 18\)"):
+    with pytest.raises(ParameterError, match="init_methods"):
+        G3ziConfig(init_methods=("swo", "aswo", "swo"))  # repeated
+    with pytest.raises(ParameterError, match=r"hidden.*hidden=\(22, 18\)"):
         G3ziConfig(hidden=())
-    with pytest.raises(DataError, match="hidden"):
+    with pytest.raises(ParameterError, match="hidden"):
         G3ziConfig(hidden=(22, 0))
-    with pytest.raises(DataError, match=r"seed.*non-negative"):
+    with pytest.raises(ParameterError, match="seed must be"):
         G3ziConfig(seed=-1)
-    with pytest.raises(DataError, match="attitude_baseline_mm"):
+    with pytest.raises(ParameterError, match="attitude_baseline_mm"):
         G3ziConfig(attitude_baseline_mm=0.0)
+    with pytest.raises(ParameterError, match="init_pop"):
+        G3ziConfig(init_pop=4)
+    with pytest.raises(UnknownNameError, match="activation"):
+        G3ziConfig(activation="swish")
+    # the old call style (an output folder first) is refused with the fix
+    with pytest.raises(ParameterError, match="G3ziConfig"):
+        run("/tmp/never_written")
 
 
 def test_branch_ik_converged_flag_follows_converged_mm():
@@ -92,20 +107,32 @@ def test_branch_ik_converged_flag_follows_converged_mm():
 TINY = dict(n_samples=300, adam_epochs=20, lbfgs_iter=30, patience=20, init_pop=8, init_iter=4, ik_max_iter=40)
 
 
-def test_non_default_init_method_runs_and_writes_every_file(tmp_path):
+def test_non_default_init_method_runs_and_writes_every_file(tmp_path, capsys):
     cfg = replace(G3ziConfig.quick(seed=3), init_methods=("ooa", "swo", "aswo"), **TINY)
-    res = run(tmp_path, config=cfg)
+    seen = []
+    res = run(cfg, tmp_path, reporter=seen.append)
+    # progress goes to the reporter, one line per stage (the experiment prints nothing)
+    assert any(line.startswith("aswo_bp: mean |e|") for line in seen) and seen[-1].startswith("done")
+    assert capsys.readouterr() == ("", "")
     for name in ("results.json", "tables.md", "fig9_init_and_training.png", "fig12_errors_per_target.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert "OOA-BP" in (tmp_path / "tables.md").read_text()
     m = json.loads((tmp_path / "results.json").read_text())["methods"]["ooa_bp"]
-    assert m["init"] == "ooa" and np.isfinite(m["mean_euclidean_mm"])
-    # the ARCHITECTURE stage statistics: Euclidean landing error, mm
+    assert m["init"] == "ooa" and np.isfinite(m["mean"])
+    assert res["quick"] is False and res["config"] == cfg.to_dict()
+    # the one landing-statistics record (robocal.report.landing_stats): Euclidean landing error, mm
     for k in ("before", "calibrated_ik", "bp", "ooa_bp", "aswo_bp"):
         st = res["methods"][k]
-        assert st["mean"] == st["mean_euclidean_mm"] and st["max"] == st["max_euclidean_mm"]
         assert st["rmse"] == pytest.approx(np.sqrt(st["mean"] ** 2 + st["std"] ** 2))
-        assert 0 < st["std"] < st["max"]
+        assert 0 < st["std"] < st["max"] and st["n"] == res["data"]["n_test"]
+        for ax in "xyz":
+            a = st["axis"][ax]
+            assert 0 < a["mean_abs"] <= a["max_abs"] == pytest.approx(max(-a["min"], a["max"]))
+            b = res["methods"]["before"]["axis"][ax]["mean_abs"]
+            assert st["reduction_pct"][ax] == pytest.approx(100.0 * (b - a["mean_abs"]) / b)
+        assert st["reduction_pct"]["mean"] == pytest.approx(
+            100.0 * (1.0 - st["mean"] / res["methods"]["before"]["mean"]))
+    assert res["methods"]["before"]["points_made_worse"] == 0
 
 
 def test_pose_options_are_12_input_833_weight_and_labelled(tmp_path):
@@ -114,7 +141,7 @@ def test_pose_options_are_12_input_833_weight_and_labelled(tmp_path):
     base = replace(G3ziConfig.quick(seed=1), **TINY)
     for mode, phrase in (("pose", "oracle upper bound"), ("pose_nominal", "nominal-model branch IK")):
         out = tmp_path / mode
-        res = run(out, config=replace(base, network_input=mode))
+        res = run(replace(base, network_input=mode), out)
         m = res["methods"]["aswo_bp"]
         assert (m["n_inputs"], m["n_weights"]) == (12, 833)
         assert phrase in res["network_input_note"] and phrase in (out / "tables.md").read_text()
@@ -138,7 +165,7 @@ def test_measured_attitude_noise_matches_the_config():
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("g3zi")
-    return out, run(out, quick=True, seed=0)
+    return out, run(Config.quick(0), out)
 
 
 def test_quick_run_writes_files_and_summary(quick_run):
@@ -151,6 +178,8 @@ def test_quick_run_writes_files_and_summary(quick_run):
               "aswo_bp_reduction_z_pct"):
         assert isinstance(s[k], float) and np.isfinite(s[k]), k
     assert "ASWO-BP" in (out / "tables.md").read_text() and "paper" in (out / "tables.md").read_text()
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["quick"] is True and Config.from_dict(on_disk["config"]) == Config.quick(0)
 
 
 def test_quick_run_is_physically_sane(quick_run):
@@ -173,7 +202,7 @@ def test_quick_run_is_physically_sane(quick_run):
 
 def test_same_seed_same_summary(quick_run, tmp_path):
     _, res = quick_run
-    again = run(tmp_path, quick=True, seed=0)
+    again = run(Config.quick(0), tmp_path)
     a = {k: v for k, v in res["summary"].items() if k != "time_s"}
     b = {k: v for k, v in again["summary"].items() if k != "time_s"}
     assert a == b
@@ -182,5 +211,5 @@ def test_same_seed_same_summary(quick_run, tmp_path):
 @pytest.mark.slow
 def test_full_size_run(tmp_path):
     cfg = G3ziConfig() if FULL else G3ziConfig(n_samples=1000, init_iter=50)
-    s = run(tmp_path, config=cfg)["summary"]
+    s = run(cfg, tmp_path)["summary"]
     assert s["aswo_bp_mean_error_mm"] < 0.5 * s["before_mean_error_mm"]

@@ -6,13 +6,40 @@ import math
 import numpy as np
 import pytest
 
+from robocal.errors import ParameterError, UnknownNameError
 from robocal.experiments import irb120_geometric as exp
+from robocal.experiments.base import ExperimentConfig
+
+SEEN = []  # the reporter's lines of the module's run
 
 
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
     out = tmp_path_factory.mktemp("irb120_geometric")
-    return out, exp.run(out, quick=True, seed=0)
+    return out, exp.run(exp.Config.quick(0), out, reporter=SEEN.append)
+
+
+def test_config_contract_and_validation():
+    C = exp.Config
+    assert C is exp.Irb120GeometricConfig and issubclass(C, ExperimentConfig)
+    assert C().split_seeds == tuple(range(10)) and C(seed=4).split_seeds == tuple(range(4, 14))
+    q = C.quick(3)
+    assert q.split_seeds == (3,) and q.n_cases == 2 and not q.run_literal and C.from_dict(q.to_dict()) == q
+    assert C.from_dict(C().to_dict()) == C()
+    with pytest.raises(ParameterError, match="methods must include 'mrbmo' and 'lm'"):
+        C(methods=("pso", "lm"))
+    with pytest.raises(ParameterError, match="random_methods"):
+        C(random_methods=("lm", "mrbmo", "sgd"))
+    with pytest.raises(ParameterError, match="grouped_methods"):
+        C(grouped_methods=("lm", "lm", "mrbmo"))
+    with pytest.raises(ParameterError, match="random_split_seeds"):
+        C(random_split_seeds=())
+    with pytest.raises(ParameterError, match="grouped_splits"):
+        C(grouped_splits=1)
+    with pytest.raises(UnknownNameError, match="measurement"):
+        C(measurement="position")  # RobotCali holds cable lengths only
+    with pytest.raises(ParameterError, match="Irb120GeometricConfig"):
+        exp.run("/tmp/never_written")  # the old call style is refused with the fix
 
 
 def test_files_and_summary_keys(result):
@@ -25,7 +52,11 @@ def test_files_and_summary_keys(result):
     for f in res["figures"]:
         assert (out / f).stat().st_size > 1000
     assert res["paper"]["table4"]["mrbmo"]["rmse"] == 0.428 and res["seed"] == 0 and res["version"]
-    assert "grouped" in res["splits_used"] and res["config"]["quick"] is True
+    assert "grouped" in res["splits_used"] and res["quick"] is True
+    assert exp.Config.from_dict(on_disk["config"]) == exp.Config.quick(0)
+    # one reporter line per fit: protocol (2 cases x 6 methods), random split (2), run offsets (1), 5 grouped
+    # folds x 2 methods
+    assert len(SEEN) == 2 * 6 + 2 + 1 + 5 * 2 and SEEN[0].startswith("[protocol] case 1/2 pso")
     md = (out / "tables.md").read_text()
     assert "Table 4" in md and "0.428" in md and "Wilcoxon" in md
     # output speaks of the project and its data, not of its issue tracker
@@ -48,8 +79,8 @@ def test_numbers_are_physically_sane(result):
     assert res["protocol"]["summary"]["mrbmo"]["rmse"] == pytest.approx(sum(p["rmse"] for p in per) / len(per))
     # the spread over random split seeds is consistent with the per-seed values and names the reference RMSE
     per_seed = [v["lm"] for v in res["random_split_lm_over_seeds"].values()]
-    assert s["lm_random_n_splits"] == len(per_seed) == len(res["config"]["random_split_seeds"])
-    seeds = [str(v) for v in res["config"]["random_split_seeds"]]
+    assert s["lm_random_n_splits"] == len(per_seed) == len(res["random_split_seeds"])
+    seeds = [str(v) for v in res["random_split_seeds"]]
     assert list(res["random_split_lm_over_seeds"]) == seeds  # one entry per configured split seed, in order
     lo, med, hi = (s[f"lm_random_rmse_{k}_over_seeds_mm"] for k in ("min", "median", "max"))
     # the summary's spread is numpy's, recomputed from the stored per-split list

@@ -1,5 +1,6 @@
 """Seed 002 end to end (reduced sizes; the full run is `robocal reproduce irb120`)."""
 
+import copy
 import json
 import warnings
 from pathlib import Path
@@ -7,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from robocal.errors import ParameterError, UnknownNameError
 from robocal.experiments import irb120_mrbmo_gnn as exp
-from robocal.experiments.irb120_mrbmo_gnn import PAPER, Irb120Config, run
+from robocal.experiments.base import ExperimentConfig
+from robocal.experiments.irb120_mrbmo_gnn import PAPER, Config, Irb120Config, run
 
 FULL = __import__("os").environ.get("ROBOCAL_FULL") == "1"
 
@@ -17,10 +20,32 @@ FULL = __import__("os").environ.get("ROBOCAL_FULL") == "1"
 POINT_FIGURES = {}
 
 
+class _Recorder:
+    """A Reporter that keeps every call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def log(self, message):
+        self.calls.append(("log", message))
+
+    def start(self, total, description):
+        self.calls.append(("start", total))
+
+    def advance(self, n=1):
+        self.calls.append(("advance", n))
+
+    def stop(self):
+        self.calls.append(("stop",))
+
+
+REPORTER = _Recorder()
+
+
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("irb120")
-    cfg = Irb120Config() if FULL else Irb120Config.quick()
+    cfg = Irb120Config() if FULL else Irb120Config.quick(0)
     real = exp.plot_point_errors
 
     def spy(series, path, **kw):
@@ -30,8 +55,29 @@ def quick_results(tmp_path_factory):
     with warnings.catch_warnings(), pytest.MonkeyPatch.context() as mp:
         warnings.simplefilter("ignore")
         mp.setattr(exp, "plot_point_errors", spy)
-        res = run(out, seed=0, config=cfg)
+        res = run(cfg, out, reporter=REPORTER)
     return out, res
+
+
+def test_config_contract_and_validation():
+    assert Config is Irb120Config and issubclass(Config, ExperimentConfig)
+    q = Config.quick(2)
+    assert q.seed == 2 and q.n_folds == 2 and Config.from_dict(q.to_dict()) == q
+    assert Config.from_dict(Config().to_dict()) == Config()
+    assert exp.DEMO_CONFIG == Config(models=("gnn", "gp"), evaluations=("protocol", "random", "grouped", "new_session"))
+    with pytest.raises(ParameterError, match="models"):
+        Config(models=("gnn", "transformer"))
+    with pytest.raises(ParameterError, match="evaluations"):
+        Config(evaluations=("random", "loo"))
+    with pytest.raises(ParameterError, match="full_geometric_bounds"):
+        Config(full_geometric_bounds=(5.0, -2.0))
+    with pytest.raises(UnknownNameError, match="protocol_geometric"):
+        Config(protocol_geometric="sgd")
+    with pytest.raises(ParameterError, match="n_folds"):
+        Config(n_folds=1)
+    assert Config(full_geometric_bounds=None).full_geometric_bounds is None
+    with pytest.raises(ParameterError, match="Irb120Config"):
+        run("/tmp/never_written")  # the old call style is refused with the fix
 
 
 def _table_rmse(md: str, kind: str) -> dict:
@@ -109,8 +155,64 @@ def test_geometric_and_learned_stages_reduce_random_split_error(quick_results):
 
 
 @pytest.mark.slow
+def test_progress_goes_to_the_reporter_one_step_per_split(quick_results):
+    _, res = quick_results
+    n = sum(ev["n_splits"] for ev in res["evaluations"].values())
+    assert REPORTER.calls[0] == ("start", n) and REPORTER.calls[-1] == ("stop",)
+    assert REPORTER.calls[1:-1] == [("advance", 1)] * n
+    assert res["quick"] is (not FULL) and Config.from_dict(res["config"]) == (Config() if FULL else Config.quick(0))
+
+
+@pytest.mark.slow
+def test_demo_prints_nothing_and_returns_its_table(quick_results, tmp_path, capsys, monkeypatch):
+    """demo() runs DEMO_CONFIG through run() and returns the table the CLI shows (run() is replaced by the
+    quick results here: the demo itself is the full size)."""
+    _, res = quick_results
+    calls = []
+
+    def fake_run(cfg, out_dir, *, reporter=None):
+        calls.append(cfg)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        return copy.deepcopy(res)
+
+    monkeypatch.setattr(exp, "run", fake_run)
+    got = exp.demo(None, tmp_path / "demo")
+    assert calls == [exp.DEMO_CONFIG] and capsys.readouterr() == ("", "")
+    rows = got["demo_rows"]
+    assert [r["split"] for r in rows] == [*res["evaluations"], "paper"]
+    for r in rows[:-1]:
+        ev = res["evaluations"][r["split"]]
+        st, best = ev["stats"], ev["stats"][ev["best_model"]]
+        assert (r["before"], r["geometric"]) == (st["before"]["rmse"], st["geometric"]["rmse"])
+        assert (r["full (+GNN)"], r["full (+GP)"]) == (st["gnn"]["rmse"], st["gp"]["rmse"])
+        assert r["std/max best"] == f"{best['std']:.3f}/{best['max']:.3f}"
+    assert rows[-1] == {"split": "paper", "before": 2.240, "geometric": 0.428, "full (+GNN)": "0.220 (AMPSO-GNN)",
+                        "full (+GP)": None, "std/max best": "0.196/0.389"}
+    notes = got["demo_notes"]
+    assert len(notes) == len(res["evaluations"]) + 2 and "grouped" in notes[-1] and "mm)." in notes[-1]
+    assert json.loads((tmp_path / "demo" / "results.json").read_text())["demo_rows"] == rows
+
+
+@pytest.mark.slow
 def test_grouped_split_keeps_runs_apart_and_is_harder(quick_results):
     _, res = quick_results
     g, r = res["evaluations"]["grouped"]["stats"], res["evaluations"]["random"]["stats"]
     best = lambda st: min(st[m]["rmse"] for m in ("bp", "gnn", "ampso_gnn", "gp") if m in st)  # noqa: E731
     assert best(g) > 2 * best(r)
+
+
+def test_new_session_evaluation_reregisters_each_held_out_run(tmp_path):
+    """The demo's "new session" row: grouped by run, each held-out run re-registered from its first k samples
+    (robocal.calibrate.new_session_residuals), only the rest scored; far below the grouped figure without it."""
+    from robocal.data import load_robotcali
+
+    cfg = Config.quick(0).replace(evaluations=("grouped", "new_session"), models=("gp",), register_first=5)
+    res = run(cfg, tmp_path)
+    ns, gr = res["evaluations"]["new_session"], res["evaluations"]["grouped"]
+    run_ids = load_robotcali().run
+    sizes = np.unique(run_ids, return_counts=True)[1]
+    assert ns["stats"]["geometric"]["n"] == int(np.sum(np.where(sizes > 5, sizes - 5, 0)))
+    assert "first 5 samples" in ns["split"] and "sensor gain" in ns["geometric_method"]
+    assert ns["stats"]["geometric"]["rmse"] < 0.4 * gr["stats"]["geometric"]["rmse"]
+    assert ns["stats"]["geometric"]["rmse"] < 0.3 * ns["stats"]["before"]["rmse"]
+    assert res["summary"]["geometric_new_session_rmse_mm"] == ns["stats"]["geometric"]["rmse"]

@@ -30,33 +30,25 @@ measurement), which is the floor no compensation can beat.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
-from ..errors import DataError, UnreachableError
+from ..calibrate.delta import bp_scaled_mse, exact_angle_corrections, predict_bp, search_angle_corrections, train_bp
+from ..errors import UnreachableError
 from ..kinematics.delta import DeltaErrors, DeltaRobot, default_delta
+from ..nn import torch_threads
 from ..optim import functions as _testfns
 from ..optim import minimize as _minimize
 from ..optim.base import Problem
-from ..optim.pso import ImprovedPSO, inertia_weight
-from ..calibrate.delta import (angle_fitness as compensation_fitness, bp_scaled_mse as _scaled_mse,
-                               exact_angle_corrections as exact_corrections, predict_bp, safe_corrections,
-                               search_angle_corrections, train_bp)
-from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..optim.pso import INERTIA_STRATEGIES, ImprovedPSO, inertia_weight
+from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..validation import Interval, Options, Satisfies
+from .base import ExperimentConfig, as_reporter
 
-__all__ = [
-    "DeltaExperimentConfig",
-    "PAPER",
-    "compensation_fitness",
-    "exact_corrections",
-    "train_bp",
-    "predict_bp",
-    "safe_corrections",
-    "run",
-]
+__all__ = ["DeltaExperimentConfig", "Config", "PAPER", "INTERPRETATION", "run"]
 
 #: Seed 000's own figures (mm and %), shown beside ours.
 PAPER = {
@@ -94,8 +86,20 @@ INTERPRETATION = {
 }
 
 
+_POS = [Interval(int, 1, None)]
+
+
+def _positive_ints(v) -> bool:
+    return isinstance(v, tuple) and len(v) > 0 and all(Interval(int, 1, None).is_satisfied_by(x) for x in v)
+
+
+def _range(v) -> bool:
+    return (isinstance(v, tuple) and len(v) == 2 and all(Interval(float, 0, None).is_satisfied_by(x) for x in v)
+            and v[0] <= v[1])
+
+
 @dataclass(frozen=True)
-class DeltaExperimentConfig:
+class DeltaExperimentConfig(ExperimentConfig):
     """Configuration of the seed 000 experiment (mm, degrees at the border).
 
     Attributes
@@ -117,7 +121,8 @@ class DeltaExperimentConfig:
     ipso_strategies : tuple of str
         Inertia strategies compared (``robocal.optim.pso.INERTIA_STRATEGIES``).
     ipso_strategy : str or None
-        The one called "improved PSO" in the headline; None = robocal.optim's ``ipso`` default.
+        The one called "improved PSO" in the headline (default: robocal.optim's ``ipso`` default,
+        ``"convex"``); None means that default too.
     budget_sweep_iters : tuple of int
         Small iteration budgets at which pso / ipso / psoga are also compared on
         the same points (at full budget all reach the noise floor).
@@ -140,7 +145,6 @@ class DeltaExperimentConfig:
         Rastrigin comparison (Figures 4 and 8): median over runs.
     """
 
-    seed: int = 0
     n_points: int = 40
     n_network_points: int = 5000
     pop_size: int = 30
@@ -151,7 +155,7 @@ class DeltaExperimentConfig:
     clearance_mm: tuple[float, float] = (0.0, 0.1)
     repeatability_sigma_mm: float = 0.01
     ipso_strategies: tuple[str, ...] = ("linear", "concave", "convex", "exponential", "natural_exp")
-    ipso_strategy: str | None = None
+    ipso_strategy: str | None = ImprovedPSO.defaults["strategy"]
     budget_sweep_iters: tuple[int, ...] = (3, 5, 10, 20, 40)
     hidden_candidates: tuple[int, ...] = (8, 9, 10, 11, 12, 13)
     mse_goal: float = 0.0025
@@ -164,32 +168,41 @@ class DeltaExperimentConfig:
     rastrigin_iter: int = 100
     rastrigin_pop: int = 30
 
-    def __post_init__(self) -> None:
-        for k in ("n_points", "n_network_points", "pop_size", "max_iter", "max_epochs", "n_table_points",
-                  "rastrigin_runs", "rastrigin_iter", "rastrigin_pop"):
-            v = getattr(self, k)
-            if int(v) != v or v < 1:
-                raise DataError(f"config.{k} must be a positive integer, got {v!r}.")
-        if self.pop_size < 4:
-            raise DataError(f"config.pop_size must be >= 4 (PSO-GA pairs particles), got {self.pop_size}.")
-        if not 0 < self.test_size < 1:
-            raise DataError(f"config.test_size must lie in (0, 1), got {self.test_size}.")
+    _param_constraints = {
+        "n_points": _POS, "n_network_points": _POS, "max_iter": _POS, "max_epochs": _POS, "n_table_points": _POS,
+        "rastrigin_runs": _POS, "rastrigin_iter": _POS, "rastrigin_pop": _POS,
+        "pop_size": [Interval(int, 4, None)],  # PSO-GA pairs particles
+        "correction_bound_deg": [Interval(float, 0, None, closed="neither")],
+        "length_error_mm": [Satisfies(_range, "a (lo, hi) pair with 0 <= lo <= hi")],
+        "angle_error_deg": [Satisfies(_range, "a (lo, hi) pair with 0 <= lo <= hi")],
+        "clearance_mm": [Satisfies(_range, "a (lo, hi) pair with 0 <= lo <= hi")],
+        "repeatability_sigma_mm": [Interval(float, 0, None)],
+        "ipso_strategies": [Satisfies(lambda v: isinstance(v, tuple) and len(v) > 0
+                                      and all(x in INERTIA_STRATEGIES for x in v),
+                                      f"a non-empty tuple of inertia strategies from {INERTIA_STRATEGIES}")],
+        "ipso_strategy": [Options(INERTIA_STRATEGIES)],
+        "budget_sweep_iters": [Satisfies(_positive_ints, "a non-empty tuple of positive iteration counts")],
+        "hidden_candidates": [Satisfies(_positive_ints, "a non-empty tuple of positive hidden widths")],
+        "mse_goal": [Interval(float, 0, None)],
+        "test_size": [Interval(float, 0, 1, closed="neither")],
+        "network_input": [Options(["actual", "target"])],
+        "rastrigin_dims": [Satisfies(_positive_ints, "a non-empty tuple of positive dimensions")],
+    }
+
+    def check(self) -> None:
         if self.n_network_points * self.test_size < 2 or self.n_network_points * (1 - self.test_size) < 10:
-            raise DataError(f"config.n_network_points={self.n_network_points} is too small to split; use >= 50.")
-        if not self.correction_bound_deg > 0:
-            raise DataError(f"config.correction_bound_deg must be > 0, got {self.correction_bound_deg}.")
-        if self.repeatability_sigma_mm < 0:
-            raise DataError(f"config.repeatability_sigma_mm must be >= 0, got {self.repeatability_sigma_mm}.")
-        if self.network_input not in ("actual", "target"):
-            raise DataError(f"config.network_input must be 'actual' or 'target', got {self.network_input!r}.")
-        if not self.hidden_candidates or min(self.hidden_candidates) < 1:
-            raise DataError(f"config.hidden_candidates must hold positive widths, got {self.hidden_candidates}.")
+            self._fail(f"n_network_points={self.n_network_points} with test_size={self.test_size} is too small to "
+                       "split into >= 2 test and >= 10 training points; raise n_network_points.")
 
     @classmethod
     def quick(cls, seed: int = 0) -> "DeltaExperimentConfig":
         """Reduced sizes for tests (a few seconds)."""
         return cls(seed=seed, n_network_points=400, max_iter=40, hidden_candidates=(10,), max_epochs=300,
                    rastrigin_runs=2, rastrigin_iter=30)
+
+
+#: the experiment contract's name for the configuration class
+Config = DeltaExperimentConfig
 
 
 # ----------------------------------------------------------------------------- library calls
@@ -217,25 +230,6 @@ def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple
     return P + noise - targets, P - targets
 
 
-def _err_summary(ev: np.ndarray) -> dict:
-    c = np.linalg.norm(ev, axis=1)
-    a = np.abs(ev)
-    return {"mean_mm": float(c.mean()), "std_mm": float(c.std()), "max_mm": float(c.max()),
-            "rmse_mm": float(np.sqrt(np.mean(c**2))), "mean_abs_x_mm": float(a[:, 0].mean()),
-            "mean_abs_y_mm": float(a[:, 1].mean()), "mean_abs_z_mm": float(a[:, 2].mean()), "n": int(len(c))}
-
-
-def _compare(before: np.ndarray, after: np.ndarray, after_model: np.ndarray | None = None) -> dict:
-    """Measured before/after statistics; ``after_model`` (noise-free errors) adds the model-only view."""
-    b, a = _err_summary(before), _err_summary(after)
-    red = lambda k: float(100.0 * (b[k] - a[k]) / b[k]) if b[k] > 0 else 0.0  # noqa: E731
-    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
-    return {"before": b, "after": a, "mean_reduction_pct": red("mean_mm"), "x_reduction_pct": red("mean_abs_x_mm"),
-            "y_reduction_pct": red("mean_abs_y_mm"), "z_reduction_pct": red("mean_abs_z_mm"),
-            "points_made_worse": int(np.sum(ca > cb)), "n_points": int(len(cb)),
-            **({"model_after": _err_summary(after_model)} if after_model is not None else {})}
-
-
 # ----------------------------------------------------------------------------- the experiment
 def _scenario(robot: DeltaRobot, errors: DeltaErrors, n: int, rng, sigma: float):
     targets = robot.workspace.sample(n, seed=rng)
@@ -257,33 +251,35 @@ def _per_point_rows(targets, before, corr_deg, after, status=None, limit=None) -
     return rows
 
 
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
-        config: DeltaExperimentConfig | None = None) -> dict:
+@torch_threads(1)
+def run(config: Config | None = None, out_dir="results/delta", *, reporter=None) -> dict:
     """Run seed 000 end to end and write ``results.json``, ``tables.md`` and PNG figures.
 
     Parameters
     ----------
+    config : Config, optional
+        The configuration; None means ``Config()`` (full size). ``Config.quick(seed)`` is the smoke size.
     out_dir : str or Path
         Output folder (created).
-    quick : bool
-        Reduced sizes (:meth:`DeltaExperimentConfig.quick`) for tests.
-    seed : int
-        Master seed (ignored when ``config`` is given).
-    progress : bool
-        Print stage timings.
-    config : DeltaExperimentConfig, optional
-        Full configuration.
+    reporter : Reporter or callable, optional
+        Receives the progress messages (:func:`robocal.experiments.base.as_reporter`); nothing is printed.
 
     Returns
     -------
     dict
-        The content of ``results.json`` (``summary``, ``paper``, ``config``, tables).
+        The content of ``results.json`` (``summary``, ``paper``, ``config``, tables). Every error
+        record is :func:`robocal.report.landing_stats`: ``before`` of the uncompensated points, and
+        ``after`` with ``reduction_pct``, ``points_made_worse`` and ``true`` (the noise-free errors).
     """
     t_start = time.perf_counter()
-    cfg = config or (DeltaExperimentConfig.quick(seed) if quick else DeltaExperimentConfig(seed=seed))
+    cfg = DeltaExperimentConfig.resolve(config)
+    rep = as_reporter(reporter)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    say = (lambda *a: print(f"[delta {time.perf_counter() - t_start:6.1f}s]", *a, flush=True)) if progress else (lambda *a: None)
+
+    def say(msg: str) -> None:
+        rep.log(f"[delta {time.perf_counter() - t_start:6.1f}s] {msg}")
+
     ss = np.random.SeedSequence(cfg.seed)
     s_err, s_pts, s_opt, s_net, s_nn, s_ras = ss.spawn(6)
     robot = default_delta()
@@ -291,13 +287,13 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                                 angle_range_deg=cfg.angle_error_deg, clearance_range=cfg.clearance_mm)
     sigma = cfg.repeatability_sigma_mm
     b = np.deg2rad(cfg.correction_bound_deg)
-    lb, ub = np.full(3, -b), np.full(3, b)
     ipso_default = cfg.ipso_strategy or ImprovedPSO.defaults["strategy"]
     timings = {}
 
     # ---- 40-point study -----------------------------------------------------
     rng_pts = np.random.default_rng(s_pts)
     targets, theta, before = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
+    before_stats = landing_stats(before)
     opt_seeds = np.random.default_rng(s_opt)
     runs = {"pso": ("pso", {})}
     for s in cfg.ipso_strategies:
@@ -308,17 +304,17 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     for key, (meth, prm) in runs.items():
         r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, dict(prm))
         after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
-        cmp = _compare(before, after, after_m)
-        cmp["n_no_valid_correction"] = int(np.sum(r["status"] != "ok"))
-        cmp.update({"method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
-                    "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
-                    "n_evals_per_point": r["n_evals"]})
+        cmp = {"before": before_stats, "after": landing_stats(after, before=before, true_err=after_m),
+               "n_no_valid_correction": int(np.sum(r["status"] != "ok")),
+               "method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
+               "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
+               "n_evals_per_point": r["n_evals"]}
         methods[key] = cmp
         point_results[key] = (r, after)
-        say(f"{key}: {cmp['mean_reduction_pct']:.2f} % in {r['time_s']:.2f}s")
-    ex = exact_corrections(robot, errors, theta, targets)
+        say(f"{key}: {cmp['after']['reduction_pct']['mean']:.2f} % in {r['time_s']:.2f}s")
+    ex = exact_angle_corrections(robot, errors, theta, targets)
     after_ex, after_ex_m = _measure(robot, errors, theta + ex["x"], targets, sigma, rng_pts, noise_after)
-    exc = _compare(before, after_ex, after_ex_m)
+    exc = {"before": before_stats, "after": landing_stats(after_ex, before=before, true_err=after_ex_m)}
     exc.update({"method": "newton", "model_residual_max_mm": float(ex["residual_mm"].max()),
                 "n_converged": int(ex["converged"].sum()), "n_within_limits": int(ex["within_limits"].sum()),
                 "n_outside_search_box": int(np.sum(np.any(np.abs(ex["x"]) > b, axis=1)))})
@@ -334,13 +330,13 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         for T in cfg.budget_sweep_iters:
             r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, {**prm, "max_iter": T})
             after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
-            c = _compare(before, after, after_m)
-            sweep[meth][str(T)] = {"mean_reduction_pct": c["mean_reduction_pct"],
-                                   "model_after_mean_mm": c["model_after"]["mean_mm"],
-                                   "model_after_max_mm": c["model_after"]["max_mm"],
+            c = landing_stats(after, before=before, true_err=after_m)
+            sweep[meth][str(T)] = {"mean_reduction_pct": c["reduction_pct"]["mean"],
+                                   "model_after_mean_mm": c["true"]["mean"],
+                                   "model_after_max_mm": c["true"]["max"],
                                    "points_made_worse": c["points_made_worse"]}
     timings["forty_points_s"] = time.perf_counter() - t_start
-    say(f"exact: {exc['mean_reduction_pct']:.2f} %")
+    say(f"exact: {exc['after']['reduction_pct']['mean']:.2f} %")
 
     # ---- network stage --------------------------------------------------------
     t_net = time.perf_counter()
@@ -365,7 +361,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         for h in cfg.hidden_candidates:
             net_h = train_bp(Xin[fi], Ydeg[fi], hidden=h, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
                              seed=int(np.random.default_rng(s_nn).integers(2**31)))
-            hid_scores[int(h)] = _scaled_mse(net_h, Xin[va], Ydeg[va])
+            hid_scores[int(h)] = bp_scaled_mse(net_h, Xin[va], Ydeg[va])
         hidden = min(hid_scores, key=hid_scores.get)
     else:
         hidden = int(cfg.hidden_candidates[0])
@@ -385,15 +381,17 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     noise_te = rng_net.normal(0.0, sigma, (n_test, 3))
     after_bp, after_bp_m = _measure(robot, errors, cmd, nt[te], sigma, rng_net, noise_te)
     after_opt, after_opt_m = _measure(robot, errors, nth[te] + rn["x"][te], nt[te], sigma, rng_net, noise_te)
-    bp_cmp = _compare(nbefore[te], after_bp, after_bp_m)
-    opt_cmp = _compare(nbefore[te], after_opt, after_opt_m)
     k40 = min(cfg.n_table_points, n_test)
-    bp40 = _compare(nbefore[te][:k40], after_bp[:k40], after_bp_m[:k40])
-    opt40 = _compare(nbefore[te][:k40], after_opt[:k40], after_opt_m[:k40])
+    b_all, b40 = nbefore[te], nbefore[te][:k40]
+    bp_cmp = {"before": landing_stats(b_all), "after": landing_stats(after_bp, before=b_all, true_err=after_bp_m)}
+    opt_cmp = {"before": bp_cmp["before"], "after": landing_stats(after_opt, before=b_all, true_err=after_opt_m)}
+    bp40 = {"before": landing_stats(b40), "after": landing_stats(after_bp[:k40], before=b40, true_err=after_bp_m[:k40])}
+    opt40 = {"before": bp40["before"],
+             "after": landing_stats(after_opt[:k40], before=b40, true_err=after_opt_m[:k40])}
     network = {
         "n_points": cfg.n_network_points, "n_train": int(len(tr)), "n_test": int(n_test), "hidden": hidden,
         "hidden_validation_mse": hid_scores, "epochs": net_epochs, "reached_goal": bool(net_goal),
-        "final_train_mse_scaled": float(net_curve[-1]), "test_mse_scaled": _scaled_mse(net, Xin[te], Ydeg[te]),
+        "final_train_mse_scaled": float(net_curve[-1]), "test_mse_scaled": bp_scaled_mse(net, Xin[te], Ydeg[te]),
         "impl": "robocal.nn.MLP + robocal.nn.train (L-BFGS, minmax scaling, MSE goal)",
         "train_time_s": net.history["time_s"],
         "psoga_model_error_mean_mm": float(rn["f"].mean()), "psoga_model_error_max_mm": float(rn["f"].max()),
@@ -425,28 +423,29 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
 
     time_s = time.perf_counter() - t_start
     ps = methods["psoga"]
+    red = lambda rec: rec["after"]["reduction_pct"]["mean"]  # noqa: E731
     summary = {
-        "pso_mean_reduction_pct": methods["pso"]["mean_reduction_pct"],
-        "ipso_mean_reduction_pct": methods[ipso_key]["mean_reduction_pct"],
+        "pso_mean_reduction_pct": red(methods["pso"]),
+        "ipso_mean_reduction_pct": red(methods[ipso_key]),
         "ipso_strategy": ipso_default,
-        "psoga_mean_reduction_pct": ps["mean_reduction_pct"],
-        "exact_mean_reduction_pct": exc["mean_reduction_pct"],
-        "psoga_bp_mean_reduction_pct": bp_cmp["mean_reduction_pct"],
-        "psoga_bp_table7_mean_reduction_pct": bp40["mean_reduction_pct"],
-        "points_made_worse": ps["points_made_worse"],
-        "points_made_worse_bp": bp_cmp["points_made_worse"],
-        "mean_error_before_mm": ps["before"]["mean_mm"],
-        "psoga_mean_error_after_mm": ps["after"]["mean_mm"],
+        "psoga_mean_reduction_pct": red(ps),
+        "exact_mean_reduction_pct": red(exc),
+        "psoga_bp_mean_reduction_pct": red(bp_cmp),
+        "psoga_bp_table7_mean_reduction_pct": red(bp40),
+        "points_made_worse": ps["after"]["points_made_worse"],
+        "points_made_worse_bp": bp_cmp["after"]["points_made_worse"],
+        "mean_error_before_mm": ps["before"]["mean"],
+        "psoga_mean_error_after_mm": ps["after"]["mean"],
         "noise_floor_mean_mm": float(sigma * np.sqrt(8 / np.pi)),
-        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean_mm"])),
-        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["model_after"]["mean_mm"] / ps["before"]["mean_mm"])),
-        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp_cmp["model_after"]["mean_mm"]
-                                                             / bp_cmp["before"]["mean_mm"])),
+        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean"])),
+        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["after"]["true"]["mean"] / ps["before"]["mean"])),
+        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp_cmp["after"]["true"]["mean"]
+                                                             / bp_cmp["before"]["mean"])),
         "time_s": time_s,
     }
     results = {
         "experiment": "delta_psoga_bp", "seed_paper": "000", "robocal_version": __version__, "seed": cfg.seed,
-        "quick": bool(quick), "config": asdict(replace(cfg, ipso_strategy=ipso_default)), "interpretation": INTERPRETATION,
+        "quick": cfg == Config.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
         "robot": robot.to_dict(), "true_errors": errors.to_dict(),
         "summary": summary, "paper": PAPER,
         "forty_points": methods,
@@ -472,22 +471,23 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
     paper_red = {ipso_key: P["ipso_40"]["mean_reduction_pct"], "psoga": P["psoga_40"]["mean_reduction_pct"]}
     rows = []
     for k, v in m.items():
-        rows.append({"method": k, "mean before (mm)": v["before"]["mean_mm"], "mean after (mm)": v["after"]["mean_mm"],
-                     "std after (mm)": v["after"]["std_mm"], "max after (mm)": v["after"]["max_mm"],
-                     "reduction %": v["mean_reduction_pct"], "x red. %": v["x_reduction_pct"],
-                     "y red. %": v["y_reduction_pct"], "z red. %": v["z_reduction_pct"],
-                     "made worse": v["points_made_worse"], "no valid corr.": v.get("n_no_valid_correction", 0),
-                     "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
+        a, r = v["after"], v["after"]["reduction_pct"]
+        rows.append({"method": k, "mean before (mm)": v["before"]["mean"], "mean after (mm)": a["mean"],
+                     "std after (mm)": a["std"], "max after (mm)": a["max"],
+                     "reduction %": r["mean"], "x red. %": r["x"], "y red. %": r["y"], "z red. %": r["z"],
+                     "made worse": a["points_made_worse"], "no valid corr.": v.get("n_no_valid_correction", 0),
+                     "model-only after (mm)": f"{a['true']['mean']:.2e}",
                      "paper red. %": paper_red.get(k, "")})
     n = R["network"]
     nrows = []
-    for label, key in (("held-out (all)", "held_out"), (f"Table 7 ({n['table7_points']['bp_predicted']['n_points']} pts)", "table7_points")):
+    for label, key in (("held-out (all)", "held_out"), (f"Table 7 ({n['table7_points']['bp_predicted']['after']['n']} pts)", "table7_points")):
         for meth in ("psoga_optimised", "bp_predicted"):
             v = n[key][meth]
-            nrows.append({"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean_mm"],
-                          "mean after (mm)": v["after"]["mean_mm"], "std after (mm)": v["after"]["std_mm"],
-                          "reduction %": v["mean_reduction_pct"], "made worse": v["points_made_worse"],
-                          "model-only after (mm)": f"{v['model_after']['mean_mm']:.2e}",
+            a = v["after"]
+            nrows.append({"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean"],
+                          "mean after (mm)": a["mean"], "std after (mm)": a["std"],
+                          "reduction %": a["reduction_pct"]["mean"], "made worse": a["points_made_worse"],
+                          "model-only after (mm)": f"{a['true']['mean']:.2e}",
                           "paper red. %": P["psoga_bp_40"]["mean_reduction_pct"] if meth == "bp_predicted"
                           else P["psoga_bp_40"]["psoga_optimised_reduction_pct"]})
     sw = R["budget_sweep"]["by_method"]

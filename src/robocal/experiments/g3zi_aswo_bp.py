@@ -55,19 +55,21 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from .. import __version__
-from ..errors import DataError, IdentifiabilityWarning
-from ..report import error_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
 from ..calibrate.ik import LearnedIK, branch_ik, branch_joints, linear_branch
-from ..nn import torch_threads
-from ..validation import check_seed, check_seed_int
+from ..errors import DataError, IdentifiabilityWarning
+from ..nn import ACTIVATIONS, torch_threads
+from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..validation import Interval, Options, Satisfies, check_seed
+from .base import ExperimentConfig, as_reporter
 
-__all__ = ["G3ziConfig", "PAPER", "INTERPRETATION", "g3zi_branch", "landing_errors", "run"]
+__all__ = ["G3ziConfig", "Config", "PAPER", "INTERPRETATION", "g3zi_branch", "run"]
 
 #: Seed 003's own figures (mm, %), shown beside ours.
 PAPER = {
@@ -130,7 +132,7 @@ INTERPRETATION = {
 
 
 @dataclass(frozen=True)
-class G3ziConfig:
+class G3ziConfig(ExperimentConfig):
     """Configuration of the seed 003 experiment (mm, kg, rad / (N m); degrees where named).
 
     Attributes
@@ -186,25 +188,24 @@ class G3ziConfig:
         on the tool sighted by the same instrument).
     """
 
-    seed: int = 0
     n_samples: int = 3095
     test_size: float = 0.15
     val_fraction: float = 0.1
     dh_error_mm: float = 20.0
     dh_error_deg: float = 0.8
     compliance: float = 6e-8
-    link_mass_kg: tuple = (1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0)
+    link_mass_kg: tuple[float, ...] = (1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0)
     payload_kg: float = 400.0
     noise_mm: float = 1.0
     theta6_0_deg: float = 20.0
     k6: float = 0.3
-    hidden: tuple = (22, 18)
+    hidden: tuple[int, ...] = (22, 18)
     activation: str = "tanh"
     lr: float = 1e-3
     adam_epochs: int = 300
     lbfgs_iter: int = 1500
     patience: int = 200
-    init_methods: tuple = ("ga", "pso", "swo", "aswo")
+    init_methods: tuple[str, ...] = ("ga", "pso", "swo", "aswo")
     init_pop: int = 50
     init_iter: int = 400
     init_bound: float = 1.0
@@ -213,45 +214,42 @@ class G3ziConfig:
     network_input: str = "position"
     attitude_baseline_mm: float = 1000.0
 
-    def __post_init__(self) -> None:
-        from .. import optim
+    _param_constraints: ClassVar[dict] = {
+        "n_samples": [Interval(int, 100, None)],
+        "test_size": [Interval(float, 0.0, 0.5, closed="neither")],
+        "val_fraction": [Interval(float, 0.0, 0.5, closed="left")],
+        **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg",
+                                                     "noise_mm", "init_bound")},
+        "link_mass_kg": [Satisfies(lambda v: len(v) == 7 and all(
+            isinstance(m, (int, float, np.integer, np.floating)) and not isinstance(m, bool) and np.isfinite(m)
+            and m >= 0 for m in v), "a tuple of 7 finite masses >= 0 (kg), one per joint")],
+        "hidden": [Satisfies(lambda v: len(v) > 0 and all(
+            isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
+            "a non-empty tuple of positive integer widths, e.g. hidden=(22, 18) (the seed's layers)")],
+        "activation": [Options(ACTIVATIONS)],
+        "lr": [Interval(float, 0.0, None, closed="neither")],
+        **{k: [Interval(int, 1, None)] for k in ("adam_epochs", "patience", "init_iter", "ik_max_iter")},
+        "lbfgs_iter": [Interval(int, 0, None)],
+        "init_pop": [Interval(int, 5, None)],  # SWO keeps 4 survivors
+        "network_input": [Options(("position", "pose", "pose_nominal"))],
+        "attitude_baseline_mm": [Interval(float, 0.0, None, closed="neither")],
+    }
 
-        check_seed_int(self.seed, "config.seed")
-        hid = tuple(self.hidden) if isinstance(self.hidden, (tuple, list)) else ()
-        if not hid or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hid):
-            raise DataError(f"config.hidden must be a non-empty tuple of positive integer widths, got "
-                            f"{self.hidden!r}; pass e.g. hidden=(22, 18) (the seed's layers).")
-        from ..optim.base import population_names
+    def check(self) -> None:
+        """Cross-field rules: enough held-out targets; weight-search names known, distinct, with SWO and ASWO."""
+        from ..optim import population_names
 
+        if self.n_samples * self.test_size < 10:
+            self._fail(f"n_samples * test_size must give >= 10 held-out targets; got n_samples={self.n_samples}, "
+                       f"test_size={self.test_size}. Raise n_samples or test_size.")
         valid = population_names()  # least-squares methods need residuals, not a weight search
         bad = [m for m in self.init_methods if m not in valid]
         if bad or len(set(self.init_methods)) != len(self.init_methods):
-            raise DataError(f"config.init_methods: unknown or repeated name(s) {bad or list(self.init_methods)}; "
-                            f"each must be one of the population methods {valid}, each at most once.")
-        for k in ("n_samples", "adam_epochs", "lbfgs_iter", "patience", "init_pop", "init_iter", "ik_max_iter"):
-            v = getattr(self, k)
-            if int(v) != v or v < (0 if k == "lbfgs_iter" else 1):
-                raise DataError(f"config.{k} must be a positive integer, got {v!r}.")
-        if not 0 < self.test_size < 0.5:
-            raise DataError(f"config.test_size must lie in (0, 0.5), got {self.test_size}.")
-        if not 0 <= self.val_fraction < 0.5:
-            raise DataError(f"config.val_fraction must lie in [0, 0.5), got {self.val_fraction}.")
-        if self.n_samples * self.test_size < 10 or self.n_samples < 100:
-            raise DataError(f"config.n_samples={self.n_samples} is too small; use >= 100 with >= 10 test samples.")
-        if len(self.link_mass_kg) != 7:
-            raise DataError(f"config.link_mass_kg needs one mass per joint (7), got {len(self.link_mass_kg)}.")
-        if self.network_input not in ("position", "pose", "pose_nominal"):
-            raise DataError(f"config.network_input must be 'position', 'pose' or 'pose_nominal', "
-                            f"got {self.network_input!r}.")
+            self._fail(f"init_methods: unknown or repeated name(s) {bad or list(self.init_methods)}; each must be "
+                       f"one of the population methods {valid}, each at most once.")
         if not {"swo", "aswo"} <= set(self.init_methods):
-            raise DataError(f"config.init_methods must include 'swo' and 'aswo', got {self.init_methods}.")
-        if self.init_pop < 5:
-            raise DataError(f"config.init_pop must be >= 5 (SWO needs 4 survivors), got {self.init_pop}.")
-        if not (np.isfinite(self.attitude_baseline_mm) and self.attitude_baseline_mm > 0):
-            raise DataError(f"config.attitude_baseline_mm must be finite and > 0, got {self.attitude_baseline_mm}.")
-        for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg", "noise_mm", "init_bound"):
-            if not np.isfinite(getattr(self, k)) or getattr(self, k) < 0:
-                raise DataError(f"config.{k} must be finite and >= 0, got {getattr(self, k)}.")
+            self._fail(f"init_methods must include 'swo' and 'aswo' (the seed's comparison); got "
+                       f"{self.init_methods}.")
 
     @classmethod
     def quick(cls, seed: int = 0) -> "G3ziConfig":
@@ -260,8 +258,12 @@ class G3ziConfig:
                    init_iter=25, init_methods=("swo", "aswo"), ik_max_iter=60, theoretical_input=False)
 
 
+#: the module-level name every experiment exposes (robocal.experiments.base)
+Config = G3ziConfig
+
+
 # ----------------------------------------------------------------------------- building blocks
-def g3zi_branch(robot, cfg: G3ziConfig | None = None):
+def g3zi_branch(robot, *, theta6_0_deg: float = 20.0, k6: float = 0.3):
     """The sampled redundancy branch of the ``g3zi`` arm (``INTERPRETATION["branch"]``) as a library branch.
 
     Free coordinates ``u`` = (theta1 rad, theta2 rad, d3 mm) within their limits;
@@ -272,70 +274,38 @@ def g3zi_branch(robot, cfg: G3ziConfig | None = None):
     ----------
     robot : SerialRobot
         The ``g3zi`` arm (7 joints, RRPRRRP), for its limits.
-    cfg : G3ziConfig, optional
-        Holding-rule constants ``theta6_0_deg``, ``k6`` (default the seed's).
+    theta6_0_deg : float
+        Feed-holding angle theta6 at theta2 = 0, degrees (the experiment's
+        ``G3ziConfig.theta6_0_deg``).
+    k6 : float
+        Slope of the holding rule theta6 = theta6_0 - k6 theta2 (``G3ziConfig.k6``).
 
     Returns
     -------
     robocal.kinematics.ik.JointBranch
     """
-    cfg = cfg or G3ziConfig()
     if robot.n_joints != 7 or robot.joint_types != "RRPRRRP":
         raise DataError(f"the branch needs the 7-joint g3zi arm (joint types RRPRRRP), got {robot.joint_types!r}.")
     lim = np.asarray(robot.limits, float)
     span3, span7 = lim[2, 1] - lim[2, 0], lim[6, 1] - lim[6, 0]
     return linear_branch(robot, free=(0, 1, 2),
-                         rules={3: (0.0, {}), 4: (0.0, {0: -1.0}), 5: (np.deg2rad(cfg.theta6_0_deg), {1: -cfg.k6}),
+                         rules={3: (0.0, {}), 4: (0.0, {0: -1.0}), 5: (np.deg2rad(theta6_0_deg), {1: -k6}),
                                 6: (lim[6, 0] - lim[2, 0] * span7 / span3, {2: span7}, span3)})
-
-
-def landing_errors(twin, q_cmd, targets) -> np.ndarray:
-    """Where the true arm lands minus the target, mm; (M, 3).
-
-    Parameters
-    ----------
-    twin : TwinRobot
-    q_cmd : ndarray, shape (M, 7)
-        Commanded joint values.
-    targets : ndarray, shape (M, 3)
-        Target positions in the robot base frame, mm.
-    """
-    return twin.base_frame_positions(q_cmd) - np.asarray(targets, float)
-
-
-def _axis_stats(err: np.ndarray) -> dict:
-    """Landing-error statistics of ``err`` (M, 3) mm.
-
-    ``rmse``, ``std``, ``max``, ``mean``, ``n`` (the ARCHITECTURE stage contract,
-    :func:`robocal.report.error_stats`) are of the Euclidean landing error, mm;
-    the per-axis and ``*_euclidean_mm`` keys are kept beside them.
-    """
-    a = np.abs(err)
-    e = np.linalg.norm(err, axis=1)
-    return {**error_stats(err), "mean_abs_mm": dict(zip("xyz", a.mean(0).tolist())),
-            "max_abs_mm": dict(zip("xyz", a.max(0).tolist())),
-            "range_mm": {ax: [float(err[:, i].min()), float(err[:, i].max())] for i, ax in enumerate("xyz")},
-            "mean_euclidean_mm": float(e.mean()), "rmse_euclidean_mm": float(np.sqrt(np.mean(e**2))),
-            "max_euclidean_mm": float(e.max())}
 
 
 # ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
-        config: G3ziConfig | None = None) -> dict:
+def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=None) -> dict:
     """Run seed 003 end to end and write ``results.json``, ``tables.md`` and figures.
 
     Parameters
     ----------
+    config : G3ziConfig, optional
+        ``None`` is the full size ``G3ziConfig()``; ``G3ziConfig.quick(seed)`` the smoke size.
     out_dir : str or Path
         Output folder (created).
-    quick : bool
-        Reduced sizes (:meth:`G3ziConfig.quick`).
-    seed : int
-        Master seed (ignored when ``config`` is given).
-    progress : bool
-        Print one line per stage.
-    config : G3ziConfig, optional
+    reporter : Reporter or callable, optional
+        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
 
     Torch runs on one thread inside (restored afterwards), so the numbers do
     not depend on the machine's core count.
@@ -350,14 +320,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     from ..robots import get
     from ..simulate import make_twin
 
-    cfg = config or (G3ziConfig.quick(seed) if quick else G3ziConfig(seed=seed))
+    cfg = G3ziConfig.resolve(config)
+    rep = as_reporter(reporter)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-
-    def say(msg: str) -> None:
-        if progress:
-            print(f"[seed 003 g3zi] {time.perf_counter() - t_start:6.1f}s  {msg}", flush=True)
 
     root = check_seed(cfg.seed)
     s_twin, s_data, s_split, s_noise, s_net = (int(v) for v in root.integers(0, 2**31 - 1, 5))
@@ -371,7 +338,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
                       compliance=0.0, noise_mm=0.0, seed=s_twin)
 
     # ---- data set ---------------------------------------------------------------------------
-    branch = g3zi_branch(nominal, cfg)
+    branch = g3zi_branch(nominal, theta6_0_deg=cfg.theta6_0_deg, k6=cfg.k6)
     q = branch_joints(branch, cfg.n_samples, seed=s_data)
     p_meas = twin.measure(q, seed=s_noise)
     p_true = twin.true_values(q)
@@ -389,7 +356,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     trall = np.sort(trall)
     fk_err = p_true - p_theo
     grav = twin.base_frame_positions(q) - rigid.base_frame_positions(q)
-    say(f"data: {cfg.n_samples} samples ({len(tr)} train, {len(va)} validation, {n_test} test); forward error "
+    rep.log(f"data: {cfg.n_samples} samples ({len(tr)} train, {len(va)} validation, {n_test} test); forward error "
         f"mean |.| = {np.abs(fk_err).mean(0).round(1).tolist()} mm, gravity part {np.abs(grav).mean(0).round(1).tolist()} mm")
 
     targets = p_true[te]
@@ -402,10 +369,10 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     # ---- before: nominal IK (the seed's Jacobi iteration method) ----------------------------
     t0 = time.perf_counter()
     q_nom, ok_nom = branch_ik(nominal, targets, branch, u_start, max_iter=cfg.ik_max_iter)
-    errs["before"] = landing_errors(twin, q_nom, targets)
-    methods["before"] = {**_axis_stats(errs["before"]), "ik_converged": int(ok_nom.sum())}
+    errs["before"] = twin.base_frame_positions(q_nom) - targets  # landed minus target, mm
+    methods["before"] = {**landing_stats(errs["before"], before=errs["before"]), "ik_converged": int(ok_nom.sum())}
     timings["nominal_ik_s"] = time.perf_counter() - t0
-    say(f"before (nominal IK): mean |e| = {np.abs(errs['before']).mean(0).round(2).tolist()} mm")
+    rep.log(f"before (nominal IK): mean |e| = {np.abs(errs['before']).mean(0).round(2).tolist()} mm")
 
     # ---- forward error model: geometric calibration, then its IK ----------------------------
     t0 = time.perf_counter()
@@ -414,14 +381,15 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         cal = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh",
                                   max_iter=100).fit(q[trall], p_meas[trall])
     q_cal, ok_cal = branch_ik(cal.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
-    errs["calibrated_ik"] = landing_errors(twin, q_cal, targets)
+    errs["calibrated_ik"] = twin.base_frame_positions(q_cal) - targets
     cal_resid = p_meas[te] - cal.predict(q[te])
-    methods["calibrated_ik"] = {**_axis_stats(errs["calibrated_ik"]), "ik_converged": int(ok_cal.sum()),
+    methods["calibrated_ik"] = {**landing_stats(errs["calibrated_ik"], before=errs["before"]),
+                                "ik_converged": int(ok_cal.sum()),
                                 "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum(cal_resid**2, 1)))),
                                 "forward_model_train_rmse_mm": float(cal.train_rmse_),
                                 "n_identified": len(cal.identified_)}
     timings["calibration_ik_s"] = time.perf_counter() - t0
-    say(f"calibrated-model IK: mean |e| = {np.abs(errs['calibrated_ik']).mean(0).round(2).tolist()} mm "
+    rep.log(f"calibrated-model IK: mean |e| = {np.abs(errs['calibrated_ik']).mean(0).round(2).tolist()} mm "
         f"(forward model held-out RMSE {methods['calibrated_ik']['forward_model_test_rmse_mm']:.1f} mm)")
 
     # ---- networks ----------------------------------------------------------------------------
@@ -448,11 +416,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         q_hat = ik.predict(targets if query_att is None else np.hstack([targets, query_att]))
         outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
         q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
-        errs[name] = landing_errors(twin, q_cmd, targets)
+        errs[name] = twin.base_frame_positions(q_cmd) - targets
         dq = q_cmd - q[te]
         ys = net.y_scaler
         mse_std = float(np.mean(((q_hat - q[te]) / ys.scale) ** 2))
-        methods[name] = {**_axis_stats(errs[name]), "n_outside_limits": int(outside.sum()),
+        methods[name] = {**landing_stats(errs[name], before=errs["before"]), "n_outside_limits": int(outside.sum()),
                          "test_mse_standardised": mse_std,
                          "joint_error_range": {"theta1_deg": np.rad2deg([dq[:, 0].min(), dq[:, 0].max()]).tolist(),
                                                "theta2_deg": np.rad2deg([dq[:, 1].min(), dq[:, 1].max()]).tolist(),
@@ -468,33 +436,30 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
             inits[name] = info["history_best"]
         nets[name] = net
         timings[f"{name}_s"] = time.perf_counter() - t0
-        say(f"{name}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm, "
+        rep.log(f"{name}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm, "
             f"{methods[name]['train_time_s']:.1f}s")
 
     # ---- summary -----------------------------------------------------------------------------
-    b = np.abs(errs["before"]).mean(0)
-    for name, m in methods.items():
-        a = np.abs(errs[name]).mean(0)
-        m["reduction_pct"] = dict(zip("xyz", (100.0 * (1.0 - a / b)).tolist()))
-        m["euclidean_reduction_pct"] = float(100.0 * (1.0 - m["mean_euclidean_mm"] / methods["before"]["mean_euclidean_mm"]))
+    # every method's landing_stats: Euclidean rmse/std/max/mean, per-axis mean_abs/max_abs/min/max, and
+    # reduction_pct against the nominal IK (mean, max, std, rmse of the Euclidean error; x, y, z of mean |e|)
     summary: dict[str, float] = {
-        "before_mean_error_mm": methods["before"]["mean_euclidean_mm"],
-        "calibrated_ik_mean_error_mm": methods["calibrated_ik"]["mean_euclidean_mm"],
-        "bp_mean_error_mm": methods["bp"]["mean_euclidean_mm"],
-        "swo_bp_mean_error_mm": methods["swo_bp"]["mean_euclidean_mm"],
-        "aswo_bp_mean_error_mm": methods["aswo_bp"]["mean_euclidean_mm"],
+        "before_mean_error_mm": methods["before"]["mean"],
+        "calibrated_ik_mean_error_mm": methods["calibrated_ik"]["mean"],
+        "bp_mean_error_mm": methods["bp"]["mean"],
+        "swo_bp_mean_error_mm": methods["swo_bp"]["mean"],
+        "aswo_bp_mean_error_mm": methods["aswo_bp"]["mean"],
     }
     if "aswo_bp_theoretical" in methods:
-        summary["aswo_bp_theoretical_mean_error_mm"] = methods["aswo_bp_theoretical"]["mean_euclidean_mm"]
+        summary["aswo_bp_theoretical_mean_error_mm"] = methods["aswo_bp_theoretical"]["mean"]
     for ax in "xyz":
-        summary[f"before_mean_abs_{ax}_mm"] = methods["before"]["mean_abs_mm"][ax]
-        summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["mean_abs_mm"][ax]
+        summary[f"before_mean_abs_{ax}_mm"] = methods["before"]["axis"][ax]["mean_abs"]
+        summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["axis"][ax]["mean_abs"]
         for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik"):
             summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
     bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
     for name in bp_names[1:]:
         summary[f"{name}_init_mse"] = methods[name]["init_mse_after"]
-        summary.setdefault(f"{name}_mean_error_mm", methods[name]["mean_euclidean_mm"])
+        summary.setdefault(f"{name}_mean_error_mm", methods[name]["mean"])
     for name in bp_names:  # validation MSE after the Adam phase alone (before L-BFGS)
         summary[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
     summary["forward_error_mean_mm"] = float(np.linalg.norm(fk_err, axis=1).mean())
@@ -503,7 +468,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
 
     results = {
         "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "seed": cfg.seed,
-        "quick": bool(quick), "config": asdict(cfg), "interpretation": INTERPRETATION, "paper": PAPER,
+        "quick": cfg == G3ziConfig.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
+        "paper": PAPER,
         "network_input_note": _INPUT_NOTE[cfg.network_input],
         "twin": twin.truth(), "summary": summary, "methods": methods,
         "data": {"n_samples": cfg.n_samples, "n_train": int(len(tr)), "n_val": int(len(va)), "n_test": int(n_test),
@@ -518,7 +484,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     write_json_atomic(out / "results.json", results)  # first: a table or figure failure cannot lose the results
     _write_tables(out, results)
     _write_figures(out, results, errs)
-    say(f"done in {summary['time_s']:.1f}s -> {out / 'results.json'}")
+    rep.log(f"done in {summary['time_s']:.1f}s -> {out / 'results.json'}")
     return results
 
 
@@ -556,9 +522,9 @@ def _write_tables(out: Path, R: dict) -> None:
     P, M = R["paper"], R["methods"]
     rows = []
     for k, m in M.items():
-        a, red = m["mean_abs_mm"], m["reduction_pct"]
-        rows.append({"method": _label(k), "mean abs ex": a["x"], "mean abs ey": a["y"], "mean abs ez": a["z"],
-                     "mean eucl.": m["mean_euclidean_mm"], "max eucl.": m["max_euclidean_mm"],
+        a, red = m["axis"], m["reduction_pct"]
+        rows.append({"method": _label(k), "mean abs ex": a["x"]["mean_abs"], "mean abs ey": a["y"]["mean_abs"],
+                     "mean abs ez": a["z"]["mean_abs"], "mean eucl.": m["mean"], "max eucl.": m["max"],
                      "red. x %": red["x"], "red. y %": red["y"], "red. z %": red["z"]})
     pb, pa, pt, pr = P["before_mean_abs_mm"], P["aswo_bp_mean_abs_mm"], P["theoretical_input_mean_abs_mm"], P["reduction_pct"]
     rows.append({"method": "paper: Jacobi iteration (before)", "mean abs ex": pb["x"], "mean abs ey": pb["y"],
@@ -571,7 +537,7 @@ def _write_tables(out: Path, R: dict) -> None:
     t2 = []
     for k in [k for k in M if k.endswith("bp")]:
         m = M[k]
-        j, r = m["joint_error_range"], m["range_mm"]
+        j, r = m["joint_error_range"], {ax: [v["min"], v["max"]] for ax, v in m["axis"].items()}
         f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
         t2.append({"model": _label(k), "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
                    "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",

@@ -12,25 +12,34 @@ are not public:
    transforms tracker data there, its equations 1-2) with tracker noise.
 2. Poses: a Latin hypercube in the seed's sampling space (Table 2): a
    400 x 600 x 300 mm box (X, Y, Z) and +-15 deg on each of u, v, w around a
-   tool pointing down. Each pose is solved by batched DLS inverse kinematics
-   of the nominal robot from one reference configuration (one IK branch, as a
-   controller would). The network input is the commanded pose
-   ``(x, y, z, u, v, w)``: mm, and radians relative to the reference
-   orientation (``R = Rz(w) Ry(v) Rx(u)`` of the rotation from the reference),
-   the output the measured position error ``E = p_measured - p_commanded``
-   (mm, 3 components).
-3. Base load (seed 60 kg, 1500 training poses): a 6 x 13 ReLU DNN
-   (:class:`robocal.nn.models.DNN`, the seed's Bayesian-search pick) trained
-   from random (He) weights, and the same network whose initial weights the
-   osprey optimisation algorithm chose (``robocal.optim`` "ooa" through
-   :func:`robocal.nn.population.init_weights_with_optimizer`), then the same
-   gradient training (OOA-DNN).
+   tool pointing down (:func:`robocal.calibrate.poses.sample_box_poses`). Each
+   pose is solved by batched DLS inverse kinematics of the nominal robot from
+   one reference configuration (one IK branch, as a controller would). The
+   network input is the commanded pose ``(x, y, z, u, v, w)``: mm, and radians
+   relative to the reference orientation (``R = R_ref Rz(w) Ry(v) Rx(u)``,
+   :func:`robocal.calibrate.poses.relative_pose_features`), the output the
+   measured position error ``E = p_measured - p_commanded`` (mm, 3 components).
+   The models are :class:`robocal.calibrate.ErrorCompensator` with
+   ``inputs="pose"``: they take the target frames and compute these features.
+3. Base load (seed 60 kg, 1500 training poses), the seed's four models
+   (its Table 5): a 6 x 13 ReLU DNN (:class:`robocal.nn.models.DNN`, the
+   seed's Bayesian-search pick) trained from random (He) weights; the same
+   network whose initial weights the osprey optimisation algorithm chose
+   (``robocal.optim`` "ooa", through :func:`robocal.nn.population.init_weights_with_optimizer`),
+   then the same gradient training (OOA-DNN); the same with particle swarm
+   optimisation ("pso", same population, iterations and box: PSO-DNN); and an
+   extreme learning machine (:class:`robocal.nn.ELM`, one random sigmoid
+   hidden layer, output weights by ridge regression; its size and penalty
+   chosen by validation MSE, since the seed's Table 4 with its parameters was
+   lost).
 4. Compensation (seed: "the theoretical values adjusted inversely with their
    predicted errors"): the command sent for a target pose is the target
    position minus the predicted error, orientation unchanged; the nominal IK
    turns it into joint commands, the TRUE twin at that load executes them and
-   the tracker measures where the tool lands. Errors are Euclidean distances
-   to the target (mean, max, std and reduction %), on held-out poses.
+   the tracker measures where the tool lands
+   (:func:`robocal.calibrate.poses.landing_errors`). Errors are Euclidean
+   distances to the target (:func:`robocal.report.landing_stats`: mean, max,
+   std with ddof 0, reduction %), on held-out poses.
 5. Heavier load (seed 120 kg): few target-load samples. Compared: the source
    OOA-DNN applied as is, a DNN trained from scratch on the few samples, and
    transfer (:func:`robocal.nn.transfer.fine_tune` of the source model, the
@@ -38,28 +47,28 @@ are not public:
    200). A sweep over the number of target-load samples, repeated over
    sample draws, gives the gain of transfer over scratch.
 
-Units: mm, radians inside, degrees only in tables; kg.
+Units: mm, radians inside, degrees only in the configuration and tables; kg.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from .. import __version__
-from ..errors import DataError, UnreachableError
-from ..kinematics.frames import matrix_to_rpy, pose_to_matrix, rpy_to_matrix
-from ..report import markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
-from ..nn import torch_threads
+from ..errors import UnreachableError
+from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, torch_threads
 from ..nn.transfer import STRATEGIES
-from ..validation import check_seed, check_seed_int
+from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..validation import Interval, Options, Satisfies
+from .base import ExperimentConfig, as_reporter
 
-__all__ = ["HeavyLoadConfig", "PAPER", "sample_poses", "pose_features", "landing_errors", "error_stats", "run"]
+__all__ = ["HeavyLoadConfig", "Config", "PAPER", "INTERPRETATION", "BASE_MODELS", "run"]
 
 #: Seed 004's own figures (%, mm), shown beside ours. Its Tables 3, 5 and 6
 #: (absolute errors) were lost in text extraction; the percentages and
@@ -70,6 +79,9 @@ PAPER = {
     "n_train": 1500,
     "n_test": 100,
     "hidden": "6 x 13",
+    "base_load_models": "OOA-DNN, DNN, PSO-DNN, ELM",
+    "base_load_ranking": "OOA-DNN has the smallest mean error, error range and std of the four (Table 5 lost; "
+                         "only OOA-DNN's reductions are quoted)",
     "ooa_dnn_mean_reduction_pct": 92.1,
     "ooa_dnn_max_reduction_pct": 91.5,
     "ooa_dnn_std_reduction_pct": 91.0,
@@ -90,26 +102,57 @@ INTERPRETATION = {
             "gravity and payload + tracker noise) stands in; its load sensitivity is set so that 60 -> 120 kg adds "
             "about the seed's 0.4 mm of mean error",
     "input": "commanded pose (x, y, z, u, v, w); u, v, w are the roll-pitch-yaw angles of the rotation from the "
-             "reference orientation (tool pointing down), so the +-15 deg ranges are continuous",
+             "reference orientation (tool pointing down), so the +-15 deg ranges are continuous "
+             "(ErrorCompensator(inputs='pose', reference_rpy=reference))",
     "compensation": "one-shot: command = target position - predicted error (orientation unchanged), as the seed",
     "ooa_init": "OOA searches the network's weight vector in [-bound, bound]^n_weights for the lowest training MSE "
                 "(population evaluated in one batch); gradient training (Adam, same budget as the random-init "
                 "DNN) starts from its best",
+    "pso_init": "PSO-DNN: the same weight search with the registry's 'pso' and the same population, iterations and "
+                "box as OOA (equal budgets), then the same gradient training",
+    "elm": "extreme learning machine: one hidden layer of random U(-1, 1) weights and biases on standardised "
+           "inputs, sigmoid, output weights by ridge regression; the hidden size and ridge penalty are chosen per "
+           "training by validation MSE (the same val_fraction as the DNNs' early stopping) from the config's "
+           "grids, then refitted on all training poses. The seed gives no ELM parameters",
     "scratch": "the from-scratch DNN on the few target-load samples gets the base-load training configuration "
                "(random He init, same network)",
     "transfer": "robocal.nn.transfer.fine_tune of the source OOA-DNN with the source scalers, the seed's "
                 "freeze-then-unfreeze strategy (hidden layers frozen for the first unfreeze_epoch iterations)",
-    "table_parameters": "the seed's Table 4 (algorithm parameters) was lost; Adam, learning rate and OOA "
-                        "population/iterations are ours (config)",
+    "table_parameters": "the seed's Table 4 (algorithm parameters) was lost; Adam, learning rate, OOA/PSO "
+                        "population/iterations and the ELM grids are ours (config)",
 }
+
+#: base-load models: result key -> (table label, ErrorCompensator init of the DNN, or None for the ELM)
+BASE_MODELS = {"dnn": ("DNN (random init)", "he"), "ooa_dnn": ("OOA-DNN", "ooa"), "pso_dnn": ("PSO-DNN", "pso"),
+               "elm": ("ELM", None)}
+
+
+def _finite_numbers(n: int | None = None, low: float | None = None):
+    def ok(v) -> bool:
+        return (isinstance(v, tuple) and len(v) > 0 and (n is None or len(v) == n)
+                and all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+                        and np.isfinite(x) and (low is None or x >= low) for x in v))
+    return ok
+
+
+def _positive_ints(min_value: int = 1):
+    return lambda v: (isinstance(v, tuple) and len(v) > 0 and all(
+        isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= min_value for h in v))
+
+
+def _box_ok(v) -> bool:
+    b = np.asarray(v, float)
+    return b.shape == (2, 3) and bool(np.all(np.isfinite(b))) and bool(np.all(b[0] < b[1]))
 
 
 @dataclass(frozen=True)
-class HeavyLoadConfig:
+class HeavyLoadConfig(ExperimentConfig):
     """Configuration of the seed 004 experiment (mm, kg; degrees at the border).
 
     Attributes
     ----------
+    seed : int
+        Master seed: twin errors, poses, noise, networks.
     tool_mm : tuple of 3 floats
         Gripper offset from the flange, mm (the payload sits at this point).
     box_mm : ((x0, y0, z0), (x1, y1, z1))
@@ -133,7 +176,11 @@ class HeavyLoadConfig:
         OOA-DNN by validation MSE is the transfer source (the seed keeps the best-scoring model).
     hidden, activation : network (seed: 6 hidden layers of 13).
     epochs, lr, batch_size, patience, val_fraction : base-load training (Adam).
-    ooa_pop, ooa_iter, ooa_bound : OOA initial-weight search.
+    ooa_pop, ooa_iter, ooa_bound : initial-weight search of OOA-DNN and PSO-DNN (the same budget for both).
+    elm_hidden, elm_alpha : tuples
+        ELM hidden sizes and ridge penalties searched (by validation MSE) per training.
+    elm_activation : str
+        ELM hidden activation.
     fine_tune_epochs, unfreeze_epoch, fine_tune_lr, strategy : transfer (seed: 500, 200).
     strategy_n : int
         Target-load samples of the comparison of the three fine-tuning strategies (seed: 300).
@@ -163,6 +210,9 @@ class HeavyLoadConfig:
     ooa_pop: int = 30
     ooa_iter: int = 50
     ooa_bound: float = 1.0
+    elm_hidden: tuple[int, ...] = (100, 200, 400, 800)
+    elm_alpha: tuple[float, ...] = (1e-4, 1e-2, 1.0, 100.0)
+    elm_activation: str = "sigmoid"
     fine_tune_epochs: int = 500
     unfreeze_epoch: int = 200
     fine_tune_lr: float = 1e-3
@@ -174,58 +224,79 @@ class HeavyLoadConfig:
     link_mass_kg: tuple[float, ...] = (300.0, 250.0, 150.0, 40.0, 20.0, 10.0)
     noise_mm: float = 0.03
 
-    def __post_init__(self) -> None:
-        for k in ("n_train", "n_test", "n_repeats", "n_source_repeats", "epochs", "ooa_pop", "ooa_iter",
-                  "fine_tune_epochs"):
-            v = getattr(self, k)
-            if int(v) != v or v < 1:
-                raise DataError(f"config.{k} must be a positive integer, got {v!r}.")
-        if not self.transfer_sizes or min(self.transfer_sizes) < 5:
-            raise DataError(f"config.transfer_sizes must hold sizes >= 5, got {self.transfer_sizes}.")
+    _param_constraints: ClassVar[dict] = {
+        **{k: [Interval(int, 1, None)] for k in ("n_train", "n_test", "n_repeats", "n_source_repeats", "epochs",
+                                                 "ooa_pop", "ooa_iter", "fine_tune_epochs", "batch_size",
+                                                 "patience")},
+        "tool_mm": [Satisfies(_finite_numbers(3), "three finite numbers (x, y, z), mm")],
+        "box_mm": [Satisfies(_box_ok, "((x0, y0, z0), (x1, y1, z1)) in mm with min < max on every axis")],
+        "reference_rpy_deg": [Satisfies(_finite_numbers(3), "three finite angles (rx, ry, rz), degrees")],
+        "orientation_half_range_deg": [Interval(float, 0.0, 90.0, closed="neither")],
+        "base_payload_kg": [Interval(float, 0.0, None)],
+        "heavy_payload_kg": [Interval(float, 0.0, None)],
+        "transfer_sizes": [Satisfies(_positive_ints(5), "a non-empty tuple of sizes >= 5")],
+        "transfer_main": [Interval(int, 5, None)],
+        "hidden": [Satisfies(_positive_ints(), "a non-empty tuple of positive layer widths, e.g. (13,) * 6")],
+        "activation": [Options(ACTIVATIONS)],
+        "lr": [Interval(float, 0.0, None, closed="neither")],
+        "fine_tune_lr": [Interval(float, 0.0, None, closed="neither")],
+        "val_fraction": [Interval(float, 0.0, 0.5, closed="right")],
+        "ooa_bound": [Interval(float, 0.0, None, closed="neither")],
+        "elm_hidden": [Satisfies(_positive_ints(), "a non-empty tuple of positive hidden sizes, e.g. (100, 200)")],
+        "elm_alpha": [Satisfies(_finite_numbers(low=0.0), "a non-empty tuple of ridge penalties >= 0")],
+        "elm_activation": [Options(ELM_ACTIVATIONS)],
+        "unfreeze_epoch": [Interval(int, 0, None)],
+        "strategy": [Options(STRATEGIES)],
+        "strategy_n": [Interval(int, 5, None)],
+        **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "noise_mm")},
+        "link_mass_kg": [Satisfies(_finite_numbers(6, 0.0), "six finite link masses >= 0, kg")],
+    }
+
+    def check(self) -> None:
+        """Cross-field rules: the headline size is swept, loads increase, fine-tuning unfreezes, the strategy
+        comparison draws from the target-load pool."""
         if self.transfer_main not in self.transfer_sizes:
-            raise DataError(f"config.transfer_main={self.transfer_main} must be one of transfer_sizes "
-                            f"{self.transfer_sizes}; add it there.")
-        if self.strategy not in STRATEGIES:
-            raise DataError(f"config.strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}.")
-        if not 5 <= int(self.strategy_n) <= max(self.transfer_sizes):
-            raise DataError(f"config.strategy_n must be in 5..max(transfer_sizes)={max(self.transfer_sizes)} "
-                            f"(it draws from the same target-load pool), got {self.strategy_n}.")
-        if not 0 <= self.base_payload_kg < self.heavy_payload_kg:
-            raise DataError(f"config loads must satisfy 0 <= base_payload_kg < heavy_payload_kg, got "
-                            f"{self.base_payload_kg} and {self.heavy_payload_kg}.")
-        if not 0 < self.orientation_half_range_deg < 90:
-            raise DataError(f"config.orientation_half_range_deg must be in (0, 90), got {self.orientation_half_range_deg}.")
-        if int(self.unfreeze_epoch) != self.unfreeze_epoch or not 0 <= self.unfreeze_epoch < self.fine_tune_epochs:
-            raise DataError(f"config.unfreeze_epoch must be an integer in 0..fine_tune_epochs-1="
-                            f"{int(self.fine_tune_epochs) - 1} (freeze then unfreeze would otherwise never unfreeze "
-                            f"and quietly become 'freeze'), got {self.unfreeze_epoch!r}; lower unfreeze_epoch or "
-                            "raise fine_tune_epochs.")
-        if not 0.0 < float(self.val_fraction) <= 0.5:
-            raise DataError(f"config.val_fraction must be in (0, 0.5] (the validation split drives early stopping "
-                            f"and the choice of the transfer source), got {self.val_fraction!r}; use e.g. 0.1.")
-        b = np.asarray(self.box_mm, float)
-        if b.shape != (2, 3) or np.any(b[0] >= b[1]):
-            raise DataError(f"config.box_mm must be ((x0, y0, z0), (x1, y1, z1)) with min < max, got {self.box_mm}.")
+            self._fail(f"transfer_main={self.transfer_main} must be one of transfer_sizes {self.transfer_sizes}; "
+                       "add it there.")
+        if not self.base_payload_kg < self.heavy_payload_kg:
+            self._fail(f"loads must satisfy base_payload_kg < heavy_payload_kg, got {self.base_payload_kg} and "
+                       f"{self.heavy_payload_kg}.")
+        if not self.unfreeze_epoch < self.fine_tune_epochs:
+            self._fail(f"unfreeze_epoch must be an integer in 0..fine_tune_epochs-1={self.fine_tune_epochs - 1} "
+                       "(freeze then unfreeze would otherwise never unfreeze and quietly become 'freeze'), got "
+                       f"{self.unfreeze_epoch!r}; lower unfreeze_epoch or raise fine_tune_epochs.")
+        if self.strategy_n > max(self.transfer_sizes):
+            self._fail(f"strategy_n must be in 5..max(transfer_sizes)={max(self.transfer_sizes)} (it draws from the "
+                       f"same target-load pool), got {self.strategy_n}.")
 
     @classmethod
-    def quick(cls) -> "HeavyLoadConfig":
+    def quick(cls, seed: int = 0) -> "HeavyLoadConfig":
         """Reduced sizes for tests: 3 heavy-load draws (the median of one draw at 20 samples is not a
-        result: one unlucky draw doubled it), about 45 s on one core."""
-        return cls(n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=3,
-                   n_source_repeats=1, epochs=600, patience=200, ooa_pop=16, ooa_iter=10, fine_tune_epochs=300,
-                   unfreeze_epoch=100, strategy_n=100)
+        result: one unlucky draw doubled it), about a minute on one core."""
+        return cls(seed=seed, n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=3,
+                   n_source_repeats=1, epochs=600, patience=200, ooa_pop=16, ooa_iter=10, elm_hidden=(50, 200),
+                   elm_alpha=(1e-2, 1.0), fine_tune_epochs=300, unfreeze_epoch=100, strategy_n=100)
 
 
-# ----------------------------------------------------------------------------- poses
+#: the module-level name every experiment exposes (robocal.experiments.base)
+Config = HeavyLoadConfig
+
+
+# ----------------------------------------------------------------------------- robot and poses
 def _robot(cfg: HeavyLoadConfig):
     from ..robots import get
 
     return get("heavy6").replace(tool=np.asarray(cfg.tool_mm, float))
 
 
+def _reference_rpy(cfg: HeavyLoadConfig) -> tuple[float, float, float]:
+    return tuple(float(a) for a in np.deg2rad(cfg.reference_rpy_deg))
+
+
 def _reference_q(robot, cfg: HeavyLoadConfig) -> np.ndarray:
     """IK of the box centre with the reference orientation, from an elbow-up, non-flipped wrist start; (6,)."""
-    from ..simulate.sampling import ik_dls
+    from ..kinematics.frames import pose_to_matrix
+    from ..kinematics.ik import ik_dls
 
     b = np.asarray(cfg.box_mm, float)
     T = pose_to_matrix(np.concatenate([b.mean(axis=0), np.deg2rad(cfg.reference_rpy_deg)])[None])
@@ -236,167 +307,39 @@ def _reference_q(robot, cfg: HeavyLoadConfig) -> np.ndarray:
     return q[0]
 
 
-def sample_poses(robot, n: int, cfg: HeavyLoadConfig, q_ref, seed=None) -> tuple[np.ndarray, np.ndarray]:
-    """Latin hypercube of target poses in the seed's sampling space, solved on one IK branch.
+# ----------------------------------------------------------------------------- models
+def _dnn(cfg: HeavyLoadConfig, seed: int, init: str):
+    """The seed's 6 x 13 DNN as a pose-input ErrorCompensator; ``init`` "he" (random) or a weight-search method."""
+    from ..calibrate import ErrorCompensator
 
-    Parameters
-    ----------
-    robot : SerialRobot
-        Nominal robot.
-    n : int
-        Poses wanted.
-    cfg : HeavyLoadConfig
-    q_ref : ndarray, shape (6,)
-        IK start for every pose (keeps all on one branch), rad.
-    seed : int, Generator or None
-
-    Returns
-    -------
-    q : ndarray, shape (n, 6)
-        Nominal joint commands, rad.
-    T : ndarray, shape (n, 4, 4)
-        Target tool frames (mm).
-    """
-    from scipy.stats import qmc
-
-    from ..simulate.sampling import ik_dls
-
-    rng = check_seed(seed)
-    b = np.asarray(cfg.box_mm, float)
-    h = np.deg2rad(cfg.orientation_half_range_deg)
-    m = int(n) + max(5, int(0.05 * n))
-    u = qmc.LatinHypercube(d=6, rng=rng).random(m)
-    pos = b[0] + u[:, :3] * (b[1] - b[0])
-    rel = (2.0 * u[:, 3:] - 1.0) * h
-    R = rpy_to_matrix(np.deg2rad(cfg.reference_rpy_deg))[None] @ rpy_to_matrix(rel)
-    T = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
-    T[:, :3, :3] = R
-    T[:, :3, 3] = pos
-    q, ok = ik_dls(robot, T, q_ref[None])
-    near = np.all(np.abs(q - q_ref) < np.deg2rad(90.0), axis=1)
-    keep = np.flatnonzero(ok & near)[: int(n)]
-    if keep.size < n:
-        raise UnreachableError(f"only {keep.size} of {n} poses in config.box_mm were reached on one IK branch; "
-                               "move or shrink the box or the orientation range.")
-    return q[keep], T[keep]
+    ip = dict(pop_size=cfg.ooa_pop, max_iter=cfg.ooa_iter, bound=cfg.ooa_bound) if init != "he" else None
+    return ErrorCompensator(model="dnn", inputs="pose", reference_rpy=_reference_rpy(cfg), hidden=tuple(cfg.hidden),
+                            activation=cfg.activation, init=init, epochs=cfg.epochs, lr=cfg.lr,
+                            batch_size=cfg.batch_size, val_fraction=cfg.val_fraction, patience=cfg.patience,
+                            init_params=ip, seed=seed)
 
 
-def pose_features(T, cfg: HeavyLoadConfig) -> np.ndarray:
-    """The seed's network input (x, y, z, u, v, w) of tool frames.
+def _elm(cfg: HeavyLoadConfig, n_hidden: int, alpha: float, seed: int):
+    from ..calibrate import ErrorCompensator
 
-    Parameters
-    ----------
-    T : ndarray, shape (M, 4, 4)
-        Commanded tool frames, mm.
-    cfg : HeavyLoadConfig
-
-    Returns
-    -------
-    ndarray, shape (M, 6)
-        Position (mm) and the roll-pitch-yaw angles (rad) of the rotation from
-        the reference orientation (``R_ref^T R``).
-    """
-    T = np.asarray(T, float)
-    Rr = rpy_to_matrix(np.deg2rad(cfg.reference_rpy_deg))
-    rel = np.einsum("ji,mjk->mik", Rr, T[:, :3, :3])
-    return np.concatenate([T[:, :3, 3], matrix_to_rpy(rel)], axis=1)
+    return ErrorCompensator(model="elm", inputs="pose", reference_rpy=_reference_rpy(cfg), hidden=int(n_hidden),
+                            activation=cfg.elm_activation, model_params={"alpha": float(alpha)}, seed=seed)
 
 
-def landing_errors(twin, robot, T_target, q_target, correction, payload_kg: float, seed, *,
-                   return_true: bool = False):
-    """Command ``target - correction``, execute on the true twin, measure the landing error.
-
-    Parameters
-    ----------
-    twin : TwinRobot
-    robot : SerialRobot
-        Nominal robot (its IK turns the command into joints).
-    T_target : ndarray, shape (M, 4, 4)
-        Target tool frames, mm.
-    q_target : ndarray, shape (M, 6)
-        Nominal IK of the targets (start of the command's IK), rad.
-    correction : ndarray, shape (M, 3) or None
-        Predicted position error subtracted from the target position, mm (None: no compensation).
-    payload_kg : float
-    seed : int or Generator
-        Tracker noise.
-    return_true : bool
-        Also return the noise-free landing error (what the tracker noise hides).
-
-    Returns
-    -------
-    ndarray, shape (M, 3)
-        Measured landing position minus target position, mm.
-    ndarray, shape (M, 3)
-        Noise-free landing error, mm (only with ``return_true``).
-    """
-    from ..simulate.sampling import ik_dls
-
-    if correction is None:
-        q = q_target
-    else:
-        Tc = np.array(T_target, float, copy=True)
-        Tc[:, :3, 3] -= np.asarray(correction, float)
-        q, ok = ik_dls(robot, Tc, q_target)
-        if not ok.all():
-            raise UnreachableError(f"{int((~ok).sum())} of {len(ok)} compensated commands (target - predicted error) "
-                                   "have no IK solution near their target; shrink config.box_mm or "
-                                   "config.orientation_half_range_deg to keep the poses away from the workspace "
-                                   "border, or check that the predicted errors are of the size of the robot's "
-                                   "(mm, not m).")
-    p = T_target[:, :3, 3]
-    measured = twin.measure(q, payload_kg=payload_kg, seed=seed) - p
-    if return_true:
-        return measured, twin.base_frame_positions(q, payload_kg=payload_kg) - p
-    return measured
-
-
-def error_stats(e, before=None, e_true=None) -> dict:
-    """Mean, max, std and RMS of Euclidean errors (mm), reductions (%) against ``before`` stats.
-
-    Parameters
-    ----------
-    e : array_like, shape (M, 3)
-        Measured landing errors, mm.
-    before : dict, optional
-        Stats of the uncompensated errors (adds ``*_reduction_pct``).
-    e_true : array_like, shape (M, 3), optional
-        Noise-free landing errors (adds ``true_mean_mm``, ``true_max_mm``).
-
-    Returns
-    -------
-    dict
-        ``mean_mm``, ``max_mm``, ``std_mm`` (sample std, ddof=1) and ``rmse_mm``
-        (root mean square) of the per-pose Euclidean error norms, mm; plus the
-        optional keys above.
-    """
-    n = np.linalg.norm(np.asarray(e, float), axis=1)
-    s = {"mean_mm": float(n.mean()), "max_mm": float(n.max()), "std_mm": float(n.std(ddof=1)),
-         "rmse_mm": float(np.sqrt(np.mean(n * n)))}
-    if e_true is not None:
-        nt = np.linalg.norm(np.asarray(e_true, float), axis=1)
-        s["true_mean_mm"] = float(nt.mean())
-        s["true_max_mm"] = float(nt.max())
-    if before is not None:
-        for k in ("mean", "max", "std"):
-            s[f"{k}_reduction_pct"] = float(100.0 * (1.0 - s[f"{k}_mm"] / before[f"{k}_mm"]))
-    return s
-
-
-# ----------------------------------------------------------------------------- networks
-def _train_config(cfg: HeavyLoadConfig):
-    from ..nn import TrainConfig
-
-    return TrainConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, patience=cfg.patience,
-                       val_fraction=cfg.val_fraction)
-
-
-def _fit(cfg: HeavyLoadConfig, X, Y, seed: int, init: str | None):
-    from ..nn import build_model, train
-
-    model = build_model("dnn", 6, 3, hidden=tuple(cfg.hidden), activation=cfg.activation, seed=seed)
-    ip = dict(pop_size=cfg.ooa_pop, max_iter=cfg.ooa_iter, bound=cfg.ooa_bound) if init else None
-    return train(model, X, Y, _train_config(cfg), seed=seed, init=init, init_params=ip)
+def _fit_elm(cfg: HeavyLoadConfig, T, Y, seed: int):
+    """ELM with hidden size and penalty chosen by validation MSE (mm^2), refitted on all of (T, Y)."""
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(T))
+    n_val = max(1, int(round(len(T) * cfg.val_fraction)))
+    va, tr = perm[:n_val], perm[n_val:]
+    grid = []
+    for m in cfg.elm_hidden:
+        for a in cfg.elm_alpha:
+            c = _elm(cfg, m, a, seed).fit(T[tr], Y[tr])
+            grid.append({"n_hidden": int(m), "alpha": float(a),
+                         "val_mse_mm2": float(np.mean((c.predict(T[va]) - Y[va]) ** 2))})
+    best = min(grid, key=lambda g: g["val_mse_mm2"])
+    return _elm(cfg, best["n_hidden"], best["alpha"], seed).fit(T, Y), best, grid
 
 
 def _fine_tune(cfg: HeavyLoadConfig, source, X, Y, seed: int, strategy: str | None = None):
@@ -405,36 +348,31 @@ def _fine_tune(cfg: HeavyLoadConfig, source, X, Y, seed: int, strategy: str | No
 
     tc = TrainConfig(epochs=cfg.fine_tune_epochs, lr=cfg.fine_tune_lr, batch_size=None, patience=None,
                      val_fraction=cfg.val_fraction)
-    return fine_tune(source, X, Y, strategy=strategy or cfg.strategy, unfreeze_epoch=cfg.unfreeze_epoch, config=tc, seed=seed)
+    return fine_tune(source, X, Y, strategy=strategy or cfg.strategy, unfreeze_epoch=cfg.unfreeze_epoch, config=tc,
+                     seed=seed)
 
 
-def _val_mse(net) -> float:
-    h = net.history
-    v = h.get("val_loss") or h.get("train_loss")
+def _val_mse(history: dict) -> float:
+    v = history.get("val_loss") or history.get("train_loss")
     return float(np.min(v)) if v else float("inf")
 
 
 # ----------------------------------------------------------------------------- run
 @torch_threads(1)
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
-        config: HeavyLoadConfig | None = None) -> dict:
+def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, reporter=None) -> dict:
     """Run the seed 004 experiment and write ``results.json``, ``tables.md`` and figures.
 
     Parameters
     ----------
+    config : HeavyLoadConfig, optional
+        ``None`` is the full size ``HeavyLoadConfig()``; ``HeavyLoadConfig.quick(seed)`` the smoke size.
     out_dir : str or Path
         Output folder (created).
-    quick : bool
-        Reduced sizes (:meth:`HeavyLoadConfig.quick`).
-    seed : int
-        Master seed: twin errors, poses, noise, networks.
-    progress : bool
-        Print one line per stage to stderr.
-    config : HeavyLoadConfig, optional
-        Overrides ``quick``.
+    reporter : Reporter or callable, optional
+        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
 
-    Torch runs on one thread inside (restored afterwards), so the numbers do
-    not depend on the machine's core count.
+    Torch and BLAS run on one thread inside (restored afterwards), so the
+    numbers do not depend on the machine's core count.
 
     Returns
     -------
@@ -442,35 +380,37 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         The content of ``results.json``; ``summary`` is a flat dict of floats.
     """
     import torch
+    from threadpoolctl import threadpool_limits
 
+    from ..calibrate.poses import landing_errors, relative_pose_features, sample_box_poses
     from ..simulate import make_twin
 
-    seed = check_seed_int(seed)  # the SeedSequence entropy: rejected before anything is written
-    cfg = config or (HeavyLoadConfig.quick() if quick else HeavyLoadConfig())
+    cfg = HeavyLoadConfig.resolve(config)
+    rep = as_reporter(reporter)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
-    def say(msg: str) -> None:
-        if progress:
-            print(f"[heavy-load {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-
-    ss = np.random.SeedSequence([seed, 4])
-    s_twin, s_pose, s_noise, s_sub, s_net = (np.random.default_rng(c) for c in ss.spawn(5))
-    net_seeds = [int(v) for v in s_net.integers(0, 2**31 - 1, size=4096)]
-    ns = iter(net_seeds)
+    ss = np.random.SeedSequence([cfg.seed, 4])
+    # the sixth stream (PSO-DNN and ELM seeds and noise) leaves the first five as they were without those rows
+    s_twin, s_pose, s_noise, s_sub, s_net, s_more = (np.random.default_rng(c) for c in ss.spawn(6))
+    ns = iter(int(v) for v in s_net.integers(0, 2**31 - 1, size=4096))
     noise = lambda: int(s_noise.integers(0, 2**31 - 1))  # noqa: E731
+    more_seeds = iter(int(v) for v in s_more.integers(0, 2**31 - 1, size=4096))
 
     robot = _robot(cfg)
     twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
                      compliance=cfg.compliance, link_mass_kg=list(cfg.link_mass_kg), noise_mm=cfg.noise_mm,
                      payload_kg=cfg.base_payload_kg, seed=s_twin)
     q_ref = _reference_q(robot, cfg)
+    ref = _reference_rpy(cfg)
     n_heavy_pool = max(cfg.transfer_sizes)
-    with torch.random.fork_rng(), warnings.catch_warnings():
-        torch.manual_seed(seed)
-        q_all, T_all = sample_poses(robot, cfg.n_train + n_heavy_pool + cfg.n_test, cfg, q_ref, s_pose)
-        X_all = pose_features(T_all, cfg)
+    # one BLAS thread too (the ELM's SVD, the IK): the numbers do not depend on the core count
+    with torch.random.fork_rng(), warnings.catch_warnings(), threadpool_limits(limits=1):
+        torch.manual_seed(cfg.seed)
+        q_all, T_all = sample_box_poses(robot, cfg.n_train + n_heavy_pool + cfg.n_test, cfg.box_mm,
+                                        np.deg2rad(cfg.orientation_half_range_deg), ref, q_ref, s_pose)
+        X_all = relative_pose_features(T_all, ref)  # the compensators' features, for fine-tuning their networks
         tr = slice(0, cfg.n_train)
         hp = slice(cfg.n_train, cfg.n_train + n_heavy_pool)
         te = slice(cfg.n_train + n_heavy_pool, None)
@@ -478,58 +418,68 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
         Y_base = twin.measure(q_all[tr], payload_kg=cfg.base_payload_kg, seed=noise()) - T_all[tr, :3, 3]
         Y_heavy = twin.measure(q_all[hp], payload_kg=cfg.heavy_payload_kg, seed=noise()) - T_all[hp, :3, 3]
         Tt, qt, Xt = T_all[te], q_all[te], X_all[te]
-        say(f"{len(q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
+        rep.log(f"{len(q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
 
-        def evaluate(pred, payload, before_stats=None):
-            e, et = landing_errors(twin, robot, Tt, qt, pred, payload, noise(), return_true=True)
-            return e, error_stats(e, before_stats, et)
+        def evaluate(pred, payload, before_e=None, noise_seed=None):
+            e, et = landing_errors(twin, robot, Tt, qt, pred, payload, noise() if noise_seed is None else noise_seed,
+                                   return_true=True)
+            return e, landing_stats(e, before=before_e, true_err=et)
 
         # ------------------------------------------------ base load
         before_e, before = evaluate(None, cfg.base_payload_kg)
         heavy_before_e, heavy_before = evaluate(None, cfg.heavy_payload_kg)
-        runs = {"dnn": [], "ooa_dnn": []}
+        runs = {k: [] for k in BASE_MODELS}
         errs = {}
-        src_nets = []
+        src = []
         for r in range(cfg.n_source_repeats):
-            for name, init in (("dnn", None), ("ooa_dnn", "ooa")):
+            for name, (label, init) in BASE_MODELS.items():
                 ts = time.perf_counter()
-                net = _fit(cfg, X_all[tr], Y_base, next(ns), init)
-                e, st = evaluate(net.predict(Xt), cfg.base_payload_kg, before)
-                st.update(val_mse=_val_mse(net), epochs=int(net.history.get("n_epochs", 0)),
-                          best_epoch=int(net.history.get("best_epoch", -1)) + 1,
-                          time_s=time.perf_counter() - ts)
+                seed = next(ns) if name in ("dnn", "ooa_dnn") else next(more_seeds)
+                nseed = None if name in ("dnn", "ooa_dnn") else next(more_seeds)
+                if init is None:
+                    comp, best_elm, grid = _fit_elm(cfg, T_all[tr], Y_base, seed)
+                    extra = {**best_elm, "grid": grid}
+                else:
+                    comp = _dnn(cfg, seed, init).fit(T_all[tr], Y_base)
+                    h = comp.history_
+                    extra = {"val_mse": _val_mse(h), "epochs": int(h.get("n_epochs", 0)),
+                             "best_epoch": int(h.get("best_epoch", -1)) + 1}
+                e, st = evaluate(comp.predict(Tt), cfg.base_payload_kg, before_e, nseed)
+                st.update(extra, time_s=time.perf_counter() - ts)
                 runs[name].append(st)
                 errs.setdefault(name, e)
                 if name == "ooa_dnn":
-                    src_nets.append(net)
-                say(f"base load {name} run {r + 1}/{cfg.n_source_repeats}: mean {st['mean_mm']:.3f} mm "
-                    f"({st['mean_reduction_pct']:.1f} %), {st['time_s']:.1f} s")
-        best = int(np.argmin([_val_mse(n) for n in src_nets]))
-        source = src_nets[best]
+                    src.append(comp)
+                rep.log(f"base load {label} run {r + 1}/{cfg.n_source_repeats}: mean {st['mean']:.3f} mm "
+                        f"({st['reduction_pct']['mean']:.1f} %), {st['time_s']:.1f} s")
+        best = int(np.argmin([_val_mse(c.history_) for c in src]))
+        source = src[best].model_  # the OOA-DNN's TrainedNet (features -> error), fine-tuned below
 
         # ------------------------------------------------ heavier load
-        src_e, source_as_is = evaluate(source.predict(Xt), cfg.heavy_payload_kg, heavy_before)
-        say(f"heavy load {cfg.heavy_payload_kg:g} kg: before {heavy_before['mean_mm']:.3f} mm, "
-            f"source as is {source_as_is['mean_mm']:.3f} mm")
+        src_e, source_as_is = evaluate(source.predict(Xt), cfg.heavy_payload_kg, heavy_before_e)
+        rep.log(f"heavy load {cfg.heavy_payload_kg:g} kg: before {heavy_before['mean']:.3f} mm, "
+                f"source as is {source_as_is['mean']:.3f} mm")
         sweep = {}
         heavy_errs = {}
         for n in cfg.transfer_sizes:
             rows = {"scratch": [], "transfer": []}
             for r in range(cfg.n_repeats):
                 idx = s_sub.permutation(n_heavy_pool)[:n]
-                Xs, Ys = X_all[hp][idx], Y_heavy[idx]
+                Ts, Xs, Ys = T_all[hp][idx], X_all[hp][idx], Y_heavy[idx]
                 s1 = next(ns)
-                for name, fit in (("scratch", lambda: _fit(cfg, Xs, Ys, s1, None)),
-                                  ("transfer", lambda: _fine_tune(cfg, source, Xs, Ys, s1))):
-                    net = fit()
-                    e, st = evaluate(net.predict(Xt), cfg.heavy_payload_kg, heavy_before)
+                for name in ("scratch", "transfer"):
+                    if name == "scratch":
+                        pred = _dnn(cfg, s1, "he").fit(Ts, Ys).predict(Tt)
+                    else:
+                        pred = _fine_tune(cfg, source, Xs, Ys, s1).predict(Xt)
+                    e, st = evaluate(pred, cfg.heavy_payload_kg, heavy_before_e)
                     rows[name].append(st)
                     if n == cfg.transfer_main and r == 0:
                         heavy_errs[name] = e
             sweep[n] = {name: _median_stats(v) for name, v in rows.items()}
             sweep[n]["repeats"] = {name: v for name, v in rows.items()}
-            say(f"n = {n}: scratch {sweep[n]['scratch']['mean_mm']:.3f} mm, "
-                f"transfer {sweep[n]['transfer']['mean_mm']:.3f} mm (median of {cfg.n_repeats})")
+            rep.log(f"n = {n}: scratch {sweep[n]['scratch']['mean']:.3f} mm, "
+                    f"transfer {sweep[n]['transfer']['mean']:.3f} mm (median of {cfg.n_repeats})")
         # seed 4.1: the three fine-tuning strategies on the same draws
         strat_rows = {k: [] for k in STRATEGIES}
         for r in range(cfg.n_repeats):
@@ -538,61 +488,61 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
             s1 = next(ns)
             for k in STRATEGIES:
                 net = _fine_tune(cfg, source, Xs, Ys, s1, strategy=k)
-                strat_rows[k].append(evaluate(net.predict(Xt), cfg.heavy_payload_kg, heavy_before)[1])
+                strat_rows[k].append(evaluate(net.predict(Xt), cfg.heavy_payload_kg, heavy_before_e)[1])
         strategies = {k: _median_stats(v) for k, v in strat_rows.items()}
-        say("strategies at n = {}: {}".format(cfg.strategy_n, ", ".join(
-            f"{k} {v['mean_mm']:.3f} mm" for k, v in strategies.items())))
+        rep.log("strategies at n = {}: {}".format(cfg.strategy_n, ", ".join(
+            f"{k} {v['mean']:.3f} mm" for k, v in strategies.items())))
 
     base = {k: _median_stats(v) for k, v in runs.items()}
     main = sweep[cfg.transfer_main]
     summary = {
-        "before_mean_error_mm": before["mean_mm"],
-        "before_max_error_mm": before["max_mm"],
-        "before_std_error_mm": before["std_mm"],
-        "dnn_mean_error_mm": base["dnn"]["mean_mm"],
-        "dnn_max_error_mm": base["dnn"]["max_mm"],
-        "dnn_mean_reduction_pct": base["dnn"]["mean_reduction_pct"],
-        "dnn_true_mean_error_mm": base["dnn"]["true_mean_mm"],
-        "ooa_dnn_true_mean_error_mm": base["ooa_dnn"]["true_mean_mm"],
-        "dnn_epochs": base["dnn"]["epochs"],
-        "ooa_dnn_epochs": base["ooa_dnn"]["epochs"],
-        "dnn_best_epoch": base["dnn"]["best_epoch"],
-        "ooa_dnn_best_epoch": base["ooa_dnn"]["best_epoch"],
+        "before_mean_error_mm": before["mean"],
+        "before_max_error_mm": before["max"],
+        "before_std_error_mm": before["std"],
         "noise_floor_mean_mm": float(cfg.noise_mm * np.sqrt(8.0 / np.pi)),
-        "ooa_dnn_mean_error_mm": base["ooa_dnn"]["mean_mm"],
-        "ooa_dnn_max_error_mm": base["ooa_dnn"]["max_mm"],
-        "ooa_dnn_std_error_mm": base["ooa_dnn"]["std_mm"],
-        "ooa_dnn_mean_reduction_pct": base["ooa_dnn"]["mean_reduction_pct"],
-        "ooa_dnn_max_reduction_pct": base["ooa_dnn"]["max_reduction_pct"],
-        "ooa_dnn_std_reduction_pct": base["ooa_dnn"]["std_reduction_pct"],
-        "heavy_before_mean_error_mm": heavy_before["mean_mm"],
-        "heavy_before_max_error_mm": heavy_before["max_mm"],
-        "heavy_before_std_error_mm": heavy_before["std_mm"],
-        "load_increase_mean_mm": heavy_before["mean_mm"] - before["mean_mm"],
-        "load_increase_max_mm": heavy_before["max_mm"] - before["max_mm"],
-        "heavy_source_as_is_mean_error_mm": source_as_is["mean_mm"],
-        "heavy_scratch_mean_error_mm": main["scratch"]["mean_mm"],
-        "heavy_scratch_max_error_mm": main["scratch"]["max_mm"],
-        "heavy_transfer_mean_error_mm": main["transfer"]["mean_mm"],
-        "heavy_transfer_max_error_mm": main["transfer"]["max_mm"],
-        "heavy_scratch_true_mean_error_mm": main["scratch"]["true_mean_mm"],
-        "heavy_transfer_true_mean_error_mm": main["transfer"]["true_mean_mm"],
-        "heavy_transfer_mean_reduction_pct": main["transfer"]["mean_reduction_pct"],
-        "heavy_transfer_max_reduction_pct": main["transfer"]["max_reduction_pct"],
-        "heavy_transfer_std_reduction_pct": main["transfer"]["std_reduction_pct"],
-        "heavy_transfer_n": float(cfg.transfer_main),
     }
+    for name in BASE_MODELS:
+        m = base[name]
+        summary.update({f"{name}_mean_error_mm": m["mean"], f"{name}_max_error_mm": m["max"],
+                        f"{name}_std_error_mm": m["std"], f"{name}_mean_reduction_pct": m["reduction_pct"]["mean"],
+                        f"{name}_max_reduction_pct": m["reduction_pct"]["max"],
+                        f"{name}_std_reduction_pct": m["reduction_pct"]["std"],
+                        f"{name}_true_mean_error_mm": m["true"]["mean"]})
+        if name == "elm":
+            summary.update(elm_n_hidden=m["n_hidden"], elm_alpha=m["alpha"])
+        else:
+            summary.update({f"{name}_epochs": m["epochs"], f"{name}_best_epoch": m["best_epoch"]})
+    summary.update({
+        "heavy_before_mean_error_mm": heavy_before["mean"],
+        "heavy_before_max_error_mm": heavy_before["max"],
+        "heavy_before_std_error_mm": heavy_before["std"],
+        "load_increase_mean_mm": heavy_before["mean"] - before["mean"],
+        "load_increase_max_mm": heavy_before["max"] - before["max"],
+        "load_increase_std_mm": heavy_before["std"] - before["std"],
+        "heavy_source_as_is_mean_error_mm": source_as_is["mean"],
+        "heavy_scratch_mean_error_mm": main["scratch"]["mean"],
+        "heavy_scratch_max_error_mm": main["scratch"]["max"],
+        "heavy_transfer_mean_error_mm": main["transfer"]["mean"],
+        "heavy_transfer_max_error_mm": main["transfer"]["max"],
+        "heavy_scratch_true_mean_error_mm": main["scratch"]["true"]["mean"],
+        "heavy_transfer_true_mean_error_mm": main["transfer"]["true"]["mean"],
+        "heavy_transfer_mean_reduction_pct": main["transfer"]["reduction_pct"]["mean"],
+        "heavy_transfer_max_reduction_pct": main["transfer"]["reduction_pct"]["max"],
+        "heavy_transfer_std_reduction_pct": main["transfer"]["reduction_pct"]["std"],
+        "heavy_transfer_n": float(cfg.transfer_main),
+    })
     for n in cfg.transfer_sizes:
-        summary[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[n]["scratch"]["mean_mm"]
-        summary[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[n]["transfer"]["mean_mm"]
+        summary[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[n]["scratch"]["mean"]
+        summary[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[n]["transfer"]["mean"]
     for k, v in strategies.items():
-        summary[f"heavy_strategy_{k}_mean_error_mm"] = v["mean_mm"]
+        summary[f"heavy_strategy_{k}_mean_error_mm"] = v["mean"]
     summary = {k: float(v) for k, v in summary.items()}
     results = {
         "experiment": "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load",
         "robocal_version": __version__,
-        "seed": seed,
-        "config": _jsonable_config(cfg),
+        "seed": cfg.seed,
+        "quick": cfg == HeavyLoadConfig.quick(cfg.seed),
+        "config": cfg.to_dict(),
         "interpretation": INTERPRETATION,
         "paper": PAPER,
         "twin": twin.truth(),
@@ -606,35 +556,44 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False,
     write_json_atomic(out / "results.json", results)
     write_text_atomic(out / "tables.md", _tables(results, cfg))
     _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is)
-    say(f"done, wrote {out}")
+    rep.log(f"done in {results['time_s']:.1f} s, wrote {out}")
     return results
 
 
 def _median_stats(rows: list[dict]) -> dict:
-    keys = [k for k in rows[0] if isinstance(rows[0][k], (int, float))]
-    return {k: float(np.median([r[k] for r in rows])) for k in keys}
+    """Median over runs of every number of their :func:`robocal.report.landing_stats` records (nested too)."""
+    def med(vals):
+        v0 = vals[0]
+        if isinstance(v0, dict):
+            out = {}
+            for k in v0:
+                if all(isinstance(v, dict) and k in v for v in vals):
+                    m = med([v[k] for v in vals])
+                    if m is not None:
+                        out[k] = m
+            return out
+        if isinstance(v0, (int, float, np.integer, np.floating)) and not isinstance(v0, bool):
+            return float(np.median(vals))
+        return None
 
-
-def _jsonable_config(cfg: HeavyLoadConfig) -> dict:
-    d = asdict(cfg)
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+    return med(rows)
 
 
 def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
     P, S = PAPER, R["summary"]
     b = R["base_load"]
-    rows = [{"model": "before compensation", "mean (mm)": b["before"]["mean_mm"], "max (mm)": b["before"]["max_mm"],
-             "std (mm)": b["before"]["std_mm"], "noise-free mean (mm)": b["before"]["true_mean_mm"], "mean red. %": None, "max red. %": None, "std red. %": None,
-             "paper mean red. %": None, "paper max red. %": None, "paper std red. %": None}]
-    for name, label in (("dnn", "DNN (random init)"), ("ooa_dnn", "OOA-DNN")):
+    rows = [{"model": "before compensation", **_row(b["before"]), "paper mean red. %": None,
+             "paper max red. %": None, "paper std red. %": None}]
+    for name, (label, _) in BASE_MODELS.items():
         m = b["median"][name]
-        rows.append({"model": label, "mean (mm)": m["mean_mm"], "max (mm)": m["max_mm"], "std (mm)": m["std_mm"],
-                     "mean red. %": m["mean_reduction_pct"], "max red. %": m["max_reduction_pct"],
-                     "std red. %": m["std_reduction_pct"], "noise-free mean (mm)": m["true_mean_mm"],
-                     "epochs run": int(m["epochs"]), "best epoch": int(m["best_epoch"]),
-                     "paper mean red. %": P["ooa_dnn_mean_reduction_pct"] if name == "ooa_dnn" else None,
-                     "paper max red. %": P["ooa_dnn_max_reduction_pct"] if name == "ooa_dnn" else None,
-                     "paper std red. %": P["ooa_dnn_std_reduction_pct"] if name == "ooa_dnn" else None})
+        ooa = name == "ooa_dnn"
+        rows.append({"model": label, **_row(m),
+                     "paper mean red. %": P["ooa_dnn_mean_reduction_pct"] if ooa else None,
+                     "paper max red. %": P["ooa_dnn_max_reduction_pct"] if ooa else None,
+                     "paper std red. %": P["ooa_dnn_std_reduction_pct"] if ooa else None,
+                     "epochs run": int(m["epochs"]) if "epochs" in m else None,
+                     "best epoch": int(m["best_epoch"]) if "best_epoch" in m else None})
+    elm_runs = ", ".join(f"{int(r['n_hidden'])} / {r['alpha']:g}" for r in b["runs"]["elm"])
     h = R["heavy_load"]
     main = h["sweep"][str(cfg.transfer_main)]
     hrows = [{"model": "before compensation", "n target samples": 0, **_row(h["before"])},
@@ -646,23 +605,22 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
               "paper std red. %": P["transfer_std_reduction_pct"]}]
     srows = []
     for n, v in h["sweep"].items():
-        sc, tr = v["scratch"]["mean_mm"], v["transfer"]["mean_mm"]
+        sc, tr = v["scratch"]["mean"], v["transfer"]["mean"]
         srows.append({"n target samples": int(n), "scratch mean (mm)": sc, "transfer mean (mm)": tr,
-                      "scratch / transfer": sc / tr, "scratch max (mm)": v["scratch"]["max_mm"],
-                      "transfer max (mm)": v["transfer"]["max_mm"]})
+                      "scratch / transfer": sc / tr, "scratch max (mm)": v["scratch"]["max"],
+                      "transfer max (mm)": v["transfer"]["max"]})
     lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"], "paper": P["load_increase_mean_mm"],
               "note": "matched by construction (twin compliance set to it)"},
              {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"], "paper": P["load_increase_max_mm"]},
-             {"quantity": "std increase (mm)", "ours": h["before"]["std_mm"] - b["before"]["std_mm"],
-              "paper": P["load_increase_std_mm"]}]
+             {"quantity": "std increase (mm)", "ours": S["load_increase_std_mm"], "paper": P["load_increase_std_mm"]}]
     st = h["strategies"]
-    strows = [{"strategy": k, "mean (mm)": v["mean_mm"], "max (mm)": v["max_mm"],
-               "noise-free mean (mm)": v["true_mean_mm"], "mean red. %": v["mean_reduction_pct"]}
+    strows = [{"strategy": k, "mean (mm)": v["mean"], "max (mm)": v["max"],
+               "noise-free mean (mm)": v["true"]["mean"], "mean red. %": v["reduction_pct"]["mean"]}
               for k, v in st["median"].items()]
     return "\n".join([
         f"# Seed 004: OOA-DNN compensation of heavy6 (seed {R['seed']})\n",
         f"Held-out poses: {cfg.n_test} (paper: {P['n_test']}); errors are tracker-measured landings of the "
-        "compensated command on the true twin, Euclidean, mm. Medians over "
+        "compensated command on the true twin, Euclidean, mm (std with ddof 0). Medians over "
         f"{cfg.n_source_repeats} trainings (base load) and {cfg.n_repeats} draws (heavy load). Tracker noise "
         f"{cfg.noise_mm} mm per axis: a perfect compensation still measures a mean of "
         f"{R['summary']['noise_floor_mean_mm']:.3f} mm; the noise-free column is the true landing error. "
@@ -670,6 +628,10 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         "weights were kept, lowest validation MSE.\n",
         f"## Base load {cfg.base_payload_kg:g} kg, {cfg.n_train} training poses (paper Table 5)\n",
         markdown_table(rows),
+        f"PSO-DNN: the OOA-DNN's weight search with 'pso' (population {cfg.ooa_pop}, {cfg.ooa_iter} iterations, "
+        f"box +-{cfg.ooa_bound:g}). ELM: {cfg.elm_activation} hidden layer, size / ridge penalty chosen by "
+        f"validation MSE from {list(cfg.elm_hidden)} x {list(cfg.elm_alpha)}; chosen per training: {elm_runs}. "
+        "The paper reports only OOA-DNN's reductions, and that it beat the other three in mean, max and std.\n",
         f"## Load {cfg.base_payload_kg:g} kg -> {cfg.heavy_payload_kg:g} kg, uncompensated (paper Table 3)\n",
         markdown_table(lrows),
         f"## Heavy load {cfg.heavy_payload_kg:g} kg, {cfg.transfer_main} target samples (paper Table 6)\n",
@@ -682,10 +644,10 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
 
 
 def _row(s: dict) -> dict:
-    return {"mean (mm)": s["mean_mm"], "max (mm)": s["max_mm"], "std (mm)": s["std_mm"],
-            "noise-free mean (mm)": s.get("true_mean_mm"),
-            "mean red. %": s.get("mean_reduction_pct"), "max red. %": s.get("max_reduction_pct"),
-            "std red. %": s.get("std_reduction_pct")}
+    red = s.get("reduction_pct", {})
+    return {"mean (mm)": s["mean"], "max (mm)": s["max"], "std (mm)": s["std"],
+            "noise-free mean (mm)": s.get("true", {}).get("mean"),
+            "mean red. %": red.get("mean"), "max red. %": red.get("max"), "std red. %": red.get("std")}
 
 
 def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is):
@@ -699,8 +661,8 @@ def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep,
     i = np.arange(1, len(before_e) + 1)
     ax = axes[0]
     ax.plot(i, nrm(before_e), "o-", ms=2, lw=0.7, label="before")
-    ax.plot(i, nrm(errs["dnn"]), "s-", ms=2, lw=0.7, label="DNN")
-    ax.plot(i, nrm(errs["ooa_dnn"]), "^-", ms=2, lw=0.7, label="OOA-DNN")
+    for (name, (label, _)), mk in zip(BASE_MODELS.items(), ("s-", "^-", "v-", "x-")):
+        ax.plot(i, nrm(errs[name]), mk, ms=2, lw=0.7, label=label)
     ax.set_xlabel("held-out pose"); ax.set_ylabel("position error (mm)")
     ax.set_title(f"{cfg.base_payload_kg:g} kg"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
     ax = axes[1]
@@ -716,10 +678,10 @@ def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep,
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5, 3.4))
     ns = sorted(sweep)
-    ax.plot(ns, [sweep[n]["scratch"]["mean_mm"] for n in ns], "s-", label="DNN from scratch")
-    ax.plot(ns, [sweep[n]["transfer"]["mean_mm"] for n in ns], "^-", label="transfer")
-    ax.axhline(heavy_before["mean_mm"], color="k", ls="--", lw=0.8, label="before")
-    ax.axhline(source_as_is["mean_mm"], color="C3", ls=":", lw=1.0, label="source as is")
+    ax.plot(ns, [sweep[n]["scratch"]["mean"] for n in ns], "s-", label="DNN from scratch")
+    ax.plot(ns, [sweep[n]["transfer"]["mean"] for n in ns], "^-", label="transfer")
+    ax.axhline(heavy_before["mean"], color="k", ls="--", lw=0.8, label="before")
+    ax.axhline(source_as_is["mean"], color="C3", ls=":", lw=1.0, label="source as is")
     ax.set_xlabel(f"target-load ({cfg.heavy_payload_kg:g} kg) training samples"); ax.set_ylabel("mean error (mm)")
     ax.set_yscale("log"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -32,7 +32,9 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -40,12 +42,17 @@ from .. import __version__
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
-from ..report import error_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
+from ..report import landing_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
+from ..validation import Interval, Options, Satisfies
+from .base import ExperimentConfig, as_reporter
 
-__all__ = ["run", "PAPER", "METHODS", "config", "REFERENCE_LM_RANDOM_MM"]
+__all__ = ["run", "PAPER", "METHODS", "SPLIT_METHODS", "Irb120GeometricConfig", "Config", "REFERENCE_LM_RANDOM_MM"]
 
+#: the protocol's methods (seed 002, Table 4): five population methods and LM
 METHODS = ("pso", "ga", "acor", "rbmo", "mrbmo", "lm")
+#: what the whole-dataset evaluations may run: METHODS and two LM variants (see ``_fit``)
+SPLIT_METHODS = METHODS + ("lm_box", "lm_relin")
 _LABEL = {"pso": "PSO", "ga": "GA", "acor": "ACO", "rbmo": "RBMO", "mrbmo": "MRBMO", "lm": "LM",
           "lm_box": "LM in the search box", "lm_relin": "LM re-linearised (frees near-redundant params)"}
 
@@ -64,30 +71,115 @@ PAPER = {
 }
 
 
-def config(quick: bool = False, seed: int = 0) -> dict:
-    """Experiment configuration (full or quick)."""
-    return {
-        "seed": int(seed),
-        "quick": bool(quick),
-        "methods": list(METHODS),
-        "measurement": "distance",
-        "identify": "dh",
-        "n_cases": 2 if quick else 10,
-        "case_size": 200,
-        "test_size": 0.2,
-        "pop_size": 20 if quick else 50,
-        "max_iter": 10 if quick else 50,
-        "tol": 1e-3,
-        "patience": 10,
-        "literal_patience": 1,
-        "run_literal": not quick,
-        "lm_max_iter": 5 if quick else 50,
-        "random_split_seeds": [int(seed)] if quick else [int(seed) + k for k in range(10)],
-        "grouped_splits": 5,
-        "grouped_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
-        "random_methods": ["lm", "mrbmo"] if quick else list(METHODS) + ["lm_box", "lm_relin"],
-        "bounds": "population methods: DH +-2 mm / +-0.5 deg, Pd +-20 mm around its nominal fit; lm: unbounded",
+def _distinct_names(options):
+    return Satisfies(lambda v: len(v) > 0 and len(set(v)) == len(v) and all(isinstance(m, str) and m in options
+                                                                            for m in v),
+                     f"a non-empty tuple of distinct names from {', '.join(options)}")
+
+
+@dataclass(frozen=True)
+class Irb120GeometricConfig(ExperimentConfig):
+    """Configuration of seed 002 stage 1 on RobotCali (mm, s).
+
+    Attributes
+    ----------
+    seed : int
+        Seed of the protocol cases, the grouped folds and every optimiser (case ``c`` / fold ``k`` uses
+        ``1000 seed + c`` / ``1000 seed + k``).
+    methods : tuple of str
+        Protocol methods (from :data:`METHODS`; "mrbmo" and "lm" are required: the Wilcoxon tests compare
+        MRBMO with each, the summary quotes LM).
+    measurement : {"distance"}
+        RobotCali's measurement (draw-wire cable lengths).
+    identify : {"dh", "dh+tool", "dh+base", "all"}
+        Parameters identified (:class:`robocal.calibrate.GeometricCalibrator`); Table 3 lists the DH rows.
+    n_cases, case_size, test_size : int, int, float
+        Protocol: ``n_cases`` cases of ``case_size`` random samples, ``test_size`` of each held out.
+    pop_size, max_iter, tol, patience : int, int, float, int
+        Population methods: population, iterations, and stop after ``patience`` successive iterations that
+        improve the best training RMSE by less than ``tol`` mm.
+    literal_patience : int
+        The stopping rule read literally (reported beside the main tables when ``run_literal``).
+    run_literal : bool
+        Also run the protocol with ``literal_patience``.
+    lm_max_iter : int
+        Levenberg-Marquardt iterations.
+    random_split_seeds : tuple of int or None
+        Seeds of the whole-dataset random 80/20 splits over which LM's spread is reported; the first is the
+        main random split. None: ``seed, seed + 1, ..., seed + 9``.
+    grouped_splits : int
+        Folds of the grouped k-fold by measurement run.
+    grouped_methods, random_methods : tuple of str
+        Methods of the grouped and random whole-dataset evaluations (from :data:`SPLIT_METHODS`; "lm" and
+        "mrbmo" are required). "lm_box" in ``random_methods`` adds its run-offset row, "lm_relin" its
+        spread over the split seeds.
+    """
+
+    methods: tuple[str, ...] = METHODS
+    measurement: str = "distance"
+    identify: str = "dh"
+    n_cases: int = 10
+    case_size: int = 200
+    test_size: float = 0.2
+    pop_size: int = 50
+    max_iter: int = 50
+    tol: float = 1e-3
+    patience: int = 10
+    literal_patience: int = 1
+    run_literal: bool = True
+    lm_max_iter: int = 50
+    random_split_seeds: tuple[int, ...] | None = None
+    grouped_splits: int = 5
+    grouped_methods: tuple[str, ...] = SPLIT_METHODS
+    random_methods: tuple[str, ...] = SPLIT_METHODS
+
+    _param_constraints: ClassVar[dict] = {
+        "methods": [_distinct_names(METHODS)],
+        "measurement": [Options(("distance",))],
+        "identify": [Options(("dh", "dh+tool", "dh+base", "all"))],
+        "n_cases": [Interval(int, 1, None)],
+        "case_size": [Interval(int, 10, None)],
+        "test_size": [Interval(float, 0.0, 1.0, closed="neither")],
+        "pop_size": [Interval(int, 1, None)],
+        "max_iter": [Interval(int, 1, None)],
+        "tol": [Interval(float, 0.0, None)],
+        "patience": [Interval(int, 1, None)],
+        "literal_patience": [Interval(int, 1, None)],
+        "lm_max_iter": [Interval(int, 1, None)],
+        "random_split_seeds": [Satisfies(lambda v: len(v) > 0 and len(set(v)) == len(v) and all(
+            isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0 for s in v),
+            "a non-empty tuple of distinct seeds >= 0")],
+        "grouped_splits": [Interval(int, 2, None)],
+        "grouped_methods": [_distinct_names(SPLIT_METHODS)],
+        "random_methods": [_distinct_names(SPLIT_METHODS)],
     }
+
+    def check(self) -> None:
+        """Every evaluation runs MRBMO and LM (the tables and the summary compare them)."""
+        for name in ("methods", "grouped_methods", "random_methods"):
+            missing = [m for m in ("mrbmo", "lm") if m not in getattr(self, name)]
+            if missing:
+                self._fail(f"{name} must include 'mrbmo' and 'lm'; {missing} missing in {getattr(self, name)}.")
+
+    @property
+    def split_seeds(self) -> tuple[int, ...]:
+        """The random-split seeds in use: ``random_split_seeds``, or ``seed, ..., seed + 9`` when None."""
+        return self.random_split_seeds if self.random_split_seeds is not None else \
+            tuple(self.seed + k for k in range(10))
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> "Irb120GeometricConfig":
+        """Reduced sizes (2 cases, population 20, 10 iterations, one random split, LM and MRBMO only on the
+        whole dataset, no literal-rule protocol): under a minute."""
+        return cls(seed=seed, n_cases=2, pop_size=20, max_iter=10, run_literal=False, lm_max_iter=5,
+                   random_split_seeds=(seed,), grouped_methods=("lm", "mrbmo"), random_methods=("lm", "mrbmo"))
+
+
+#: the module-level name every experiment exposes (robocal.experiments.base)
+Config = Irb120GeometricConfig
+
+#: the search boxes (stated in results.json's readings)
+_BOUNDS = "population methods: DH +-2 mm / +-0.5 deg, Pd +-20 mm around its nominal fit; lm: unbounded"
 
 
 def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
@@ -96,12 +188,12 @@ def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
         method, bounds = "lm", "box"
     elif method == "lm_relin":  # LM that re-tests identifiability at its estimate and frees more parameters
         method, relin = "lm", 2
-    kw = dict(measurement="distance", method=method, identify=cfg["identify"], seed=seed, bounds=bounds,
+    kw = dict(measurement=cfg.measurement, method=method, identify=cfg.identify, seed=seed, bounds=bounds,
               relinearize=relin, fallback_to_initial=False)  # report each method's own result
     if method == "lm":
-        kw.update(max_iter=cfg["lm_max_iter"])
+        kw.update(max_iter=cfg.lm_max_iter)
     else:
-        kw.update(pop_size=cfg["pop_size"], max_iter=cfg["max_iter"], tol=cfg["tol"], patience=cfg["patience"])
+        kw.update(pop_size=cfg.pop_size, max_iter=cfg.max_iter, tol=cfg.tol, patience=cfg.patience)
     if session_offsets:
         kw.update(session_offsets=True)
     with warnings.catch_warnings():
@@ -114,7 +206,7 @@ def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
 
 def _evaluate(cal, q, L, groups=None):
     r = cal.residuals(q, L, groups)
-    return r, error_stats(r)
+    return r, landing_stats(r)
 
 
 #: Held-out RMSE (mm) of LM on a random 80/20 split of RobotCali that the dataset supports: an independent
@@ -145,22 +237,18 @@ def _pad(h, n):
     return np.asarray(h + [h[-1]] * (n - len(h)), float)
 
 
-def _log(progress, msg):
-    if progress:
-        print(msg, flush=True)
-
-
-def _protocol(robot, data, cfg, patience, progress, tag):
-    cases = protocol_cases(len(data), cfg["n_cases"], cfg["case_size"], cfg["test_size"], seed=cfg["seed"])
-    ccfg = dict(cfg, patience=patience)
-    per = {m: [] for m in METHODS}
+def _protocol(robot, data, cfg, patience, rep, tag):
+    methods = cfg.methods
+    cases = protocol_cases(len(data), cfg.n_cases, cfg.case_size, cfg.test_size, seed=cfg.seed)
+    ccfg = cfg.replace(patience=patience)
+    per = {m: [] for m in methods}
     nominal = []
-    curves = {m: [] for m in METHODS}
-    params = {m: [] for m in METHODS}
+    curves = {m: [] for m in methods}
+    params = {m: [] for m in methods}
     point_errors = {}
     for c, (tr, te) in enumerate(cases):
-        for m in METHODS:
-            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], ccfg, seed=cfg["seed"] * 1000 + c)
+        for m in methods:
+            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], ccfg, seed=cfg.seed * 1000 + c)
             r, st = _evaluate(cal, data.q[te], data.L[te])
             st.update(time_s=dt, train_rmse=cal.train_rmse_, n_iter=cal.n_iter_, stop_reason=cal.stop_reason_)
             per[m].append(st)
@@ -168,20 +256,20 @@ def _protocol(robot, data, cfg, patience, progress, tag):
             params[m].append({k: v for k, v in cal.errors_.items()})
             if c == 0:
                 point_errors[m] = np.abs(r)
-                if m == METHODS[0]:
+                if m == methods[0]:
                     rn = data.L[te] - cal.predict_nominal(data.q[te])
                     point_errors["before"] = np.abs(rn)
-            if m == METHODS[0]:
-                nominal.append(error_stats(data.L[te] - cal.predict_nominal(data.q[te])))
-            _log(progress, f"[{tag}] case {c + 1}/{len(cases)} {m:6s} test RMSE {st['rmse']:.3f} mm, "
-                           f"{cal.n_iter_} it, {dt:.2f} s")
+            if m == methods[0]:
+                nominal.append(landing_stats(data.L[te] - cal.predict_nominal(data.q[te])))
+            rep.log(f"[{tag}] case {c + 1}/{len(cases)} {m:6s} test RMSE {st['rmse']:.3f} mm, "
+                    f"{cal.n_iter_} it, {dt:.2f} s")
     summary = {}
-    for m in METHODS:
+    for m in methods:
         summary[m] = {k: float(np.mean([s[k] for s in per[m]])) for k in ("rmse", "std", "max", "mean", "time_s", "train_rmse", "n_iter")}
         summary[m]["rmse_sd_over_cases"] = float(np.std([s["rmse"] for s in per[m]]))
     summary["before"] = {k: float(np.mean([s[k] for s in nominal])) for k in ("rmse", "std", "max", "mean")}
     wil = {}
-    for m in METHODS:
+    for m in methods:
         if m == "mrbmo":
             continue
         wil[m] = {}
@@ -197,13 +285,13 @@ def _protocol(robot, data, cfg, patience, progress, tag):
             "patience": patience}
 
 
-def _split_eval(robot, data, cfg, splits, methods, progress, tag, offsets=False):
+def _split_eval(robot, data, cfg, splits, methods, rep, tag, offsets=False):
     out = {}
     for m in methods:
         res, times, fixed = [], [], None
         per_fold = []
         for k, (tr, te) in enumerate(splits):
-            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], cfg, seed=cfg["seed"] * 1000 + k,
+            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], cfg, seed=cfg.seed * 1000 + k,
                            groups=data.run[tr], session_offsets=offsets)
             r, st = _evaluate(cal, data.q[te], data.L[te], data.run[te] if offsets else None)
             res.append(r)
@@ -212,38 +300,38 @@ def _split_eval(robot, data, cfg, splits, methods, progress, tag, offsets=False)
             fixed = cal.fixed_
             if k == 0 and m == methods[0]:
                 rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
-                out.setdefault("before", error_stats(rn))
+                out.setdefault("before", landing_stats(rn))
                 out["before_pooled_parts"] = [rn.tolist()]
             elif m == methods[0]:
                 rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
                 out["before_pooled_parts"].append(rn.tolist())
-            _log(progress, f"[{tag}] split {k + 1}/{len(splits)} {m:6s} test RMSE {st['rmse']:.3f} mm, {dt:.2f} s")
-        pooled = error_stats(np.concatenate(res))
+            rep.log(f"[{tag}] split {k + 1}/{len(splits)} {m:6s} test RMSE {st['rmse']:.3f} mm, {dt:.2f} s")
+        pooled = landing_stats(np.concatenate(res))
         out[m] = dict(pooled, time_s=float(np.mean(times)), per_split=per_fold,
                       mean_split_rmse=float(np.mean([f["rmse"] for f in per_fold])), fixed=fixed,
                       errors=cal.errors_ if len(splits) == 1 else None, implausible=cal.implausible_)
     parts = out.pop("before_pooled_parts")
-    out["before"] = error_stats(np.concatenate([np.asarray(p) for p in parts]))
+    out["before"] = landing_stats(np.concatenate([np.asarray(p) for p in parts]))
     return out
 
 
-def _plots(out: Path, proto: dict, cfg: dict) -> list[str]:
+def _plots(out: Path, proto: dict, cfg: Irb120GeometricConfig) -> list[str]:
     from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
 
-    n = cfg["max_iter"] + 1
-    curves = {_LABEL[m]: np.mean([_pad(h, n) for h in proto["curves"][m]], axis=0) for m in METHODS}
+    n = cfg.max_iter + 1
+    curves = {_LABEL[m]: np.mean([_pad(h, n) for h in proto["curves"][m]], axis=0) for m in cfg.methods}
     files = []
     plot_curves(curves, out / "fig7_convergence.png",
-                title=f"RobotCali, training RMSE per iteration (mean of {cfg['n_cases']} cases)",
+                title=f"RobotCali, training RMSE per iteration (mean of {cfg.n_cases} cases)",
                 ylabel="training RMSE (mm)")
     files.append("fig7_convergence.png")
-    plot_boxplots({_LABEL[m]: [s["rmse"] for s in proto["per_case"][m]] for m in METHODS},
+    plot_boxplots({_LABEL[m]: [s["rmse"] for s in proto["per_case"][m]] for m in cfg.methods},
                   out / "fig6_rmse_boxplot.png", title="held-out RMSE over protocol cases")
     files.append("fig6_rmse_boxplot.png")
     pe = proto["point_errors_case0"]
     plot_point_errors({("before" if k == "before" else _LABEL[k]): np.asarray(v) for k, v in pe.items()},
                       out / "fig8_point_errors.png",
-                      title=f"protocol case 1 of {cfg['n_cases']}: held-out |cable length error| "
+                      title=f"protocol case 1 of {cfg.n_cases}: held-out |cable length error| "
                             "(legend: this case's RMSE; Table 4 is the mean over cases)")
     files.append("fig8_point_errors.png")
     return files
@@ -282,50 +370,55 @@ def _table3(robot, proto, random_res) -> list[dict]:
     return rows
 
 
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) -> dict:
+def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geometric", *, reporter=None) -> dict:
     """Run the experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
 
     Parameters
     ----------
-    out_dir : path
-    quick : bool
-        Reduced sizes (2 cases, population 20, 10 iterations, fewer splits): < 30 s.
-    seed : int
-    progress : bool
-        Print one line per fit.
+    config : Irb120GeometricConfig, optional
+        ``None`` is the full size ``Irb120GeometricConfig()`` (a few minutes);
+        ``Irb120GeometricConfig.quick(seed)`` the smoke size.
+    out_dir : str or Path
+        Output folder (created).
+    reporter : Reporter or callable, optional
+        Receives one line per fit (:func:`robocal.experiments.base.as_reporter`).
 
     Returns
     -------
     dict
         The content of ``results.json``.
     """
+    cfg = Irb120GeometricConfig.resolve(config)
+    rep = as_reporter(reporter)
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = config(quick, seed)
     robot = get_robot("abb_irb120")
     data = load_robotcali()
+    methods = cfg.methods
 
-    proto = _protocol(robot, data, cfg, cfg["patience"], progress, "protocol")
-    literal = _protocol(robot, data, cfg, cfg["literal_patience"], progress, "protocol-literal") if cfg["run_literal"] else None
+    proto = _protocol(robot, data, cfg, cfg.patience, rep, "protocol")
+    literal = _protocol(robot, data, cfg, cfg.literal_patience, rep, "protocol-literal") if cfg.run_literal else None
 
-    rnd_splits = {s: random_split(len(data), 0.2, seed=s) for s in cfg["random_split_seeds"]}
-    main_split = [rnd_splits[cfg["random_split_seeds"][0]]]
-    random_res = _split_eval(robot, data, cfg, main_split, cfg["random_methods"], progress, "random 80/20")
-    random_off = _split_eval(robot, data, cfg, main_split, ["lm"] if quick else ["lm", "lm_box"], progress,
-                             "random 80/20 + run offsets", offsets=True)
+    split_seeds = cfg.split_seeds
+    rnd_splits = {s: random_split(len(data), 0.2, seed=s) for s in split_seeds}
+    main_split = [rnd_splits[split_seeds[0]]]
+    random_res = _split_eval(robot, data, cfg, main_split, cfg.random_methods, rep, "random 80/20")
+    offset_methods = ["lm"] + [m for m in ("lm_box",) if m in cfg.random_methods]
+    random_off = _split_eval(robot, data, cfg, main_split, offset_methods, rep, "random 80/20 + run offsets",
+                             offsets=True)
     lm_seeds = {}
-    seed_methods = ["lm"] if quick else ["lm", "lm_relin"]
+    seed_methods = ["lm"] + [m for m in ("lm_relin",) if m in cfg.random_methods]
     for s, sp in rnd_splits.items():
-        r = random_res if s == cfg["random_split_seeds"][0] else _split_eval(robot, data, cfg, [sp], seed_methods,
-                                                                            progress, f"random seed {s}")
+        r = random_res if s == split_seeds[0] else _split_eval(robot, data, cfg, [sp], seed_methods, rep,
+                                                               f"random seed {s}")
         lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
-    gsplits = grouped_kfold(data.run, cfg["grouped_splits"], seed=seed)
-    grouped = _split_eval(robot, data, cfg, gsplits, cfg["grouped_methods"], progress, "grouped 5-fold")
+    gsplits = grouped_kfold(data.run, cfg.grouped_splits, seed=cfg.seed)
+    grouped = _split_eval(robot, data, cfg, gsplits, cfg.grouped_methods, rep, f"grouped {cfg.grouped_splits}-fold")
 
     S = proto["summary"]
     table4 = []
-    for key in ["before"] + list(METHODS):
+    for key in ["before"] + list(methods):
         ours = S[key]
         paper = PAPER["table4"].get(key, {})
         table4.append({"method": "before" if key == "before" else _LABEL[key],
@@ -346,7 +439,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         table5.append(row)
     table3 = _table3(robot, proto, random_res)
     split_rows = []
-    for key in ["before"] + list(METHODS) + ["lm_box", "lm_relin"]:
+    for key in ["before"] + list(SPLIT_METHODS):
         if key not in random_res and key not in grouped:
             continue
         split_rows.append({"method": "before" if key == "before" else _LABEL[key],
@@ -362,7 +455,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
                                "time per fit (s)": random_off[key]["time_s"]})
     literal_rows = []
     if literal:
-        for key in ["before"] + list(METHODS):
+        for key in ["before"] + list(methods):
             s = literal["summary"][key]
             literal_rows.append({"method": "before" if key == "before" else _LABEL[key], "RMSE": s["rmse"],
                                  "Std": s["std"], "Max": s["max"], "iterations": s.get("n_iter"),
@@ -372,8 +465,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
     md = [
         "# irb120-geometric: seed 002 stage 1 on RobotCali",
         "",
-        f"Protocol: {cfg['n_cases']} cases x {cfg['case_size']} random samples, 80/20, population {cfg['pop_size']}, "
-        f"at most {cfg['max_iter']} iterations, stop after {cfg['patience']} iterations improving < {cfg['tol']} mm. "
+        f"Protocol: {cfg.n_cases} cases x {cfg.case_size} random samples, 80/20, population {cfg.pop_size}, "
+        f"at most {cfg.max_iter} iterations, stop after {cfg.patience} iterations improving < {cfg.tol} mm. "
         "Held-out (test) errors, mean over cases. Paper = seed 002 Table 4.",
         "",
         "## Table 4 (ours vs paper)",
@@ -390,7 +483,8 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
             + (f", LM re-linearised {v['lm_relin']:.3f}" if "lm_relin" in v else "") for s, v in lm_seeds.items()),
         "",
         _seed_line("LM", [v["lm"] for v in lm_seeds.values()]),
-        _seed_line("LM re-linearised", [v["lm_relin"] for v in lm_seeds.values()]) if not quick else "",
+        _seed_line("LM re-linearised", [v["lm_relin"] for v in lm_seeds.values()]) if "lm_relin" in seed_methods
+        else "",
         "",
         "The re-linearised LM lands on the least-squares optimum of all 24 DH parameters and Pd (an independent "
         "scipy fit with its own kinematics agrees; tests/calibrate/test_robotcali_lm.py), so its spread over split "
@@ -418,7 +512,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "lm_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm"] for v in lm_seeds.values()])),
         "lm_relin_random_rmse_mm": random_res.get("lm_relin", {}).get("rmse"),
         "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
-        if not quick else None,
+        if "lm_relin" in seed_methods else None,
         **{f"{m}_random_{k}": v for m in seed_methods for k, v in _spread([r[m] for r in lm_seeds.values()]).items()},
         "reference_lm_random_rmse_mm": REFERENCE_LM_RANDOM_MM,
         "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
@@ -430,20 +524,22 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
         "nominal_protocol_rmse_mm": S["before"]["rmse"],
         "lm_protocol_rmse_mm": S["lm"]["rmse"],
         "mrbmo_protocol_time_s": S["mrbmo"]["time_s"],
-        "best_protocol_method": min(METHODS, key=lambda m: S[m]["rmse"]),
+        "best_protocol_method": min(methods, key=lambda m: S[m]["rmse"]),
         "paper_mrbmo_protocol_rmse_mm": PAPER["table4"]["mrbmo"]["rmse"],
         "paper_nominal_protocol_rmse_mm": PAPER["table4"]["before"]["rmse"],
     }
     results = {
         "experiment": "irb120-geometric",
-        "seed": int(seed),
+        "seed": cfg.seed,
         "version": __version__,
-        "config": cfg,
+        "config": cfg.to_dict(),
+        "quick": cfg == Irb120GeometricConfig.quick(cfg.seed),
+        "random_split_seeds": list(split_seeds),
         "data": {"name": "RobotCali", "n_samples": len(data), "n_runs": int(np.unique(data.run).size),
                  "source": data.source},
         "splits_used": {"protocol": "seed 002: random 200-sample cases from the whole file, 80/20 inside each",
-                        "random": f"random 80/20 of all samples, seed {cfg['random_split_seeds'][0]}",
-                        "grouped": f"GroupKFold({cfg['grouped_splits']}) by measurement run (no run on both sides)"},
+                        "random": f"random 80/20 of all samples, seed {split_seeds[0]}",
+                        "grouped": f"GroupKFold({cfg.grouped_splits}) by measurement run (no run on both sides)"},
         "readings": [
             "stopping rule: improvement < 1e-3 mm of RMSE for `patience` successive iterations (main: 10); "
             "literal patience 1 reported separately",
@@ -454,10 +550,11 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False) 
             "LM keeps them fixed too (default); the 're-linearised' LM variant re-tests them at its estimate and "
             "frees those that became identifiable, which lets them drift to implausible values",
             "std = standard deviation of the signed held-out residuals",
+            f"search box: {_BOUNDS}",
         ],
         "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},
-        "protocol_curves_mean": {m: np.mean([_pad(h, cfg["max_iter"] + 1) for h in proto["curves"][m]], axis=0).tolist()
-                                 for m in METHODS},
+        "protocol_curves_mean": {m: np.mean([_pad(h, cfg.max_iter + 1) for h in proto["curves"][m]], axis=0).tolist()
+                                 for m in methods},
         "protocol_literal": {k: literal[k] for k in ("summary", "wilcoxon", "patience")} if literal else None,
         "table3": table3,
         "table4": table4,

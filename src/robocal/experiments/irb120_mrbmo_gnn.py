@@ -10,7 +10,7 @@ Gaussian process. The compensated prediction is ``L_geometric + residual``;
 every figure is the RMSE (mm) of measured minus predicted length on held-out
 samples.
 
-Three evaluations, each stated in ``results.json``:
+Evaluations, each stated in ``results.json``:
 
 - ``protocol``: seed 002's protocol as written: 10 cases of 200 samples drawn
   at random from the whole file, each split 80/20; MRBMO stops at 50
@@ -18,6 +18,10 @@ Three evaluations, each stated in ``results.json``:
 - ``random``: the whole dataset, one random 80/20 split.
 - ``grouped``: the whole dataset, 5-fold grouped by measurement run, so no
   run is on both sides (the honest figure for a new session).
+- ``new_session`` (in the demo; not in the default ``reproduce``): grouped as
+  above, and each held-out run re-registered from its first few samples
+  (its cable offset), the rest scored: the figure for a user who re-registers
+  a new session before using the calibration (``robocal register``).
 
 Hyperparameter tuning (AMPSO) scores candidates on a validation split carved
 out of the *training* samples; the test samples are never seen during
@@ -28,20 +32,23 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
-from ..errors import ConvergenceWarning, IdentifiabilityWarning
+from ..errors import ConvergenceWarning, IdentifiabilityWarning, ParameterError
 from ..nn import torch_threads
-from ..report import error_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
+from ..report import fold_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
+from ..validation import Interval, Options, Satisfies
+from .base import ExperimentConfig, as_reporter
 
-__all__ = ["Irb120Config", "PAPER", "run", "demo", "evaluate_split"]
+__all__ = ["Irb120Config", "Config", "DEMO_CONFIG", "PAPER", "run", "demo", "evaluate_split"]
 
 #: Seed 002's own figures (mm): Table 6 (non-geometric models) and Table 7 (stages).
 PAPER = {
@@ -69,44 +76,135 @@ _MODELS = {  # experiment label -> ErrorCompensator keyword arguments
 }
 
 
-@dataclass
-class Irb120Config:
-    """Configuration of the seed 002 experiment (every field lands in results.json)."""
+#: the evaluations run() knows (see the module docstring); the default runs the first three
+_EVALUATIONS = ("protocol", "random", "grouped", "new_session")
+
+
+def _optimizer_names() -> list[str]:
+    from ..optim import names
+
+    return names()
+
+
+def _distinct(options):
+    return Satisfies(lambda v: len(v) > 0 and len(set(v)) == len(v) and all(isinstance(m, str) and m in options
+                                                                            for m in v),
+                     f"a non-empty tuple of distinct names from {', '.join(options)}")
+
+
+@dataclass(frozen=True)
+class Irb120Config(ExperimentConfig):
+    """Configuration of the seed 002 experiment (every field lands in results.json).
+
+    Attributes
+    ----------
+    seed : int
+        Seed of the splits, optimisers and networks (split ``i`` of an evaluation uses ``seed + i``).
+    n_cases, case_size, test_size : int, int, float
+        Protocol: ``n_cases`` cases of ``case_size`` random samples, ``test_size`` of each held out (also the
+        held-out share of the random split).
+    protocol_geometric, full_geometric : str
+        Geometric method of the protocol and of the whole-dataset evaluations (robocal.optim names).
+    full_geometric_bounds : (float, float) or None
+        Search box of the whole-dataset geometric stage, (mm, deg) around nominal. Unbounded LM reaches a
+        lower random-split RMSE with impossible geometry (d4 hundreds of mm off) that extrapolates to new
+        runs at 6-11 mm; None runs it unbounded.
+    pop_size, max_iter, tol : int, int, float
+        Population methods: population, iterations, improvement threshold (mm).
+    patience : int
+        Successive iterations below ``tol`` before a population method stops; the literal reading (1)
+        stops an elitist method after about 3 iterations (see irb120_geometric).
+    models : tuple of str
+        Residual models, from "bp", "resnn", "gnn", "ampso_gnn", "gp".
+    hidden, epochs, lr : tuple of int, int, float
+        Networks (seed: 30-30-30, 500 epochs, 1e-3).
+    batch_size : int
+        Mini-batch size of the networks (the seed does not give one).
+    gp_subsample : int
+        GP kernel hyperparameters are learned on a seeded subset of this many samples.
+    tune_budget : int
+        AMPSO candidate trainings of "ampso_gnn".
+    n_folds : int
+        Folds of the grouped evaluation (by measurement run).
+    evaluations : tuple of str
+        Which of "protocol", "random", "grouped", "new_session" to run (default the first three).
+    register_first : int
+        "new_session": samples of each held-out run that re-register it (its cable offset,
+        :meth:`GeometricCalibrator.register`); only the rest of the run is scored.
+    new_session_bounds : (float, float) or None
+        "new_session": search box (mm, deg) of its geometric stage, LM with one cable offset per run.
+    new_session_cable_gain : bool
+        "new_session": also identify the draw-wire sensor's gain error.
+    """
 
     n_cases: int = 10
     case_size: int = 200
     test_size: float = 0.2
     protocol_geometric: str = "mrbmo"
     full_geometric: str = "lm"
-    #: search box of the whole-dataset geometric stage, (mm, deg) around nominal. Unbounded LM
-    #: reaches a lower random-split RMSE with impossible geometry (d4 hundreds of mm off) that
-    #: extrapolates to new runs at 6-11 mm; None runs it unbounded.
-    full_geometric_bounds: tuple | None = (5.0, 2.0)
+    full_geometric_bounds: tuple[float, float] | None = (5.0, 2.0)
     pop_size: int = 50
     max_iter: int = 50
     tol: float = 1e-3
-    #: successive iterations below ``tol`` before a population method stops; the literal
-    #: reading (1) stops an elitist method after about 3 iterations (see irb120_geometric)
     patience: int = 10
-    models: tuple = ("bp", "resnn", "gnn", "ampso_gnn", "gp")
-    hidden: tuple = (30, 30, 30)
+    models: tuple[str, ...] = ("bp", "resnn", "gnn", "ampso_gnn", "gp")
+    hidden: tuple[int, ...] = (30, 30, 30)
     epochs: int = 500
     lr: float = 1e-3
-    #: mini-batch size of the networks (the seed does not give one)
     batch_size: int = 128
-    #: GP kernel hyperparameters are learned on a seeded subset of this many samples
     gp_subsample: int = 300
     tune_budget: int = 40
     n_folds: int = 5
-    evaluations: tuple = ("protocol", "random", "grouped")
+    evaluations: tuple[str, ...] = _EVALUATIONS[:3]
+    register_first: int = 5
+    new_session_bounds: tuple[float, float] | None = (2.0, 0.5)
+    new_session_cable_gain: bool = True
+
+    _param_constraints: ClassVar[dict] = {
+        "n_cases": [Interval(int, 1, None)],
+        "case_size": [Interval(int, 10, None)],
+        "test_size": [Interval(float, 0.0, 1.0, closed="neither")],
+        "protocol_geometric": [Options(_optimizer_names)],
+        "full_geometric": [Options(_optimizer_names)],
+        "full_geometric_bounds": [Satisfies(lambda v: len(v) == 2 and all(
+            isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b)
+            and b > 0 for b in v), "a pair (mm, deg) of positive half-widths, e.g. (5.0, 2.0)")],
+        "pop_size": [Interval(int, 1, None)],
+        "max_iter": [Interval(int, 1, None)],
+        "tol": [Interval(float, 0.0, None)],
+        "patience": [Interval(int, 1, None)],
+        "models": [Satisfies(lambda v: len(set(v)) == len(v) and all(m in _MODELS for m in v),
+                             "a tuple of distinct names from bp, resnn, gnn, ampso_gnn, gp (may be empty)")],
+        "hidden": [Satisfies(lambda v: len(v) > 0 and all(
+            isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
+            "a non-empty tuple of positive integer widths, e.g. (30, 30, 30)")],
+        "epochs": [Interval(int, 1, None)],
+        "lr": [Interval(float, 0.0, None, closed="neither")],
+        "batch_size": [Interval(int, 1, None)],
+        "gp_subsample": [Interval(int, 2, None)],
+        "tune_budget": [Interval(int, 1, None)],
+        "n_folds": [Interval(int, 2, None)],
+        "evaluations": [_distinct(_EVALUATIONS)],
+        "register_first": [Interval(int, 1, None)],
+        "new_session_bounds": [Satisfies(lambda v: len(v) == 2 and all(
+            isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b)
+            and b > 0 for b in v), "a pair (mm, deg) of positive half-widths, e.g. (2.0, 0.5)")],
+    }
 
     @classmethod
-    def quick(cls) -> "Irb120Config":
+    def quick(cls, seed: int = 0) -> "Irb120Config":
         """Reduced sizes for tests and smoke runs: 2 protocol cases, 2 grouped folds, 20 epochs of batches of
         256, an AMPSO budget of 4 candidate trainings, GP kernel learned on 150 samples (about 30 s on 2
         idle cores)."""
-        return cls(n_cases=2, pop_size=20, max_iter=10, models=("bp", "gnn", "ampso_gnn", "gp"), epochs=20,
-                   batch_size=256, tune_budget=4, gp_subsample=150, n_folds=2)
+        return cls(seed=seed, n_cases=2, pop_size=20, max_iter=10, models=("bp", "gnn", "ampso_gnn", "gp"),
+                   epochs=20, batch_size=256, tune_budget=4, gp_subsample=150, n_folds=2)
+
+
+#: the module-level name every experiment exposes (robocal.experiments.base)
+Config = Irb120Config
+
+#: ``robocal demo``: the full sizes with the chain GNN and a GP as residual models, and the new-session row
+DEMO_CONFIG = Irb120Config(models=("gnn", "gp"), evaluations=_EVALUATIONS)
 
 
 def _compensator(label: str, cfg: Irb120Config, seed: int):
@@ -174,17 +272,11 @@ def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, s
     return out
 
 
-def _stats(errs: list[np.ndarray]) -> dict:
-    per = [error_stats(e) for e in errs]
-    pooled = error_stats(np.concatenate(errs))
-    return {
-        "rmse": float(np.mean([p["rmse"] for p in per])),
-        "std": float(np.mean([p["std"] for p in per])),
-        "max": float(np.mean([p["max"] for p in per])),
-        "mean": float(np.mean([p["mean"] for p in per])),
-        "rmse_per_case": [p["rmse"] for p in per],
-        "pooled": pooled,
-    }
+def _mean_over_folds(errs: list[np.ndarray]) -> dict:
+    """:func:`robocal.report.fold_stats` of the splits' held-out errors, with ``rmse_per_case`` (the seed's
+    name for ``per_fold_rmse``: one RMSE per case or fold, the samples of the Wilcoxon tests)."""
+    s = fold_stats(errs)
+    return {**s, "rmse_per_case": s["per_fold_rmse"]}
 
 
 def _splits(kind: str, data, cfg: Irb120Config, seed: int):
@@ -193,33 +285,81 @@ def _splits(kind: str, data, cfg: Irb120Config, seed: int):
         return protocol_cases(n, n_cases=cfg.n_cases, size=cfg.case_size, test_size=cfg.test_size, seed=seed)
     if kind == "random":
         return [random_split(n, test_size=cfg.test_size, seed=seed)]
-    if kind == "grouped":
+    if kind in ("grouped", "new_session"):
         return grouped_kfold(data.run, n_splits=cfg.n_folds, seed=seed)
-    raise ValueError(kind)
+    raise ParameterError(f"evaluation {kind!r} is not known; choose from {', '.join(_EVALUATIONS)}.")
 
 
 _SPLIT_DESC = {
     "protocol": "seed 002 protocol: {n} cases of {size} random samples, 80/20 inside each (mean over cases)",
     "random": "whole dataset, random 80/20 (one split)",
     "grouped": "whole dataset, grouped {k}-fold by measurement run (mean over folds)",
+    "new_session": "whole dataset, grouped {k}-fold by run; each held-out run re-registered from its first {f} "
+                   "samples (its cable offset), the rest scored (mean over folds)",
 }
 
 
-def _evaluate(kind, data, splits, cfg, seed, models, progress_cb=None) -> dict:
+def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: int) -> dict:
+    """Both stages on one grouped split under the "new session" protocol.
+
+    The geometric stage is LM with one cable offset per training run (and the
+    sensor gain when ``cfg.new_session_cable_gain``) inside ``cfg.new_session_bounds``;
+    the residual models learn the training residuals (offsets removed). Each
+    held-out run is re-registered from its first ``cfg.register_first`` samples
+    (:func:`robocal.calibrate.new_session_residuals`: its offset, for the geometric
+    model alone and for geometric + learned) and only the rest of it is scored.
+    Returns the same record as :func:`evaluate_split`.
+    """
+    from ..calibrate import new_session_residuals
+
+    out = {"errors": {}, "time_s": {}, "loss_curves": {}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        t0 = time.perf_counter()
+        b = cfg.new_session_bounds
+        geo = _geometric(cfg.full_geometric, cfg, seed, b).set_params(
+            session_offsets=True, cable_gain=cfg.new_session_cable_gain).fit(q[tr], L[tr], groups=run[tr])
+    out["time_s"]["geometric"] = time.perf_counter() - t0
+    k = int(cfg.register_first)
+    r_te, _, before = new_session_residuals(geo, q[te], L[te], run[te], first=k, reference=True)
+    out["errors"]["before"] = before
+    out["errors"]["geometric"] = r_te
+    out["geometric_history"] = list(geo.history_.get("rmse", []))
+    out["identified"] = {kk: float(v) for kk, v in geo.errors_.items()}
+    r_tr = geo.residuals(q[tr], L[tr], run[tr])
+    for label in models:
+        t0 = time.perf_counter()
+        comp = _compensator(label, cfg, seed).fit(q[tr], r_tr)
+        extra = np.asarray(comp.predict(q[te])).reshape(-1)
+        out["errors"][label] = new_session_residuals(geo, q[te], L[te], run[te], first=k, extra=extra)[0]
+        out["time_s"][label] = time.perf_counter() - t0
+        curve = (getattr(comp, "history_", None) or {}).get("train_loss")
+        if curve is not None:
+            out["loss_curves"][label] = [float(v) for v in np.asarray(curve).reshape(-1)]
+    return out
+
+
+def _evaluate(kind, data, splits, cfg, seed, models, rep) -> dict:
     geometric = cfg.protocol_geometric if kind == "protocol" else cfg.full_geometric
-    bounds = None if kind == "protocol" else cfg.full_geometric_bounds
+    bounds = None if kind == "protocol" else (cfg.new_session_bounds if kind == "new_session"
+                                              else cfg.full_geometric_bounds)
     runs = []
     for i, (tr, te) in enumerate(splits):
-        runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models,
-                                   seed=seed + i, bounds=bounds))
-        if progress_cb:
-            progress_cb()
+        if kind == "new_session":
+            runs.append(evaluate_new_session(data.q, data.L, data.run, tr, te, cfg=cfg, models=models, seed=seed + i))
+        else:
+            runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models,
+                                       seed=seed + i, bounds=bounds))
+        rep.advance()
     stages = ["before", "geometric", *models]
+    method = geometric if bounds is None else f"{geometric}, box +-{bounds[0]:g} mm / +-{bounds[1]:g} deg"
+    if kind == "new_session":
+        method += ", one cable offset per run" + (", sensor gain" if cfg.new_session_cable_gain else "")
     res = {
-        "split": _SPLIT_DESC[kind].format(n=cfg.n_cases, size=cfg.case_size, k=cfg.n_folds),
-        "geometric_method": geometric if bounds is None else f"{geometric}, box +-{bounds[0]:g} mm / +-{bounds[1]:g} deg",
+        "split": _SPLIT_DESC[kind].format(n=cfg.n_cases, size=cfg.case_size, k=cfg.n_folds, f=cfg.register_first),
+        "geometric_method": method,
         "n_splits": len(splits),
-        "stats": {s: _stats([r["errors"][s] for r in runs]) for s in stages},
+        "stats": {s: _mean_over_folds([r["errors"][s] for r in runs]) for s in stages},
         "time_s": {s: float(np.mean([r["time_s"][s] for r in runs])) for s in ["geometric", *models]},
         "geometric_history": [r["geometric_history"] for r in runs],
         "identified_first_split": runs[0]["identified"],
@@ -252,26 +392,28 @@ def _paper_rows() -> list[dict]:
     return rows
 
 
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, config: Irb120Config | None = None) -> dict:
+def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporter=None) -> dict:
     """Run the seed 002 experiment and write ``results.json``, ``tables.md`` and figures.
 
     Parameters
     ----------
+    config : Irb120Config, optional
+        ``None`` is the full size ``Irb120Config()`` (about 25 minutes on 2 cores);
+        ``Irb120Config.quick(seed)`` the smoke size.
     out_dir : str or Path
         Output folder (created).
-    quick : bool
-        Reduced sizes (:meth:`Irb120Config.quick`) for tests.
-    seed : int
-        Seed of splits, optimisers and networks.
-    config : Irb120Config, optional
-        Overrides ``quick``.
+    reporter : Reporter or callable, optional
+        Counts the train/test splits as they finish (``start``/``advance``/``stop``;
+        :func:`robocal.experiments.base.as_reporter`).
 
     Returns
     -------
     dict
         The content of ``results.json``.
     """
-    cfg = config or (Irb120Config.quick() if quick else Irb120Config())
+    cfg = Irb120Config.resolve(config)
+    rep = as_reporter(reporter)
+    seed = cfg.seed
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = load_robotcali()
@@ -279,24 +421,23 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
     models = tuple(cfg.models)
     R = {}
     splits = {k: _splits(k, data, cfg, seed) for k in cfg.evaluations}
-    bar, task = _progress(progress, sum(map(len, splits.values())), "seed 002: geometric + learned")
+    rep.start(sum(map(len, splits.values())), "seed 002: geometric + learned")
     try:
         # one torch and one BLAS thread: the small networks and GP matrices gain nothing from more, and on a
         # busy shared machine extra threads slow the run several times (the numbers do not change)
         with torch_threads(1), threadpool_limits(limits=1):
             for kind in cfg.evaluations:
-                R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models,
-                                    (lambda: bar.advance(task)) if bar else None)
+                R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models, rep)
     finally:
-        if bar:
-            bar.stop()
+        rep.stop()
     errs = {k: R[k].pop("_errors") for k in R}
     summary = _summary(R, models)
     results = {
         "experiment": "irb120 (seed 002): MRBMO geometric calibration + learned residual compensation",
         "robocal_version": __version__,
         "seed": seed,
-        "config": asdict(cfg),
+        "config": cfg.to_dict(),
+        "quick": cfg == Irb120Config.quick(seed),
         "data": data.source,
         "evaluations": R,
         "summary": summary,
@@ -320,7 +461,7 @@ def _summary(R: dict, models) -> dict:
         s["full_protocol_rmse_mm"] = min(p[m]["rmse"] for m in models) if models else p["geometric"]["rmse"]
         if "ampso_gnn" in p:
             s["ampso_gnn_protocol_rmse_mm"] = p["ampso_gnn"]["rmse"]
-    for kind in ("random", "grouped"):
+    for kind in ("random", "grouped", "new_session"):
         if kind in R:
             st = R[kind]["stats"]
             s[f"geometric_{kind}_rmse_mm"] = st["geometric"]["rmse"]
@@ -330,7 +471,7 @@ def _summary(R: dict, models) -> dict:
     return s
 
 
-_UNIT = {"protocol": "case", "random": "split", "grouped": "fold"}
+_UNIT = {"protocol": "case", "random": "split", "grouped": "fold", "new_session": "fold"}
 
 
 def _write_outputs(out: Path, results: dict, R: dict, errs: dict, models) -> None:
@@ -362,57 +503,65 @@ def _write_outputs(out: Path, results: dict, R: dict, errs: dict, models) -> Non
                         xlabel="epoch", ylabel="MSE (standardised)", logy=True)
 
 
-def _progress(enabled: bool, total: int, desc: str):
-    if not enabled:
-        return None, None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    bar.start()
-    return bar, bar.add_task(desc, total=total)
-
-
-def demo(out_dir="results/demo", *, seed: int = 0, console=None) -> dict:
+def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter=None) -> dict:
     """The newcomer's first run: both stages on the bundled RobotCali data, beside the paper.
 
     Runs the paper's protocol (MRBMO, then the chain GNN and a GP on the
     residuals, 10 cases), the whole dataset with a random 80/20 split and with
     grouped 5-fold splits by run (LM in a +-5 mm / +-2 deg box, then the same
-    residual models), prints the before / geometric / full table beside the
-    paper's (2.240 / 0.428 / 0.220 mm) and writes ``results.json``, tables
-    and PNG figures to ``out_dir``. About a minute on 2 cores.
-    """
-    from rich.console import Console
-    from rich.table import Table
+    residual models), and writes ``results.json``, tables and PNG figures to
+    ``out_dir``. About 2.5 minutes on 2 cores. Prints nothing: the CLI
+    (``robocal demo``) shows ``demo_rows`` and ``demo_notes``.
 
-    console = console or Console()
-    cfg = Irb120Config(models=("gnn", "gp"))
-    console.print(f"[bold]robocal demo[/]: two-stage calibration of RobotCali ({len(load_robotcali())} samples, "
-                  f"ABB IRB 120, draw-wire lengths) -> {out_dir}")
+    Parameters
+    ----------
+    config : Irb120Config, optional
+        Default :data:`DEMO_CONFIG` (the full sizes, models "gnn" and "gp").
+    out_dir : str or Path
+        Output folder (created).
+    reporter : Reporter or callable, optional
+        As for :func:`run`.
+
+    Returns
+    -------
+    dict
+        :func:`run`'s results plus ``demo_rows`` (one dict per evaluation and one for the paper: ``split``,
+        ``before``, ``geometric``, ``full (+GNN)``, ``full (+GP)``, held-out RMSE in mm as float, None where
+        there is no such figure, or a string with a note; ``std/max best``: std and max of the best model,
+        "std/max" in mm) and ``demo_notes`` (the lines that explain the table), both also in results.json.
+    """
+    cfg = DEMO_CONFIG if config is None else config
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)  # MRBMO falling back to nominal is in the table
-        res = run(out_dir, seed=seed, progress=True, config=cfg)
-    t = Table(title="held-out cable-length RMSE (mm): before / geometric / full = geometric + learned residual")
-    for c in ("split", "before", "geometric", "full (+GNN)", "full (+GP)", "std/max best"):
-        t.add_column(c)
+        res = run(cfg, out_dir, reporter=reporter)
+    rows = []
     for kind, r in res["evaluations"].items():
         st = r["stats"]
         b = st[r["best_model"]]
-        t.add_row(kind, f"{st['before']['rmse']:.3f}", f"{st['geometric']['rmse']:.3f}",
-                  f"{st['gnn']['rmse']:.3f}", f"{st['gp']['rmse']:.3f}", f"{b['std']:.3f}/{b['max']:.3f}")
+        rows.append({"split": kind, "before": st["before"]["rmse"], "geometric": st["geometric"]["rmse"],
+                     "full (+GNN)": st["gnn"]["rmse"] if "gnn" in st else None,
+                     "full (+GP)": st["gp"]["rmse"] if "gp" in st else None,
+                     "std/max best": f"{b['std']:.3f}/{b['max']:.3f}"})
     p = PAPER["table7"]
-    t.add_row("paper", f"{p['before']['rmse']:.3f}", f"{p['geometric']['rmse']:.3f}",
-              f"{p['full']['rmse']:.3f} (AMPSO-GNN)", "–", f"{p['full']['std']:.3f}/{p['full']['max']:.3f}")
-    console.print(t)
-    for kind, r in res["evaluations"].items():
-        console.print(f"  {kind}: {r['split']}; geometric stage {r['geometric_method']}")
-    console.print("  paper: seed 002's protocol, MRBMO + AMPSO-GNN (Tables 6-7)")
+    rows.append({"split": "paper", "before": p["before"]["rmse"], "geometric": p["geometric"]["rmse"],
+                 "full (+GNN)": f"{p['full']['rmse']:.3f} (AMPSO-GNN)", "full (+GP)": None,
+                 "std/max best": f"{p['full']['std']:.3f}/{p['full']['max']:.3f}"})
+    notes = [f"  {kind}: {r['split']}; geometric stage {r['geometric_method']}"
+             for kind, r in res["evaluations"].items()]
+    notes.append("  paper: seed 002's protocol, MRBMO + AMPSO-GNN (Tables 6-7)")
     s = res["summary"]
-    console.print(
+    notes.append(
         "Random splits put samples of the same measurement run on both sides; the grouped split does not. "
         f"Learned stage helps on grouped splits: {'yes' if s.get('learned_helps_grouped') else 'no'} "
         f"({s.get('geometric_grouped_rmse_mm', float('nan')):.3f} -> {s.get('full_grouped_rmse_mm', float('nan')):.3f} mm)."
     )
-    console.print(f"wrote {Path(out_dir) / 'results.json'}, {Path(out_dir) / 'tables.md'} and PNG figures "
-                  f"in {out_dir} ({res['time_s']:.0f} s)")
+    if "new_session" in res["evaluations"]:
+        notes.append(
+            f"A new session re-registered from its first {cfg.register_first} samples (robocal register) lands at "
+            f"{s['geometric_new_session_rmse_mm']:.3f} mm with geometry alone; with the best learned stage "
+            f"({s['full_new_session_best_model']}) {s['full_new_session_rmse_mm']:.3f} mm: "
+            + ("a gain of more than 1 %." if s['full_new_session_rmse_mm'] < 0.99 * s['geometric_new_session_rmse_mm']
+               else "no material gain (under 1 %)."))
+    res["demo_rows"], res["demo_notes"] = rows, notes
+    write_json_atomic(Path(out_dir) / "results.json", res)
     return res

@@ -15,38 +15,31 @@ samples of joint space (5 % margin at the limits).
 
 Stage 1: :class:`robocal.calibrate.GeometricCalibrator` (``method="lm"``,
 tracker frame: DH + base + tool). Stage 2: a learned model of the residual
-position error (M, 3) as a function of the joint angles q.
+position error (M, 3) as a function of the joint angles q,
+:class:`robocal.calibrate.ResidualModel` (default: one GP per component in
+the frame of joint 1, built with the calibrated base rotation; gravity is
+along the base z axis, so a gravity deflection seen from joint 1 does not
+depend on ``q1``).
 
-Learned model (:class:`TwinResidualModel`): ErrorCompensators fitted on
-``X = q`` and ``y`` = the residual, where ``y`` may be expressed in the frame
-of joint 1 (``frame="joint1"``: tracker -> robot base with the calibrated base
-rotation, then rotated by ``-q1`` about the base z axis) instead of the
-tracker frame (``frame="instrument"``). Gravity is along the base z axis, so
-a gravity deflection seen from joint 1 does not depend on ``q1``; the
-learned function is simpler there. The prediction is rotated back. With
-``per_output=True`` each of the three components gets its own compensator
-(for the GP: its own kernel length scales).
-
-Closed loop (:func:`corrected_commands`): targets are tool positions in the
-tracker frame; a command ``q`` is iterated
-``q <- q + J(q)^+ (p* - robot.position(q) - e(q))`` (``J`` the position
-Jacobian of the calibrated model, ``e`` the learned error) until the predicted
-landing is within ``tol`` mm. It is the loop of
-:meth:`robocal.calibrate.ErrorCompensator.compensate`, written for any
-``predict`` callable (the joint-1 frame model holds several compensators);
-both run :func:`robocal.calibrate.compensate.fixed_point_commands`, whose
-backtracking keeps targets near the elbow singularity (stretched arm) from
-wandering off. Targets whose predicted landing does not converge (the model
-robot cannot reach them) are counted and reported apart; the landing RMSE is
-given over the converged targets and over all.
-Commands are then executed on the TRUE twin (noise-free tool positions) and
-also measured with tracker noise.
+Closed loop: targets are tool positions in the tracker frame; a command ``q``
+is iterated ``q <- q + J(q)^+ (p* - robot.position(q) - e(q))`` (``J`` the
+position Jacobian of the calibrated model, ``e`` the learned error) until the
+predicted landing is within 1e-4 mm:
+:meth:`robocal.calibrate.ResidualModel.compensate`, and for geometry alone
+:func:`robocal.calibrate.compensate.fixed_point_commands` with ``e = 0``;
+their backtracking keeps targets near the elbow singularity (stretched arm)
+from wandering off. Targets whose predicted landing does not converge (the
+model robot cannot reach them) are counted and reported apart; the landing
+RMSE is given over the converged targets and over all. Commands are then
+executed on the TRUE twin (noise-free tool positions) and also measured with
+tracker noise.
 
 "Before" (the ``nominal`` row) is the nominal robot with only the tracker
 frame (base) fitted on the training data,
 :meth:`robocal.calibrate.GeometricCalibrator.predict_nominal`, the same
 definition as ``robocal calibrate`` and the other experiments.
 
+Statistics are :func:`robocal.report.landing_stats` of the 3-D errors.
 :func:`run` writes ``results.json``, ``tables.md`` and PNG figures;
 :func:`run_twin_compensation` returns the core numbers as a dict and writes nothing.
 
@@ -55,182 +48,111 @@ Units: mm, radians, kg, N m.
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
-from ..calibrate import ErrorCompensator, GeometricCalibrator
+from ..calibrate import GeometricCalibrator, ResidualModel
 from ..calibrate.compensate import fixed_point_commands
-from ..errors import ConvergenceWarning, DataError, ShapeError
-from ..report import error_stats, markdown_table, write_json_atomic, write_text_atomic
+from ..errors import ConvergenceWarning
+from ..nn import torch_threads
+from ..report import landing_stats, markdown_table, rmse, write_json_atomic, write_text_atomic
 from ..simulate import make_twin, sample_joints
-from ..validation import check_2d
+from ..validation import Interval
+from .base import ExperimentConfig, as_reporter
 
-__all__ = ["TwinResidualModel", "corrected_commands", "run", "run_twin_compensation", "rmse3", "SCENARIO",
-           "QUICK_SIZES"]
+__all__ = ["TwinExperimentConfig", "Config", "run", "run_twin_compensation", "SCENARIO", "MODEL_KEYS"]
 
-#: the twin scenario, fixed from the physics before measuring
+#: the twin scenario, fixed from the physics before measuring (the ``Config`` defaults repeat the last four)
 SCENARIO = {"robot": "abb_irb120", "dh_error_mm": 0.5, "dh_error_deg": 0.2, "compliance_rad_per_nm": 1e-5,
             "payload_kg": 3.0, "noise_mm": 0.02, "measurement": "position", "margin": 0.05}
 
+#: keys a model entry of ``Config.models`` may have: ResidualModel keyword arguments (the experiment
+#: supplies ``base_rotation`` from the calibration and ``seed`` from the config)
+MODEL_KEYS = ("model", "frame", "per_output", "compensator_params")
 
-def rmse3(e) -> float:
-    """RMSE of 3-D errors, ``sqrt(mean(|e_i|^2))``, mm; ``e`` of shape (M, 3)."""
-    e = np.asarray(e, float)
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
-
-
-def _rz(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((len(a), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    return R
-
-
-class TwinResidualModel:
-    """Learned residual position error of a serial robot, optionally in the frame of joint 1.
-
-    Fits with BLAS limited to one thread (threadpoolctl): the GP's small
-    matrix products run 10x slower multi-threaded on busy shared cores.
-
-    Parameters
-    ----------
-    model : str
-        ErrorCompensator model (``"gp"``, ``"mlp"``, ...).
-    frame : {"joint1", "instrument"}
-        Frame the residual is learned in (see the module docstring).
-    per_output : bool
-        One compensator per residual component (x, y, z) instead of one with 3 outputs.
-    base_rotation : array_like, shape (3, 3), optional
-        Instrument <- robot-base rotation (the calibrated robot's ``base[:3, :3]``);
-        required for ``frame="joint1"``.
-    seed : int or None
-    **params
-        Further ErrorCompensator hyperparameters (e.g. ``gp_subsample``, ``epochs``).
-
-    Attributes
-    ----------
-    estimators_ : list of ErrorCompensator
-    fit_time_s_ : float
-    """
-
-    def __init__(self, model: str = "gp", *, frame: str = "joint1", per_output: bool = True, base_rotation=None,
-                 seed: int | None = 0, **params):
-        if frame not in ("joint1", "instrument"):
-            raise DataError(f"frame {frame!r} is not known; choose 'joint1' or 'instrument'.")
-        if frame == "joint1":
-            if base_rotation is None:
-                raise DataError("frame='joint1' needs base_rotation, the (3, 3) instrument <- base rotation "
-                                "(calibrator.robot_.base[:3, :3]).")
-            base_rotation = np.asarray(base_rotation, float)
-            if base_rotation.shape != (3, 3):
-                raise ShapeError(f"base_rotation must have shape (3, 3), got {base_rotation.shape}.")
-        self.model, self.frame, self.per_output, self.seed, self.params = model, frame, per_output, seed, params
-        self.base_rotation = base_rotation
-
-    def _to_model(self, q, r):
-        if self.frame == "instrument":
-            return r
-        return np.einsum("mji,mj->mi", _rz(q[:, 0]), r @ self.base_rotation)
-
-    def _from_model(self, q, r):
-        if self.frame == "instrument":
-            return r
-        return np.einsum("mij,mj->mi", _rz(q[:, 0]), r) @ self.base_rotation.T
-
-    def fit(self, q, residual) -> "TwinResidualModel":
-        """Fit on joint angles q (M, n) rad and residual positions (M, 3) mm (tracker frame)."""
-        q = check_2d(q, "q")
-        residual = check_2d(residual, "residual", 3)
-        if len(q) != len(residual):
-            raise ShapeError(f"q has {len(q)} rows but residual has {len(residual)}; pass one residual per pose.")
-        t0 = time.perf_counter()
-        y = self._to_model(q, residual)
-        mk = lambda: ErrorCompensator(model=self.model, seed=self.seed, **self.params)  # noqa: E731
-        with threadpool_limits(limits=1):  # multi-threaded BLAS on small GP matrices is slower on shared cores
-            self.estimators_ = [mk().fit(q, y[:, k]) for k in range(3)] if self.per_output else [mk().fit(q, y)]
-        self.fit_time_s_ = time.perf_counter() - t0
-        return self
-
-    def predict(self, q) -> np.ndarray:
-        """Predicted residual position error in the tracker frame, (M, 3) mm."""
-        q = check_2d(q, "q")
-        if self.per_output:
-            y = np.stack([e.predict(q) for e in self.estimators_], axis=1)
-        else:
-            y = self.estimators_[0].predict(q).reshape(len(q), 3)
-        return self._from_model(q, y)
-
-
-def corrected_commands(robot, targets, q0, predict=None, *, tol: float = 1e-4, max_iter: int = 30,
-                       fd_step: float = 1e-6):
-    """Joint commands whose predicted landing ``robot.position(q) + predict(q)`` hits the targets.
-
-    Parameters
-    ----------
-    robot : SerialRobot
-        Calibrated model, ``position(q) -> (M, 3)`` in the targets' frame (mm).
-    targets : array_like, shape (M, 3)
-        Target tool positions, mm.
-    q0 : array_like, shape (M, n)
-        Starting commands, rad.
-    predict : callable or None
-        Learned position error ``q (M, n) -> (M, 3)`` mm; None for geometry only.
-    tol : float
-        Stop when every predicted landing is within ``tol`` mm.
-    max_iter : int
-    fd_step : float
-        Central-difference step of the Jacobian, rad.
-
-    Returns
-    -------
-    q : ndarray, shape (M, n)
-    info : dict
-        ``predicted_error_mm`` (M,), ``converged`` (M,) bool, ``n_iter``.
-    """
-    n = robot.n_joints
-    p_star = check_2d(targets, "targets", 3)
-    q = check_2d(q0, "q0", n)
-    if len(q) != len(p_star):
-        raise ShapeError(f"q0 has {len(q)} rows but targets has {len(p_star)}; pass one start per target.")
-    pred = (lambda qq: np.zeros((len(qq), 3))) if predict is None else predict
-    q, info = fixed_point_commands(robot, p_star, q, pred, tol=tol, max_iter=max_iter, fd_step=fd_step)
-    if not info["converged"].all():
-        warnings.warn(f"corrected_commands: {int((~info['converged']).sum())} of {len(q)} targets did not reach "
-                      f"tol={tol} mm (worst {info['predicted_error_mm'].max():.3g} mm); best iterate kept.",
-                      ConvergenceWarning, stacklevel=2)
-    return q, info
+#: closed-loop tolerance on the predicted landing, mm
+_TOL = 1e-4
 
 
 def _default_models() -> dict:
-    return {"gp_joint1_per_output": dict(model="gp", frame="joint1", per_output=True, gp_subsample=250)}
+    return {"gp_joint1_per_output": {"model": "gp", "frame": "joint1", "per_output": True,
+                                     "compensator_params": {"gp_subsample": 250}}}
 
 
-def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict | None = None,
-                          compliance: float = SCENARIO["compliance_rad_per_nm"],
-                          payload_kg: float = SCENARIO["payload_kg"], noise_mm: float = SCENARIO["noise_mm"],
-                          seed: int = 0, check_library_compensate: bool = False) -> dict:
-    """Run geometric then learned compensation and the closed loop on the IRB 120 twin.
+@dataclass(frozen=True)
+class TwinExperimentConfig(ExperimentConfig):
+    """Configuration of the twin experiment (``Config()`` is the published full size).
+
+    Attributes
+    ----------
+    n_train : int
+        Training poses (geometric calibration and the learned model).
+    n_test : int
+        Held-out poses: scoring, and the closed-loop targets.
+    models : dict
+        Name -> :class:`robocal.calibrate.ResidualModel` keyword arguments (keys among
+        :data:`MODEL_KEYS`); default one GP per component in the joint-1 frame.
+    compliance : float
+        Joint compliance of the twin, rad / (N m).
+    payload_kg : float
+        Payload at the flange, kg.
+    noise_mm : float
+        Tracker noise standard deviation per coordinate, mm (> 0: results are ratios to it).
+    seed : int
+        Seeds the twin (seed), the poses and noise (seed + 1 ...), the learners (seed).
+    """
+
+    n_train: int = 500
+    n_test: int = 1000
+    models: dict = field(default_factory=_default_models)
+    compliance: float = SCENARIO["compliance_rad_per_nm"]
+    payload_kg: float = SCENARIO["payload_kg"]
+    noise_mm: float = SCENARIO["noise_mm"]
+
+    _param_constraints: ClassVar[dict] = {
+        "n_train": [Interval(int, 20, None)],
+        "n_test": [Interval(int, 1, None)],
+        "compliance": [Interval(float, 0, None)],
+        "payload_kg": [Interval(float, 0, None)],
+        "noise_mm": [Interval(float, 0, None, closed="neither")],
+    }
+
+    def check(self) -> None:
+        if not self.models:
+            self._fail("models must name at least one learned model, e.g. "
+                       f"{_default_models()}; got {self.models!r}.")
+        for name, spec in self.models.items():
+            if not isinstance(name, str) or not isinstance(spec, dict):
+                self._fail(f"models must map names (str) to dicts of ResidualModel keyword arguments; got "
+                           f"{name!r}: {spec!r}.")
+            bad = sorted(set(spec) - set(MODEL_KEYS))
+            if bad:
+                self._fail(f"models[{name!r}] has unknown key(s) {bad}; allowed are {list(MODEL_KEYS)} "
+                           "(ErrorCompensator settings go in 'compensator_params').")
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> "TwinExperimentConfig":
+        """A smoke run of the whole pipeline: 300 training, 150 held-out poses (about 15 s on 2 cores)."""
+        return cls(seed=seed, n_train=300, n_test=150)
+
+
+Config = TwinExperimentConfig
+
+
+def run_twin_compensation(config: TwinExperimentConfig | None = None) -> dict:
+    """Run geometric then learned compensation and the closed loop on the IRB 120 twin; write nothing.
 
     Parameters
     ----------
-    n_train, n_test : int
-        Training poses (calibration and learning) and held-out poses (scoring and closed-loop targets).
-    models : dict, optional
-        Name -> :class:`TwinResidualModel` keyword arguments; default one
-        per-output GP in the joint-1 frame.
-    compliance, payload_kg, noise_mm : float
-        Twin settings (rad / (N m), kg, mm).
-    seed : int
-        Seeds the twin (0), the poses and noise (seed + 1 ...), the learners.
-    check_library_compensate : bool
-        Also correct the commands with :meth:`ErrorCompensator.compensate` for
-        models fitted as one instrument-frame compensator, and report those landings.
+    config : TwinExperimentConfig, optional
+        Sizes, models and twin settings; default ``Config()`` (full size).
 
     Returns
     -------
@@ -243,27 +165,28 @@ def run_twin_compensation(*, n_train: int = 500, n_test: int = 300, models: dict
         converged, ``n_converged`` of ``n_targets``, and ``all_true_rmse_mm`` over
         all), timings.
     """
-    with threadpool_limits(limits=1):  # small dense algebra: one BLAS thread is fastest on shared cores
-        return _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate)[0]
+    cfg = TwinExperimentConfig.resolve(config)
+    with threadpool_limits(limits=1), torch_threads(1):  # small dense algebra: one thread is fastest on shared cores
+        return _run(cfg, lambda msg: None)[0]
 
 
-def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_library_compensate,
-         say=lambda msg: None) -> tuple[dict, dict]:
+def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     """The twin run; returns the JSON-able results and the error vectors per stage (``held_out``,
     ``closed_loop``: name -> (M, 3) mm, closed loop over the converged targets)."""
     from ..robots import get
 
+    seed = cfg.seed
     robot = get(SCENARIO["robot"])
     twin = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
-                     measurement="position", compliance=compliance, payload_kg=payload_kg, noise_mm=noise_mm,
-                     seed=seed)
-    q = sample_joints(robot, n_train, seed=seed + 1, margin=SCENARIO["margin"])
-    qh = sample_joints(robot, n_test, seed=seed + 2, margin=SCENARIO["margin"])
+                     measurement="position", compliance=cfg.compliance, payload_kg=cfg.payload_kg,
+                     noise_mm=cfg.noise_mm, seed=seed)
+    q = sample_joints(robot, cfg.n_train, seed=seed + 1, margin=SCENARIO["margin"])
+    qh = sample_joints(robot, cfg.n_test, seed=seed + 2, margin=SCENARIO["margin"])
     y = twin.measure(q, seed=seed + 3)
     yh, nh = twin.measure(qh, seed=seed + 4, return_noise=True)
-    noise = rmse3(nh)
-    say(f"twin: {n_train} training poses, {n_test} held-out poses, noise {noise:.3f} mm (3-D RMSE)")
-    errs = {"held_out": {}, "closed_loop": {}}
+    noise = rmse(nh)
+    log(f"twin: {cfg.n_train} training poses, {cfg.n_test} held-out poses, noise {noise:.3f} mm (3-D RMSE)")
+    errs: dict = {"held_out": {}, "closed_loop": {}}
 
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -274,19 +197,19 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
     true_h = twin.true_values(qh)
     ng_nominal = twin.base_frame_positions(qh) - twin.base_frame_positions(qh, payload_kg=0.0)
     rigid = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
-                      measurement="position", compliance=0.0, payload_kg=0.0, noise_mm=noise_mm, seed=seed)
+                      measurement="position", compliance=0.0, payload_kg=0.0, noise_mm=cfg.noise_mm, seed=seed)
     compliance_defl = twin.base_frame_positions(qh) - rigid.base_frame_positions(qh)
 
-    say(f"geometric calibration (LM): {geo_time:.2f} s")
+    log(f"geometric calibration (LM): {geo_time:.2f} s")
 
     def row(name, pred_meas, pred_true=None):
         e = yh - pred_meas
         errs["held_out"][name] = e
-        st = error_stats(e)
-        out = {"rmse_mm": rmse3(e), "ratio_to_noise": rmse3(e) / noise,
+        st = landing_stats(e)
+        out = {"rmse_mm": st["rmse"], "ratio_to_noise": st["rmse"] / noise,
                **{k: st[k] for k in ("rmse", "std", "max", "mean")}}
         if pred_true is not None:
-            out["noise_free_rmse_mm"] = rmse3(true_h - pred_true)
+            out["noise_free_rmse_mm"] = rmse(true_h - pred_true)
         return out
 
     held = {"nominal": row("nominal", cal.predict_nominal(qh)),
@@ -299,52 +222,51 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
     def landing(name, qc, s, conv=None):
         """Landing errors over the converged targets (all when ``conv`` is None) and over all targets."""
         meas, n_l = twin.measure(qc, seed=s, return_noise=True)
-        tru = twin.true_values(qc)
+        e_true = twin.true_values(qc) - targets
         ok = np.ones(len(qc), bool) if conv is None else np.asarray(conv, bool)
-        d = np.linalg.norm(tru - targets, axis=1)
-        errs["closed_loop"][name] = (tru - targets)[ok]
-        st = error_stats((tru - targets)[ok])
-        return {**{f"true_{k}_mm": st[k] for k in ("std", "mean")},
+        errs["closed_loop"][name] = e_true[ok]
+        st = landing_stats(e_true[ok], allow_empty=True)
+        meas_rmse = landing_stats((meas - targets)[ok], allow_empty=True)["rmse"]
+        noise_rmse = landing_stats(n_l[ok], allow_empty=True)["rmse"]
+        all_rmse = landing_stats(e_true)["rmse"]
+        return {"true_std_mm": st["std"], "true_mean_mm": st["mean"],
                 "n_targets": int(len(qc)), "n_converged": int(ok.sum()),
-                "true_rmse_mm": rmse3((tru - targets)[ok]), "true_ratio_to_noise": rmse3((tru - targets)[ok]) / noise,
-                "measured_rmse_mm": rmse3((meas - targets)[ok]),
-                "measured_ratio_to_noise": rmse3((meas - targets)[ok]) / rmse3(n_l[ok]),
-                "measurement_noise_rmse_mm": rmse3(n_l[ok]), "true_max_mm": float(d[ok].max()),
-                "all_true_rmse_mm": rmse3(tru - targets), "all_true_ratio_to_noise": rmse3(tru - targets) / noise,
-                "unconverged_true_error_mm": d[~ok].tolist()}
+                "true_rmse_mm": st["rmse"], "true_ratio_to_noise": st["rmse"] / noise,
+                "measured_rmse_mm": meas_rmse, "measured_ratio_to_noise": meas_rmse / noise_rmse,
+                "measurement_noise_rmse_mm": noise_rmse, "true_max_mm": st["max"],
+                "all_true_rmse_mm": all_rmse, "all_true_ratio_to_noise": all_rmse / noise,
+                "unconverged_true_error_mm": np.linalg.norm(e_true[~ok], axis=1).tolist()}
 
     loop = {"open_loop_nominal": landing("open_loop_nominal", qh, seed + 5)}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
-        qg, ig = corrected_commands(cal.robot_, targets, q_start)
+    qg, ig = fixed_point_commands(cal.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
     loop["geometric"] = landing("geometric", qg, seed + 6, ig["converged"])
-    say(f"closed loop, geometric model: landing RMSE {loop['geometric']['true_rmse_mm']:.3f} mm")
+    log(f"closed loop, geometric model: landing RMSE {loop['geometric']['true_rmse_mm']:.3f} mm, "
+        f"{loop['geometric']['n_converged']}/{cfg.n_test} converged")
     learned = {}
-    for i, (name, kw) in enumerate((models or _default_models()).items()):
+    B = np.asarray(cal.robot_.base)[:3, :3]
+    for i, (name, kw) in enumerate(cfg.models.items()):
         kw = dict(kw)
-        m = TwinResidualModel(base_rotation=np.asarray(cal.robot_.base)[:3, :3], seed=seed, **kw).fit(q, res)
+        m = ResidualModel(base_rotation=B, seed=seed, **kw).fit(q, res)
         pr = m.predict(qh)
         held[name] = {**row(name, cal.predict(qh) + pr, cal.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
-        say(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {held[name]['rmse_mm']:.3f} mm")
+        log(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {held[name]['rmse_mm']:.3f} mm")
         t1 = time.perf_counter()
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            qc, ic = corrected_commands(cal.robot_, targets, q_start, m.predict)
-            loop[name] = {**landing(name, qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
-                          "time_s": time.perf_counter() - t1}
-            if check_library_compensate and kw.get("frame") == "instrument" and not kw.get("per_output", True):
-                ql, il = m.estimators_[0].compensate(cal.robot_, targets, q0=q_start, tol=1e-4, return_info=True)
-                lib = name + " (ErrorCompensator.compensate)"
-                loop[lib] = landing(lib, ql, seed + 7 + i, il["converged"])
-        say(f"closed loop, {name}: landing RMSE {loop[name]['true_rmse_mm']:.3f} mm")
+            warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
+            qc, ic = m.compensate(cal.robot_, targets, q0=q_start, tol=_TOL, return_info=True)
+        loop[name] = {**landing(name, qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
+                      "time_s": time.perf_counter() - t1}
+        log(f"closed loop, {name}: landing RMSE {loop[name]['true_rmse_mm']:.3f} mm, "
+            f"{loop[name]['n_converged']}/{cfg.n_test} converged")
         learned[name] = kw
     return {
-        "scenario": {**SCENARIO, "compliance_rad_per_nm": compliance, "payload_kg": payload_kg, "noise_mm": noise_mm,
-                     "n_train": n_train, "n_test": n_test, "seed": seed, "models": learned},
+        "scenario": {**SCENARIO, "compliance_rad_per_nm": cfg.compliance, "payload_kg": cfg.payload_kg,
+                     "noise_mm": cfg.noise_mm, "n_train": cfg.n_train, "n_test": cfg.n_test, "seed": seed,
+                     "models": learned},
         "noise_rmse_mm": noise,
-        "noise_rmse_expected_mm": float(noise_mm * np.sqrt(3)),
-        "compliance_deflection_rmse_mm": rmse3(compliance_defl),
-        "payload_part_rmse_mm": rmse3(ng_nominal),
+        "noise_rmse_expected_mm": float(cfg.noise_mm * np.sqrt(3)),
+        "compliance_deflection_rmse_mm": rmse(compliance_defl),
+        "payload_part_rmse_mm": rmse(ng_nominal),
         "geometric_identified": len(cal.identified_),
         "geometric_fixed": list(cal.fixed_),
         "geometric_time_s": geo_time,
@@ -353,9 +275,6 @@ def _run(n_train, n_test, models, compliance, payload_kg, noise_mm, seed, check_
     }, errs
 
 
-#: sizes of ``run(quick=True)``: a smoke run of the whole pipeline (well under a minute on 2 cores)
-QUICK_SIZES = {"n_train": 300, "n_test": 150}
-
 _STAGE_DESC = {
     "nominal": "nominal robot, tracker frame fitted (before calibration)",
     "geometric": "geometric calibration (LM: DH + base + tool)",
@@ -363,71 +282,51 @@ _STAGE_DESC = {
 }
 
 
-def _stats(e) -> dict:
-    """``error_stats`` of 3-D errors (M, 3); NaN when there are none (no converged target)."""
-    if len(e) == 0:
-        return {"rmse": float("nan"), "std": float("nan"), "max": float("nan"), "mean": float("nan"), "n": 0}
-    return error_stats(e)
-
-
 def _stage_desc(name: str, models: dict) -> str:
     if name in _STAGE_DESC:
         return _STAGE_DESC[name]
-    base = name.replace(" (ErrorCompensator.compensate)", "")
-    kw = models.get(base, {})
-    d = (f"geometric + learned residual ({kw.get('model', '?')}, {kw.get('frame', 'joint1')} frame"
-         f"{', one model per axis' if kw.get('per_output', True) else ''})")
-    if name != base:
-        d += ", commands from ErrorCompensator.compensate"
-    return d
+    kw = models.get(name, {})
+    return (f"geometric + learned residual ({kw.get('model', 'gp')}, {kw.get('frame', 'joint1')} frame"
+            f"{', one model per axis' if kw.get('per_output', True) else ''})")
 
 
-def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, n_train: int = 500,
-        n_test: int = 1000) -> dict:
+def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, reporter=None) -> dict:
     """Run the twin experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
 
-    Geometric calibration, then the learned residual model (default: one GP
+    Geometric calibration, then the learned residual models (default: one GP
     per axis in the joint-1 frame), scored on held-out poses and in the
     closed loop (corrected commands executed on the true twin), against the
     tracker noise.
 
     Parameters
     ----------
+    config : TwinExperimentConfig, optional
+        Default ``Config()``, the published full size; ``Config.quick(seed)`` for smoke runs.
     out_dir : str or Path
         Output folder (created).
-    quick : bool
-        Reduced sizes for tests and smoke runs: at most :data:`QUICK_SIZES`
-        (300 training, 150 held-out poses); about 15 s on 2 cores.
-    seed : int
-        Seeds the twin, the poses, the noise and the learners.
-    progress : bool
-        Print one line per stage to stderr.
-    n_train, n_test : int
-        Training poses and held-out poses (scoring and closed-loop targets).
+    reporter : Reporter or callable, optional
+        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
 
     Returns
     -------
     dict
         The content of ``results.json``: :func:`run_twin_compensation`'s
-        numbers plus ``stats`` (held-out and closed-loop ``rmse``, ``std``,
-        ``max``, ``mean`` per stage, mm), ``summary``, ``config``, the seed,
-        the package version and ``time_s``.
+        numbers plus ``stats`` (held-out and closed-loop :func:`robocal.report.landing_stats`
+        per stage, mm; held-out ones with the reduction from ``nominal``), ``summary``,
+        ``config``, ``quick``, the seed, the package version and ``time_s``.
     """
     t0 = time.perf_counter()
-    if quick:
-        n_train, n_test = min(int(n_train), QUICK_SIZES["n_train"]), min(int(n_test), QUICK_SIZES["n_test"])
+    rep = as_reporter(reporter)
+    cfg = TwinExperimentConfig.resolve(config)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-
-    def say(msg: str) -> None:
-        if progress:
-            print(f"[twin {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-
-    models = _default_models()
-    with threadpool_limits(limits=1):
-        res, errs = _run(n_train, n_test, models, SCENARIO["compliance_rad_per_nm"], SCENARIO["payload_kg"],
-                         SCENARIO["noise_mm"], seed, False, say)
-    stats = {part: {name: _stats(e) for name, e in errs[part].items()} for part in ("held_out", "closed_loop")}
+    with threadpool_limits(limits=1), torch_threads(1):
+        res, errs = _run(cfg, rep.log)
+    before = errs["held_out"]["nominal"]
+    stats = {"held_out": {name: landing_stats(e, before=None if name == "nominal" else before)
+                          for name, e in errs["held_out"].items()},
+             "closed_loop": {name: landing_stats(e, allow_empty=True) for name, e in errs["closed_loop"].items()}}
+    models = cfg.models
     best = min(models, key=lambda m: res["held_out"][m]["rmse_mm"])
     summary = {
         "noise_rmse_mm": res["noise_rmse_mm"],
@@ -446,13 +345,14 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
     results = {
         "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
         "robocal_version": __version__,
-        "seed": int(seed),
-        "quick": bool(quick),
-        "config": {"n_train": n_train, "n_test": n_test, "models": models, "scenario": dict(SCENARIO),
-                   "closed_loop": "q <- q + J(q)^+ (p* - robot.position(q) - e(q)) until |predicted landing - "
-                                  "target| < 1e-4 mm; commands executed on the true (noise-free) twin and "
+        "seed": int(cfg.seed),
+        "quick": cfg == Config.quick(cfg.seed),
+        "config": cfg.to_dict(),
+        "method": {"closed_loop": f"q <- q + J(q)^+ (p* - robot.position(q) - e(q)) until |predicted landing - "
+                                  f"target| < {_TOL:g} mm; commands executed on the true (noise-free) twin and "
                                   "measured with tracker noise",
-                   "errors": "3-D position errors, mm: rmse = sqrt(mean |e|^2); std, max, mean of |e|"},
+                   "errors": "3-D position errors, mm: rmse = sqrt(mean |e|^2); std, max, mean of |e| "
+                             "(robocal.report.landing_stats)"},
         **res,
         "stats": stats,
         "summary": summary,
@@ -461,7 +361,7 @@ def run(out_dir, *, quick: bool = False, seed: int = 0, progress: bool = False, 
     results["figures"] = files
     results["time_s"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
-    say(f"wrote {out / 'results.json'}, tables.md and {len(files)} figures")
+    rep.log(f"wrote {out / 'results.json'}, tables.md and {len(files)} figures")
     return results
 
 
