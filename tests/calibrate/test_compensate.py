@@ -241,3 +241,20 @@ def test_correct_cartesian_fixed_point():
     landed = cmd + err(cmd)  # the robot lands at command + its error
     assert np.abs(landed - targets).max() < 0.02 < np.abs(err(targets)).max()
     assert info["n_iter"] >= 2
+
+
+def test_fixed_point_commands_needs_analytic_geometry():
+    """No finite-difference Jacobian in library code: an object with only position(q) is refused, by name."""
+    import numpy as np
+
+    from robocal.calibrate.compensate import fixed_point_commands
+    from robocal.errors import DataError
+
+    class OnlyPosition:
+        n_joints = 2
+
+        def position(self, q):
+            return np.column_stack([q[:, 0], q[:, 1], 0 * q[:, 0]])
+
+    with pytest.raises(DataError, match="analytic geometry.*OnlyPosition"):
+        fixed_point_commands(OnlyPosition(), np.zeros((1, 3)), np.zeros((1, 2)), lambda q: np.zeros((len(q), 3)))

@@ -513,7 +513,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         return (mean, std) if return_std else mean
 
     # ------------------------------------------------------------------ corrected commands
-    def compensate(self, robot, targets, *, q0=None, tol: float = 1e-3, max_iter: int = 30, fd_step: float = 1e-6,
+    def compensate(self, robot, targets, *, q0=None, tol: float = 1e-3, max_iter: int = 30,
                    return_info: bool = False):
         """Corrected joint commands for a serial robot (position targets).
 
@@ -543,8 +543,6 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         tol : float
             Convergence tolerance on the predicted landing error (mm).
         max_iter : int
-        fd_step : float
-            Finite-difference step (rad / mm).
         return_info : bool
             Also return ``{"predicted_error_mm" (M,), "converged" (M,), "n_iter"}``.
 
@@ -587,7 +585,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                 raise ShapeError(f"targets must have {n} (joint) or 3 (position) columns, got {t.shape[1]}.")
             p_star = np.asarray(robot.position(t), dtype=float)
         q, info = fixed_point_commands(robot, p_star, q, lambda qq: self.predict(qq).reshape(len(qq), 3),
-                                       tol=tol, max_iter=max_iter, fd_step=fd_step)
+                                       tol=tol, max_iter=max_iter)
         if not info["converged"].all():
             warnings.warn(f"compensate: {int((~info['converged']).sum())} of {len(q)} targets did not reach tol={tol} "
                           f"mm in {max_iter} iterations (worst predicted error {info['predicted_error_mm'].max():.4g} "
@@ -772,13 +770,12 @@ def _analytic_position_jacobian(robot):
     return None
 
 
-def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_iter: int = 30, fd_step: float = 1e-6):
+def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_iter: int = 30):
     """Iterate joint commands until ``robot.position(q) + predict(q)`` is within ``tol`` of ``p_star``.
 
     Each row takes the step ``dq = J(q)^+ (p* - robot.position(q) - predict(q))``
     (``J`` the analytic joint Jacobian of ``robot``'s tool position, from the general
-    chain; central differences only for a robot-like object with nothing but
-    ``position``; ``^+`` the pseudo-inverse). A step that does not lower the row's predicted error is
+    chain; ``^+`` the pseudo-inverse). A step that does not lower the row's predicted error is
     halved and retried from the best command so far (backtracking): near a
     singularity, or for a target just out of reach, the full step overshoots
     and the plain iteration oscillates or wanders off to a joint limit. The
@@ -786,8 +783,9 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
 
     Parameters
     ----------
-    robot : SerialRobot
-        ``position(q) -> (M, 3)`` mm, ``n_joints``, optional ``limits`` (n, 2).
+    robot : SerialRobot, Chain or ChainRobot
+        A serial chain with analytic geometry (``position(q) -> (M, 3)`` mm, ``n_joints``,
+        optional ``limits`` (n, 2)).
     p_star : ndarray, shape (M, 3)
         Target positions, mm.
     q0 : ndarray, shape (M, n)
@@ -797,8 +795,6 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
     tol : float
         mm.
     max_iter : int
-    fd_step : float
-        Step of the central differences, used only without analytic geometry.
 
     Returns
     -------
@@ -812,8 +808,10 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
     lim = getattr(robot, "limits", None)
     lim = None if lim is None else np.asarray(lim, dtype=float)
     m = len(q)
-    eye = np.eye(n) * fd_step
     jac = _analytic_position_jacobian(robot)
+    if jac is None:
+        raise DataError(f"fixed_point_commands needs a serial chain with analytic geometry (SerialRobot, Chain or "
+                        f"ChainRobot), got {type(robot).__name__}; build one with robocal.robots.get.")
 
     def resid(qq, target):
         return target - (np.asarray(robot.position(qq), dtype=float) + np.asarray(predict(qq), dtype=float))
@@ -828,13 +826,7 @@ def fixed_point_commands(robot, p_star, q0, predict, *, tol: float = 1e-3, max_i
             it -= 1
             break
         qa = q[active]
-        if jac is not None:
-            J = jac(qa)  # (Ma, 3, n), analytic
-        else:  # a robot-like object without geometry (only position(q)): central differences
-            qp = (qa[:, None, :] + eye[None]).reshape(-1, n)
-            qm = (qa[:, None, :] - eye[None]).reshape(-1, n)
-            diff = np.asarray(robot.position(qp), dtype=float) - np.asarray(robot.position(qm), dtype=float)
-            J = diff.reshape(-1, n, 3).transpose(0, 2, 1) / (2 * fd_step)
+        J = jac(qa)  # (Ma, 3, n), analytic
         dq = np.einsum("mij,mj->mi", np.linalg.pinv(J), r[active])
         trial = qa + scale[active, None] * dq
         if lim is not None:

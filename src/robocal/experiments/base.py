@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Any, ClassVar, Protocol
 
 from ..errors import DataError, ParameterError, UnknownNameError
-from ..validation import Interval, check_param
+from ..validation import Interval, Satisfies, check_param
 
 __all__ = ["ExperimentConfig", "Reporter", "NullReporter", "Experiment", "EXPERIMENTS", "get_experiment",
-           "as_reporter"]
+           "as_reporter", "distinct_names", "positive_pair"]
 
 
 # ============================================================================ reporting
@@ -94,6 +94,24 @@ def as_reporter(reporter) -> Reporter:
 
 
 # ============================================================================ configuration
+def distinct_names(options, *, allow_empty: bool = False) -> Satisfies:
+    """Constraint: a tuple of distinct names from ``options`` (non-empty unless ``allow_empty``)."""
+    opts = tuple(options)
+    return Satisfies(lambda v: (allow_empty or len(v) > 0) and len(set(v)) == len(v)
+                     and all(isinstance(m, str) and m in opts for m in v),
+                     f"a {'' if allow_empty else 'non-empty '}tuple of distinct names from {', '.join(opts)}"
+                     + (" (may be empty)" if allow_empty else ""))
+
+
+def positive_pair(what: str = "(mm, deg) of positive half-widths, e.g. (5.0, 2.0)") -> Satisfies:
+    """Constraint: a pair of finite positive numbers (a search box's length and angle half-widths)."""
+    import numpy as np
+
+    return Satisfies(lambda v: len(v) == 2 and all(
+        isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b) and b > 0
+        for b in v), f"a pair {what}")
+
+
 def _annotation_constraints(tp) -> list | None:
     """Constraints implied by a field's type annotation; None when the annotation says nothing checkable."""
     origin = typing.get_origin(tp)

@@ -45,7 +45,7 @@ from ..errors import IdentifiabilityWarning
 from ..report import landing_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
 from ..validation import Interval, Options, Satisfies
-from .base import ExperimentConfig, as_reporter
+from .base import ExperimentConfig, as_reporter, distinct_names
 
 __all__ = ["run", "PAPER", "METHODS", "SPLIT_METHODS", "Irb120GeometricConfig", "Config", "REFERENCE_LM_RANDOM_MM"]
 
@@ -69,12 +69,6 @@ PAPER = {
     "table5": {m: {"R+": 45, "R-": 0, "p_value": 0.002} for m in ("pso", "ga", "acor", "rbmo")},
     "figure7_final_rmse": {"mrbmo": 0.43, "rbmo": 0.51, "pso": 0.64, "ga": 0.68, "acor": 0.63},
 }
-
-
-def _distinct_names(options):
-    return Satisfies(lambda v: len(v) > 0 and len(set(v)) == len(v) and all(isinstance(m, str) and m in options
-                                                                            for m in v),
-                     f"a non-empty tuple of distinct names from {', '.join(options)}")
 
 
 @dataclass(frozen=True)
@@ -134,7 +128,7 @@ class Irb120GeometricConfig(ExperimentConfig):
     random_methods: tuple[str, ...] = SPLIT_METHODS
 
     _param_constraints: ClassVar[dict] = {
-        "methods": [_distinct_names(METHODS)],
+        "methods": [distinct_names(METHODS)],
         "measurement": [Options(("distance",))],
         "identify": [Options(("dh", "dh+tool", "dh+base", "all"))],
         "n_cases": [Interval(int, 1, None)],
@@ -150,8 +144,8 @@ class Irb120GeometricConfig(ExperimentConfig):
             isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0 for s in v),
             "a non-empty tuple of distinct seeds >= 0")],
         "grouped_splits": [Interval(int, 2, None)],
-        "grouped_methods": [_distinct_names(SPLIT_METHODS)],
-        "random_methods": [_distinct_names(SPLIT_METHODS)],
+        "grouped_methods": [distinct_names(SPLIT_METHODS)],
+        "random_methods": [distinct_names(SPLIT_METHODS)],
     }
 
     def check(self) -> None:

@@ -46,7 +46,7 @@ from ..nn import torch_threads
 from ..report import fold_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
 from ..validation import Interval, Options, Satisfies
-from .base import ExperimentConfig, as_reporter
+from .base import ExperimentConfig, as_reporter, distinct_names, positive_pair
 
 __all__ = ["Irb120Config", "Config", "DEMO_CONFIG", "PAPER", "run", "demo", "evaluate_split"]
 
@@ -84,12 +84,6 @@ def _optimizer_names() -> list[str]:
     from ..optim import names
 
     return names()
-
-
-def _distinct(options):
-    return Satisfies(lambda v: len(v) > 0 and len(set(v)) == len(v) and all(isinstance(m, str) and m in options
-                                                                            for m in v),
-                     f"a non-empty tuple of distinct names from {', '.join(options)}")
 
 
 @dataclass(frozen=True)
@@ -166,15 +160,12 @@ class Irb120Config(ExperimentConfig):
         "test_size": [Interval(float, 0.0, 1.0, closed="neither")],
         "protocol_geometric": [Options(_optimizer_names)],
         "full_geometric": [Options(_optimizer_names)],
-        "full_geometric_bounds": [Satisfies(lambda v: len(v) == 2 and all(
-            isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b)
-            and b > 0 for b in v), "a pair (mm, deg) of positive half-widths, e.g. (5.0, 2.0)")],
+        "full_geometric_bounds": [positive_pair()],
         "pop_size": [Interval(int, 1, None)],
         "max_iter": [Interval(int, 1, None)],
         "tol": [Interval(float, 0.0, None)],
         "patience": [Interval(int, 1, None)],
-        "models": [Satisfies(lambda v: len(set(v)) == len(v) and all(m in _MODELS for m in v),
-                             "a tuple of distinct names from bp, resnn, gnn, ampso_gnn, gp (may be empty)")],
+        "models": [distinct_names(_MODELS, allow_empty=True)],
         "hidden": [Satisfies(lambda v: len(v) > 0 and all(
             isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
             "a non-empty tuple of positive integer widths, e.g. (30, 30, 30)")],
@@ -184,11 +175,9 @@ class Irb120Config(ExperimentConfig):
         "gp_subsample": [Interval(int, 2, None)],
         "tune_budget": [Interval(int, 1, None)],
         "n_folds": [Interval(int, 2, None)],
-        "evaluations": [_distinct(_EVALUATIONS)],
+        "evaluations": [distinct_names(_EVALUATIONS)],
         "register_first": [Interval(int, 1, None)],
-        "new_session_bounds": [Satisfies(lambda v: len(v) == 2 and all(
-            isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b)
-            and b > 0 for b in v), "a pair (mm, deg) of positive half-widths, e.g. (2.0, 0.5)")],
+        "new_session_bounds": [positive_pair("(mm, deg) of positive half-widths, e.g. (2.0, 0.5)")],
     }
 
     @classmethod
