@@ -366,7 +366,7 @@ def register(
     angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
 ) -> None:
-    """Re-register a calibration to a new session from a few points: moved tracker, re-zeroed cable, relocated robot.
+    """Re-register a calibration (a serial robot or the Delta) to a new session from a few points: moved tracker, re-zeroed cable, relocated robot.
 
     The identified geometry stays; only the session's parameters are re-identified. The new folder
     works with `compensate correct --calibration` and `export` like any calibration.

@@ -44,7 +44,7 @@ from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFitte
 from ..kinematics.delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta
 from ..validation import Interval, Options, Satisfies, check_seed, decode_param, encode_param, validate_params
 
-__all__ = ["DeltaCalibrator", "DeltaCompensator", "correct_delta_commands", "angle_fitness", "exact_angle_corrections",
+__all__ = ["DeltaCalibrator", "DeltaCompensator", "correct_delta_commands", "register_delta_calibration", "angle_fitness", "exact_angle_corrections",
            "search_angle_corrections", "safe_corrections", "train_bp", "predict_bp", "bp_scaled_mse",
            "run_delta_calibration", "simulate_delta_dataset", "robot_from_dict", "FORMAT_VERSION",
            "COMPENSATOR_FORMAT", "COMPENSATOR_FORMAT_VERSION"]
@@ -341,14 +341,86 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         self.time_s_ = time.perf_counter() - t0
         return self
 
+    def _frame(self):
+        """Instrument <- robot-base transform (4, 4), or None for the robot base frame itself."""
+        return getattr(self, "frame_", None)
+
+    def to_robot_frame(self, P) -> np.ndarray:
+        """Positions (M, 3) mm of the measurement frame (after :meth:`register`) in the robot base frame."""
+        P = np.asarray(P, float)
+        F = self._frame()
+        return P if F is None else (P - F[:3, 3]) @ F[:3, :3]
+
+    def _to_measurement_frame(self, P) -> np.ndarray:
+        F = self._frame()
+        return P if F is None else P @ F[:3, :3].T + F[:3, 3]
+
     def predict(self, X) -> np.ndarray:
-        """Platform positions (M, 3) mm of the identified robot for commanded angles X (M, 3) rad."""
+        """Platform positions (M, 3) mm of the identified robot for commanded angles X (M, 3) rad, in the
+        measurement frame (the robot base frame unless :meth:`register` moved it)."""
         self._check_fitted()
-        return self.robot_.fk(_check_xy(X), self.errors_)
+        return self._to_measurement_frame(self.robot_.fk(_check_xy(X), self.errors_))
 
     def predict_nominal(self, X) -> np.ndarray:
-        """Positions (M, 3) mm of the nominal robot (no calibration)."""
-        return self.robot_.fk(_check_xy(X))
+        """Positions (M, 3) mm of the nominal robot (no calibration), in the measurement frame."""
+        return self._to_measurement_frame(self.robot_.fk(_check_xy(X)))
+
+    def register(self, X, y) -> "DeltaCalibrator":
+        """Re-register this calibration to a new measurement session from a few points.
+
+        The identified errors stay; only the instrument frame (instrument <- robot base, 6
+        parameters) is re-identified: the rigid least-squares fit (Kabsch) of the identified
+        robot's positions at ``X`` onto the measured ``y``. The original is not changed.
+
+        Parameters
+        ----------
+        X : array_like, shape (M, 3)
+            Commanded actuation angles, rad.
+        y : array_like, shape (M, 3)
+            Measured platform positions in the new instrument frame, mm.
+
+        Returns
+        -------
+        DeltaCalibrator
+            A new fitted calibrator whose :meth:`predict` works in the new frame (and whose
+            :meth:`ik` and a :class:`DeltaCompensator` built on it take targets in it), with
+            ``frame_`` (4, 4) and ``registration_`` (points, RMSE on them, pose of the frame).
+
+        Raises
+        ------
+        DataError
+            Fewer than 3 points, or points that cannot fix a frame (collinear or coincident).
+        """
+        import copy
+
+        from scipy.spatial.transform import Rotation
+
+        from ..kinematics.frames import matrix_to_pose
+
+        self._check_fitted()
+        X, y = _check_xy(X, y)
+        if len(X) < 3:
+            raise DataError(f"register: {len(X)} point(s) cannot fix the instrument frame (6 parameters); measure at "
+                            "least 3 well-spread, non-collinear points (several more are advisable).")
+        P = self.robot_.fk(X, self.errors_)
+        pc, yc = P.mean(axis=0), y.mean(axis=0)
+        sv = np.linalg.svd(P - pc, compute_uv=False)
+        if sv[0] <= 0 or sv[1] < 1e-6 * max(sv[0], 1.0):
+            raise DataError(f"register: these {len(X)} points cannot fix the instrument frame: they are collinear or "
+                            "too close together (a rotation about their line stays free); measure points spread in "
+                            "all three directions.")
+        rot, _ = Rotation.align_vectors(y - yc, P - pc)
+        F = np.eye(4)
+        F[:3, :3] = rot.as_matrix()
+        F[:3, 3] = yc - F[:3, :3] @ pc
+        new = copy.deepcopy(self)
+        new.frame_ = F
+        r = new.predict(X) - y
+        new.registration_ = {"params": ["frame"], "n_points": int(len(X)),
+                             "rmse_mm": float(np.sqrt(np.mean(np.sum(r**2, axis=1)))),
+                             "condition_number": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
+                             "values": dict(zip(("x", "y", "z", "rx", "ry", "rz"), matrix_to_pose(F).tolist()))}
+        return new
 
     def score(self, X, y, sample_weight=None) -> float:
         """Negative RMSE in mm of the 3-D position error ``y - predict(X)`` (higher is better; 0 is perfect).
@@ -362,9 +434,9 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         return -float(np.sqrt(np.average(sq, weights=w)))
 
     def ik(self, P) -> np.ndarray:
-        """Commands (M, 3) rad that bring the identified robot to positions P (M, 3) mm."""
+        """Commands (M, 3) rad that bring the identified robot to positions P (M, 3) mm (measurement frame)."""
         self._check_fitted()
-        return self.robot_.ik(P, self.errors_)
+        return self.robot_.ik(self.to_robot_frame(P), self.errors_)
 
     # -- persistence ----------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -382,7 +454,9 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
                 "errors": e.to_dict(), "error_vector": e.vector().tolist(), "error_names": list(ERROR_PARAM_NAMES),
                 "clearance_mm": e.clearance.tolist(), "free": self.free_, "fixed": self.fixed_, "rank": self.rank_,
                 "n_points": self.n_points_, "train_rmse_mm": self.cost_,
-                "n_iter": int(getattr(self, "n_iter_", 0)), "time_s": float(getattr(self, "time_s_", 0.0))}
+                "n_iter": int(getattr(self, "n_iter_", 0)), "time_s": float(getattr(self, "time_s_", 0.0)),
+                "frame": None if self._frame() is None else self._frame().tolist(),
+                "registration": getattr(self, "registration_", None)}
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "the calibration") -> "DeltaCalibrator":
@@ -417,6 +491,13 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             c.n_points_, c.cost_ = int(d["n_points"]), float(d["train_rmse_mm"])
             c.n_iter_, c.time_s_ = int(d.get("n_iter", 0)), float(d.get("time_s", 0.0))
             c.n_features_in_ = 3
+            if d.get("frame") is not None:
+                F = np.asarray(d["frame"], float)
+                if F.shape != (4, 4) or not np.all(np.isfinite(F)):
+                    raise ValueError(f"frame has shape {F.shape} or non-finite values, expected a (4, 4) transform")
+                c.frame_ = F
+            if d.get("registration") is not None:
+                c.registration_ = dict(d["registration"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"{source} is an incomplete or damaged Delta calibration ({type(exc).__name__}: "
                                  f"{exc}); calibrate and save again.") from None
@@ -697,11 +778,14 @@ class DeltaCompensator(BaseEstimator):
                                  "calibrator=DeltaCalibrator().fit(X, y) (or DeltaCalibrator.load(path)).")
         return c.robot_, c.errors_
 
-    @staticmethod
-    def _targets(targets) -> np.ndarray:
+    def _targets(self, targets) -> np.ndarray:
+        """Targets (K, 3) mm checked and expressed in the robot base frame (a registered calibrator's
+        measurement frame is mapped back, :meth:`DeltaCalibrator.to_robot_frame`)."""
         from ..validation import check_2d
 
-        return check_2d(targets, "targets", 3)
+        t = check_2d(targets, "targets", 3)
+        c = self.calibrator
+        return c.to_robot_frame(t) if c is not None and hasattr(c, "to_robot_frame") else t
 
     # -- per-point corrections ---------------------------------------------------------
     def corrections(self, targets, method: str | None = None) -> dict:
@@ -713,11 +797,14 @@ class DeltaCompensator(BaseEstimator):
         """
         from ..validation import check_param
 
-        robot, errors = self._model()
+        self._model()
         validate_params(self)
         m = self.method if method is None else method
         check_param(type(self).__name__, "method", m, self._param_constraints["method"])
-        targets = self._targets(targets)
+        return self._corrections_robot_frame(self._targets(targets), m)
+
+    def _corrections_robot_frame(self, targets, m: str) -> dict:
+        robot, errors = self._model()
         theta = robot.ik(targets)
         if m == "newton":
             out = exact_angle_corrections(robot, errors, theta, targets)
@@ -746,7 +833,7 @@ class DeltaCompensator(BaseEstimator):
         validate_params(self)
         self._model()
         targets = self._targets(targets)
-        out = self.corrections(targets)
+        out = self._corrections_robot_frame(targets, self.method)
         res = np.asarray(out["residual_mm"] if "residual_mm" in out else out["f"], float)
         keep = np.isfinite(res)
         if not keep.all():
@@ -772,17 +859,20 @@ class DeltaCompensator(BaseEstimator):
         self._check_fitted()
         return np.deg2rad(predict_bp(self.net_, self._targets(targets)))
 
+    def _command_robot_frame(self, t) -> np.ndarray:
+        robot, _ = self._model()
+        return robot.ik(t) + np.deg2rad(predict_bp(self.net_, t))
+
     def command(self, targets) -> np.ndarray:
         """Corrected commands (K, 3) rad: nominal IK of the targets (K, 3) mm plus the predicted correction."""
         self._check_fitted()
-        robot, _ = self._model()
-        t = self._targets(targets)
-        return robot.ik(t) + self.predict(t)
+        return self._command_robot_frame(self._targets(targets))
 
     def landing_error(self, targets) -> np.ndarray:
         """The identified model's landing error (K,) mm under :meth:`command` (inf where it cannot be assembled)."""
+        self._check_fitted()
         t = self._targets(targets)
-        cmd = self.command(t)
+        cmd = self._command_robot_frame(t)
         robot, errors = self._model()
         P, ok = robot.fk_reachable(cmd, errors)
         return np.where(ok, np.linalg.norm(P - t, axis=1), np.inf)
@@ -1086,3 +1176,44 @@ def correct_delta_commands(calibration, targets, *, out="results/delta_corrected
     write_text_atomic(Path(out), table.to_csv(index=False, float_format="%.12g"))
     return {"n": int(len(P)), "max_predicted_error_mm": float(err.max()), "mean_predicted_error_mm": float(err.mean()),
             "method": method, "source": source, **info, "files": files}
+
+
+def register_delta_calibration(calibration, data, *, out="results/delta_registered", columns=None,
+                               angle_unit: str = "deg") -> dict:
+    """Re-register a saved Delta calibration to a new session (``robocal register`` for the Delta).
+
+    ``data`` holds the new session's ``a1, a2, a3`` (commanded angles in ``angle_unit``) and ``x, y,
+    z`` (platform positions measured in the new instrument frame, mm). Writes ``calibration.json``
+    (the registered calibration, :meth:`DeltaCalibrator.load`) and ``results.json`` to ``out``; the
+    original file is not touched.
+
+    Returns
+    -------
+    dict
+        ``results.json`` content: ``registration`` (points, RMSE on them, the frame's pose) and ``files``.
+    """
+    from .. import __version__
+    from ..data import read_table
+    from ..report import check_writable_dir, write_json_atomic
+
+    p = Path(calibration)
+    src = p / "calibration.json" if p.is_dir() else p
+    cal = DeltaCalibrator.load(src)
+    out = Path(out)
+    if out.resolve() == src.parent.resolve():
+        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
+                        "calibration to a new folder so that the original is kept.")
+    check_writable_dir(out)
+    df = read_table(data, columns=columns, required=["a1", "a2", "a3", "x", "y", "z"],
+                    angle_columns=["a1", "a2", "a3"], angle_unit=angle_unit)
+    reg = cal.register(df[["a1", "a2", "a3"]].to_numpy(float), df[["x", "y", "z"]].to_numpy(float))
+    files = {"calibration": out / "calibration.json", "results": out / "results.json"}
+    reg.save(files["calibration"])
+    info = reg.registration_
+    rows = [{"parameter": f"frame_{k}", "before": 0.0, "after": float(np.rad2deg(v) if k.startswith("r") else v)}
+            for k, v in info["values"].items()]
+    results = {"robocal_version": __version__, "source_calibration": str(src), "data": str(data), "measurement": "delta",
+               "registration": info, "parameters": rows, "rmse_on_points_mm": info["rmse_mm"],
+               "files": {k: str(v) for k, v in files.items()}}
+    write_json_atomic(files["results"], results)
+    return results

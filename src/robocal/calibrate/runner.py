@@ -554,10 +554,20 @@ def register_calibration(calibration, data, *, out="results/registered", columns
         ``results.json`` content: the registration (parameters, their old and new
         values, points, RMSE on them, condition number) and ``files``.
     """
+    import json
+
     from .geometric import GeometricCalibrator
 
     p = Path(calibration)
     src = p / "calibration.json" if p.is_dir() else p
+    try:
+        fmt = json.loads(src.read_text()).get("format")
+    except (OSError, ValueError, AttributeError):
+        fmt = None  # the loader below names the problem
+    if fmt == "robocal.delta_calibration":
+        from .delta import register_delta_calibration
+
+        return register_delta_calibration(src, data, out=out, columns=columns, angle_unit=angle_unit)
     cal = GeometricCalibrator.load(src)
     out = Path(out)
     if out.resolve() == src.parent.resolve():
