@@ -615,6 +615,15 @@ def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), 
     _print_demo(res, out)
 
 
+# ------------------------------------------------------------------ plan (pose planning)
+
+
+# ------------------------------------------------------------------ iso9283
+
+
+# ------------------------------------------------------------------ report (HTML)
+
+
 # ------------------------------------------------------------------ compensate
 @compensate_app.command("fit")
 def compensate_fit(
