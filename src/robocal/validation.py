@@ -423,3 +423,48 @@ def decode_param(v):
             return {k: decode_param(x) for k, x in v["__dict__"].items()}
         return {k: decode_param(x) for k, x in v.items()}
     return v
+
+
+# --------------------------------------------------------------------------- estimator data
+def validate_estimator_data(est, X, y=None, *, reset: bool = True, fit: bool = False, y_name: str = "y"):
+    """scikit-learn's input validation (sparse, dtype, ``n_features_in_``) then robocal's NaN messages.
+
+    Parameters
+    ----------
+    est : estimator
+        Records ``n_features_in_`` at ``reset=True`` and checks it otherwise.
+    X : array_like, shape (M, d)
+    y : array_like, shape (M,) or (M, k), optional
+        With ``fit=True``.
+    reset, fit : bool
+        ``fit=True`` validates ``X`` and ``y`` together (multi-output, numeric).
+    y_name : str
+        The name ``y`` has in messages (e.g. "residual").
+
+    Returns
+    -------
+    X, or (X, y) with ``fit=True``: float64 arrays.
+
+    Raises
+    ------
+    ShapeError
+        ``X`` has another number of columns than at fit (the message says so).
+    DataError
+        NaN or infinite values (rows named).
+    """
+    from sklearn.utils.validation import validate_data
+
+    from .errors import ShapeError
+
+    if not fit:
+        try:
+            X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
+        except ValueError as exc:
+            if "features" in str(exc) and "expecting" in str(exc):
+                raise ShapeError(f"{exc} Pass X with the columns {type(est).__name__} was fitted on.") from None
+            raise
+        return check_finite(X, "X")
+    X, y = validate_data(est, X, y, reset=reset, multi_output=True, y_numeric=True, dtype=np.float64,
+                         ensure_all_finite=False)
+    check_finite(X, "X")
+    return X, check_finite(np.asarray(y, dtype=float), y_name)

@@ -50,7 +50,8 @@ from sklearn.base import BaseEstimator, RegressorMixin
 
 from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
 from ..report.io import atomic_write
-from ..validation import Interval, Options, Satisfies, check_2d, check_finite, decode_param, encode_param, validate_params
+from ..validation import (Interval, Options, Satisfies, check_2d, decode_param, encode_param,
+                          validate_estimator_data, validate_params)
 
 __all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS",
            "INPUT_KINDS"]
@@ -82,23 +83,8 @@ def _is_rpy(v) -> bool:
 
 
 def _validate_data(est, X, y=None, reset=True, fit=False):
-    """sklearn's input validation (sparse, dtype, n_features) then robocal's finiteness message."""
-    from sklearn.utils.validation import validate_data
-
-    if not fit:
-        try:
-            X = validate_data(est, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
-        except ValueError as exc:
-            if "features" in str(exc) and "expecting" in str(exc):
-                raise ShapeError(f"{exc} Pass X with one column per input the compensator was fitted on.") from None
-            raise
-        check_finite(X, "X")
-        return X
-    X, y = validate_data(est, X, y, reset=reset, multi_output=True, y_numeric=True, dtype=np.float64,
-                         ensure_all_finite=False)
-    check_finite(X, "X")
-    check_finite(np.asarray(y, dtype=float), "residual")
-    return X, np.asarray(y, dtype=float)
+    """:func:`robocal.validation.validate_estimator_data` with the compensator's names."""
+    return validate_estimator_data(est, X, y, reset=reset, fit=fit, y_name="residual")
 
 
 class ErrorCompensator(RegressorMixin, BaseEstimator):

@@ -15,7 +15,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from ..errors import NotFittedError, ShapeError
-from ..validation import Interval, Options, check_finite, check_seed, validate_params
+from ..validation import Interval, Options, check_seed, validate_estimator_data, validate_params
 from .train import Standardizer
 
 __all__ = ["ELM", "ELM_ACTIVATIONS"]
@@ -115,20 +115,7 @@ class ELM(RegressorMixin, BaseEstimator):
             raise NotFittedError("this ELM is not fitted yet; call fit(X, y) first.")
 
     def _validate(self, X, y=None, reset: bool = True, fit: bool = False):
-        from sklearn.utils.validation import validate_data
-
-        if not fit:
-            try:
-                X = validate_data(self, X, reset=reset, dtype=np.float64, ensure_all_finite=False)
-            except ValueError as exc:
-                if "features" in str(exc) and "expecting" in str(exc):
-                    raise ShapeError(f"{exc} Pass X with the columns the ELM was fitted on.") from None
-                raise
-            return check_finite(X, "X")
-        X, y = validate_data(self, X, y, reset=reset, multi_output=True, y_numeric=True, dtype=np.float64,
-                             ensure_all_finite=False)
-        check_finite(X, "X")
-        return X, check_finite(np.asarray(y, dtype=float), "y")
+        return validate_estimator_data(self, X, y, reset=reset, fit=fit)
 
     # ------------------------------------------------------------------ fit / predict
     def hidden_outputs(self, X) -> np.ndarray:

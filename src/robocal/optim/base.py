@@ -493,6 +493,14 @@ def _stop_rules(max_iter, max_evals, patience, stagnation, tol, target):
             _check_positive("tol", tol, integer=False), None if target is None else float(target))
 
 
+def _finite_mean(f: np.ndarray) -> float:
+    """Mean of the finite losses of one iteration (the History's ``mean`` column); NaN when none is finite."""
+    fin = np.isfinite(f)
+    if fin.all():
+        return float(f.mean()) if f.size else float("nan")
+    return float(f[fin].mean()) if fin.any() else float("nan")
+
+
 def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int | None = None,
              max_iter: int | None = None, max_evals: int | None = None, target: float | None = None,
              tol: float | None = None, patience: int | None = None, stagnation: int | None = None,
@@ -598,12 +606,7 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
                     continue
             # one complete iteration (or the initial population) has finished
             allf = batch_losses[0] if len(batch_losses) == 1 else np.concatenate(batch_losses)
-            fin = np.isfinite(allf)
-            if fin.all():
-                mean = float(allf.mean()) if allf.size else float("nan")
-            else:
-                mean = float(allf[fin].mean()) if fin.any() else float("nan")
-            rec.add(opt.best_f, mean, n_evals, time.perf_counter() - t0)
+            rec.add(opt.best_f, _finite_mean(allf), n_evals, time.perf_counter() - t0)
             batch_losses = []
             it = opt.t
             if bar is not None:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import DataError, ShapeError
 from ..validation import check_bounds
-from .base import OptimizeResult, Problem, _Recorder, _planned_iterations, _stop_rules, get, sanitize
+from .base import OptimizeResult, Problem, _Recorder, _finite_mean, _planned_iterations, _stop_rules, get, sanitize
 
 __all__ = ["MultiResult", "minimize_many", "MULTI_METHODS"]
 
@@ -280,12 +280,7 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
                     continue
             bl = batch_losses[k]
             allf = bl[0] if len(bl) == 1 else np.concatenate(bl)
-            fin = np.isfinite(allf)
-            if fin.all():
-                mean = float(allf.mean()) if allf.size else float("nan")
-            else:
-                mean = float(allf[fin].mean()) if fin.any() else float("nan")
-            recs[k].add(opt.best_f, mean, n_evals[k], time.perf_counter() - t0)
+            recs[k].add(opt.best_f, _finite_mean(allf), n_evals[k], time.perf_counter() - t0)
             batch_losses[k] = []
             it = opt.t
             if truncated or (max_evals is not None and n_evals[k] >= max_evals):
