@@ -19,9 +19,9 @@ import pytest
 import torch
 from sklearn.base import BaseEstimator, clone
 
-from robocal.calibrate import DeltaCalibrator, DeltaCompensator, GeometricCalibrator
+from robocal.calibrate import DeltaCalibrator, DeltaCompensator, GeometricCalibrator, LearnedIK, ResidualModel
 from robocal.calibrate.compensate import ErrorCompensator
-from robocal.errors import NotFittedError, ParameterError, RobocalError, UnknownNameError
+from robocal.errors import DataError, NotFittedError, ParameterError, RobocalError, UnknownNameError
 from robocal.robots import get as get_robot
 from robocal.measure import get_measurement
 from robocal.kinematics.delta import DeltaErrors, DeltaRobot, default_delta
@@ -56,6 +56,22 @@ def _data(key):
             robot = _data("delta")["nominal"]
             T = robot.workspace.sample(70, seed=6)
             _CACHE[key] = {"nominal": robot, "fit": (T[:50], None), "test": (T[50:], None)}
+        elif key == "ik":  # measured tool positions (N, 3) mm of a twin -> its first three joints (N, 3) rad
+            tw = make_twin(get_robot("abb_irb120"), dh_error_mm=0.5, dh_error_deg=0.2, measurement="position",
+                           noise_mm=0.02, seed=8)
+            rng = np.random.default_rng(9)
+            q = np.zeros((100, 6))  # the wrist at zero: position <-> (q1, q2, q3) one-to-one in this box
+            q[:, :3] = rng.uniform([-0.8, -0.5, -0.5], [0.8, 0.5, 0.5], (100, 3))
+            X = tw.measure(q, seed=10)
+            _CACHE[key] = {"fit": (X[:80], q[:80, :3]), "test": (X[80:], q[80:, :3])}
+        elif key == "pose":  # commanded tool poses (x, y, z, rx, ry, rz) (N, 6) mm / rad, tool down -> error (N, 3) mm
+            rng = np.random.default_rng(11)
+            P = np.column_stack([rng.uniform(300, 600, 60), rng.uniform(-200, 200, 60), rng.uniform(100, 400, 60),
+                                 np.pi + rng.uniform(-0.3, 0.3, 60), rng.uniform(-0.3, 0.3, 60),
+                                 rng.uniform(-0.5, 0.5, 60)])
+            y = np.stack([0.002 * (P[:, 0] - 450) + 0.3 * np.sin(P[:, 5]), 0.001 * P[:, 1] * np.cos(3 * P[:, 4]),
+                          0.2 * np.sin(P[:, 3]) + 1e-6 * (P[:, 2] - 250) ** 2], 1)
+            _CACHE[key] = {"fit": (P[:45], y[:45]), "test": (P[45:], y[45:])}
         else:  # a smooth residual on joint angles, (N, 3) mm
             rng = np.random.default_rng(0)
             q = rng.uniform(-1.5, 1.5, (60, 6))
@@ -75,6 +91,7 @@ class Case:
     suffix: str = ".json"                      # save file suffix
     # the score it must give, computed independently (est, X, y, predict(X)) -> float; None: -RMSE(y - predict(X))
     score_ref: Callable | None = None
+    # refused values the estimator mishandles today: (hyperparameter, the exception it raises instead, the defect)
 
 
 def _geo(measurement, **kw):
@@ -85,10 +102,29 @@ _GEO_BAD = [{"rank_tol": -1}, {"rank_tol": 2.0}, {"relinearize": -1}, {"relinear
             {"max_iter": 0}, {"bounds": (1.0, -1.0)}, {"bounds": "wide"}, {"bounds": {"d2": (1.0, -1.0)}},
             {"method": "simplex"}, {"method": "trf"}, {"parameterization": "mdh"}, {"rotation_weight": 0.0},
             {"n_markers": 0}, {"session_offsets": "yes"}, {"seed": -3}, {"method_params": [1]},
-            {"robot": "abb_irb120"}, {"measurement": "laser"}, {"identify": []}, {"tol": -1.0}]
+            {"robot": "abb_irb120"}, {"measurement": "laser"}, {"identify": []}, {"tol": -1.0}, {"cable_gain": "yes"}]
 _COMP_BAD = [{"model": "svm"}, {"epochs": 0}, {"lr": 0.0}, {"val_fraction": 1.0}, {"batch_size": 0},
              {"hidden": (8, 0)}, {"activation": "swish"}, {"tune": "grid"}, {"tune_budget": 1},
              {"device": "cuda"}, {"dtype": "float16"}, {"seed": -1}, {"weight_decay": -0.1}, {"progress": 1}]
+_COMP_POSE_BAD = _COMP_BAD + [{"inputs": "frames"}, {"reference_rpy": (0.0, 0.0)}, {"reference_rpy": (np.nan, 0.0, 0.0)},
+                              {"reference_rpy": "down"}]
+_COMP_ELM_BAD = _COMP_BAD + [{"model_params": {"beta": 1.0}}]
+# cross-field rules are refused with ParameterError too (they were plain DataErrors once)
+_COMP_ELM_BAD += [{"hidden": (20, 20)}, {"init": "pso"}, {"model_params": {"alpha": -1.0}}]
+_COMP_GP_BAD = _COMP_BAD + [{"tune": "ampso"}]
+
+_IK_BAD = [{"hidden": ()}, {"hidden": (8, 0)}, {"hidden": 8}, {"hidden": (4.0,)}, {"activation": "swish"},
+           {"init": "lm"}, {"init": "nope"}, {"init_pop": 4}, {"init_iter": 0}, {"init_bound": 0.0},
+           {"init_bound": float("inf")}, {"init_params": [1]}, {"epochs": -1}, {"epochs": 2.5}, {"lr": 0.0},
+           {"batch_size": 0}, {"patience": 0}, {"lbfgs_iter": -1}, {"val_fraction": 1.0}, {"dtype": "float16"},
+           {"seed": -1}, {"seed": None}]
+_RES_BAD = [{"model": "svm"}, {"frame": "world"}, {"per_output": 1}, {"base_rotation": np.ones((3, 3))},
+            {"base_rotation": np.diag([1.0, 1.0, -1.0])}, {"base_rotation": np.eye(2)}, {"base_rotation": "eye"},
+            {"compensator_params": [("epochs", 5)]}, {"compensator_params": {"no_such": 1}}, {"seed": -1},
+            {"seed": 1.5}]
+# compensator_params are checked by name and by value, before any fit, in ResidualModel's name
+_RES_BAD += [{"compensator_params": {"seed": 3}}, {"compensator_params": {"epochs": 0}}]
+_RES_J1_BAD = _RES_BAD + [{"base_rotation": None}]
 
 _DELTA_CAL_BAD = [{"method": "simplex"}, {"method": "trf"}, {"max_iter": 0}, {"max_iter": 2.5}, {"rank_tol": 0.0},
                   {"rank_tol": 2.0}, {"params": ("dX",)}, {"params": "dR"}, {"params": ()}, {"bound": 0.0},
@@ -115,9 +151,27 @@ CASES = [
     Case("geometric-position", _geo("position"), "position", lambda m: (m, 3), _GEO_BAD),
     Case("geometric-distance", _geo("distance"), "distance", lambda m: (m,), _GEO_BAD),
     Case("compensator-gp", lambda: ErrorCompensator(model="gp", gp_subsample=30, seed=0), "residual",
-         lambda m: (m, 3), _COMP_BAD, ".pt"),
+         lambda m: (m, 3), _COMP_GP_BAD, ".pt"),
     Case("compensator-mlp", lambda: ErrorCompensator(model="mlp", hidden=(8, 8), epochs=5, batch_size=None,
                                                      seed=0), "residual", lambda m: (m, 3), _COMP_BAD, ".pt"),
+    Case("compensator-elm", lambda: ErrorCompensator(model="elm", hidden=(20,), seed=0), "residual",
+         lambda m: (m, 3), _COMP_ELM_BAD, ".pt"),
+    Case("compensator-pose", lambda: ErrorCompensator(model="mlp", inputs="pose", reference_rpy=(np.pi, 0.0, 0.0),
+                                                      hidden=(8, 8), epochs=5, batch_size=None, seed=0),
+         "pose", lambda m: (m, 3), _COMP_POSE_BAD, ".pt"),
+    Case("residual-instrument", lambda: ResidualModel(model="gp", frame="instrument",
+                                                      compensator_params={"gp_subsample": 30}, seed=0),
+         "residual", lambda m: (m, 3), _RES_BAD, ".pt"),
+    Case("residual-joint1", lambda: ResidualModel(model="mlp", frame="joint1", per_output=False,
+                                                  base_rotation=np.eye(3),
+                                                  compensator_params={"hidden": (6,), "epochs": 5, "batch_size": None},
+                                                  seed=1),
+         "residual", lambda m: (m, 3), _RES_J1_BAD, ".pt"),
+    Case("learned-ik", lambda: LearnedIK(hidden=(6,), init=None, epochs=30, lbfgs_iter=10, patience=None, seed=0),
+         "ik", lambda m: (m, 3), _IK_BAD, ".pt"),
+    Case("learned-ik-aswo", lambda: LearnedIK(hidden=(5, 4), init="aswo", init_pop=5, init_iter=2, epochs=20,
+                                              lbfgs_iter=5, patience=10, seed=1),
+         "ik", lambda m: (m, 3), _IK_BAD, ".pt"),
     Case("delta-calibrator", lambda: DeltaCalibrator(), "delta", lambda m: (m, 3), _DELTA_CAL_BAD),
     Case("delta-calibrator-robot-pso", lambda: DeltaCalibrator(_data("delta")["nominal"], params=("dLa", "dtheta"),
                                                                method="pso", max_iter=5, bound=0.5, rank_tol=1e-7,
@@ -171,6 +225,8 @@ def assert_params_equal(p1: dict, p2: dict) -> None:
                 assert a.to_dict() == b.to_dict(), f"{k}: fitted state differs"
         elif hasattr(a, "to_dict") and hasattr(a, "kind"):
             assert type(a) is type(b) and a.to_dict() == b.to_dict(), k
+        elif isinstance(a, np.ndarray):  # e.g. a base rotation: same dtype, shape and values
+            assert type(b) is np.ndarray and a.dtype == b.dtype and np.array_equal(a, b), f"{k}: {a!r} vs {b!r}"
         else:
             assert type(a) is type(b), f"{k}: {type(a).__name__} vs {type(b).__name__}"
             assert a == b, f"{k}: {a!r} vs {b!r}"
@@ -203,7 +259,7 @@ def test_clone_and_get_set_params(case):
     assert twin is not est
     assert_params_equal(twin.get_params(), params)
     for k, v in params.items():  # clone copies mutable hyperparameters, it does not share them
-        if isinstance(v, (dict, list)) or hasattr(v, "n_joints"):
+        if isinstance(v, (dict, list, np.ndarray)) or hasattr(v, "n_joints"):
             assert twin.get_params()[k] is not v
     key = next(k for k, v in params.items() if isinstance(v, bool) or k == "seed")
     new = (not params[key]) if isinstance(params[key], bool) else 11
@@ -256,16 +312,20 @@ def test_save_load_roundtrip(case, fitted, tmp_path):
     np.testing.assert_allclose(back.predict(Xte), est.predict(Xte), rtol=0, atol=1e-10)
 
 
+def _check_refused(case, bad):
+    X, y = _data(case.data)["fit"]
+    (name, value), = bad.items()
+    est = case.make().set_params(**bad)
+    with pytest.raises((ParameterError, UnknownNameError)) as info:
+        _fit(est, X, y)
+    assert name in str(info.value), f"{bad}: message does not name the parameter: {info.value}"
+
+
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_bad_hyperparameters_raise_named_errors(case):
-    X, y = _data(case.data)["fit"]
     assert case.bad, "every estimator declares refused hyperparameter values"
     for bad in case.bad:
-        (name, value), = bad.items()
-        est = case.make().set_params(**bad)
-        with pytest.raises((ParameterError, UnknownNameError)) as info:
-            _fit(est, X, y)
-        assert name in str(info.value), f"{bad}: message does not name the parameter: {info.value}"
+        _check_refused(case, bad)
 
 
 # ---------------------------------------------------------------- every hyperparameter survives save/load

@@ -8,7 +8,7 @@ import pytest
 
 from robocal.calibrate.ik import (LearnedIK, branch_ik, branch_joints, ik_dls, linear_branch, pose_features,
                                   run_learned_ik)
-from robocal.errors import DataError, ModelFileError, NotFittedError
+from robocal.errors import DataError, ModelFileError, NotFittedError, ParameterError, UnknownNameError
 from robocal.experiments.g3zi_aswo_bp import g3zi_branch
 from robocal.robots import get
 
@@ -148,9 +148,13 @@ def test_learned_ik_fit_predict_shapes_and_scores(fitted):
     assert s_joint < 0 and s_land < 0
     e = ik.landing_errors(X[320:], G3)
     assert -s_land == pytest.approx(np.sqrt(np.mean(np.sum(e**2, 1))))
-    # it learned something: far better than predicting the mean configuration
-    mean_rmse = np.sqrt(np.mean(((q[:320].mean(0) - q[320:]) / ik.net_.y_scaler.scale) ** 2))
-    assert -s_joint < 0.5 * mean_rmse
+    # score: minus the RMSE of the joint values in their own units, Euclidean over the joints
+    assert -s_joint == pytest.approx(np.sqrt(np.mean(np.sum((q[320:] - qh) ** 2, 1))), rel=1e-12)
+    w = np.r_[np.ones(40), np.zeros(40)]
+    assert -ik.score(X[320:], q[320:], w) == pytest.approx(np.sqrt(np.mean(np.sum((q[320:360] - qh[:40]) ** 2, 1))))
+    # it learned something: far better than predicting the mean configuration, joint by joint (standardised)
+    sc = ik.net_.y_scaler.scale
+    assert np.sqrt(np.mean(((qh - q[320:]) / sc) ** 2)) < 0.5 * np.sqrt(np.mean(((q[:320].mean(0) - q[320:]) / sc) ** 2))
 
 
 def test_learned_ik_save_load_gives_equal_predictions(fitted, tmp_path):
@@ -178,12 +182,69 @@ def test_learned_ik_not_fitted_and_bad_inputs(fitted):
         ik.predict(np.array([[np.nan, 0.0, 0.0]]))
     with pytest.raises(DataError, match="rows"):
         LearnedIK(**SMALL).fit(X[:50], q[:40])
-    with pytest.raises(DataError, match="init"):
+    with pytest.raises(UnknownNameError, match="init"):
         LearnedIK(init="nope").fit(X, q)
-    with pytest.raises(DataError, match="hidden"):
+    with pytest.raises(UnknownNameError, match="init"):  # a least-squares method cannot search weights
+        LearnedIK(init="lm").fit(X, q)
+    with pytest.raises(ParameterError, match="hidden"):
         LearnedIK(hidden=()).fit(X, q)
+    with pytest.raises(ParameterError, match="hidden"):
+        LearnedIK(hidden=12).fit(X, q)
+    with pytest.raises(ParameterError, match="lbfgs_iter"):  # no training at all
+        LearnedIK(epochs=0, lbfgs_iter=0).fit(X, q)
     with pytest.raises(DataError, match="q"):
         ik.score(X[:5])
+
+
+def test_learned_ik_is_an_sklearn_estimator(fitted):
+    from sklearn.base import clone, is_regressor
+    from sklearn.exceptions import NotFittedError as SkNotFitted
+    from sklearn.utils.validation import check_is_fitted
+
+    est = LearnedIK(**SMALL, init_params={"c": 0.5}, seed=4)
+    assert is_regressor(est)
+    twin = clone(est)
+    assert twin.get_params() == est.get_params() and twin.init_params is not est.init_params
+    assert "init_pop=8" in repr(est)
+    with pytest.raises(SkNotFitted):
+        check_is_fitted(est)
+    with pytest.raises(ValueError, match="no_such"):
+        est.set_params(no_such=1)
+    check_is_fitted(fitted[0])
+    assert set(LearnedIK._param_constraints) == set(est.get_params())
+
+
+def test_every_learned_ik_hyperparameter_survives_save_and_load(tmp_path):
+    """Every hyperparameter off its default, with types a JSON round trip would lose (list, int for a float)."""
+    X, q = _data(120, seed=9)
+    params = dict(hidden=[9, 7], activation="sigmoid", init="pso", init_pop=6, init_iter=3, init_bound=2,
+                  init_params={"w": 0.6, "c1": 1.2}, epochs=12, lr=2e-3, batch_size=32, patience=None, lbfgs_iter=5,
+                  val_fraction=0.2, dtype="float32", seed=5)
+    defaults = LearnedIK().get_params()
+    assert params.keys() == defaults.keys(), "the test must set every hyperparameter"
+    assert all(params[k] != defaults[k] or type(params[k]) is not type(defaults[k]) for k in params)
+    est = LearnedIK(**params).fit(X, q)
+    back = LearnedIK.load(est.save(tmp_path / "all.pt"))
+    got = back.get_params()
+    assert got == params and all(type(got[k]) is type(params[k]) for k in params)
+    np.testing.assert_array_equal(back.predict(X[:20]), est.predict(X[:20]))
+
+
+def test_learned_ik_reads_files_with_untagged_hyperparameters(fitted, tmp_path):
+    """Files written before the tagged hyperparameters (plain JSON under "hyperparameters") still load."""
+    import torch
+
+    ik, X, _ = fitted
+    path = ik.save(tmp_path / "new.pt")
+    payload = torch.load(path, weights_only=True)
+    meta = json.loads(payload["meta"])
+    meta["hyperparameters"] = {k: list(v) if isinstance(v, tuple) else v for k, v in ik.get_params().items()}
+    del meta["params"]
+    payload["meta"] = json.dumps(meta)
+    torch.save(payload, tmp_path / "old.pt")
+    back = LearnedIK.load(tmp_path / "old.pt")
+    assert back.get_params() == ik.get_params() and isinstance(back.hidden, tuple)
+    np.testing.assert_array_equal(back.predict(X[:10]), ik.predict(X[:10]))
 
 
 def test_pose_features_accept_frames():

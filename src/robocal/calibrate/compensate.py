@@ -48,7 +48,8 @@ from pathlib import Path
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 
-from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
+from ..errors import (ConvergenceWarning, DataError, ModelFileError, NotFittedError, ParameterError, ShapeError,
+                      UnknownNameError)
 from ..report.io import atomic_write
 from ..validation import (Interval, Options, Satisfies, check_2d, decode_param, encode_param,
                           validate_estimator_data, validate_params)
@@ -317,20 +318,20 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         if self.tune not in _TUNERS:
             raise UnknownNameError(f"tune {self.tune!r} is not known; choose None, 'ampso' or 'optuna'.")
         if self.tune is not None and kind == "gp":
-            raise DataError("tune applies to the networks; the GP tunes its kernel by maximum likelihood. "
+            raise ParameterError("tune applies to the networks; the GP tunes its kernel by maximum likelihood. "
                             "Use tune=None with model='gp'.")
         if kind == "elm":
             if self.tune is not None or self.init is not None:
-                raise DataError("model='elm' draws its hidden layer at random and solves its output layer by least "
+                raise ParameterError("model='elm' draws its hidden layer at random and solves its output layer by least "
                                 "squares: tune and init do not apply; use tune=None and init=None (choose hidden "
                                 "and model_params={'alpha': ...} by validation instead).")
             self._elm_params()
         elif kind != "gp":
             self._init_choice()
         if self.tune_budget is not None and int(self.tune_budget) < 2:
-            raise DataError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
+            raise ParameterError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
         if str(self.device) != "cpu":
-            raise DataError(f"device {self.device!r} is not supported: robocal trains these small networks "
+            raise ParameterError(f"device {self.device!r} is not supported: robocal trains these small networks "
                             "on the CPU; use device='cpu'.")
         return kind
 
@@ -339,7 +340,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         h = self.hidden
         widths = [h] if isinstance(h, (int, np.integer)) else list(h)
         if len(widths) != 1:
-            raise DataError(f"model='elm' has one hidden layer; pass hidden as one width (e.g. hidden=400), got "
+            raise ParameterError(f"model='elm' has one hidden layer; pass hidden as one width (e.g. hidden=400), got "
                             f"{self.hidden!r}.")
         mp = dict(self.model_params or {})
         unknown = sorted(set(mp) - {"alpha"})
@@ -348,7 +349,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                                    "(ridge penalty of the output weights).")
         alpha = mp.get("alpha", _ELM_ALPHA)
         if not Interval(float, 0, None).is_satisfied_by(alpha):
-            raise DataError(f"model_params['alpha'] of model='elm' must be a finite number >= 0, got {alpha!r}.")
+            raise ParameterError(f"model_params['alpha'] of model='elm' must be a finite number >= 0, got {alpha!r}.")
         return {"n_hidden": int(widths[0]), "activation": str(self.activation).lower(), "alpha": float(alpha),
                 "seed": None if self.seed is None else int(self.seed)}
 

@@ -33,10 +33,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..errors import DataError, ModelFileError, NotFittedError
+from sklearn.base import BaseEstimator, RegressorMixin
+
+from ..errors import DataError, ModelFileError, NotFittedError, ParameterError
 from ..kinematics.ik import JointBranch, branch_ik, branch_joints, branch_map, branch_newton, finite_limits, ik_dls, linear_branch
 from ..report.io import atomic_write
-from ..validation import check_2d, check_seed_int
+from ..validation import Interval, Options, Satisfies, check_2d, decode_param, encode_param, validate_params
 
 __all__ = ["LearnedIK", "run_learned_ik", "ik_dls", "branch_ik", "branch_joints", "branch_map", "branch_newton",
            "JointBranch", "linear_branch", "finite_limits", "pose_features", "FORMAT", "FORMAT_VERSION"]
@@ -72,7 +74,25 @@ def pose_features(X, name: str = "X") -> np.ndarray:
     return a
 
 
-class LearnedIK:
+def _is_widths(v) -> bool:
+    """A non-empty tuple / list of positive integer widths (LearnedIK's ``hidden``)."""
+    pos = Interval(int, 1, None)
+    return isinstance(v, (tuple, list)) and len(v) > 0 and all(pos.is_satisfied_by(h) for h in v)
+
+
+def _activations() -> list[str]:
+    from ..nn import ACTIVATIONS
+
+    return list(ACTIVATIONS)
+
+
+def _population_names() -> list[str]:
+    from ..optim.base import population_names
+
+    return population_names()
+
+
+class LearnedIK(RegressorMixin, BaseEstimator):
     """Inverse kinematics learned from measurements: positions or poses -> joint values.
 
     A BP network (MLP) from the measured tool position (3 inputs) or pose (12
@@ -118,6 +138,19 @@ class LearnedIK:
     seed : int
         Network weights use ``seed``, the weight search ``seed + 1``, training ``seed + 2``.
 
+    Notes
+    -----
+    A scikit-learn regressor: hyperparameters are keyword-only and stored as
+    given; they are declared with their constraints in ``_param_constraints``
+    and checked in one place (:func:`robocal.validation.validate_params`) at the
+    start of :meth:`fit`, where a bad value raises
+    :class:`robocal.errors.ParameterError` (a :class:`DataError`) or, for an
+    unknown name (``init``, ``activation``, ``dtype``),
+    :class:`robocal.errors.UnknownNameError`. :meth:`predict` before :meth:`fit`
+    raises :class:`robocal.errors.NotFittedError`. :meth:`score` is the
+    negative RMSE of the predicted joint values (or, with ``robot=``, of the
+    landing error in mm), not scikit-learn's R^2, as for every robocal estimator.
+
     Attributes
     ----------
     net_ : robocal.nn.TrainedNet
@@ -150,42 +183,42 @@ class LearnedIK:
         self.dtype = dtype
         self.seed = seed
 
-    _PARAMS = ("hidden", "activation", "init", "init_pop", "init_iter", "init_bound", "init_params", "epochs", "lr",
-               "batch_size", "patience", "lbfgs_iter", "val_fraction", "dtype", "seed")
+    #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
+    _param_constraints = {
+        "hidden": [Satisfies(_is_widths, "a non-empty tuple (or list) of positive integer hidden widths, e.g. (22, 18)")],
+        "activation": [Options(_activations, ignore_case=True)],
+        "init": [None, Options(_population_names)],
+        "init_pop": [Interval(int, 5, None)],
+        "init_iter": [Interval(int, 1, None)],
+        "init_bound": [Interval(float, 0, None, closed="neither")],
+        "init_params": [None, dict],
+        "epochs": [Interval(int, 0, None)],  # 0 (L-BFGS only) needs lbfgs_iter > 0, checked in _check_params
+        "lr": [Interval(float, 0, None, closed="neither")],
+        "batch_size": [None, Interval(int, 1, None)],
+        "patience": [None, Interval(int, 1, None)],
+        "lbfgs_iter": [Interval(int, 0, None)],
+        "val_fraction": [Interval(float, 0, 1, closed="left")],
+        "dtype": [Options(["float64", "float32"])],
+        "seed": [Interval(int, 0, None)],
+    }
 
-    # ------------------------------------------------------------------ sklearn protocol
-    def get_params(self, deep: bool = True) -> dict:
-        """Hyperparameters as a dict."""
-        return {k: getattr(self, k) for k in self._PARAMS}
+    # ------------------------------------------------------------------ sklearn plumbing
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = False  # q is (N, n_joints), 2-D even for one joint
+        # score is the negative RMSE of the joint values, not R^2: sklearn's "score > 0.5" check does not apply
+        tags.regressor_tags.poor_score = True
+        return tags
 
-    def set_params(self, **params) -> "LearnedIK":
-        bad = set(params) - set(self._PARAMS)
-        if bad:
-            raise DataError(f"unknown LearnedIK parameter(s) {sorted(bad)}; valid: {list(self._PARAMS)}.")
-        for k, v in params.items():
-            setattr(self, k, v)
-        return self
-
-    def __repr__(self) -> str:
-        return f"LearnedIK(hidden={tuple(self.hidden)}, init={self.init!r}, seed={self.seed})"
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "net_")
 
     def _check_params(self) -> None:
-        from .. import optim
-
-        hid = tuple(self.hidden) if isinstance(self.hidden, (tuple, list)) else ()
-        if not hid or not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hid):
-            raise DataError(f"hidden must be a non-empty tuple of positive integer widths, got {self.hidden!r}.")
-        if self.init is not None:
-            from ..optim.base import population_names
-
-            valid = population_names()
-            if self.init not in valid:
-                raise DataError(f"init must be None or one of the population methods {valid}, got {self.init!r}.")
-            if int(self.init_pop) < 5 or int(self.init_iter) < 1:
-                raise DataError(f"init_pop must be >= 5 and init_iter >= 1, got {self.init_pop}, {self.init_iter}.")
-            if not (np.isfinite(self.init_bound) and self.init_bound > 0):
-                raise DataError(f"init_bound must be finite and > 0, got {self.init_bound}.")
-        check_seed_int(self.seed, "seed")
+        validate_params(self)
+        if self.epochs == 0 and self.lbfgs_iter == 0:
+            raise ParameterError("LearnedIK: epochs=0 (no Adam epochs, L-BFGS only) needs lbfgs_iter > 0; got "
+                                 "lbfgs_iter=0. Pass epochs >= 1 or lbfgs_iter >= 1.")
 
     def _train_config(self):
         from ..nn import TrainConfig
@@ -292,37 +325,46 @@ class LearnedIK:
             q = np.clip(q, lim[:, 0], lim[:, 1])
         return robot.position(q) - X[:, :3]
 
-    def score(self, X, q=None, *, robot=None) -> float:
-        """Negative RMSE (higher is better).
+    def score(self, X, q=None, sample_weight=None, *, robot=None) -> float:
+        """Negative RMSE of the prediction against the true joint values ``q`` (higher is better; 0 is perfect).
+
+        The RMSE is ``sqrt(mean_i |q_i - predict(X)_i|^2)`` over the samples,
+        ``|.|`` the Euclidean norm over the joints, in the joints' own units:
+        **rad** for revolute joints, **mm** for prismatic ones (an arm with both
+        pools rad and mm in one number; compare such scores on the same arm
+        only, or score with ``robot=`` for a landing error in mm). The same
+        definition as every robocal estimator's :meth:`score`; not
+        scikit-learn's R^2.
 
         Parameters
         ----------
-        X : array_like
-            Targets as in :meth:`predict`.
+        X : array_like, shape (M, 3), (M, 12) or (M, 4, 4)
+            Targets as in :meth:`predict` (mm).
         q : array_like, shape (M, n_joints), optional
-            True joint values; needed without ``robot``.
+            True joint values (rad / mm); needed without ``robot``.
+        sample_weight : array_like, shape (M,), optional
+            Weights of the mean over samples.
         robot : SerialRobot or ChainRobot, optional
-            With a robot: minus the RMSE of the Euclidean **landing error, mm**,
-            through that robot model (:meth:`landing_errors`, joints clipped to
-            the limits); ``q`` is not used. Without: minus the **joint-space**
-            RMSE over all joints in standardised units (each joint's error
-            divided by its training standard deviation; dimensionless, since
-            rad and mm cannot be pooled).
+            Score the **landing error in mm** instead: minus the RMSE of the
+            Euclidean landing errors through that robot model
+            (:meth:`landing_errors`, joints clipped to the limits); ``q`` is not used.
 
         Returns
         -------
         float
+            rad / mm (joint values), or mm with ``robot``.
         """
+        w = None if sample_weight is None else np.asarray(sample_weight, dtype=float)
         if robot is not None:
             e = self.landing_errors(X, robot)
-            return -float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+            return -float(np.sqrt(np.average(np.sum(e**2, axis=1), weights=w)))
         if q is None:
             raise DataError("score needs the true joint values q, or robot= for the landing error in mm.")
         qh = self.predict(X)
         q = check_2d(q, "q", self.n_joints_)
         if q.shape != qh.shape:
             raise DataError(f"q must have shape {qh.shape}, got {q.shape}.")
-        return -float(np.sqrt(np.mean(((qh - q) / self.net_.y_scaler.scale) ** 2)))
+        return -float(np.sqrt(np.average(np.sum((q - qh) ** 2, axis=1), weights=w)))
 
     # ------------------------------------------------------------------ persistence
     def _meta(self) -> dict:
@@ -330,7 +372,8 @@ class LearnedIK:
 
         net = self.net_
         hist = {k: v for k, v in net.history.items()}
-        return to_jsonable({"hyperparameters": self.get_params(), "n_features_in": self.n_features_in_,
+        return to_jsonable({"params": {k: encode_param(v) for k, v in self.get_params(deep=False).items()},
+                            "n_features_in": self.n_features_in_,
                             "n_joints": self.n_joints_, "net_config": net.model.config,
                             "x_scaler": net.x_scaler.to_dict(), "y_scaler": net.y_scaler.to_dict(),
                             "history": hist, "net_dtype": str(net.dtype).replace("torch.", ""),
@@ -365,9 +408,12 @@ class LearnedIK:
                                  f"reads version {FORMAT_VERSION}.")
         try:
             meta = json.loads(payload["meta"])
-            hp = dict(meta["hyperparameters"])
-            if isinstance(hp.get("hidden"), list):
-                hp["hidden"] = tuple(hp["hidden"])
+            if "params" in meta:  # tagged (encode_param): every hyperparameter back with its type
+                hp = {k: decode_param(v) for k, v in meta["params"].items()}
+            else:  # files before tagged hyperparameters: plain JSON, hidden as a list
+                hp = dict(meta["hyperparameters"])
+                if isinstance(hp.get("hidden"), list):
+                    hp["hidden"] = tuple(hp["hidden"])
             obj = cls(**hp)
             cfg = dict(meta["net_config"])
             model = build_model(cfg.pop("kind"), cfg.pop("n_in"), cfg.pop("n_out"), **cfg)

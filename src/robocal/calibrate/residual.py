@@ -43,7 +43,8 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from threadpoolctl import threadpool_limits
 
-from ..errors import ConvergenceWarning, DataError, ModelFileError, NotFittedError, ShapeError, UnknownNameError
+from ..errors import (ConvergenceWarning, DataError, ModelFileError, NotFittedError, ParameterError, ShapeError,
+                      UnknownNameError)
 from ..report.io import atomic_write
 from ..validation import Interval, Options, Satisfies, check_2d, decode_param, encode_param, validate_params
 from .compensate import MODEL_KINDS, ErrorCompensator, fixed_point_commands
@@ -145,18 +146,22 @@ class ResidualModel(BaseEstimator):
     def _check_params(self) -> None:
         validate_params(self)
         if self.frame == "joint1" and self.base_rotation is None:
-            raise DataError("ResidualModel: frame='joint1' needs base_rotation, the (3, 3) instrument <- robot-base "
+            raise ParameterError("ResidualModel: frame='joint1' needs base_rotation, the (3, 3) instrument <- robot-base "
                             "rotation (e.g. calibrator.robot_.base[:3, :3]); pass it or use frame='instrument'.")
         cp = dict(self.compensator_params or {})
         own = sorted(set(cp) & set(_OWN))
         if own:
-            raise DataError(f"ResidualModel: compensator_params must not set {own}; pass them as ResidualModel's "
+            raise ParameterError(f"ResidualModel: compensator_params must not set {own}; pass them as ResidualModel's "
                             f"own {', '.join(own)}.")
         known = set(ErrorCompensator().get_params(deep=False))
         unknown = sorted(set(cp) - known)
         if unknown:
             raise UnknownNameError(f"ResidualModel: compensator_params has unknown name(s) {unknown}; "
                                    f"ErrorCompensator takes {sorted(known - set(_OWN))}.")
+        try:  # the values too, before any fit, with this estimator's name
+            validate_params(ErrorCompensator(model=self.model, **cp))
+        except (ParameterError, UnknownNameError) as exc:
+            raise type(exc)(f"ResidualModel: compensator_params: {exc}") from None
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "estimators_"):
