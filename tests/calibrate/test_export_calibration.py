@@ -62,7 +62,8 @@ def test_export_csv_and_dh_and_bad_format(calibrated, tmp_path):
     import pandas as pd
 
     df = pd.read_csv(tmp_path / "p.csv")
-    assert list(df.columns) == ["name", "group", "unit", "nominal", "calibrated", "difference", "identified"]
+    assert list(df.columns) == ["name", "group", "unit", "nominal", "calibrated", "difference", "identified",
+                                "std_error", "ci95_low", "ci95_high"]
     assert {"base", "tool"} <= set(df["group"])
     r = runner.invoke(app, ["export", str(d / "cal"), "--format", "dh", "--out", str(tmp_path / "x.yaml")],
                       env={"COLUMNS": "200"})

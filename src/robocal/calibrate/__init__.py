@@ -7,6 +7,7 @@ from .delta import DeltaCalibrator, DeltaCompensator, run_delta_calibration, sim
 from .geometric import GeometricCalibrator, load_calibration, new_session_residuals
 from .residual import ResidualModel
 from .ik import JointBranch, LearnedIK, branch_ik, branch_joints, ik_dls, linear_branch, pose_features, run_learned_ik
+from .plan import CRITERIA as PLAN_CRITERIA, Instrument, PosePlan, plan_poses, pose_criteria, write_plan
 
 __all__ = ["GeometricCalibrator", "load_calibration", "new_session_residuals", "ErrorCompensator", "read_model_meta", "export_calibration",
            "ResidualModel",
@@ -15,3 +16,4 @@ __all__ = ["GeometricCalibrator", "load_calibration", "new_session_residuals", "
            "DeltaCalibrator", "DeltaCompensator", "run_delta_calibration", "simulate_delta_dataset",
            "LearnedIK", "run_learned_ik", "ik_dls", "branch_ik", "branch_joints", "JointBranch", "linear_branch",
            "pose_features"]
+__all__ += ["plan_poses", "PosePlan", "Instrument", "write_plan", "pose_criteria", "PLAN_CRITERIA"]

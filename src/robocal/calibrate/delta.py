@@ -182,6 +182,17 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         3 (the actuation angles).
     n_iter_ : int
     time_s_ : float
+    covariance_ : ndarray, shape (p, p)
+        Linearised covariance of the estimated parameters ``free_`` at the
+        solution, ``s^2 (J^T J)^-1`` with ``s^2 = RSS / (3 M - p)``
+        (:func:`robocal.calibrate.uncertainty.parameter_covariance`); mm and rad.
+        The parameters fixed by the rank test are not in it.
+    std_errors_ : dict
+        ``free_`` name -> standard error (mm, or rad for ``dtheta``, ``dphi``).
+    intervals_ : dict
+        ``free_`` name -> (low, high) 95 % interval of the identified error (Student t, mm / rad).
+    uncertainty_ : ParameterCovariance
+        The covariance with its residual variance and degrees of freedom.
     """
 
     def __init__(self, robot: DeltaRobot | None = None, *, params: Sequence[str] = _GROUPS, method: str = "lm",
@@ -338,8 +349,104 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         self.n_points_ = int(len(X))
         self.n_features_in_ = 3
         self.cost_ = float(np.sqrt(np.mean(np.sum((self.predict(X) - y) ** 2, axis=1))))
+        from .uncertainty import parameter_covariance
+
+        # at the solution, for LM and population methods alike (the residual vector the fit minimised)
+        self._set_uncertainty(parameter_covariance(jac(v), resid(v), self.free_))
         self.time_s_ = time.perf_counter() - t0
         return self
+
+    # -- uncertainty ----------------------------------------------------------------
+    def _set_uncertainty(self, cov) -> None:
+        from .uncertainty import LEVEL
+
+        self.uncertainty_ = cov
+        if cov is None:
+            self.covariance_, self.std_errors_, self.intervals_ = None, {}, {}
+            return
+        self.covariance_ = cov.covariance
+        self.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
+        vec = self.errors_.vector()
+        vals = np.array([vec[ERROR_PARAM_NAMES.index(nm)] if nm in ERROR_PARAM_NAMES else 0.0 for nm in cov.names])
+        iv = cov.intervals(vals, LEVEL) if cov.names else np.zeros((0, 2))
+        # the frame perturbations (after register) have std errors but no value of their own to bracket
+        self.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv) if nm in ERROR_PARAM_NAMES}
+
+    def _prediction_jacobian(self, X):
+        """Jacobian (M, 3, p) of :meth:`predict` with respect to the covariance's parameters.
+
+        After :meth:`register` these include the frame's small perturbation ``frame_x, frame_y,
+        frame_z`` (mm) and ``frame_rx, frame_ry, frame_rz`` (rad, about the measurement frame's
+        axes): ``P' = P + w x P + t``.
+        """
+        cov = getattr(self, "uncertainty_", None)
+        if cov is None:
+            raise DataError("this Delta calibration has no parameter covariance (a file written by an older "
+                            "robocal); fit it again with this robocal to get predicted uncertainties.")
+        err_names = [nm for nm in cov.names if not nm.startswith("frame_")]
+        J = self.robot_.error_jacobian(X, self.errors_)[:, :, [ERROR_PARAM_NAMES.index(nm) for nm in err_names]]
+        F = self._frame()
+        if F is not None:
+            J = np.einsum("ij,mjp->mip", F[:3, :3], J)
+        if len(err_names) < len(cov.names):
+            J = np.concatenate([J, _frame_jacobian(self._to_measurement_frame(self.robot_.fk(X, self.errors_)))],
+                               axis=2)
+        return J, cov
+
+    def _registered_covariance(self, new, X):
+        """Covariance after :meth:`register`: the errors' covariance, and the new frame's from the
+        registration's least squares with the errors' uncertainty propagated
+        (:func:`robocal.calibrate.uncertainty.registration_covariance`)."""
+        from .uncertainty import ParameterCovariance, registration_covariance
+
+        cov = getattr(self, "uncertainty_", None)
+        if cov is None:
+            return None
+        err_names = [nm for nm in cov.names if not nm.startswith("frame_")]
+        ki = [cov.names.index(nm) for nm in err_names]
+        R = new._frame()[:3, :3]
+        Jg = np.einsum("ij,mjp->mip", R, self.robot_.error_jacobian(X, self.errors_)[:, :, [
+            ERROR_PARAM_NAMES.index(nm) for nm in err_names]]).reshape(-1, len(err_names))
+        Jr = _frame_jacobian(new.predict(X)).reshape(-1, 6)
+        C = registration_covariance(Jr, Jg, cov.covariance[np.ix_(ki, ki)], cov.residual_variance)
+        return ParameterCovariance(err_names + list(_FRAME_NAMES), C, np.sqrt(np.clip(np.diag(C), 0.0, None)),
+                                   cov.residual_variance, cov.dof, cov.n_equations, cov.rank, cov.condition_number)
+
+    def predict_covariance(self, X) -> np.ndarray:
+        """Covariance (M, 3, 3) mm^2 of the predicted positions, ``J Cov J^T`` (linearised at the solution).
+
+        It is the uncertainty of the identified model's prediction (true minus
+        predicted position), not of a new noisy measurement.
+        """
+        from .uncertainty import propagate_covariance
+
+        self._check_fitted()
+        X = _check_xy(X)
+        J, cov = self._prediction_jacobian(X)
+        return propagate_covariance(J, cov.covariance)
+
+    def predict_uncertainty(self, X, *, level: float = 0.95) -> dict:
+        """Predicted positions with standard deviations and confidence intervals.
+
+        Returns
+        -------
+        dict
+            ``prediction``, ``std``, ``lower``, ``upper`` (M, 3) mm (Student t per
+            component), ``covariance`` (M, 3, 3), ``quantile``, ``ellipsoid_quantile``
+            (squared Mahalanobis threshold of the 3-D region) and ``radius`` (M,): a
+            conservative bound on the length of the position error at ``level``, mm.
+        """
+        from .uncertainty import ellipsoid_quantile, t_quantile
+
+        C = self.predict_covariance(X)
+        pred = self.predict(X)
+        std = np.sqrt(np.clip(np.diagonal(C, axis1=1, axis2=2), 0.0, None))
+        dof = self.uncertainty_.dof
+        t, c = t_quantile(level, dof), ellipsoid_quantile(3, level, dof)
+        lam = np.linalg.eigvalsh(C)[:, -1]
+        return {"prediction": pred, "std": std, "lower": pred - t * std, "upper": pred + t * std, "covariance": C,
+                "quantile": t, "ellipsoid_quantile": c, "level": float(level),
+                "radius": np.sqrt(c * np.clip(lam, 0.0, None))}
 
     def _frame(self):
         """Instrument <- robot-base transform (4, 4), or None for the robot base frame itself."""
@@ -355,11 +462,22 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         F = self._frame()
         return P if F is None else P @ F[:3, :3].T + F[:3, 3]
 
-    def predict(self, X) -> np.ndarray:
+    def predict(self, X, return_std: bool = False):
         """Platform positions (M, 3) mm of the identified robot for commanded angles X (M, 3) rad, in the
-        measurement frame (the robot base frame unless :meth:`register` moved it)."""
+        measurement frame (the robot base frame unless :meth:`register` moved it).
+
+        With ``return_std=True``: ``(positions, std)``, std (M, 3) mm the standard deviation
+        of each coordinate propagated from ``covariance_`` through the error Jacobian (for
+        every method: the covariance at the solution; :meth:`predict_uncertainty` gives intervals).
+        """
         self._check_fitted()
-        return self._to_measurement_frame(self.robot_.fk(_check_xy(X), self.errors_))
+        X = _check_xy(X)
+        P = self._to_measurement_frame(self.robot_.fk(X, self.errors_))
+        if not return_std:
+            return P
+        J, cov = self._prediction_jacobian(X)
+        var = np.einsum("mip,pq,miq->mi", J, cov.covariance, J)
+        return P, np.sqrt(np.clip(var, 0.0, None))
 
     def predict_nominal(self, X) -> np.ndarray:
         """Positions (M, 3) mm of the nominal robot (no calibration), in the measurement frame."""
@@ -415,6 +533,7 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         F[:3, 3] = yc - F[:3, :3] @ pc
         new = copy.deepcopy(self)
         new.frame_ = F
+        new._set_uncertainty(self._registered_covariance(new, X))
         r = new.predict(X) - y
         new.registration_ = {"params": ["frame"], "n_points": int(len(X)),
                              "rmse_mm": float(np.sqrt(np.mean(np.sum(r**2, axis=1)))),
@@ -456,7 +575,8 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
                 "n_points": self.n_points_, "train_rmse_mm": self.cost_,
                 "n_iter": int(getattr(self, "n_iter_", 0)), "time_s": float(getattr(self, "time_s_", 0.0)),
                 "frame": None if self._frame() is None else self._frame().tolist(),
-                "registration": getattr(self, "registration_", None)}
+                "registration": getattr(self, "registration_", None),
+                "covariance": _covariance_json(getattr(self, "uncertainty_", None))}
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "the calibration") -> "DeltaCalibrator":
@@ -498,6 +618,12 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
                 c.frame_ = F
             if d.get("registration") is not None:
                 c.registration_ = dict(d["registration"])
+            from .uncertainty import covariance_from_json
+
+            unc = covariance_from_json(d.get("covariance"))
+            if unc is not None and any(nm not in (*ERROR_PARAM_NAMES, *_FRAME_NAMES) for nm in unc.names):
+                raise ValueError("covariance names parameters that are not Delta error parameters")
+            c._set_uncertainty(unc)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"{source} is an incomplete or damaged Delta calibration ({type(exc).__name__}: "
                                  f"{exc}); calibrate and save again.") from None
@@ -528,6 +654,29 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             raise ModelFileError(f"cannot read Delta calibration {str(path)!r}: it is not valid JSON "
                                  f"({type(exc).__name__}: {str(exc)[:200]}); calibrate and save again.") from None
         return cls.from_dict(d, source=f"file {str(path)!r}")
+
+
+#: small perturbation of a registered measurement frame (mm, rad), as the covariance names it
+_FRAME_NAMES = ("frame_x", "frame_y", "frame_z", "frame_rx", "frame_ry", "frame_rz")
+
+
+def _frame_jacobian(P) -> np.ndarray:
+    """d P' / d(t, w) of ``P' = P + w x P + t`` at positions P (M, 3): (M, 3, 6)."""
+    P = np.asarray(P, float)
+    J = np.zeros((len(P), 3, 6))
+    J[:, :, :3] = np.eye(3)
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    # w x P = -[P]x w
+    J[:, 0, 4], J[:, 0, 5] = z, -y
+    J[:, 1, 3], J[:, 1, 5] = -z, x
+    J[:, 2, 3], J[:, 2, 4] = y, -x
+    return J
+
+
+def _covariance_json(cov):
+    from .uncertainty import covariance_to_json
+
+    return covariance_to_json(cov)
 
 
 def _errors_signed_dc(e: np.ndarray) -> DeltaErrors:

@@ -1151,15 +1151,20 @@ def export_parameters_csv(rows, out_path) -> Path:
     Parameters
     ----------
     rows : list of dict
-        Keys :data:`PARAMETER_COLUMNS` (extra keys are appended as columns).
+        Keys :data:`PARAMETER_COLUMNS`; the uncertainty keys ``std_error,
+        ci95_low, ci95_high`` of ``runner.parameter_rows`` (a calibration's
+        standard error and 95 % interval of each calibrated value, mm / deg)
+        follow them when present, then any other keys.
     out_path : str or path-like
         ``.csv``.
 
     Returns
     -------
     Path
-        Header ``name,group,unit,nominal,calibrated,difference,identified``;
-        numbers with 12 significant digits (mm and deg).
+        Header ``name,group,unit,nominal,calibrated,difference,identified`` (then
+        ``std_error,ci95_low,ci95_high`` for a calibration: empty for parameters
+        without an uncertainty of their own, fixed or merged by the
+        identifiability test); numbers with 12 significant digits (mm and deg).
     """
     p = _out_path(out_path, (".csv",), "parameter table")
     rows = list(rows)
@@ -1168,12 +1173,14 @@ def export_parameters_csv(rows, out_path) -> Path:
     missing = [c for c in PARAMETER_COLUMNS if c not in rows[0]]
     if missing:
         raise DataError(f"parameter rows lack the column(s) {', '.join(missing)}; build them with parameter_table.")
-    cols = list(PARAMETER_COLUMNS) + [k for k in rows[0] if k not in PARAMETER_COLUMNS]
+    unc_cols = [c for c in ("std_error", "ci95_low", "ci95_high") if c in rows[0]]
+    cols = list(PARAMETER_COLUMNS) + unc_cols + [k for k in rows[0] if k not in PARAMETER_COLUMNS and k not in unc_cols]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     for r in rows:
-        w.writerow([f"{float(v):.12g}" if isinstance(v, (float, np.floating)) else v for v in (r.get(c) for c in cols)])
+        w.writerow(["" if v is None else f"{float(v):.12g}" if isinstance(v, (float, np.floating)) else v
+                    for v in (r.get(c) for c in cols)])
     return write_text_atomic(p, buf.getvalue())
 
 

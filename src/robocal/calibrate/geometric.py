@@ -22,6 +22,13 @@ trial point, only the identified columns); any other name runs that :mod:`roboca
 method on the RMSE, evaluated for the whole population in one batched forward
 kinematics call.
 
+Uncertainty: at the solution the calibrator keeps the linearised covariance of
+the identified parameters, ``s^2 (J^T J)^-1`` with ``s^2 = RSS / (m - p)``
+(:mod:`robocal.calibrate.uncertainty`; fixed and merged parameters have none),
+their standard errors and 95 % intervals, and ``predict(q, return_std=True)``
+propagates it to every prediction; :meth:`GeometricCalibrator.bootstrap`
+resamples samples or runs instead.
+
 Units: mm and radians inside; ``dh_table`` and ``to_json`` also give degrees.
 """
 
@@ -43,6 +50,7 @@ from ..errors import ConvergenceWarning, DataError, IdentifiabilityWarning, Mode
 from ..measure import DistanceMeasurement, get_measurement, tool_positions_batch
 from ..measure.models import MEASUREMENTS, LeastSquaresProblem
 from ..report.io import write_text_atomic
+from . import uncertainty as _unc
 from ..validation import Interval, Options, Satisfies, check_joints, decode_param, encode_param, validate_params
 
 __all__ = ["GeometricCalibrator", "load_calibration", "new_session_residuals", "FORMAT", "FORMAT_VERSION"]
@@ -230,6 +238,22 @@ class GeometricCalibrator(BaseEstimator):
         ``{"rmse": [...], "time_s": [...]}``: training RMSE (mm) per iteration.
     implausible_ : list of str
         DH errors beyond 20 mm or 5 deg (a warning names them).
+    covariance_ : ndarray, shape (p, p)
+        Linearised covariance of the identified parameters at the solution,
+        ``s^2 (J^T J)^-1``, ``s^2 = RSS / (m - p)`` over the m equations of the
+        (weighted) residual vector the fit minimised, in the order of
+        ``uncertainty_.names`` (= ``identified_`` after :meth:`fit`); mm and rad.
+        Fixed and merged parameters are not in it (no uncertainty of their own).
+    std_errors_ : dict
+        Identified name -> standard error (mm, rad, or 1 for ``gain_error``).
+    intervals_ : dict
+        Identified name -> (low, high) 95 % interval of the calibrated value
+        (Student t with m - p degrees of freedom; mm, rad).
+    uncertainty_ : ParameterCovariance
+        The above with ``residual_variance``, ``dof``, ``rank``
+        (:class:`robocal.calibrate.uncertainty.ParameterCovariance`).
+    bootstrap_ : dict
+        Only after :meth:`bootstrap`: its summary.
     train_rmse_, time_s_, n_iter_, stop_reason_, n_samples_
     """
 
@@ -681,7 +705,204 @@ class GeometricCalibrator(BaseEstimator):
         self.fit_time_s_ = time.perf_counter() - t_start
         r = self.residuals(q, Y if k_vals > 1 else Y[:, 0], groups)
         self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
+        self._set_uncertainty(self._covariance_at(robot, meas, q, Y, groups, theta, np.asarray(kept, int)))
         return self
+
+    # ------------------------------------------------------------------ uncertainty
+    def _covariance_at(self, robot, meas, q, Y, groups, theta, free) -> "_unc.ParameterCovariance":
+        """Covariance of the ``free`` parameters at ``theta``: the fit's own (weighted) residuals and Jacobian."""
+        D = len(robot.param_names())
+        q = np.ascontiguousarray(q, dtype=float)
+        chain = robot.chain_frames(q, theta[:D], check=False)  # one pass: residuals and Jacobian columns
+        sidx = meas.session_index(groups, q.shape[0])
+        ex = theta[D:]
+        r = meas.residual_vector(meas.values_from_chain(chain, ex, sidx), np.asarray(Y, float).reshape(q.shape[0], -1))
+        J = meas.jacobian_t_from_chain(chain, ex, sidx, free[free < D], free[free >= D] - D).T if free.size \
+            else np.zeros((r.size, 0))
+        names = robot.param_names() + meas.extra_names()
+        return _unc.parameter_covariance(J, r, [names[i] for i in free])
+
+    def _set_uncertainty(self, cov) -> None:
+        """Set ``uncertainty_``, ``covariance_``, ``std_errors_`` and ``intervals_`` (None: none known)."""
+        self.uncertainty_ = cov
+        if cov is None:
+            self.covariance_, self.std_errors_, self.intervals_ = None, {}, {}
+            return
+        self.covariance_ = cov.covariance
+        self.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
+        vals = np.array([self.theta_[self.param_names_.index(nm)] for nm in cov.names], float)
+        iv = cov.intervals(vals, _unc.LEVEL) if cov.names else np.zeros((0, 2))
+        self.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv)}
+
+    def _require_uncertainty(self):
+        self._check_fitted()
+        cov = getattr(self, "uncertainty_", None)
+        if cov is None:
+            raise DataError("this calibration has no parameter covariance (a file written by an older robocal); "
+                            "refit it with this robocal to get standard errors and predicted uncertainties.")
+        return cov
+
+    def parameter_intervals(self, level: float = _unc.LEVEL) -> dict:
+        """Confidence intervals of the identified parameters' calibrated values.
+
+        Parameters
+        ----------
+        level : float
+            Confidence level (0.95: Student t quantile with m - p degrees of freedom, about 1.96).
+
+        Returns
+        -------
+        dict
+            Name -> (low, high), mm or rad (1 for ``gain_error``). Fixed and
+            merged parameters are absent: they have no uncertainty of their own.
+        """
+        cov = self._require_uncertainty()
+        vals = np.array([self.theta_[self.param_names_.index(nm)] for nm in cov.names], float)
+        iv = cov.intervals(vals, level) if cov.names else np.zeros((0, 2))
+        return {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv)}
+
+    def _prediction_jacobian(self, q, groups):
+        """Jacobian (M, k, p) of :meth:`predict` with respect to the covariance's parameters (mm per mm or rad)."""
+        cov = self._require_uncertainty()
+        D = len(self.robot_.param_names())
+        meas = self.measurement_
+        J = meas.jacobian(self.robot_, q, self.theta_[D:], groups)
+        J = np.asarray(J, float).reshape(q.shape[0], meas.n_values, -1)
+        idx = [self.param_names_.index(nm) for nm in cov.names]
+        J = J[:, :, idx]
+        w = getattr(meas, "rotation_weight", None)
+        if meas.kind == "pose" and w:  # the fit's Jacobian weights the orientation rows; predictions are unweighted
+            J = J.copy()
+            J[:, 3:] /= w
+        return J, cov
+
+    def predict_covariance(self, q, groups=None) -> np.ndarray:
+        """Covariance of the predicted measurement propagated from the parameter covariance.
+
+        ``C_i = J_i Cov J_i^T`` with ``J_i`` the Jacobian of sample i's
+        prediction with respect to the identified parameters (linearised at the
+        solution). It is the uncertainty of the calibrated model's prediction
+        (the "true minus predicted" error of a noise-free measurement), not of a
+        new noisy measurement (add ``uncertainty_.residual_variance`` for that).
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+        groups : array_like, shape (M,), optional
+
+        Returns
+        -------
+        ndarray, shape (M, k, k)
+            k = 3 for positions (mm^2), 1 for distances, 6 for poses (position
+            mm, then the orientation error as a world-frame rotation vector, rad),
+            3 m for m markers.
+        """
+        self._check_fitted()
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        J, cov = self._prediction_jacobian(q, groups)
+        return _unc.propagate_covariance(J, cov.covariance)
+
+    def predict_uncertainty(self, q, groups=None, *, level: float = _unc.LEVEL) -> dict:
+        """Prediction with its standard deviation and confidence interval at any target.
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n)
+        groups : array_like, shape (M,), optional
+        level : float
+            Confidence level of the intervals (default 0.95).
+
+        Returns
+        -------
+        dict
+            ``prediction`` and ``std`` (the shape of :meth:`predict`; mm),
+            ``lower``, ``upper`` (``prediction -+ t std`` per component, Student
+            t with the fit's m - p degrees of freedom), ``covariance`` (M, k, k),
+            ``quantile`` (t), ``ellipsoid_quantile`` (threshold of the squared
+            Mahalanobis distance of the k-dimensional region,
+            :func:`~robocal.calibrate.uncertainty.ellipsoid_quantile`), and for
+            position data ``radius`` (M,): a bound on the length of the position
+            error at ``level`` (the radius of the sphere around the confidence
+            ellipsoid, conservative: coverage at least ``level``), mm.
+        """
+        self._check_fitted()
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        pred = self.predict(q, groups)
+        J, cov = self._prediction_jacobian(q, groups)
+        C = _unc.propagate_covariance(J, cov.covariance)
+        std = np.sqrt(np.clip(np.diagonal(C, axis1=1, axis2=2), 0.0, None))
+        std = std[:, 0] if pred.ndim == 1 else std
+        t = _unc.t_quantile(level, cov.dof)
+        k = C.shape[1]
+        c = _unc.ellipsoid_quantile(min(k, 3), level, cov.dof)
+        out = {"prediction": pred, "std": std, "lower": pred - t * std, "upper": pred + t * std, "covariance": C,
+               "quantile": t, "ellipsoid_quantile": c, "level": float(level)}
+        if k >= 3:
+            lam = np.linalg.eigvalsh(C[:, :3, :3])[:, -1]
+            out["radius"] = np.sqrt(c * np.clip(lam, 0.0, None))
+        return out
+
+    def bootstrap(self, q, y, groups=None, *, n: int = 100, seed=0, runs=None, level: float = _unc.LEVEL) -> dict:
+        """Bootstrap the identified parameters: refit on resampled data (samples, or whole runs).
+
+        Each resample refits a clone of this calibrator (same hyperparameters,
+        ``identify`` restricted to the parameters identified here, no
+        re-linearisation) on ``n_samples`` samples drawn with replacement, or on
+        whole runs drawn with replacement (``runs``: a cluster bootstrap, for
+        measurements whose errors are shared within a run, which the
+        covariance formula does not see). Sets ``bootstrap_`` and returns it.
+
+        Parameters
+        ----------
+        q, y, groups
+            The training data, as given to :meth:`fit`.
+        n : int
+            Number of resamples (at least 2; 100 or more for intervals).
+        seed : int or Generator
+        runs : array_like, shape (M,), optional
+            Run label per sample: resample runs instead of samples.
+        level : float
+            Level of the percentile intervals.
+
+        Returns
+        -------
+        dict
+            ``names`` (the identified parameters), ``estimate``, ``std`` (mm, rad),
+            ``interval`` (p, 2) percentile intervals, ``covariance``, ``samples``
+            (n, p; nan where a refit did not identify a parameter), ``n``,
+            ``n_valid``, ``over`` ("samples" or "groups"), ``seed``.
+        """
+        from sklearn.base import clone
+
+        cov = self._require_uncertainty()
+        q = np.asarray(q, float)
+        M = q.shape[0]
+        y = np.asarray(y, float)
+        if len(y) != M:
+            raise DataError(f"q has {M} rows but y has {len(y)}; pass the training data given to fit.")
+        g = None if groups is None else np.asarray(groups)
+        rb_names = set(self.robot_nominal_.param_names())
+        ident = [nm for nm in self.identified_ if nm in rb_names] or self.identify
+        names = list(cov.names)
+        est = np.array([self.theta_[self.param_names_.index(nm)] for nm in names], float)
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise DataError(f"the bootstrap needs at least 2 resamples (100 or more for intervals); got n={n!r}.")
+        S = np.full((int(n), len(names)), np.nan)
+        for b, idx in enumerate(_unc.bootstrap_indices(M, n, seed=seed, groups=runs)):
+            est_b = clone(self).set_params(identify=ident, relinearize=0, progress=False)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    est_b.fit(q[idx], y[idx], None if g is None else g[idx])
+                except (DataError, np.linalg.LinAlgError):
+                    continue
+            pos = {nm: i for i, nm in enumerate(est_b.param_names_)}
+            got = set(est_b.identified_)
+            S[b] = [est_b.theta_[pos[nm]] if nm in got else np.nan for nm in names]
+        out = _unc.bootstrap_summary(S, est, names, level=level, groups=runs is not None)
+        out["seed"] = seed if isinstance(seed, (int, np.integer, type(None))) else None
+        self.bootstrap_ = out
+        return out
 
     #: DH errors beyond these are reported as physically implausible
     PLAUSIBLE_LENGTH_MM = 20.0
@@ -881,7 +1102,7 @@ class GeometricCalibrator(BaseEstimator):
         if not hasattr(self, "theta_"):
             raise NotFittedError("this GeometricCalibrator is not fitted yet; call fit(q, y) first (or load a saved one).")
 
-    def predict(self, q, groups=None) -> np.ndarray:
+    def predict(self, q, groups=None, return_std: bool = False):
         """Predicted measurement of the calibrated robot.
 
         Parameters
@@ -890,16 +1111,39 @@ class GeometricCalibrator(BaseEstimator):
             Joint values.
         groups : array_like, shape (M,), optional
             Session labels (with session offsets; unknown sessions get the mean offset).
+        return_std : bool
+            Also return the standard deviation of each predicted value,
+            propagated from the parameter covariance (``covariance_``) through
+            the prediction's Jacobian with respect to the identified parameters
+            (:meth:`predict_covariance`; :meth:`predict_uncertainty` gives the
+            intervals). For every method (LM or a population method): the
+            covariance is evaluated at the solution.
 
         Returns
         -------
         ndarray, shape (M,) for ``"distance"`` or (M, 3) for positions, mm.
+            With ``return_std``: ``(prediction, std)``, both of that shape (for
+            poses the orientation std is that of the world-frame rotation
+            vector, rad).
+
+        Raises
+        ------
+        NotFittedError
+            Not fitted.
+        DataError
+            ``return_std`` on a calibration loaded from a file without covariance.
         """
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
         D = len(self.robot_.param_names())
         out = self.measurement_.predict(self.robot_, q, self.theta_[D:], groups)
-        return out[:, 0] if self.measurement_.n_values == 1 else out
+        out = out[:, 0] if self.measurement_.n_values == 1 else out
+        if not return_std:
+            return out
+        J, cov = self._prediction_jacobian(q, groups)
+        var = np.einsum("mip,pq,miq->mi", J, cov.covariance, J)
+        std = np.sqrt(np.clip(var, 0.0, None))
+        return out, (std[:, 0] if out.ndim == 1 else std)
 
     def predict_nominal(self, q, groups=None) -> np.ndarray:
         """Predicted measurement of the nominal robot, the "before calibration" reference.
@@ -1097,12 +1341,32 @@ class GeometricCalibrator(BaseEstimator):
             new._theta_initial = np.concatenate([self._theta_initial[:D + 3], [0.0], g])
         if "base" in wanted or "fixed_point" in wanted:  # the "before" reference follows a moved instrument
             new._fit_reference(new.robot_nominal_, meas, q, Y)
+        new._set_uncertainty(self._registered_covariance(new, meas, q, groups, free))
         r = res.fun
         new.registration_ = {"params": list(wanted), "parameter_names": [new.param_names_[i] for i in free],
                              "n_points": int(M), "rmse_mm": float(np.sqrt(np.sum(r**2) / M)),
                              "condition_number": cond, "session": str(session),
                              "values": {new.param_names_[i]: float(theta[i]) for i in free}}
         return new
+
+    def _registered_covariance(self, new, meas, q, groups, free):
+        """Covariance of a re-registered calibration: this fit's covariance for the parameters kept, the
+        registration's least squares (with the kept ones' uncertainty propagated) for the re-registered ones."""
+        cov = getattr(self, "uncertainty_", None)
+        if cov is None:
+            return None
+        reg_names = [new.param_names_[i] for i in free]
+        kept = [nm for nm in cov.names if nm in new.param_names_ and nm not in reg_names]
+        pos = {nm: i for i, nm in enumerate(cov.names)}
+        ki = [pos[nm] for nm in kept]
+        Cg = cov.covariance[np.ix_(ki, ki)]
+        D = len(new.robot_.param_names())
+        J = np.asarray(meas.jacobian(new.robot_, q, new.theta_[D:], groups), float).reshape(-1, len(new.param_names_))
+        Jg = J[:, [new.param_names_.index(nm) for nm in kept]]
+        C = _unc.registration_covariance(J[:, free], Jg, Cg, cov.residual_variance)
+        std = np.sqrt(np.clip(np.diag(C), 0.0, None))
+        return _unc.ParameterCovariance(kept + reg_names, C, std, cov.residual_variance, cov.dof, cov.n_equations,
+                                        cov.rank, cov.condition_number)
 
     # ------------------------------------------------------------------ reporting
     def dh_table(self) -> list[dict]:
@@ -1157,6 +1421,8 @@ class GeometricCalibrator(BaseEstimator):
             "stop_reason": self.stop_reason_,
             "time_s": self.time_s_,
             "registration": getattr(self, "registration_", None),
+            "covariance": _unc.covariance_to_json(getattr(self, "uncertainty_", None)),
+            "bootstrap": _bootstrap_to_json(getattr(self, "bootstrap_", None)),
         }
 
     def save(self, path) -> Path:
@@ -1226,6 +1492,12 @@ class GeometricCalibrator(BaseEstimator):
                 self.registration_ = dict(obj["registration"])
             if theta.size != len(self.param_names_):
                 raise ValueError("theta length does not match param_names")
+            unc = _unc.covariance_from_json(obj.get("covariance"))
+            if unc is not None and any(nm not in self.param_names_ for nm in unc.names):
+                raise ValueError("covariance names parameters that are not in param_names")
+            self._set_uncertainty(unc)
+            if obj.get("bootstrap") is not None:
+                self.bootstrap_ = _bootstrap_from_json(obj["bootstrap"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"calibration file is incomplete or corrupt ({type(exc).__name__}: {exc}); refit and save again.") from None
         return self
@@ -1315,6 +1587,29 @@ def new_session_residuals(cal: GeometricCalibrator, q, y, groups, *, first: int,
                         "first (e.g. --register-first 3) or larger groups.")
     out = (np.concatenate(res), np.concatenate(scored))
     return out + (np.concatenate(before),) if reference else out
+
+
+def _bootstrap_to_json(b):
+    """A bootstrap summary without its samples (names, std, interval, covariance, counts), JSON-able."""
+    if b is None:
+        return None
+
+    def f(x):
+        x = float(x)
+        return x if np.isfinite(x) else str(x)
+
+    return {"names": list(b["names"]), "estimate": [f(v) for v in b["estimate"]], "std": [f(v) for v in b["std"]],
+            "interval": [[f(v) for v in row] for row in np.asarray(b["interval"])],
+            "covariance": [[f(v) for v in row] for row in np.atleast_2d(b["covariance"])],
+            "n": int(b["n"]), "n_valid": int(b["n_valid"]), "over": b["over"], "level": float(b["level"]),
+            "seed": b.get("seed")}
+
+
+def _bootstrap_from_json(d) -> dict:
+    out = dict(d)
+    for k in ("estimate", "std", "interval", "covariance"):
+        out[k] = np.array(d[k], dtype=float)
+    return out
 
 
 def load_calibration(path) -> GeometricCalibrator:

@@ -172,12 +172,19 @@ def parameter_rows(cal) -> list[dict]:
     Returns
     -------
     list of dict
-        ``{"name", "group", "unit", "nominal", "calibrated", "difference", "identified"}`` per parameter,
-        DH rows first, then base pose, tool offset and measurement parameters (``pd_*``, ``offset_*``).
-        The nominal of a measurement parameter is its value with the geometry held nominal
-        (the "before" reference).
+        ``{"name", "group", "unit", "nominal", "calibrated", "difference", "identified", "std_error",
+        "ci95_low", "ci95_high"}`` per parameter, DH rows first, then base pose, tool offset and
+        measurement parameters (``pd_*``, ``offset_*``). The nominal of a measurement parameter is its
+        value with the geometry held nominal (the "before" reference). ``std_error`` is the standard
+        error of the calibrated value and ``ci95_low``, ``ci95_high`` its 95 % interval (Student t),
+        from the linearised covariance at the solution (``cal.uncertainty_``), in the row's unit;
+        None for parameters without an uncertainty of their own (fixed or merged by the
+        identifiability test, ``identified`` False) and for calibrations saved without a covariance.
     """
     names = cal.param_names_
+    unc = getattr(cal, "uncertainty_", None)
+    std = {} if unc is None else dict(zip(unc.names, (float(v) for v in unc.std)))
+    tq = None if unc is None else unc.quantile(0.95)
     model = getattr(cal, "robot_nominal_", cal.robot)
     lay = cal._layout(model)
     D = lay.size
@@ -195,8 +202,12 @@ def parameter_rows(cal) -> list[dict]:
         f = np.rad2deg if ang else float
         cval = float(cal.theta_[i])
         unit = "deg" if ang else ("1" if nm == "gain_error" else "mm")  # the cable gain error is a ratio
+        sd = std.get(nm)
+        se = None if sd is None or not np.isfinite(sd) or not np.isfinite(tq) else float(f(sd))
         rows.append({"name": nm, "group": grp, "unit": unit, "nominal": float(f(nom)),
-                     "calibrated": float(f(cval)), "difference": float(f(cval - nom)), "identified": nm in ident})
+                     "calibrated": float(f(cval)), "difference": float(f(cval - nom)), "identified": nm in ident,
+                     "std_error": se, "ci95_low": None if se is None else float(f(cval - tq * sd)),
+                     "ci95_high": None if se is None else float(f(cval + tq * sd))})
     return rows
 
 
@@ -234,7 +245,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                     out="results/calibrate", columns=None, angle_unit: str = "deg", split: str = "random",
                     session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
                     progress: bool = False, unit_check: bool = True, base_link: str | None = None,
-                    tip_link: str | None = None, register_first: int | None = None, **calibrator_kw) -> dict:
+                    tip_link: str | None = None, register_first: int | None = None, bootstrap: int = 0,
+                    bootstrap_runs: bool = False, **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
 
     The held-out figures come from calibrations fitted without the test
@@ -249,10 +261,22 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     frame) and only its remaining samples are scored, for the nominal reference
     and the calibration alike (:func:`robocal.calibrate.new_session_residuals`).
 
+    Uncertainty: the final calibration's linearised parameter covariance
+    (:mod:`robocal.calibrate.uncertainty`) gives every identified parameter a
+    standard error and a 95 % interval, in ``parameters.csv`` (columns
+    ``std_error, ci95_low, ci95_high``, mm / deg) and in ``results.json``
+    (``"uncertainty"``: standard errors, intervals, degrees of freedom, residual
+    std, and the fixed and merged parameters that have none; ``"parameters"``:
+    the rows of ``parameters.csv``). ``bootstrap=N`` adds N bootstrap refits
+    (:meth:`GeometricCalibrator.bootstrap`; over whole runs with
+    ``bootstrap_runs=True``, which needs the ``run`` column) under
+    ``"uncertainty"``/``"bootstrap"``.
+
     Files written to ``out`` (checked for writability before any work):
     ``calibration.json`` (load with :func:`load_calibration`), ``dh_calibrated.csv``
     (DH rows, mm / deg), ``parameters.csv`` (every parameter incl. base, tool and
-    measurement setup: nominal, calibrated, difference, unit), ``residuals.csv``
+    measurement setup: nominal, calibrated, difference, unit, standard error and 95 %
+    interval), ``residuals.csv``
     (joint values in degrees, measurements and residuals of the final calibration,
     ready for ``robocal compensate fit``), ``point_errors.png`` and ``results.json``.
 
@@ -280,6 +304,12 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                             f"(--split grouped), got split={split!r}.")
         if isinstance(register_first, bool) or not isinstance(register_first, (int, np.integer)) or register_first < 1:
             raise DataError(f"register_first must be a positive integer (samples per held-out run), got {register_first!r}.")
+    if isinstance(bootstrap, bool) or not isinstance(bootstrap, (int, np.integer)) or bootstrap < 0 or bootstrap == 1:
+        raise DataError(f"bootstrap must be 0 (none) or a number of resamples >= 2 (100 or more for intervals), "
+                        f"got {bootstrap!r}.")
+    if bootstrap_runs and run is None:
+        raise DataError("bootstrap_runs=True resamples whole measurement runs: the data need a 'run' column (or "
+                        "run_from); add one or bootstrap over samples.")
     folds = _folds(split, len(q), run, seed)
     before, after = [], []
     for tr, te in folds:
@@ -307,6 +337,31 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
              {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
     res_final = final.residuals(q, y, run)
     has_dh = hasattr(final.robot_nominal_, "dh")
+    prow = parameter_rows(final)
+    unc = final.uncertainty_
+    uncertainty = {
+        "method": "linearised covariance s^2 (J^T J)^-1 of the identified parameters at the solution, "
+                  "s^2 = RSS / (m - p); intervals calibrated +- t std (Student t, m - p degrees of freedom)",
+        "level": 0.95, "quantile": unc.quantile(0.95), "dof": unc.dof, "n_equations": unc.n_equations,
+        "n_identified": len(unc.names), "rank": unc.rank,
+        "residual_std": float(np.sqrt(unc.residual_variance)) if np.isfinite(unc.residual_variance) else None,
+        "units": "mm and deg as in parameters.csv (gain_error: 1)",
+        "std_errors": {r["name"]: r["std_error"] for r in prow if r["std_error"] is not None},
+        "ci95": {r["name"]: [r["ci95_low"], r["ci95_high"]] for r in prow if r["std_error"] is not None},
+        "excluded": {"fixed": list(final.fixed_), "merged": {k: list(v) for k, v in final.merged_.items()},
+                     "note": "parameters fixed (or merged into others) by the identifiability test have no "
+                             "uncertainty of their own: their std_error is empty"},
+    }
+    if bootstrap:
+        b = final.bootstrap(q, y, run, n=int(bootstrap), seed=seed, runs=run if bootstrap_runs else None)
+        unit = {r["name"]: r["unit"] for r in prow}
+        conv = [np.rad2deg if unit[nm] == "deg" else float for nm in b["names"]]
+        uncertainty["bootstrap"] = {
+            "n": b["n"], "n_valid": b["n_valid"], "over": "runs" if bootstrap_runs else "samples", "seed": seed,
+            "std_errors": {nm: float(f(v)) for nm, f, v in zip(b["names"], conv, b["std"]) if np.isfinite(v)},
+            "ci95": {nm: [float(f(lo)), float(f(hi))] for nm, f, (lo, hi) in zip(b["names"], conv, b["interval"])
+                     if np.isfinite(lo) and np.isfinite(hi)},
+            "interval": "percentile"}
     files = {
         "calibration": out / "calibration.json",
         **({"dh_table": out / "dh_calibrated.csv"} if has_dh else {}),
@@ -319,7 +374,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
         "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link, "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
-                   "unit_check": unit_check, "register_first": register_first,
+                   "unit_check": unit_check, "register_first": register_first, "bootstrap": int(bootstrap),
+                   "bootstrap_runs": bool(bootstrap_runs),
                    **{k: v for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
@@ -328,6 +384,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "identified": final.identified_, "fixed": final.fixed_, "condition_number": final.condition_number_,
         "implausible": list(getattr(final, "implausible_", [])),
         "errors": final.errors_, "extras": final.extras_, "train_rmse_all_samples_mm": final.train_rmse_,
+        "uncertainty": uncertainty, "parameters": prow,
         "time_s": time.perf_counter() - t0, "table": table,
         "files": {k: str(v) for k, v in files.items()},
     }
@@ -335,7 +392,6 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     if has_dh:
         rows = final.dh_table()
         _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
-    prow = parameter_rows(final)
     _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
     header, table_rows = residual_table(rb, q, y, res_final, run)
     _write_csv(files["residuals"], header, table_rows)
@@ -600,3 +656,76 @@ def register_calibration(calibration, data, *, out="results/registered", columns
                "files": {k: str(v) for k, v in files.items()}}
     write_json_atomic(files["results"], results)
     return results
+
+
+def run_iso9283(data, *, columns: Mapping[str, str] | None = None, out=None, distance_pairs="consecutive",
+                angle_unit: str = "deg", commanded_tol_mm: float = 1e-3) -> dict:
+    """ISO 9283 pose accuracy and repeatability (and distance accuracy) of a table of repeated poses.
+
+    The file workflow behind ``robocal iso9283``: reads the table, calls
+    :func:`robocal.report.iso9283` and optionally writes the result as JSON.
+
+    Parameters
+    ----------
+    data : str, Path or DataFrame
+        CSV/xlsx/parquet, one row per measured sample, with columns (after ``columns`` mapping)
+        ``pose`` (label of the commanded pose the sample repeats), ``x_c, y_c, z_c`` (commanded
+        position, mm) and ``x, y, z`` (attained position, mm); optionally ``rx_c, ry_c, rz_c`` and
+        ``rx, ry, rz`` (commanded and attained orientation, ``R = Rz Ry Rx``, in ``angle_unit``)
+        and ``cycle`` (measurement-cycle label, pairs the repeats for the distance figures).
+    columns : mapping, optional
+        Canonical name -> file column, as in :func:`robocal.data.read_table`.
+    out : str or Path, optional
+        JSON file to write the result to (atomically).
+    distance_pairs : {"consecutive", "all", "none"} or sequence of (label, label)
+        See :func:`robocal.report.iso9283`.
+    angle_unit : {"deg", "rad"}
+        Unit of the orientation columns in the file.
+    commanded_tol_mm : float
+        See :func:`robocal.report.iso9283`.
+
+    Returns
+    -------
+    dict
+        :func:`robocal.report.iso9283`'s result plus ``data`` (the source), ``robocal_version``
+        and ``files`` (``{"results": path}`` when ``out`` is given).
+    """
+    from ..report import iso9283
+
+    if angle_unit not in ("deg", "rad"):
+        raise DataError(f"angle_unit must be 'deg' or 'rad', got {angle_unit!r}.")
+    if out is not None:
+        check_writable_file(out)
+    pos = ["x_c", "y_c", "z_c", "x", "y", "z"]
+    ang = ["rx_c", "ry_c", "rz_c", "rx", "ry", "rz"]
+    df = read_table(data, columns=columns, required=pos, angle_columns=(), unit_check=False, numeric=ang)
+    src = df.attrs.get("source", str(data))
+    if "pose" not in df.columns:
+        raise DataError(f"{src}: column 'pose' (the label of the commanded pose each row repeats) missing; the file has "
+                        f"{list(df.columns)}. Add it or map it with --col pose=NAME.")
+    for c in ("pose", "cycle"):
+        nan = np.flatnonzero(df[c].isna().to_numpy()) if c in df.columns else np.array([], int)
+        if nan.size:
+            first, where = (0, "row(s) (0-based)") if src == "table" else (2, "file line(s) (line 1 is the header)")
+            lines = ", ".join(str(int(i) + first) for i in nan[:8]) + (", ..." if nan.size > 8 else "")
+            raise DataError(f"{src}: column {c!r} is empty at {nan.size} row(s), {where} {lines}; give every row its "
+                            "label, or drop those rows.")
+    have = [c for c in ang if c in df.columns]
+    if have and len(have) != len(ang):
+        raise DataError(f"{src}: orientation needs all of {ang}; the file has only {have}. Add the others (or map them "
+                        "with --col), or drop the orientation columns for a position-only evaluation.")
+    cols = pos[:3] + (ang[:3] if have else [])
+    att = pos[3:] + (ang[3:] if have else [])
+    commanded = df[cols].to_numpy(dtype=float)
+    attained = df[att].to_numpy(dtype=float)
+    if have and angle_unit == "deg":
+        commanded[:, 3:] = np.deg2rad(commanded[:, 3:])
+        attained[:, 3:] = np.deg2rad(attained[:, 3:])
+    cycles = df["cycle"].to_numpy() if "cycle" in df.columns else None
+    res = iso9283(commanded, attained, df["pose"].to_numpy(), distance_pairs=distance_pairs, cycles=cycles,
+                  commanded_tol_mm=commanded_tol_mm)
+    res = {**res, "data": src, "robocal_version": __version__, "files": {}}
+    if out is not None:
+        res["files"] = {"results": str(out)}
+        write_json_atomic(out, res)
+    return res

@@ -1,6 +1,8 @@
 """Metrics, statistics, tables, atomic writers and figures."""
 
+from .html import markdown_to_html, report_kind, write_calibration_report, write_experiment_report, write_report
 from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
+from .iso9283 import ISO9283_STANDARD, iso9283, iso9283_distance
 from .metrics import error_stats, fold_stats, landing_stats, per_axis_stats, percent_reduction, rmse
 from .stats import signed_rank_sums, wilcoxon
 from .tables import markdown_table
@@ -12,9 +14,17 @@ __all__ = [
     "per_axis_stats",
     "percent_reduction",
     "rmse",
+    "iso9283",
+    "iso9283_distance",
+    "ISO9283_STANDARD",
     "wilcoxon",
     "signed_rank_sums",
     "markdown_table",
+    "write_calibration_report",
+    "write_experiment_report",
+    "write_report",
+    "report_kind",
+    "markdown_to_html",
     "write_json_atomic",
     "write_text_atomic",
     "save_figure_atomic",

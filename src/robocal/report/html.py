@@ -1,0 +1,901 @@
+"""Self-contained HTML reports of a calibration folder or an experiment folder.
+
+One file, viewable offline: inline CSS, no scripts to run (the results are
+embedded as a JSON data block, ``<script type="application/json"
+id="results">``, which a browser does not execute), every figure a PNG data
+URI. All text is escaped with :func:`html.escape`.
+
+Every number the page shows from ``results.json`` sits in an element with
+``data-key`` (the JSON pointer, RFC 6901, of the value in ``results.json``)
+and ``data-value`` (the raw value as JSON), so a reader or a test can check
+the page against the file; numbers from ``parameters.csv`` carry
+``data-source="parameters.csv"``, ``data-row`` and ``data-col`` and the
+raw CSV text in ``data-value``; a count of a list in ``results.json`` carries
+``data-count-of`` (the list's pointer). Shown numbers have 6 significant digits.
+
+The calibration report recomputes the nominal ("before") residual of each row
+of ``residuals.csv`` from ``calibration.json``; that one step imports the
+geometric calibrator, inside the function, so importing this package does not.
+
+Lengths are mm, angles degrees (as in the folder's files).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ..errors import DataError, RobocalError
+from .io import check_writable_file, write_text_atomic
+
+__all__ = ["write_calibration_report", "write_experiment_report", "write_report", "report_kind", "markdown_to_html"]
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_NUM_FMT = ".6g"
+
+_CSS = """
+:root { --fg: #1d2330; --muted: #5b6475; --line: #d5dae3; --head: #eef1f6; --accent: #2a5db0; }
+* { box-sizing: border-box; }
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: var(--fg);
+       background: #fff; margin: 0; line-height: 1.45; }
+main { max-width: 1150px; margin: 0 auto; padding: 24px 28px 60px; }
+h1 { font-size: 1.7em; margin: 0 0 4px; color: var(--accent); }
+h2 { font-size: 1.3em; margin: 34px 0 10px; padding-bottom: 4px; border-bottom: 2px solid var(--line); }
+h3 { font-size: 1.1em; margin: 22px 0 8px; }
+h4 { font-size: 1em; margin: 16px 0 6px; color: var(--muted); }
+h5, h6 { font-size: 0.95em; margin: 12px 0 4px; color: var(--muted); font-style: italic; }
+p.sub, p.note, figcaption { color: var(--muted); font-size: 0.92em; }
+table { border-collapse: collapse; margin: 8px 0 14px; font-size: 0.92em; }
+th, td { border: 1px solid var(--line); padding: 4px 9px; text-align: left; vertical-align: top; }
+th { background: var(--head); font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+table.kv td, table.kv td.num { text-align: left; }
+tr.fixed td { color: var(--muted); }
+.scroll { overflow-x: auto; }
+figure { margin: 14px 0 22px; }
+figure img { max-width: 100%; height: auto; border: 1px solid var(--line); }
+code { background: var(--head); padding: 0 3px; border-radius: 3px; }
+ul.names { columns: 4 160px; margin: 4px 0 10px; }
+"""
+
+
+# ---------------------------------------------------------------------- small HTML helpers
+def _e(text: Any) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _pointer(parts: Iterable) -> str:
+    """JSON pointer (RFC 6901) of a path of keys / indices."""
+    return "".join("/" + str(p).replace("~", "~0").replace("/", "~1") for p in parts)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _fmt_value(v: Any) -> str:
+    """Display text of a scalar: numbers to 6 significant digits, None as an en dash."""
+    if v is None:
+        return "–"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return format(f, _NUM_FMT) if math.isfinite(f) else "–"
+    if isinstance(v, (list, tuple, dict)):
+        return json.dumps(v)
+    return str(v)
+
+
+def _val(v: Any, parts: Sequence | None = None, tag: str = "td", cls: str | None = None) -> str:
+    """A cell (or span) showing ``v``; with ``parts`` it carries the value's JSON pointer and raw JSON value."""
+    classes = [c for c in (cls, "num" if _is_number(v) and tag == "td" else None) if c]
+    attrs = f' class="{" ".join(classes)}"' if classes else ""
+    if parts is not None:
+        attrs += f' data-key="{_e(_pointer(parts))}" data-value="{_e(json.dumps(v))}"'
+    return f"<{tag}{attrs}>{_e(_fmt_value(v))}</{tag}>"
+
+
+def _table(header: Sequence[str] | None, rows: Iterable[Sequence[str]], cls: Iterable[str | None] | None = None) -> str:
+    """An HTML table; ``rows`` hold ready-made ``<td>`` strings; ``header=None``: a key/value table, no head row."""
+    rows = list(rows)
+    cls = list(cls) if cls is not None else [None] * len(rows)
+    head = "" if header is None else "<thead><tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr></thead>"
+    body = "".join(("<tr>" if not c else f'<tr class="{c}">') + "".join(r) + "</tr>" for r, c in zip(rows, cls))
+    kv = ' class="kv"' if header is None else ""
+    return f'<div class="scroll"><table{kv}>{head}<tbody>{body}</tbody></table></div>'
+
+
+def _kv_table(items: Iterable[tuple[str, Any, Sequence | None]]) -> str:
+    """Two-column table of (label, value, JSON path or None)."""
+    return _table(None, [[f"<th>{_e(k)}</th>", _val(v, p)] for k, v, p in items])
+
+
+def _png_uri(data: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+
+def _figure(data: bytes, alt: str, caption: str) -> str:
+    return (f'<figure><img alt="{_e(alt)}" src="{_png_uri(data)}"><figcaption>{_e(caption)}</figcaption></figure>')
+
+
+def _note(text: str) -> str:
+    return f'<p class="note">{_e(text)}</p>'
+
+
+def _results_block(results: dict) -> str:
+    """The results as a JSON data block (not executed); ``<`` escaped so no text can close the element."""
+    text = json.dumps(results, indent=1, allow_nan=False).replace("<", "\\u003c").replace(">", "\\u003e")
+    return f'<script type="application/json" id="results">{text}</script>'
+
+
+def _page(title: str, subtitle: str, body: str, results: dict) -> str:
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+            f"<title>{_e(title)}</title><style>{_CSS}</style></head>\n<body><main>"
+            f"<h1>{_e(title)}</h1><p class=\"sub\">{_e(subtitle)}</p>\n{body}\n"
+            f"{_results_block(results)}\n</main></body></html>\n")
+
+
+# ---------------------------------------------------------------------- generic JSON rendering
+def _scalar(v: Any) -> bool:
+    return v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating, np.bool_))
+
+
+def _list_cell(v: list, parts: list) -> str:
+    """A list of scalars in one cell, each value a span with its own pointer."""
+    if all(_scalar(x) for x in v):
+        inner = ", ".join(_val(x, parts + [i], tag="span") for i, x in enumerate(v))
+        return f"<td>[{inner}]</td>"
+    return f"<td><code>{_e(json.dumps(v))}</code></td>"
+
+
+def _cell(v: Any, parts: list) -> str:
+    if isinstance(v, list):
+        return _list_cell(v, parts)
+    if isinstance(v, dict):
+        return f"<td><code>{_e(json.dumps(v))}</code></td>"
+    return _val(v, parts)
+
+
+def _records_table(rows: Sequence[dict], parts: list) -> str:
+    """Table of a list of dicts: a column per key (in order of appearance), a row per dict."""
+    cols: list[str] = []
+    for r in rows:
+        cols.extend(k for k in r if k not in cols)
+    return _table(cols, [[_cell(r[c], parts + [i, c]) if c in r else "<td>–</td>" for c in cols]
+                         for i, r in enumerate(rows)])
+
+
+def _json_html(obj: Any, parts: list, depth: int = 0) -> str:
+    """Render a JSON value as tables: scalars as key/value rows, records as tables, nested dicts as sub-headings."""
+    if isinstance(obj, list):
+        if obj and all(isinstance(r, dict) and all(_scalar(x) or isinstance(x, list) for x in r.values()) for r in obj):
+            return _records_table(obj, parts)
+        return _table(None, [[_list_cell(obj, parts)]])
+    if not isinstance(obj, dict):
+        return _table(None, [[_cell(obj, parts)]])
+    flat = [(k, v) for k, v in obj.items() if _scalar(v) or (isinstance(v, list) and all(_scalar(x) for x in v))]
+    rest = [(k, v) for k, v in obj.items() if (k, v) not in flat]
+    out = []
+    if flat:
+        out.append(_table(None, [[f"<th>{_e(k)}</th>", _cell(v, parts + [k])] for k, v in flat]))
+    # a dict of flat dicts: one table, a row per key
+    table_like = [(k, v) for k, v in rest if isinstance(v, dict) and v and all(_scalar(x) for x in v.values())]
+    if len(table_like) >= 2 and len(table_like) == len(rest):
+        rows = [{"__label__": k, "__key__": k, **v} for k, v in table_like]
+        cols = [c for c in dict.fromkeys(c for r in rows for c in r) if c not in ("__label__", "__key__")]
+        out.append(_table([""] + cols, [[f"<th>{_e(r['__label__'])}</th>"]
+                                         + [_cell(r[c], parts + [r["__key__"], c]) if c in r else "<td>–</td>"
+                                            for c in cols] for r in rows]))
+        return "".join(out)
+    tag = f"h{min(max(depth, 1) + 2, 6)}"  # depth 0 and 1: h3, then h4, h5, h6
+    for k, v in rest:
+        out.append(f"<{tag}>{_e(k)}</{tag}>")
+        out.append(_json_html(v, parts + [k], depth + 1) if depth < 5 else f"<p><code>{_e(json.dumps(v))}</code></p>")
+    return "".join(out)
+
+
+# ---------------------------------------------------------------------- markdown (tables.md)
+_MD_TABLE_SEP = re.compile(r"^\s*\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?\s*$")
+_MD_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*%?")
+
+
+def _md_inline(text: str) -> str:
+    """Escape, then ``code``, **bold** and *italic*; links keep their text and show the target as text."""
+    s = _e(text)
+    s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
+    s = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
+    s = re.sub(r"(?<![\w*])\*([^*\s][^*]*)\*(?![\w*])", r"<em>\1</em>", s)
+    return re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r"\1 (\2)", s)
+
+
+def _md_cells(line: str) -> list[str]:
+    s = line.strip()
+    s = s[1:] if s.startswith("|") else s
+    s = s[:-1] if s.endswith("|") else s
+    return [c.strip() for c in s.split("|")]
+
+
+def markdown_to_html(text: str) -> str:
+    """Convert the markdown robocal writes (headings, pipe tables, lists, paragraphs) to escaped HTML.
+
+    Parameters
+    ----------
+    text : str
+        Markdown, e.g. an experiment's ``tables.md``.
+
+    Returns
+    -------
+    str
+        HTML fragment: ``#`` headings become ``h2``-``h6`` (one level down, the page has its own ``h1``),
+        pipe tables become ``<table>``, ``-``/``*`` items ``<ul>``, other lines paragraphs. Links are
+        not made clickable (the report needs no network); their target is shown as text.
+    """
+    lines = text.splitlines()
+    out: list[str] = []
+    para: list[str] = []
+    i = 0
+
+    def flush():
+        if para:
+            out.append(f"<p>{_md_inline(' '.join(para))}</p>")
+            para.clear()
+
+    while i < len(lines):
+        line = lines[i]
+        m = re.match(r"^(#{1,6})\s+(.*)$", line)
+        if not line.strip():
+            flush()
+            i += 1
+        elif m:
+            flush()
+            level = min(len(m.group(1)) + 1, 6)
+            out.append(f"<h{level}>{_md_inline(m.group(2).strip())}</h{level}>")
+            i += 1
+        elif "|" in line and i + 1 < len(lines) and _MD_TABLE_SEP.match(lines[i + 1]):
+            flush()
+            head = _md_cells(line)
+            i += 2
+            rows = []
+            while i < len(lines) and "|" in lines[i] and lines[i].strip():
+                rows.append(_md_cells(lines[i]))
+                i += 1
+            th = "".join(f"<th>{_md_inline(h)}</th>" for h in head)
+            body = "".join("<tr>" + "".join(('<td class="num">' if _MD_NUMBER.fullmatch(c) else "<td>")
+                                            + _md_inline(c) + "</td>" for c in r) + "</tr>" for r in rows)
+            out.append(f'<div class="scroll"><table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table></div>')
+        elif re.match(r"^\s*[-*]\s+", line):
+            flush()
+            items = []
+            while i < len(lines) and re.match(r"^\s*[-*]\s+", lines[i]):
+                items.append(re.sub(r"^\s*[-*]\s+", "", lines[i]))
+                i += 1
+            out.append("<ul>" + "".join(f"<li>{_md_inline(t)}</li>" for t in items) + "</ul>")
+        else:
+            para.append(line.strip())
+            i += 1
+    flush()
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------- reading the folder
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such file; {what}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path} is not valid JSON ({exc}); the file is corrupt: rerun the command that wrote it.") from None
+    if not isinstance(obj, dict):
+        raise DataError(f"{path} holds a JSON {type(obj).__name__}, not an object; pass the results.json that "
+                        "robocal wrote.")
+    return obj
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.reader(fh) if r]
+    if not rows:
+        raise DataError(f"{path} is empty; rerun `robocal calibrate` to write it again.")
+    return rows[0], rows[1:]
+
+
+def _png_bytes(path: Path) -> bytes | None:
+    data = path.read_bytes()
+    return data if data.startswith(_PNG_MAGIC) else None
+
+
+def _floats(rows: list[list[str]], idx: list[int], path: Path, header: list[str]) -> np.ndarray:
+    try:
+        return np.array([[float(r[j]) for j in idx] for r in rows], dtype=float).reshape(len(rows), len(idx))
+    except (ValueError, IndexError):
+        raise DataError(f"{path}: columns {[header[j] for j in idx]} must be numbers on every line; rerun "
+                        "`robocal calibrate` to write the file again.") from None
+
+
+def _point_errors(r: np.ndarray) -> np.ndarray:
+    """Per-point error magnitude (mm) of residual rows as ``robocal calibrate`` scores them: |r| for distances,
+    the norm of x, y, z for positions and poses (orientation left out), the RMS over markers of their norms."""
+    if r.shape[1] == 1:
+        return np.abs(r[:, 0])
+    if r.shape[1] == 6:
+        return np.linalg.norm(r[:, :3], axis=1)
+    return np.sqrt(np.mean(np.sum(r.reshape(len(r), -1, 3) ** 2, axis=-1), axis=1))
+
+
+def _calibration_arrays(cal_dir: Path) -> dict:
+    """Per-sample arrays behind the calibration report's figures.
+
+    Returns
+    -------
+    dict
+        ``n``; ``columns`` (residual column names); ``after`` (M, k) residuals of the saved calibration
+        (``residuals.csv``; mm, degrees for a pose's orientation); ``before`` (M, k) residuals of the nominal
+        reference (:meth:`GeometricCalibrator.predict_nominal`) or None; ``positions`` (M, 3) tool points of
+        the calibrated model in the robot's world frame (mm), or the measured x, y, z when the calibration
+        cannot be loaded, or None; ``positions_from`` (str); ``notes`` (list of str: what is missing and why).
+    """
+    notes: list[str] = []
+    path = cal_dir / "residuals.csv"
+    if not path.is_file():
+        return {"n": 0, "columns": [], "after": None, "before": None, "positions": None, "positions_from": "",
+                "notes": [f"no residuals.csv in {cal_dir}: the per-sample figures are left out."]}
+    header, rows = _read_csv(path)
+    qidx = [j for j, c in enumerate(header) if re.fullmatch(r"q[1-9][0-9]*", c)]
+    ridx = [j for j, c in enumerate(header) if c == "residual" or c.startswith("residual_")]
+    if not ridx:
+        raise DataError(f"{path} has no residual column (expected 'residual' or 'residual_<column>', as "
+                        f"`robocal calibrate` writes); it has {header}.")
+    rcols = [header[j] for j in ridx]
+    ycols = [c[len("residual_"):] if c.startswith("residual_") else "L" for c in rcols]
+    yidx = [header.index(c) for c in ycols if c in header]
+    after = _floats(rows, ridx, path, header)
+    out = {"n": len(rows), "columns": rcols, "after": after, "before": None, "positions": None,
+           "positions_from": "", "notes": notes}
+    q = _floats(rows, qidx, path, header) if qidx else None
+    y = _floats(rows, yidx, path, header) if len(yidx) == len(ycols) else None
+    cal = None
+    if (cal_dir / "calibration.json").is_file() and q is not None and y is not None:
+        try:
+            fmt = json.loads((cal_dir / "calibration.json").read_text(encoding="utf-8")).get("format")
+        except (OSError, ValueError, AttributeError):
+            fmt = None
+        # the nominal reference and the tool points need the saved model (imported here only: the
+        # report package does not depend on the calibrators otherwise)
+        from ..calibrate.geometric import FORMAT, GeometricCalibrator
+
+        if fmt == FORMAT:
+            try:
+                cal = GeometricCalibrator.load(cal_dir / "calibration.json")
+            except RobocalError as exc:
+                notes.append(f"calibration.json could not be loaded ({exc}); the nominal reference is left out.")
+        else:
+            notes.append(f"calibration.json is a {fmt!r} file: the nominal reference per sample is left out.")
+    if cal is not None:
+        try:
+            out["before"], out["positions"] = _nominal_residuals(cal, q, y)
+            out["positions_from"] = "tool points of the calibrated model, in its world frame"
+        except (RobocalError, ValueError) as exc:
+            notes.append(f"the nominal reference could not be evaluated on residuals.csv ({exc}); it is left out.")
+    if out["positions"] is None and all(c in header for c in "xyz"):
+        out["positions"] = _floats(rows, [header.index(c) for c in "xyz"], path, header)
+        out["positions_from"] = "measured positions (instrument frame)"
+    return out
+
+
+def _nominal_residuals(cal, q: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals of the nominal reference and tool points of the calibrated model at the rows of residuals.csv.
+
+    Parameters
+    ----------
+    cal : GeometricCalibrator
+        Fitted (loaded from calibration.json).
+    q : ndarray, shape (M, n)
+        Joint columns as residuals.csv holds them: degrees (revolute), mm (prismatic).
+    y : ndarray, shape (M, k)
+        Measured columns as the file holds them (a pose's orientation in degrees).
+
+    Returns
+    -------
+    before : ndarray, shape (M, k)
+        Measured minus :meth:`~GeometricCalibrator.predict_nominal` (mm; degrees for orientations).
+    positions : ndarray, shape (M, 3)
+        Tool points of the calibrated robot (mm).
+    """
+    qr = q.copy()
+    rev = np.asarray(cal.robot_nominal_.revolute, bool)
+    qr[:, rev] = np.deg2rad(qr[:, rev])
+    yr = y.copy()
+    if yr.shape[1] == 6:
+        yr[:, 3:] = np.deg2rad(yr[:, 3:])
+    meas = cal.measurement_
+    pred = np.asarray(cal.predict_nominal(qr), float).reshape(len(qr), -1)
+    before = np.asarray(meas.difference(meas.check_y(yr[:, 0] if yr.shape[1] == 1 else yr, len(qr), "y"), pred), float)
+    if before.shape[1] == 6:
+        before[:, 3:] = np.rad2deg(before[:, 3:])
+    return before, np.asarray(cal.robot_.position(qr), float).reshape(len(qr), 3)
+
+
+# ---------------------------------------------------------------------- figures (matplotlib, no pyplot state)
+def _fig_png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def _new_figure(w: float, h: float):
+    from matplotlib.figure import Figure  # Agg canvas; nothing global is touched
+
+    return Figure(figsize=(w, h), layout="constrained")
+
+
+_COLORS = {"nominal": "#d62728", "calibrated": "#1f77b4"}
+
+
+def _fig_histogram(series: dict[str, np.ndarray], title: str) -> bytes:
+    """Histogram of per-point error magnitudes on log-spaced bins (before and after differ by orders of magnitude)."""
+    fig = _new_figure(8, 3.6)
+    ax = fig.subplots()
+    vals = np.concatenate([v for v in series.values()])
+    pos = vals[vals > 0]
+    lo, hi = (pos.min(), pos.max()) if pos.size else (1e-3, 1.0)
+    if hi <= lo:
+        lo, hi = lo / 2, hi * 2
+    bins = np.logspace(np.log10(lo) - 0.05, np.log10(hi) + 0.05, 40)
+    for name, v in series.items():
+        ax.hist(np.clip(v, bins[0], None), bins=bins, alpha=0.6, label=f"{name} ({v.size} points)",
+                color=_COLORS.get(name))
+    ax.set_xscale("log")
+    ax.set_xlabel("error magnitude (mm, log scale)")
+    ax.set_ylabel("points")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _fig_png(fig)
+
+
+def _fig_axes(series: dict[str, np.ndarray], columns: list[str]) -> bytes:
+    """Box plots of the signed residual per measured column, one panel per stage (and per unit)."""
+    names = [c[len("residual_"):] if c.startswith("residual_") else c for c in columns]
+    groups = [("mm", [i for i, n in enumerate(names) if n not in ("rx", "ry", "rz")]),
+              ("deg", [i for i, n in enumerate(names) if n in ("rx", "ry", "rz")])]
+    groups = [g for g in groups if g[1]]
+    fig = _new_figure(4.2 * len(series) + 0.5, 3.4 * len(groups) + 0.3)
+    axes = np.asarray(fig.subplots(len(groups), len(series), squeeze=False))
+    for row, (unit, idx) in enumerate(groups):  # a row per unit (mm; degrees for a pose's orientation)
+        for col, (name, r) in enumerate(series.items()):
+            ax = axes[row, col]
+            ax.boxplot([r[:, i] for i in idx], tick_labels=[names[i] for i in idx], showfliers=True,
+                       flierprops={"markersize": 2})
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            ax.set_title(f"{name}", fontsize=10, color=_COLORS.get(name, "k"))
+            ax.set_ylabel(f"residual ({unit})")
+            ax.grid(alpha=0.3, axis="y")
+    fig.suptitle("signed residual per measured axis (measured minus predicted)", fontsize=10)
+    return _fig_png(fig)
+
+
+def _fig_spatial(positions: np.ndarray, series: dict[str, np.ndarray], where: str) -> bytes:
+    """Tool positions in the x-y and x-z planes coloured by error magnitude, a row per stage."""
+    fig = _new_figure(10, 3.9 * len(series))
+    axes = np.atleast_2d(fig.subplots(len(series), 2))
+    for row, (name, err) in enumerate(series.items()):
+        for col, (j, lab) in enumerate(((1, "y"), (2, "z"))):
+            ax = axes[row, col]
+            order = np.argsort(err)  # the largest errors drawn last, on top
+            sc = ax.scatter(positions[order, 0], positions[order, j], c=err[order], s=14, cmap="viridis",
+                            vmin=0.0, vmax=float(err.max()) if err.size and err.max() > 0 else 1.0)
+            ax.set_xlabel("x (mm)")
+            ax.set_ylabel(f"{lab} (mm)")
+            ax.set_title(f"{name}: x-{lab}", fontsize=10)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.grid(alpha=0.3)
+            fig.colorbar(sc, ax=ax, label="error (mm)")
+    fig.suptitle(f"error magnitude over the workspace ({where})", fontsize=10)
+    return _fig_png(fig)
+
+
+# ---------------------------------------------------------------------- calibration report
+def _get(d: Any, *keys, default=None):
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return default
+        d = d[k]
+    return d
+
+
+def _summary_section(res: dict, cal_dir: Path) -> str:
+    cfg = res.get("config") if isinstance(res.get("config"), dict) else {}
+    items = []
+    for label, parts in (("robot", ["config", "robot"]), ("measurement", ["config", "measurement"]),
+                         ("method", ["config", "method"]), ("parameterization", ["config", "parameterization"]),
+                         ("samples", ["n_samples"]), ("samples", ["n_points"]), ("training samples", ["n_train"]),
+                         ("test samples", ["n_test"]), ("data file", ["data"]), ("seed", ["seed"]),
+                         ("time (s)", ["time_s"]), ("robocal version", ["robocal_version"])):
+        v = _get(res, *parts, default=KeyError)
+        if v is not KeyError:
+            items.append((label, v, parts))
+    if not cfg and "kind" in res:
+        items.insert(0, ("kind", res["kind"], ["kind"]))
+    items.append(("folder", str(cal_dir), None))
+    return "<h2>Robot and data</h2>" + _kv_table(items)
+
+
+def _accuracy_section(res: dict) -> str:
+    keys = ("rmse", "std", "max", "mean")
+    ho = res.get("held_out")
+    rows, stage_rows = [], []
+    if isinstance(ho, dict) and ho:
+        for stage, st in ho.items():
+            if isinstance(st, dict):
+                stage_rows.append((stage, st, ["held_out", stage]))
+        extra = [k for k in ("n", "n_folds") if any(k in st for _, st, _ in stage_rows)]
+    elif isinstance(res.get("table"), list):
+        stage_rows = [(str(r.get("stage", i)), r, ["table", i]) for i, r in enumerate(res["table"]) if isinstance(r, dict)]
+        extra = []
+    else:
+        return ""
+    for stage, st, parts in stage_rows:
+        rows.append([f"<th>{_e(stage)}</th>"] + [_val(st.get(k), parts + [k] if k in st else None)
+                                                 for k in (*keys, *extra)])
+    split = res.get("split")
+    head = "<h2>Accuracy before and after (held out)</h2>"
+    if split is not None:
+        head += f'<p>Split: {_val(split, ["split"], tag="span")}</p>'
+    text = _table(["stage", "RMSE (mm)", "std (mm)", "max (mm)", "mean (mm)", *extra], rows)
+    if res.get("nominal_definition"):
+        text += f'<p class="note">nominal: {_val(res["nominal_definition"], ["nominal_definition"], tag="span")}</p>'
+    if isinstance(ho, dict):
+        text += _note("RMSE, std, max and mean are of the per-point error magnitudes on the held-out samples "
+                      "(mean over folds where the split has several; the pooled figures are in the results JSON).")
+    return head + text
+
+
+_PARAM_LABELS = {"std_error": "std error", "ci95_low": "95 % low", "ci95_high": "95 % high",
+                 "difference": "difference", "identified": "identified"}
+
+
+def _parameters_section(cal_dir: Path, res: dict) -> str:
+    path = cal_dir / "parameters.csv"
+    if path.is_file():
+        header, rows = _read_csv(path)
+        ident = header.index("identified") if "identified" in header else None
+        body, classes = [], []
+        for i, r in enumerate(rows):
+            cells = []
+            for j, c in enumerate(header):
+                raw = r[j] if j < len(r) else ""
+                try:
+                    num = float(raw)
+                    is_num = raw.strip() != "" and c not in ("name", "group", "unit", "identified")
+                except ValueError:
+                    is_num = False
+                if is_num:
+                    cells.append(f'<td class="num" data-source="parameters.csv" data-row="{i}" data-col="{_e(c)}" '
+                                 f'data-value="{_e(raw)}">{_e(_fmt_value(num))}</td>')
+                else:
+                    cells.append(f"<td>{_e(raw if raw != '' else '–')}</td>")
+            body.append(cells)
+            classes.append("fixed" if ident is not None and r[ident].strip().lower() in ("false", "0") else None)
+        has_ci = any(c in header for c in ("std_error", "ci95_low", "ci95_high"))
+        note = ("Lengths in mm, angles in degrees (the unit column); nominal, calibrated and difference as in "
+                "parameters.csv. Greyed rows were not identified and stay at their initial values.")
+        if has_ci:
+            note += (" Standard errors and 95 % intervals as in parameters.csv (how they were computed: the "
+                     "Uncertainty section); empty for parameters that were not identified.")
+        return ("<h2>Parameters</h2>" + _table([_PARAM_LABELS.get(c, c) for c in header], body, classes)
+                + _note(note))
+    err = res.get("errors")
+    if isinstance(err, dict) and err:
+        return ("<h2>Identified errors</h2>" + _json_html(err, ["errors"], depth=1)
+                + _note("From results.json (this folder has no parameters.csv)."))
+    return ""
+
+
+def _identifiability_section(res: dict, cal_dir: Path) -> str:
+    # serial calibrations list "identified", the Delta calibrator "free"
+    ident_key = next((k for k in ("identified", "free") if isinstance(res.get(k), list)), None)
+    fixed = res.get("fixed") if isinstance(res.get("fixed"), list) else None
+    if ident_key is None and fixed is None and "condition_number" not in res:
+        return ""
+    merged = {}
+    try:
+        cal_obj = json.loads((cal_dir / "calibration.json").read_text(encoding="utf-8"))
+        merged = cal_obj.get("merged") or {} if isinstance(cal_obj, dict) else {}
+    except (OSError, ValueError):
+        pass
+    parts = ["<h2>Identifiability</h2>"]
+    items = []
+    if "condition_number" in res:
+        items.append(("condition number of the scaled identification Jacobian", res["condition_number"],
+                      ["condition_number"]))
+    counts = []
+    if ident_key:
+        counts.append(("identified parameters", ident_key))
+    if fixed is not None:
+        counts.append(("fixed (not identifiable from these data)", "fixed"))
+    rows = [[f"<th>{_e(k)}</th>", _val(v, p)] for k, v, p in items]
+    # a count is the length of a list in results.json: data-count-of names it
+    rows += [[f"<th>{_e(k)}</th>", f'<td class="num" data-count-of="{_e(_pointer([key]))}">{len(res[key])}</td>']
+             for k, key in counts]
+    parts.append(_table(None, rows))
+    if ident_key:
+        parts.append("<h3>Identified</h3><ul class=\"names\">"
+                     + "".join(f"<li>{_val(n, [ident_key, i], tag='span')}</li>" for i, n in enumerate(res[ident_key]))
+                     + "</ul>")
+    if fixed:
+        rows = []
+        for i, n in enumerate(fixed):
+            why = merged.get(n) if isinstance(merged, dict) else None
+            if why:
+                reason = "merged with " + ", ".join(map(str, why))
+            else:
+                reason = "no effect on the measurements" if why == [] else ""
+            rows.append([_val(n, ["fixed", i]), f"<td>{_e(reason or '–')}</td>"])
+        parts.append("<h3>Fixed</h3>" + _table(["parameter", "why (from calibration.json)"], rows))
+    for key, label in (("implausible", "Implausible values"), ("warnings", "Warnings")):
+        v = res.get(key)
+        if isinstance(v, list) and v:
+            parts.append(f"<h3>{label}</h3><ul>" + "".join(f"<li>{_val(x, [key, i], tag='span')}</li>"
+                                                            for i, x in enumerate(v)) + "</ul>")
+    return "".join(parts)
+
+
+def _figures_section(cal_dir: Path, arrays: dict) -> str:
+    out = ["<h2>Figures</h2>"]
+    pe = cal_dir / "point_errors.png"
+    if pe.is_file():
+        data = _png_bytes(pe)
+        if data is not None:
+            out.append("<h3>Held-out error per test point</h3>"
+                       + _figure(data, "held-out error per test point", "point_errors.png, as written by "
+                                 "`robocal calibrate`: the held-out points of the split above."))
+    after = arrays.get("after")
+    if after is not None and arrays["n"]:
+        series = {}
+        if arrays.get("before") is not None:
+            series["nominal"] = arrays["before"]
+        series["calibrated"] = after
+        where = (f"all {arrays['n']} samples of residuals.csv; the saved calibration was fitted on all of them, "
+                 "so these are in-sample (the held-out figures are in the table above)")
+        out.append("<h3>Error histograms, before and after</h3>"
+                   + _figure(_fig_histogram({k: _point_errors(v) for k, v in series.items()},
+                                            "per-point error magnitude"),
+                             "error histograms before and after calibration",
+                             f"Per-point error magnitude (position part; mm), {where}."))
+        out.append("<h3>Per-axis residuals</h3>"
+                   + _figure(_fig_axes(series, arrays["columns"]), "per-axis residuals before and after",
+                             f"Signed residuals per measured column, {where}."))
+        if arrays.get("positions") is not None:
+            out.append("<h3>Spatial error map</h3>"
+                       + _figure(_fig_spatial(arrays["positions"], {k: _point_errors(v) for k, v in series.items()},
+                                              arrays["positions_from"]),
+                                 "error magnitude over the workspace",
+                                 f"Positions: {arrays['positions_from']}; colour: per-point error magnitude (mm), "
+                                 f"{where}."))
+    for n in arrays.get("notes", []):
+        out.append(_note(n))
+    return "".join(out) if len(out) > 1 else ""
+
+
+def _optional_section(res: dict, key: str, title: str, note: str = "", skip: Sequence[str] = ()) -> str:
+    """``res[key]`` rendered as tables under ``title`` (nothing when absent); entries in ``skip`` left out."""
+    v = res.get(key)
+    if v is None or v == {} or v == []:
+        return ""
+    if isinstance(v, dict) and skip:
+        v = {k: x for k, x in v.items() if k not in skip}
+    return f"<h2>{_e(title)}</h2>" + (_note(note) if note else "") + _json_html(v, [key], depth=1)
+
+
+def _uncertainty_section(res: dict, cal_dir: Path) -> str:
+    """The uncertainty summary; per-parameter entries are left to the parameter table when it has them."""
+    path = cal_dir / "parameters.csv"
+    in_table = path.is_file() and "std_error" in _read_csv(path)[0]
+    if not in_table:
+        return _optional_section(res, "uncertainty", "Uncertainty")
+    return _optional_section(res, "uncertainty", "Uncertainty",
+                             "The standard error and 95 % interval of each parameter are in the parameter table "
+                             "(parameters.csv); the full lists are in the results JSON.", skip=("std_errors", "ci95"))
+
+
+def _files_section(folder: Path) -> str:
+    names = sorted(p.name for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    items = "".join(f"<li><code>{_e(n)}</code></li>" for n in names)
+    return f'<h2>Files in the folder</h2><ul class="names">{items}</ul>'
+
+
+def _out_path(folder: Path, out) -> Path:
+    out = folder / "report.html" if out is None else Path(out)
+    check_writable_file(out)
+    return out
+
+
+def write_calibration_report(cal_dir, out=None) -> Path:
+    """Write a self-contained HTML report of a ``robocal calibrate`` output folder.
+
+    Parameters
+    ----------
+    cal_dir : str or Path
+        Folder with ``results.json`` (required), and, as ``robocal calibrate`` writes them,
+        ``calibration.json``, ``parameters.csv``, ``residuals.csv`` and ``point_errors.png``;
+        sections whose files are missing are left out (the page says so).
+    out : str or Path, optional
+        HTML file to write (default ``cal_dir/report.html``); written atomically.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Notes
+    -----
+    The page shows the robot and data summary, the split, the held-out before/after table
+    (``held_out``: RMSE, std, max, mean in mm), the parameter table (every column of
+    ``parameters.csv``, with standard errors and 95 % intervals where present), the held-out
+    per-point figure, histograms, per-axis box plots and an x-y / x-z map of the per-sample
+    errors of ``residuals.csv`` before (the nominal reference, recomputed from
+    ``calibration.json``) and after, the identifiability result, and, when ``results.json`` has
+    them, the ``iso9283`` and ``uncertainty`` entries. Raw values sit in ``data-key`` /
+    ``data-value`` attributes and in a ``<script type="application/json" id="results">`` block.
+
+    Raises
+    ------
+    DataError
+        ``cal_dir`` is not a folder, or ``results.json`` is missing or not valid JSON.
+    """
+    cal_dir = Path(cal_dir)
+    if not cal_dir.is_dir():
+        raise DataError(f"calibration folder {str(cal_dir)!r} does not exist or is not a folder; pass the --out "
+                        "folder of `robocal calibrate`.")
+    res = _read_json(cal_dir / "results.json", "pass a folder written by `robocal calibrate` (it writes results.json).")
+    out = _out_path(cal_dir, out)
+    arrays = _calibration_arrays(cal_dir)
+    robot = _get(res, "config", "robot", default=None) or res.get("kind") or "robot"
+    meas = _get(res, "config", "measurement", default=None)
+    title = f"Calibration report: {robot}"
+    subtitle = (f"{meas + ' measurement, ' if meas else ''}robocal {res.get('robocal_version', '?')}; "
+                f"folder {cal_dir}")
+    body = "".join([
+        _summary_section(res, cal_dir),
+        _accuracy_section(res),
+        _figures_section(cal_dir, arrays),
+        _parameters_section(cal_dir, res),
+        _identifiability_section(res, cal_dir),
+        _uncertainty_section(res, cal_dir),
+        _optional_section(res, "iso9283", "ISO 9283 pose accuracy and repeatability",
+                          "Pose accuracy AP and repeatability RP (and distance accuracy AD, RD where available), "
+                          "mm, from repeated measurements of commanded poses."),
+        _optional_section(res, "registration", "Registration"),
+        _optional_section(res, "config", "Configuration"),
+        _files_section(cal_dir),
+    ])
+    write_text_atomic(out, _page(title, subtitle, body, res))
+    return out
+
+
+# ---------------------------------------------------------------------- experiment report
+def write_experiment_report(results_dir, out=None) -> Path:
+    """Write a self-contained HTML report of a ``robocal reproduce`` or ``robocal demo`` output folder.
+
+    Parameters
+    ----------
+    results_dir : str or Path
+        Folder with ``results.json`` and/or ``tables.md`` and PNG figures.
+    out : str or Path, optional
+        HTML file to write (default ``results_dir/report.html``); written atomically.
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Notes
+    -----
+    The page shows the summary (the top-level scalars of ``results.json`` and its ``summary``
+    entry, with ``data-key`` / ``data-value`` attributes), ``tables.md`` converted to HTML
+    (:func:`markdown_to_html`), every PNG of the folder embedded, the interpretation and the
+    configuration; ``results.json`` itself is embedded as a JSON data block.
+
+    Raises
+    ------
+    DataError
+        Not a folder, or neither ``results.json`` nor ``tables.md`` is in it.
+    """
+    d = Path(results_dir)
+    if not d.is_dir():
+        raise DataError(f"results folder {str(d)!r} does not exist or is not a folder; pass the --out folder of "
+                        "`robocal reproduce NAME` or `robocal demo`.")
+    has_json, has_md = (d / "results.json").is_file(), (d / "tables.md").is_file()
+    if not (has_json or has_md):
+        raise DataError(f"{d} has neither results.json nor tables.md; pass the --out folder of `robocal reproduce "
+                        "NAME` or `robocal demo`.")
+    res = _read_json(d / "results.json", "") if has_json else {}
+    out = _out_path(d, out)
+    parts = []
+    top = [(k, v, [k]) for k, v in res.items() if _scalar(v) and k != "interpretation"]
+    if top:
+        parts.append("<h2>Summary</h2>" + _kv_table(top))
+    if isinstance(res.get("summary"), (dict, list)):
+        parts.append("<h3>Headline figures</h3>" + _json_html(res["summary"], ["summary"], depth=1))
+    interp = res.get("interpretation")
+    if isinstance(interp, str):
+        parts.append("<h2>Interpretation</h2>" + f"<p>{_val(interp, ['interpretation'], tag='span')}</p>")
+    elif isinstance(interp, list):
+        parts.append("<h2>Interpretation</h2><ul>" + "".join(f"<li>{_val(x, ['interpretation', i], tag='span')}</li>"
+                                                             for i, x in enumerate(interp)) + "</ul>")
+    if has_md:
+        parts.append("<h2>Tables</h2>" + _note("tables.md, as written by the run.")
+                     + markdown_to_html((d / "tables.md").read_text(encoding="utf-8")))
+    pngs = sorted(p for p in d.glob("*.png") if p.is_file())
+    figs = [(p, _png_bytes(p)) for p in pngs]
+    if figs:
+        parts.append("<h2>Figures</h2>" + "".join(_figure(b, p.stem.replace("_", " "), p.name) if b is not None
+                                                  else _note(f"{p.name} is not a PNG file; left out.")
+                                                  for p, b in figs))
+    if isinstance(res.get("paper"), dict) and not has_md:
+        parts.append(_optional_section(res, "paper", "The paper's figures"))
+    for key, title in (("uncertainty", "Uncertainty"), ("iso9283", "ISO 9283 pose accuracy and repeatability")):
+        parts.append(_optional_section(res, key, title))
+    parts.append(_optional_section(res, "config", "Configuration"))
+    parts.append(_files_section(d))
+    title = f"Experiment report: {res.get('experiment') or d.name}"
+    subtitle = f"robocal {res.get('robocal_version', '?')}; folder {d}"
+    write_text_atomic(out, _page(title, subtitle, "".join(parts), res))
+    return out
+
+
+# ---------------------------------------------------------------------- dispatch
+def report_kind(folder) -> str:
+    """``"calibration"`` (``calibration.json`` and ``results.json``) or ``"experiment"`` (``tables.md`` or
+    ``results.json``) for a robocal output folder.
+
+    Raises
+    ------
+    DataError
+        Not a folder, or neither kind (the message lists what the folder holds).
+    """
+    d = Path(folder)
+    if not d.is_dir():
+        raise DataError(f"{str(d)!r} is not a folder; pass the --out folder of `robocal calibrate`, "
+                        "`robocal reproduce NAME` or `robocal demo`.")
+    if (d / "calibration.json").is_file():
+        if not (d / "results.json").is_file():
+            raise DataError(f"{d} has calibration.json but no results.json; the report needs both (rerun "
+                            "`robocal calibrate` with --out to this folder).")
+        return "calibration"
+    if (d / "tables.md").is_file() or (d / "results.json").is_file():
+        return "experiment"
+    found = sorted(p.name for p in d.iterdir())[:12]
+    raise DataError(f"{d} is neither a calibration folder (calibration.json + results.json, from `robocal "
+                    "calibrate`) nor an experiment folder (results.json and tables.md, from `robocal reproduce` "
+                    f"or `robocal demo`); it holds {found or 'nothing'}. Pass one of those folders.")
+
+
+def write_report(folder, out=None) -> Path:
+    """Write the HTML report of a calibration or experiment folder (:func:`report_kind` decides which).
+
+    Parameters
+    ----------
+    folder : str or Path
+    out : str or Path, optional
+        Default ``folder/report.html``.
+
+    Returns
+    -------
+    Path
+    """
+    kind = report_kind(folder)
+    return (write_calibration_report if kind == "calibration" else write_experiment_report)(folder, out)
