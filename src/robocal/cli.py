@@ -616,12 +616,159 @@ def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), 
 
 
 # ------------------------------------------------------------------ plan (pose planning)
+class PlanCriterion(str, Enum):
+    D = "D"
+    O1 = "O1"
+
+
+def _floats(text: Optional[str], count: int, option: str, example: str) -> Optional[list]:
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != count:
+        raise typer.BadParameter(f"{option} expects {count} comma-separated numbers (e.g. {example}), got {text!r}")
+    return vals
+
+
+@app.command()
+def plan(
+    robot: str = typer.Option("abb_irb120", help=_ROBOT_HELP),
+    n: int = typer.Option(..., "--n", help="Number of poses to choose (at least the identifiable parameters / values per pose)."),
+    candidates: int = typer.Option(5000, "--candidates", min=1, help="Candidate configurations drawn in the joint limits (Latin hypercube; the Delta: in its workspace)."),
+    measurement: Measurement = typer.Option(Measurement.position, help="What will be measured: position (tracker), base_position, pose or distance (needs --instrument, the wire's fixed point)."),
+    criterion: PlanCriterion = typer.Option(PlanCriterion.D, help="D: maximise log det of the scaled information matrix; O1: its smallest singular value."),
+    box: Optional[str] = typer.Option(None, help="Keep candidates whose nominal tool point lies in X0,Y0,Z0,X1,Y1,Z1 (mm, robot frame)."),
+    instrument: Optional[str] = typer.Option(None, help="Instrument position X,Y,Z (mm, robot frame): with --range and --fov, what it can see; for distance the wire's fixed point."),
+    range_mm: Optional[str] = typer.Option(None, "--range", help="Instrument distance range MIN,MAX (mm); needs --instrument."),
+    fov: Optional[str] = typer.Option(None, help="Instrument field of view DX,DY,DZ,HALF_ANGLE_DEG (viewing direction and half-angle); needs --instrument."),
+    margin: float = typer.Option(0.05, min=0.0, max=0.49, help="Fraction of each joint range left out at both ends."),
+    parameterization: Parameterization = typer.Option(Parameterization.auto, help="dh, chain or auto, as for `robocal calibrate`."),
+    base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain."),
+    tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain."),
+    out: Path = typer.Option(Path("poses.csv"), help="CSV of the chosen poses (q1..qn in degrees); <stem>_plan.json beside it."),
+    seed: int = typer.Option(0, min=0, help="Random seed (candidates, random comparison)."),
+) -> None:
+    """Choose the poses to measure: greedy + exchange D-optimal (or O1) selection from candidates.
+
+    Writes the joint configurations in degrees (q1..qn; a1..a3 for the Delta) with their nominal tool
+    points and leverage, and the criteria beside them; prints the plan's criteria against random poses.
+    """
+    from . import robots as catalog
+    from .calibrate import GeometricCalibrator
+    from .calibrate.plan import plan_poses, write_plan
+
+    b = _floats(box, 6, "--box", "300,-200,100,600,200,500")
+    pos = _floats(instrument, 3, "--instrument", "2000,0,500")
+    rng_mm = _floats(range_mm, 2, "--range", "1500,6000")
+    view = _floats(fov, 4, "--fov", "-1,0,0,30")
+    if pos is None and (rng_mm or view):
+        raise typer.BadParameter("--range and --fov describe an instrument: give its position with --instrument X,Y,Z")
+    inst = None
+    if pos is not None:
+        inst = {"position": pos}
+        if rng_mm:
+            inst.update(min_range_mm=rng_mm[0], max_range_mm=rng_mm[1])
+        if view:
+            inst.update(direction=view[:3], half_angle_deg=view[3])
+    _out_file(out)
+    r = catalog.get(robot, base_link=base_link, tip_link=tip_link)
+    target = r if type(r).__name__ == "DeltaRobot" else GeometricCalibrator(
+        r, measurement=measurement.value, parameterization=parameterization.value)
+    res = plan_poses(target, n, n_candidates=candidates, criterion=criterion.value,
+                     measurement=measurement.value if target is r else None,
+                     box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin, seed=seed)
+    files = write_plan(res, out)
+    rows = [{"poses": f"planned ({criterion.value})", **res.values},
+            {"poses": "greedy only", **res.greedy_values},
+            {"poses": f"random (mean of {res.settings['n_random']})", **res.random_values}]
+    console.print(_table(f"{getattr(r, 'name', robot)}: {res.n} poses, {res.measurement}, {len(res.parameters)} "
+                         f"parameters (at least {int(-(-len(res.parameters) // res.n_values))} poses)", rows,
+                         ["poses", "D", "O1", "condition_number", "rms_gain"]))
+    console.print(f"{int(res.feasible.sum())} of {len(res.candidates)} candidates feasible; {res.n_swaps} exchanges "
+                  f"in {res.n_sweeps} sweeps; {res.time_s:.2f} s. rms_gain: predicted model error per mm of "
+                  "measurement noise.", soft_wrap=True)
+    console.print(_files_line({"csv": files[0], "json": files[1]}), soft_wrap=True)
+
 
 
 # ------------------------------------------------------------------ iso9283
+class DistancePairs(str, Enum):
+    consecutive = "consecutive"
+    all = "all"
+    none = "none"
+
+
+@app.command()
+def iso9283(
+    data: Path = typer.Argument(..., help="CSV/xlsx/parquet, one row per measured sample: pose, x_c, y_c, z_c (commanded, mm), x, y, z (attained, mm); optional rx_c, ry_c, rz_c, rx, ry, rz (orientation) and cycle."),
+    col: Optional[List[str]] = typer.Option(None, help=_COL_HELP + " Canonical names pose, x_c, y_c, z_c, x, y, z, rx_c..rz_c, rx..rz, cycle."),
+    distance: DistancePairs = typer.Option(DistancePairs.consecutive, help="Pose pairs for distance accuracy AD and repeatability RD: each pose with the next, every pair, or none."),
+    pair: Optional[List[str]] = typer.Option(None, help="Distance pair POSE_1,POSE_2 (repeatable, e.g. --pair P2,P4, the standard's pair); replaces --distance."),
+    angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help="Unit of the orientation columns in the file: deg or rad."),
+    tol: float = typer.Option(1e-3, min=0.0, help="Largest spread (mm) of the commanded positions within one pose label."),
+    out: Optional[Path] = typer.Option(None, help="Write the figures as JSON to this file."),
+) -> None:
+    """ISO 9283 pose accuracy AP and repeatability RP per commanded pose and overall (and distance AD, RD).
+
+    Each commanded pose needs at least 2 repeated measurements (the standard uses 30 cycles).
+    """
+    from .calibrate.runner import run_iso9283
+
+    pairs = distance.value
+    if pair:
+        pairs = []
+        for p in pair:
+            parts = [v.strip() for v in p.split(",")]
+            if len(parts) != 2 or not all(parts):
+                raise typer.BadParameter(f"--pair expects POSE_1,POSE_2 (e.g. P2,P4), got {p!r}")
+            pairs.append(tuple(parts))
+    if out is not None:
+        _out_file(out)
+    res = run_iso9283(data, columns=_parse_cols(col), out=out, distance_pairs=pairs, angle_unit=angle_unit.value,
+                      commanded_tol_mm=tol)
+    cols = ["pose", "n", "AP_p_mm", "AP_x_mm", "AP_y_mm", "AP_z_mm", "RP_l_mm"]
+    if res["orientation"]:
+        cols += ["AP_a_deg", "AP_b_deg", "AP_c_deg", "RP_a_deg", "RP_b_deg", "RP_c_deg"]
+    console.print(_table(f"{res['standard']} pose accuracy and repeatability, {res['n_poses']} poses, "
+                         f"{res['n_samples']} samples", res["poses"], cols, floatfmt=".4f"))
+    ov = res["overall"]
+    rows = [{"figure": k, "value": v} for k, v in ov.items() if not k.endswith("_pose")]
+    for r in rows:
+        where = ov.get(r["figure"].replace("_mm", "_pose"))
+        r["pose"] = where if where is not None else ""
+    console.print(_table("overall (over poses)", rows, ["figure", "value", "pose"], floatfmt=".4f"))
+    dist = res["distance"]
+    if dist["pairs"]:
+        console.print(_table(f"distance accuracy and repeatability (cycles paired {dist['pairing']})", dist["pairs"],
+                             ["pose_1", "pose_2", "n", "D_c_mm", "D_bar_mm", "AD_p_mm", "RD_p_mm"], floatfmt=".4f"))
+    for s in dist["skipped"]:
+        console.print(f"distance {s['pose_1']}-{s['pose_2']} skipped: {escape(s['reason'])}")
+    if res["files"]:
+        console.print(_files_line(res["files"]), soft_wrap=True)
+
 
 
 # ------------------------------------------------------------------ report (HTML)
+@app.command("report")
+def report_command(
+    folder: Path = typer.Argument(..., help="Folder written by `robocal calibrate`, `robocal reproduce NAME` or `robocal demo`."),
+    out: Optional[Path] = typer.Option(None, "--out", help="HTML file to write (default FOLDER/report.html)."),
+) -> None:
+    """Write a self-contained HTML report of a calibration or experiment folder (figures embedded; no network needed to view it).
+
+    A folder with calibration.json gets the calibration report (summary, split, before/after table, parameters with intervals, error histograms, per-axis plots, spatial error map, identifiability, ISO 9283 where present); a reproduce/demo folder gets its summary, tables.md and figures.
+    """
+    from .report import report_kind, write_report
+
+    kind = report_kind(folder)
+    if out is not None:
+        _out_file(out)
+    path = write_report(folder, out)
+    console.print(f"wrote {path} ({kind} report)", soft_wrap=True)
+
 
 
 # ------------------------------------------------------------------ compensate
