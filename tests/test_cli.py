@@ -148,3 +148,39 @@ def test_reproduce_config_file_set_and_show_config(tmp_path):
     assert r.exit_code == 2 and "valid ones are" in r.output, r.output
     r = runner.invoke(app, ["reproduce", "twin", "--set", "n_train", "--show-config"])
     assert r.exit_code == 2 and "NAME=VALUE" in r.output, r.output
+
+
+def test_calibrate_with_repeated_poses_reports_iso9283_and_writes_the_html_report(tmp_path):
+    """A 'pose' column of repeated commanded poses: calibrate adds ISO 9283 AP/RP before (nominal model) and after
+    (calibrated model) to results.json, prints them, and writes report.html by default (--no-report skips it)."""
+    import numpy as np
+    import pandas as pd
+
+    from robocal.report import iso9283
+    from robocal.robots import get
+    from robocal.simulate import make_twin, sample_joints
+
+    tw = make_twin(get("abb_irb120"), noise_mm=0.02, seed=1)
+    q = np.vstack([sample_joints(tw.nominal, 150, seed=2, margin=0.1),
+                   np.repeat(sample_joints(tw.nominal, 4, seed=3, margin=0.1), 8, axis=0)])
+    y = tw.measure(q, seed=4)
+    df = pd.DataFrame(np.rad2deg(q), columns=[f"q{i}" for i in range(1, 7)])
+    df[["x", "y", "z"]] = y
+    df["pose"] = [""] * 150 + [f"P{i // 8 + 1}" for i in range(32)]
+    df.to_csv(tmp_path / "d.csv", index=False)
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "d.csv"), "--measurement", "position",
+                            "--out", str(tmp_path / "cal")], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    assert "ISO 9283" in r.output and (tmp_path / "cal" / "report.html").is_file()
+    res = json.loads((tmp_path / "cal" / "results.json").read_text())
+    b, a = res["iso9283"]["before"], res["iso9283"]["after"]
+    assert [p["pose"] for p in a["poses"]] == ["P1", "P2", "P3", "P4"] and all(p["n"] == 8 for p in a["poses"])
+    assert a["overall"]["AP_p_max_mm"] < 0.1 * b["overall"]["AP_p_max_mm"]
+    assert a["overall"]["RP_l_max_mm"] == pytest.approx(b["overall"]["RP_l_max_mm"], rel=1e-12)  # the robot's own
+    bary = np.repeat(y[150:].reshape(4, 8, 3).mean(axis=1), 8, axis=0)  # RP needs only the attained positions
+    direct = iso9283(bary, y[150:], df["pose"][150:].to_numpy(), distance_pairs="none")
+    assert direct["overall"]["RP_l_max_mm"] == pytest.approx(a["overall"]["RP_l_max_mm"], rel=1e-9)
+    assert "ISO 9283" in (tmp_path / "cal" / "report.html").read_text()
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "d.csv"), "--measurement", "position", "--no-report",
+                            "--out", str(tmp_path / "cal2")])
+    assert r.exit_code == 0 and not (tmp_path / "cal2" / "report.html").exists()

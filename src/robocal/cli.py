@@ -211,6 +211,15 @@ def _is_delta(robot: str) -> bool:
         return False
 
 
+def _report(folder: Path, skip: bool = False) -> dict:
+    """Write ``folder/report.html`` (robocal.report.write_report); {"report": path}, or {} when skipped."""
+    if skip:
+        return {}
+    from .report import write_report
+
+    return {"report": write_report(folder)}
+
+
 def _files_line(files: dict) -> str:
     return "wrote " + ", ".join(str(v) for v in files.values())
 
@@ -309,6 +318,7 @@ def calibrate(
     cable_gain: bool = typer.Option(False, "--cable-gain", help="distance only: also identify the draw-wire sensor's relative gain error (L = (1 + g) |p - Pd| + offset)."),
     register_first: Optional[int] = typer.Option(None, min=1, help="with --split grouped: re-register each held-out run from its first K samples (its cable offset or instrument frame) and score only the rest (the 'new session' protocol)."),
     seed: int = typer.Option(0, min=0, help="Random seed."),
+    no_report: bool = typer.Option(False, "--no-report", help="Do not write report.html (the self-contained HTML report)."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
@@ -338,7 +348,7 @@ def calibrate(
         res = run_delta_calibration(data, out=out, columns=columns, angle_unit=angle_unit.value, split=split.value,
                                     seed=seed)
         console.print(_table(f"delta calibration, platform positions ({res['split']})", res["table"]))
-        console.print(_files_line(res["files"]), soft_wrap=True)
+        console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
         return
     res = run_calibration(
         data, robot=robot, measurement=measurement.value, method=method, out=out, columns=columns,
@@ -352,7 +362,12 @@ def calibrate(
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
                          f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
-    console.print(_files_line(res["files"]), soft_wrap=True)
+    if "iso9283" in res:
+        iso = res["iso9283"]
+        console.print(_table("ISO 9283 (in-sample; commanded = each model's position of the pose)", [
+            {"model": k, "AP_p max (mm)": iso[k]["overall"]["AP_p_max_mm"], "AP_p mean (mm)": iso[k]["overall"]["AP_p_mean_mm"],
+             "RP_l max (mm)": iso[k]["overall"]["RP_l_max_mm"]} for k in ("before", "after")], floatfmt=".4f"))
+    console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
 
 
 @app.command()
@@ -570,6 +585,7 @@ def _make_reproduce(exp):
         finally:
             rep.stop()
         _print_summary(res, out)
+        console.print(f"report: {_report(out)['report']}", soft_wrap=True)
 
     command.__doc__ = exp.description
     command.__name__ = f"reproduce_{exp.name.replace('-', '_')}"
@@ -613,6 +629,7 @@ def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), 
     finally:
         rep.stop()
     _print_demo(res, out)
+    console.print(f"report: {_report(out)['report']} (open it in a browser; no network needed)", soft_wrap=True)
 
 
 # ------------------------------------------------------------------ plan (pose planning)

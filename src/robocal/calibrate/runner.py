@@ -388,6 +388,9 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "time_s": time.perf_counter() - t0, "table": table,
         "files": {k: str(v) for k, v in files.items()},
     }
+    iso = _iso9283_of(data, columns, final, q, y, measurement)
+    if iso is not None:
+        results["iso9283"] = iso
     final.save(files["calibration"])
     if has_dh:
         rows = final.dh_table()
@@ -402,6 +405,38 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                       legend_label="RMSE" if n_f == 1 else f"RMSE, mean of {n_f} folds")
     write_json_atomic(files["results"], results)
     return results
+
+
+def _iso9283_of(data, columns, cal, q, y, measurement: str) -> dict | None:
+    """ISO 9283 pose accuracy and repeatability when the file has repeats (a ``pose`` column), else None.
+
+    The attained positions are the measured ones; the commanded position of each pose is where the
+    nominal model ("before") and the calibrated model ("after") put it. Repeatability (RP) is the
+    robot's and the same in both; accuracy (AP) is what commanding the robot with each model gives.
+    In-sample: the calibration was fitted on these samples.
+    """
+    if measurement not in ("position", "base_position", "pose"):
+        return None
+    df = read_table(data, columns=columns, required=[], angle_columns=(), unit_check=False)
+    if "pose" not in df.columns:
+        return None
+    from ..report.iso9283 import iso9283
+
+    import pandas as pd
+
+    lab = df["pose"]
+    counts = lab.map(lab.value_counts())
+    keep = (pd.notna(lab) & (lab.astype(str).str.strip() != "") & (counts >= 2)).to_numpy()
+    if not keep.any():
+        return None  # no pose is repeated: nothing to compute (rows measured once may leave 'pose' empty)
+    labels = lab.astype(str).to_numpy()[keep]
+    attained = np.asarray(y, float)[keep, :3]
+    before = np.asarray(cal.predict_nominal(q[keep]), float)[:, :3]
+    after = np.asarray(cal.predict(q[keep]), float)[:, :3]
+    return {"definition": "ISO 9283 AP / RP per commanded pose (file column 'pose'); attained = measured, commanded = "
+                          "the nominal model's (before) and the calibrated model's (after) position of the pose, "
+                          "in-sample; rows whose pose is measured once are left out", "before": iso9283(before, attained, labels, distance_pairs="none"),
+            "after": iso9283(after, attained, labels, distance_pairs="none")}
 
 
 # ---------------------------------------------------------------------- compensate fit / predict / correct
