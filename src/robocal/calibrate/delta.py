@@ -358,19 +358,13 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
 
     # -- uncertainty ----------------------------------------------------------------
     def _set_uncertainty(self, cov) -> None:
-        from .uncertainty import LEVEL
+        from .uncertainty import set_estimator_uncertainty
 
-        self.uncertainty_ = cov
-        if cov is None:
-            self.covariance_, self.std_errors_, self.intervals_ = None, {}, {}
-            return
-        self.covariance_ = cov.covariance
-        self.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
         vec = self.errors_.vector()
-        vals = np.array([vec[ERROR_PARAM_NAMES.index(nm)] if nm in ERROR_PARAM_NAMES else 0.0 for nm in cov.names])
-        iv = cov.intervals(vals, LEVEL) if cov.names else np.zeros((0, 2))
+        vals = [] if cov is None else [vec[ERROR_PARAM_NAMES.index(nm)] if nm in ERROR_PARAM_NAMES else 0.0
+                                       for nm in cov.names]
         # the frame perturbations (after register) have std errors but no value of their own to bracket
-        self.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv) if nm in ERROR_PARAM_NAMES}
+        set_estimator_uncertainty(self, cov, vals, keep=set(ERROR_PARAM_NAMES))
 
     def _prediction_jacobian(self, X):
         """Jacobian (M, 3, p) of :meth:`predict` with respect to the covariance's parameters.
@@ -1343,16 +1337,12 @@ def register_delta_calibration(calibration, data, *, out="results/delta_register
     """
     from .. import __version__
     from ..data import read_table
-    from ..report import check_writable_dir, write_json_atomic
+    from ..report import write_json_atomic
 
-    p = Path(calibration)
-    src = p / "calibration.json" if p.is_dir() else p
+    from .runner import registration_paths
+
+    src, out = registration_paths(calibration, out)
     cal = DeltaCalibrator.load(src)
-    out = Path(out)
-    if out.resolve() == src.parent.resolve():
-        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
-                        "calibration to a new folder so that the original is kept.")
-    check_writable_dir(out)
     df = read_table(data, columns=columns, required=["a1", "a2", "a3", "x", "y", "z"],
                     angle_columns=["a1", "a2", "a3"], angle_unit=angle_unit)
     reg = cal.register(df[["a1", "a2", "a3"]].to_numpy(float), df[["x", "y", "z"]].to_numpy(float))

@@ -724,15 +724,8 @@ class GeometricCalibrator(BaseEstimator):
 
     def _set_uncertainty(self, cov) -> None:
         """Set ``uncertainty_``, ``covariance_``, ``std_errors_`` and ``intervals_`` (None: none known)."""
-        self.uncertainty_ = cov
-        if cov is None:
-            self.covariance_, self.std_errors_, self.intervals_ = None, {}, {}
-            return
-        self.covariance_ = cov.covariance
-        self.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
-        vals = np.array([self.theta_[self.param_names_.index(nm)] for nm in cov.names], float)
-        iv = cov.intervals(vals, _unc.LEVEL) if cov.names else np.zeros((0, 2))
-        self.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv)}
+        vals = [] if cov is None else [self.theta_[self.param_names_.index(nm)] for nm in cov.names]
+        _unc.set_estimator_uncertainty(self, cov, vals)
 
     def _require_uncertainty(self):
         self._check_fitted()

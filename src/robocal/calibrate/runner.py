@@ -618,6 +618,18 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
 
 
 # ---------------------------------------------------------------------- register
+def registration_paths(calibration, out) -> tuple[Path, Path]:
+    """The calibration file to re-register and a checked, writable output folder that is not its folder."""
+    p = Path(calibration)
+    src = p / "calibration.json" if p.is_dir() else p
+    out = Path(out)
+    if out.resolve() == src.parent.resolve():
+        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
+                        "calibration to a new folder so that the original is kept.")
+    check_writable_dir(out)
+    return src, out
+
+
 def register_calibration(calibration, data, *, out="results/registered", columns=None, angle_unit: str = "deg",
                          params="auto", session: str = "registered", unit_check: bool = True) -> dict:
     """Re-register a saved calibration to a new measurement session from a few points (``robocal register``).
@@ -659,12 +671,8 @@ def register_calibration(calibration, data, *, out="results/registered", columns
         from .delta import register_delta_calibration
 
         return register_delta_calibration(src, data, out=out, columns=columns, angle_unit=angle_unit)
+    src, out = registration_paths(src, out)
     cal = GeometricCalibrator.load(src)
-    out = Path(out)
-    if out.resolve() == src.parent.resolve():
-        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
-                        "calibration to a new folder so that the original is kept.")
-    check_writable_dir(out)
     kind = cal.measurement_.kind
     q, y, _ = read_measurements(data, cal.robot_nominal_, kind, columns=columns, angle_unit=angle_unit,
                                 unit_check=unit_check, n_markers=getattr(cal.measurement_, "n_markers", 3))

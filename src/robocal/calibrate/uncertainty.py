@@ -430,3 +430,26 @@ def covariance_from_json(d) -> ParameterCovariance | None:
         raise ValueError(f"std has shape {std.shape}, expected ({len(names)},)")
     return ParameterCovariance(names, C, std, f(d["residual_variance"]), int(d["dof"]), int(d["n_equations"]),
                                int(d["rank"]), f(d.get("condition_number")))
+
+
+def set_estimator_uncertainty(est, cov, values, keep=None) -> None:
+    """Set an estimator's ``uncertainty_``, ``covariance_``, ``std_errors_`` and ``intervals_``.
+
+    Parameters
+    ----------
+    est : calibrator
+    cov : ParameterCovariance or None
+        None: no covariance known (``covariance_`` None, empty dicts).
+    values : array_like, shape (p,)
+        The estimates the intervals bracket, in the order of ``cov.names``.
+    keep : container of str, optional
+        Names that get an interval (default all); the others keep only their std error.
+    """
+    est.uncertainty_ = cov
+    if cov is None:
+        est.covariance_, est.std_errors_, est.intervals_ = None, {}, {}
+        return
+    est.covariance_ = cov.covariance
+    est.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
+    iv = cov.intervals(np.asarray(values, float), LEVEL) if cov.names else np.zeros((0, 2))
+    est.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv) if keep is None or nm in keep}
