@@ -82,6 +82,12 @@ def test_compensate_fit_predict_correct(residual_file, tmp_path):
     assert r.exit_code == 0, r.output
     info = json.loads((model / "fit.json").read_text())
     assert info["train_rmse"] < 0.05 and info["inputs"][0] == "q1"
+    page = (model / "report.html").read_text()  # compensate fit writes its report by default
+    assert f'data-key="/train_rmse" data-value="{json.dumps(info["train_rmse"])}"' in page
+    assert f">{format(info['train_rmse'], '.6g')}<" in page
+    assert "http://" not in page and "https://" not in page
+    embedded = json.loads(page.split('<script type="application/json" id="results">')[1].split("</script>")[0])
+    assert embedded == info
     pred_csv = tmp_path / "pred.csv"
     r = runner.invoke(app, ["compensate", "predict", str(model), str(path), "--out", str(pred_csv)], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output

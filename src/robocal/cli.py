@@ -813,7 +813,7 @@ def compensate_fit(
                            unit_check=not no_unit_check)
     console.print(f"fitted {model} on {info['n_samples']} samples ({', '.join(info['inputs'])} -> "
                   f"{', '.join(info['targets'])}): train RMSE {info['train_rmse']:.4f} mm")
-    console.print(_files_line(info["files"]), soft_wrap=True)
+    console.print(_files_line({**info["files"], **_report(out)}), soft_wrap=True)
 
 
 @compensate_app.command("predict")

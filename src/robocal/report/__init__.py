@@ -1,6 +1,7 @@
 """Metrics, statistics, tables, atomic writers and figures."""
 
-from .html import markdown_to_html, report_kind, write_calibration_report, write_experiment_report, write_report
+from .html import (markdown_to_html, report_kind, write_calibration_report, write_compensator_report,
+                   write_experiment_report, write_report)
 from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
 from .iso9283 import ISO9283_STANDARD, iso9283, iso9283_distance
 from .metrics import error_stats, fold_stats, landing_stats, per_axis_stats, percent_reduction, rmse
@@ -21,6 +22,7 @@ __all__ = [
     "signed_rank_sums",
     "markdown_table",
     "write_calibration_report",
+    "write_compensator_report",
     "write_experiment_report",
     "write_report",
     "report_kind",

@@ -37,7 +37,8 @@ import numpy as np
 from ..errors import DataError, RobocalError
 from .io import check_writable_file, write_text_atomic
 
-__all__ = ["write_calibration_report", "write_experiment_report", "write_report", "report_kind", "markdown_to_html"]
+__all__ = ["write_calibration_report", "write_compensator_report", "write_experiment_report", "write_report",
+           "report_kind", "markdown_to_html"]
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 _NUM_FMT = ".6g"
@@ -858,9 +859,33 @@ def write_experiment_report(results_dir, out=None) -> Path:
 
 
 # ---------------------------------------------------------------------- dispatch
+def write_compensator_report(model_dir, out=None) -> Path:
+    """Write a self-contained HTML report of a ``robocal compensate fit`` output folder (``fit.json``).
+
+    The model, its inputs and outputs, the training summary and its configuration, with the raw
+    values keyed to ``fit.json`` (``data-key``) and the whole file embedded.
+    """
+    d = Path(model_dir)
+    info = _read_json(d / "fit.json", "the compensator's fit.json")
+    out = _out_path(d, out)
+    rows = [(k, info.get(k), [k]) for k in ("model", "n_samples", "train_rmse", "time_s", "seed",
+                                            "angle_unit_in_file") if k in info]
+    body = ("<h2>Model</h2>" + _kv_table(rows)
+            + "<h2>Inputs and outputs</h2>" + _kv_table([("inputs", ", ".join(map(str, info.get("inputs", []))), None),
+                                                         ("targets", ", ".join(map(str, info.get("targets", []))), None)])
+            + _note("train_rmse is in-sample (mm); judge the compensator on held-out data, e.g. with "
+                    "`robocal compensate predict` on points it was not fitted on.")
+            + _optional_section(info, "config", "Configuration") + _files_section(d))
+    html_text = _page("robocal compensator", f"{info.get('model', '?')} fitted on {info.get('n_samples', '?')} samples "
+                      f"({d})", body, info)
+    write_text_atomic(out, html_text)
+    return out
+
+
 def report_kind(folder) -> str:
-    """``"calibration"`` (``calibration.json`` and ``results.json``) or ``"experiment"`` (``tables.md`` or
-    ``results.json``) for a robocal output folder.
+    """``"calibration"`` (``calibration.json`` and ``results.json``), ``"compensator"`` (``fit.json`` of
+    ``robocal compensate fit``) or ``"experiment"`` (``tables.md`` or ``results.json``) for a robocal
+    output folder.
 
     Raises
     ------
@@ -876,6 +901,8 @@ def report_kind(folder) -> str:
             raise DataError(f"{d} has calibration.json but no results.json; the report needs both (rerun "
                             "`robocal calibrate` with --out to this folder).")
         return "calibration"
+    if (d / "fit.json").is_file() and (d / "compensator.pt").is_file():
+        return "compensator"
     if (d / "tables.md").is_file() or (d / "results.json").is_file():
         return "experiment"
     found = sorted(p.name for p in d.iterdir())[:12]
@@ -898,4 +925,5 @@ def write_report(folder, out=None) -> Path:
     Path
     """
     kind = report_kind(folder)
-    return (write_calibration_report if kind == "calibration" else write_experiment_report)(folder, out)
+    return {"calibration": write_calibration_report, "compensator": write_compensator_report,
+            "experiment": write_experiment_report}[kind](folder, out)
