@@ -54,3 +54,31 @@ def test_check_seed():
     with pytest.raises(DataError, match="non-negative"):
         check_seed(True)
     assert check_seed(np.int64(3)).integers(100) == np.random.default_rng(3).integers(100)
+
+
+def test_check_joints_reads_the_joint_limits_before_warning_about_degrees():
+    """An IRB 120's joint 6 turns +-400 deg: 380 deg in radians is no sign of degrees there; beyond its limit,
+    or on a joint limited to +-2 pi, it still warns."""
+    import warnings
+
+    import numpy as np
+
+    from robocal.errors import UnitsWarning
+    from robocal.robots import get
+    from robocal.validation import check_joints
+
+    rb = get("abb_irb120")
+    q = np.zeros((3, 6))
+    q[:, 5] = np.deg2rad(380.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnitsWarning)
+        check_joints(q, 6, "q", rb.revolute, rb.limits)
+    with pytest.warns(UnitsWarning, match="degrees"):
+        check_joints(q, 6, "q", rb.revolute)  # without the limits: 2 pi
+    q[:, 5] = np.deg2rad(420.0)
+    with pytest.warns(UnitsWarning, match="degrees"):
+        check_joints(q, 6, "q", rb.revolute, rb.limits)
+    q = np.zeros((3, 6))
+    q[:, 1] = 7.0
+    with pytest.warns(UnitsWarning, match="degrees"):
+        check_joints(q, 6, "q", rb.revolute, rb.limits)

@@ -113,14 +113,18 @@ def check_radians(q: np.ndarray, name: str, revolute: np.ndarray | None = None, 
         Joint values; revolute ones in radians.
     revolute : ndarray of bool, shape (n,), optional
         Which columns are revolute (default: all).
+    limit : float or ndarray, shape (n,)
+        Largest plausible magnitude per column, rad (default 2 pi).
     """
     if q.size == 0:
         return
     cols = np.arange(q.shape[-1]) if revolute is None else np.flatnonzero(revolute)
     if cols.size == 0:
         return
+    lim = np.broadcast_to(np.asarray(limit, float), (q.shape[-1],))[cols]
+    over = np.abs(q[..., cols]).reshape(-1, cols.size) > lim
     big = np.abs(q[..., cols]).max()
-    if big > limit:
+    if over.any():
         warnings.warn(
             f"{name} has revolute joint values up to {big:.4g}, beyond 2*pi: they look like "
             "degrees, but radians are expected; convert with numpy.deg2rad or declare "
@@ -130,10 +134,19 @@ def check_radians(q: np.ndarray, name: str, revolute: np.ndarray | None = None, 
         )
 
 
-def check_joints(q, n_joints: int, name: str = "q", revolute: np.ndarray | None = None) -> np.ndarray:
-    """Return joint values as an (M, n_joints) float array; warn on degrees."""
+def check_joints(q, n_joints: int, name: str = "q", revolute: np.ndarray | None = None, limits=None) -> np.ndarray:
+    """Return joint values as an (M, n_joints) float array; warn on degrees.
+
+    A revolute value beyond 2 pi warns (:class:`UnitsWarning`) unless the joint's own limits
+    (``limits`` (n_joints, 2) rad, e.g. ``robot.limits``) allow it: an IRB 120's joint 6 turns +-400 deg.
+    """
     a = check_2d(q, name, n_joints)
-    check_radians(a, name, revolute)
+    lim = 2 * np.pi + 1e-9
+    if limits is not None:
+        L = np.asarray(limits, float)
+        if L.shape == (n_joints, 2) and np.all(np.isfinite(L)):
+            lim = np.maximum(lim, np.abs(L).max(axis=1) + 1e-9)
+    check_radians(a, name, revolute, lim)
     return a
 
 

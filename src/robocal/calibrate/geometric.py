@@ -563,7 +563,7 @@ class GeometricCalibrator(BaseEstimator):
         robot = self._model_robot(kind0)
         method = self._check_method()
         n = robot.n_joints
-        q = check_joints(q, n, "q", getattr(robot, "revolute", None))
+        q = check_joints(q, n, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
         if groups is not None:
             groups = np.asarray(groups)
@@ -791,7 +791,8 @@ class GeometricCalibrator(BaseEstimator):
             3 m for m markers.
         """
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
+                         getattr(self.robot_, "limits", None))
         J, cov = self._prediction_jacobian(q, groups)
         return _unc.propagate_covariance(J, cov.covariance)
 
@@ -819,7 +820,8 @@ class GeometricCalibrator(BaseEstimator):
             ellipsoid, conservative: coverage at least ``level``), mm.
         """
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
+                         getattr(self.robot_, "limits", None))
         pred = self.predict(q, groups)
         J, cov = self._prediction_jacobian(q, groups)
         C = _unc.propagate_covariance(J, cov.covariance)
@@ -1127,7 +1129,8 @@ class GeometricCalibrator(BaseEstimator):
             ``return_std`` on a calibration loaded from a file without covariance.
         """
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
+                         getattr(self.robot_, "limits", None))
         D = len(self.robot_.param_names())
         out = self.measurement_.predict(self.robot_, q, self.theta_[D:], groups)
         out = out[:, 0] if self.measurement_.n_values == 1 else out
@@ -1151,7 +1154,8 @@ class GeometricCalibrator(BaseEstimator):
         ``groups`` is accepted for symmetry with :meth:`predict` and ignored.
         """
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
+                         getattr(self.robot_, "limits", None))
         D = len(self.robot_nominal_.param_names())
         th = self._theta_reference
         rb = self.robot_nominal_.from_param_vector(th[:D])
@@ -1161,7 +1165,8 @@ class GeometricCalibrator(BaseEstimator):
     def residuals(self, q, y, groups=None) -> np.ndarray:
         """Measured minus predicted values: (M,) for distances, (M, 3) for positions, mm."""
         self._check_fitted()
-        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
+                         getattr(self.robot_, "limits", None))
         Y = self.measurement_.check_y(y, q.shape[0], "y")
         pred = self.measurement_.predict(self.robot_, q, self.theta_[len(self.robot_.param_names()):], groups)
         r = self.measurement_.difference(Y, pred)
@@ -1244,7 +1249,7 @@ class GeometricCalibrator(BaseEstimator):
             raise UnknownNameError(f"register: params {list(bad) or list(wanted)} are not session parameters of a "
                                    f"{kind!r} calibration; choose from {list(allowed)} (or 'auto').")
         robot = self.robot_
-        q = check_joints(q, self.n_features_in_, "q", getattr(robot, "revolute", None))
+        q = check_joints(q, self.n_features_in_, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
         new = copy.deepcopy(self)
         # ---- the new session's measurement model and starting values

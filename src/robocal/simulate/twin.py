@@ -123,7 +123,7 @@ class TwinRobot:
         mass at the middle of the segment between its joint frame origins; the
         payload sits at the tool point.
         """
-        q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute)
+        q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute, getattr(self.nominal, "limits", None))
         payload = self.payload_kg if payload_kg is None else float(payload_kg)
         F = self._joint_frames(q)  # (n+1, M, 4, 4)
         n = self.nominal.n_joints
@@ -156,7 +156,7 @@ class TwinRobot:
 
     def base_frame_positions(self, q, *, payload_kg: float | None = None, temperature=None) -> np.ndarray:
         """True tool positions in the robot base frame, mm; (M, 3)."""
-        q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute)
+        q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute, getattr(self.nominal, "limits", None))
         qe = q + self.joint_deviation(q, payload_kg)
         p = self.true.replace(base=np.eye(4)).position(qe)
         dT = self.thermal if temperature is None else np.asarray(temperature, float)
