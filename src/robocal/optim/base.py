@@ -493,6 +493,40 @@ def _stop_rules(max_iter, max_evals, patience, stagnation, tol, target):
             _check_positive("tol", tol, integer=False), None if target is None else float(target))
 
 
+class _StopRule:
+    """The end-of-iteration stop decision of one run (:func:`minimize`, and each problem of
+    :func:`robocal.optim.minimize_many`): budget, target, iterations, then tolerance with patience and
+    stagnation; it keeps the best value of the previous iteration and the two counters."""
+
+    def __init__(self, max_iter, max_evals, target, tol, patience, stagnation):
+        self.max_iter, self.max_evals, self.target = max_iter, max_evals, target
+        self.tol, self.patience, self.stagnation = tol, patience, stagnation
+        self.prev_best, self.n_small, self.n_flat = np.inf, 0, 0
+
+    def __call__(self, best_f: float, it: int, n_evals: int, truncated: bool) -> str | None:
+        """The stop reason after iteration ``it`` (None: go on)."""
+        reason = None
+        if truncated or (self.max_evals is not None and n_evals >= self.max_evals):
+            reason = "max_evals"
+        elif self.target is not None and best_f <= self.target:
+            reason = "target"
+        elif self.max_iter is not None and it >= self.max_iter:
+            reason = "max_iter"
+        if it > 0 and reason is None:
+            prev = self.prev_best
+            improvement = prev - best_f if np.isfinite(prev) else np.inf
+            if self.tol is not None:
+                self.n_small = self.n_small + 1 if improvement < self.tol else 0
+                if self.n_small >= self.patience:
+                    reason = "tol"
+            if self.stagnation is not None and reason is None:
+                self.n_flat = self.n_flat + 1 if not best_f < prev else 0
+                if self.n_flat >= self.stagnation:
+                    reason = "stagnation"
+        self.prev_best = best_f
+        return reason
+
+
 def _finite_mean(f: np.ndarray) -> float:
     """Mean of the finite losses of one iteration (the History's ``mean`` column); NaN when none is finite."""
     fin = np.isfinite(f)
@@ -577,9 +611,7 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
     t0 = time.perf_counter()
     stop_reason = None
     batch_losses: list[np.ndarray] = []
-    prev_best = np.inf
-    n_small = 0
-    n_flat = 0
+    rule = _StopRule(max_iter, max_evals, target, tol, patience, stagnation)
     bar = _progress_bar(progress, max_iter, max_evals, opt.name)
     try:
         while stop_reason is None:
@@ -612,23 +644,7 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
             if bar is not None:
                 bar[0].update(bar[1], completed=(n_evals if max_iter is None else it),
                               description=f"{opt.name} best={opt.best_f:.4g}")
-            if truncated or (max_evals is not None and n_evals >= max_evals):
-                stop_reason = "max_evals"
-            elif target is not None and opt.best_f <= target:
-                stop_reason = "target"
-            elif max_iter is not None and it >= max_iter:
-                stop_reason = "max_iter"
-            if it > 0 and stop_reason is None:
-                improvement = prev_best - opt.best_f if np.isfinite(prev_best) else np.inf
-                if tol is not None:
-                    n_small = n_small + 1 if improvement < tol else 0
-                    if n_small >= patience:
-                        stop_reason = "tol"
-                if stagnation is not None and stop_reason is None:
-                    n_flat = n_flat + 1 if not opt.best_f < prev_best else 0
-                    if n_flat >= stagnation:
-                        stop_reason = "stagnation"
-            prev_best = opt.best_f
+            stop_reason = rule(opt.best_f, it, n_evals, truncated)
             if callback is not None and it > 0:
                 if callback(it, opt.best_x.copy(), opt.best_f) and stop_reason is None:
                     stop_reason = "callback"

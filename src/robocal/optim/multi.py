@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import DataError, ShapeError
 from ..validation import check_bounds
-from .base import OptimizeResult, Problem, _Recorder, _finite_mean, _planned_iterations, _stop_rules, get, sanitize
+from .base import OptimizeResult, Problem, _Recorder, _StopRule, _finite_mean, _planned_iterations, _stop_rules, get, sanitize
 
 __all__ = ["MultiResult", "minimize_many", "MULTI_METHODS"]
 
@@ -221,9 +221,7 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
     n_evals = np.zeros(K, dtype=int)
     stop: list[str | None] = [None] * K
     batch_losses: list[list[np.ndarray]] = [[] for _ in range(K)]
-    prev_best = np.full(K, np.inf)
-    n_small = np.zeros(K, dtype=int)
-    n_flat = np.zeros(K, dtype=int)
+    rules = [_StopRule(max_iter, max_evals, target, tol, patience, stagnation) for _ in range(K)]
     n_calls = 0
     last_X: list[np.ndarray | None] = [None] * K
     while True:
@@ -283,23 +281,7 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
             recs[k].add(opt.best_f, _finite_mean(allf), n_evals[k], time.perf_counter() - t0)
             batch_losses[k] = []
             it = opt.t
-            if truncated or (max_evals is not None and n_evals[k] >= max_evals):
-                reason = "max_evals"
-            elif target is not None and opt.best_f <= target:
-                reason = "target"
-            elif max_iter is not None and it >= max_iter:
-                reason = "max_iter"
-            if it > 0 and reason is None:
-                improvement = prev_best[k] - opt.best_f if np.isfinite(prev_best[k]) else np.inf
-                if tol is not None:
-                    n_small[k] = n_small[k] + 1 if improvement < tol else 0
-                    if n_small[k] >= patience:
-                        reason = "tol"
-                if stagnation is not None and reason is None:
-                    n_flat[k] = n_flat[k] + 1 if not opt.best_f < prev_best[k] else 0
-                    if n_flat[k] >= stagnation:
-                        reason = "stagnation"
-            prev_best[k] = opt.best_f
+            reason = rules[k](opt.best_f, it, n_evals[k], truncated)
             if callback is not None and it > 0:
                 if callback(k, it, opt.best_x.copy(), opt.best_f) and reason is None:
                     reason = "callback"
