@@ -1234,8 +1234,6 @@ class GeometricCalibrator(BaseEstimator):
         """
         import copy
 
-        from ..kinematics.frames import matrix_to_pose
-
         self._check_fitted()
         kind = self.measurement_.kind
         if kind not in self.SESSION_PARAMS:
@@ -1286,29 +1284,11 @@ class GeometricCalibrator(BaseEstimator):
             raise DataError(f"register: {M} point(s) cannot re-register {', '.join(wanted)} of a {kind!r} calibration "
                             f"({len(free)} parameters); measure at least {minimum} well-spread points "
                             f"(several more are advisable).")
-        # ---- a rigid pre-alignment of the instrument frame (any move of the tracker, not only small ones)
+        # ---- a rigid pre-alignment of the instrument frame (any move of the tracker, not only small ones),
+        # as fit does it: Kabsch of the calibrated robot's base-frame points onto the new measurements
         if "base" in wanted:
-            pred = meas.registration_points(meas.predict(robot, q, theta[D:], groups))
-            tgt = meas.registration_points(Y)
-            pc, yc = pred.mean(axis=0), tgt.mean(axis=0)
-            if M >= 3 and np.linalg.matrix_rank(pred - pc, tol=1e-6) >= 2:
-                rot, _ = Rotation.align_vectors(tgt - yc, pred - pc)
-                R = rot.as_matrix()
-            else:
-                R = np.eye(3)
-            A = np.eye(4)
-            A[:3, :3], A[:3, 3] = R, yc - R @ pc
-            if hasattr(robot, "chain"):  # chain: base errors right-multiply the chain's base; move the base itself
-                nominal = self.robot_nominal_
-                moved = A @ nominal.base
-                new.robot_nominal_ = type(nominal)(nominal.chain.replace(base=moved), nominal.params, nominal.name)
-                robot = new.robot_nominal_.from_param_vector(theta[:D])
-            else:
-                sl = lay.slice("base")
-                theta[sl] = matrix_to_pose(A @ robot.base)
-                robot = robot.from_param_vector(theta[:D])
-        else:
-            nominal = self.robot_nominal_
+            theta[lay.slice("base")] = self._register_base(robot, q, meas.registration_points(Y))
+            robot = robot.from_param_vector(theta[:D])
         # ---- rank test on the scaled Jacobian of the session parameters
         J = meas.jacobian(robot, q, theta[D:], groups).reshape(M * meas.n_values, -1)[:, free]
         norms = np.linalg.norm(J, axis=0)
