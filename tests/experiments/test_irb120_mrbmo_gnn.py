@@ -216,3 +216,24 @@ def test_new_session_evaluation_reregisters_each_held_out_run(tmp_path):
     assert ns["stats"]["geometric"]["rmse"] < 0.4 * gr["stats"]["geometric"]["rmse"]
     assert ns["stats"]["geometric"]["rmse"] < 0.3 * ns["stats"]["before"]["rmse"]
     assert res["summary"]["geometric_new_session_rmse_mm"] == ns["stats"]["geometric"]["rmse"]
+
+
+def test_new_session_sweep_over_first_samples_matches_the_library(tmp_path):
+    """The new-session evaluation also reports geometry alone re-registered from the first 3, 5 and 10 samples;
+    the entry for register_first equals the geometric row, and each equals new_session_residuals directly."""
+    from robocal.calibrate import new_session_residuals
+    from robocal.data import grouped_kfold, load_robotcali
+    from robocal.experiments.irb120_mrbmo_gnn import _geometric
+
+    cfg = Config.quick(0).replace(evaluations=("new_session",), models=(), register_first=5)
+    ns = run(cfg, tmp_path)["evaluations"]["new_session"]
+    assert list(ns["geometric_by_first"]) == ["3", "5", "10"]
+    assert ns["geometric_by_first"]["5"] == pytest.approx(ns["stats"]["geometric"]["rmse"], rel=1e-12)
+    d = load_robotcali()
+    per = []
+    for i, (tr, te) in enumerate(grouped_kfold(d.run, n_splits=cfg.n_folds, seed=cfg.seed)):
+        geo = _geometric(cfg.full_geometric, cfg, cfg.seed + i, cfg.new_session_bounds).set_params(
+            session_offsets=True, cable_gain=True).fit(d.q[tr], d.L[tr], groups=d.run[tr])
+        r = new_session_residuals(geo, d.q[te], d.L[te], d.run[te], first=10)[0]
+        per.append(float(np.sqrt(np.mean(r**2))))
+    assert ns["geometric_by_first"]["10"] == pytest.approx(np.mean(per), rel=1e-9)

@@ -76,6 +76,10 @@ _MODELS = {  # experiment label -> ErrorCompensator keyword arguments
 }
 
 
+#: "new_session": numbers of first samples re-registering each held-out run, geometry alone (a sweep beside
+#: ``register_first``)
+_FIRST_SWEEP = (3, 5, 10)
+
 #: the evaluations run() knows (see the module docstring); the default runs the first three
 _EVALUATIONS = ("protocol", "random", "grouped", "new_session")
 
@@ -315,6 +319,9 @@ def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: 
     out["errors"]["geometric"] = r_te
     out["geometric_history"] = list(geo.history_.get("rmse", []))
     out["identified"] = {kk: float(v) for kk, v in geo.errors_.items()}
+    # geometry alone re-registered from other numbers of first samples (the same fit; registration is cheap)
+    out["geometric_by_first"] = {kf: new_session_residuals(geo, q[te], L[te], run[te], first=kf)[0]
+                                 for kf in _FIRST_SWEEP}
     r_tr = geo.residuals(q[tr], L[tr], run[tr])
     for label in models:
         t0 = time.perf_counter()
@@ -355,6 +362,9 @@ def _evaluate(kind, data, splits, cfg, seed, models, rep) -> dict:
         "loss_curves_first_split": runs[0]["loss_curves"],
         "tuned": [r.get("tuned", {}) for r in runs],
     }
+    if kind == "new_session":
+        res["geometric_by_first"] = {str(kf): _mean_over_folds([r["geometric_by_first"][kf] for r in runs])["rmse"]
+                                     for kf in _FIRST_SWEEP}
     best = min(models, key=lambda m: res["stats"][m]["rmse"]) if models else "geometric"
     res["best_model"] = best
     if len(splits) >= 5 and models:
@@ -550,7 +560,10 @@ def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter
             f"{s['geometric_new_session_rmse_mm']:.3f} mm with geometry alone; with the best learned stage "
             f"({s['full_new_session_best_model']}) {s['full_new_session_rmse_mm']:.3f} mm: "
             + ("a gain of more than 1 %." if s['full_new_session_rmse_mm'] < 0.99 * s['geometric_new_session_rmse_mm']
-               else "no material gain (under 1 %)."))
+               else "no material gain (under 1 %).")
+            + " Geometry alone re-registered from the first " + " / ".join(
+                res["evaluations"]["new_session"]["geometric_by_first"]) + " samples: " + " / ".join(
+                f"{v:.3f}" for v in res["evaluations"]["new_session"]["geometric_by_first"].values()) + " mm.")
     res["demo_rows"], res["demo_notes"] = rows, notes
     write_json_atomic(Path(out_dir) / "results.json", res)
     return res
