@@ -351,6 +351,13 @@ def _all_non_default(nominal) -> dict:
         "rotation_weight": 50.0,
         "n_markers": 2,
         "cable_gain": True,
+        "compliance": [2, 3],
+        "thermal": True,
+        "link_masses": np.linspace(6.0, 1.0, nominal.n_joints),
+        "refine_masses": True,
+        "payload_kg": 2.0,
+        "payload_com": [10.0, 0.0, 20.0],
+        "reference_temperature": 25.0,
     }
 
 
@@ -365,15 +372,17 @@ def test_every_geometric_hyperparameter_survives_save_and_load(tmp_path):
     q, y = d["fit"]
     groups = np.arange(len(q)) % 2
     est = GeometricCalibrator(**params)
+    temp = 20.0 + np.arange(len(q)) % 7
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        est.fit(q, y, groups)
+        est.fit(q, y, groups, temperature=temp)
     back = GeometricCalibrator.load(est.save(tmp_path / "all.json"))
     assert_params_equal(back.get_params(), est.get_params())
     assert_params_equal(back.get_params(), params)
     qte, _ = d["test"]
     g = np.arange(len(qte)) % 2
-    np.testing.assert_allclose(back.predict(qte, g), est.predict(qte, g), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(back.predict(qte, g, temperature=30.0), est.predict(qte, g, temperature=30.0),
+                               rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("extra", [{"bounds": (1.0, 0.3)}, {"bounds": "box", "identify": ("d2", "a2", "tool")},

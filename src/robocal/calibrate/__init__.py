@@ -17,3 +17,7 @@ __all__ = ["GeometricCalibrator", "load_calibration", "new_session_residuals", "
            "LearnedIK", "run_learned_ik", "ik_dls", "branch_ik", "branch_joints", "JointBranch", "linear_branch",
            "pose_features"]
 __all__ += ["plan_poses", "PosePlan", "Instrument", "write_plan", "pose_criteria", "PLAN_CRITERIA"]
+
+from .physics import PhysicsRobot, gravity_torques, segment_inertials
+
+__all__ += ["PhysicsRobot", "gravity_torques", "segment_inertials"]

@@ -69,7 +69,13 @@ DEFAULT_BOUNDS = {
     "pd_mm": 20.0,
     "offset_mm": 20.0,
     "gain": 0.05,
+    "compliance_urad_per_nm": 100.0,
+    "mass_fraction": 0.5,
+    "thermal_ppm_per_k": 50.0,
 }
+
+#: layout groups of the physical parameters (robocal.calibrate.physics)
+_PHYSICS_GROUPS = ("compliance", "mass", "thermal")
 
 _IDENTIFY_PRESETS = {"dh": ("dh",), "dh+tool": ("dh", "tool"), "dh+base": ("dh", "base"),
                      "all": ("dh", "base", "tool")}
@@ -201,6 +207,30 @@ class GeometricCalibrator(BaseEstimator):
         :class:`ConvergenceWarning`.
     method_params : dict, optional
         Extra parameters for the optimizer.
+    compliance : bool or list of int
+        Identify joint compliances under gravity and payload jointly with the
+        geometry (:mod:`robocal.calibrate.physics`): True for every joint, or
+        the 1-based joints to model. Needs link masses (``link_masses`` or the
+        robot's ``inertials``) and a payload per sample (``fit(...,
+        payload_kg=)``) or a fixed ``payload_kg``. A joint whose torque barely
+        varies over the data (a vertical first axis) is fixed and named by the
+        identifiability test. Compliances are in urad / (N m) (prismatic: um / N).
+    thermal : bool
+        Identify one linear expansion coefficient of the arm (ppm / K) from a
+        temperature per sample (``fit(..., temperature=)``).
+    link_masses : array_like, shape (n,) or (n, 4), optional
+        Mass (kg) and centre of mass (mm, in the link frame: DH frame i for a DH
+        robot, the frame moved by joint i for a chain) of each link; default
+        the robot's ``inertials`` (robot file or URDF).
+    refine_masses : bool
+        Also identify the link masses (after a first round with the given ones:
+        with compliance at zero the masses have no effect).
+    payload_kg : float, optional
+        Fixed payload (kg) used wherever no per-sample payload is given.
+    payload_com : array_like, shape (3,), optional
+        Payload centre of mass in the tool frame, mm (default the tool point).
+    reference_temperature : float
+        Temperature at which the identified geometry holds (default 20).
 
     Notes
     -----
@@ -260,7 +290,9 @@ class GeometricCalibrator(BaseEstimator):
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
-                 parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False):
+                 parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False, compliance=False,
+                 thermal=False, link_masses=None, refine_masses=False, payload_kg=None, payload_com=None,
+                 reference_temperature=20.0):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -281,6 +313,13 @@ class GeometricCalibrator(BaseEstimator):
         self.rotation_weight = rotation_weight
         self.n_markers = n_markers
         self.cable_gain = cable_gain
+        self.compliance = compliance
+        self.thermal = thermal
+        self.link_masses = link_masses
+        self.refine_masses = refine_masses
+        self.payload_kg = payload_kg
+        self.payload_com = payload_com
+        self.reference_temperature = reference_temperature
 
     # ------------------------------------------------------------------ declared hyperparameters
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
@@ -311,6 +350,16 @@ class GeometricCalibrator(BaseEstimator):
         "rotation_weight": [Interval(float, 0, None, closed="neither")],
         "n_markers": [Interval(int, 1, None)],
         "cable_gain": ["boolean"],
+        "compliance": ["boolean", Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) > 0 and all(
+            isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= 1 for x in v),
+            "a non-empty list of 1-based joint numbers")],
+        "thermal": ["boolean"],
+        "link_masses": [None, Satisfies(lambda v: np.ndim(v) in (1, 2), "an (n,) or (n, 4) array of link masses")],
+        "refine_masses": ["boolean"],
+        "payload_kg": [None, Interval(float, 0, None)],
+        "payload_com": [None, Satisfies(lambda v: np.shape(v) == (3,) and np.all(np.isfinite(np.asarray(v, float))),
+                                        "a finite (x, y, z) point in mm")],
+        "reference_temperature": [Interval(float)],
     }
 
     def __repr__(self) -> str:
@@ -378,7 +427,8 @@ class GeometricCalibrator(BaseEstimator):
 
     def _robot_groups(self, robot) -> list[str]:
         """Per robot parameter: "dh" (geometry of a joint), "base" or "tool"."""
-        return [g if g in ("base", "tool") else "dh" for g in self._layout(robot).groups]
+        return [g if g in ("base", "tool") else ("physics" if g in _PHYSICS_GROUPS else "dh")
+                for g in self._layout(robot).groups]
 
     def _candidates(self, robot, meas) -> list[int]:
         """Indices into the full vector (robot params then extras) of the candidate parameters."""
@@ -407,7 +457,7 @@ class GeometricCalibrator(BaseEstimator):
                     raise UnknownNameError(
                         f"identify names unknown parameter {nm!r}; valid names are {', '.join(names)}."
                     )
-        want |= {i for i, g in enumerate(groups) if g in meas.robot_groups}
+        want |= {i for i, g in enumerate(groups) if g in meas.robot_groups or g == "physics"}
         want -= {i for i, g in enumerate(groups) if g in meas.robot_excluded}
         if hasattr(robot, "chain") and ident == "dh" or (isinstance(ident, str) and ident in _IDENTIFY_PRESETS
                                                           and hasattr(robot, "chain")):
@@ -422,7 +472,7 @@ class GeometricCalibrator(BaseEstimator):
         """Order of the identifiability test: measurement extras, base, tool, then joint geometry."""
         if idx >= len(groups):
             return (0, idx)
-        return ({"base": 1, "tool": 2}.get(groups[idx], 3), idx)
+        return ({"base": 1, "tool": 2, "physics": 4}.get(groups[idx], 3), idx)
 
     def _half_widths(self, all_names: list[str], robot) -> tuple[np.ndarray, np.ndarray]:
         """Default (lo, hi) delta bounds for every parameter of the full vector."""
@@ -461,8 +511,16 @@ class GeometricCalibrator(BaseEstimator):
         D = lay.size
         keys = {"dh": ("dh_length_mm", "dh_angle_deg"), "base": ("base_length_mm", "base_angle_deg"),
                 "tool": ("tool_mm", "tool_angle_deg")}
+        nonneg = np.zeros(len(all_names), bool)
         for i, nm in enumerate(all_names):
-            if i < D:
+            if i < D and groups[i] == "physics":
+                g = lay.groups[i]
+                if g == "mass":
+                    hw[i] = cfg["mass_fraction"] * abs(float(robot.param_vector()[i]))
+                else:
+                    hw[i] = cfg["compliance_urad_per_nm" if g == "compliance" else "thermal_ppm_per_k"]
+                    nonneg[i] = g == "compliance"
+            elif i < D:
                 ang = bool(lay.is_angle[i])
                 lk, ak = keys[groups[i]]
                 hw[i] = np.deg2rad(cfg[ak]) if ang else cfg[lk]
@@ -476,6 +534,7 @@ class GeometricCalibrator(BaseEstimator):
             else:
                 hw[i] = cfg["offset_mm"]
         lo, hi = -hw, hw.copy()
+        lo[nonneg] = 0.0  # a compliance is not negative (the box is around an initial value of 0)
         for k, (a, c) in per_name.items():
             i = all_names.index(k)
             s = np.deg2rad(1.0) if is_angle[i] else 1.0
@@ -528,8 +587,8 @@ class GeometricCalibrator(BaseEstimator):
                 merged, cond)
 
     # ------------------------------------------------------------------ fit
-    def fit(self, q, y, groups=None) -> "GeometricCalibrator":
-        """Identify the geometry from joint values and measurements.
+    def fit(self, q, y, groups=None, *, payload_kg=None, temperature=None, payload_com=None) -> "GeometricCalibrator":
+        """Identify the geometry (and the physics asked for) from joint values and measurements.
 
         Parameters
         ----------
@@ -539,6 +598,14 @@ class GeometricCalibrator(BaseEstimator):
             Measurements: cable lengths (``"distance"``) or tool positions (mm).
         groups : array_like, shape (M,), optional
             Session label per sample; needed with ``session_offsets=True``.
+        payload_kg : float or array_like (M,), optional
+            Payload mass per sample, kg (with ``compliance``; default the fixed
+            ``payload_kg`` hyperparameter).
+        temperature : float or array_like (M,), optional
+            Temperature per sample (with ``thermal``).
+        payload_com : array_like (3,) or (M, 3), optional
+            Payload centre of mass in the tool frame per sample, mm (default the
+            ``payload_com`` hyperparameter).
 
         Returns
         -------
@@ -554,17 +621,82 @@ class GeometricCalibrator(BaseEstimator):
         # the matrices here are small (samples x tens of parameters): multi-threaded BLAS only
         # adds contention (measured 14x slower on a loaded 2-core machine), so run it single-threaded
         with threadpool_limits(limits=1, user_api="blas"):
-            return self._fit(q, y, groups)
+            return self._fit(q, y, groups, payload_kg, temperature, payload_com)
 
-    def _fit(self, q, y, groups):
+    # ------------------------------------------------------------------ physics
+    @property
+    def has_physics(self) -> bool:
+        """Whether compliance or thermal growth is modelled."""
+        return bool(self.compliance) or bool(self.thermal)
+
+    def _physics_robot(self, robot):
+        """Wrap the kinematic model in :class:`~robocal.calibrate.physics.PhysicsRobot` when physics is asked for."""
+        if not self.has_physics:
+            return robot
+        from .physics import PhysicsRobot
+
+        n = robot.n_joints
+        if self.compliance is True:
+            joints = list(range(n))
+        elif self.compliance is False:
+            joints = []
+        else:
+            bad = [j for j in self.compliance if not 1 <= int(j) <= n]
+            if bad:
+                raise DataError(f"compliance names joint(s) {bad}; this robot has joints 1..{n}.")
+            joints = [int(j) - 1 for j in self.compliance]
+        masses = self.link_masses
+        if masses is None:
+            masses = getattr(self.robot, "inertials", None)
+        if masses is None:
+            if joints:
+                raise DataError(f"compliance needs the link masses of {getattr(robot, 'name', 'the robot')!r}: give "
+                                "link_masses=<(n,) kg or (n, 4) kg + centre of mass in mm> or add 'mass' and 'com' "
+                                "to each joint of the robot file (a URDF's <inertial> is read).")
+            masses = np.zeros(n)
+        return PhysicsRobot(robot, masses, compliance=joints, thermal=bool(self.thermal),
+                            refine_masses=bool(self.refine_masses) and bool(joints), payload_kg=self.payload_kg,
+                            payload_com=self.payload_com, reference_temperature=float(self.reference_temperature))
+
+    def _bound(self, robot, M: int, payload_kg=None, temperature=None, payload_com=None):
+        """``robot`` under the conditions of M samples (a robot without physics is returned as is)."""
+        if not hasattr(robot, "at"):
+            if payload_kg is not None or temperature is not None:
+                what = "payload_kg" if payload_kg is not None else "temperature"
+                raise DataError(f"{what} was given but this calibration models no "
+                                f"{'compliance' if what == 'payload_kg' else 'thermal growth'}; fit with "
+                                f"{'compliance=True' if what == 'payload_kg' else 'thermal=True'} or drop {what}.")
+            return robot
+        from .physics import check_payload, check_temperature
+
+        if payload_kg is not None:  # a scalar stays a scalar: it holds for any subset of the rows
+            payload_kg = check_payload(payload_kg, M) if np.ndim(payload_kg) else float(check_payload(payload_kg, 1)[0])
+        if temperature is not None:
+            temperature = check_temperature(temperature, M) if np.ndim(temperature) \
+                else float(check_temperature(temperature, 1)[0])
+        if robot._thermal and temperature is None:
+            raise DataError("this calibration models thermal growth: give temperature=<one value per sample or a "
+                            f"scalar> (the geometry holds at {robot.reference_temperature:g}; pass that for none).")
+        rb = robot.at(payload_kg=payload_kg, temperature=temperature, payload_com=payload_com)
+        rb._conditions_for(M)  # a missing payload is an error here, not deep inside the model
+        return rb
+
+    @property
+    def physical_(self) -> dict:
+        """Identified physical parameters: name -> value (urad / (N m), kg, ppm / K); empty without physics."""
+        self._check_fitted()
+        return dict(getattr(self.robot_, "physical", {}))
+
+    def _fit(self, q, y, groups, payload_kg=None, temperature=None, payload_com=None):
         t_start = time.perf_counter()
         validate_params(self)
         kind0 = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", None)
-        robot = self._model_robot(kind0)
+        robot = self._physics_robot(self._model_robot(kind0))
         method = self._check_method()
         n = robot.n_joints
         q = check_joints(q, n, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
+        robot = self._bound(robot, M, payload_kg, temperature, payload_com)
         if groups is not None:
             groups = np.asarray(groups)
             if groups.shape != (M,):
@@ -635,6 +767,8 @@ class GeometricCalibrator(BaseEstimator):
         hist: dict = {}
         n_iter = 0
         relin = self._relinearize_rounds(robot)
+        if getattr(robot, "_refine", False):  # masses act only once a compliance is nonzero: a second round frees them
+            relin = max(relin, 1)
         self.relinearize_ = relin
         for rnd in range(1 + (relin if method == "lm" else 0)):
             free = np.asarray(kept, int)
@@ -686,8 +820,8 @@ class GeometricCalibrator(BaseEstimator):
         self.condition_number_ = cond
         self.measurement_ = meas
         self.method_ = method
-        self.robot_nominal_ = robot
-        self.robot_ = robot.from_param_vector(theta[:D])
+        self.robot_nominal_ = robot.at() if hasattr(robot, "at") else robot
+        self.robot_ = self.robot_nominal_.from_param_vector(theta[:D])
         self.extras_ = dict(zip(meas.extra_names(), theta[D:].tolist()))
         if isinstance(meas, DistanceMeasurement) and meas.sessions:
             idx = meas._session_index(groups, M)
@@ -703,7 +837,8 @@ class GeometricCalibrator(BaseEstimator):
         self.n_features_in_ = n
         self.time_s_ = time.perf_counter() - t_opt
         self.fit_time_s_ = time.perf_counter() - t_start
-        r = self.residuals(q, Y if k_vals > 1 else Y[:, 0], groups)
+        r = self.residuals(q, Y if k_vals > 1 else Y[:, 0], groups, payload_kg=payload_kg, temperature=temperature,
+                           payload_com=payload_com)
         self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
         self._set_uncertainty(self._covariance_at(robot, meas, q, Y, groups, theta, np.asarray(kept, int)))
         return self
@@ -754,12 +889,12 @@ class GeometricCalibrator(BaseEstimator):
         iv = cov.intervals(vals, level) if cov.names else np.zeros((0, 2))
         return {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv)}
 
-    def _prediction_jacobian(self, q, groups):
+    def _prediction_jacobian(self, q, groups, robot=None):
         """Jacobian (M, k, p) of :meth:`predict` with respect to the covariance's parameters (mm per mm or rad)."""
         cov = self._require_uncertainty()
         D = len(self.robot_.param_names())
         meas = self.measurement_
-        J = meas.jacobian(self.robot_, q, self.theta_[D:], groups)
+        J = meas.jacobian(self.robot_ if robot is None else robot, q, self.theta_[D:], groups)
         J = np.asarray(J, float).reshape(q.shape[0], meas.n_values, -1)
         idx = [self.param_names_.index(nm) for nm in cov.names]
         J = J[:, :, idx]
@@ -769,7 +904,7 @@ class GeometricCalibrator(BaseEstimator):
             J[:, 3:] /= w
         return J, cov
 
-    def predict_covariance(self, q, groups=None) -> np.ndarray:
+    def predict_covariance(self, q, groups=None, *, payload_kg=None, temperature=None) -> np.ndarray:
         """Covariance of the predicted measurement propagated from the parameter covariance.
 
         ``C_i = J_i Cov J_i^T`` with ``J_i`` the Jacobian of sample i's
@@ -793,7 +928,7 @@ class GeometricCalibrator(BaseEstimator):
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
                          getattr(self.robot_, "limits", None))
-        J, cov = self._prediction_jacobian(q, groups)
+        J, cov = self._prediction_jacobian(q, groups, self._bound(self.robot_, q.shape[0], payload_kg, temperature))
         return _unc.propagate_covariance(J, cov.covariance)
 
     def predict_uncertainty(self, q, groups=None, *, level: float = _unc.LEVEL) -> dict:
@@ -1097,7 +1232,8 @@ class GeometricCalibrator(BaseEstimator):
         if not hasattr(self, "theta_"):
             raise NotFittedError("this GeometricCalibrator is not fitted yet; call fit(q, y) first (or load a saved one).")
 
-    def predict(self, q, groups=None, return_std: bool = False):
+    def predict(self, q, groups=None, return_std: bool = False, *, payload_kg=None, temperature=None,
+                payload_com=None):
         """Predicted measurement of the calibrated robot.
 
         Parameters
@@ -1113,6 +1249,14 @@ class GeometricCalibrator(BaseEstimator):
             (:meth:`predict_covariance`; :meth:`predict_uncertainty` gives the
             intervals). For every method (LM or a population method): the
             covariance is evaluated at the solution.
+        payload_kg : float or array_like (M,), optional
+            Payload per sample, kg: needed by a model with compliance unless it
+            was fitted with a fixed ``payload_kg`` (a new payload is predicted
+            from its mass alone).
+        temperature : float or array_like (M,), optional
+            Temperature per sample: needed by a model with thermal growth.
+        payload_com : array_like (3,) or (M, 3), optional
+            Payload centre of mass in the tool frame, mm.
 
         Returns
         -------
@@ -1132,11 +1276,12 @@ class GeometricCalibrator(BaseEstimator):
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
                          getattr(self.robot_, "limits", None))
         D = len(self.robot_.param_names())
-        out = self.measurement_.predict(self.robot_, q, self.theta_[D:], groups)
+        rb = self._bound(self.robot_, q.shape[0], payload_kg, temperature, payload_com)
+        out = self.measurement_.predict(rb, q, self.theta_[D:], groups)
         out = out[:, 0] if self.measurement_.n_values == 1 else out
         if not return_std:
             return out
-        J, cov = self._prediction_jacobian(q, groups)
+        J, cov = self._prediction_jacobian(q, groups, rb)
         var = np.einsum("mip,pq,miq->mi", J, cov.covariance, J)
         std = np.sqrt(np.clip(var, 0.0, None))
         return out, (std[:, 0] if out.ndim == 1 else std)
@@ -1158,28 +1303,121 @@ class GeometricCalibrator(BaseEstimator):
                          getattr(self.robot_, "limits", None))
         D = len(self.robot_nominal_.param_names())
         th = self._theta_reference
-        rb = self.robot_nominal_.from_param_vector(th[:D])
+        rn = self.robot_nominal_
+        if hasattr(rn, "geometric"):  # the reference has no physics (its physical parameters are at zero)
+            rb = rn.geometric().from_param_vector(th[: rn._D0])
+        else:
+            rb = rn.from_param_vector(th[:D])
         out = self._reference_measurement.predict(rb, q, th[D:], None)
         return out[:, 0] if self.measurement_.n_values == 1 else out
 
-    def residuals(self, q, y, groups=None) -> np.ndarray:
-        """Measured minus predicted values: (M,) for distances, (M, 3) for positions, mm."""
+    def compensate(self, targets, *, q0=None, payload_kg=None, temperature=None, payload_com=None,
+                   tol: float = 1e-3, max_iter: int = 30, return_info: bool = False):
+        """Corrected joint commands that make the calibrated model land on the targets.
+
+        The command is iterated ``q <- q + J(q)^+ (p* - p_model(q))`` with the
+        model's position including the joint deflection under the given payload
+        and the thermal growth (:func:`robocal.calibrate.compensate.fixed_point_commands`,
+        with backtracking), so compliance is inside the correction: a heavier
+        payload gives a different command for the same target.
+
+        Parameters
+        ----------
+        targets : array_like, shape (M, n) or (M, 3)
+            Nominal joint commands, whose target is where the nominal robot puts
+            them in the measurement frame (:meth:`predict_nominal`), or target
+            tool positions in the measurement frame, mm (then ``q0`` is needed).
+        q0 : array_like, shape (M, n), optional
+            Starting commands (default ``targets`` when those are joint values).
+        payload_kg, temperature, payload_com : optional
+            Conditions of the motion, as for :meth:`predict`.
+        tol : float
+            Tolerance on the model's predicted landing, mm.
+        max_iter : int
+        return_info : bool
+            Also return ``{"predicted_error_mm", "converged", "n_iter", "targets_mm"}``.
+
+        Returns
+        -------
+        q : ndarray, shape (M, n)
+            Corrected commands (rad / mm). With ``return_info``: ``(q, info)``.
+
+        Raises
+        ------
+        DataError
+            A distance calibration (no frame to aim in), wrong target shapes, a
+            compliance model without payload.
+        """
+        from .compensate import fixed_point_commands
+
+        self._check_fitted()
+        kind = self.measurement_.kind
+        if kind not in ("position", "base_position", "pose"):
+            raise DataError(f"compensate aims tool positions in the measurement frame; a {kind!r} calibration has "
+                            "none (a draw-wire length fixes no point). Calibrate with position data, or give the "
+                            "robot model to robocal.calibrate.compensate.fixed_point_commands yourself.")
+        n = self.n_features_in_
+        t = np.asarray(targets, float)
+        if t.ndim != 2 or t.shape[1] not in (n, 3):
+            raise DataError(f"targets must be (M, {n}) joint commands or (M, 3) positions in mm, got shape {t.shape}.")
+        if t.shape[1] == n and (n != 3 or q0 is None):
+            qt = check_joints(t, n, "targets", getattr(self.robot_, "revolute", None), getattr(self.robot_, "limits", None))
+            p_star = np.asarray(self.predict_nominal(qt), float)[:, :3]
+            start = qt if q0 is None else q0
+        else:
+            if q0 is None:
+                raise DataError("targets are positions (M, 3): give q0, starting joint commands (M, n), e.g. the "
+                                "nominal inverse kinematics of the targets.")
+            p_star = t
+            start = q0
+        start = check_joints(start, n, "q0", getattr(self.robot_, "revolute", None), getattr(self.robot_, "limits", None))
+        if len(start) != len(p_star):
+            raise DataError(f"q0 has {len(start)} rows for {len(p_star)} targets; give one start per target.")
+        M = len(start)
+        self._bound(self.robot_, M, payload_kg, temperature, payload_com)  # checks the conditions once
+        cond = {k: np.broadcast_to(np.asarray(v, float), (M,)) for k, v in
+                (("payload_kg", payload_kg), ("temperature", temperature)) if v is not None and np.ndim(v)}
+        qc = np.empty_like(start)
+        info = {"predicted_error_mm": np.empty(M), "converged": np.zeros(M, bool), "n_iter": 0}
+        # the iteration works on subsets of rows: per-sample conditions are solved one condition value at a time
+        keys = np.column_stack([cond[k] for k in sorted(cond)]) if cond else np.zeros((M, 0))
+        for key in np.unique(keys, axis=0) if cond else [None]:
+            rows = np.ones(M, bool) if key is None else np.all(keys == key, axis=1)
+            kw = {"payload_kg": payload_kg, "temperature": temperature}
+            if key is not None:
+                kw.update(dict(zip(sorted(cond), key.tolist())))
+            rb = self._bound(self.robot_, int(rows.sum()), kw["payload_kg"], kw["temperature"], payload_com)
+            q_r, i_r = fixed_point_commands(rb, p_star[rows], start[rows], lambda qq: np.zeros((len(qq), 3)),
+                                            tol=tol, max_iter=max_iter)
+            qc[rows] = q_r
+            info["predicted_error_mm"][rows] = i_r["predicted_error_mm"]
+            info["converged"][rows] = i_r["converged"]
+            info["n_iter"] = max(info["n_iter"], i_r["n_iter"])
+        info["targets_mm"] = p_star
+        return (qc, info) if return_info else qc
+
+    def residuals(self, q, y, groups=None, *, payload_kg=None, temperature=None, payload_com=None) -> np.ndarray:
+        """Measured minus predicted values: (M,) for distances, (M, 3) for positions, mm.
+
+        ``payload_kg``, ``temperature`` and ``payload_com`` as for :meth:`predict`.
+        """
         self._check_fitted()
         q = check_joints(q, self.n_features_in_, "q", getattr(self.robot_, "revolute", None),
                          getattr(self.robot_, "limits", None))
         Y = self.measurement_.check_y(y, q.shape[0], "y")
-        pred = self.measurement_.predict(self.robot_, q, self.theta_[len(self.robot_.param_names()):], groups)
+        rb = self._bound(self.robot_, q.shape[0], payload_kg, temperature, payload_com)
+        pred = self.measurement_.predict(rb, q, self.theta_[len(self.robot_.param_names()):], groups)
         r = self.measurement_.difference(Y, pred)
         return r[:, 0] if self.measurement_.n_values == 1 else r
 
-    def score(self, q, y, groups=None) -> float:
+    def score(self, q, y, groups=None, *, payload_kg=None, temperature=None) -> float:
         """Negative RMSE in mm of :meth:`residuals` (higher is better; 0 is a perfect fit).
 
         The RMSE is ``sqrt(mean_i |r_i|^2)`` over the samples, ``|r_i|`` the
         Euclidean norm of sample i's residual (the absolute value for distances).
         Every robocal estimator's ``score`` has this meaning (not scikit-learn's R^2).
         """
-        r = self.residuals(q, y, groups)
+        r = self.residuals(q, y, groups, payload_kg=payload_kg, temperature=temperature)
         return -float(np.sqrt(np.mean(r**2 if r.ndim == 1 else np.sum(r**2, axis=1))))
 
     # ------------------------------------------------------------------ re-registration
@@ -1655,6 +1893,10 @@ def _robot_param_from_dict(d: dict):
 
 
 def _robot_to_dict(r) -> dict:
+    from .physics import PhysicsRobot
+
+    if isinstance(r, PhysicsRobot):
+        return r.to_dict()
     if hasattr(r, "chain"):
         return r.to_dict()
     return {
@@ -1671,6 +1913,10 @@ def _robot_to_dict(r) -> dict:
 def _robot_from_dict(d: dict):
     from ..kinematics import SerialRobot
 
+    if d.get("type") == "physics":
+        from .physics import PhysicsRobot
+
+        return PhysicsRobot.from_dict(d)
     if d.get("type") == "chain":
         from ..kinematics.chain_robot import ChainRobot
 

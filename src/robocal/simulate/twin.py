@@ -5,8 +5,9 @@ ranges. On top of the geometry the twin models:
 
 * joint compliance under gravity and payload: each joint yields by
   ``compliance * torque`` (rad per N m), the gravity torque of point link masses
-  (at the middle of each link) and of the payload (at the tool point), so errors
-  grow with load and with reach;
+  (on the segment between consecutive joint frame origins, at ``com_fraction``
+  of the way: the middle by default) and of the payload (at the tool point plus
+  ``payload_com_mm`` in the flange frame), so errors grow with load and with reach;
 * backlash: each joint settles ``backlash / 2`` to the side its gravity torque
   pushes it (a smooth ``tanh`` of the torque), a deterministic lost motion;
 * thermal growth: every length of the arm grows by ``thermal_coef * dT``, which
@@ -63,7 +64,12 @@ class TwinRobot:
     backlash : ndarray, shape (n,)
         Full backlash per joint, rad.
     link_mass_kg : ndarray, shape (n,)
-        Point mass of each link (at the link's middle), kg.
+        Point mass of each link, kg.
+    com_fraction : ndarray, shape (n,)
+        Where each link's point mass sits on the segment from its joint frame
+        origin to the next (0.5: the middle).
+    payload_com_mm : ndarray, shape (3,)
+        Payload centre of mass relative to the tool point, in the flange frame, mm.
     payload_kg : float
         Default payload at the tool point, kg.
     thermal : float
@@ -95,9 +101,16 @@ class TwinRobot:
     dh_errors: np.ndarray | None = None
     seed: int | None = None
     backlash_torque_nm: float = 0.5
+    com_fraction: np.ndarray | None = None
+    payload_com_mm: np.ndarray | None = None
 
     def __post_init__(self):
         n = self.nominal.n_joints
+        self.com_fraction = _vec(0.5 if self.com_fraction is None else self.com_fraction, n, "com_fraction")
+        pc = np.zeros(3) if self.payload_com_mm is None else np.asarray(self.payload_com_mm, float)
+        if pc.shape != (3,) or not np.all(np.isfinite(pc)):
+            raise DataError(f"payload_com_mm must be a finite (x, y, z) offset in mm, got {pc.tolist()}.")
+        self.payload_com_mm = pc
         self.compliance = _vec(0.0 if self.compliance is None else self.compliance, n, "compliance")
         self.backlash = _vec(0.0 if self.backlash is None else self.backlash, n, "backlash")
         self.link_mass_kg = _vec(_default_masses(n) if self.link_mass_kg is None else self.link_mass_kg, n, "link_mass_kg")
@@ -120,8 +133,9 @@ class TwinRobot:
         """Static gravity torque on each joint, N m; (M, n).
 
         Gravity acts along -z of the robot base frame. Link ``i`` is a point
-        mass at the middle of the segment between its joint frame origins; the
-        payload sits at the tool point.
+        mass on the segment between its joint frame origins (``com_fraction``
+        of the way); the payload sits at the tool point plus ``payload_com_mm``
+        (flange frame).
         """
         q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute, getattr(self.nominal, "limits", None))
         payload = self.payload_kg if payload_kg is None else float(payload_kg)
@@ -133,8 +147,9 @@ class TwinRobot:
         ax_idx = np.arange(1, n + 1) if mdh else np.arange(n)
         axes = F[ax_idx, :, :3, 2]  # (n, M, 3)
         aorg = org[ax_idx]
-        mids = 0.5 * (org[:-1] + org[1:])  # (n, M, 3) link i middle
-        tool_pt = self.true.replace(base=np.eye(4)).position(q)  # (M, 3)
+        f = self.com_fraction[:, None, None]
+        mids = (1.0 - f) * org[:-1] + f * org[1:]  # (n, M, 3) link i point mass
+        tool_pt = self.true.replace(base=np.eye(4), tool=np.asarray(self.true.tool, float) + self.payload_com_mm).position(q)
         g = np.array([0.0, 0.0, -GRAVITY])
         tau = np.zeros((q.shape[0], n))
         for j in range(n):  # loop over joints, vectorised over samples
@@ -253,7 +268,8 @@ class TwinRobot:
             if new_pd.shape != (3,) or not np.all(np.isfinite(new_pd)):
                 raise DataError(f"pd must be a finite point (x, y, z) in mm, got {new_pd.tolist()}.")
         return _replace(self, true=true, pd=new_pd, compliance=self.compliance, backlash=self.backlash,
-                        link_mass_kg=self.link_mass_kg)
+                        link_mass_kg=self.link_mass_kg, com_fraction=self.com_fraction,
+                        payload_com_mm=self.payload_com_mm)
 
     def truth(self) -> dict:
         """JSON-able description of the true robot and effects."""
@@ -274,6 +290,8 @@ class TwinRobot:
             "compliance_rad_per_nm": self.compliance.tolist(),
             "backlash_rad": self.backlash.tolist(),
             "link_mass_kg": self.link_mass_kg.tolist(),
+            "com_fraction": self.com_fraction.tolist(),
+            "payload_com_mm": self.payload_com_mm.tolist(),
             "payload_kg": self.payload_kg,
             "thermal_k": self.thermal,
             "thermal_coef_per_k": self.thermal_coef,
@@ -312,7 +330,8 @@ def _resolve_robot(robot):
 def make_twin(robot, *, dh_error_mm: float = 0.5, dh_error_deg: float = 0.2, measurement: str = "position",
               base_pose=None, tool_error_mm: float = 0.0, pd=None, compliance=0.0, payload_kg: float = 0.0,
               link_mass_kg=None, thermal: float = 0.0, thermal_coef: float = 1.2e-5, backlash=0.0,
-              noise_mm: float = 0.02, session_offset_mm: float = 0.0, seed=None) -> TwinRobot:
+              noise_mm: float = 0.02, session_offset_mm: float = 0.0, com_fraction=0.5, payload_com_mm=None,
+              seed=None) -> TwinRobot:
     """Build a digital twin: nominal robot + drawn DH errors + non-geometric effects + noise.
 
     Parameters
@@ -345,6 +364,10 @@ def make_twin(robot, *, dh_error_mm: float = 0.5, dh_error_deg: float = 0.2, mea
         Measurement noise standard deviation per coordinate, mm.
     session_offset_mm : float
         Standard deviation of per-session distance offsets, mm.
+    com_fraction : float or array_like (n,)
+        Position of each link's point mass between its joint frame origins (0.5: the middle).
+    payload_com_mm : array_like (3,), optional
+        Payload centre of mass relative to the tool point, flange frame, mm.
     seed : int, Generator or None
 
     Returns
@@ -381,5 +404,6 @@ def make_twin(robot, *, dh_error_mm: float = 0.5, dh_error_deg: float = 0.2, mea
     return TwinRobot(nominal=nominal, true=true, measurement=measurement, pd=pd_, compliance=compliance,
                      backlash=backlash, link_mass_kg=link_mass_kg, payload_kg=float(payload_kg),
                      thermal=float(thermal), thermal_coef=float(thermal_coef), noise_mm=float(noise_mm),
-                     session_offset_mm=float(session_offset_mm), dh_errors=err,
+                     session_offset_mm=float(session_offset_mm), dh_errors=err, com_fraction=com_fraction,
+                     payload_com_mm=payload_com_mm,
                      seed=seed if isinstance(seed, (int, type(None))) else None)
