@@ -61,6 +61,23 @@ def test_quick_run_still_shows_the_two_stages(result):
     assert s["learned_landing_rmse_mm"] < s["geometric_landing_rmse_mm"] < s["open_loop_landing_rmse_mm"]
 
 
+def test_quick_run_physics_stage_reaches_the_floor_without_learning(result):
+    _, res, _ = result
+    s = res["summary"]
+    # geometry + joint compliance (masses at the segment middles, the twin's elsewhere, backlash unmodelled)
+    # predicts held-out poses near the noise floor and far better than geometry alone
+    assert s["physics_held_out_ratio_to_noise"] < 1.2
+    assert s["physics_held_out_rmse_mm"] < 0.3 * s["geometric_held_out_rmse_mm"]
+    assert s["physics_landing_rmse_mm"] < 0.3 * s["geometric_landing_rmse_mm"]
+    assert s["physics_n_converged"] >= 0.95 * s["n_targets"]
+    # the vertical first axis carries no gravity torque: fixed and named, not identified
+    assert "compliance_j1" in res["physics_fixed"]
+    ident = res["compliance_identified_urad_per_nm"]
+    # joints 2 and 3 carry most of the torque: their compliance comes out near the twin's 10 urad/(N m)
+    assert 7.0 < ident["compliance_j2"] < 13.0 and 7.0 < ident["compliance_j3"] < 13.0
+    assert res["scenario"]["backlash_rad"] > 0 and res["scenario"]["com_fraction"] != [0.5] * 6
+
+
 def test_run_twin_compensation_keeps_its_return_value():
     res = exp.run_twin_compensation(exp.Config(n_train=60, n_test=20, seed=1))
     assert {"scenario", "noise_rmse_mm", "held_out", "closed_loop"} <= set(res)

@@ -2,7 +2,21 @@
 
 What it shows: geometric calibration plus a learned residual model brings
 held-out prediction errors and closed-loop landing errors of a compliant,
-loaded robot down to the measurement noise, and geometry alone does not.
+loaded robot down to the measurement noise, and geometry alone does not; so
+does geometry identified jointly with the joint compliances (a physical
+model that needs only the link masses), and the learned stage then has
+little left to take.
+
+Physics stage (``geometric_compliance``): :class:`robocal.calibrate.GeometricCalibrator`
+with ``compliance=True``: one compliance per joint identified with the
+geometry by LM, gravity torques from the link masses with their centres at
+the middles of the DH segments (:func:`robocal.calibrate.segment_inertials`,
+what a user who knows only the masses gives) and the 3 kg payload at its
+known centre of mass. The twin does not share that structure: its point masses
+sit at ``com_fraction`` of each segment (not the middle) and every joint has
+``backlash_rad`` of backlash, which the model lacks. The hybrid
+(``geometric_compliance_gp``) fits the same learned residual model on the
+physical model's residuals.
 
 Scenario (chosen before measuring, from the physics, not from the result):
 an ABB IRB 120 twin with DH errors drawn in +-0.5 mm / +-0.2 deg, joint
@@ -58,20 +72,22 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
-from ..calibrate import GeometricCalibrator, ResidualModel
+from ..calibrate import GeometricCalibrator, ResidualModel, segment_inertials
 from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning
 from ..nn import torch_threads
 from ..report import landing_stats, markdown_table, rmse, write_json_atomic, write_text_atomic
 from ..simulate import make_twin, sample_joints
-from ..validation import Interval
+from ..validation import Interval, Satisfies
 from .base import ExperimentConfig, as_reporter
 
 __all__ = ["TwinExperimentConfig", "Config", "run", "run_twin_compensation", "SCENARIO", "MODEL_KEYS"]
 
 #: the twin scenario, fixed from the physics before measuring (the ``Config`` defaults repeat the last four)
 SCENARIO = {"robot": "abb_irb120", "dh_error_mm": 0.5, "dh_error_deg": 0.2, "compliance_rad_per_nm": 1e-5,
-            "payload_kg": 3.0, "noise_mm": 0.02, "measurement": "position", "margin": 0.05}
+            "payload_kg": 3.0, "noise_mm": 0.02, "measurement": "position", "margin": 0.05,
+            "com_fraction": (0.5, 0.4, 0.6, 0.35, 0.5, 0.6), "payload_com_mm": (20.0, 0.0, 30.0),
+            "backlash_rad": 1e-4}
 
 #: keys a model entry of ``Config.models`` may have: ResidualModel keyword arguments (the experiment
 #: supplies ``base_rotation`` from the calibration and ``seed`` from the config)
@@ -105,6 +121,15 @@ class TwinExperimentConfig(ExperimentConfig):
         Payload at the flange, kg.
     noise_mm : float
         Tracker noise standard deviation per coordinate, mm (> 0: results are ratios to it).
+    com_fraction : tuple of float
+        Where each link's point mass sits between its joint frame origins in the twin (0.5: the middle,
+        where the physical model puts it).
+    payload_com_mm : tuple of float
+        Payload centre of mass relative to the tool point (flange frame), mm; the physical model is told it.
+    backlash_rad : float
+        Full backlash of every joint of the twin, rad (the model has none).
+    physics : bool
+        Also run the physical stage (geometry + joint compliance) and its hybrid with the learned models.
     seed : int
         Seeds the twin (seed), the poses and noise (seed + 1 ...), the learners (seed).
     """
@@ -115,6 +140,10 @@ class TwinExperimentConfig(ExperimentConfig):
     compliance: float = SCENARIO["compliance_rad_per_nm"]
     payload_kg: float = SCENARIO["payload_kg"]
     noise_mm: float = SCENARIO["noise_mm"]
+    com_fraction: tuple = SCENARIO["com_fraction"]
+    payload_com_mm: tuple = SCENARIO["payload_com_mm"]
+    backlash_rad: float = SCENARIO["backlash_rad"]
+    physics: bool = True
 
     _param_constraints: ClassVar[dict] = {
         "n_train": [Interval(int, 20, None)],
@@ -122,6 +151,12 @@ class TwinExperimentConfig(ExperimentConfig):
         "compliance": [Interval(float, 0, None)],
         "payload_kg": [Interval(float, 0, None)],
         "noise_mm": [Interval(float, 0, None, closed="neither")],
+        "com_fraction": [Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) == 6 and all(
+            isinstance(x, (int, float)) and 0.0 <= x <= 1.0 for x in v), "6 fractions in [0, 1], one per link")],
+        "payload_com_mm": [Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) == 3 and all(
+            isinstance(x, (int, float)) and np.isfinite(x) for x in v), "a finite (x, y, z) in mm")],
+        "backlash_rad": [Interval(float, 0, None)],
+        "physics": ["boolean"],
     }
 
     def check(self) -> None:
@@ -179,7 +214,8 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     robot = get(SCENARIO["robot"])
     twin = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
                      measurement="position", compliance=cfg.compliance, payload_kg=cfg.payload_kg,
-                     noise_mm=cfg.noise_mm, seed=seed)
+                     noise_mm=cfg.noise_mm, com_fraction=list(cfg.com_fraction),
+                     payload_com_mm=list(cfg.payload_com_mm), backlash=cfg.backlash_rad, seed=seed)
     q = sample_joints(robot, cfg.n_train, seed=seed + 1, margin=SCENARIO["margin"])
     qh = sample_joints(robot, cfg.n_test, seed=seed + 2, margin=SCENARIO["margin"])
     y = twin.measure(q, seed=seed + 3)
@@ -199,6 +235,11 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     rigid = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
                       measurement="position", compliance=0.0, payload_kg=0.0, noise_mm=cfg.noise_mm, seed=seed)
     compliance_defl = twin.base_frame_positions(qh) - rigid.base_frame_positions(qh)
+    no_backlash = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
+                            measurement="position", compliance=cfg.compliance, payload_kg=cfg.payload_kg,
+                            noise_mm=cfg.noise_mm, com_fraction=list(cfg.com_fraction),
+                            payload_com_mm=list(cfg.payload_com_mm), backlash=0.0, seed=seed)
+    backlash_part = twin.base_frame_positions(qh) - no_backlash.base_frame_positions(qh)
 
     log(f"geometric calibration (LM): {geo_time:.2f} s")
 
@@ -243,26 +284,53 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     log(f"closed loop, geometric model: landing RMSE {loop['geometric']['true_rmse_mm']:.3f} mm, "
         f"{loop['geometric']['n_converged']}/{cfg.n_test} converged")
     learned = {}
-    B = np.asarray(cal.robot_.base)[:3, :3]
-    for i, (name, kw) in enumerate(cfg.models.items()):
-        kw = dict(kw)
-        m = ResidualModel(base_rotation=B, seed=seed, **kw).fit(q, res)
+
+    def learned_stage(name, kw, calib, resid, s):
+        B = np.asarray(calib.robot_.base)[:3, :3]
+        m = ResidualModel(base_rotation=B, seed=seed, **kw).fit(q, resid)
         pr = m.predict(qh)
-        held[name] = {**row(name, cal.predict(qh) + pr, cal.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
+        held[name] = {**row(name, calib.predict(qh) + pr, calib.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
         log(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {held[name]['rmse_mm']:.3f} mm")
         t1 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
-            qc, ic = m.compensate(cal.robot_, targets, q0=q_start, tol=_TOL, return_info=True)
-        loop[name] = {**landing(name, qc, seed + 7 + i, ic["converged"]), "n_iter": ic["n_iter"],
+            qc, ic = m.compensate(calib.robot_, targets, q0=q_start, tol=_TOL, return_info=True)
+        loop[name] = {**landing(name, qc, s, ic["converged"]), "n_iter": ic["n_iter"],
                       "time_s": time.perf_counter() - t1}
         log(f"closed loop, {name}: landing RMSE {loop[name]['true_rmse_mm']:.3f} mm, "
             f"{loop[name]['n_converged']}/{cfg.n_test} converged")
-        learned[name] = kw
+
+    for i, (name, kw) in enumerate(cfg.models.items()):
+        learned_stage(name, dict(kw), cal, res, seed + 7 + i)
+        learned[name] = dict(kw)
+    physics = {}
+    if cfg.physics:
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # fixed parameters (incl. compliance_j1 of the vertical axis) are expected
+            calp = GeometricCalibrator(robot, measurement="position", method="lm", compliance=True,
+                                       link_masses=segment_inertials(robot, twin.link_mass_kg),
+                                       payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
+        phys_time = time.perf_counter() - t0
+        log(f"geometric + compliance calibration (LM): {phys_time:.2f} s")
+        held["geometric_compliance"] = row("geometric_compliance", calp.predict(qh), calp.predict(qh))
+        qp, ip = fixed_point_commands(calp.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
+        loop["geometric_compliance"] = landing("geometric_compliance", qp, seed + 20, ip["converged"])
+        log(f"closed loop, geometric + compliance: landing RMSE {loop['geometric_compliance']['true_rmse_mm']:.3f} "
+            f"mm, {loop['geometric_compliance']['n_converged']}/{cfg.n_test} converged")
+        resp = calp.residuals(q, y)
+        for i, (name, kw) in enumerate(cfg.models.items()):
+            learned_stage(f"geometric_compliance_{name}", dict(kw), calp, resp, seed + 21 + i)
+        physics = {"physics_time_s": phys_time, "physics_identified": len(calp.identified_),
+                   "physics_fixed": list(calp.fixed_),
+                   "compliance_identified_urad_per_nm": calp.physical_,
+                   "compliance_true_urad_per_nm": (twin.compliance * 1e6).tolist(),
+                   "backlash_part_rmse_mm": rmse(backlash_part)}
     return {
         "scenario": {**SCENARIO, "compliance_rad_per_nm": cfg.compliance, "payload_kg": cfg.payload_kg,
                      "noise_mm": cfg.noise_mm, "n_train": cfg.n_train, "n_test": cfg.n_test, "seed": seed,
-                     "models": learned},
+                     "com_fraction": list(cfg.com_fraction), "payload_com_mm": list(cfg.payload_com_mm),
+                     "backlash_rad": cfg.backlash_rad, "models": learned},
         "noise_rmse_mm": noise,
         "noise_rmse_expected_mm": float(cfg.noise_mm * np.sqrt(3)),
         "compliance_deflection_rmse_mm": rmse(compliance_defl),
@@ -270,6 +338,7 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
         "geometric_identified": len(cal.identified_),
         "geometric_fixed": list(cal.fixed_),
         "geometric_time_s": geo_time,
+        **physics,
         "held_out": held,
         "closed_loop": loop,
     }, errs
@@ -279,12 +348,16 @@ _STAGE_DESC = {
     "nominal": "nominal robot, tracker frame fitted (before calibration)",
     "geometric": "geometric calibration (LM: DH + base + tool)",
     "open_loop_nominal": "nominal commands, no correction",
+    "geometric_compliance": "geometry + joint compliance (LM, masses at segment middles, payload at its centre)",
 }
 
 
 def _stage_desc(name: str, models: dict) -> str:
     if name in _STAGE_DESC:
         return _STAGE_DESC[name]
+    if name.startswith("geometric_compliance_"):
+        return "geometry + compliance, then " + _stage_desc(name[len("geometric_compliance_"):], models)[
+            len("geometric + "):]
     kw = models.get(name, {})
     return (f"geometric + learned residual ({kw.get('model', 'gp')}, {kw.get('frame', 'joint1')} frame"
             f"{', one model per axis' if kw.get('per_output', True) else ''})")
@@ -342,6 +415,18 @@ def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, r
         "n_targets": res["closed_loop"][best]["n_targets"],
         "best_model": best,
     }
+    if "geometric_compliance" in res["held_out"]:
+        hp, lp = res["held_out"]["geometric_compliance"], res["closed_loop"]["geometric_compliance"]
+        hyb = f"geometric_compliance_{best}"
+        summary.update({
+            "physics_held_out_rmse_mm": hp["rmse_mm"], "physics_held_out_ratio_to_noise": hp["ratio_to_noise"],
+            "physics_landing_rmse_mm": lp["true_rmse_mm"], "physics_landing_ratio_to_noise": lp["true_ratio_to_noise"],
+            "physics_n_converged": lp["n_converged"],
+            "hybrid_held_out_rmse_mm": res["held_out"][hyb]["rmse_mm"],
+            "hybrid_held_out_ratio_to_noise": res["held_out"][hyb]["ratio_to_noise"],
+            "hybrid_landing_rmse_mm": res["closed_loop"][hyb]["true_rmse_mm"],
+            "hybrid_landing_ratio_to_noise": res["closed_loop"][hyb]["true_ratio_to_noise"],
+        })
     results = {
         "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
         "robocal_version": __version__,
@@ -388,11 +473,23 @@ def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
              {"quantity": "joint compliance deflection (payload + links), RMS over held-out poses",
               "mm": R["compliance_deflection_rmse_mm"]},
              {"quantity": f"of which the {sc['payload_kg']:g} kg payload", "mm": R["payload_part_rmse_mm"]}]
+    if "backlash_part_rmse_mm" in R:
+        floor.append({"quantity": f"backlash ({sc['backlash_rad']:g} rad per joint), RMS over held-out poses",
+                      "mm": R["backlash_part_rmse_mm"]})
+    comp_rows = []
+    if "compliance_identified_urad_per_nm" in R:
+        ident = R["compliance_identified_urad_per_nm"]
+        for i, tv in enumerate(R["compliance_true_urad_per_nm"]):
+            nm = f"compliance_j{i + 1}"
+            comp_rows.append({"joint": i + 1, "twin (urad/(N m))": tv,
+                              "identified": ident.get(nm) if nm not in R["physics_fixed"] else "fixed (no effect on the data)"})
     md = [
         "# twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
         "",
         f"Twin: DH errors +-{sc['dh_error_mm']:g} mm / +-{sc['dh_error_deg']:g} deg, joint compliance "
-        f"{sc['compliance_rad_per_nm']:g} rad/(N m) under gravity with a {sc['payload_kg']:g} kg payload, tracker "
+        f"{sc['compliance_rad_per_nm']:g} rad/(N m) under gravity with a {sc['payload_kg']:g} kg payload "
+        f"(centre {list(sc['payload_com_mm'])} mm from the tool point), link point masses at fractions "
+        f"{list(sc['com_fraction'])} of their segments, backlash {sc['backlash_rad']:g} rad per joint, tracker "
         f"noise {sc['noise_mm']:g} mm per coordinate. {sc['n_train']} training poses, {sc['n_test']} held-out poses "
         f"(Latin hypercube in joint space), seed {R['seed']}{', quick' if R['quick'] else ''}. "
         f"Geometric stage: {R['geometric_identified']} parameters identified, {len(R['geometric_fixed'])} fixed. "
@@ -412,6 +509,11 @@ def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
         markdown_table(floor),
         "",
     ]
+    if comp_rows:
+        md += ["## Joint compliance: twin and identified (geometry + compliance stage)",
+               "The model puts each link's mass at the middle of its segment; the twin does not, so the identified "
+               "values absorb the difference in torque and are not expected to equal the twin's.", "",
+               markdown_table(comp_rows), ""]
     write_text_atomic(out / "tables.md", "\n".join(md))
     files = []
     held = {k: np.linalg.norm(v, axis=1) for k, v in errs["held_out"].items()}
