@@ -319,6 +319,13 @@ def calibrate(
     register_first: Optional[int] = typer.Option(None, min=1, help="with --split grouped: re-register each held-out run from its first K samples (its cable offset or instrument frame) and score only the rest (the 'new session' protocol)."),
     seed: int = typer.Option(0, min=0, help="Random seed."),
     no_report: bool = typer.Option(False, "--no-report", help="Do not write report.html (the self-contained HTML report)."),
+    compliance: bool = typer.Option(False, "--compliance", help="Also identify joint compliances under gravity and payload (link masses from the robot file; payload from --payload-col or --payload-kg)."),
+    payload_col: Optional[str] = typer.Option(None, help="Column with the payload mass of each sample, kg (with --compliance)."),
+    payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Fixed payload, kg (with --compliance; used where no --payload-col is given)."),
+    payload_com: Optional[str] = typer.Option(None, help="Payload centre of mass in the tool frame, 'X,Y,Z' mm (default the tool point)."),
+    thermal: bool = typer.Option(False, "--thermal", help="Also identify the arm's linear expansion coefficient (ppm/K) from --temperature-col."),
+    temperature_col: Optional[str] = typer.Option(None, help="Column with the temperature of each sample (with --thermal)."),
+    reference_temperature: float = typer.Option(20.0, help="Temperature at which the identified geometry holds (with --thermal)."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
@@ -358,6 +365,7 @@ def calibrate(
         base_link=base_link, tip_link=tip_link, n_markers=markers, rotation_weight=rotation_weight,
         parameterization=parameterization.value, register_first=register_first,
         **({"cable_gain": True} if cable_gain else {}),
+        **_physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature),
     )
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
                          f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
@@ -367,7 +375,42 @@ def calibrate(
         console.print(_table("ISO 9283 (in-sample; commanded = each model's position of the pose)", [
             {"model": k, "AP_p max (mm)": iso[k]["overall"]["AP_p_max_mm"], "AP_p mean (mm)": iso[k]["overall"]["AP_p_mean_mm"],
              "RP_l max (mm)": iso[k]["overall"]["RP_l_max_mm"]} for k in ("before", "after")], floatfmt=".4f"))
+    if res.get("physics"):
+        console.print(_table("physical parameters (identified with the geometry)",
+                             [{"parameter": k, "value": v, "fixed": k in res["physics"]["fixed"]}
+                              for k, v in res["physics"]["parameters"].items()], floatfmt=".4g"))
+        console.print(res["physics"]["units"])
     console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
+
+
+def _physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature):
+    """Calibrator / runner keywords of the physics options (only those set, so the defaults stay the library's)."""
+    kw = {}
+    if (payload_col or payload_kg is not None or payload_com) and not compliance:
+        _fail("--payload-col / --payload-kg / --payload-com need --compliance (a payload only matters to a "
+              "compliance model).")
+    if temperature_col and not thermal:
+        _fail("--temperature-col needs --thermal.")
+    if compliance:
+        kw["compliance"] = True
+        if payload_col:
+            kw["payload_col"] = payload_col
+        if payload_kg is not None:
+            kw["payload_kg"] = float(payload_kg)
+        if payload_com:
+            try:
+                kw["payload_com"] = [float(v) for v in payload_com.split(",")]
+                assert len(kw["payload_com"]) == 3
+            except (ValueError, AssertionError):
+                _fail(f"--payload-com expects 'X,Y,Z' in mm (e.g. 0,0,80), got {payload_com!r}.")
+        if not payload_col and payload_kg is None:
+            _fail("--compliance needs the payload: --payload-col COLUMN (kg per sample) or --payload-kg KG (0 for none).")
+    if thermal:
+        kw["thermal"] = True
+        kw["reference_temperature"] = float(reference_temperature)
+        if temperature_col:
+            kw["temperature_col"] = temperature_col
+    return kw
 
 
 @app.command()
@@ -883,6 +926,7 @@ def compensate_correct(
     angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
     tol: float = typer.Option(1e-3, help="Tolerance on the predicted landing error (mm)."),
+    payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Payload of the motion, kg, for a --calibration with joint compliance (default: its fixed payload)."),
 ) -> None:
     """Turn target commands into corrected commands (target minus predicted error, iterated)."""
     from .calibrate.runner import correct_commands
@@ -890,7 +934,8 @@ def compensate_correct(
     columns = _parse_cols(col)
     _out_file(out)
     info = correct_commands(model_dir, targets, robot=robot, calibration=calibration, out=out,
-                            angle_unit=angle_unit.value, tol=tol, columns=columns, unit_check=not no_unit_check)
+                            angle_unit=angle_unit.value, tol=tol, columns=columns, unit_check=not no_unit_check,
+                            payload_kg=payload_kg)
     console.print(f"wrote {out}; predicted landing error after correction: max {info['max_residual_mm']:.4f} mm")
 
 

@@ -1214,6 +1214,8 @@ def calibrated_model(calibration, *, include_base: bool = True):
         p = Path(cal)
         cal = GeometricCalibrator.load(p / "calibration.json" if p.is_dir() else p)
     rb, nominal = cal.robot_, cal.robot_nominal_
+    if hasattr(rb, "geometric"):  # a physical model: the kinematic part is exported; compliance and thermal
+        rb, nominal = rb.geometric(), nominal.geometric()  # parameters are rows of the parameter CSV
     if hasattr(rb, "calibrated_chain"):
         params = np.array(rb.params)
         if not include_base:

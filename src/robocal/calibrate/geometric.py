@@ -841,7 +841,22 @@ class GeometricCalibrator(BaseEstimator):
                            payload_com=payload_com)
         self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
         self._set_uncertainty(self._covariance_at(robot, meas, q, Y, groups, theta, np.asarray(kept, int)))
+        self._warn_negative_compliance()
         return self
+
+    def _warn_negative_compliance(self) -> None:
+        """Warn about compliances identified negative beyond twice their standard error (no joint is springier
+        than rigid): usually a torque too small over the data to separate from the geometry."""
+        std = getattr(self, "std_errors_", None) or {}
+        bad = [f"{nm} {v:.3g} (std {std[nm]:.2g})" for nm, v in self.physical_.items()
+               if nm.startswith("compliance_") and nm in self.identified_ and nm in std and v < -2.0 * std[nm]]
+        if bad:
+            warnings.warn(
+                f"negative joint compliance identified (urad/(N m)): {', '.join(bad)}; the joint's gravity torque "
+                "varies too little over these poses to separate its deflection from the geometry. Measure poses "
+                "that load it more (other payloads, wider wrist angles), or leave it out (compliance=[...] "
+                "listing the other joints; --compliance models all).",
+                IdentifiabilityWarning, stacklevel=4)
 
     # ------------------------------------------------------------------ uncertainty
     def _covariance_at(self, robot, meas, q, Y, groups, theta, free) -> "_unc.ParameterCovariance":

@@ -191,9 +191,10 @@ def parameter_rows(cal) -> list[dict]:
     ident = set(cal.identified_)
     ref = np.asarray(getattr(cal, "_theta_reference", cal._theta_initial), float)
     rows = []
+    physics = ("compliance", "mass", "thermal")
     for i, nm in enumerate(names):
-        grp = (lay.groups[i] if lay.groups[i] in ("base", "tool") else ("dh" if hasattr(model, "dh") else lay.groups[i])) \
-            if i < D else "measurement"
+        grp = (lay.groups[i] if lay.groups[i] in ("base", "tool") + physics else
+               ("dh" if hasattr(model, "dh") else lay.groups[i])) if i < D else "measurement"
         if i < D:
             nom = float(cal._theta_nominal[i])
         else:  # the "before" reference's value: its fixed point; it has no session offsets
@@ -202,6 +203,8 @@ def parameter_rows(cal) -> list[dict]:
         f = np.rad2deg if ang else float
         cval = float(cal.theta_[i])
         unit = "deg" if ang else ("1" if nm == "gain_error" else "mm")  # the cable gain error is a ratio
+        if grp in physics:
+            unit = lay.units[i]  # urad/Nm (um/N for a prismatic joint), kg, ppm/K
         sd = std.get(nm)
         se = None if sd is None or not np.isfinite(sd) or not np.isfinite(tq) else float(f(sd))
         rows.append({"name": nm, "group": grp, "unit": unit, "nominal": float(f(nom)),
@@ -211,13 +214,15 @@ def parameter_rows(cal) -> list[dict]:
     return rows
 
 
-def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, run=None) -> tuple[list[str], np.ndarray]:
+def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, run=None,
+                   conditions: Mapping[str, np.ndarray] | None = None) -> tuple[list[str], np.ndarray]:
     """Header and rows of ``residuals.csv``: inputs and residuals ready for ``robocal compensate fit``.
 
     Joint columns ``q1..qn`` are written in degrees (revolute) and mm (prismatic), the
     measured columns as read (pose orientations in degrees), then ``residual`` (distance) or
     ``residual_<column>`` per measured column (mm; degrees for a pose's rotation-vector residual),
-    and ``run`` when known.
+    and ``run`` when known, then the per-sample ``conditions`` (e.g. ``payload_kg``,
+    ``temperature``: inputs a learned compensator may use too).
     """
     n = robot.n_joints
     rev = np.asarray(robot.revolute)
@@ -238,7 +243,53 @@ def residual_table(robot, q: np.ndarray, y: np.ndarray, residuals: np.ndarray, r
         header.append("run")
         cols.append(np.asarray(run, dtype=float)[:, None] if np.issubdtype(np.asarray(run).dtype, np.number)
                     else np.asarray(run, dtype=object)[:, None])
+    for name, v in (conditions or {}).items():
+        header.append(name)
+        cols.append(np.asarray(v, dtype=float).reshape(-1, 1))
     return header, np.column_stack(cols)
+
+
+def read_conditions(data, *, payload_col: str | None = None, temperature_col: str | None = None,
+                    columns: Mapping[str, str] | None = None, n: int | None = None) -> dict:
+    """Per-sample payload (kg) and temperature columns of a measurement file.
+
+    Parameters
+    ----------
+    data : str or Path
+        The measurement table.
+    payload_col, temperature_col : str, optional
+        Column names (after ``columns`` mapping).
+    n : int, optional
+        Expected number of rows (the measurements read from the same file).
+
+    Returns
+    -------
+    dict
+        ``{"payload_kg": (M,), "temperature": (M,)}`` for the columns given.
+
+    Raises
+    ------
+    DataError
+        A missing column, non-numeric or NaN values (rows named), negative payloads.
+    """
+    from .physics import check_payload, check_temperature
+
+    want = {k: c for k, c in (("payload_kg", payload_col), ("temperature", temperature_col)) if c}
+    if not want:
+        return {}
+    df = read_table(data, columns=columns, required=list(want.values()), angle_columns=(), unit_check=False)
+    out = {}
+    for key, col in want.items():
+        try:
+            v = df[col].to_numpy(dtype=float)
+        except (TypeError, ValueError):
+            raise DataError(f"{data}: column {col!r} ({key}) must hold numbers; found non-numeric values.") from None
+        chk = check_payload if key == "payload_kg" else check_temperature
+        out[key] = chk(v, len(v), f"column {col!r} of {data}")
+        if n is not None and len(v) != n:
+            raise DataError(f"{data}: column {col!r} has {len(v)} values for {n} measurements; the file's rows "
+                            "must match.")
+    return out
 
 
 def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
@@ -246,7 +297,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                     session_offsets: bool = False, run_from: Sequence[str] | None = None, seed: int = 0,
                     progress: bool = False, unit_check: bool = True, base_link: str | None = None,
                     tip_link: str | None = None, register_first: int | None = None, bootstrap: int = 0,
-                    bootstrap_runs: bool = False, **calibrator_kw) -> dict:
+                    bootstrap_runs: bool = False, payload_col: str | None = None,
+                    temperature_col: str | None = None, **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
 
     The held-out figures come from calibrations fitted without the test
@@ -260,6 +312,13 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     (:meth:`GeometricCalibrator.register`: the cable offset, or the instrument
     frame) and only its remaining samples are scored, for the nominal reference
     and the calibration alike (:func:`robocal.calibrate.new_session_residuals`).
+
+    Physics: with ``compliance=True`` (and/or ``thermal=True``) the joint
+    compliances (and the expansion coefficient) are identified with the
+    geometry; the payload per sample comes from ``payload_col`` (kg) or a fixed
+    ``payload_kg``, the temperature from ``temperature_col``
+    (:mod:`robocal.calibrate.physics`); both are also written to
+    ``residuals.csv`` as inputs for ``robocal compensate fit``.
 
     Uncertainty: the final calibration's linearised parameter covariance
     (:mod:`robocal.calibrate.uncertainty`) gives every identified parameter a
@@ -295,6 +354,23 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
                                   need_run=(split == "grouped" or session_offsets), run_from=run_from,
                                   unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3))
+    cond = read_conditions(data, payload_col=payload_col, temperature_col=temperature_col, columns=columns,
+                           n=len(q))
+    if cond and not (calibrator_kw.get("compliance") or calibrator_kw.get("thermal")):
+        what = " and ".join(f"--{k.replace('_kg', '')}-col" for k in cond)
+        raise DataError(f"{what} given but no physics asked for: add compliance=True (--compliance) for a payload "
+                        "column, thermal=True (--thermal) for a temperature column, or drop the column option.")
+    if calibrator_kw.get("thermal") and "temperature" not in cond:
+        raise DataError("thermal=True (--thermal) needs a temperature per sample: name its column with "
+                        "temperature_col (--temperature-col).")
+
+    if cond and register_first is not None:
+        raise DataError("register_first with payload or temperature columns is not supported yet; score the "
+                        "physics model without --register-first.")
+
+    def at(idx):
+        return {k: v[idx] for k, v in cond.items()}
+
     t0 = time.perf_counter()
     kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
               progress=progress, **calibrator_kw)
@@ -313,7 +389,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     folds = _folds(split, len(q), run, seed)
     before, after = [], []
     for tr, te in folds:
-        g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr])
+        g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr], **at(tr))
         grp = None if run is None else run[te]
         if register_first is not None:
             from .geometric import new_session_residuals
@@ -323,8 +399,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
             after.append(r)
             continue
         before.append(y[te] - g.predict_nominal(q[te], grp))
-        after.append(g.residuals(q[te], y[te], grp))
-    final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run)
+        after.append(g.residuals(q[te], y[te], grp, **at(te)))
+    final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run, **cond)
     n_f = len(folds)
     split_desc = {"random": "random 80/20 (held out)", "grouped": f"grouped {n_f}-fold by run (held out, mean over folds)",
                   "none": "none: in-sample (optimistic)"}[split]
@@ -335,7 +411,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     keys = ("rmse", "std", "max", "mean")
     table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
              {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
-    res_final = final.residuals(q, y, run)
+    res_final = final.residuals(q, y, run, **cond)
     has_dh = hasattr(final.robot_nominal_, "dh")
     prow = parameter_rows(final)
     unc = final.uncertainty_
@@ -375,8 +451,9 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link, "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
                    "unit_check": unit_check, "register_first": register_first, "bootstrap": int(bootstrap),
-                   "bootstrap_runs": bool(bootstrap_runs),
-                   **{k: v for k, v in calibrator_kw.items()},
+                   "bootstrap_runs": bool(bootstrap_runs), "payload_col": payload_col,
+                   "temperature_col": temperature_col,
+                   **{k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
         "nominal_definition": "nominal geometry with only the measurement setup (instrument frame and tool offset, "
@@ -384,11 +461,15 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "identified": final.identified_, "fixed": final.fixed_, "condition_number": final.condition_number_,
         "implausible": list(getattr(final, "implausible_", [])),
         "errors": final.errors_, "extras": final.extras_, "train_rmse_all_samples_mm": final.train_rmse_,
+        "physics": {"parameters": final.physical_, "units": "compliance urad/(N m) (prismatic um/N), mass kg, "
+                    "thermal ppm/K", "fixed": [f for f in final.fixed_ if f.startswith(("compliance_", "mass_",
+                                                                                        "thermal_"))]}
+                   if final.has_physics else None,
         "uncertainty": uncertainty, "parameters": prow,
         "time_s": time.perf_counter() - t0, "table": table,
         "files": {k: str(v) for k, v in files.items()},
     }
-    iso = _iso9283_of(data, columns, final, q, y, measurement)
+    iso = _iso9283_of(data, columns, final, q, y, measurement, cond)
     if iso is not None:
         results["iso9283"] = iso
     final.save(files["calibration"])
@@ -396,7 +477,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         rows = final.dh_table()
         _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
     _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
-    header, table_rows = residual_table(rb, q, y, res_final, run)
+    header, table_rows = residual_table(rb, q, y, res_final, run, cond)
     _write_csv(files["residuals"], header, table_rows)
     fold_note = "" if n_f == 1 else f", all {n_f} folds' test points"
     plot_point_errors({"nominal": _point_errors(np.concatenate(before)), "calibrated": _point_errors(np.concatenate(after))},
@@ -407,7 +488,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     return results
 
 
-def _iso9283_of(data, columns, cal, q, y, measurement: str) -> dict | None:
+def _iso9283_of(data, columns, cal, q, y, measurement: str, cond=None) -> dict | None:
     """ISO 9283 pose accuracy and repeatability when the file has repeats (a ``pose`` column), else None.
 
     The attained positions are the measured ones; the commanded position of each pose is where the
@@ -432,7 +513,7 @@ def _iso9283_of(data, columns, cal, q, y, measurement: str) -> dict | None:
     labels = lab.astype(str).to_numpy()[keep]
     attained = np.asarray(y, float)[keep, :3]
     before = np.asarray(cal.predict_nominal(q[keep]), float)[:, :3]
-    after = np.asarray(cal.predict(q[keep]), float)[:, :3]
+    after = np.asarray(cal.predict(q[keep], **{k: v[keep] for k, v in (cond or {}).items()}), float)[:, :3]
     return {"definition": "ISO 9283 AP / RP per commanded pose (file column 'pose'); attained = measured, commanded = "
                           "the nominal model's (before) and the calibrated model's (after) position of the pose, "
                           "in-sample; rows whose pose is measured once are left out", "before": iso9283(before, attained, labels, distance_pairs="none"),
@@ -574,7 +655,7 @@ def predict_compensator(model_dir, data, *, out="results/predicted.csv", angle_u
 
 def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibration=None, out="results/corrected.csv",
                      angle_unit: str = "deg", tol: float = 1e-3, columns: Mapping[str, str] | None = None,
-                     unit_check: bool = True) -> dict:
+                     unit_check: bool = True, payload_kg: float | None = None) -> dict:
     """Corrected joint commands for target configurations (compensator of position errors from q).
 
     Each target row holds the nominal command ``q1..qn``; its target tool
@@ -588,6 +669,10 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     calibration : str or Path, optional
         A ``calibration.json`` from ``robocal calibrate``; its calibrated
         robot is the model (default: the nominal catalog robot).
+    payload_kg : float, optional
+        Payload of the motion, kg, for a calibration with joint compliance
+        (its deflection is then inside the correction); default the
+        calibration's fixed payload.
     """
     from .. import robots
 
@@ -599,8 +684,17 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     if calibration is not None:
         from .geometric import load_calibration
 
-        rb = load_calibration(calibration).robot_
+        cal = load_calibration(calibration)
+        rb = cal.robot_
+        if hasattr(rb, "at"):  # a physical model: its conditions (payload) must be known for every target
+            rb = rb.at(payload_kg=payload_kg)
+            rb._conditions_for(1)
+        elif payload_kg is not None:
+            raise DataError(f"--payload-kg was given but {calibration} models no joint compliance; drop it or "
+                            "calibrate with --compliance.")
     else:
+        if payload_kg is not None:
+            raise DataError("--payload-kg needs a calibration with joint compliance (--calibration).")
         rb = robots.get(robot)
         _require_serial(rb, robot)
     qcols = [f"q{i + 1}" for i in range(rb.n_joints)]

@@ -426,7 +426,8 @@ def _nominal_residuals(cal, q: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, n
     before = np.asarray(meas.difference(meas.check_y(yr[:, 0] if yr.shape[1] == 1 else yr, len(qr), "y"), pred), float)
     if before.shape[1] == 6:
         before[:, 3:] = np.rad2deg(before[:, 3:])
-    return before, np.asarray(cal.robot_.position(qr), float).reshape(len(qr), 3)
+    rb = cal.robot_.geometric() if hasattr(cal.robot_, "geometric") else cal.robot_  # tool points to plot: the
+    return before, np.asarray(rb.position(qr), float).reshape(len(qr), 3)  # kinematic model (no payload needed)
 
 
 # ---------------------------------------------------------------------- figures (matplotlib, no pyplot state)
