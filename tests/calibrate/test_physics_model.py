@@ -226,3 +226,21 @@ def test_bad_payload_and_temperature_values_name_the_rows(irb):
     with pytest.raises(DataError, match="link masses"):
         GeometricCalibrator(irb.replace(), measurement="base_position", compliance=True, payload_kg=1.0).fit(q, y) \
             if getattr(irb, "inertials", None) is None else (_ for _ in ()).throw(DataError("link masses"))
+
+
+def test_chain_parameterization_reads_the_masses_in_the_robots_own_frames(irb):
+    """A DH robot fitted on the general chain (pose data, URDF-style errors) keeps the DH-frame centres of mass."""
+    tw = make_twin(irb, compliance=1e-5, payload_kg=3.0, seed=0)
+    q = sample_joints(irb, 250, seed=1, margin=0.05)
+    y = tw.measure(q, seed=2)
+    qt = sample_joints(irb, 200, seed=3, margin=0.05)
+    ine = segment_inertials(irb, tw.link_mass_kg)
+    pred = {}
+    for par in ("dh", "chain"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", IdentifiabilityWarning)
+            c = GeometricCalibrator(irb, measurement="position", parameterization=par, compliance=True, payload_kg=3.0,
+                                    link_masses=ine).fit(q, y)
+        pred[par] = c.predict(qt, payload_kg=10.0)
+        assert _rmse(tw.true_values(qt, payload_kg=10.0) - pred[par]) < 0.02, par
+    assert _rmse(pred["dh"] - pred["chain"]) < 0.005

@@ -654,9 +654,16 @@ class GeometricCalibrator(BaseEstimator):
                                 "link_masses=<(n,) kg or (n, 4) kg + centre of mass in mm> or add 'mass' and 'com' "
                                 "to each joint of the robot file (a URDF's <inertial> is read).")
             masses = np.zeros(n)
+        # the torques are evaluated on the robot as given, so that the centres of mass are read in its frames
+        # (DH frames for a SerialRobot, even when the fit runs on the general chain)
+        from ..kinematics.chain import Chain
+        from ..kinematics.chain_robot import as_chain_robot
+
+        given = as_chain_robot(self.robot) if isinstance(self.robot, Chain) else self.robot
         return PhysicsRobot(robot, masses, compliance=joints, thermal=bool(self.thermal),
                             refine_masses=bool(self.refine_masses) and bool(joints), payload_kg=self.payload_kg,
-                            payload_com=self.payload_com, reference_temperature=float(self.reference_temperature))
+                            payload_com=self.payload_com, reference_temperature=float(self.reference_temperature),
+                            _nominal=given)
 
     def _bound(self, robot, M: int, payload_kg=None, temperature=None, payload_com=None):
         """``robot`` under the conditions of M samples (a robot without physics is returned as is)."""
