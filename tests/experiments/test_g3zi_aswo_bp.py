@@ -85,6 +85,19 @@ def test_config_is_the_experiment_contract_and_validates():
         G3ziConfig(init_pop=4)
     with pytest.raises(UnknownNameError, match="activation"):
         G3ziConfig(activation="swish")
+    # the twin's structure: 7 centre-of-mass fractions in [0, 1], a 3-D drill centre, backlash >= 0
+    with pytest.raises(ParameterError, match="com_fraction"):
+        G3ziConfig(com_fraction=(0.5,) * 6)
+    with pytest.raises(ParameterError, match=r"com_fraction.*\[0, 1\]"):
+        G3ziConfig(com_fraction=(0.5,) * 6 + (1.2,))
+    with pytest.raises(ParameterError, match="payload_com_mm"):
+        G3ziConfig(payload_com_mm=(0.0, 0.0))
+    with pytest.raises(ParameterError, match="payload_com_mm"):
+        G3ziConfig(payload_com_mm=(0.0, float("nan"), 0.0))
+    with pytest.raises(ParameterError, match="backlash_rad"):
+        G3ziConfig(backlash_rad=-1e-4)
+    # the defaults are a structure the model does not share
+    assert set(CFG.com_fraction) != {0.5} and np.any(CFG.payload_com_mm) and CFG.backlash_rad > 0
     # the old call style (an output folder first) is refused with the fix
     with pytest.raises(ParameterError, match="G3ziConfig"):
         run("/tmp/never_written")
@@ -121,7 +134,7 @@ def test_non_default_init_method_runs_and_writes_every_file(tmp_path, capsys):
     assert m["init"] == "ooa" and np.isfinite(m["mean"])
     assert res["quick"] is False and res["config"] == cfg.to_dict()
     # the one landing-statistics record (robocal.report.landing_stats): Euclidean landing error, mm
-    for k in ("before", "calibrated_ik", "bp", "ooa_bp", "aswo_bp"):
+    for k in ("before", "calibrated_ik", "calibrated_compliance_ik", "bp", "ooa_bp", "aswo_bp"):
         st = res["methods"][k]
         assert st["rmse"] == pytest.approx(np.sqrt(st["mean"] ** 2 + st["std"] ** 2))
         assert 0 < st["std"] < st["max"] and st["n"] == res["data"]["n_test"]
@@ -174,10 +187,11 @@ def test_quick_run_writes_files_and_summary(quick_run):
         assert (out / name).stat().st_size > 0
     s = json.loads((out / "results.json").read_text())["summary"]
     for k in ("before_mean_error_mm", "aswo_bp_mean_error_mm", "bp_mean_error_mm", "swo_bp_mean_error_mm",
-              "calibrated_ik_mean_error_mm", "aswo_bp_reduction_x_pct", "aswo_bp_reduction_y_pct",
-              "aswo_bp_reduction_z_pct"):
+              "calibrated_ik_mean_error_mm", "calibrated_compliance_ik_mean_error_mm", "aswo_bp_reduction_x_pct",
+              "aswo_bp_reduction_y_pct", "aswo_bp_reduction_z_pct"):
         assert isinstance(s[k], float) and np.isfinite(s[k]), k
-    assert "ASWO-BP" in (out / "tables.md").read_text() and "paper" in (out / "tables.md").read_text()
+    text = (out / "tables.md").read_text()
+    assert "ASWO-BP" in text and "paper" in text and "calibrated-model IK with compliance" in text
     on_disk = json.loads((out / "results.json").read_text())
     assert on_disk["quick"] is True and Config.from_dict(on_disk["config"]) == Config.quick(0)
 
@@ -200,6 +214,60 @@ def test_quick_run_is_physically_sane(quick_run):
     assert m["aswo_bp"]["init_mse_after"] <= m["aswo_bp"]["init_mse_before"]
 
 
+def test_quick_twin_has_its_own_structure(quick_run):
+    """The twin was built with the config's centres of mass, drill centre and backlash (not the model's)."""
+    _, res = quick_run
+    tw, c = res["twin"], res["config"]
+    np.testing.assert_allclose(tw["com_fraction"], c["com_fraction"])
+    np.testing.assert_allclose(tw["payload_com_mm"], c["payload_com_mm"])
+    rev = np.array([t == "R" for t in ROB.joint_types])
+    np.testing.assert_allclose(np.asarray(tw["backlash_rad"])[rev], c["backlash_rad"])
+    np.testing.assert_allclose(np.asarray(tw["backlash_rad"])[~rev], 0.0)
+    assert any(abs(f - 0.5) > 0.05 for f in tw["com_fraction"]) and np.linalg.norm(tw["payload_com_mm"]) > 100
+
+
+def test_quick_compliance_model_beats_geometry_and_finds_the_boom_compliance(quick_run):
+    _, res = quick_run
+    s, m = res["summary"], res["methods"]
+    geo, cc = m["calibrated_ik"], m["calibrated_compliance_ik"]
+    # modelling the deflection removes most of what geometry alone leaves (quick: 3.2 -> 0.35 mm)
+    assert s["calibrated_compliance_ik_mean_error_mm"] < 0.3 * s["calibrated_ik_mean_error_mm"]
+    assert cc["max"] < geo["max"] and s["calibrated_compliance_ik_mean_error_mm"] < 2.0
+    for ax in "xyz":
+        assert cc["axis"][ax]["mean_abs"] < geo["axis"][ax]["mean_abs"]
+    # the forward model: near the noise floor on measurements (1 mm per axis -> sqrt(3) mm), well under
+    # the geometric model against the noise-free truth
+    assert cc["forward_model_test_rmse_mm"] < 0.6 * geo["forward_model_test_rmse_mm"]
+    assert cc["forward_model_test_rmse_true_mm"] < 0.25 * geo["forward_model_test_rmse_true_mm"]
+    # the IK inverted the deflected model: at every reached target the model lands on the target
+    assert cc["ik_converged"] >= 0.95 * res["data"]["n_test"]
+    assert cc["ik_model_residual_max_mm"] < 0.01
+    # one compliance per revolute joint; the vertical first axis carries no gravity torque and is fixed
+    assert set(cc["compliance_urad_per_nm"]) == {"compliance_j1", "compliance_j2", "compliance_j4",
+                                                "compliance_j5", "compliance_j6"}
+    assert "compliance_j1" in cc["fixed"] and cc["compliance_urad_per_nm"]["compliance_j1"] == 0.0
+    assert cc["n_identified"] == geo["n_identified"] + 4
+    # the main boom joint (largest torque) is identified within 25 % of the twin's despite the wrong centres
+    k2, t2 = cc["compliance_urad_per_nm"]["compliance_j2"], cc["twin_compliance_urad_per_nm"]["compliance_j2"]
+    assert t2 == pytest.approx(0.06) and abs(k2 - t2) < 0.25 * t2
+    assert all(v >= 0.0 for v in cc["compliance_urad_per_nm"].values())
+
+
+def test_branch_ik_inverts_a_physics_robot():
+    """branch_ik on a PhysicsRobot lands the deflected model on the target (not the undeflected geometry)."""
+    from robocal.calibrate import PhysicsRobot, segment_inertials
+
+    rb = PhysicsRobot(ROB, segment_inertials(ROB, CFG.link_mass_kg), compliance=[0, 1, 3, 4, 5], payload_kg=400.0,
+                      payload_com=[120.0, 0.0, -800.0], params=[0.06] * 5)  # 0-based joints, urad / (N m)
+    q = branch_joints(BR, 40, seed=5)
+    p = rb.position(q)
+    assert np.linalg.norm(p - ROB.position(q), axis=1).mean() > 10.0  # the deflection is tens of mm
+    qi, ok = branch_ik(rb, p, BR, q[:, :3].mean(0), max_iter=60)
+    assert ok.all()
+    np.testing.assert_allclose(rb.position(qi), p, atol=1e-2)
+    np.testing.assert_allclose(qi, q, atol=1e-3)
+
+
 def test_same_seed_same_summary(quick_run, tmp_path):
     _, res = quick_run
     again = run(Config.quick(0), tmp_path)
@@ -213,3 +281,6 @@ def test_full_size_run(tmp_path):
     cfg = G3ziConfig() if FULL else G3ziConfig(n_samples=1000, init_iter=50)
     s = run(cfg, tmp_path)["summary"]
     assert s["aswo_bp_mean_error_mm"] < 0.5 * s["before_mean_error_mm"]
+    # the issue's target: calibrated-model IK with compliance lands within 2.0 mm on average
+    assert s["calibrated_compliance_ik_mean_error_mm"] <= 2.0
+    assert s["calibrated_compliance_ik_mean_error_mm"] < 0.5 * s["calibrated_ik_mean_error_mm"]

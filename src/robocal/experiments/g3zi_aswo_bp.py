@@ -6,7 +6,11 @@ Pipeline (seed 003, sections 2, 4 and 5):
    theta5, theta6, d7) in a digital twin (:func:`robocal.simulate.make_twin`)
    with drawn DH errors and a gravity deflection: every revolute joint yields
    by ``compliance * gravity torque`` of point link masses and a drill
-   payload, so the error grows with reach and is largest in z.
+   payload, so the error grows with reach and is largest in z. The twin's
+   structure is not the model's: each link's point mass sits at
+   ``com_fraction`` of its segment (not the middle), the drill's centre of
+   mass is ``payload_com_mm`` off the tool point, and every revolute joint has
+   ``backlash_rad`` of lost motion (``INTERPRETATION["twin_structure"]``).
 2. Data set (seed: 3095 samples, 85 % train / 15 % test): joint values drawn
    by Latin hypercube (:func:`robocal.simulate.sample_joints`) on one
    redundancy branch (see ``INTERPRETATION["branch"]``), measured actual
@@ -16,6 +20,13 @@ Pipeline (seed 003, sections 2, 4 and 5):
    training measurements; its inverse (:func:`robocal.calibrate.ik.branch_ik`, batched damped
    Newton on the sampled redundancy branch, of the calibrated model) is the
    model-based baseline; the same IK on the nominal model is "before".
+   The same calibrator with joint compliance (``compliance=`` the revolute
+   joints, the link masses at their segment middles by
+   :func:`robocal.calibrate.segment_inertials`, the drill's mass and centre of
+   mass as a user knows them from the drill's data sheet) identifies the
+   compliances jointly with the DH errors; the same IK on its
+   :class:`robocal.calibrate.PhysicsRobot` (whose positions include the
+   deflection) is "calibrated-model IK with compliance".
 4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
    actual* end position to the 7 joint values, with random (Xavier) initial
    weights (BP), or initial weights chosen by GA, PSO, SWO or ASWO at the
@@ -126,9 +137,34 @@ INTERPRETATION = {
     "calibrated_ik": "the same IK on the geometrically calibrated model (DH errors identified by LM from the "
                      "training measurements); it removes geometric error but not the configuration-dependent "
                      "gravity deflection beyond what DH parameters can absorb",
+    "calibrated_compliance_ik": "the same IK on a model calibrated with joint compliance: GeometricCalibrator("
+                                "compliance=<the revolute joints 1, 2, 4, 5, 6>, link_masses=segment_inertials("
+                                "nominal, link_mass_kg), payload_kg, payload_com=payload_com_mm) identifies the DH "
+                                "errors and one compliance per revolute joint (urad / (N m)) together by LM from the "
+                                "same training measurements; the IK inverts the deflected model (its position "
+                                "includes the deflection; the Newton step uses the calibrated geometry's joint "
+                                "Jacobian at the commanded joints, the acceptance test the deflected position). The "
+                                "model knows the link masses but puts each at its segment's middle, and knows the "
+                                "drill's mass and centre of mass; it has no backlash.",
+    "twin_structure": "the twin does not share the model's structure: link point masses at com_fraction of each "
+                      "segment from joint frame i-1 to frame i (default 0.5, 0.4, 0.6, 0.35, 0.5, 0.6, 0.4, fixed "
+                      "before measuring; the model assumes 0.5 and, for the telescopes, the middle of the retracted "
+                      "segment), the drill's centre of mass payload_com_mm off the tool point in the flange frame "
+                      "(default 120 mm beside the feed axis and 800 mm back along it; the model is told the same), "
+                      "and backlash_rad of full backlash on every revolute joint (default 1e-4 rad: a hydraulic "
+                      "boom has no gear trains; its lost motion is the clearance of the pivot pins and cylinder "
+                      "eyes, about 0.1 mm over the ~1 m lever between a pivot and its cylinder pin). The joint "
+                      "settles to the side its gravity torque pushes it, so backlash is a constant offset (absorbed "
+                      "by the DH offsets) except where the torque changes sign over the workspace (joint 6 and, "
+                      "rarely, joint 5 on the sampled branch).",
     "evaluation": "targets are the true positions of the held-out configurations (reachable by construction); "
                   "the landing point is the noise-free true position of the commanded joints",
 }
+
+
+def _is_real(v) -> bool:
+    """A finite real number (not a bool)."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and bool(np.isfinite(v))
 
 
 @dataclass(frozen=True)
@@ -152,7 +188,24 @@ class G3ziConfig(ExperimentConfig):
     link_mass_kg : tuple of 7 floats
         Point mass of each link, kg.
     payload_kg : float
-        Rock drill at the tool point, kg.
+        Rock drill, kg.
+    com_fraction : tuple of 7 floats
+        Twin only: where each link's point mass sits on the segment from DH
+        frame i-1 to frame i (0 = at frame i-1, 1 = at frame i). The model puts
+        every mass at the middle of its DH segment
+        (:func:`robocal.calibrate.segment_inertials`), so any value but 0.5 is
+        structure the model does not share. The default pattern was fixed
+        before any measurement.
+    payload_com_mm : tuple of 3 floats
+        The drill's centre of mass relative to the tool point, in the flange
+        (DH frame 7) frame, mm: default 120 mm off the feed axis (x) and 800 mm
+        back along it (-z). Twin and compliance model both use it (a user knows
+        it from the drill's data sheet).
+    backlash_rad : float
+        Twin only: full backlash of every revolute joint, rad (default 1e-4:
+        pin clearance of about 0.1 mm over a ~1 m cylinder lever; a hydraulic
+        boom has no gear trains). Each joint settles to the side its gravity
+        torque pushes it. The models have no backlash.
     noise_mm : float
         Measurement noise per coordinate (total station), mm.
     theta6_0_deg, k6 : float
@@ -196,6 +249,9 @@ class G3ziConfig(ExperimentConfig):
     compliance: float = 6e-8
     link_mass_kg: tuple[float, ...] = (1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0)
     payload_kg: float = 400.0
+    com_fraction: tuple[float, ...] = (0.5, 0.4, 0.6, 0.35, 0.5, 0.6, 0.4)
+    payload_com_mm: tuple[float, ...] = (120.0, 0.0, -800.0)
+    backlash_rad: float = 1e-4
     noise_mm: float = 1.0
     theta6_0_deg: float = 20.0
     k6: float = 0.3
@@ -219,10 +275,14 @@ class G3ziConfig(ExperimentConfig):
         "test_size": [Interval(float, 0.0, 0.5, closed="neither")],
         "val_fraction": [Interval(float, 0.0, 0.5, closed="left")],
         **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg",
-                                                     "noise_mm", "init_bound")},
+                                                     "noise_mm", "init_bound", "backlash_rad")},
         "link_mass_kg": [Satisfies(lambda v: len(v) == 7 and all(
             isinstance(m, (int, float, np.integer, np.floating)) and not isinstance(m, bool) and np.isfinite(m)
             and m >= 0 for m in v), "a tuple of 7 finite masses >= 0 (kg), one per joint")],
+        "com_fraction": [Satisfies(lambda v: len(v) == 7 and all(_is_real(f) and 0.0 <= f <= 1.0 for f in v),
+                                   "a tuple of 7 fractions in [0, 1], one per link (0.5 = the segment's middle)")],
+        "payload_com_mm": [Satisfies(lambda v: len(v) == 3 and all(_is_real(c) for c in v),
+                                     "a tuple of 3 finite coordinates (x, y, z) in mm, flange frame")],
         "hidden": [Satisfies(lambda v: len(v) > 0 and all(
             isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
             "a non-empty tuple of positive integer widths, e.g. hidden=(22, 18) (the seed's layers)")],
@@ -315,7 +375,7 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     dict
         The results (also in ``results.json``); ``summary`` is a flat dict of floats.
     """
-    from ..calibrate import GeometricCalibrator
+    from ..calibrate import GeometricCalibrator, segment_inertials
     from ..nn import n_weights
     from ..robots import get
     from ..simulate import make_twin
@@ -330,12 +390,17 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     s_twin, s_data, s_split, s_noise, s_net = (int(v) for v in root.integers(0, 2**31 - 1, 5))
     robot = get("g3zi")
     comp = np.where(robot.revolute, cfg.compliance, 0.0)
+    # the twin's structure differs from the models' (INTERPRETATION["twin_structure"])
+    structure = dict(link_mass_kg=np.asarray(cfg.link_mass_kg, float), payload_kg=cfg.payload_kg,
+                     com_fraction=np.asarray(cfg.com_fraction, float),
+                     payload_com_mm=np.asarray(cfg.payload_com_mm, float),
+                     backlash=np.where(robot.revolute, cfg.backlash_rad, 0.0))
     twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
-                     compliance=comp, link_mass_kg=np.asarray(cfg.link_mass_kg, float), payload_kg=cfg.payload_kg,
-                     noise_mm=cfg.noise_mm, seed=s_twin)
+                     compliance=comp, noise_mm=cfg.noise_mm, seed=s_twin, **structure)
     nominal = twin.nominal
+    # the same arm without compliance (same DH errors and backlash): twin - rigid = the gravity deflection
     rigid = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
-                      compliance=0.0, noise_mm=0.0, seed=s_twin)
+                      compliance=0.0, noise_mm=0.0, seed=s_twin, **structure)
 
     # ---- data set ---------------------------------------------------------------------------
     branch = g3zi_branch(nominal, theta6_0_deg=cfg.theta6_0_deg, k6=cfg.k6)
@@ -382,15 +447,34 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
                                   max_iter=100).fit(q[trall], p_meas[trall])
     q_cal, ok_cal = branch_ik(cal.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
     errs["calibrated_ik"] = twin.base_frame_positions(q_cal) - targets
-    cal_resid = p_meas[te] - cal.predict(q[te])
     methods["calibrated_ik"] = {**landing_stats(errs["calibrated_ik"], before=errs["before"]),
-                                "ik_converged": int(ok_cal.sum()),
-                                "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum(cal_resid**2, 1)))),
-                                "forward_model_train_rmse_mm": float(cal.train_rmse_),
-                                "n_identified": len(cal.identified_)}
+                                **_model_record(cal, q_cal, ok_cal, targets, q[te], p_meas[te], p_true[te])}
     timings["calibration_ik_s"] = time.perf_counter() - t0
     rep.log(f"calibrated-model IK: mean |e| = {np.abs(errs['calibrated_ik']).mean(0).round(2).tolist()} mm "
         f"(forward model held-out RMSE {methods['calibrated_ik']['forward_model_test_rmse_mm']:.1f} mm)")
+
+    # ---- the same with joint compliance: masses at the segment middles, the drill as the user knows it ----
+    t0 = time.perf_counter()
+    compliant = [j + 1 for j in np.flatnonzero(nominal.revolute)]  # 1-based: the revolute joints
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)  # compliance_j1 (vertical axis) is fixed, named
+        cal_c = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh", max_iter=100,
+                                    compliance=compliant, link_masses=segment_inertials(nominal, cfg.link_mass_kg),
+                                    payload_kg=cfg.payload_kg,
+                                    payload_com=np.asarray(cfg.payload_com_mm, float)).fit(q[trall], p_meas[trall])
+    # the fitted PhysicsRobot carries the fixed payload: its position includes the deflection
+    q_cc, ok_cc = branch_ik(cal_c.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
+    errs["calibrated_compliance_ik"] = twin.base_frame_positions(q_cc) - targets
+    twin_c = {f"compliance_j{j}": float(twin.compliance[j - 1] * 1e6) for j in compliant}
+    methods["calibrated_compliance_ik"] = {
+        **landing_stats(errs["calibrated_compliance_ik"], before=errs["before"]),
+        **_model_record(cal_c, q_cc, ok_cc, targets, q[te], p_meas[te], p_true[te]),
+        "compliance_urad_per_nm": dict(cal_c.physical_), "twin_compliance_urad_per_nm": twin_c,
+        "fixed": list(cal_c.fixed_)}
+    timings["calibration_compliance_ik_s"] = time.perf_counter() - t0
+    rep.log(f"calibrated-model IK with compliance: mean |e| = "
+            f"{np.abs(errs['calibrated_compliance_ik']).mean(0).round(2).tolist()} mm (forward model held-out RMSE "
+            f"{methods['calibrated_compliance_ik']['forward_model_test_rmse_mm']:.2f} mm)")
 
     # ---- networks ----------------------------------------------------------------------------
     # query attitude at the held-out targets: none (position), the target's own true attitude (pose: full-pose
@@ -445,6 +529,7 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     summary: dict[str, float] = {
         "before_mean_error_mm": methods["before"]["mean"],
         "calibrated_ik_mean_error_mm": methods["calibrated_ik"]["mean"],
+        "calibrated_compliance_ik_mean_error_mm": methods["calibrated_compliance_ik"]["mean"],
         "bp_mean_error_mm": methods["bp"]["mean"],
         "swo_bp_mean_error_mm": methods["swo_bp"]["mean"],
         "aswo_bp_mean_error_mm": methods["aswo_bp"]["mean"],
@@ -454,7 +539,7 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     for ax in "xyz":
         summary[f"before_mean_abs_{ax}_mm"] = methods["before"]["axis"][ax]["mean_abs"]
         summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["axis"][ax]["mean_abs"]
-        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik"):
+        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik", "calibrated_compliance_ik"):
             summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
     bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
     for name in bp_names[1:]:
@@ -498,6 +583,24 @@ _INPUT_NOTE = {
 }
 
 
+def _model_record(cal, q_ik, ok, targets, q_test, p_meas_test, p_true_test) -> dict:
+    """IK and forward-model figures of a fitted calibrator (mm).
+
+    ``ik_model_residual_max_mm``: the largest |model position of the IK
+    solution - target| over the targets the IK reached (the IK inverted the
+    model it was given, deflection included); ``forward_model_test_rmse_mm``:
+    Euclidean RMSE of the held-out measurements (noise included) minus the
+    model's prediction; ``..._true_mm`` the same against the noise-free positions.
+    """
+    res = np.linalg.norm(cal.robot_.position(q_ik) - targets, axis=1)
+    pred = cal.predict(q_test)
+    return {"ik_converged": int(ok.sum()),
+            "ik_model_residual_max_mm": float(res[ok].max()) if ok.any() else float("nan"),
+            "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum((p_meas_test - pred) ** 2, 1)))),
+            "forward_model_test_rmse_true_mm": float(np.sqrt(np.mean(np.sum((p_true_test - pred) ** 2, 1)))),
+            "forward_model_train_rmse_mm": float(cal.train_rmse_), "n_identified": len(cal.identified_)}
+
+
 def _measured_attitude(R: np.ndarray, sigma_rad: float, rng: np.random.Generator) -> np.ndarray:
     """Attitudes as an instrument measures them: ``R @ exp([w]x)``, ``w ~ N(0, sigma_rad^2 I3)``; (M, 3, 3)."""
     from scipy.spatial.transform import Rotation
@@ -514,6 +617,7 @@ def _label(k: str) -> str:
 
 
 _LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_ik": "calibrated-model IK",
+           "calibrated_compliance_ik": "calibrated-model IK with compliance",
            "bp": "BP (random init)", "swo_bp": "SWO-BP", "aswo_bp": "ASWO-BP", "ga_bp": "GA-BP", "pso_bp": "PSO-BP",
            "aswo_bp_theoretical": "ASWO-BP, theoretical positions as input"}
 
@@ -550,21 +654,43 @@ def _write_tables(out: Path, R: dict) -> None:
         t2.append({"model": f"paper: {_label(k)}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
                    "dX (mm)": f(p["dx_range_mm"]), "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
     d, s, c = R["data"], R["summary"], R["config"]
+    calib = [{"model": lab, "parameters identified": M[k]["n_identified"],
+              "train (measured)": M[k]["forward_model_train_rmse_mm"],
+              "held-out (measured)": M[k]["forward_model_test_rmse_mm"],
+              "held-out (true, noise-free)": M[k]["forward_model_test_rmse_true_mm"],
+              "IK: max model residual at reached targets": f"{M[k]['ik_model_residual_max_mm']:.1e}"}
+             for k, lab in (("calibrated_ik", "DH errors"), ("calibrated_compliance_ik", "DH errors + compliance"))]
     text = [f"# Seed 003: G3Zi hydraulic arm, ASWO-BP inverse kinematics (robocal {R['robocal_version']}, "
             f"seed {R['seed']}{', quick' if R['quick'] else ''})", "",
             f"Digital twin: DH errors +-{c['dh_error_mm']} mm / +-{c['dh_error_deg']} deg, joint compliance "
-            f"{c['compliance']:g} rad/(N m), payload {c['payload_kg']} kg, noise {c['noise_mm']} mm. Forward error "
+            f"{c['compliance']:g} rad/(N m) on the revolute joints, payload {c['payload_kg']} kg, noise "
+            f"{c['noise_mm']} mm. Structure the models do not share: link masses at "
+            f"{', '.join(f'{v:g}' for v in c['com_fraction'])} of each DH segment (models: 0.5), drill centre of "
+            f"mass ({', '.join(f'{v:g}' for v in c['payload_com_mm'])}) mm from the tool point (the compliance "
+            f"model is told it), backlash {c['backlash_rad']:g} rad on every revolute joint (models: none). "
+            f"Forward error "
             f"(true - nominal FK) mean |.| x, y, z = "
             + ", ".join(f"{v:.1f}" for v in d["forward_error_mean_abs_mm"].values())
-            + " mm, of which gravity deflection " + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
+            + " mm, of which gravity deflection (compliance) " + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
             + f" mm. Data: {d['n_samples']} samples, {d['n_train']} train / {d['n_val']} validation / "
             f"{d['n_test']} held-out targets. Compute time {s['time_s']:.1f} s.", "",
             f"**{R['network_input_note']}**", "",
             "## Positioning error at held-out targets (mm; reduction against nominal IK)", "",
             f"Nominal IK reached {R['methods']['before']['ik_converged']} of {d['n_test']} true target positions "
-            f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']} "
+            f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']}, with "
+            f"compliance {M['calibrated_compliance_ik']['ik_converged']} "
             "(the others end at the closest point the model allows).", "",
             markdown_table(rows, floatfmt=".2f"), "",
+            "## Calibrated forward models (held-out configurations, Euclidean RMSE, mm)", "",
+            markdown_table(calib, floatfmt=".3f"), "",
+            "Compliance identified jointly with the DH errors, urad / (N m) (twin: "
+            + ", ".join(f"{k[len('compliance_'):]} {v:g}" for k, v in
+                        M["calibrated_compliance_ik"]["twin_compliance_urad_per_nm"].items())
+            + "; fixed by the identifiability test: "
+            + (", ".join(k for k in M["calibrated_compliance_ik"]["fixed"] if k.startswith("compliance_")) or "none")
+            + "): "
+            + ", ".join(f"{k[len('compliance_'):]} {v:.4f}" for k, v in
+                        M["calibrated_compliance_ik"]["compliance_urad_per_nm"].items()) + ".", "",
             f"## Table 2 analogue: joint and position error ranges on the held-out set "
             f"({M['aswo_bp']['n_inputs']}-{'-'.join(str(h) for h in c['hidden'])}-7 network, "
             f"{M['aswo_bp']['n_weights']} weights; paper 12-22-18-7, 833)", "",
@@ -597,7 +723,7 @@ def _write_figures(out: Path, R: dict, errs: dict) -> None:
     n = min(55, len(errs["before"]))
     i = np.arange(1, n + 1)
     for j, ax in enumerate(axs):
-        for k, mk in (("before", "o"), ("calibrated_ik", "x"), ("aswo_bp", "*")):
+        for k, mk in (("before", "o"), ("calibrated_ik", "x"), ("calibrated_compliance_ik", "+"), ("aswo_bp", "*")):
             ax.plot(i, errs[k][:n, j], mk, ms=4, label=_label(k))
         ax.axhline(0, color="k", lw=0.6)
         ax.set_ylabel(f"{'XYZ'[j]} error (mm)"); ax.grid(alpha=0.3)
