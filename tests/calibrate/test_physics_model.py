@@ -223,9 +223,9 @@ def test_bad_payload_and_temperature_values_name_the_rows(irb):
     cal = GeometricCalibrator(irb, **kw).fit(q, y)  # no physics: a payload is refused, not ignored
     with pytest.raises(DataError, match="compliance"):
         cal.predict(q, payload_kg=3.0)
-    with pytest.raises(DataError, match="link masses"):
-        GeometricCalibrator(irb.replace(), measurement="base_position", compliance=True, payload_kg=1.0).fit(q, y) \
-            if getattr(irb, "inertials", None) is None else (_ for _ in ()).throw(DataError("link masses"))
+    with pytest.raises(DataError, match="link masses"):  # a robot file without inertials
+        GeometricCalibrator(irb.replace(inertials=None), measurement="base_position", compliance=True,
+                            payload_kg=1.0).fit(q, y)
 
 
 def test_chain_parameterization_reads_the_masses_in_the_robots_own_frames(irb):

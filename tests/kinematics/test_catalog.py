@@ -120,3 +120,38 @@ def test_describe_rows():
     assert by["g3zi"]["joints"] == "7 (RRPRRRP)"
     assert 600 < by["abb_irb120"]["reach_mm"] < 700  # 580 mm wrist reach + 72 mm flange
     assert 3400 < by["heavy6"]["reach_mm"] < 3800
+
+
+# link inertials: stated masses, centres at the DH segment middles
+MASSES = {
+    "abb_irb120": [6.0, 7.0, 5.0, 4.0, 2.0, 1.0],
+    "heavy6": [300.0, 250.0, 150.0, 40.0, 20.0, 10.0],
+    "g3zi": [1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0],
+}
+
+
+@pytest.mark.parametrize("name", list(MASSES))
+def test_catalog_inertials_are_the_stated_masses_at_segment_middles(name):
+    from robocal.calibrate import segment_inertials
+
+    r = robots.get(name)
+    np.testing.assert_array_equal(r.inertials[:, 0], MASSES[name])
+    np.testing.assert_allclose(r.inertials, segment_inertials(r, MASSES[name]), rtol=0, atol=1e-9)
+    assert "segment middles" in r.description and "segment middles" in r.source
+    # the centre of link 2 (upper arm / boom base) is the middle between the origins of DH frames 1 and 2, in frame 2
+    T1 = r.replace(dh=r.dh[:1], joint_types=r.joint_types[:1], limits=r.limits[:1]).fk(np.zeros(1))
+    T2 = r.replace(dh=r.dh[:2], joint_types=r.joint_types[:2], limits=r.limits[:2]).fk(np.zeros(2))
+    mid = 0.5 * (T1[:3, 3] + T2[:3, 3])
+    np.testing.assert_allclose(T2[:3, :3] @ r.inertials[1, 1:] + T2[:3, 3], mid, atol=1e-9)
+
+
+def test_irb120_arm_weighs_25_kg_and_ur10_and_delta_carry_no_inertials():
+    assert robots.get("abb_irb120").inertials[:, 0].sum() == 25.0
+    assert robots.get("ur10").inertials is None
+    assert getattr(robots.get("delta"), "inertials", None) is None
+
+
+def test_g3zi_masses_are_the_experiments_default():
+    from robocal.experiments.g3zi_aswo_bp import Config
+
+    np.testing.assert_array_equal(robots.get("g3zi").inertials[:, 0], Config().link_mass_kg)

@@ -587,3 +587,146 @@ def test_serial_layout_matches_serial_robot_vector():
     assert lay.slice("tool") == slice(34, 37)
     assert lay.is_angle[lay.indices(["theta1", "alpha7", "base_rx"])].all()
     assert not lay.is_angle[lay.indices(["d1", "a7", "base_x", "tool_z"])].any()
+
+
+# ---------------------------------------------------------------------------
+# link inertials (mass kg, centre of mass mm in the frame moved by joint i)
+# ---------------------------------------------------------------------------
+
+
+def _inertials(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(0.5, 10.0, n), rng.normal(0.0, 80.0, (n, 3))])
+
+
+def _serial_variants():
+    out = {}
+    for name in SERIAL:
+        r = robots.get(name)
+        out[name] = r
+        if abs(r.dh[-1, 3]) < 1e-15:
+            out[name + "_mdh"] = r.to_mdh()
+    return out
+
+
+@pytest.mark.parametrize("name", list(_serial_variants()))
+def test_from_serial_moves_dh_centres_into_link_frames_with_equal_gravity_torques(name):
+    from robocal.calibrate.physics import gravity_torques
+    from robocal.kinematics.chain_robot import as_chain_robot
+
+    r = _serial_variants()[name]
+    r = r.replace(inertials=_inertials(r.n_joints, 5), tool=[10.0, -20.0, 30.0])
+    cr = as_chain_robot(r)
+    chain = Chain.from_serial(r)
+    np.testing.assert_array_equal(cr.inertials, chain.inertials)
+    np.testing.assert_array_equal(chain.inertials[:, 0], r.inertials[:, 0])  # masses unchanged
+    q = chain_q(chain, 200, np.random.default_rng(6))
+    t_serial = gravity_torques(r, q, r.inertials, 3.0, [5.0, 0.0, 20.0])
+    t_chain = gravity_torques(cr, q, cr.inertials, 3.0, [5.0, 0.0, 20.0])
+    assert np.abs(t_serial).max() > 10.0
+    np.testing.assert_allclose(t_chain, t_serial, rtol=0, atol=1e-9)
+    # DH-frame centres read as chain link-frame centres would be wrong: the conversion is doing work
+    assert np.abs(gravity_torques(cr, q, r.inertials, 3.0, [5.0, 0.0, 20.0]) - t_serial).max() > 0.1
+    np.testing.assert_array_equal(cr.chain.fk(q), Chain.from_serial(r.replace(inertials=None)).fk(q))
+
+
+def _is_joint(item):
+    if isinstance(item, tuple):
+        return isinstance(item[1], str)
+    return isinstance(item, dict) and ("joint" in item or item.get("type") in ("revolute", "prismatic"))
+
+
+def test_chain_centres_are_in_the_frame_right_after_each_joint_element():
+    """Gravity torques on a chain with inertials equal minus the gradient of the potential of centres placed by
+    independent prefix chains (the spec cut right after joint k, the centre as its tool point)."""
+    from robocal.calibrate.physics import gravity_torques
+    from robocal.kinematics.chain_robot import ChainRobot
+
+    spec = [
+        ("rz", "j1"), ("tz", 300.0),
+        {"type": "prismatic", "axis": [1, 0, 0], "joint": "slide", "offset": 50.0, "limits": [0, 500]},
+        ("ry", 0.3), ("rx", "j3", {"offset": -0.2}), ("tx", 100.0), ("ry", "j4"),
+        {"type": "revolute", "axis": [0, 0.6, 0.8], "joint": "tilt", "offset": 0.3}, ("tx", 40.0), ("rz", "j6"),
+    ]
+    ine = _inertials(6, 7)
+    chain = Chain.from_ets(spec, name="inert", tool=[10.0, 30.0, 80.0], inertials=ine)
+    np.testing.assert_array_equal(chain.inertials, ine)
+    cut = [k for k, it in enumerate(spec) if _is_joint(it)]
+    q = chain_q(chain, 30, np.random.default_rng(8))
+
+    def potential(qq):
+        V = np.zeros(len(qq))
+        for j, k in enumerate(cut):
+            x = Chain.from_ets(spec[:k + 1], tool=ine[j, 1:]).position(qq[:, :j + 1])
+            V += ine[j, 0] * 9.80665 * x[:, 2] * 1e-3
+        return V
+
+    h = 1e-6
+    fd = np.column_stack([(potential(q - h * e) - potential(q + h * e)) / (2 * h) for e in np.eye(6)])
+    tau = gravity_torques(ChainRobot(chain), q, chain.inertials)
+    assert np.abs(tau).max() > 5.0
+    np.testing.assert_allclose(tau, fd, atol=1e-6 * np.abs(tau).max())
+
+
+def test_chain_inertials_survive_errors_replace_dict_and_chain_robot():
+    from robocal.kinematics.chain_robot import ChainRobot, as_chain_robot
+
+    chain = Chain.from_serial(robots.get("heavy6").replace(inertials=_inertials(6, 9)))
+    e = np.random.default_rng(10).normal(0, 0.01, chain.n_params)
+    cr = ChainRobot(chain, e)
+    d = json.loads(json.dumps(chain.to_dict()))
+    for other in (chain.with_errors(e), chain.replace(base=np.eye(4)), Chain.from_dict(d), cr.calibrated_chain(),
+                  cr.from_param_vector(e * 2).chain, cr.replace(base=pose_to_matrix([1, 2, 3, 0, 0, 0.1])).chain,
+                  ChainRobot.from_dict(json.loads(json.dumps(cr.to_dict()))).chain):
+        np.testing.assert_array_equal(other.inertials, chain.inertials)
+    assert as_chain_robot(chain).inertials is chain.inertials
+    old = {k: v for k, v in d.items() if k != "inertials"}  # written before inertials existed
+    assert Chain.from_dict(old).inertials is None
+    assert "inertials" not in Chain.from_serial(robots.get("ur10")).to_dict()
+    assert ChainRobot(Chain.from_serial(robots.get("ur10"))).inertials is None
+    sub = chain.replace(origins=chain.origins[:4], axes=chain.axes[:4], joint_types="RRRR", offsets=chain.offsets[:4],
+                        limits=chain.limits[:4], joint_names=chain.joint_names[:4])
+    np.testing.assert_array_equal(sub.inertials, chain.inertials[:4])
+
+
+def test_from_dh_takes_dh_frame_inertials():
+    r = robots.get("abb_irb120").replace(inertials=_inertials(6, 11))
+    c = Chain.from_dh(r.dh, limits=r.limits, inertials=r.inertials, name="x")
+    np.testing.assert_allclose(c.inertials, Chain.from_serial(r).inertials, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad, err, match", [
+    (np.ones((6, 3)), ShapeError, r"shape \(6, 4\)"),
+    ([[1.0, 0, 0, 0]] * 3 + [[-0.1, 0, 0, 0]] + [[1.0, 0, 0, 0]] * 2, DataError, r"negative mass.*\[4\]"),
+    ([[1.0, 0, np.nan, 0]] + [[1.0, 0, 0, 0]] * 5, DataError, r"NaN or infinite.*\[1\]"),
+])
+def test_bad_chain_inertials_are_refused_naming_the_chain(bad, err, match):
+    with pytest.raises(err, match=match) as info:
+        Chain.from_serial(robots.get("abb_irb120")).replace(inertials=bad)
+    assert "abb_irb120" in str(info.value)
+    with pytest.raises(err, match=match):
+        Chain.from_ets([("rz", f"j{i}") for i in range(6)], name="six", inertials=bad)
+
+
+def test_transfer_inertials_between_models_of_one_arm():
+    from robocal.calibrate.export import fit_dh
+    from robocal.calibrate.physics import gravity_torques
+    from robocal.kinematics import transfer_inertials
+    from robocal.kinematics.chain_robot import ChainRobot
+
+    r = robots.get("g3zi").replace(inertials=_inertials(7, 12))
+    chain = Chain.from_serial(r)
+    # the generic transfer (frames compared at q = 0) agrees with from_serial's closed form
+    np.testing.assert_allclose(transfer_inertials(r.inertials, r, chain), chain.inertials, atol=1e-9)
+    # a calibrated chain re-fitted as a DH table: the same physics once the centres are moved (gravity is along -z
+    # of each robot's own base frame, and the fitted table's base frame is turned: rotate g into it)
+    cal = chain.with_errors(np.random.default_rng(13).normal(0, 0.002, chain.n_params))
+    for conv in ("dh", "mdh"):
+        d = fit_dh(cal, convention=conv, position_only=True)
+        ti = transfer_inertials(cal.inertials, cal, d)
+        g = np.linalg.solve(cal.base, d.base)[:3, :3].T @ np.array([0.0, 0.0, -9.80665])
+        q = chain_q(cal, 60, np.random.default_rng(14))
+        ref = gravity_torques(ChainRobot(cal), q, cal.inertials, 2.0)
+        np.testing.assert_allclose(gravity_torques(d, q, ti, 2.0, gravity=g), ref, rtol=0, atol=1e-8)
+    with pytest.raises(DataError, match="not models of the same arm"):
+        transfer_inertials(r.inertials, r, robots.get("g3zi").replace(dh=robots.get("g3zi").dh + 0.05))

@@ -298,3 +298,116 @@ def test_json_from_to_dict_reads(tmp_path):
 def test_shipped_files_are_package_data():
     files = sorted(Path(catalog_dir()).glob("*.yaml"))
     assert [f.stem for f in files] == sorted(catalog.names())
+
+
+# ---------------------------------------------------------------------------
+# link inertials in robot files (mass kg, com in the length unit)
+# ---------------------------------------------------------------------------
+
+
+def _inertials(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(0.5, 10.0, n), rng.normal(0.0, 80.0, (n, 3))])
+
+
+@pytest.mark.parametrize("name", ["abb_irb120", "g3zi", "heavy6"])
+def test_shipped_files_carry_the_catalog_inertials(name):
+    ref = catalog.get(name)
+    got = load_robot_file(catalog_file(name))
+    assert ref.inertials is not None
+    np.testing.assert_array_equal(got.inertials, ref.inertials)
+    assert "mass:" in catalog_file(name).read_text()
+    ch = load_robot_file(catalog_file(name), as_chain=True)  # as a chain: centres moved into its link frames
+    np.testing.assert_array_equal(ch.inertials, Chain.from_serial(ref).inertials)
+
+
+@pytest.mark.parametrize("fmt", ["yaml", "csv"])
+@pytest.mark.parametrize("length_unit", ["mm", "cm", "m"])
+def test_dh_inertials_round_trip(tmp_path, fmt, length_unit):
+    r = catalog.get("g3zi").replace(inertials=_inertials(7, 1))
+    p = save_robot_file(r, tmp_path / f"r.{fmt}", length_unit=length_unit)
+    text = p.read_text()
+    assert ("mass,com_x,com_y,com_z" in text) if fmt == "csv" else ("com: [" in text)
+    back = load_robot_file(p)
+    np.testing.assert_array_equal(back.inertials[:, 0], r.inertials[:, 0])
+    np.testing.assert_allclose(back.inertials[:, 1:], r.inertials[:, 1:], rtol=1e-15, atol=1e-12)
+    np.testing.assert_array_equal(back.dh, r.dh)
+    if length_unit == "m":  # the file holds metres: 1000x smaller numbers than the mm values
+        assert f"{r.inertials[0, 1] / 1000.0:.6f}"[:7] in text
+    # no inertials: no columns, no keys
+    plain = save_robot_file(catalog.get("ur10"), tmp_path / f"u.{fmt}", length_unit=length_unit)
+    assert "mass" not in plain.read_text() and load_robot_file(plain).inertials is None
+
+
+def test_ets_inertials_round_trip(tmp_path):
+    ch = Chain.from_serial(catalog.get("abb_irb120").replace(inertials=_inertials(6, 2)))
+    for lu in ("mm", "m"):
+        back = load_robot_file(save_robot_file(ch, tmp_path / f"c_{lu}.yaml", length_unit=lu))
+        assert isinstance(back, Chain)
+        np.testing.assert_allclose(back.inertials, ch.inertials, rtol=1e-15, atol=1e-12)
+    assert load_robot_file(save_robot_file(Chain.from_serial(catalog.get("ur10")), tmp_path / "u.yaml")).inertials is None
+
+
+_HEAD = "kind: dh\nname: two\nangle_unit: deg\nlength_unit: m\njoints:\n"
+
+
+def test_dh_yaml_inertials_read_in_the_files_length_unit(tmp_path):
+    text = _HEAD + ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 6.5, com: [0.01, -0.02, 0.03]}\n"
+                    "  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 2, com_x: -0.2, com_y: 0, com_z: 0.005}\n")
+    r = load_robot_file(_write(tmp_path, text))
+    np.testing.assert_allclose(r.inertials, [[6.5, 10.0, -20.0, 30.0], [2.0, -200.0, 0.0, 5.0]], rtol=1e-15)
+
+
+@pytest.mark.parametrize("rows, match", [
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 6.5, com: [0, 0, 0]}\n  - {theta: 0, d: 0, a: 0.4, alpha: 0}\n",
+     r"given for joint row\(s\) \[1\] but not for \[2\]"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 6.5}\n  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 1}\n",
+     r"joint row 1: 'mass' without a centre of mass"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, com: [0, 0, 0]}\n  - {theta: 0, d: 0, a: 0.4, alpha: 0}\n",
+     r"joint row 1: a centre of mass without 'mass'"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: -1, com: [0, 0, 0]}\n"
+     "  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 1, com: [0, 0, 0]}\n", r"negative mass.*link\(s\) \[1\]"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 1, com: [0, .nan, 0]}\n"
+     "  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 1, com: [0, 0, 0]}\n", r"joint row 1 com: NaN"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 1, com: [0, 0]}\n"
+     "  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 1, com: [0, 0, 0]}\n", r"com must be \[x, y, z\]"),
+    ("  - {theta: 0, d: 0.3, a: 0, alpha: -90, mass: 1, com: [0, 0, 0], com_x: 1}\n"
+     "  - {theta: 0, d: 0, a: 0.4, alpha: 0, mass: 1, com: [0, 0, 0]}\n", r"not both"),
+])
+def test_bad_dh_yaml_inertials_are_refused(tmp_path, rows, match):
+    p = _write(tmp_path, _HEAD + rows)
+    with pytest.raises(DataError, match=match) as info:
+        load_robot_file(p)
+    assert str(p) in str(info.value)
+
+
+def test_csv_inertial_columns_partial_rows_and_units(tmp_path):
+    head = "# kind: dh\n# angle_unit: deg\n# length_unit: mm\n"
+    ok = head + "theta,d,a,alpha,mass_kg,com_x,com_y,com_z\n0,290,0,-90,6,0,145,0\n0,0,270,0,7,-135,0,0\n"
+    r = load_robot_file(_write(tmp_path, ok, "ok.csv"))
+    np.testing.assert_array_equal(r.inertials, [[6, 0, 145, 0], [7, -135, 0, 0]])
+    empty = head + "theta,d,a,alpha,mass,com_x,com_y,com_z\n0,290,0,-90,,,,\n0,0,270,0,,,,\n"
+    assert load_robot_file(_write(tmp_path, empty, "empty.csv")).inertials is None  # empty columns: none
+    partial = head + "theta,d,a,alpha,mass,com_x,com_y,com_z\n0,290,0,-90,6,0,145,0\n0,0,270,0,,,,\n"
+    with pytest.raises(DataError, match=r"given for joint row\(s\) \[1\] but not for \[2\]"):
+        load_robot_file(_write(tmp_path, partial, "partial.csv"))
+    clash = head + "theta,d,a,alpha,mass,com_x [m],com_y,com_z\n0,290,0,-90,6,0,145,0\n0,0,270,0,7,0,0,0\n"
+    with pytest.raises(DataError, match="conflicting units"):
+        load_robot_file(_write(tmp_path, clash, "clash.csv"))
+    grams = head + "theta,d,a,alpha,mass_deg,com_x,com_y,com_z\n0,290,0,-90,6,0,145,0\n0,0,270,0,7,0,0,0\n"
+    with pytest.raises(DataError, match="masses are in kg"):
+        load_robot_file(_write(tmp_path, grams, "grams.csv"))
+
+
+def test_ets_file_inertials_all_or_none_and_on_joints_only(tmp_path):
+    head = "kind: ets\nname: e\nangle_unit: deg\nlength_unit: m\nelements:\n"
+    ok = head + ("  - [rz, j1, {mass: 3, com: [0.1, 0, 0]}]\n  - {type: tz, value: 0.3}\n"
+                 "  - {type: revolute, joint: j2, axis: [0, 1, 0], mass: 1.5, com: [0, 0, 0.25]}\n")
+    c = load_robot_file(_write(tmp_path, ok))
+    np.testing.assert_allclose(c.inertials, [[3, 100, 0, 0], [1.5, 0, 0, 250]])
+    partial = head + "  - [rz, j1, {mass: 3, com: [0.1, 0, 0]}]\n  - {type: tz, value: 0.3}\n  - [ry, j2]\n"
+    with pytest.raises(DataError, match=r"given for joint element\(s\) \[1\] but not for \[2\]"):
+        load_robot_file(_write(tmp_path, partial))
+    on_const = head + "  - [rz, j1]\n  - {type: tz, value: 0.3, mass: 2, com: [0, 0, 0]}\n"
+    with pytest.raises(DataError, match="belong on joint elements"):
+        load_robot_file(_write(tmp_path, on_const))

@@ -348,3 +348,87 @@ def test_nominal_irb120_reproduces_robotcali_positions():
     wrong = r.replace(dh=r.dh + np.array([[0, 0, 0, 0], [0, 0, 1.0, 0]] + [[0, 0, 0, 0]] * 4))
     err_w = np.linalg.norm(wrong.position(data.q) - data.xyz, axis=1)
     assert (err_w > bound).sum() > 50
+
+
+# ---------------------------------------------------------------------------
+# link inertials (mass kg, centre of mass mm in DH frame i)
+# ---------------------------------------------------------------------------
+
+
+def _inertials(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(0.5, 10.0, n), rng.normal(0.0, 80.0, (n, 3))])
+
+
+def _q_in(robot, M=50, seed=1):
+    lim = np.clip(robot.limits, -3000.0, 3000.0)
+    return np.random.default_rng(seed).uniform(lim[:, 0], lim[:, 1], size=(M, robot.n_joints))
+
+
+def test_inertials_default_none_stored_read_only_and_ignored_by_kinematics():
+    bare = robots.get("ur10")
+    assert bare.inertials is None
+    ine = _inertials(6)
+    r = bare.replace(inertials=ine.tolist())
+    assert r.inertials.shape == (6, 4) and r.inertials.dtype == float
+    np.testing.assert_array_equal(r.inertials, ine)
+    with pytest.raises(ValueError):
+        r.inertials[0, 0] = 1.0
+    ine[0, 0] = 99.0  # the robot holds a copy
+    assert r.inertials[0, 0] != 99.0
+    q = _q_in(r)
+    np.testing.assert_array_equal(r.fk(q), bare.fk(q))
+    np.testing.assert_array_equal(r.param_jacobian(q), bare.param_jacobian(q))
+    assert r.param_names() == bare.param_names()
+
+
+@pytest.mark.parametrize("bad, err, match", [
+    (np.ones(6), ShapeError, r"shape \(6, 4\).*masses alone"),
+    (np.ones((5, 4)), ShapeError, r"shape \(6, 4\)"),
+    ([[1.0, 0, 0, 0]] * 5 + [[-2.0, 0, 0, 0]], DataError, r"negative mass.*link\(s\) \[6\]"),
+    ([[1.0, 0, 0, 0]] * 2 + [[1.0, np.nan, 0, 0]] + [[1.0, 0, 0, 0]] * 3, DataError, r"NaN or infinite.*\[3\]"),
+    ([[1.0, 0, 0, np.inf]] + [[1.0, 0, 0, 0]] * 5, DataError, r"NaN or infinite.*\[1\]"),
+    ([["x", 0, 0, 0]] * 6, DataError, "could not be read as numbers"),
+])
+def test_bad_inertials_are_refused_naming_the_robot(bad, err, match):
+    with pytest.raises(err, match=match) as info:
+        robots.get("abb_irb120").replace(inertials=bad)
+    assert "abb_irb120" in str(info.value)
+
+
+def test_inertials_survive_replace_param_vector_and_dict_round_trip():
+    import json
+
+    r = robots.get("g3zi").replace(inertials=_inertials(7, 2))
+    for other in (r.replace(tool=[1.0, 2.0, 3.0]), r.from_param_vector(r.param_vector() + 0.01),
+                  SerialRobot.from_dict(json.loads(json.dumps(r.to_dict())))):
+        np.testing.assert_array_equal(other.inertials, r.inertials)
+    assert r.replace(inertials=None).inertials is None
+    # a description written before inertials existed still loads, without them
+    old = {k: v for k, v in r.to_dict().items() if k != "inertials"}
+    assert SerialRobot.from_dict(old).inertials is None
+    assert "inertials" not in robots.get("ur10").to_dict()
+
+
+def test_replace_with_fewer_dh_rows_keeps_the_sub_chains_links_and_more_rows_need_inertials():
+    r = robots.get("abb_irb120").replace(inertials=_inertials(6, 3))
+    sub = r.replace(dh=r.dh[:3], joint_types=r.joint_types[:3], limits=r.limits[:3])  # as the twin's frames do
+    np.testing.assert_array_equal(sub.inertials, r.inertials[:3])
+    with pytest.raises(ShapeError, match=r"7 joints.*inertials="):
+        r.replace(dh=np.vstack([r.dh, r.dh[:1]]), joint_types="R" * 7, limits=np.vstack([r.limits, r.limits[:1]]))
+    seven = r.replace(dh=np.vstack([r.dh, r.dh[:1]]), joint_types="R" * 7,
+                      limits=np.vstack([r.limits, r.limits[:1]]), inertials=None)
+    assert seven.inertials is None
+
+
+@pytest.mark.parametrize("name", ["abb_irb120", "g3zi", "heavy6", "ur10"])
+def test_to_mdh_moves_the_centres_so_the_gravity_torques_are_unchanged(name):
+    from robocal.calibrate.physics import gravity_torques
+
+    r = robots.get(name).replace(inertials=_inertials(robots.get(name).n_joints, 4))
+    m = r.to_mdh()
+    q = _q_in(r, 80)
+    t_dh = gravity_torques(r, q, r.inertials, 2.0)
+    np.testing.assert_allclose(gravity_torques(m, q, m.inertials, 2.0), t_dh, rtol=0, atol=1e-9)
+    # the frames differ, so keeping the DH-frame centres unchanged would be wrong
+    assert np.abs(gravity_torques(m, q, r.inertials, 2.0) - t_dh).max() > 0.1

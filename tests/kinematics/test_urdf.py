@@ -377,3 +377,141 @@ def test_real_urdf_matches_pinocchio(key, tip):
     T = chain.fk(q)
     assert np.abs(T[:, :3, 3] - 1000.0 * Tp[:, :3, 3]).max() < 1e-9  # mm
     assert np.abs(T[:, :3, :3] - Tp[:, :3, :3]).max() < 1e-12
+
+
+# ---------------------------------------------------------------------------
+# link inertials: <inertial> of each moving joint's child link, fixed links lumped in
+# ---------------------------------------------------------------------------
+
+# base (ignored: it does not move) -> j1 (z) -> l1 -> fixed (0.5 m along x, turned 90 deg about z) -> l1b
+# -> j2 (y) -> l2 -> fixed -> tool; l1b also carries a sensor by a fixed joint off the path, and a finger on a
+# prismatic joint off the path (not carried).
+INERT = _urdf("""
+<link name="base"><inertial><mass value="50"/><origin xyz="0 0 0.1"/></inertial></link>
+<link name="l1"><inertial><mass value="2.0"/><origin xyz="0.1 0 0" rpy="0.3 0 0"/></inertial></link>
+<link name="l1b"><inertial><mass value="1.0"/><origin xyz="0 0.2 0"/></inertial></link>
+<link name="sensor"><inertial><mass value="0.5"/><origin xyz="0 0 0.04"/></inertial></link>
+<link name="finger"><inertial><mass value="0.1"/></inertial></link>
+<link name="l2"><inertial><mass value="3.0"/><origin xyz="0 0 0.05"/></inertial></link>
+<link name="tool"><inertial><mass value="0.4"/><origin xyz="0.01 0 0"/></inertial></link>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
+  <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+<joint name="f" type="fixed"><parent link="l1"/><child link="l1b"/>
+  <origin xyz="0.5 0 0" rpy="0 0 1.5707963267948966"/></joint>
+<joint name="s" type="fixed"><parent link="l1b"/><child link="sensor"/><origin xyz="0 0.1 0"/></joint>
+<joint name="fj" type="prismatic"><parent link="l1b"/><child link="finger"/><axis xyz="1 0 0"/>
+  <limit lower="0" upper="0.01" effort="1" velocity="1"/></joint>
+<joint name="j2" type="revolute"><parent link="l1b"/><child link="l2"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>
+  <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+<joint name="t" type="fixed"><parent link="l2"/><child link="tool"/><origin xyz="0 0 0.2" rpy="0 1.5707963267948966 0"/>
+</joint>
+""", "inert")
+
+
+def test_inertials_lump_fixed_links_into_the_moving_link_by_hand():
+    chain = load_urdf(INERT, tip_link="tool")
+    # link of j1, in l1's frame (mm): l1 2 kg at (100, 0, 0); l1b 1 kg at (500, 0, 0) + Rz(90) (0, 200, 0)
+    # = (300, 0, 0); the sensor 0.5 kg at (500, 0, 0) + Rz(90) (0, 100, 40) = (400, 0, 40)
+    m1 = 2.0 + 1.0 + 0.5
+    c1 = (2.0 * np.array([100, 0, 0]) + 1.0 * np.array([300, 0, 0]) + 0.5 * np.array([400, 0, 40])) / m1
+    # link of j2, in l2's frame: l2 3 kg at (0, 0, 50); the tool 0.4 kg at (0, 0, 200) + Ry(90) (10, 0, 0)
+    # = (0, 0, 190)
+    m2 = 3.4
+    c2 = (3.0 * np.array([0, 0, 50]) + 0.4 * np.array([0, 0, 190])) / m2
+    np.testing.assert_allclose(chain.inertials, [[m1, *c1], [m2, *c2]], atol=1e-9)
+    assert chain.meta["inertial_links"] == [["l1", "l1b", "sensor"], ["l2", "tool"]]
+    assert chain.meta["inertials_not_carried"] == ["finger"]  # behind a moving joint off the path
+    assert 50.0 not in chain.inertials[:, 0]  # the base link does not move
+
+
+def test_inertial_torque_of_the_lumped_urdf_by_hand():
+    from robocal.calibrate.physics import gravity_torques
+    from robocal.kinematics.chain_robot import ChainRobot
+
+    chain = load_urdf(INERT, tip_link="tool")
+    # q = 0: j2's axis is y of l2 through (500, 0, 400) mm in the base frame; its link's centre sits straight above
+    # the axis (no lever): zero torque. Turned by q2, the lever is |c2| sin(q2) in x, so the torque is
+    # m2 g |c2| sin(q2) (sign: gravity pulls the centre on, along the rotation).
+    q2 = 0.7
+    tau = gravity_torques(ChainRobot(chain), np.array([[0.0, 0.0], [0.0, q2]]), chain.inertials)
+    c2z = chain.inertials[1, 3] * 1e-3
+    assert abs(tau[0, 1]) < 1e-12
+    np.testing.assert_allclose(tau[1, 1], 3.4 * 9.80665 * c2z * np.sin(q2), rtol=1e-12)
+    assert abs(tau[:, 0]).max() < 1e-12  # joint 1 is vertical: gravity has no torque about it
+
+
+def test_urdf_without_inertials_gives_none():
+    chain = load_urdf(ARM)
+    assert chain.inertials is None
+    assert "inertials" not in chain.to_dict()
+    only_base = _urdf('<link name="b"><inertial><mass value="9"/></inertial></link>' + _links("a")
+                      + _rev("j", "b", "a"))
+    assert load_urdf(only_base).inertials is None  # a mass that never moves is not the chain's
+
+
+def test_urdf_inertials_travel_through_to_dict_and_robot_files(tmp_path):
+    from robocal.kinematics.robotfile import load_robot_file, save_robot_file
+
+    chain = load_urdf(INERT, tip_link="tool")
+    back = Chain.from_dict(json.loads(json.dumps(chain.to_dict())))
+    np.testing.assert_array_equal(back.inertials, chain.inertials)
+    f = save_robot_file(chain, tmp_path / "inert.yaml", length_unit="m")
+    np.testing.assert_allclose(load_robot_file(f).inertials, chain.inertials, atol=1e-12)
+    p = tmp_path / "inert.urdf"
+    p.write_text(INERT)
+    np.testing.assert_array_equal(robots.get(p, tip_link="tool").inertials, chain.inertials)
+
+
+def test_negative_urdf_mass_is_refused_naming_the_robot():
+    bad = INERT.replace('<mass value="3.0"/>', '<mass value="-3.0"/>')
+    with pytest.raises(DataError, match=r"URDF 'inert': link 'l2' has a negative mass \(-3 kg\)"):
+        load_urdf(bad, tip_link="tool")
+
+
+_PIN_GRAVITY = r"""
+import json, sys
+import numpy as np
+import pinocchio as pin
+job = json.load(sys.stdin)
+model = pin.buildModelFromUrdf(job["urdf"])
+for jn in job["zero_mass_joints"]:
+    model.inertias[model.getJointId(jn)] = pin.Inertia.Zero()
+model.gravity.linear = np.array([0.0, 0.0, -9.80665])
+data = model.createData()
+out = []
+for row in job["q"]:
+    q = pin.neutral(model)
+    for name, v in zip(job["joint_names"], row):
+        q[model.joints[model.getJointId(name)].idx_q] = v
+    g = pin.computeGeneralizedGravity(model, data, q)
+    out.append([float(g[model.joints[model.getJointId(n)].idx_v]) for n in job["joint_names"]])
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(_LOC is None, reason="pinocchio peers environment absent (sh bench/peers/setup_kin.sh)")
+@pytest.mark.parametrize("key, tip, off_path", [("ur10", "tool0", []),
+                                                ("panda", "panda_hand_tcp", ["panda_finger_joint1",
+                                                                             "panda_finger_joint2"])])
+def test_real_urdf_gravity_torques_match_pinocchio(key, tip, off_path):
+    """The read and lumped inertials give pinocchio's generalized gravity (holding torque = minus ours); the
+    fingers behind off-path joints, which the chain does not carry, are massless on both sides."""
+    from robocal.calibrate.physics import gravity_torques
+    from robocal.kinematics.chain_robot import ChainRobot
+
+    urdf = _LOC["urdfs"].get(key)
+    if urdf is None:
+        pytest.skip(f"{key} URDF not shipped by the peers environment")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", WorkspaceWarning)
+        chain = load_urdf(urdf, tip_link=tip)
+    assert chain.inertials is not None and chain.inertials[:, 0].sum() > 10.0
+    q = np.random.default_rng(3).uniform(chain.limits[:, 0], chain.limits[:, 1], size=(200, chain.n_joints))
+    res = subprocess.run([_PY, "-c", _PIN_GRAVITY], capture_output=True, text=True, timeout=300,
+                         input=json.dumps({"urdf": urdf, "joint_names": list(chain.joint_names), "q": q.tolist(),
+                                           "zero_mass_joints": off_path}))
+    assert res.returncode == 0, res.stderr
+    tau_pin = np.asarray(json.loads(res.stdout))
+    tau = gravity_torques(ChainRobot(chain), q, chain.inertials)
+    assert np.abs(tau).max() > 20.0
+    np.testing.assert_allclose(tau, -tau_pin, rtol=0, atol=1e-9)

@@ -823,6 +823,10 @@ def fit_dh(model, *, convention: str = "dh", tool_point=None, position_only: boo
             + "Pass position_only=True to keep the positions only, or export a URDF (export_urdf) or an ETS robot "
             "file (save_robot_file) to keep the full tool frame."
         )
+    if getattr(chain, "inertials", None) is not None:  # the link masses travel with the model, in its DH frames
+        from ..kinematics import transfer_inertials
+
+        robot = robot.replace(inertials=transfer_inertials(chain.inertials, chain, robot))
     return robot
 
 

@@ -1929,6 +1929,7 @@ def _robot_to_dict(r) -> dict:
         "limits": None if getattr(r, "limits", None) is None else np.asarray(r.limits, float).tolist(),
         "base": np.asarray(r.base, float).tolist(),
         "tool": np.asarray(r.tool, float).tolist(),
+        "inertials": None if getattr(r, "inertials", None) is None else np.asarray(r.inertials, float).tolist(),
     }
 
 
@@ -1946,4 +1947,5 @@ def _robot_from_dict(d: dict):
     return SerialRobot(d["name"], np.asarray(d["dh"], float), convention=d["convention"],
                        joint_types=d["joint_types"],
                        limits=None if d["limits"] is None else np.asarray(d["limits"], float),
-                       base=np.asarray(d["base"], float), tool=np.asarray(d["tool"], float))
+                       base=np.asarray(d["base"], float), tool=np.asarray(d["tool"], float),
+                       inertials=None if d.get("inertials") is None else np.asarray(d["inertials"], float))

@@ -53,3 +53,8 @@ from .urdf import load_urdf, urdf_tree  # noqa: E402
 
 __all__ += ["Chain", "ChainPass", "Joint", "ParamLayout", "load_urdf", "urdf_tree", "load_robot_file",
             "save_robot_file", "export_catalog", "catalog_file"]
+
+# --- link inertials (masses and centres of mass carried by robots) ------------
+from .inertials import check_link_inertials, link_frames, transfer_inertials  # noqa: E402
+
+__all__ += ["check_link_inertials", "link_frames", "transfer_inertials"]

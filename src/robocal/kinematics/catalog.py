@@ -14,7 +14,12 @@ heavy6
     Representative 6-axis 100 kg-class, 3.5 m robot standing for seed 004's
     Bronte BRTIRUS3511A, standard DH.
 ur10
-    Universal Robots UR10, nominal standard DH.
+    Universal Robots UR10, nominal standard DH (no link inertials).
+
+abb_irb120, g3zi and heavy6 carry link inertials (:attr:`SerialRobot.inertials`)
+for the compliance model: stated link masses with each centre of mass at the
+middle of its DH segment (:func:`segment_middles`), an approximation, not
+manufacturer data.
 delta
     Delta parallel robot (La = 400 mm, Lb = 950 mm) from
     :mod:`robocal.kinematics.delta`.
@@ -29,12 +34,40 @@ import numpy as np
 from ..errors import RobocalError, UnknownNameError
 from .serial import SerialRobot
 
-__all__ = ["get", "names", "describe", "CATALOG"]
+__all__ = ["get", "names", "describe", "segment_middles", "CATALOG"]
 
 
 def _dh_table(theta_deg, d_mm, a_mm, alpha_deg) -> np.ndarray:
     """(n, 4) table [theta, d, a, alpha] from degrees/mm columns."""
     return np.column_stack([np.deg2rad(theta_deg), d_mm, a_mm, np.deg2rad(alpha_deg)]).astype(float)
+
+
+def segment_middles(dh, masses) -> np.ndarray:
+    """Inertials with each link's mass at the middle of its standard-DH segment.
+
+    Link ``i`` runs from the origin of DH frame ``i - 1`` to that of frame
+    ``i``; in frame ``i`` its middle is ``-(a_i, d_i sin(alpha_i), d_i cos(alpha_i)) / 2``
+    (for a prismatic joint, at the table's nominal ``d_i``). The same table as
+    :func:`robocal.calibrate.segment_inertials`.
+
+    Parameters
+    ----------
+    dh : array_like, shape (n, 4)
+        Standard DH table ``theta, d, a, alpha`` (rad, mm, mm, rad).
+    masses : array_like, shape (n,)
+        Link masses, kg.
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        ``mass, cx, cy, cz`` (kg, mm in DH frame i).
+    """
+    dh = np.asarray(dh, float)
+    m = np.asarray(masses, float).reshape(-1)
+    d, a, al = dh[:, 1], dh[:, 2], dh[:, 3]
+    com = np.column_stack([-0.5 * a, -0.5 * d * np.sin(al), -0.5 * d * np.cos(al)])
+    com = np.where(np.abs(com) < 1e-9, 0.0, com)  # cos(90 deg) rounding noise to exact zeros
+    return np.column_stack([m, com])
 
 
 def abb_irb120() -> SerialRobot:
@@ -49,6 +82,10 @@ def abb_irb120() -> SerialRobot:
     Joint limits (ABB IRB 120 product specification, deg): axis 1 +/-165,
     axis 2 +/-110, axis 3 -110..+70, axis 4 +/-160, axis 5 +/-120,
     axis 6 +/-400.
+
+    Link inertials: masses 6, 7, 5, 4, 2, 1 kg (25 kg in all, the arm's
+    stated weight; the digital twin's default), each centre of mass at the
+    middle of its DH segment (:func:`segment_middles`), not ABB data.
     """
     dh = _dh_table([0, -90, 0, 0, 0, 0], [290, 0, 0, 302, 0, 72], [0, 270, 70, 0, 0, 0], [-90, 0, -90, 90, -90, 0])
     lim = np.deg2rad([[-165, 165], [-110, 110], [-110, 70], [-160, 160], [-120, 120], [-400, 400]])
@@ -58,8 +95,11 @@ def abb_irb120() -> SerialRobot:
         convention="dh",
         joint_types="RRRRRR",
         limits=lim,
-        description="ABB IRB 120, 6R, 3 kg, 580 mm reach; tool point = flange centre",
-        source="RobotCali SOURCE.md (DH checked against the data); ABB IRB 120 product specification (limits)",
+        description="ABB IRB 120, 6R, 3 kg, 580 mm reach; tool point = flange centre; link masses 6, 7, 5, 4, 2, "
+                    "1 kg (25 kg arm) with centres of mass at the DH segment middles",
+        source="RobotCali SOURCE.md (DH checked against the data); ABB IRB 120 product specification (limits); "
+               "link masses split from the stated 25 kg, centres at segment middles (an approximation, not ABB data)",
+        inertials=segment_middles(dh, [6.0, 7.0, 5.0, 4.0, 2.0, 1.0]),
     )
 
 
@@ -82,6 +122,11 @@ def g3zi() -> SerialRobot:
     each theta_i is its offset (the joint ranges are of the joint value, since
     theta_2 = 90 lies outside [-50, 40]); theta_3 = 90 deg is fixed and d_3,
     d_7 are telescopic with the stated nominal lengths plus an extension.
+
+    Link inertials: masses 1500, 600, 1400, 300, 250, 250, 700 kg (the
+    ``link_mass_kg`` default of :mod:`robocal.experiments.g3zi_aswo_bp`; the
+    seed gives none), each centre of mass at the middle of its DH segment at
+    zero extension (:func:`segment_middles`).
     """
     dh = _dh_table(
         [0, 90, 90, 90, 90, 90, 0],
@@ -106,8 +151,11 @@ def g3zi() -> SerialRobot:
         convention="dh",
         joint_types="RRPRRRP",
         limits=lim,
-        description="hydraulic rock-drilling arm, 5R + 2P (boom d3, feed d7); q3, q7 in mm",
-        source="seed 003, Table 1 (DH and joint ranges); reading per ALGORITHMS.md",
+        description="hydraulic rock-drilling arm, 5R + 2P (boom d3, feed d7); q3, q7 in mm; link masses 1500, "
+                    "600, 1400, 300, 250, 250, 700 kg with centres of mass at the DH segment middles",
+        source="seed 003, Table 1 (DH and joint ranges); reading per ALGORITHMS.md; link masses assumed (the "
+               "g3zi experiment's default), centres at segment middles (an approximation)",
+        inertials=segment_middles(dh, [1500.0, 600.0, 1400.0, 300.0, 250.0, 250.0, 700.0]),
     )
 
 
@@ -130,6 +178,10 @@ def heavy6() -> SerialRobot:
     Joint limits are IRB 6700-class (deg): +/-170, -65..+85, -180..+70,
     +/-300, +/-130, +/-360. Tool point = flange centre (add the gripper
     with ``replace(tool=...)``).
+
+    Link inertials: masses 300, 250, 150, 40, 20, 10 kg (assumed: 770 kg in
+    all, heaviest at the base), each centre of mass at the middle of its DH
+    segment (:func:`segment_middles`).
     """
     dh = _dh_table([0, -90, 0, 0, 0, 0], [645, 0, 0, 1650, 0, 240], [350, 1500, 82, 0, 0, 0], [-90, 0, -90, 90, -90, 0])
     lim = np.deg2rad([[-170, 170], [-65, 85], [-180, 70], [-300, 300], [-130, 130], [-360, 360]])
@@ -139,8 +191,11 @@ def heavy6() -> SerialRobot:
         convention="dh",
         joint_types="RRRRRR",
         limits=lim,
-        description="6R heavy-duty robot, 100 kg class, 3.5 m reach (stands for seed 004's BRTIRUS3511A)",
-        source="representative DH sized to seed 004's stated reach (3500 mm) and initial height (2227 mm)",
+        description="6R heavy-duty robot, 100 kg class, 3.5 m reach (stands for seed 004's BRTIRUS3511A); link "
+                    "masses 300, 250, 150, 40, 20, 10 kg with centres of mass at the DH segment middles",
+        source="representative DH sized to seed 004's stated reach (3500 mm) and initial height (2227 mm); link "
+               "masses assumed, centres at segment middles (an approximation)",
+        inertials=segment_middles(dh, [300.0, 250.0, 150.0, 40.0, 20.0, 10.0]),
     )
 
 

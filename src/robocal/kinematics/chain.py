@@ -67,6 +67,7 @@ import numpy as np
 from ..errors import DataError, ModelFileError, ShapeError
 from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, pose_to_matrix, rpy_to_matrix
+from .inertials import check_link_inertials, transform_inertials
 from .layout import DEFAULT_HALF_WIDTHS, ParamLayout
 
 __all__ = ["Chain", "ChainPass", "Joint", "ETS_TYPES", "ERROR_COMPONENTS"]
@@ -537,6 +538,12 @@ class Chain:
         the URDF names of all joints on it and the parsed document under
         ``"urdf"``, so that an exporter can rewrite joint origins). Copied into
         a plain dict; :meth:`to_dict` keeps only its JSON-ready entries.
+    inertials : array_like, shape (n, 4), optional
+        Link masses and centres of mass, one row per joint for the link it
+        moves: ``mass_kg, cx, cy, cz`` with the centre in mm in the frame
+        moved by joint ``i`` (``origin_i . J_i(q_i + offset_i)``; a URDF's
+        child link frame). ``None`` (default): unknown. Kinematics ignore it;
+        the physics model reads it. See :mod:`robocal.kinematics.inertials`.
 
     Notes
     -----
@@ -557,6 +564,7 @@ class Chain:
     description: str = ""
     source: str = ""
     meta: Mapping | None = None
+    inertials: np.ndarray | None = None
 
     def __post_init__(self):
         nm = self.name
@@ -613,6 +621,7 @@ class Chain:
         if self.meta is not None and not isinstance(self.meta, Mapping):
             raise DataError(f"{nm}: meta must be a mapping (dict), got {type(self.meta).__name__}.")
         object.__setattr__(self, "meta", dict(self.meta or {}))
+        object.__setattr__(self, "inertials", check_link_inertials(self.inertials, n, nm))
         object.__setattr__(self, "joint_types", jt)
         object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "_revolute", _ro(rev, bool))
@@ -629,7 +638,8 @@ class Chain:
 
     @classmethod
     def from_elements(cls, elements: Sequence, *, name: str = "chain", base=None, tool=None,
-                      description: str = "", source: str = "", meta: Mapping | None = None) -> "Chain":
+                      description: str = "", source: str = "", meta: Mapping | None = None,
+                      inertials=None) -> "Chain":
         """Compile a list of :class:`Joint` objects and 4x4 constant transforms.
 
         Constants before a joint fold into its origin; constants after the
@@ -641,17 +651,20 @@ class Chain:
         name : str
         base : array_like, shape (4, 4), optional
         tool : array_like, shape (4, 4) or (3,), optional
+        inertials : array_like, shape (n, 4), optional
+            Per joint's link: mass (kg), centre of mass (mm, the frame moved by the joint).
 
         Returns
         -------
         Chain
         """
         return cls.from_ets(list(elements), name=name, base=base, tool=tool, description=description, source=source,
-                            meta=meta)
+                            meta=meta, inertials=inertials)
 
     @classmethod
     def from_ets(cls, spec: Sequence, *, name: str = "chain", base=None, tool=None,
-                 description: str = "", source: str = "", meta: Mapping | None = None) -> "Chain":
+                 description: str = "", source: str = "", meta: Mapping | None = None,
+                 inertials=None) -> "Chain":
         """Compile an elementary-transform sequence.
 
         Parameters
@@ -679,6 +692,9 @@ class Chain:
             World <- chain base.
         tool : array_like, shape (4, 4) or (3,), optional
             Appended after the last element.
+        inertials : array_like, shape (n, 4), optional
+            Per joint's link: mass (kg), centre of mass (mm, the frame moved by
+            the joint, i.e. the frame right after that joint element).
 
         Returns
         -------
@@ -715,12 +731,13 @@ class Chain:
             name, np.array(origins), np.array([j.axis for j in joints]),
             joint_types="".join(j.kind for j in joints), offsets=[j.offset for j in joints],
             limits=[j.limits for j in joints], joint_names=[j.name for j in joints],
-            base=base, tool=acc, description=description, source=source, meta=meta,
+            base=base, tool=acc, description=description, source=source, meta=meta, inertials=inertials,
         )
 
     @classmethod
     def from_dh(cls, dh, *, convention: str = "dh", joint_types: str | None = None, limits=None,
-                base=None, tool=None, name: str = "dh_chain", description: str = "", source: str = "") -> "Chain":
+                base=None, tool=None, name: str = "dh_chain", description: str = "", source: str = "",
+                inertials=None) -> "Chain":
         """Compile a standard or modified DH table.
 
         Parameters
@@ -737,6 +754,10 @@ class Chain:
         base : array_like, shape (4, 4), optional
         tool : array_like, shape (3,) or (4, 4), optional
             Tool point (or frame) in the flange frame.
+        inertials : array_like, shape (n, 4), optional
+            Per link: mass (kg), centre of mass (mm) in DH frame ``i``, as for
+            :class:`~robocal.kinematics.SerialRobot`; converted to the chain's
+            link frames (see :meth:`from_serial`).
 
         Returns
         -------
@@ -748,7 +769,7 @@ class Chain:
 
         t = None if tool is None else as_array(tool, f"{name}: tool")
         robot = SerialRobot(name, dh, convention=convention, joint_types=joint_types, limits=limits, base=base,
-                            tool=t if t is not None and t.shape == (3,) else None)
+                            tool=t if t is not None and t.shape == (3,) else None, inertials=inertials)
         chain = cls.from_serial(robot)
         if t is not None and t.shape != (3,):
             chain = chain.replace(tool=chain.tool @ check_transform(t, f"{name}: tool"))
@@ -762,8 +783,14 @@ class Chain:
         -------
         Chain
             Joints ``"j1" .. "jn"``; tool frame = flange frame moved to the tool point.
+            The robot's inertials (centres in DH frame ``i``) are moved into
+            the chain's link frames (the frame moved by joint ``i``): standard
+            DH ``c' = Tz(d_i) Tx(a_i) Rx(alpha_i) c`` (prismatic:
+            ``Tx(a_i) Rx(alpha_i) c``), modified DH ``c' = Tz(d_i) c``
+            (prismatic: ``c``), so gravity torques are the same.
         """
         els: list = []
+        S = []  # chain link frame i <- DH frame i
         for i in range(robot.n_joints):
             th, d, a, al = (float(v) for v in robot.dh[i])
             rev = bool(robot.revolute[i])
@@ -774,20 +801,41 @@ class Chain:
                 els += ([joint] if rev else [_elementary("rz", th), joint])
                 els += ([_elementary("tz", d)] if rev else [])
                 els += [_elementary("tx", a), _elementary("rx", al)]
+                S.append((_elementary("tz", d) if rev else np.eye(4)) @ _elementary("tx", a) @ _elementary("rx", al))
             else:
                 els += [_elementary("rx", al), _elementary("tx", a)]
                 els += ([joint, _elementary("tz", d)] if rev else [_elementary("rz", th), joint])
+                S.append(_elementary("tz", d) if rev else np.eye(4))
+        ine = getattr(robot, "inertials", None)
+        if ine is not None:
+            ine = transform_inertials(ine, np.array(S))
         return cls.from_ets(els, name=robot.name, base=robot.base, tool=np.asarray(robot.tool),
-                            description=robot.description, source=robot.source)
+                            description=robot.description, source=robot.source, inertials=ine)
 
     def replace(self, **changes) -> "Chain":
-        """Copy with some fields replaced (``base``, ``tool``, ``limits``, ...)."""
+        """Copy with some fields replaced (``base``, ``tool``, ``limits``, ``inertials``, ...).
+
+        The inertials are kept (centres in the same link frames). New
+        ``origins`` with fewer joints and no new ``inertials`` keep the first
+        rows; with more joints, give ``inertials=`` (or ``inertials=None``).
+        """
+        if "inertials" not in changes and self.inertials is not None and "origins" in changes:
+            n = int(np.shape(changes["origins"])[0]) if np.ndim(changes["origins"]) == 3 else self.n_joints
+            if n < self.n_joints:
+                changes["inertials"] = self.inertials[:n]
+            elif n > self.n_joints:
+                raise ShapeError(
+                    f"{self.name}: replace(origins=...) gives {n} joints but the chain's inertials have "
+                    f"{self.n_joints} rows; pass inertials=<({n}, 4) mass_kg, cx, cy, cz> or inertials=None."
+                )
         return dataclasses.replace(self, **changes)
 
     def with_errors(self, params, *, name: str | None = None) -> "Chain":
         """Chain whose nominal geometry includes the errors ``params`` (shape (K,)).
 
-        ``chain.with_errors(p).fk(q)`` equals ``chain.fk(q, p)``.
+        ``chain.with_errors(p).fk(q)`` equals ``chain.fk(q, p)``. The inertials
+        are kept: each centre of mass stays fixed in its link frame, which the
+        errors move with the link.
         """
         p2, batched = self._layout.check_vector(params)
         if batched:
@@ -811,13 +859,21 @@ class Chain:
         return out
 
     def to_dict(self) -> dict:
-        """Plain-JSON description (mm, rad); inverse of :meth:`from_dict`."""
-        return {
+        """Plain-JSON description (mm, rad); inverse of :meth:`from_dict`.
+
+        ``"inertials"`` ((n, 4) rows mass kg, centre mm in the frame moved by
+        joint i) is present only when the chain has them.
+        """
+        d = {
             "format": _FORMAT, "version": _VERSION, "name": self.name,
             "elements": self.to_ets(), "base": self.base.tolist(), "tool": self.tool.tolist(),
             "description": self.description, "source": self.source, "meta": _json_meta(self.meta),
             "units": "lengths mm, angles and revolute joints rad, prismatic joints mm",
         }
+        if self.inertials is not None:
+            d["inertials"] = self.inertials.tolist()
+            d["units"] += "; inertials rows mass (kg), centre of mass x, y, z (mm, frame moved by joint i)"
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Chain":
@@ -832,7 +888,8 @@ class Chain:
         if "elements" not in d:
             raise DataError("chain description lacks the key 'elements' (the transform sequence).")
         return cls.from_ets(d["elements"], name=d.get("name", "chain"), base=d.get("base"), tool=d.get("tool"),
-                            description=d.get("description", ""), source=d.get("source", ""), meta=d.get("meta"))
+                            description=d.get("description", ""), source=d.get("source", ""), meta=d.get("meta"),
+                            inertials=d.get("inertials"))
 
     # -- properties ------------------------------------------------------------
 

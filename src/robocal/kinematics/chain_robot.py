@@ -114,6 +114,12 @@ class ChainRobot:
         return self.chain.layout
 
     @property
+    def inertials(self):
+        """Link masses and centres of mass of the chain, (n, 4) ``mass_kg, cx, cy, cz`` (mm, the frame
+        moved by joint i), or None; see :attr:`Chain.inertials`."""
+        return self.chain.inertials
+
+    @property
     def n_params(self) -> int:
         return self.chain.n_params
 

@@ -27,6 +27,12 @@ or ``lower``/``upper`` (optional; ``null`` = unbounded; default ``(-pi, pi)``
 for R and unbounded for P). Rows may also be lists, with a top-level
 ``columns: [theta, d, a, alpha, type, lower, upper]``.
 
+Link inertials (optional, for the physics model): ``mass`` (kg) and ``com:
+[x, y, z]`` (the link's centre of mass in the length unit, in DH frame ``i``:
+the frame at the end of row ``i``; or ``com_x``, ``com_y``, ``com_z``) on
+every row or on none (a file giving them on some rows only is refused). They
+become :attr:`SerialRobot.inertials`.
+
 CSV, the same table (comment lines hold the header keys)::
 
     # kind: dh
@@ -39,14 +45,20 @@ CSV, the same table (comment lines hold the header keys)::
 Units may instead be given in the column names (``theta_deg``,
 ``alpha [deg]``, ``d (mm)``); they must then agree with each other and with a
 declared ``angle_unit`` / ``length_unit``. Empty ``lower``/``upper`` cells mean
-the default limits (both empty) or unbounded (one empty).
+the default limits (both empty) or unbounded (one empty). Optional columns
+``mass`` (kg; ``mass_kg`` or ``mass [kg]`` too), ``com_x``, ``com_y``,
+``com_z`` (length unit) hold the link inertials, filled in every row or in
+none.
 
 YAML, an elementary-transform sequence (gives a :class:`Chain`): ``kind: ets``
 with ``angle_unit``, ``length_unit`` and ``elements:``, a list in the
 :meth:`Chain.from_ets` spec written in the declared units (constant ``value``,
 joint ``offset`` and ``limits``, ``origin`` ``xyz``/``rpy``, the translation
 of a ``transform`` ``matrix``); optional ``base`` and ``tool`` as above
-(``tool`` may also be ``{xyz, rpy}`` or ``{matrix}``).
+(``tool`` may also be ``{xyz, rpy}`` or ``{matrix}``). Joint elements may
+carry ``mass`` (kg) and ``com: [x, y, z]`` (length unit, in the frame the
+joint moves: the frame right after the joint element), on every joint or on
+none (:attr:`Chain.inertials`).
 
 YAML, a Delta robot (gives a :class:`DeltaRobot`): ``kind: delta`` with
 ``R, r, La, Lb`` (length unit), optional ``phi`` (3 angles) and ``limits``
@@ -116,9 +128,13 @@ _COL_ALIASES = {
     "type": "type", "joint_type": "type", "joint": "type", "sigma": "type",
     "lower": "lower", "low": "lower", "min": "lower", "qmin": "lower",
     "upper": "upper", "high": "upper", "max": "upper", "qmax": "upper", "limits": "limits",
+    "mass": "mass", "com": "com", "com_x": "com_x", "com_y": "com_y", "com_z": "com_z",
 }
+#: Declared mass unit (column names such as ``mass_kg``) -> factor to kg.
+MASS_UNITS = {"kg": 1.0}
+_COM_COLS = ("com_x", "com_y", "com_z")
 _REQUIRED_COLS = ("theta", "d", "a", "alpha")
-_ANGLE_COLS, _LENGTH_COLS = ("theta", "alpha"), ("d", "a")
+_ANGLE_COLS, _LENGTH_COLS = ("theta", "alpha"), ("d", "a", "com", "com_x", "com_y", "com_z")
 
 
 # ---------------------------------------------------------------------------
@@ -220,7 +236,8 @@ def _col_name(raw: str) -> tuple[str, str | None]:
     if s in _COL_ALIASES:
         return s, None
     m = re.fullmatch(r"(.+)_([a-z]+)", s)
-    if m and m.group(1) in _COL_ALIASES and (m.group(2) in ANGLE_UNITS or m.group(2) in LENGTH_UNITS):
+    if m and m.group(1) in _COL_ALIASES and (m.group(2) in ANGLE_UNITS or m.group(2) in LENGTH_UNITS
+                                             or m.group(2) in MASS_UNITS):
         return m.group(1), m.group(2)
     return s, None
 
@@ -232,8 +249,8 @@ def _rows_from_columns(columns, rows, where) -> tuple[list[dict], dict]:
         base, unit = _col_name(c)
         if base not in _COL_ALIASES:
             raise DataError(
-                f"{where}: unknown column {c!r}; columns are theta, d, a, alpha (required), type, lower, upper "
-                "(optional)."
+                f"{where}: unknown column {c!r}; columns are theta, d, a, alpha (required), type, lower, upper, "
+                "mass, com_x, com_y, com_z (optional)."
             )
         key = _COL_ALIASES[base]
         if key in canon:
@@ -275,7 +292,7 @@ def _table(rows: list, head: Mapping, where: str, units: dict | None = None) -> 
             if base not in _COL_ALIASES:
                 raise DataError(
                     f"{where}: joint row {i + 1} has the unknown key {k!r}; keys are theta, d, a, alpha (required), "
-                    "type, limits or lower/upper (optional)."
+                    "type, limits or lower/upper, mass and com (optional)."
                 )
             key = _COL_ALIASES[base]
             cr[key] = v
@@ -353,10 +370,67 @@ def _table(rows: list, head: Mapping, where: str, units: dict | None = None) -> 
         if tool.shape != (3,):
             raise DataError(f"{where}: tool must be a point [x, y, z] (length unit) for a DH table, got {head['tool']!r}.")
         tool = tool * L
+    mu = units.get("mass")
+    if mu is not None and mu not in MASS_UNITS:
+        raise DataError(f"{where}: the mass column is declared in {mu!r}; masses are in kg ({', '.join(MASS_UNITS)}).")
+    ine = _row_inertials(canon_rows, L, where, "joint row", "DH frame i, the frame at the end of the row")
+    name = str(head.get("name") or "robot")
     return SerialRobot(
-        str(head.get("name") or "robot"), dh, convention=kind, joint_types="".join(types), limits=lim, base=base,
+        name, dh, convention=kind, joint_types="".join(types), limits=lim, base=base,
         tool=tool, description=str(head.get("description") or ""), source=str(head.get("source") or ""),
+        inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"),
     )
+
+
+def _blank(v) -> bool:
+    return v is None or (isinstance(v, str) and not v.strip())
+
+
+def _row_inertials(rows: list, L: float, where: str, what: str, frame: str) -> np.ndarray | None:
+    """(n, 4) inertials (kg, mm) from rows' ``mass`` / ``com`` (or ``com_x .. com_z``) keys; None if no row has them.
+
+    All rows or none must give them (a partial table is refused naming the rows).
+    """
+    given, missing = [], []
+    out = np.zeros((len(rows), 4))
+    for i, r in enumerate(rows):
+        w = f"{where}: {what} {i + 1}"
+        has_com = not _blank(r.get("com"))
+        has_cxyz = [not _blank(r.get(k)) for k in _COM_COLS]
+        if has_com and any(has_cxyz):
+            raise DataError(f"{w}: give the centre of mass either as com: [x, y, z] or as com_x, com_y, com_z, "
+                            "not both.")
+        any_here = (not _blank(r.get("mass"))) or has_com or any(has_cxyz)
+        if not any_here:
+            missing.append(i + 1)
+            continue
+        given.append(i + 1)
+        if _blank(r.get("mass")):
+            raise DataError(f"{w}: a centre of mass without 'mass'; give the link mass (kg) too.")
+        if not has_com and not all(has_cxyz):
+            raise DataError(f"{w}: 'mass' without a centre of mass; give com: [x, y, z] (length unit, {frame}).")
+        if has_com:
+            c = r["com"]
+            if not isinstance(c, (list, tuple)) or len(c) != 3:
+                raise DataError(f"{w}: com must be [x, y, z] (length unit, {frame}), got {c!r}.")
+        else:
+            c = [r[k] for k in _COM_COLS]
+        out[i, 0] = _num(r["mass"], f"{w} mass")
+        out[i, 1:] = [_num(v, f"{w} com") * L for v in c]
+    if not given:
+        return None
+    if missing:
+        raise DataError(
+            f"{where}: link inertials (mass, com) are given for {what}(s) {given} but not for {missing}; give "
+            f"them for every joint (0 kg for a massless link) or for none."
+        )
+    return out
+
+
+def _checked_inertials(ine: np.ndarray, where: str) -> np.ndarray:
+    from .inertials import check_link_inertials
+
+    return check_link_inertials(ine, ine.shape[0], where)
 
 
 def _read_csv(text: str, where: str) -> SerialRobot:
@@ -381,7 +455,7 @@ def _read_csv(text: str, where: str) -> SerialRobot:
         raise DataError(f"{where}: no header row (theta, d, a, alpha, type, lower, upper) and no joint rows.")
     table, units = _rows_from_columns(rows[0], rows[1:], where)
     for r in table:
-        for k in ("lower", "upper"):
+        for k in ("lower", "upper", "mass") + _COM_COLS:
             if k in r and str(r[k]).strip() == "":
                 r[k] = None
     if head.get("name") is None:
@@ -402,10 +476,12 @@ def _scale_limits(lv, f, where):
     return [None if v is None else _num(v, f"{where} limits") * f for v in lv]
 
 
-def _ets_elements(elements, A: float, L: float, where: str) -> list:
+def _ets_elements(elements, A: float, L: float, where: str) -> tuple[list, np.ndarray | None]:
+    """Elements in mm / rad for :meth:`Chain.from_ets`, and the joints' inertials (n, 4) (or None)."""
     if not isinstance(elements, list) or not elements:
         raise DataError(f"{where}: 'elements' must be a non-empty list of transforms and joints.")
     out = []
+    joint_rows = []
     for k, it in enumerate(elements):
         w = f"{where}: element {k}"
         if isinstance(it, list) and it and isinstance(it[0], str):
@@ -448,8 +524,15 @@ def _ets_elements(elements, A: float, L: float, where: str) -> list:
             if T.shape == (4, 4):
                 T[:3, 3] *= L
             d["matrix"] = T
+        phys = {k: d.pop(k) for k in ("mass", "com") if k in d}
+        if is_joint:
+            joint_rows.append(phys)
+        elif phys:
+            raise DataError(f"{w} ({kind}): 'mass' and 'com' belong on joint elements (the link a joint moves); "
+                            "move them to the joint.")
         out.append(d)
-    return out
+    ine = _row_inertials(joint_rows, L, where, "joint element", "the frame the joint moves")
+    return out, ine
 
 
 def _read_ets(d: Mapping, where: str) -> Chain:
@@ -457,11 +540,13 @@ def _read_ets(d: Mapping, where: str) -> Chain:
     L = _unit(d, "length_unit", LENGTH_UNITS, "lengths (translations, prismatic offsets and limits)", where)
     if "elements" not in d:
         raise DataError(f"{where}: a transform-sequence file needs 'elements:' (a list in the Chain.from_ets spec).")
-    els = _ets_elements(d["elements"], A, L, where)
+    els, ine = _ets_elements(d["elements"], A, L, where)
     base = _transform(d.get("base"), L, A, f"{where}: base")
     tool = _transform(d.get("tool"), L, A, f"{where}: tool", point_ok=True)
-    return Chain.from_ets(els, name=str(d.get("name") or "chain"), base=base, tool=tool,
-                          description=str(d.get("description") or ""), source=str(d.get("source") or ""))
+    name = str(d.get("name") or "chain")
+    return Chain.from_ets(els, name=name, base=base, tool=tool,
+                          description=str(d.get("description") or ""), source=str(d.get("source") or ""),
+                          inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"))
 
 
 def _read_delta(d: Mapping, where: str) -> DeltaRobot:
@@ -686,6 +771,9 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
             rows.append({"theta": _out_num(th, A), "d": _out_num(d, L), "a": _out_num(a, L),
                          "alpha": _out_num(al, A), "type": robot.joint_types[i],
                          "limits": [_out_num(v, f) for v in robot.limits[i]]})
+            if robot.inertials is not None:
+                rows[-1]["mass"] = _out_num(robot.inertials[i, 0], 1.0)
+                rows[-1]["com"] = [_out_num(v, L) for v in robot.inertials[i, 1:]]
         if fmt == "csv":
             if not np.allclose(robot.base, np.eye(4), rtol=0, atol=0) or np.any(robot.tool != 0):
                 raise DataError(f"{robot.name}: a CSV table holds no base or tool; save as YAML instead.")
@@ -697,12 +785,14 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
                 if v:
                     buf.write(f"# {k}: {v}\n")
             w = csv.writer(buf, lineterminator="\n")
-            w.writerow(["theta", "d", "a", "alpha", "type", "lower", "upper"])
+            phys = robot.inertials is not None
+            w.writerow(["theta", "d", "a", "alpha", "type", "lower", "upper"] + (["mass", *_COM_COLS] if phys else []))
             for r in rows:
                 lo, hi = r["limits"]
                 lo = "-inf" if lo is None else repr(lo)
                 hi = "inf" if hi is None else repr(hi)
-                w.writerow([repr(r[k]) for k in ("theta", "d", "a", "alpha")] + [r["type"], lo, hi])
+                extra = [repr(r["mass"])] + [repr(v) for v in r["com"]] if phys else []
+                w.writerow([repr(r[k]) for k in ("theta", "d", "a", "alpha")] + [r["type"], lo, hi] + extra)
             return buf.getvalue()
         text = _header(robot, robot.convention, au, lu, comment)
         text += "joints:\n" + "".join(f"  - {_flow(r)}\n" for r in rows)
@@ -726,6 +816,9 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
             j = {"type": "revolute" if rev else "prismatic", "joint": robot.joint_names[i],
                  "axis": [float(v) for v in robot.axes[i]], "offset": _out_num(robot.offsets[i], f),
                  "limits": [_out_num(v, f) for v in robot.limits[i]]}
+            if robot.inertials is not None:
+                j["mass"] = _out_num(robot.inertials[i, 0], 1.0)
+                j["com"] = [_out_num(v, L) for v in robot.inertials[i, 1:]]
             text += f"  - {_flow(j)}\n"
         if not np.array_equal(robot.base, np.eye(4)):
             text += f"base: {_flow(_transform_entry(robot.base, A, L))}\n"
@@ -769,7 +862,9 @@ def save_robot_file(robot, path, *, angle_unit: str = "deg", length_unit: str = 
     robot : SerialRobot, Chain or DeltaRobot
         A SerialRobot is written as a DH / MDH table, a Chain as a
         transform sequence (``kind: ets``; URDF metadata is not kept), a
-        DeltaRobot as ``kind: delta``.
+        DeltaRobot as ``kind: delta``. Link inertials, where the robot has
+        them, are written per joint (``mass`` kg, ``com`` in ``length_unit``;
+        CSV columns ``mass, com_x, com_y, com_z``).
     path : str or path-like
         ``.yaml`` / ``.yml``, or ``.csv`` for a SerialRobot without base and tool.
     angle_unit, length_unit : str

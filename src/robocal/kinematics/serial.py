@@ -43,6 +43,7 @@ import numpy as np
 from ..errors import DataError, ShapeError, WorkspaceWarning
 from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, matrix_to_rpy, pose_to_matrix
+from .inertials import check_link_inertials, transform_inertials
 
 __all__ = ["SerialRobot", "ChainFrames", "chain_frames", "fk_frames", "fk_positions", "param_jacobian"]
 
@@ -609,6 +610,13 @@ class SerialRobot:
         Tool point in the flange frame (mm). Default zeros.
     description, source : str
         Free text: what the robot is and where its numbers come from.
+    inertials : array_like, shape (n, 4), optional
+        Link masses and centres of mass, one row per joint for the link it
+        moves: ``mass_kg, cx, cy, cz`` with the centre in mm in DH frame ``i``
+        (standard DH: the frame at the end of DH row ``i``; modified DH:
+        frame ``i``). ``None`` (default): unknown. Read by the physics model
+        (``GeometricCalibrator(..., compliance=True)``); kinematics ignore it.
+        See :mod:`robocal.kinematics.inertials`.
 
     Notes
     -----
@@ -626,6 +634,7 @@ class SerialRobot:
     tool: np.ndarray | None = None
     description: str = ""
     source: str = ""
+    inertials: np.ndarray | None = None
 
     def __post_init__(self):
         dh = as_array(self.dh, f"{self.name}: dh")
@@ -655,6 +664,7 @@ class SerialRobot:
         object.__setattr__(self, "limits", _readonly(lim))
         object.__setattr__(self, "base", _readonly(base))
         object.__setattr__(self, "tool", _readonly(tool))
+        object.__setattr__(self, "inertials", check_link_inertials(self.inertials, n, self.name))
         object.__setattr__(self, "_revolute", _readonly(rev).astype(bool))
         # revolute values beyond 2*pi (or beyond the widest revolute limit, e.g.
         # +/-400 deg on a wrist axis) look like degrees
@@ -683,12 +693,31 @@ class SerialRobot:
         return f"SerialRobot({self.name!r}, n_joints={self.n_joints}, joint_types={self.joint_types!r}, convention={self.convention!r})"
 
     def replace(self, **changes) -> "SerialRobot":
-        """Return a copy with some fields replaced (``dh``, ``base``, ``tool``, ...)."""
+        """Return a copy with some fields replaced (``dh``, ``base``, ``tool``, ``inertials``, ...).
+
+        The inertials are kept (their centres stay in the same DH frames). A
+        ``dh`` with fewer rows and no new ``inertials`` keeps the first rows
+        (the sub-chain's links); with more rows, give ``inertials=`` (or
+        ``inertials=None``).
+        """
+        if "inertials" not in changes and self.inertials is not None and "dh" in changes:
+            n = int(np.shape(changes["dh"])[0]) if np.ndim(changes["dh"]) == 2 else self.n_joints
+            if n < self.n_joints:
+                changes["inertials"] = self.inertials[:n]
+            elif n > self.n_joints:
+                raise ShapeError(
+                    f"{self.name}: replace(dh=...) gives {n} joints but the robot's inertials have "
+                    f"{self.n_joints} rows; pass inertials=<({n}, 4) mass_kg, cx, cy, cz> or inertials=None."
+                )
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """Plain-JSON description (lists of floats; mm and rad); inverse of :meth:`from_dict`."""
-        return {
+        """Plain-JSON description (lists of floats; mm and rad); inverse of :meth:`from_dict`.
+
+        ``"inertials"`` ((n, 4) rows mass kg, centre mm in DH frame i) is
+        present only when the robot has them.
+        """
+        d = {
             "name": self.name,
             "convention": self.convention,
             "joint_types": self.joint_types,
@@ -700,10 +729,14 @@ class SerialRobot:
             "source": self.source,
             "units": "dh columns theta (rad), d (mm), a (mm), alpha (rad); limits rad (R) / mm (P); base, tool mm",
         }
+        if self.inertials is not None:
+            d["inertials"] = self.inertials.tolist()
+            d["units"] += "; inertials rows mass (kg), centre of mass x, y, z (mm, DH frame i)"
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "SerialRobot":
-        """Robot from :meth:`to_dict` output (``None`` limits read as unbounded)."""
+        """Robot from :meth:`to_dict` output (``None`` limits read as unbounded; no ``inertials``: None)."""
         try:
             lim = d.get("limits")
             if lim is not None:
@@ -711,7 +744,7 @@ class SerialRobot:
             return cls(
                 d["name"], d["dh"], convention=d.get("convention", "dh"), joint_types=d.get("joint_types"),
                 limits=lim, base=d.get("base"), tool=d.get("tool"),
-                description=d.get("description", ""), source=d.get("source", ""),
+                description=d.get("description", ""), source=d.get("source", ""), inertials=d.get("inertials"),
             )
         except KeyError as exc:
             raise DataError(f"robot description lacks the key {exc}; it needs at least 'name' and 'dh'.") from None
@@ -984,7 +1017,9 @@ class SerialRobot:
         ``prod Rz Tz Tx Rx`` is regrouped as ``prod (Rx Tx)_{i-1} (Rz Tz)_i``;
         the last link's ``Tx(a_n) Rx(alpha_n)`` moves into the tool: its
         translation into :attr:`tool` only if ``alpha_n = 0`` (else a
-        :class:`DataError` is raised, since the tool is a point).
+        :class:`DataError` is raised, since the tool is a point). Centres of
+        mass move into the modified frames (``c' = (a_i, 0, 0) + Rx(alpha_i) c``),
+        so the gravity torques are unchanged.
         """
         if self.convention != "dh":
             raise DataError(f"{self.name} is already modified DH.")
@@ -999,4 +1034,14 @@ class SerialRobot:
         m[:, 0:2] = dh[:, 0:2]
         m[1:, 2:4] = dh[:-1, 2:4]
         tool = self.tool + np.array([dh[-1, 2], 0.0, 0.0])
-        return self.replace(dh=m, convention="mdh", tool=tool, name=self.name + "_mdh")
+        ine = None
+        if self.inertials is not None:  # standard frame i = modified frame i . Tx(a_i) Rx(alpha_i)
+            S = np.array([_tx_rx(a, al) for a, al in dh[:, 2:4]])
+            ine = transform_inertials(self.inertials, S)
+        return self.replace(dh=m, convention="mdh", tool=tool, name=self.name + "_mdh", inertials=ine)
+
+
+def _tx_rx(a: float, alpha: float) -> np.ndarray:
+    """``Tx(a) Rx(alpha)`` as a 4x4 (mm, rad)."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1.0, 0.0, 0.0, a], [0.0, c, -s, 0.0], [0.0, s, c, 0.0], [0.0, 0.0, 0.0, 1.0]])

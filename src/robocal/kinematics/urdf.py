@@ -27,6 +27,21 @@ Reading rules
   :class:`~robocal.errors.WorkspaceWarning` saying so; pass the argument to
   choose other limits and silence the warning).
 
+Link inertials
+--------------
+Each moving joint's child link, with every link rigidly attached to it
+through ``fixed`` joints (recursively, on the path or off it: a flange, a
+``tool0``, a sensor), is one body: its masses (``<inertial><mass value>``,
+kg) and centres of mass (``<inertial><origin xyz>``, metres, converted to
+mm) are lumped into one mass and one mass-weighted centre in the child link
+frame (the frame the joint moves), which become :attr:`Chain.inertials`.
+Links before the first moving joint do not move and are ignored; links
+behind a moving joint off the path (gripper fingers) are not carried by the
+chain's model and are listed in ``meta["inertials_not_carried"]``. The
+rotational inertia is not used. A link without ``<inertial>`` has no mass (as
+in the URDF specification); a URDF with no ``<inertial>`` on any carried link
+gives ``inertials = None``.
+
 The chain's tool frame is the ``tip_link`` frame and its base frame the
 ``base_link`` frame (``Chain.base`` is the identity). ``Chain.meta`` keeps the
 parsed document (``meta["urdf"]``, a ``yourdfpy.URDF``) and the URDF names of
@@ -46,6 +61,7 @@ import numpy as np
 
 from ..errors import DataError, WorkspaceWarning
 from .chain import Chain, Joint
+from .inertials import check_link_inertials, lump_bodies
 
 __all__ = ["load_urdf", "urdf_tree", "M_TO_MM"]
 
@@ -189,6 +205,66 @@ def _origin_mm(j) -> np.ndarray:
     return T
 
 
+def _link_inertial(link, label: str = "URDF") -> tuple[float, np.ndarray] | None:
+    """(mass kg, centre mm in the link frame) of a link's ``<inertial>``, or None without one."""
+    ine = getattr(link, "inertial", None)
+    if ine is None:
+        return None
+    m = 0.0 if ine.mass is None else float(ine.mass)
+    c = np.zeros(3) if ine.origin is None else np.asarray(ine.origin, float)[:3, 3] * M_TO_MM
+    if not (math.isfinite(m) and np.all(np.isfinite(c))):
+        raise DataError(f"{label}: link {link.name!r} has a non-finite <inertial> mass or origin ({m} kg at "
+                        f"{c.tolist()} mm); fix the link's <inertial>.")
+    if m < 0:
+        raise DataError(f"{label}: link {link.name!r} has a negative mass ({m:g} kg) in its <inertial>; masses are "
+                        "non-negative kilograms.")
+    return m, c
+
+
+def _body_inertials(robot, moving: list, children: dict, label: str):
+    """Lumped inertials of the body each moving path joint carries.
+
+    Returns ``(table (n, 4) or None, links per body, links not carried)``.
+    """
+    links = {lk.name: lk for lk in robot.links}
+    n = len(moving)
+    table = np.zeros((n, 4))
+    bodies, found, not_carried = [], False, []
+    for i, j in enumerate(moving):
+        names, ms, cs = [], [], []
+        stack = [(j.child, np.eye(4))]  # (link, child-link frame <- link frame)
+        while stack:
+            lk, T = stack.pop()
+            names.append(lk)
+            mc = _link_inertial(links[lk], label)
+            if mc is not None:
+                found = True
+                ms.append(mc[0])
+                cs.append(T[:3, :3] @ mc[1] + T[:3, 3])
+            for cj in reversed(children[lk]):
+                if (cj.type or "").lower() == "fixed":
+                    stack.append((cj.child, T @ _origin_mm(cj)))
+                elif i + 1 >= n or cj is not moving[i + 1]:
+                    not_carried += _subtree_with_mass(cj.child, children, links, label)
+        table[i, 0], table[i, 1:] = lump_bodies(ms, cs) if ms else (0.0, np.zeros(3))
+        bodies.append(names)
+    if not found:
+        return None, bodies, not_carried
+    return check_link_inertials(table, n, label), bodies, not_carried
+
+
+def _subtree_with_mass(root: str, children: dict, links: dict, label: str) -> list:
+    """Links with mass in the subtree under ``root`` (``root`` included)."""
+    out, stack = [], [root]
+    while stack:
+        lk = stack.pop()
+        mc = _link_inertial(links[lk], label)
+        if mc is not None and mc[0] > 0:
+            out.append(lk)
+        stack.extend(cj.child for cj in children[lk])
+    return out
+
+
 def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None, name: str | None = None,
               continuous_limits=None) -> Chain:
     """Read the serial chain between two links of a URDF.
@@ -216,7 +292,12 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
         ``source`` is the file path; ``meta`` holds ``"format": "urdf"``,
         ``"robot_name"``, ``"base_link"``, ``"tip_link"``, ``"links"`` (the
         path), ``"path_joints"`` / ``"path_joint_types"`` (all URDF joints on
-        the path, fixed included) and ``"urdf"`` (the parsed document).
+        the path, fixed included), ``"inertial_links"`` (per moving joint, the
+        links lumped into its body), ``"inertials_not_carried"`` (links with
+        mass behind off-path moving joints) and ``"urdf"`` (the parsed
+        document). ``inertials`` (n, 4): each moving joint's lumped body, mass
+        kg and centre of mass mm in its child link frame (None without any
+        ``<inertial>``).
 
     Raises
     ------
@@ -335,12 +416,15 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
             WorkspaceWarning, stacklevel=2,
         )
     elements.append(acc)
+    moving = [j for j in path_joints if (j.type or "").lower() in _MOVING]
+    inertials, bodies, not_carried = _body_inertials(robot, moving, children, label)
     meta = {
         "format": "urdf", "robot_name": robot.name, "base_link": base, "tip_link": tip, "links": path_links,
         "path_joints": [j.name for j in path_joints], "path_joint_types": [j.type for j in path_joints],
+        "inertial_links": bodies, "inertials_not_carried": not_carried,
         "length_unit_in_file": "m", "urdf": doc,
     }
     return Chain.from_elements(
         elements, name=name or robot.name, source=src,
-        description=f"URDF robot {robot.name!r}, chain {base!r} -> {tip!r}", meta=meta,
+        description=f"URDF robot {robot.name!r}, chain {base!r} -> {tip!r}", meta=meta, inertials=inertials,
     )
