@@ -208,7 +208,7 @@ def test_bad_payload_and_temperature_values_name_the_rows(irb):
     mp = np.full(40, 2.0)
     mp[[3, 17]] = np.nan
     kw = dict(measurement="base_position", link_masses=np.linspace(6, 1, 6))
-    with pytest.raises(DataError, match=r"payload_kg has 2 non-finite value\(s\) in rows \[3, 17\]"):
+    with pytest.raises(DataError, match=r"payload_kg has 2 NaN or infinite value\(s\) in rows \[3, 17\]"):
         GeometricCalibrator(irb, compliance=True, **kw).fit(q, y, payload_kg=mp)
     with pytest.raises(DataError, match="negative"):
         GeometricCalibrator(irb, compliance=True, **kw).fit(q, y, payload_kg=-np.ones(40))

@@ -119,17 +119,23 @@ def segment_inertials(robot, masses) -> np.ndarray:
     return check_inertials(np.column_stack([m, -0.5 * a, -0.5 * d * np.sin(al), -0.5 * d * np.cos(al)]), n, "masses")
 
 
-def check_payload(payload_kg, M: int, name: str = "payload_kg") -> np.ndarray:
-    """Payload mass per sample: a scalar or (M,) of finite non-negative kg -> (M,)."""
-    a = np.asarray(payload_kg, dtype=float)
+def _per_sample(values, M: int, name: str, what: str) -> np.ndarray:
+    """A scalar or (M,) of finite numbers -> (M,); the error names the rows that are not finite."""
+    a = np.asarray(values, dtype=float)
     if a.ndim == 0:
         a = np.full(M, float(a))
     if a.shape != (M,):
         raise ShapeError(f"{name} must be a scalar or one value per sample ({M}), got shape {a.shape}.")
     bad = np.flatnonzero(~np.isfinite(a))
     if bad.size:
-        raise DataError(f"{name} has {bad.size} non-finite value(s) in rows {bad[:8].tolist()}; give the payload "
-                        "mass in kg for every sample (drop or fill those rows).")
+        raise DataError(f"{name} has {bad.size} NaN or infinite value(s) in rows {bad[:8].tolist()}; give {what} "
+                        "for every sample (drop or fill those rows).")
+    return a
+
+
+def check_payload(payload_kg, M: int, name: str = "payload_kg") -> np.ndarray:
+    """Payload mass per sample: a scalar or (M,) of finite non-negative kg -> (M,)."""
+    a = _per_sample(payload_kg, M, name, "the payload mass in kg")
     if np.any(a < 0):
         neg = np.flatnonzero(a < 0)
         raise DataError(f"{name} has {neg.size} negative value(s) in rows {neg[:8].tolist()}; a payload mass is "
@@ -139,16 +145,7 @@ def check_payload(payload_kg, M: int, name: str = "payload_kg") -> np.ndarray:
 
 def check_temperature(temperature, M: int, name: str = "temperature") -> np.ndarray:
     """Temperature per sample: a scalar or (M,) of finite values (deg C or K) -> (M,)."""
-    a = np.asarray(temperature, dtype=float)
-    if a.ndim == 0:
-        a = np.full(M, float(a))
-    if a.shape != (M,):
-        raise ShapeError(f"{name} must be a scalar or one value per sample ({M}), got shape {a.shape}.")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise DataError(f"{name} has {bad.size} NaN or infinite value(s) in rows {bad[:8].tolist()}; give a "
-                        "temperature for every sample (drop or fill those rows).")
-    return a
+    return _per_sample(temperature, M, name, "a temperature")
 
 
 def _check_point(v, name: str) -> np.ndarray:
