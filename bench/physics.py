@@ -6,8 +6,9 @@ backlash):
 
 1. **Backlash sweep.** The ``robocal reproduce twin`` scenario (500 training,
    1000 held-out poses, seed 0) with 0 to 3e-4 rad of backlash per joint:
-   held-out RMSE / noise of geometry alone and of geometry + joint compliance
-   (``GeometricCalibrator(compliance=True)``, masses at the segment middles).
+   held-out RMSE / noise of geometry alone, of geometry + joint compliance
+   (``GeometricCalibrator(compliance=True)``, masses at the segment middles) and
+   of geometry + compliance + backlash (``backlash=True``).
 2. **Warm-up.** The same arm warming from 20 to 35 deg C during the
    measurements (an exponential warm-up; held-out poses at random temperatures
    in that range), expansion 12 ppm/K: geometry + compliance without and with
@@ -75,9 +76,11 @@ def backlash_sweep(robot, values=(0.0, 5e-5, 1e-4, 1.5e-4, 2e-4, 3e-4)) -> list[
         noise = _rmse(nh)
         geo = GeometricCalibrator(robot, measurement="position").fit(q, y)
         phy = _physics(robot, tw).fit(q, y)
+        lash = _physics(robot, tw, backlash=True).fit(q, y)
         rows.append({"backlash_rad": b, "backlash_arcsec": float(np.rad2deg(b) * 3600), "noise_rmse_mm": noise,
                      "geometric_ratio": _rmse(yh - geo.predict(qh)) / noise,
-                     "compliance_ratio": _rmse(yh - phy.predict(qh)) / noise})
+                     "compliance_ratio": _rmse(yh - phy.predict(qh)) / noise,
+                     "compliance_backlash_ratio": _rmse(yh - lash.predict(qh)) / noise})
     return rows
 
 
@@ -131,10 +134,10 @@ def main(repeats: int = 5) -> dict:
         warm = warm_up(robot)
         sp = speed(robot, repeats)
     print("backlash sweep (held-out RMSE / noise; 500 training, 1000 held-out poses):")
-    print(f"{'backlash rad':>13} {'arcsec':>7} {'geometric':>10} {'geo+compliance':>15}")
+    print(f"{'backlash rad':>13} {'arcsec':>7} {'geometric':>10} {'geo+compliance':>15} {'+backlash':>10}")
     for r in sweep:
         print(f"{r['backlash_rad']:13.1e} {r['backlash_arcsec']:7.1f} {r['geometric_ratio']:10.3f} "
-              f"{r['compliance_ratio']:15.3f}")
+              f"{r['compliance_ratio']:15.3f} {r['compliance_backlash_ratio']:10.3f}")
     print(f"\nwarm-up 20 -> {20 + warm['rise_k']:g} C, {warm['thermal_coef_ppm_per_k']:g} ppm/K: thermal part "
           f"{warm['thermal_part_rmse_mm']:.3f} mm RMS; held-out / noise without thermal model "
           f"{warm['without_thermal_ratio']:.3f}, with {warm['with_thermal_ratio']:.3f}; identified "

@@ -66,12 +66,13 @@ def test_physics_jacobian_columns_match_finite_differences(irb, chain):
     robot = as_chain_robot(irb) if chain else irb
     ine = segment_inertials(irb, np.linspace(6, 1, 6))
     pr = PhysicsRobot(robot, ine, compliance=range(6), thermal=True, refine_masses=True, payload_kg=3.0,
-                      payload_com=[5, 0, 30], _nominal=irb)
+                      payload_com=[5, 0, 30], backlash=[1, 2, 4], backlash_torque=np.full(6, 2.0), _nominal=irb)
     q = sample_joints(irb, 15, seed=3)
     T = np.linspace(15, 40, 15)
     th = pr.param_vector()
     D0 = robot.n_params
     th[D0:D0 + 6] = [3, 12, 9, 20, 15, 8]  # nonzero compliances: the mass columns are then nonzero too
+    th[D0 + 6:D0 + 9] = [150.0, 90.0, 300.0]  # backlash, urad: its torque dependence enters the mass columns
     th[-1] = 11.0
     rb = pr.from_param_vector(th).at(temperature=T)
     cols = np.arange(D0, rb.n_params)
@@ -244,3 +245,24 @@ def test_chain_parameterization_reads_the_masses_in_the_robots_own_frames(irb):
         pred[par] = c.predict(qt, payload_kg=10.0)
         assert _rmse(tw.true_values(qt, payload_kg=10.0) - pred[par]) < 0.02, par
     assert _rmse(pred["dh"] - pred["chain"]) < 0.005
+
+
+def test_backlash_term_takes_the_lost_motion_compliance_cannot(irb):
+    """1 arcmin of backlash per joint: compliance alone is left 1.5x the noise; with the backlash term near 1x."""
+    tw = make_twin(irb, compliance=1e-5, payload_kg=3.0, backlash=3e-4, com_fraction=[0.5, 0.4, 0.6, 0.35, 0.5, 0.6],
+                   seed=0)
+    q = sample_joints(irb, 400, seed=1, margin=0.05)
+    qh = sample_joints(irb, 400, seed=2, margin=0.05)
+    y = tw.measure(q, seed=3)
+    yh, nh = tw.measure(qh, seed=4, return_noise=True)
+    ratio = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        for bl in (False, True):
+            cal = GeometricCalibrator(irb, measurement="position", compliance=True, backlash=bl, payload_kg=3.0,
+                                      link_masses=segment_inertials(irb, tw.link_mass_kg)).fit(q, y)
+            ratio[bl] = _rmse(yh - cal.predict(qh)) / _rmse(nh)
+    assert ratio[False] > 1.4 and ratio[True] < 1.1, ratio
+    # shoulder and elbow torques change sign over the workspace: their backlash is identified (twin 300 urad)
+    assert cal.physical_["backlash_j2"] == pytest.approx(300.0, rel=0.2)
+    assert cal.physical_["backlash_j3"] == pytest.approx(300.0, rel=0.2)

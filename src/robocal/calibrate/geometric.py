@@ -72,10 +72,11 @@ DEFAULT_BOUNDS = {
     "compliance_urad_per_nm": 100.0,
     "mass_fraction": 0.5,
     "thermal_ppm_per_k": 50.0,
+    "backlash_urad": 1000.0,
 }
 
 #: layout groups of the physical parameters (robocal.calibrate.physics)
-_PHYSICS_GROUPS = ("compliance", "mass", "thermal")
+_PHYSICS_GROUPS = ("compliance", "backlash", "mass", "thermal")
 
 _IDENTIFY_PRESETS = {"dh": ("dh",), "dh+tool": ("dh", "tool"), "dh+base": ("dh", "base"),
                      "all": ("dh", "base", "tool")}
@@ -218,6 +219,12 @@ class GeometricCalibrator(BaseEstimator):
     thermal : bool
         Identify one linear expansion coefficient of the arm (ppm / K) from a
         temperature per sample (``fit(..., temperature=)``).
+    backlash : bool or list of int
+        Identify each joint's backlash (urad, full lost motion): the joint
+        settles half of it to the side its gravity torque pushes it, as a smooth
+        sign ``tanh(tau / tau_s)`` with ``tau_s`` 2 % of the joint's largest
+        torque over the training data. Needs the same masses and payload as
+        ``compliance``; True for every joint, or the 1-based joints.
     link_masses : array_like, shape (n,) or (n, 4), optional
         Mass (kg) and centre of mass (mm, in the link frame: DH frame i for a DH
         robot, the frame moved by joint i for a chain) of each link; default
@@ -292,7 +299,7 @@ class GeometricCalibrator(BaseEstimator):
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
                  parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False, compliance=False,
                  thermal=False, link_masses=None, refine_masses=False, payload_kg=None, payload_com=None,
-                 reference_temperature=20.0):
+                 reference_temperature=20.0, backlash=False):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -320,6 +327,7 @@ class GeometricCalibrator(BaseEstimator):
         self.payload_kg = payload_kg
         self.payload_com = payload_com
         self.reference_temperature = reference_temperature
+        self.backlash = backlash
 
     # ------------------------------------------------------------------ declared hyperparameters
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
@@ -360,6 +368,9 @@ class GeometricCalibrator(BaseEstimator):
         "payload_com": [None, Satisfies(lambda v: np.shape(v) == (3,) and np.all(np.isfinite(np.asarray(v, float))),
                                         "a finite (x, y, z) point in mm")],
         "reference_temperature": [Interval(float)],
+        "backlash": ["boolean", Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) > 0 and all(
+            isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= 1 for x in v),
+            "a non-empty list of 1-based joint numbers")],
     }
 
     def __repr__(self) -> str:
@@ -627,7 +638,7 @@ class GeometricCalibrator(BaseEstimator):
     @property
     def has_physics(self) -> bool:
         """Whether compliance or thermal growth is modelled."""
-        return bool(self.compliance) or bool(self.thermal)
+        return bool(self.compliance) or bool(self.thermal) or bool(self.backlash)
 
     def _physics_robot(self, robot):
         """Wrap the kinematic model in :class:`~robocal.calibrate.physics.PhysicsRobot` when physics is asked for."""
@@ -636,20 +647,24 @@ class GeometricCalibrator(BaseEstimator):
         from .physics import PhysicsRobot
 
         n = robot.n_joints
-        if self.compliance is True:
-            joints = list(range(n))
-        elif self.compliance is False:
-            joints = []
-        else:
-            bad = [j for j in self.compliance if not 1 <= int(j) <= n]
+
+        def joint_list(v, what):
+            if v is True:
+                return list(range(n))
+            if v is False:
+                return []
+            bad = [j for j in v if not 1 <= int(j) <= n]
             if bad:
-                raise DataError(f"compliance names joint(s) {bad}; this robot has joints 1..{n}.")
-            joints = [int(j) - 1 for j in self.compliance]
+                raise DataError(f"{what} names joint(s) {bad}; this robot has joints 1..{n}.")
+            return [int(j) - 1 for j in v]
+
+        joints = joint_list(self.compliance, "compliance")
+        lash = joint_list(self.backlash, "backlash")
         masses = self.link_masses
         if masses is None:
             masses = getattr(self.robot, "inertials", None)
         if masses is None:
-            if joints:
+            if joints or lash:
                 raise DataError(f"compliance needs the link masses of {getattr(robot, 'name', 'the robot')!r}: give "
                                 "link_masses=<(n,) kg or (n, 4) kg + centre of mass in mm> or add 'mass' and 'com' "
                                 "to each joint of the robot file (a URDF's <inertial> is read).")
@@ -663,7 +678,7 @@ class GeometricCalibrator(BaseEstimator):
         return PhysicsRobot(robot, masses, compliance=joints, thermal=bool(self.thermal),
                             refine_masses=bool(self.refine_masses) and bool(joints), payload_kg=self.payload_kg,
                             payload_com=self.payload_com, reference_temperature=float(self.reference_temperature),
-                            _nominal=given)
+                            backlash=lash, _nominal=given)
 
     def _bound(self, robot, M: int, payload_kg=None, temperature=None, payload_com=None):
         """``robot`` under the conditions of M samples (a robot without physics is returned as is)."""
@@ -704,6 +719,9 @@ class GeometricCalibrator(BaseEstimator):
         q = check_joints(q, n, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
         robot = self._bound(robot, M, payload_kg, temperature, payload_com)
+        if getattr(robot, "_backlash", np.zeros(0)).size:  # the model's own settling torque: 2 % of each joint's range
+            tau = np.abs(robot.torques(q)).max(axis=0)
+            robot = robot.with_backlash_torque(np.where(tau > 0, 0.02 * tau, 1.0))
         if groups is not None:
             groups = np.asarray(groups)
             if groups.shape != (M,):

@@ -340,9 +340,12 @@ class _PhysicsPass:
                 if kind == "compliance":
                     i = cidx[k]
                     out[j] = Jq[i] * (self._tau[:, i] * _C_SCALE)[None]
-                elif kind == "mass":  # d q_eff_i / d m_k = k_i A[:, i, k]
-                    coef = self._robot._A[:, cidx, k] * kc[None]  # (M, nc)
-                    out[j] = np.einsum("irm,mi->rm", Jq[cidx], coef)
+                elif kind == "backlash":
+                    i = rb._backlash[k]
+                    out[j] = Jq[i] * (0.5 * _C_SCALE * rb._settle(self._tau)[:, i])[None]
+                elif kind == "mass":  # d q_eff_i / d m_k = (d q_eff_i / d tau_i) A[:, i, k]
+                    coef = self._robot._A[:, :, k] * rb._dq_dtau(self._tau, th)  # (M, n)
+                    out[j] = np.einsum("irm,mi->rm", Jq, coef)
                 else:  # thermal: d p / d a = 1e-6 dT (p - origin)
                     out[j] = 0.0
                     if self._dT is not None:
@@ -394,14 +397,21 @@ class PhysicsRobot:
     """
 
     def __init__(self, robot, inertials, *, compliance=(), thermal=False, refine_masses=False, payload_kg=None,
-                 payload_com=None, reference_temperature=20.0, gravity=None, params=None, _nominal=None,
-                 _conditions=None):
+                 payload_com=None, reference_temperature=20.0, gravity=None, params=None, backlash=(),
+                 backlash_torque=None, _nominal=None, _conditions=None):
         self.robot = robot
         n = robot.n_joints
         self.inertials = check_inertials(inertials, n)
         self._compliant = np.asarray(sorted({int(i) for i in compliance}), np.intp)
         if self._compliant.size and (self._compliant.min() < 0 or self._compliant.max() >= n):
             raise DataError(f"compliance joints must be in 1..{n}, got {(self._compliant + 1).tolist()}.")
+        self._backlash = np.asarray(sorted({int(i) for i in backlash}), np.intp)
+        if self._backlash.size and (self._backlash.min() < 0 or self._backlash.max() >= n):
+            raise DataError(f"backlash joints must be in 1..{n}, got {(self._backlash + 1).tolist()}.")
+        bt = np.ones(n) if backlash_torque is None else np.asarray(backlash_torque, float).reshape(-1)
+        if bt.shape != (n,) or not np.all(np.isfinite(bt)) or np.any(bt <= 0):
+            raise DataError(f"backlash_torque must be {n} positive torques (N m), one per joint, got {bt.tolist()}.")
+        self.backlash_torque = bt
         self._thermal = bool(thermal)
         self._refine = bool(refine_masses)
         if payload_kg is not None:
@@ -431,6 +441,7 @@ class PhysicsRobot:
     def _phys_names(self) -> list[str]:
         lab = self._joint_labels()
         names = [f"compliance_{lab[i]}" for i in self._compliant]
+        names += [f"backlash_{lab[i]}" for i in self._backlash]
         if self._refine:
             names += [f"mass_link{j + 1}" for j in range(self.robot.n_joints)]
         if self._thermal:
@@ -438,14 +449,15 @@ class PhysicsRobot:
         return names
 
     def _slice(self, group: str) -> slice:
-        nc = self._compliant.size
+        nc, nb = self._compliant.size, self._backlash.size
         nm = self.robot.n_joints if self._refine else 0
-        s = {"compliance": slice(0, nc), "mass": slice(nc, nc + nm), "thermal": slice(nc + nm, nc + nm + int(self._thermal))}
+        s = {"compliance": slice(0, nc), "backlash": slice(nc, nc + nb), "mass": slice(nc + nb, nc + nb + nm),
+             "thermal": slice(nc + nb + nm, nc + nb + nm + int(self._thermal))}
         return s[group]
 
     def _phys_kind(self, col: int) -> tuple[str, int]:
         k = col - self._D0
-        for g in ("compliance", "mass", "thermal"):
+        for g in ("compliance", "backlash", "mass", "thermal"):
             s = self._slice(g)
             if s.start <= k < s.stop:
                 return g, k - s.start
@@ -453,7 +465,7 @@ class PhysicsRobot:
 
     def default_params(self) -> np.ndarray:
         """Compliance 0, masses from the inertials, thermal coefficient 0."""
-        parts = [np.zeros(self._compliant.size)]
+        parts = [np.zeros(self._compliant.size + self._backlash.size)]
         if self._refine:
             parts.append(self.inertials[:, 0].copy())
         if self._thermal:
@@ -472,7 +484,32 @@ class PhysicsRobot:
 
     @property
     def has_compliance(self) -> bool:
-        return self._compliant.size > 0
+        """Whether gravity torques enter the model (joint compliance or backlash): a payload is then needed."""
+        return self._compliant.size > 0 or self._backlash.size > 0
+
+    def _joint_deflection(self, tau, phys) -> np.ndarray:
+        """``q_eff - q`` from the torques (M, n) and the physical parameters: compliance and backlash."""
+        dq = np.zeros(tau.shape)
+        c = self._compliant
+        dq[:, c] = tau[:, c] * (phys[self._slice("compliance")] * _C_SCALE)[None]
+        b = self._backlash
+        if b.size:  # the joint settles half its backlash to the side its gravity torque pushes it
+            dq[:, b] += 0.5 * _C_SCALE * phys[self._slice("backlash")][None] * self._settle(tau)[:, b]
+        return dq
+
+    def _dq_dtau(self, tau, phys) -> np.ndarray:
+        """Derivative of each joint's deflection by its own torque, (M, n), rad / (N m)."""
+        g = np.zeros(tau.shape)
+        g[:, self._compliant] = (phys[self._slice("compliance")] * _C_SCALE)[None]
+        b = self._backlash
+        if b.size:
+            t = self._settle(tau)[:, b]
+            g[:, b] += 0.5 * _C_SCALE * phys[self._slice("backlash")][None] * (1.0 - t * t) / self.backlash_torque[b][None]
+        return g
+
+    def _settle(self, tau) -> np.ndarray:
+        """Smooth sign of each joint's torque, (M, n): ``tanh(tau / backlash_torque)``."""
+        return np.tanh(tau / self.backlash_torque[None])
 
     @property
     def masses(self) -> np.ndarray:
@@ -505,6 +542,8 @@ class PhysicsRobot:
             if nm.startswith("compliance_"):
                 i = self._joint_labels().index(nm[len("compliance_"):])
                 ent.append((nm, "compliance", "urad/Nm" if rev[i] else "um/N", 100.0))
+            elif nm.startswith("backlash_"):
+                ent.append((nm, "backlash", "urad", 1000.0))
             elif nm.startswith("mass_"):
                 ent.append((nm, "mass", "kg", 0.0))
             else:
@@ -523,10 +562,20 @@ class PhysicsRobot:
     def _copy(self, robot=None, params=None, conditions=None) -> "PhysicsRobot":
         return PhysicsRobot(self.robot if robot is None else robot, self.inertials,
                             compliance=self._compliant, thermal=self._thermal, refine_masses=self._refine,
+                            backlash=self._backlash, backlash_torque=self.backlash_torque,
                             payload_kg=self.payload_kg, payload_com=self.payload_com,
                             reference_temperature=self.reference_temperature, gravity=self.gravity,
                             params=self.params if params is None else params, _nominal=self._nominal,
                             _conditions=self._conditions if conditions is None else conditions)
+
+    def with_backlash_torque(self, backlash_torque) -> "PhysicsRobot":
+        """A copy whose backlash settles over ``backlash_torque`` (n,) N m (``tanh(tau / backlash_torque)``)."""
+        r = self._copy()
+        r.__init__(r.robot, r.inertials, compliance=r._compliant, thermal=r._thermal, refine_masses=r._refine,
+                   payload_kg=r.payload_kg, payload_com=r.payload_com, reference_temperature=r.reference_temperature,
+                   gravity=r.gravity, params=r.params, backlash=r._backlash, backlash_torque=backlash_torque,
+                   _nominal=r._nominal, _conditions=r._conditions)
+        return r
 
     def from_param_vector(self, p) -> "PhysicsRobot":
         p = np.asarray(p, float).reshape(-1)
@@ -613,9 +662,7 @@ class PhysicsRobot:
         rb._cache = self._cache
         tau = rb.torques(q)
         self._cache = rb._cache
-        dq = np.zeros(q.shape)
-        dq[:, rb._compliant] = tau[:, rb._compliant] * (rb.params[rb._slice("compliance")] * _C_SCALE)[None]
-        return dq
+        return rb._joint_deflection(tau, rb.params)
 
     def _split(self, params):
         p = self.param_vector() if params is None else np.asarray(params, float).reshape(-1)
@@ -635,9 +682,7 @@ class PhysicsRobot:
         elif rb._thermal:
             dT = rb._conditions_for(q.shape[0])[2]
         self._cache = rb._cache
-        dq = np.zeros(q.shape)
-        if tau is not None:
-            dq[:, rb._compliant] = tau[:, rb._compliant] * (phys[rb._slice("compliance")] * _C_SCALE)[None]
+        dq = np.zeros(q.shape) if tau is None else rb._joint_deflection(tau, phys)
         rb._A = A
         inner = self.robot.chain_frames(q + dq, geo, on_limits=on_limits, check=check)
         rb._dh_pass = not hasattr(inner, "joint_jacobian_t")
@@ -690,6 +735,7 @@ class PhysicsRobot:
 
         return {"type": "physics", "robot": _robot_to_dict(self.robot), "nominal": _robot_to_dict(self._nominal),
                 "inertials": self.inertials.tolist(), "compliance_joints": (self._compliant + 1).tolist(),
+                "backlash_joints": (self._backlash + 1).tolist(), "backlash_torque_nm": self.backlash_torque.tolist(),
                 "thermal": self._thermal, "refine_masses": self._refine, "payload_kg": self.payload_kg,
                 "payload_com_mm": self.payload_com.tolist(), "reference_temperature": self.reference_temperature,
                 "gravity": self.gravity.tolist(), "params": self.params.tolist(),
@@ -702,6 +748,8 @@ class PhysicsRobot:
         try:
             r = cls(_robot_from_dict(d["robot"]), np.asarray(d["inertials"], float),
                     compliance=[int(i) - 1 for i in d["compliance_joints"]], thermal=bool(d["thermal"]),
+                    backlash=[int(i) - 1 for i in d.get("backlash_joints", [])],
+                    backlash_torque=d.get("backlash_torque_nm"),
                     refine_masses=bool(d["refine_masses"]), payload_kg=d.get("payload_kg"),
                     payload_com=d.get("payload_com_mm"), reference_temperature=float(d["reference_temperature"]),
                     gravity=d.get("gravity"), params=np.asarray(d["params"], float),

@@ -321,10 +321,22 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
         resp = calp.residuals(q, y)
         for i, (name, kw) in enumerate(cfg.models.items()):
             learned_stage(f"geometric_compliance_{name}", dict(kw), calp, resp, seed + 21 + i)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            calb = GeometricCalibrator(robot, measurement="position", method="lm", compliance=True, backlash=True,
+                                       link_masses=segment_inertials(robot, twin.link_mass_kg),
+                                       payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
+        held["geometric_compliance_backlash"] = row("geometric_compliance_backlash", calb.predict(qh), calb.predict(qh))
+        qb, ib = fixed_point_commands(calb.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
+        loop["geometric_compliance_backlash"] = landing("geometric_compliance_backlash", qb, seed + 40, ib["converged"])
+        log(f"geometric + compliance + backlash: held-out RMSE {held['geometric_compliance_backlash']['rmse_mm']:.3f} "
+            f"mm, landing RMSE {loop['geometric_compliance_backlash']['true_rmse_mm']:.3f} mm")
         physics = {"physics_time_s": phys_time, "physics_identified": len(calp.identified_),
                    "physics_fixed": list(calp.fixed_),
                    "compliance_identified_urad_per_nm": calp.physical_,
                    "compliance_true_urad_per_nm": (twin.compliance * 1e6).tolist(),
+                   "backlash_identified_urad": {k: v for k, v in calb.physical_.items() if k.startswith("backlash_")},
+                   "backlash_true_urad": (twin.backlash * 1e6).tolist(),
                    "backlash_part_rmse_mm": rmse(backlash_part)}
     return {
         "scenario": {**SCENARIO, "compliance_rad_per_nm": cfg.compliance, "payload_kg": cfg.payload_kg,
@@ -349,13 +361,14 @@ _STAGE_DESC = {
     "geometric": "geometric calibration (LM: DH + base + tool)",
     "open_loop_nominal": "nominal commands, no correction",
     "geometric_compliance": "geometry + joint compliance (LM, masses at segment middles, payload at its centre)",
+    "geometric_compliance_backlash": "geometry + joint compliance + backlash (LM, the same masses)",
 }
 
 
 def _stage_desc(name: str, models: dict) -> str:
     if name in _STAGE_DESC:
         return _STAGE_DESC[name]
-    if name.startswith("geometric_compliance_"):
+    if name.startswith("geometric_compliance_") and name not in _STAGE_DESC:
         return "geometry + compliance, then " + _stage_desc(name[len("geometric_compliance_"):], models)[
             len("geometric + "):]
     kw = models.get(name, {})
@@ -426,6 +439,8 @@ def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, r
             "hybrid_held_out_ratio_to_noise": res["held_out"][hyb]["ratio_to_noise"],
             "hybrid_landing_rmse_mm": res["closed_loop"][hyb]["true_rmse_mm"],
             "hybrid_landing_ratio_to_noise": res["closed_loop"][hyb]["true_ratio_to_noise"],
+            "backlash_model_held_out_ratio_to_noise": res["held_out"]["geometric_compliance_backlash"]["ratio_to_noise"],
+            "backlash_model_landing_rmse_mm": res["closed_loop"]["geometric_compliance_backlash"]["true_rmse_mm"],
         })
     results = {
         "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
