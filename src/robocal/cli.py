@@ -326,6 +326,7 @@ def calibrate(
     thermal: bool = typer.Option(False, "--thermal", help="Also identify the arm's linear expansion coefficient (ppm/K) from --temperature-col."),
     temperature_col: Optional[str] = typer.Option(None, help="Column with the temperature of each sample (with --thermal)."),
     reference_temperature: float = typer.Option(20.0, help="Temperature at which the identified geometry holds (with --thermal)."),
+    backlash: bool = typer.Option(False, "--backlash", help="With --compliance: also identify each joint's backlash (it settles to the side its gravity torque pushes)."),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
@@ -365,7 +366,8 @@ def calibrate(
         base_link=base_link, tip_link=tip_link, n_markers=markers, rotation_weight=rotation_weight,
         parameterization=parameterization.value, register_first=register_first,
         **({"cable_gain": True} if cable_gain else {}),
-        **_physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature),
+        **_physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature,
+                      backlash),
     )
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
                          f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
@@ -383,9 +385,14 @@ def calibrate(
     console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
 
 
-def _physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature):
+def _physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature,
+                backlash=False):
     """Calibrator / runner keywords of the physics options (only those set, so the defaults stay the library's)."""
     kw = {}
+    if backlash and not compliance:
+        _fail("--backlash needs --compliance (the same masses and payload give the torques it settles by).")
+    if backlash:
+        kw["backlash"] = True
     if (payload_col or payload_kg is not None or payload_com) and not compliance:
         _fail("--payload-col / --payload-kg / --payload-com need --compliance (a payload only matters to a "
               "compliance model).")

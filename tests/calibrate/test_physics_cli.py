@@ -42,10 +42,10 @@ def test_calibrate_cli_identifies_compliance_and_thermal_from_columns(loaded_fil
     path, tw, df = loaded_file
     out = tmp_path / "cal"
     r = runner.invoke(app, ["calibrate", str(path), "--measurement", "position", "--compliance", "--payload-col", "load",
-                            "--thermal", "--temperature-col", "temp_c", "--out", str(out), "--no-report"],
+                            "--backlash", "--thermal", "--temperature-col", "temp_c", "--out", str(out), "--no-report"],
                       env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output
-    assert "compliance_j2" in r.output and "thermal_ppm_per_k" in r.output
+    assert "compliance_j2" in r.output and "thermal_ppm_per_k" in r.output and "backlash_j2" in r.output
     res = json.loads((out / "results.json").read_text())
     ph = res["physics"]["parameters"]
     assert ph["compliance_j2"] == pytest.approx(10.0, rel=0.15) and ph["thermal_ppm_per_k"] == pytest.approx(12.0, rel=0.2)
@@ -87,6 +87,7 @@ def test_calibrate_cli_identifies_compliance_and_thermal_from_columns(loaded_fil
     (["--payload-col", "load"], "--compliance"),
     (["--compliance"], "payload"),
     (["--thermal"], "temperature"),
+    (["--backlash"], "--compliance"),
     (["--compliance", "--payload-col", "nope"], "nope"),
 ])
 def test_calibrate_cli_physics_options_fail_clearly(loaded_file, tmp_path, args, match):

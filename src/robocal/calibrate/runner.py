@@ -356,7 +356,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                                   unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3))
     cond = read_conditions(data, payload_col=payload_col, temperature_col=temperature_col, columns=columns,
                            n=len(q))
-    if cond and not (calibrator_kw.get("compliance") or calibrator_kw.get("thermal")):
+    if cond and not (calibrator_kw.get("compliance") or calibrator_kw.get("thermal") or calibrator_kw.get("backlash")):
         what = " and ".join(f"--{k.replace('_kg', '')}-col" for k in cond)
         raise DataError(f"{what} given but no physics asked for: add compliance=True (--compliance) for a payload "
                         "column, thermal=True (--thermal) for a temperature column, or drop the column option.")
