@@ -1,4 +1,5 @@
-"""Seed 004 experiment (heavy6, OOA-DNN, PSO-DNN, ELM, transfer to a heavier load): quick run end to end."""
+"""Seed 004 experiment (heavy6, OOA-DNN, PSO-DNN, ELM, transfer to a heavier load, physical model): quick run
+end to end."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from robocal.experiments.heavy_ooa_dnn import BASE_MODELS, Config, HeavyLoadConf
 
 KEYS = ("before_mean_error_mm", "ooa_dnn_mean_error_mm", "dnn_mean_error_mm", "pso_dnn_mean_error_mm",
         "elm_mean_error_mm", "heavy_before_mean_error_mm", "heavy_source_as_is_mean_error_mm",
-        "heavy_scratch_mean_error_mm", "heavy_transfer_mean_error_mm")
+        "heavy_scratch_mean_error_mm", "heavy_transfer_mean_error_mm", "physics_mean_error_mm",
+        "hybrid_mean_error_mm", "heavy_physics_zero_shot_mean_error_mm", "heavy_hybrid_zero_shot_mean_error_mm",
+        "heavy_physics_mean_error_mm", "heavy_hybrid_mean_error_mm")
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +107,74 @@ def test_physics_and_compensation(quick_run):
         assert s[f"heavy_strategy_{k}_mean_error_mm"] < s["heavy_source_as_is_mean_error_mm"]
 
 
+def test_physical_model_rows(quick_run):
+    """The compliance model compensates the base load like the networks; refitted with the smallest number of
+    target-load samples it beats transfer there; its tables are written."""
+    out, res, lines = quick_run
+    cfg = HeavyLoadConfig.quick()
+    s = res["summary"]
+    n = min(cfg.transfer_sizes)
+    assert s["physics_mean_error_mm"] < 0.25 * s["before_mean_error_mm"]
+    assert s["physics_mean_error_mm"] > 0.03  # not below the tracker noise
+    # a few samples at the second load beat transfer at that size by a margin, at every swept size
+    for m in cfg.transfer_sizes:
+        assert s[f"heavy_physics_mean_error_mm_n{m}"] < 0.8 * s[f"heavy_transfer_mean_error_mm_n{m}"], m
+    assert s[f"heavy_physics_mean_error_mm_n{n}"] < 0.2 * s["heavy_source_as_is_mean_error_mm"]
+    # zero-shot (no sample at the heavy load) still removes most of the uncompensated error
+    assert s["heavy_physics_zero_shot_mean_error_mm"] < 0.5 * s["heavy_before_mean_error_mm"]
+    text = (out / "tables.md").read_text()
+    for label in ("physical model (compliance; no network)", "physical model from 60 kg (zero-shot)",
+                  "physical model refitted (60 kg + 120 kg samples)", "hybrid refitted"):
+        assert f"| {label} |" in text, label
+    assert "identified joint compliance" in text and "Cause check" in text
+    assert any(m.startswith("physical model at 60 kg") for m in lines)
+
+
+def test_identified_compliance_against_the_twin(quick_run):
+    """Joint 2 (the shoulder, largest torque) is identified at one load; joints 2 and 3 within a few % once a
+    second load is in the data; the vertical joint 1 and joint 6 (tool point on its axis) are fixed as without
+    effect."""
+    res = quick_run[1]
+    s, ph = res["summary"], res["physics"]
+    twin = 1e6 * Config.quick().compliance  # rad/(N m) -> urad/(N m)
+    assert s["twin_compliance_j2_urad_per_nm"] == pytest.approx(twin)
+    # (with the backlash term beside it, one load pins the shoulder's compliance less tightly than without: 30 %)
+    assert s["physics_compliance_j2_urad_per_nm"] == pytest.approx(twin, rel=0.3)
+    for j in ("j2", "j3"):
+        assert s[f"heavy_physics_compliance_{j}_urad_per_nm"] == pytest.approx(twin, rel=0.1), j
+    # one load identifies joint 3 poorly: its standard error is larger than for joint 2 and than its error
+    # after the refit
+    se = ph["compliance_std_error_urad_per_nm"]
+    assert se["j3"] > 2.0 * se["j2"]
+    assert {"compliance_j1", "compliance_j6"} <= set(ph["fixed"])
+
+
+def test_backlash_term_makes_zero_shot_insensitive_to_backlash(quick_run):
+    """Twins differing only in backlash: with the model's backlash term the zero-shot error hardly changes with
+    it (without the term it grew 0.33 -> 0.55 -> 0.78 mm over 0, 1e-4, 2e-4 rad at this size); what is left is
+    joint 3's compliance, poorly determined at one load."""
+    res = quick_run[1]
+    sens = res["physics"]["backlash_sensitivity"]
+    cfg = HeavyLoadConfig.quick()
+    assert cfg.model_backlash
+    assert [v["backlash_rad"] for v in sens] == list(cfg.backlash_sensitivity_rad)
+    means = [v["mean"] for v in sens] + [res["summary"]["heavy_physics_zero_shot_mean_error_mm"]]
+    assert max(means) < 1.5 * min(means), means
+    se = res["physics"]["compliance_std_error_urad_per_nm"]
+    assert se["j3"] > 2.0 * se["j2"]
+
+
+def test_held_out_comparison_of_the_learned_stage(quick_run):
+    res = quick_run[1]
+    s = res["summary"]
+    floor = s["noise_floor_rmse_mm"]
+    assert floor == pytest.approx(0.03 * np.sqrt(3.0))
+    for k in ("physics_val_rmse_mm", "hybrid_val_rmse_mm"):
+        assert floor < s[k] < 0.2, k  # above the noise, far below the uncompensated error
+    n = min(HeavyLoadConfig.quick().transfer_sizes)
+    assert floor < s[f"heavy_physics_heldout_rmse_mm_n{n}"] < 0.2
+
+
 def test_transfer_beats_scratch_at_smallest_size(quick_run):
     cfg = HeavyLoadConfig.quick()
     s = quick_run[1]["summary"]
@@ -138,6 +209,17 @@ def test_bad_config_is_named():
             HeavyLoadConfig(val_fraction=bad)
     with pytest.raises(ParameterError, match="box_mm"):
         HeavyLoadConfig(box_mm=((2000.0, -300.0, 900.0), (1600.0, 300.0, 1200.0)))
+    with pytest.raises(ParameterError, match="com_fraction"):
+        HeavyLoadConfig(com_fraction=(0.5, 0.4, 1.2, 0.35, 0.5, 0.6))
+    with pytest.raises(ParameterError, match="com_fraction"):
+        HeavyLoadConfig(com_fraction=(0.5, 0.4))
+    with pytest.raises(ParameterError, match="payload_com_mm"):
+        HeavyLoadConfig(payload_com_mm=(30.0, float("nan"), 0.0))
+    with pytest.raises(ParameterError, match="backlash_rad"):
+        HeavyLoadConfig(backlash_rad=-1e-4)
+    with pytest.raises(ParameterError, match="backlash_sensitivity_rad"):
+        HeavyLoadConfig(backlash_sensitivity_rad=(0.0, -1e-4))
+    HeavyLoadConfig(backlash_sensitivity_rad=(), com_fraction=(0.0,) * 6)  # no cause check; masses at the joints
     HeavyLoadConfig(val_fraction=0.5, fine_tune_epochs=300, unfreeze_epoch=299)  # edges accepted
 
 

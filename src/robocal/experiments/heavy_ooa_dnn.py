@@ -6,10 +6,14 @@ are not public:
 1. Robot: catalog ``heavy6`` (the seed's 3.5 m, 100 kg-class BRTIRUS3511A
    stand-in) with a 250 mm gripper. The true robot
    (:func:`robocal.simulate.make_twin`) has DH errors and joint compliance
-   under gravity of heavy links plus the payload at the tool point, so the
-   error grows with load (seed Table 3: 60 kg -> 120 kg raises the mean error
-   by 0.395 mm). Positions are measured in the robot base frame (the seed
-   transforms tracker data there, its equations 1-2) with tracker noise.
+   under gravity of heavy links plus the payload, so the error grows with
+   load (seed Table 3: 60 kg -> 120 kg raises the mean error by 0.395 mm).
+   Its structure is not the physical model's (step 6): each link's point
+   mass sits at ``com_fraction`` of its segment (not the middle), the
+   payload's centre of mass is ``payload_com_mm`` off the gripper point, and
+   every joint has ``backlash_rad`` of backlash. Positions are measured in
+   the robot base frame (the seed transforms tracker data there, its
+   equations 1-2) with tracker noise.
 2. Poses: a Latin hypercube in the seed's sampling space (Table 2): a
    400 x 600 x 300 mm box (X, Y, Z) and +-15 deg on each of u, v, w around a
    tool pointing down (:func:`robocal.calibrate.poses.sample_box_poses`). Each
@@ -46,6 +50,21 @@ are not public:
    seed's best strategy "freeze then unfreeze", 500 iterations, unfrozen at
    200). A sweep over the number of target-load samples, repeated over
    sample draws, gives the gain of transfer over scratch.
+6. Physics beyond geometry (not in the seed): a
+   :class:`robocal.calibrate.GeometricCalibrator` with ``compliance=True``,
+   given the link masses with their centres at the segment middles
+   (:func:`robocal.calibrate.segment_inertials`: the right masses, the wrong
+   centres) and the payload's true centre of mass (a user who knows the
+   gripper), identifies the geometry and the joint compliances from the
+   base-load poses (payload per sample). Its predicted error at a target is
+   its position at the target's command minus the commanded position, and
+   it is compensated like the networks. At the heavier load it predicts from
+   the payload mass alone (zero target-load samples); with a few target-load
+   samples it is refitted on the base-load data plus those (payload per
+   sample). The hybrid adds an ELM compensator (``inputs="pose"``) trained on
+   the physical model's residuals; held-out residual RMSEs say whether that
+   learned stage is worth it. A cause check repeats the zero-shot prediction
+   on twins that differ only in their backlash.
 
 Units: mm, radians inside, degrees only in the configuration and tables; kg.
 """
@@ -54,6 +73,7 @@ from __future__ import annotations
 
 import time
 import warnings
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -120,6 +140,23 @@ INTERPRETATION = {
                 "freeze-then-unfreeze strategy (hidden layers frozen for the first unfreeze_epoch iterations)",
     "table_parameters": "the seed's Table 4 (algorithm parameters) was lost; Adam, learning rate, OOA/PSO "
                         "population/iterations and the ELM grids are ours (config)",
+    "twin_structure": "the twin does not share the physical model's structure: link point masses at com_fraction "
+                      "of each segment (the model puts them at the middles), the payload's centre of mass "
+                      "payload_com_mm off the gripper point (the model is told the same offset), backlash_rad of "
+                      "full backlash on every joint (the model has none); a joint settles half its backlash to "
+                      "the side its gravity torque pushes it, a constant offset where that torque keeps its sign "
+                      "(joints 2 and 3 here) and a jump where it changes sign (the wrist joints 4 and 5)",
+    "physics": "GeometricCalibrator(measurement='base_position', compliance=True, link_masses="
+               "segment_inertials(robot, link_mass_kg), payload_com=payload_com_mm), LM, fitted on the base-load "
+               "poses with payload_kg per sample; predicted error = predict(q_target, payload_kg=load) - target "
+               "position; zero-shot at the heavier load (payload mass alone), refitted on the base-load data "
+               "plus the n target-load samples in the sweep",
+    "hybrid": "the physical model plus an ELM ErrorCompensator(inputs='pose') trained on the physical model's "
+              "training residuals (size and ridge penalty chosen by validation MSE on the base-load residuals, "
+              "then kept for the sweep)",
+    "held_out_rule": "the learned stage is worth it when it lowers the residual RMSE on measured poses it was not "
+                     "trained on: base-load validation split (val_fraction) and, in the sweep, the target-load "
+                     "pool samples not drawn",
 }
 
 #: base-load models: result key -> (table label, ErrorCompensator init of the DNN, or None for the ELM)
@@ -185,6 +222,23 @@ class HeavyLoadConfig(ExperimentConfig):
     strategy_n : int
         Target-load samples of the comparison of the three fine-tuning strategies (seed: 300).
     dh_error_mm, dh_error_deg, compliance, link_mass_kg, noise_mm : the twin.
+    com_fraction : tuple of 6 floats
+        Where each link's point mass sits on its segment between consecutive
+        joint frame origins, in [0, 1] (0.5: the middle, where the physical
+        model puts it). A fixed pattern, chosen before any measurement.
+    payload_com_mm : tuple of 3 floats
+        Payload centre of mass relative to the gripper point, flange (tool)
+        frame, mm; the twin's and what the physical model is told.
+    backlash_rad : float
+        Full backlash of every joint of the twin, rad (the physical model has none).
+    backlash_sensitivity_rad : tuple of float
+        Twin backlash values (rad; may be empty) at which the physical model's
+        zero-shot prediction is repeated, on twins otherwise identical.
+    model_backlash : bool
+        The physical model also identifies each joint's backlash
+        (``GeometricCalibrator(backlash=True)``: half of it to the side the
+        gravity torque pushes, a smooth sign over 2 % of the joint's torque range;
+        the twin's own settling is over a fixed 0.5 N m).
     """
 
     tool_mm: tuple[float, float, float] = (0.0, 0.0, 250.0)
@@ -223,6 +277,11 @@ class HeavyLoadConfig(ExperimentConfig):
     compliance: float = 1.5e-7
     link_mass_kg: tuple[float, ...] = (300.0, 250.0, 150.0, 40.0, 20.0, 10.0)
     noise_mm: float = 0.03
+    com_fraction: tuple[float, ...] = (0.5, 0.4, 0.6, 0.35, 0.5, 0.6)
+    payload_com_mm: tuple[float, float, float] = (30.0, -20.0, -70.0)
+    backlash_rad: float = 2e-4
+    backlash_sensitivity_rad: tuple[float, ...] = (0.0, 1e-4)
+    model_backlash: bool = True
 
     _param_constraints: ClassVar[dict] = {
         **{k: [Interval(int, 1, None)] for k in ("n_train", "n_test", "n_repeats", "n_source_repeats", "epochs",
@@ -250,6 +309,12 @@ class HeavyLoadConfig(ExperimentConfig):
         "strategy_n": [Interval(int, 5, None)],
         **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "noise_mm")},
         "link_mass_kg": [Satisfies(_finite_numbers(6, 0.0), "six finite link masses >= 0, kg")],
+        "com_fraction": [Satisfies(lambda v: _finite_numbers(6, 0.0)(v) and all(x <= 1.0 for x in v),
+                                   "six fractions in [0, 1] (0.5: the middle of each link's segment)")],
+        "payload_com_mm": [Satisfies(_finite_numbers(3), "three finite numbers (x, y, z), mm from the gripper point")],
+        "backlash_rad": [Interval(float, 0.0, 0.01)],
+        "backlash_sensitivity_rad": [Satisfies(lambda v: v == () or (_finite_numbers(low=0.0)(v) and max(v) <= 0.01),
+                                               "a tuple (possibly empty) of backlash values in [0, 0.01] rad")],
     }
 
     def check(self) -> None:
@@ -357,6 +422,36 @@ def _val_mse(history: dict) -> float:
     return float(np.min(v)) if v else float("inf")
 
 
+def _physics(cfg: HeavyLoadConfig, robot):
+    """The physical model: geometry + joint compliance under gravity and payload, identified by LM.
+
+    The link masses are the twin's, with their centres at the segment middles
+    (what a user knowing only the masses gives); the payload's centre of mass is
+    the twin's (a user who knows the gripper).
+    """
+    from ..calibrate import GeometricCalibrator, segment_inertials
+
+    return GeometricCalibrator(robot, measurement="base_position", compliance=True, backlash=bool(cfg.model_backlash),
+                               link_masses=segment_inertials(robot, np.asarray(cfg.link_mass_kg, float)),
+                               payload_com=np.asarray(cfg.payload_com_mm, float))
+
+
+def _physics_error(cal, q, T, payload_kg) -> np.ndarray:
+    """Predicted position error at the targets, (M, 3) mm: the model's position at the commanded joints ``q``
+    (M, 6) under ``payload_kg`` minus the commanded positions of the frames ``T`` (M, 4, 4)."""
+    return cal.predict(q, payload_kg=payload_kg) - T[:, :3, 3]
+
+
+def _compliances(cal) -> dict:
+    """Identified compliances, joint label (``"j2"``) -> urad / (N m)."""
+    return {k[len("compliance_"):]: float(v) for k, v in cal.physical_.items() if k.startswith("compliance_")}
+
+
+def _compliance_std_errors(cal) -> dict:
+    """Linearised standard errors of the identified compliances, joint label -> urad / (N m) (fixed ones absent)."""
+    return {k[len("compliance_"):]: float(v) for k, v in cal.std_errors_.items() if k.startswith("compliance_")}
+
+
 # ----------------------------------------------------------------------------- run
 @torch_threads(1)
 def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, reporter=None) -> dict:
@@ -383,6 +478,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
     from threadpoolctl import threadpool_limits
 
     from ..calibrate.poses import landing_errors, relative_pose_features, sample_box_poses
+    from ..errors import IdentifiabilityWarning
     from ..simulate import make_twin
 
     cfg = HeavyLoadConfig.resolve(config)
@@ -392,21 +488,27 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
     t0 = time.perf_counter()
 
     ss = np.random.SeedSequence([cfg.seed, 4])
-    # the sixth stream (PSO-DNN and ELM seeds and noise) leaves the first five as they were without those rows
-    s_twin, s_pose, s_noise, s_sub, s_net, s_more = (np.random.default_rng(c) for c in ss.spawn(6))
+    # the sixth stream (PSO-DNN and ELM seeds and noise) leaves the first five as they were without those rows,
+    # the seventh (physical model: noise and ELM seeds) the first six
+    s_twin, s_pose, s_noise, s_sub, s_net, s_more, s_phys = (np.random.default_rng(c) for c in ss.spawn(7))
     ns = iter(int(v) for v in s_net.integers(0, 2**31 - 1, size=4096))
     noise = lambda: int(s_noise.integers(0, 2**31 - 1))  # noqa: E731
     more_seeds = iter(int(v) for v in s_more.integers(0, 2**31 - 1, size=4096))
+    ps = iter(int(v) for v in s_phys.integers(0, 2**31 - 1, size=4096))
 
     robot = _robot(cfg)
     twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
                      compliance=cfg.compliance, link_mass_kg=list(cfg.link_mass_kg), noise_mm=cfg.noise_mm,
-                     payload_kg=cfg.base_payload_kg, seed=s_twin)
+                     payload_kg=cfg.base_payload_kg, com_fraction=list(cfg.com_fraction),
+                     payload_com_mm=list(cfg.payload_com_mm), backlash=cfg.backlash_rad, seed=s_twin)
     q_ref = _reference_q(robot, cfg)
     ref = _reference_rpy(cfg)
     n_heavy_pool = max(cfg.transfer_sizes)
     # one BLAS thread too (the ELM's SVD, the IK): the numbers do not depend on the core count
     with torch.random.fork_rng(), warnings.catch_warnings(), threadpool_limits(limits=1):
+        # the physical model's identifiability test fixes the same parameters in every fit: recorded in
+        # results.json ("physics" -> "fixed") and reported once, not warned about at each fit
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
         torch.manual_seed(cfg.seed)
         q_all, T_all = sample_box_poses(robot, cfg.n_train + n_heavy_pool + cfg.n_test, cfg.box_mm,
                                         np.deg2rad(cfg.orientation_half_range_deg), ref, q_ref, s_pose)
@@ -415,8 +517,10 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         hp = slice(cfg.n_train, cfg.n_train + n_heavy_pool)
         te = slice(cfg.n_train + n_heavy_pool, None)
         # training data: commanded pose -> measured position minus commanded position
-        Y_base = twin.measure(q_all[tr], payload_kg=cfg.base_payload_kg, seed=noise()) - T_all[tr, :3, 3]
-        Y_heavy = twin.measure(q_all[hp], payload_kg=cfg.heavy_payload_kg, seed=noise()) - T_all[hp, :3, 3]
+        base_noise = noise()
+        P_base = twin.measure(q_all[tr], payload_kg=cfg.base_payload_kg, seed=base_noise)
+        P_heavy = twin.measure(q_all[hp], payload_kg=cfg.heavy_payload_kg, seed=noise())
+        Y_base, Y_heavy = P_base - T_all[tr, :3, 3], P_heavy - T_all[hp, :3, 3]
         Tt, qt, Xt = T_all[te], q_all[te], X_all[te]
         rep.log(f"{len(q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
 
@@ -455,14 +559,49 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         best = int(np.argmin([_val_mse(c.history_) for c in src]))
         source = src[best].model_  # the OOA-DNN's TrainedNet (features -> error), fine-tuned below
 
+        # ------------------------------------------------ physics beyond geometry (not in the seed)
+        B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
+        ts = time.perf_counter()
+        phys = _physics(cfg, robot).fit(q_all[tr], P_base, payload_kg=np.full(cfg.n_train, B))
+        phys_time = time.perf_counter() - ts
+        phys_e, phys_base = evaluate(_physics_error(phys, qt, Tt, B), B, before_e, next(ps))
+        phys_base["time_s"] = phys_time
+        # hybrid: an ELM on the physical model's training residuals (size and penalty by validation, kept below)
+        ts = time.perf_counter()
+        hyb, hyb_choice, hyb_grid = _fit_elm(cfg, T_all[tr], phys.residuals(q_all[tr], P_base, payload_kg=B),
+                                             next(ps))
+        hyb_time = time.perf_counter() - ts
+        hyb_e, hyb_base = evaluate(_physics_error(phys, qt, Tt, B) + hyb.predict(Tt), B, before_e, next(ps))
+        hyb_base.update(n_hidden=hyb_choice["n_hidden"], alpha=hyb_choice["alpha"], time_s=phys_time + hyb_time)
+        # the heavier load from the payload mass alone: zero target-load samples
+        zero_noise = next(ps)
+        zero_e, phys_zero = evaluate(_physics_error(phys, qt, Tt, H), H, heavy_before_e, zero_noise)
+        _, hyb_zero = evaluate(_physics_error(phys, qt, Tt, H) + hyb.predict(Tt), H, heavy_before_e, next(ps))
+        # held-out comparison on base-load poses neither stage was fitted on
+        perm = s_phys.permutation(cfg.n_train)
+        n_val = max(1, int(round(cfg.n_train * cfg.val_fraction)))
+        va, fi = perm[:n_val], perm[n_val:]
+        q_b, T_b = q_all[tr], T_all[tr]
+        p_fi = _physics(cfg, robot).fit(q_b[fi], P_base[fi], payload_kg=B)
+        h_fi = _elm(cfg, hyb_choice["n_hidden"], hyb_choice["alpha"], next(ps)).fit(
+            T_b[fi], p_fi.residuals(q_b[fi], P_base[fi], payload_kg=B))
+        r_va = p_fi.residuals(q_b[va], P_base[va], payload_kg=B)
+        base_held = {"n": int(n_val), "physics_rmse_mm": landing_stats(r_va)["rmse"],
+                     "hybrid_rmse_mm": landing_stats(r_va - h_fi.predict(T_b[va]))["rmse"]}
+        comp_base, comp_base_se = _compliances(phys), _compliance_std_errors(phys)
+        rep.log(f"physical model at {B:g} kg: mean {phys_base['mean']:.3f} mm, hybrid {hyb_base['mean']:.3f} mm; "
+                f"zero-shot at {H:g} kg {phys_zero['mean']:.3f} mm (hybrid {hyb_zero['mean']:.3f}); compliance "
+                + ", ".join(f"{k} {v:.3f}" for k, v in comp_base.items()) + " urad/(N m); fixed by the "
+                f"identifiability test: {', '.join(phys.fixed_) or 'none'}")
+
         # ------------------------------------------------ heavier load
         src_e, source_as_is = evaluate(source.predict(Xt), cfg.heavy_payload_kg, heavy_before_e)
         rep.log(f"heavy load {cfg.heavy_payload_kg:g} kg: before {heavy_before['mean']:.3f} mm, "
                 f"source as is {source_as_is['mean']:.3f} mm")
         sweep = {}
-        heavy_errs = {}
+        heavy_errs = {"physics zero-shot": zero_e}
         for n in cfg.transfer_sizes:
-            rows = {"scratch": [], "transfer": []}
+            rows = {"scratch": [], "transfer": [], "physics": [], "hybrid": [], "held_out": []}
             for r in range(cfg.n_repeats):
                 idx = s_sub.permutation(n_heavy_pool)[:n]
                 Ts, Xs, Ys = T_all[hp][idx], X_all[hp][idx], Y_heavy[idx]
@@ -476,10 +615,49 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                     rows[name].append(st)
                     if n == cfg.transfer_main and r == 0:
                         heavy_errs[name] = e
+                # the physical model refitted on the base-load data plus these samples (payload per sample), and
+                # the hybrid on its residuals
+                q_f = np.concatenate([q_all[tr], q_all[hp][idx]])
+                P_f = np.concatenate([P_base, P_heavy[idx]])
+                pl_f = np.concatenate([np.full(cfg.n_train, B), np.full(n, H)])
+                pr = _physics(cfg, robot).fit(q_f, P_f, payload_kg=pl_f)
+                hy = _elm(cfg, hyb_choice["n_hidden"], hyb_choice["alpha"], next(ps)).fit(
+                    np.concatenate([T_all[tr], Ts]), pr.residuals(q_f, P_f, payload_kg=pl_f))
+                e, st = evaluate(_physics_error(pr, qt, Tt, H), H, heavy_before_e, next(ps))
+                st["compliance_urad_per_nm"] = _compliances(pr)
+                rows["physics"].append(st)
+                if n == cfg.transfer_main and r == 0:
+                    heavy_errs["physics"] = e
+                rows["hybrid"].append(evaluate(_physics_error(pr, qt, Tt, H) + hy.predict(Tt), H, heavy_before_e,
+                                               next(ps))[1])
+                rest = np.setdiff1d(np.arange(n_heavy_pool), idx)  # target-load pool samples not drawn
+                if rest.size >= 5:
+                    r_rest = pr.residuals(q_all[hp][rest], P_heavy[rest], payload_kg=H)
+                    r_hyb = r_rest - hy.predict(T_all[hp][rest])
+                    rows["held_out"].append({"n": int(rest.size), "physics_rmse_mm": landing_stats(r_rest)["rmse"],
+                                             "hybrid_rmse_mm": landing_stats(r_hyb)["rmse"]})
+            if not rows["held_out"]:
+                del rows["held_out"]
             sweep[n] = {name: _median_stats(v) for name, v in rows.items()}
             sweep[n]["repeats"] = {name: v for name, v in rows.items()}
             rep.log(f"n = {n}: scratch {sweep[n]['scratch']['mean']:.3f} mm, "
-                    f"transfer {sweep[n]['transfer']['mean']:.3f} mm (median of {cfg.n_repeats})")
+                    f"transfer {sweep[n]['transfer']['mean']:.3f} mm, physics {sweep[n]['physics']['mean']:.3f} mm, "
+                    f"hybrid {sweep[n]['hybrid']['mean']:.3f} mm (median of {cfg.n_repeats})")
+        # cause check: the zero-shot prediction on twins that differ from this one only in their backlash (same
+        # poses, same noise)
+        sens = []
+        for b in cfg.backlash_sensitivity_rad:
+            tw_b = dataclasses.replace(twin, backlash=float(b))
+            cal_b = _physics(cfg, robot).fit(q_all[tr], tw_b.measure(q_all[tr], payload_kg=B, seed=base_noise),
+                                             payload_kg=B)
+            e_b, et_b = landing_errors(tw_b, robot, Tt, qt, _physics_error(cal_b, qt, Tt, H), H, zero_noise,
+                                       return_true=True)
+            st_b = landing_stats(e_b, true_err=et_b)
+            sens.append({"backlash_rad": float(b), "mean": st_b["mean"], "max": st_b["max"],
+                         "true_mean": st_b["true"]["mean"], "compliance_urad_per_nm": _compliances(cal_b)})
+        if sens:
+            rep.log("physical model zero-shot at {:g} kg vs twin backlash: {}".format(H, ", ".join(
+                f"{v['backlash_rad']:g} rad {v['mean']:.3f} mm" for v in sens)))
         # seed 4.1: the three fine-tuning strategies on the same draws
         strat_rows = {k: [] for k in STRATEGIES}
         for r in range(cfg.n_repeats):
@@ -536,6 +714,44 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         summary[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[n]["transfer"]["mean"]
     for k, v in strategies.items():
         summary[f"heavy_strategy_{k}_mean_error_mm"] = v["mean"]
+    # physics beyond geometry
+    twin_c = {f"j{i + 1}": 1e6 * float(c) for i, c in enumerate(twin.compliance)}
+    for key, st in (("physics", phys_base), ("hybrid", hyb_base)):
+        summary.update({f"{key}_mean_error_mm": st["mean"], f"{key}_max_error_mm": st["max"],
+                        f"{key}_std_error_mm": st["std"], f"{key}_mean_reduction_pct": st["reduction_pct"]["mean"],
+                        f"{key}_true_mean_error_mm": st["true"]["mean"]})
+    for key, st in (("physics", phys_zero), ("hybrid", hyb_zero)):
+        summary.update({f"heavy_{key}_zero_shot_mean_error_mm": st["mean"],
+                        f"heavy_{key}_zero_shot_max_error_mm": st["max"],
+                        f"heavy_{key}_zero_shot_true_mean_error_mm": st["true"]["mean"],
+                        f"heavy_{key}_zero_shot_mean_reduction_pct": st["reduction_pct"]["mean"]})
+    summary.update({
+        "heavy_physics_mean_error_mm": main["physics"]["mean"],
+        "heavy_physics_max_error_mm": main["physics"]["max"],
+        "heavy_physics_true_mean_error_mm": main["physics"]["true"]["mean"],
+        "heavy_hybrid_mean_error_mm": main["hybrid"]["mean"],
+        "heavy_hybrid_true_mean_error_mm": main["hybrid"]["true"]["mean"],
+        "physics_val_rmse_mm": base_held["physics_rmse_mm"],
+        "hybrid_val_rmse_mm": base_held["hybrid_rmse_mm"],
+        "noise_floor_rmse_mm": float(cfg.noise_mm * np.sqrt(3.0)),
+        "twin_backlash_rad": float(cfg.backlash_rad),
+    })
+    for j, v in twin_c.items():
+        summary[f"twin_compliance_{j}_urad_per_nm"] = v
+    for j, v in comp_base.items():
+        summary[f"physics_compliance_{j}_urad_per_nm"] = v
+    for j, v in main["physics"]["compliance_urad_per_nm"].items():
+        summary[f"heavy_physics_compliance_{j}_urad_per_nm"] = v
+    for n in cfg.transfer_sizes:
+        summary[f"heavy_physics_mean_error_mm_n{n}"] = sweep[n]["physics"]["mean"]
+        summary[f"heavy_hybrid_mean_error_mm_n{n}"] = sweep[n]["hybrid"]["mean"]
+        if "held_out" in sweep[n]:
+            summary[f"heavy_physics_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["physics_rmse_mm"]
+            summary[f"heavy_hybrid_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["hybrid_rmse_mm"]
+    for v in sens:
+        u = f"{1e6 * v['backlash_rad']:.0f}urad"
+        summary[f"heavy_physics_zero_shot_mean_error_mm_backlash_{u}"] = v["mean"]
+        summary[f"heavy_physics_zero_shot_true_mean_error_mm_backlash_{u}"] = v["true_mean"]
     summary = {k: float(v) for k, v in summary.items()}
     results = {
         "experiment": "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load",
@@ -551,11 +767,18 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         "heavy_load": {"before": heavy_before, "source_as_is": source_as_is,
                        "sweep": {str(n): v for n, v in sweep.items()},
                        "strategies": {"n": cfg.strategy_n, "median": strategies, "repeats": strat_rows}},
+        "physics": {"base_load": phys_base, "hybrid_base_load": hyb_base, "zero_shot": phys_zero,
+                    "hybrid_zero_shot": hyb_zero, "compliance_urad_per_nm": comp_base,
+                    "compliance_std_error_urad_per_nm": comp_base_se,
+                    "twin_compliance_urad_per_nm": twin_c, "identified": list(phys.identified_),
+                    "fixed": list(phys.fixed_), "hybrid_elm": {**hyb_choice, "grid": hyb_grid},
+                    "held_out_base_load": base_held, "backlash_sensitivity": sens},
         "time_s": time.perf_counter() - t0,
     }
     write_json_atomic(out / "results.json", results)
     write_text_atomic(out / "tables.md", _tables(results, cfg))
-    _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is)
+    _figures(out, cfg, before_e, {**errs, "physics": phys_e}, heavy_before_e, src_e, heavy_errs, sweep, heavy_before,
+             source_as_is, phys_zero)
     rep.log(f"done in {results['time_s']:.1f} s, wrote {out}")
     return results
 
@@ -593,6 +816,10 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
                      "paper std red. %": P["ooa_dnn_std_reduction_pct"] if ooa else None,
                      "epochs run": int(m["epochs"]) if "epochs" in m else None,
                      "best epoch": int(m["best_epoch"]) if "best_epoch" in m else None})
+    ph = R["physics"]
+    B, H, nm = cfg.base_payload_kg, cfg.heavy_payload_kg, cfg.transfer_main
+    rows.append({"model": "physical model (compliance; no network)", **_row(ph["base_load"])})
+    rows.append({"model": "physics + ELM on its residuals (hybrid)", **_row(ph["hybrid_base_load"])})
     elm_runs = ", ".join(f"{int(r['n_hidden'])} / {r['alpha']:g}" for r in b["runs"]["elm"])
     h = R["heavy_load"]
     main = h["sweep"][str(cfg.transfer_main)]
@@ -602,15 +829,47 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
              {"model": "DNN from scratch", "n target samples": cfg.transfer_main, **_row(main["scratch"])},
              {"model": f"transfer ({cfg.strategy})", "n target samples": cfg.transfer_main, **_row(main["transfer"]),
               "paper mean red. %": P["transfer_mean_reduction_pct"], "paper max red. %": P["transfer_max_reduction_pct"],
-              "paper std red. %": P["transfer_std_reduction_pct"]}]
+              "paper std red. %": P["transfer_std_reduction_pct"]},
+             {"model": f"physical model from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["zero_shot"])},
+             {"model": f"hybrid from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["hybrid_zero_shot"])},
+             {"model": f"physical model refitted ({B:g} kg + {H:g} kg samples)", "n target samples": nm,
+              **_row(main["physics"])},
+             {"model": "hybrid refitted", "n target samples": nm, **_row(main["hybrid"])}]
     srows = []
     for n, v in h["sweep"].items():
         sc, tr = v["scratch"]["mean"], v["transfer"]["mean"]
         srows.append({"n target samples": int(n), "scratch mean (mm)": sc, "transfer mean (mm)": tr,
+                      "physics mean (mm)": v["physics"]["mean"], "hybrid mean (mm)": v["hybrid"]["mean"],
                       "scratch / transfer": sc / tr, "scratch max (mm)": v["scratch"]["max"],
-                      "transfer max (mm)": v["transfer"]["max"]})
+                      "transfer max (mm)": v["transfer"]["max"], "physics max (mm)": v["physics"]["max"]})
+    joints = list(ph["twin_compliance_urad_per_nm"])
+    crows = [{"joint": j, "twin": ph["twin_compliance_urad_per_nm"][j],
+              f"identified at {B:g} kg": ph["compliance_urad_per_nm"].get(j),
+              "its std error": ph["compliance_std_error_urad_per_nm"].get(j),
+              f"identified at {B:g} kg + {nm} at {H:g} kg (median)": main["physics"]["compliance_urad_per_nm"].get(j),
+              "fixed (no effect)": "yes" if f"compliance_{j}" in ph["fixed"] else "no"} for j in joints]
+    brows = [{"twin backlash (urad)": 1e6 * v["backlash_rad"], "zero-shot mean (mm)": v["mean"], "max (mm)": v["max"],
+              "noise-free mean (mm)": v["true_mean"],
+              **{f"identified {j}": v["compliance_urad_per_nm"].get(j) for j in ("j2", "j3", "j4", "j5")}}
+             for v in ph["backlash_sensitivity"]]
+    if brows:
+        brows.append({"twin backlash (urad)": 1e6 * cfg.backlash_rad, "zero-shot mean (mm)": ph["zero_shot"]["mean"],
+                      "max (mm)": ph["zero_shot"]["max"], "noise-free mean (mm)": ph["zero_shot"]["true"]["mean"],
+                      **{f"identified {j}": ph["compliance_urad_per_nm"].get(j) for j in ("j2", "j3", "j4", "j5")}})
+        brows.sort(key=lambda r: r["twin backlash (urad)"])
+    hb = ph["held_out_base_load"]
+    hrows_rule = [{"held-out data": f"{hb['n']} {B:g} kg training poses left out (validation split)",
+                   "physics RMSE (mm)": hb["physics_rmse_mm"], "hybrid RMSE (mm)": hb["hybrid_rmse_mm"],
+                   "hybrid vs physics %": 100.0 * (hb["hybrid_rmse_mm"] / hb["physics_rmse_mm"] - 1.0)}]
+    for n, v in h["sweep"].items():
+        if "held_out" in v:
+            ho = v["held_out"]
+            hrows_rule.append({"held-out data": f"{int(ho['n'])} {H:g} kg pool samples not drawn, n = {n} (median)",
+                               "physics RMSE (mm)": ho["physics_rmse_mm"], "hybrid RMSE (mm)": ho["hybrid_rmse_mm"],
+                               "hybrid vs physics %": 100.0 * (ho["hybrid_rmse_mm"] / ho["physics_rmse_mm"] - 1.0)})
     lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"], "paper": P["load_increase_mean_mm"],
-              "note": "matched by construction (twin compliance set to it)"},
+              "note": "matched by construction (twin compliance set to it, on the twin before com_fraction, "
+                      "payload_com_mm and backlash_rad)"},
              {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"], "paper": P["load_increase_max_mm"]},
              {"quantity": "std increase (mm)", "ours": S["load_increase_std_mm"], "paper": P["load_increase_std_mm"]}]
     st = h["strategies"]
@@ -640,6 +899,21 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         markdown_table(srows),
         f"## Fine-tuning strategies, {st['n']} target samples (paper Section 4.1: freeze then unfreeze best)\n",
         markdown_table(strows),
+        "## Physical model: identified joint compliance vs the twin, urad/(N m) (not in the paper)\n",
+        markdown_table(crows),
+        f"Twin: link point masses at {list(cfg.com_fraction)} of their segments (model: the middles), payload "
+        f"centre of mass {list(cfg.payload_com_mm)} mm from the gripper point (the model is told it), full backlash "
+        f"{cfg.backlash_rad:g} rad on every joint (model: "
+        f"{'a backlash term per joint, settling over 2 % of its torque range' if cfg.model_backlash else 'none'}). "
+        f"Fixed by the identifiability test at {B:g} kg: "
+        f"{', '.join(ph['fixed']) or 'none'}.\n",
+        f"## Cause check: physical model zero-shot at {H:g} kg vs the twin's backlash (same poses and noise)\n",
+        markdown_table(brows) if brows else "(backlash_sensitivity_rad is empty)\n",
+        "## Is the learned stage worth it? Residual RMSE on measured poses neither stage saw\n",
+        markdown_table(hrows_rule),
+        f"Tracker noise alone gives an RMSE of {R['summary']['noise_floor_rmse_mm']:.3f} mm. Hybrid ELM: "
+        f"{int(ph['hybrid_elm']['n_hidden'])} neurons, ridge penalty {ph['hybrid_elm']['alpha']:g} (validation MSE "
+        f"on the {B:g} kg residuals, kept for the sweep).\n",
     ])
 
 
@@ -650,7 +924,8 @@ def _row(s: dict) -> dict:
             "mean red. %": red.get("mean"), "max red. %": red.get("max"), "std red. %": red.get("std")}
 
 
-def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is):
+def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is,
+             phys_zero):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -663,14 +938,16 @@ def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep,
     ax.plot(i, nrm(before_e), "o-", ms=2, lw=0.7, label="before")
     for (name, (label, _)), mk in zip(BASE_MODELS.items(), ("s-", "^-", "v-", "x-")):
         ax.plot(i, nrm(errs[name]), mk, ms=2, lw=0.7, label=label)
+    ax.plot(i, nrm(errs["physics"]), "+-", ms=3, lw=0.7, label="physical model")
     ax.set_xlabel("held-out pose"); ax.set_ylabel("position error (mm)")
     ax.set_title(f"{cfg.base_payload_kg:g} kg"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
     ax = axes[1]
     ax.plot(i, nrm(heavy_before_e), "o-", ms=2, lw=0.7, label="before")
     ax.plot(i, nrm(src_e), "d-", ms=2, lw=0.7, label="source as is")
-    for k, mk in (("scratch", "s-"), ("transfer", "^-")):
+    for k, mk in (("scratch", "s-"), ("transfer", "^-"), ("physics", "+-")):
         if k in heavy_errs:
             ax.plot(i, nrm(heavy_errs[k]), mk, ms=2, lw=0.7, label=f"{k} (n={cfg.transfer_main})")
+    ax.plot(i, nrm(heavy_errs["physics zero-shot"]), "x-", ms=2, lw=0.7, label="physics zero-shot (n=0)")
     ax.set_xlabel("held-out pose"); ax.set_title(f"{cfg.heavy_payload_kg:g} kg"); ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -680,8 +957,11 @@ def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep,
     ns = sorted(sweep)
     ax.plot(ns, [sweep[n]["scratch"]["mean"] for n in ns], "s-", label="DNN from scratch")
     ax.plot(ns, [sweep[n]["transfer"]["mean"] for n in ns], "^-", label="transfer")
+    ax.plot(ns, [sweep[n]["physics"]["mean"] for n in ns], "o-", label="physical model refitted")
+    ax.plot(ns, [sweep[n]["hybrid"]["mean"] for n in ns], "d--", label="hybrid (physics + ELM)")
     ax.axhline(heavy_before["mean"], color="k", ls="--", lw=0.8, label="before")
     ax.axhline(source_as_is["mean"], color="C3", ls=":", lw=1.0, label="source as is")
+    ax.axhline(phys_zero["mean"], color="C2", ls="-.", lw=1.0, label="physical model zero-shot")
     ax.set_xlabel(f"target-load ({cfg.heavy_payload_kg:g} kg) training samples"); ax.set_ylabel("mean error (mm)")
     ax.set_yscale("log"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
     fig.tight_layout()
