@@ -613,6 +613,40 @@ def _experiment_config(exp, *, quick: bool, seed: int, config_file: Optional[Pat
     return cfg
 
 
+_WORKERS_HELP = ("Worker processes of a Dask local cluster on this machine (0: serial, in this process). The same "
+                 "numbers either way.")
+_SCHEDULER_HELP = ("Address of an existing Dask scheduler (tcp://HOST:8786) whose workers run the tasks (same robocal "
+                   "installed there; OUT on a shared filesystem for --seeds).")
+
+
+class _executor:
+    """``with _executor(workers, scheduler, reporter) as ex``: robocal.parallel.make_executor, closed on exit."""
+
+    def __init__(self, workers: int, scheduler: Optional[str], rep=None):
+        self._args, self._rep, self._ex = (workers, scheduler), rep, None
+
+    def __enter__(self):
+        from .parallel import make_executor
+
+        self._ex = make_executor(*self._args)
+        if self._ex.kind != "serial" and self._rep is not None:
+            self._rep.log(f"tasks run on {self._ex.describe()}")
+        return self._ex
+
+    def __exit__(self, *exc) -> None:
+        self._ex.close()
+
+
+def _remove_stored_tasks(out: Path) -> None:
+    import shutil
+
+    tasks = out / "tasks"
+    if tasks.is_dir():
+        shutil.rmtree(tasks)
+    for sub in out.glob("seed_*/tasks"):
+        shutil.rmtree(sub)
+
+
 def _make_reproduce(exp):
     def command(out: Path = typer.Option(Path(f"results/{exp.name}"), help="Output folder."),
                 quick: bool = typer.Option(False, help="Reduced sizes (a smoke run, under 2 minutes)."),
@@ -622,18 +656,40 @@ def _make_reproduce(exp):
                                                       "--quick/--seed."),
                 set_: Optional[List[str]] = typer.Option(None, "--set", help="NAME=VALUE of one configuration field "
                                                          "(repeatable), applied last; `--show-config` lists them."),
-                show_config: bool = typer.Option(False, "--show-config", help="Print the configuration and exit.")) -> None:
+                show_config: bool = typer.Option(False, "--show-config", help="Print the configuration and exit."),
+                seeds: Optional[str] = typer.Option(None, "--seeds", help="Run once per seed (e.g. 0-9 or 0,3,7), each "
+                                                    "in OUT/seed_NNN, with the spread over seeds in OUT; one task "
+                                                    "per seed. Overrides --seed."),
+                workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
+                scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
+                fresh: bool = typer.Option(False, "--fresh", help="Remove the tasks stored in OUT/tasks by an earlier "
+                                           "(interrupted) run and compute everything again.")) -> None:
         cfg = _experiment_config(exp, quick=quick or _quick_env(), seed=seed, config_file=config, settings=set_ or [])
         if show_config:
             console.print(_table(f"{exp.name}: {type(cfg).__name__}", [{"field": k, "value": v} for k, v in cfg.to_dict().items()],
                                  floatfmt=".6g"))
             return
+        seed_list = None
+        if seeds is not None:
+            from .parallel import parse_seeds
+
+            seed_list = parse_seeds(seeds)
         _out_dir(out)
+        if fresh:
+            _remove_stored_tasks(out)
         rep = _RichReporter(exp.name)
-        try:
-            res = exp.run(cfg, out, reporter=rep)
-        finally:
-            rep.stop()
+        with _executor(workers, scheduler, rep) as ex:
+            if seed_list is None and ex.kind != "serial" and not exp.parallel:
+                rep.log(f"{exp.name} runs its cases in one process; --workers/--scheduler spread --seeds sweeps")
+            try:
+                if seed_list is not None:
+                    from .experiments.base import run_seeds
+
+                    res = run_seeds(exp, cfg, seed_list, out, reporter=rep, executor=ex, resume=True)
+                else:
+                    res = exp.run(cfg, out, reporter=rep, executor=ex, resume=True)
+            finally:
+                rep.stop()
         _print_summary(res, out)
         console.print(f"report: {_report(out)['report']}", soft_wrap=True)
 
@@ -650,6 +706,46 @@ def _register_experiments() -> None:
 
 
 _register_experiments()
+
+
+# ------------------------------------------------------------------ fleet: many robots from one manifest
+@app.command()
+def fleet(
+    manifest: Path = typer.Argument(..., help="CSV (or YAML) with one row per robot: name, robot, data, measurement "
+                                    "and any `robocal calibrate` option as a column (method, split, seed, bounds, "
+                                    "columns, ...; see robocal.parallel.fleet)."),
+    out: Path = typer.Option(Path("results/fleet"), help="Output folder: one calibration folder per robot, "
+                             "summary.csv, tables.md, results.json."),
+    workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
+    fresh: bool = typer.Option(False, "--fresh", help="Recalibrate every robot, also those an earlier "
+                               "(interrupted) run finished."),
+) -> None:
+    """Calibrate many robots from a manifest, one `robocal calibrate` per row, into one summary table."""
+    from .parallel import calibrate_fleet, read_manifest
+
+    rows = read_manifest(manifest)  # checked before any work
+    _out_dir(out)
+    if fresh:
+        _remove_stored_tasks(out)
+    rep = _RichReporter("fleet")
+    with _executor(workers, scheduler, rep) as ex:
+        rep.start(len(rows), f"fleet: {len(rows)} robots")
+        try:
+            res = calibrate_fleet(manifest, out, executor=ex, resume=True, on_result=lambda rec: rep.advance())
+        finally:
+            rep.stop()
+    from .parallel.fleet import SUMMARY_COLUMNS
+
+    console.print(_table(f"fleet: {res['n_ok']} of {res['n_robots']} robots calibrated (held-out mm)",
+                         res["robots"], list(SUMMARY_COLUMNS), floatfmt=".4f"))
+    for r in res["robots"]:
+        if r["status"] != "ok":
+            err_console.print(f"[bold red]{escape(r['name'])}:[/] {escape(r['error'])}", soft_wrap=True, highlight=False)
+    console.print(f"wrote {out / 'summary.csv'}, {out / 'tables.md'}, {out / 'results.json'} and one folder per robot",
+                  soft_wrap=True)
+    if res["n_failed"]:
+        raise typer.Exit(code=2)
 
 
 def _print_demo(res: dict, out: Path) -> None:

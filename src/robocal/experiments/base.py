@@ -14,6 +14,14 @@ Every experiment module in :mod:`robocal.experiments` exposes
 
 :data:`EXPERIMENTS` lists them; ``robocal reproduce NAME`` is built from it.
 
+Scale-out (:mod:`robocal.parallel`): an experiment module with ``RUNS_TASKS =
+True`` runs its cases as keyed tasks on the executor in scope
+(:func:`robocal.parallel.current_executor`: serial, or the Dask cluster that
+:meth:`Experiment.run` was given), with the same numbers, keeping finished tasks
+in ``out_dir/tasks`` when ``resume`` is in scope; :func:`run_seeds` runs any
+experiment over several seeds, one task per seed (``robocal reproduce NAME
+--seeds 0-9``).
+
 Validation: each field is checked against its type annotation (ints are
 integers, floats finite numbers, tuples tuples, ``X | None`` may be None) and
 against the class's ``_param_constraints`` (same entries as the estimators',
@@ -27,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import time
 import types
 import typing
 from dataclasses import dataclass
@@ -37,7 +46,7 @@ from ..errors import DataError, ParameterError, UnknownNameError
 from ..validation import Interval, Satisfies, check_param
 
 __all__ = ["ExperimentConfig", "Reporter", "NullReporter", "Experiment", "EXPERIMENTS", "get_experiment",
-           "as_reporter", "distinct_names", "positive_pair"]
+           "as_reporter", "distinct_names", "positive_pair", "run_seeds"]
 
 
 # ============================================================================ reporting
@@ -282,10 +291,30 @@ class Experiment:
     def config_class(self) -> type[ExperimentConfig]:
         return self._module().Config
 
-    def run(self, config: ExperimentConfig | None = None, out_dir=None, *, reporter=None) -> dict:
-        """Run the experiment (``out_dir`` default: ``results/<name>``)."""
-        return self._module().run(config, out_dir if out_dir is not None else Path("results") / self.name,
-                                  reporter=reporter)
+    @property
+    def parallel(self) -> bool:
+        """Whether the experiment's own cases run as tasks of :mod:`robocal.parallel` (its module sets
+        ``RUNS_TASKS = True`` and reads the executor in scope)."""
+        return bool(getattr(self._module(), "RUNS_TASKS", False))
+
+    def run(self, config: ExperimentConfig | None = None, out_dir=None, *, reporter=None, executor=None,
+            resume: bool = False) -> dict:
+        """Run the experiment (``out_dir`` default: ``results/<name>``).
+
+        Parameters
+        ----------
+        executor : robocal.parallel.Executor, optional
+            Runs the experiment's tasks where it has them (:attr:`parallel`); default serial. The others run in
+            this process as before.
+        resume : bool
+            Keep finished tasks in ``out_dir/tasks`` and reuse those an interrupted run of the same configuration
+            left there.
+        """
+        from ..parallel import sweep_settings
+
+        out = out_dir if out_dir is not None else Path("results") / self.name
+        with sweep_settings(executor, resume):
+            return self._module().run(config, out, reporter=reporter)
 
 
 #: command name -> :class:`Experiment`; ``robocal reproduce`` is built from this table
@@ -304,6 +333,101 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("twin", "twin_closed_loop",
                "IRB 120 digital twin with payload compliance: geometric + learned compensation and the closed loop."),
 )}
+
+
+def _seed_task(name: str, config: ExperimentConfig, out_dir: str, resume: bool) -> dict:
+    """One seed of :func:`run_seeds` (a task): the experiment in its own folder; its summary and time."""
+    res = get_experiment(name).run(config, out_dir, resume=resume)
+    return {"summary": res.get("summary", {}), "time_s": res.get("time_s")}
+
+
+def _spread(values: list) -> dict | None:
+    import numpy as np
+
+    v = [float(x) for x in values if isinstance(x, (int, float)) and not isinstance(x, bool) and x is not None]
+    v = [x for x in v if np.isfinite(x)]
+    if len(v) != len(values) or not v:
+        return None
+    a = np.asarray(v)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0, "min": float(a.min()),
+            "max": float(a.max()), "n": int(a.size)}
+
+
+def run_seeds(experiment: Experiment | str, config: ExperimentConfig, seeds, out_dir, *, reporter=None,
+              executor=None, resume: bool = False) -> dict:
+    """Run an experiment once per seed, one task per seed, and summarise the spread over seeds.
+
+    Seed ``s`` runs ``config.replace(seed=s)`` in ``out_dir/seed_<s>`` (its own ``results.json``, tables,
+    figures, and, with ``resume``, its own stored tasks), on ``executor`` (serial by default). The sweep's
+    ``results.json`` in ``out_dir`` holds every seed's summary (``per_seed``) and, for every summary number,
+    mean, standard deviation (n - 1), min and max over the seeds (``spread``; ``summary`` holds the means);
+    ``tables.md`` shows them.
+
+    Parameters
+    ----------
+    experiment : Experiment or str
+        The experiment or its name in :data:`EXPERIMENTS`.
+    config : ExperimentConfig
+        Every field but the seed is used as given.
+    seeds : sequence of int or str
+        Seeds (``"0-9"`` and ``"0,3,7"`` are accepted, :func:`robocal.parallel.parse_seeds`).
+    out_dir : str or Path
+        The sweep's folder (created).
+    reporter : Reporter or callable, optional
+        Counts the seeds as they finish.
+    executor : robocal.parallel.Executor, optional
+        Runs the seeds (a worker runs one seed's experiment serially). Workers write the seed folders: on a
+        cluster of several machines put ``out_dir`` on a filesystem they share.
+    resume : bool
+        Keep each finished seed in ``out_dir/tasks`` and skip the seeds a previous run finished.
+
+    Returns
+    -------
+    dict
+        The content of the sweep's ``results.json``.
+    """
+    from .. import __version__
+    from ..parallel import Task, parse_seeds, run_tasks, sweep_store
+    from ..report import markdown_table, write_json_atomic, write_text_atomic
+
+    exp = get_experiment(experiment) if isinstance(experiment, str) else experiment
+    seeds = parse_seeds(seeds)
+    rep = as_reporter(reporter)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    base = {k: v for k, v in config.to_dict().items() if k != "seed"}
+    tasks = [Task(f"{exp.name}/seed={s}", _seed_task, (exp.name, config.replace(seed=s), str(out / f"seed_{s:03d}"),
+                                                        resume)) for s in seeds]
+    store = sweep_store(out, f"{exp.name}-seeds", base) if resume else None
+    rep.start(len(tasks), f"{exp.name}: {len(tasks)} seeds")
+    try:
+        done = run_tasks(tasks, executor=executor, store=store, on_result=lambda t, r: rep.advance())
+    finally:
+        rep.stop()
+    if store is not None and store.reused:
+        rep.log(f"{store.reused} of {len(tasks)} seeds read back from {store.folder}; {store.computed} computed now")
+    per_seed = {str(s): d["summary"] for s, d in zip(seeds, done)}
+    keys = list(dict.fromkeys(k for d in done for k in d["summary"]))
+    spread = {}
+    for k in keys:
+        sp = _spread([d["summary"].get(k) for d in done])
+        if sp is not None:
+            spread[k] = sp
+    rows = [{"quantity": k, **{f: v[f] for f in ("mean", "std", "min", "max", "n")}} for k, v in spread.items()]
+    write_text_atomic(out / "tables.md", "\n".join([
+        f"# {exp.name}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]})", "",
+        "Every summary number of the experiment over the seeds: mean, standard deviation (n - 1), min, max. "
+        "Each seed's own results are in seed_NNN/.", "", markdown_table(rows, floatfmt=".4g"), ""]))
+    results = {
+        "experiment": exp.name, "sweep": "seeds", "seeds": seeds, "robocal_version": __version__,
+        "config": base, "seed_folders": {str(s): f"seed_{s:03d}" for s in seeds},
+        "per_seed": per_seed, "spread": spread, "summary": {k: v["mean"] for k, v in spread.items()},
+        "seed_time_s": {str(s): d["time_s"] for s, d in zip(seeds, done)},
+        "time_s": time.perf_counter() - t0,
+    }
+    write_json_atomic(out / "results.json", results)
+    return results
 
 
 def get_experiment(name: str) -> Experiment:

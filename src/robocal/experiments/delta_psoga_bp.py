@@ -44,9 +44,13 @@ from ..optim import functions as _testfns
 from ..optim import minimize as _minimize
 from ..optim.base import Problem
 from ..optim.pso import INERTIA_STRATEGIES, ImprovedPSO, inertia_weight
+from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
 from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, as_reporter
+
+#: the batched runs are tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
+RUNS_TASKS = True
 
 __all__ = ["DeltaExperimentConfig", "Config", "PAPER", "INTERPRETATION", "run"]
 
@@ -206,13 +210,38 @@ Config = DeltaExperimentConfig
 
 
 # ----------------------------------------------------------------------------- library calls
-def _swarm(robot, errors, theta, targets, method, cfg, seed_rng, params) -> dict:
-    """Per-point corrections with robocal.calibrate.delta.search_angle_corrections (one batched run)."""
-    r = search_angle_corrections(robot, errors, theta, targets, method=method, bound_deg=cfg.correction_bound_deg,
-                                 pop_size=cfg.pop_size, max_iter=cfg.max_iter if "max_iter" not in params else params.pop("max_iter"),
-                                 seed=int(seed_rng.integers(2**31)), **params)
-    r["history"] = r["result"].best_history()
-    return r
+def _swarm_task(robot, errors, theta, targets, method, bound_deg, pop_size, max_iter, seed, params) -> dict:
+    """Per-point corrections with robocal.calibrate.delta.search_angle_corrections (one batched run; a task)."""
+    r = search_angle_corrections(robot, errors, theta, targets, method=method, bound_deg=bound_deg,
+                                 pop_size=pop_size, max_iter=max_iter, seed=seed, **params)
+    return {"x": r["x"], "f": r["f"], "status": r["status"], "time_s": r["time_s"], "n_evals": r["n_evals"],
+            "history": r["result"].best_history()}
+
+
+def _swarm(robot, errors, theta, targets, method, cfg, seed_rng, params, key) -> Task:
+    """The task of one batched per-point run; its seed is drawn here, in the experiment's order of draws."""
+    params = dict(params)
+    max_iter = cfg.max_iter if "max_iter" not in params else params.pop("max_iter")
+    return Task(key, _swarm_task, (robot, errors, theta, targets, method, cfg.correction_bound_deg, cfg.pop_size,
+                                   max_iter, int(seed_rng.integers(2**31)), params))
+
+
+def _hidden_task(X_fit, Y_fit, X_val, Y_val, hidden, mse_goal, max_epochs, seed) -> float:
+    """Validation MSE (scaled outputs) of a 3-h-3 BP network trained on the fitting part (a task)."""
+    net = train_bp(X_fit, Y_fit, hidden=hidden, mse_goal=mse_goal, max_epochs=max_epochs, seed=seed)
+    return bp_scaled_mse(net, X_val, Y_val)
+
+
+def _rastrigin_task(dim, method, pop_size, max_iter, seeds) -> dict:
+    """Best-so-far curves and final values of ``len(seeds)`` runs of ``method`` on Rastrigin in ``dim`` D (a task)."""
+    prob = Problem(_testfns.rastrigin, [-5.12] * dim, [5.12] * dim, name=f"rastrigin{dim}")
+    t0 = time.perf_counter()
+    curves, finals = [], []
+    for sd in seeds:
+        res = _minimize(prob, method, pop_size=pop_size, max_iter=max_iter, seed=int(sd))
+        curves.append(np.asarray(res.history.best))
+        finals.append(float(res.fun))
+    return {"curves": curves, "finals": finals, "time_s": time.perf_counter() - t0}
 
 
 def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
@@ -264,6 +293,12 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     reporter : Reporter or callable, optional
         Receives the progress messages (:func:`robocal.experiments.base.as_reporter`); nothing is printed.
 
+    The batched swarm runs, the hidden-width candidates and the Rastrigin runs are tasks of
+    :mod:`robocal.parallel`, run on the executor in scope (serial unless ``EXPERIMENTS["delta"].run(...,
+    executor=...)`` or the CLI's ``--workers``/``--scheduler`` chose one). Every seed is drawn here in one fixed
+    order, so the numbers do not depend on what runs them; with ``resume`` in scope finished tasks are kept in
+    ``out_dir/tasks/`` and reused by a restart.
+
     Returns
     -------
     dict
@@ -301,8 +336,27 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     runs["psoga"] = ("psoga", {"strategy": ipso_default})
     point_results, methods = {}, {}
     noise_after = rng_pts.normal(0.0, sigma, targets.shape)  # one "after" measurement noise shared by all methods
+    # every batched run is one task; seeds are drawn here, in a fixed order, before anything runs
+    tasks = [_swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, prm, f"forty/{key}")
+             for key, (meth, prm) in runs.items()]
+    for meth in ("pso", "ipso", "psoga"):
+        prm = {} if meth == "pso" else {"strategy": ipso_default}
+        tasks += [_swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, {**prm, "max_iter": T},
+                         f"sweep/{meth}/T={T}") for T in cfg.budget_sweep_iters]
+    rng_net = np.random.default_rng(s_net)
+    nt, nth, nbefore = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
+    tasks.append(_swarm(robot, errors, nth, nt, "psoga", cfg, rng_net, {"strategy": ipso_default}, "network/psoga"))
+    rr = np.random.default_rng(s_ras)
+    for dim in cfg.rastrigin_dims:
+        for meth in ("pso", "ipso", "psoga"):
+            tasks.append(Task(f"rastrigin/d={dim}/{meth}", _rastrigin_task,
+                              (int(dim), meth, cfg.rastrigin_pop, cfg.rastrigin_iter,
+                               [int(rr.integers(2**31)) for _ in range(cfg.rastrigin_runs)])))
+    store = sweep_store(out, "delta", cfg.to_dict()) if resume_enabled() else None
+    executor = current_executor()
+    done = dict(zip((t.key for t in tasks), run_tasks(tasks, executor=executor, store=store)))
     for key, (meth, prm) in runs.items():
-        r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, dict(prm))
+        r = done[f"forty/{key}"]
         after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
         cmp = {"before": before_stats, "after": landing_stats(after, before=before, true_err=after_m),
                "n_no_valid_correction": int(np.sum(r["status"] != "ok")),
@@ -325,24 +379,22 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     ipso_key = f"ipso_{ipso_default}"
     sweep = {}
     for meth in ("pso", "ipso", "psoga"):
-        prm = {} if meth == "pso" else {"strategy": ipso_default}
         sweep[meth] = {}
         for T in cfg.budget_sweep_iters:
-            r = _swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, {**prm, "max_iter": T})
+            r = done[f"sweep/{meth}/T={T}"]
             after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
             c = landing_stats(after, before=before, true_err=after_m)
             sweep[meth][str(T)] = {"mean_reduction_pct": c["reduction_pct"]["mean"],
                                    "model_after_mean_mm": c["true"]["mean"],
                                    "model_after_max_mm": c["true"]["max"],
                                    "points_made_worse": c["points_made_worse"]}
-    timings["forty_points_s"] = time.perf_counter() - t_start
+    # compute time of each stage, summed over its tasks (the wall time depends on the executor)
+    timings["forty_points_s"] = float(sum(v["time_s"] for k, v in done.items() if k.startswith(("forty/", "sweep/"))))
     say(f"exact: {exc['after']['reduction_pct']['mean']:.2f} %")
 
     # ---- network stage --------------------------------------------------------
     t_net = time.perf_counter()
-    rng_net = np.random.default_rng(s_net)
-    nt, nth, nbefore = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
-    rn = _swarm(robot, errors, nth, nt, "psoga", cfg, rng_net, {"strategy": ipso_default})
+    rn = done["network/psoga"]
     timings["network_psoga_s"] = rn["time_s"]
     say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
     actual_meas = nt + nbefore  # measured actual positions of the uncompensated robot
@@ -358,10 +410,11 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
         vperm = rng_net.permutation(tr)
         nv = max(1, len(tr) // 5)
         va, fi = vperm[:nv], vperm[nv:]
-        for h in cfg.hidden_candidates:
-            net_h = train_bp(Xin[fi], Ydeg[fi], hidden=h, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
-                             seed=int(np.random.default_rng(s_nn).integers(2**31)))
-            hid_scores[int(h)] = bp_scaled_mse(net_h, Xin[va], Ydeg[va])
+        h_tasks = [Task(f"network/hidden={int(h)}", _hidden_task,
+                        (Xin[fi], Ydeg[fi], Xin[va], Ydeg[va], int(h), cfg.mse_goal, cfg.max_epochs,
+                         int(np.random.default_rng(s_nn).integers(2**31)))) for h in cfg.hidden_candidates]
+        for h, score in zip(cfg.hidden_candidates, run_tasks(h_tasks, executor=executor, store=store)):
+            hid_scores[int(h)] = score
         hidden = min(hid_scores, key=hid_scores.get)
     else:
         hidden = int(cfg.hidden_candidates[0])
@@ -400,26 +453,20 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
         "n_pred_outside_search_box": int(out_box.sum()), "n_pred_outside_limits": int(out_lim.sum()),
         "n_no_valid_correction": int(np.sum(rn["status"] != "ok")),
     }
-    timings["network_stage_s"] = time.perf_counter() - t_net
+    timings["network_stage_s"] = time.perf_counter() - t_net + rn["time_s"]
 
     # ---- Rastrigin (Figures 4 and 8) -----------------------------------------------
     ras = {}
-    rr = np.random.default_rng(s_ras)
     for dim in cfg.rastrigin_dims:
-        prob = Problem(_testfns.rastrigin, [-5.12] * dim, [5.12] * dim, name=f"rastrigin{dim}")
         ras[str(dim)] = {}
         for meth in ("pso", "ipso", "psoga"):
-            curves, finals = [], []
-            for _ in range(cfg.rastrigin_runs):
-                res = _minimize(prob, meth, pop_size=cfg.rastrigin_pop, max_iter=cfg.rastrigin_iter,
-                                seed=int(rr.integers(2**31)))
-                curves.append(np.asarray(res.history.best))
-                finals.append(float(res.fun))
+            rd = done[f"rastrigin/d={dim}/{meth}"]
+            curves, finals = rd["curves"], rd["finals"]
             L = min(len(c) for c in curves)
             ras[str(dim)][meth] = {"median_curve": np.median([c[:L] for c in curves], axis=0),
                                    "final_median": float(np.median(finals)), "final_mean": float(np.mean(finals)),
                                    "finals": finals}
-    timings["rastrigin_s"] = time.perf_counter() - t_net - timings["network_stage_s"]
+    timings["rastrigin_s"] = float(sum(v["time_s"] for k, v in done.items() if k.startswith("rastrigin/")))
 
     time_s = time.perf_counter() - t_start
     ps = methods["psoga"]

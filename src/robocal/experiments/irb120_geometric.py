@@ -42,10 +42,14 @@ from .. import __version__
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
+from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
 from ..report import landing_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, as_reporter, distinct_names
+
+#: the fits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
+RUNS_TASKS = True
 
 __all__ = ["run", "PAPER", "METHODS", "SPLIT_METHODS", "Irb120GeometricConfig", "Config", "REFERENCE_LM_RANDOM_MM"]
 
@@ -231,10 +235,56 @@ def _pad(h, n):
     return np.asarray(h + [h[-1]] * (n - len(h)), float)
 
 
-def _protocol(robot, data, cfg, patience, rep, tag):
-    methods = cfg.methods
+def _fit_task(method, q_tr, L_tr, q_te, L_te, cfg, seed, g_tr=None, g_te=None, offsets=False) -> dict:
+    """One fit and its held-out evaluation (a task of the sweep: plain arrays in, numbers out).
+
+    Returns the held-out signed residuals ``r`` and nominal residuals ``rn`` (mm), ``st``
+    (:func:`robocal.report.landing_stats` of ``r``), the fit time and the calibrator's fitted attributes.
+    """
+    robot = get_robot("abb_irb120")
+    cal, dt = _fit(robot, method, q_tr, L_tr, cfg, seed, groups=g_tr, session_offsets=offsets)
+    g = g_te if offsets else None
+    r, st = _evaluate(cal, q_te, L_te, g)
+    return {"r": r, "st": st, "dt": dt, "train_rmse": cal.train_rmse_, "n_iter": cal.n_iter_,
+            "stop_reason": cal.stop_reason_, "history": cal.history_["rmse"], "errors": dict(cal.errors_),
+            "fixed": cal.fixed_, "implausible": cal.implausible_, "rn": L_te - cal.predict_nominal(q_te, g)}
+
+
+class _Sweep:
+    """The experiment's fits as one list of keyed tasks (robocal.parallel), run together, read back by key."""
+
+    def __init__(self, data):
+        self.data, self.tasks, self.log, self.res = data, [], {}, {}
+
+    def add(self, key, method, tr, te, cfg, seed, line, offsets=False):
+        d = self.data
+        self.tasks.append(Task(key, _fit_task, (method, d.q[tr], d.L[tr], d.q[te], d.L[te], cfg, seed),
+                               {"g_tr": d.run[tr], "g_te": d.run[te], "offsets": offsets}))
+        self.log[key] = line
+        return key
+
+    def run(self, executor, store, rep):
+        def said(task, r):
+            rep.log(self.log[task.key](r))
+
+        for t, r in zip(self.tasks, run_tasks(self.tasks, executor=executor, store=store, on_result=said)):
+            self.res[t.key] = r
+
+
+def _protocol_tasks(sweep, data, cfg, patience, tag):
     cases = protocol_cases(len(data), cfg.n_cases, cfg.case_size, cfg.test_size, seed=cfg.seed)
     ccfg = cfg.replace(patience=patience)
+    keys = {}
+    for c, (tr, te) in enumerate(cases):
+        for m in cfg.methods:
+            line = (lambda c, m: lambda r: f"[{tag}] case {c + 1}/{len(cases)} {m:6s} test RMSE {r['st']['rmse']:.3f} "
+                    f"mm, {r['n_iter']} it, {r['dt']:.2f} s")(c, m)
+            keys[c, m] = sweep.add(f"{tag}/case={c}/{m}", m, tr, te, ccfg, cfg.seed * 1000 + c, line)
+    return {"cases": cases, "keys": keys, "patience": patience}
+
+
+def _protocol(sweep, plan, cfg):
+    methods, cases = cfg.methods, plan["cases"]
     per = {m: [] for m in methods}
     nominal = []
     curves = {m: [] for m in methods}
@@ -242,21 +292,18 @@ def _protocol(robot, data, cfg, patience, rep, tag):
     point_errors = {}
     for c, (tr, te) in enumerate(cases):
         for m in methods:
-            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], ccfg, seed=cfg.seed * 1000 + c)
-            r, st = _evaluate(cal, data.q[te], data.L[te])
-            st.update(time_s=dt, train_rmse=cal.train_rmse_, n_iter=cal.n_iter_, stop_reason=cal.stop_reason_)
+            f = sweep.res[plan["keys"][c, m]]
+            r, st = f["r"], dict(f["st"])
+            st.update(time_s=f["dt"], train_rmse=f["train_rmse"], n_iter=f["n_iter"], stop_reason=f["stop_reason"])
             per[m].append(st)
-            curves[m].append(cal.history_["rmse"])
-            params[m].append({k: v for k, v in cal.errors_.items()})
+            curves[m].append(f["history"])
+            params[m].append({k: v for k, v in f["errors"].items()})
             if c == 0:
                 point_errors[m] = np.abs(r)
                 if m == methods[0]:
-                    rn = data.L[te] - cal.predict_nominal(data.q[te])
-                    point_errors["before"] = np.abs(rn)
+                    point_errors["before"] = np.abs(f["rn"])
             if m == methods[0]:
-                nominal.append(landing_stats(data.L[te] - cal.predict_nominal(data.q[te])))
-            rep.log(f"[{tag}] case {c + 1}/{len(cases)} {m:6s} test RMSE {st['rmse']:.3f} mm, "
-                    f"{cal.n_iter_} it, {dt:.2f} s")
+                nominal.append(landing_stats(f["rn"]))
     summary = {}
     for m in methods:
         summary[m] = {k: float(np.mean([s[k] for s in per[m]])) for k in ("rmse", "std", "max", "mean", "time_s", "train_rmse", "n_iter")}
@@ -276,34 +323,41 @@ def _protocol(robot, data, cfg, patience, rep, tag):
     return {"cases": [{"train": tr.tolist(), "test": te.tolist()} for tr, te in cases], "per_case": per,
             "nominal_per_case": nominal, "summary": summary, "wilcoxon": wil, "curves": curves,
             "params": params, "point_errors_case0": {k: v.tolist() for k, v in point_errors.items()},
-            "patience": patience}
+            "patience": plan["patience"]}
 
 
-def _split_eval(robot, data, cfg, splits, methods, rep, tag, offsets=False):
+def _split_tasks(sweep, cfg, splits, methods, tag, name, offsets=False):
+    keys = {}
+    for m in methods:
+        for k, (tr, te) in enumerate(splits):
+            line = (lambda k, m: lambda r: f"[{tag}] split {k + 1}/{len(splits)} {m:6s} test RMSE "
+                    f"{r['st']['rmse']:.3f} mm, {r['dt']:.2f} s")(k, m)
+            keys[m, k] = sweep.add(f"{name}/split={k}/{m}", m, tr, te, cfg, cfg.seed * 1000 + k, line, offsets)
+    return {"n": len(splits), "methods": tuple(methods), "keys": keys}
+
+
+def _split_eval(sweep, plan):
     out = {}
+    methods = plan["methods"]
     for m in methods:
         res, times, fixed = [], [], None
         per_fold = []
-        for k, (tr, te) in enumerate(splits):
-            cal, dt = _fit(robot, m, data.q[tr], data.L[tr], cfg, seed=cfg.seed * 1000 + k,
-                           groups=data.run[tr], session_offsets=offsets)
-            r, st = _evaluate(cal, data.q[te], data.L[te], data.run[te] if offsets else None)
+        for k in range(plan["n"]):
+            last = sweep.res[plan["keys"][m, k]]
+            r, st, dt = last["r"], last["st"], last["dt"]
             res.append(r)
             times.append(dt)
-            per_fold.append(dict(st, time_s=dt, train_rmse=cal.train_rmse_, n_iter=cal.n_iter_))
-            fixed = cal.fixed_
+            per_fold.append(dict(st, time_s=dt, train_rmse=last["train_rmse"], n_iter=last["n_iter"]))
+            fixed = last["fixed"]
             if k == 0 and m == methods[0]:
-                rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
-                out.setdefault("before", landing_stats(rn))
-                out["before_pooled_parts"] = [rn.tolist()]
+                out.setdefault("before", landing_stats(last["rn"]))
+                out["before_pooled_parts"] = [last["rn"].tolist()]
             elif m == methods[0]:
-                rn = data.L[te] - cal.predict_nominal(data.q[te], data.run[te] if offsets else None)
-                out["before_pooled_parts"].append(rn.tolist())
-            rep.log(f"[{tag}] split {k + 1}/{len(splits)} {m:6s} test RMSE {st['rmse']:.3f} mm, {dt:.2f} s")
+                out["before_pooled_parts"].append(last["rn"].tolist())
         pooled = landing_stats(np.concatenate(res))
         out[m] = dict(pooled, time_s=float(np.mean(times)), per_split=per_fold,
                       mean_split_rmse=float(np.mean([f["rmse"] for f in per_fold])), fixed=fixed,
-                      errors=cal.errors_ if len(splits) == 1 else None, implausible=cal.implausible_)
+                      errors=last["errors"] if plan["n"] == 1 else None, implausible=last["implausible"])
     parts = out.pop("before_pooled_parts")
     out["before"] = landing_stats(np.concatenate([np.asarray(p) for p in parts]))
     return out
@@ -377,6 +431,11 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
     reporter : Reporter or callable, optional
         Receives one line per fit (:func:`robocal.experiments.base.as_reporter`).
 
+    Every fit is one task of :mod:`robocal.parallel`, run on the executor in scope (serial unless
+    ``EXPERIMENTS["irb120-geometric"].run(..., executor=...)`` or the CLI's ``--workers``/``--scheduler`` chose
+    one; same numbers whatever runs them); with ``resume`` in scope finished fits are kept in
+    ``out_dir/tasks/`` and reused by a restart.
+
     Returns
     -------
     dict
@@ -391,24 +450,38 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
     data = load_robotcali()
     methods = cfg.methods
 
-    proto = _protocol(robot, data, cfg, cfg.patience, rep, "protocol")
-    literal = _protocol(robot, data, cfg, cfg.literal_patience, rep, "protocol-literal") if cfg.run_literal else None
-
+    # every fit of every evaluation is one task of one sweep (robocal.parallel): serial by default, spread over
+    # a Dask cluster with ``executor``; each task's seed is the documented one (1000 seed + case / fold)
+    sweep = _Sweep(data)
+    p_main = _protocol_tasks(sweep, data, cfg, cfg.patience, "protocol")
+    p_lit = _protocol_tasks(sweep, data, cfg, cfg.literal_patience, "protocol-literal") if cfg.run_literal else None
     split_seeds = cfg.split_seeds
     rnd_splits = {s: random_split(len(data), 0.2, seed=s) for s in split_seeds}
     main_split = [rnd_splits[split_seeds[0]]]
-    random_res = _split_eval(robot, data, cfg, main_split, cfg.random_methods, rep, "random 80/20")
+    s_rand = _split_tasks(sweep, cfg, main_split, cfg.random_methods, "random 80/20", f"random/seed={split_seeds[0]}")
     offset_methods = ["lm"] + [m for m in ("lm_box",) if m in cfg.random_methods]
-    random_off = _split_eval(robot, data, cfg, main_split, offset_methods, rep, "random 80/20 + run offsets",
-                             offsets=True)
-    lm_seeds = {}
+    s_off = _split_tasks(sweep, cfg, main_split, offset_methods, "random 80/20 + run offsets",
+                         f"random-offsets/seed={split_seeds[0]}", offsets=True)
     seed_methods = ["lm"] + [m for m in ("lm_relin",) if m in cfg.random_methods]
-    for s, sp in rnd_splits.items():
-        r = random_res if s == split_seeds[0] else _split_eval(robot, data, cfg, [sp], seed_methods, rep,
-                                                               f"random seed {s}")
-        lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
+    s_seeds = {s: _split_tasks(sweep, cfg, [sp], seed_methods, f"random seed {s}", f"random/seed={s}")
+               for s, sp in rnd_splits.items() if s != split_seeds[0]}
     gsplits = grouped_kfold(data.run, cfg.grouped_splits, seed=cfg.seed)
-    grouped = _split_eval(robot, data, cfg, gsplits, cfg.grouped_methods, rep, f"grouped {cfg.grouped_splits}-fold")
+    s_grp = _split_tasks(sweep, cfg, gsplits, cfg.grouped_methods, f"grouped {cfg.grouped_splits}-fold", "grouped")
+    store = sweep_store(out, "irb120-geometric", cfg.to_dict()) if resume_enabled() else None
+    sweep.run(current_executor(), store, rep)
+    if store is not None and store.reused:
+        rep.log(f"{store.reused} of {len(sweep.tasks)} fits read back from {store.folder} (computed before); "
+                f"{store.computed} computed now")
+
+    proto = _protocol(sweep, p_main, cfg)
+    literal = _protocol(sweep, p_lit, cfg) if p_lit is not None else None
+    random_res = _split_eval(sweep, s_rand)
+    random_off = _split_eval(sweep, s_off)
+    lm_seeds = {}
+    for s in rnd_splits:
+        r = random_res if s == split_seeds[0] else _split_eval(sweep, s_seeds[s])
+        lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
+    grouped = _split_eval(sweep, s_grp)
 
     S = proto["summary"]
     table4 = []

@@ -43,10 +43,14 @@ from .. import __version__
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, ParameterError
 from ..nn import torch_threads
+from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
 from ..report import fold_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, as_reporter, distinct_names, positive_pair
+
+#: the splits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
+RUNS_TASKS = True
 
 __all__ = ["Irb120Config", "Config", "DEMO_CONFIG", "PAPER", "run", "demo", "evaluate_split"]
 
@@ -222,6 +226,47 @@ def _geometric(method: str, cfg: Irb120Config, seed: int, bounds=None):
                                max_iter=cfg.max_iter, tol=cfg.tol, patience=cfg.patience, seed=seed)
 
 
+def _geometric_stage(q, L, tr, te, *, geometric: str, cfg: Irb120Config, seed: int, bounds=None) -> dict:
+    """Stage 1 on one split: the fit, nominal and geometric held-out errors, training residuals (mm)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)  # reported once, by the calibrator's fields
+        t0 = time.perf_counter()
+        geo = _geometric(geometric, cfg, seed, bounds).fit(q[tr], L[tr])
+    dt = time.perf_counter() - t0
+    before = L[te] - geo.predict_nominal(q[te])
+    r_tr = geo.residuals(q[tr], L[tr])
+    r_te = geo.residuals(q[te], L[te])
+    return {"before": before, "geometric": r_te, "r_tr": r_tr, "time_s": dt,
+            "geometric_history": list(geo.history_.get("rmse", [])),
+            "identified": {k: float(v) for k, v in geo.errors_.items()}}
+
+
+def _model_stage(label: str, q, tr, te, r_tr, r_te, *, cfg: Irb120Config, seed: int) -> dict:
+    """Stage 2 on one split for one residual model: held-out errors of geometric + learned (mm)."""
+    t0 = time.perf_counter()
+    comp = _compensator(label, cfg, seed).fit(q[tr], r_tr)
+    err = r_te - np.asarray(comp.predict(q[te])).reshape(-1)
+    dt = time.perf_counter() - t0
+    curve = (getattr(comp, "history_", None) or {}).get("train_loss")
+    return {"error": err, "time_s": dt,
+            "curve": None if curve is None else [float(v) for v in np.asarray(curve).reshape(-1)],
+            "tuned": comp.hyperparameters_ if getattr(comp, "tuning_", None) else None}
+
+
+def _merge_stages(g: dict, stages: dict) -> dict:
+    """:func:`evaluate_split`'s record from the geometric stage and the model stages (label -> record)."""
+    out = {"errors": {"before": g["before"], "geometric": g["geometric"]}, "time_s": {"geometric": g["time_s"]},
+           "loss_curves": {}, "geometric_history": g["geometric_history"], "identified": g["identified"]}
+    for label, m in stages.items():
+        out["errors"][label] = m["error"]
+        out["time_s"][label] = m["time_s"]
+        if m["curve"] is not None:
+            out["loss_curves"][label] = m["curve"]
+        if m["tuned"] is not None:
+            out.setdefault("tuned", {})[label] = m["tuned"]
+    return out
+
+
 def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, seed: int, bounds=None) -> dict:
     """Both stages on one train/test split.
 
@@ -240,29 +285,9 @@ def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, s
         ``errors`` (stage/model -> held-out signed errors (mm)), ``time_s``
         per stage, the geometric history and identified parameters.
     """
-    out = {"errors": {}, "time_s": {}, "loss_curves": {}}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)  # reported once, by the calibrator's fields
-        t0 = time.perf_counter()
-        geo = _geometric(geometric, cfg, seed, bounds).fit(q[tr], L[tr])
-    out["time_s"]["geometric"] = time.perf_counter() - t0
-    out["errors"]["before"] = L[te] - geo.predict_nominal(q[te])
-    r_tr = geo.residuals(q[tr], L[tr])
-    r_te = geo.residuals(q[te], L[te])
-    out["errors"]["geometric"] = r_te
-    out["geometric_history"] = list(geo.history_.get("rmse", []))
-    out["identified"] = {k: float(v) for k, v in geo.errors_.items()}
-    for label in models:
-        t0 = time.perf_counter()
-        comp = _compensator(label, cfg, seed).fit(q[tr], r_tr)
-        out["errors"][label] = r_te - np.asarray(comp.predict(q[te])).reshape(-1)
-        out["time_s"][label] = time.perf_counter() - t0
-        curve = (getattr(comp, "history_", None) or {}).get("train_loss")
-        if curve is not None:
-            out["loss_curves"][label] = [float(v) for v in np.asarray(curve).reshape(-1)]
-        if getattr(comp, "tuning_", None):
-            out.setdefault("tuned", {})[label] = comp.hyperparameters_
-    return out
+    g = _geometric_stage(q, L, tr, te, geometric=geometric, cfg=cfg, seed=seed, bounds=bounds)
+    return _merge_stages(g, {label: _model_stage(label, q, tr, te, g["r_tr"], g["geometric"], cfg=cfg, seed=seed)
+                             for label in models})
 
 
 def _mean_over_folds(errs: list[np.ndarray]) -> dict:
@@ -335,18 +360,71 @@ def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: 
     return out
 
 
-def _evaluate(kind, data, splits, cfg, seed, models, rep) -> dict:
+def _stage_args(kind: str, cfg: Irb120Config):
+    """(geometric method, search box) of an evaluation's stage 1."""
     geometric = cfg.protocol_geometric if kind == "protocol" else cfg.full_geometric
     bounds = None if kind == "protocol" else (cfg.new_session_bounds if kind == "new_session"
                                               else cfg.full_geometric_bounds)
-    runs = []
-    for i, (tr, te) in enumerate(splits):
-        if kind == "new_session":
-            runs.append(evaluate_new_session(data.q, data.L, data.run, tr, te, cfg=cfg, models=models, seed=seed + i))
-        else:
-            runs.append(evaluate_split(data.q, data.L, tr, te, geometric=geometric, cfg=cfg, models=models,
-                                       seed=seed + i, bounds=bounds))
-        rep.advance()
+    return geometric, bounds
+
+
+def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, executor, store) -> dict:
+    """Every split of every evaluation as tasks (robocal.parallel): stage 1 per split, then one task per split and
+    residual model ("new_session" splits: one task each); evaluation -> list of :func:`evaluate_split` records.
+
+    Split ``i`` of an evaluation uses seed ``seed + i`` (both stages), whatever runs it. The reporter advances
+    once per split, when its last task is done.
+    """
+    q, L = data.q, data.L
+    geo_tasks, whole = [], []
+    for kind, sp in splits.items():
+        geometric, bounds = _stage_args(kind, cfg)
+        for i, (tr, te) in enumerate(sp):
+            if kind == "new_session":
+                whole.append(Task(f"{kind}/split={i}", evaluate_new_session, (q, L, data.run, tr, te),
+                                  {"cfg": cfg, "models": models, "seed": seed + i}))
+            else:
+                geo_tasks.append(Task(f"{kind}/split={i}/geometric", _geometric_stage, (q, L, tr, te),
+                                      {"geometric": geometric, "cfg": cfg, "seed": seed + i, "bounds": bounds}))
+    left = {t.key.rsplit("/", 1)[0]: len(models) for t in geo_tasks}
+
+    def split_done(task, _):
+        if task.key in left:  # a whole new-session split
+            rep.advance()
+            return
+        split = task.key.rsplit("/", 1)[0]
+        left[split] -= 1
+        if left[split] == 0:
+            rep.advance()
+
+    def geo_done(task, _):
+        split = task.key.rsplit("/", 1)[0]
+        if left[split] == 0:  # no residual models: stage 1 ends the split
+            rep.advance()
+
+    g_res = dict(zip((t.key.rsplit("/", 1)[0] for t in geo_tasks),
+                     run_tasks(geo_tasks, executor=executor, store=store, on_result=geo_done)))
+    model_tasks = []
+    for split, g in g_res.items():
+        kind, i = split.split("/split=")
+        tr, te = splits[kind][int(i)]
+        for label in models:
+            model_tasks.append(Task(f"{split}/{label}", _model_stage, (label, q, tr, te, g["r_tr"], g["geometric"]),
+                                    {"cfg": cfg, "seed": seed + int(i)}))
+    for t in whole:
+        left[t.key] = 0
+    done = run_tasks(model_tasks + whole, executor=executor, store=store, on_result=split_done)
+    by_key = {t.key: r for t, r in zip(model_tasks + whole, done)}
+    runs = {}
+    for kind, sp in splits.items():
+        runs[kind] = [by_key[f"{kind}/split={i}"] if kind == "new_session" else
+                      _merge_stages(g_res[f"{kind}/split={i}"], {m: by_key[f"{kind}/split={i}/{m}"] for m in models})
+                      for i in range(len(sp))]
+    return runs
+
+
+def _evaluate(kind, splits, cfg, models, runs) -> dict:
+    geometric, bounds = _stage_args(kind, cfg)
     stages = ["before", "geometric", *models]
     method = geometric if bounds is None else f"{geometric}, box +-{bounds[0]:g} mm / +-{bounds[1]:g} deg"
     if kind == "new_session":
@@ -405,6 +483,11 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
         Counts the train/test splits as they finish (``start``/``advance``/``stop``;
         :func:`robocal.experiments.base.as_reporter`).
 
+    Stage 1 of each split, then each (split, residual model), is one task of :mod:`robocal.parallel`, run on
+    the executor in scope (serial unless ``EXPERIMENTS["irb120"].run(..., executor=...)`` or the CLI's
+    ``--workers``/``--scheduler`` chose one; same numbers whatever runs them); with ``resume`` in scope
+    finished tasks are kept in ``out_dir/tasks/`` and reused by a restart.
+
     Returns
     -------
     dict
@@ -425,8 +508,13 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
         # one torch and one BLAS thread: the small networks and GP matrices gain nothing from more, and on a
         # busy shared machine extra threads slow the run several times (the numbers do not change)
         with torch_threads(1), threadpool_limits(limits=1):
+            store = sweep_store(out, "irb120", cfg.to_dict()) if resume_enabled() else None
+            runs = _run_splits(data, splits, cfg, seed, models, rep, current_executor(), store)
+            if store is not None and store.reused:
+                rep.log(f"{store.reused} tasks read back from {store.folder} (computed before); {store.computed} "
+                        "computed now")
             for kind in cfg.evaluations:
-                R[kind] = _evaluate(kind, data, splits[kind], cfg, seed, models, rep)
+                R[kind] = _evaluate(kind, splits[kind], cfg, models, runs[kind])
     finally:
         rep.stop()
     errs = {k: R[k].pop("_errors") for k in R}

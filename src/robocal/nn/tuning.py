@@ -10,6 +10,15 @@ number of hidden layers and their (common) width; the best ``top`` trials
 are counted by (depth, width) combination (the seed's top-100 frequency
 analysis). Trials are asked from optuna in generations that train batched.
 
+Studies on optuna storage: ``optuna_tune(..., storage="sqlite:///study.db")``
+(or any database URL optuna accepts, e.g. ``postgresql://user@host/db``) keeps
+the study in that database under ``study_name``. Several processes or
+machines pointing at one study add trials to it together (give each its own
+``seed``), and a study interrupted half-way resumes: ``n_trials`` is then the
+number of finished trials the *study* should hold, so a restart trains only
+the missing ones. Each trial's training seed comes from the trial's number
+(:func:`robocal.parallel.task_seed`), not from the process that ran it.
+
 Readings (stated in every result's ``"reading"``): the learning rate is
 encoded as log10 lr (the seed encodes lr itself; a log scale spreads the
 particles over the decades that matter); indices are rounded to the nearest
@@ -32,7 +41,8 @@ from ..validation import check_2d, check_seed
 from .batched import Candidate, train_candidates, train_candidates_sequential
 from .train import TrainConfig, TrainedNet, as_2d_target
 
-__all__ = ["TuningResult", "AMPSO_BOUNDS", "decode_ampso", "ampso_tune", "optuna_tune", "frequency_table"]
+__all__ = ["TuningResult", "AMPSO_BOUNDS", "decode_ampso", "ampso_tune", "optuna_tune", "frequency_table",
+           "study_storage"]
 
 AMPSO_ACTIVATIONS = ("relu", "leaky_relu", "tanh")  # seed 002: 1 = ReLU, 2 = LeakyReLU, 3 = Tanh
 AMPSO_INITS = ("normal", "xavier", "he")  # seed 002: 1 = Normal, 2 = Xavier, 3 = He
@@ -132,8 +142,11 @@ class _Evaluator:
         self.best_net: TrainedNet | None = None
         self.generation_best: list[float] = []
 
-    def __call__(self, hps: list[dict]) -> np.ndarray:
-        seeds = self.rng.integers(0, 2**31 - 1, size=len(hps) + 1)
+    def __call__(self, hps: list[dict], seeds=None, numbers=None) -> np.ndarray:
+        """Train and score one generation; ``seeds`` (batch seed, then one per candidate) default to draws
+        from the evaluator's generator; ``numbers`` are recorded as the trials' ``trial_number``."""
+        if seeds is None:
+            seeds = self.rng.integers(0, 2**31 - 1, size=len(hps) + 1)
         cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"],
                            seed=int(s)) for h, s in zip(hps, seeds[1:])]
         fn = train_candidates if self.batched else train_candidates_sequential
@@ -141,9 +154,10 @@ class _Evaluator:
                   model_params=self.model_params)
         gen = len(self.generation_best)
         scores = np.array([_rmse(n, self.xte, self.yte) for n in nets])
-        for h, s, net in zip(hps, scores, nets):
+        for j, (h, s, net) in enumerate(zip(hps, scores, nets)):
             self.trials.append({**{k: (list(v) if isinstance(v, tuple) else v) for k, v in h.items()},
-                                "rmse": float(s), "generation": gen, "epochs_run": net.history["n_epochs"]})
+                                "rmse": float(s), "generation": gen, "epochs_run": net.history["n_epochs"],
+                                **({} if numbers is None else {"trial_number": int(numbers[j])})})
             if s < self.best_rmse:
                 self.best_rmse, self.best, self.best_net = float(s), dict(h), net
         self.generation_best.append(self.best_rmse)
@@ -236,7 +250,8 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
                 depth: tuple[int, int] = (1, 8), width: tuple[int, int] = (4, 64), lr: float = 1e-3,
                 activation: str = "relu", init: str = "he", x_test=None, y_test=None, test_fraction: float = 0.2,
                 config: TrainConfig | None = None, top: int = 100, seed=None, batched: bool = True,
-                model_params: dict | None = None) -> TuningResult:
+                model_params: dict | None = None, storage: str | None = None,
+                study_name: str = "robocal-optuna-tune") -> TuningResult:
     """Seed 004's Bayesian optimisation (optuna TPE) of depth and width.
 
     Parameters
@@ -246,7 +261,8 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     kind : str
         ``"dnn"`` / ``"mlp"`` (batched) or any model name (sequential).
     n_trials : int
-        Trials (the seed runs 1000).
+        Trials (the seed runs 1000). With ``storage``: the finished trials the study should hold; trials
+        already in it (another process's, or an interrupted run's) count, so only the missing ones are trained.
     trials_per_generation : int
         Trials asked from optuna at once and trained together.
     depth, width : (int, int)
@@ -256,17 +272,33 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     top : int
         Trials entering the frequency analysis (the seed's top 100).
     seed : int, numpy Generator or None
-        Seeds optuna's sampler and the training.
+        Seeds optuna's sampler and the training. With ``storage`` it must be an int; processes sharing a
+        study should each have their own.
+    storage : str, optional
+        An optuna storage URL: ``"sqlite:///study.db"`` (a file; the CLI's default is one in the output
+        folder) or a database URL such as ``"postgresql://user:password@host/db"`` for several machines.
+        None: an in-memory study (one process, as before).
+    study_name : str
+        The study's name in ``storage`` (created if missing, joined if it exists).
 
     Returns
     -------
     TuningResult
         ``best`` is the single best trial; ``frequency`` holds
         :func:`frequency_table` of the trials, whose first row is the most
-        frequent (depth, width) combination among the ``top`` best.
+        frequent (depth, width) combination among the ``top`` best. With ``storage``, ``trials`` and
+        ``frequency`` cover every finished trial of the study (each with its ``trial_number``), ``best`` is
+        the study's best and ``net`` its network (retrained from the trial's seed when another process or an
+        earlier run trained it).
     """
     import optuna
 
+    if storage is not None:
+        return _optuna_tune_stored(x, y, kind=kind, n_trials=n_trials, trials_per_generation=trials_per_generation,
+                                   depth=depth, width=width, lr=lr, activation=activation, init=init,
+                                   x_test=x_test, y_test=y_test, test_fraction=test_fraction, config=config,
+                                   top=top, seed=seed, batched=batched, model_params=model_params,
+                                   storage=storage, study_name=study_name)
     rng = check_seed(seed)
     t0 = time.perf_counter()
     config = (config or TrainConfig()).validate()
@@ -299,3 +331,117 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     return TuningResult(best={**ev.best, "hidden": list(ev.best["hidden"])}, best_rmse=ev.best_rmse,
                         net=ev.best_net, trials=ev.trials, generation_best=ev.generation_best,
                         time_s=time.perf_counter() - t0, method="optuna-tpe", reading=reading, frequency=freq)
+
+
+def study_storage(out_dir, filename: str = "study.db") -> str:
+    """The default optuna storage of a run writing to ``out_dir``: an SQLite file there, as a URL
+    (``sqlite:////abs/path/out/study.db``) for :func:`optuna_tune`'s ``storage``; the folder is created."""
+    from pathlib import Path
+
+    p = Path(out_dir).resolve()
+    p.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{p / filename}"
+
+
+def _study_seed(study_name: str, what: str) -> int:
+    """A seed in [0, 2**31 - 1) fixed by the study and ``what`` (SHA-256; the same in every process)."""
+    import hashlib
+
+    digest = hashlib.sha256(f"{study_name}|{what}".encode("utf-8")).digest()
+    return int.from_bytes(digest[:8], "big") % (2**31 - 1)
+
+
+def _open_study(storage: str, study_name: str, seed: int, attempts: int = 8):
+    """Create or join study ``study_name`` in ``storage``; processes starting together race to create the
+    database's tables, so a failed attempt is retried (a short, growing pause) before it becomes an error."""
+    import optuna
+
+    last = None
+    for i in range(int(attempts)):
+        try:
+            return optuna.create_study(direction="minimize", storage=storage, study_name=study_name,
+                                       load_if_exists=True, sampler=optuna.samplers.TPESampler(seed=seed))
+        except Exception as e:  # noqa: BLE001 - optuna's and SQLAlchemy's errors have no common base
+            racing = type(e).__name__ in ("OperationalError", "IntegrityError", "DuplicatedStudyError")
+            if not racing:
+                if isinstance(e, (ValueError, ImportError, optuna.exceptions.OptunaError)) or \
+                        type(e).__module__.startswith("sqlalchemy"):
+                    raise _storage_error(storage, e) from None  # a malformed URL, a missing driver: no retry helps
+                raise
+            last = e
+        time.sleep(0.2 * (i + 1))
+    raise _storage_error(storage, last)
+
+
+def _storage_error(storage, e) -> DataError:
+    return DataError(f"optuna storage {storage!r} cannot be used: {e}. Pass an optuna storage URL such as "
+                     "'sqlite:///study.db' (a file) or 'postgresql://user:password@host/db' (with its driver "
+                     "installed).")
+
+
+def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, width, lr, activation, init,
+                        x_test, y_test, test_fraction, config, top, seed, batched, model_params, storage,
+                        study_name) -> TuningResult:
+    """:func:`optuna_tune` on a persistent, shareable study (see its ``storage``)."""
+    import optuna
+
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DataError(f"optuna_tune with storage needs an integer seed >= 0 (it seeds this process's sampler), got "
+                        f"{seed!r}; pass e.g. seed=0, and another seed in each process sharing the study.")
+    seed = int(seed)
+    t0 = time.perf_counter()
+    config = (config or TrainConfig()).validate()
+    if int(n_trials) < 1 or int(trials_per_generation) < 1:
+        raise DataError("n_trials and trials_per_generation must be >= 1.")
+    # every process sharing the study must score on the same split and train a trial the same way, so the split
+    # and the training seeds come from the study (its name, the trial number), never from the process
+    split_seed = _study_seed(study_name, "split")
+    xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, np.random.default_rng(split_seed))
+    batched_ok = batched and str(kind).lower() in ("gnn", "mlp", "bp", "dnn")
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, np.random.default_rng(seed), batched_ok, model_params)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = _open_study(storage, study_name, seed)
+    batch_seed = _study_seed(study_name, "train")
+    complete = optuna.trial.TrialState.COMPLETE
+
+    def n_done() -> int:
+        return len(study.get_trials(deepcopy=False, states=(complete,)))
+
+    while n_done() < int(n_trials):
+        k = min(int(trials_per_generation), int(n_trials) - n_done())
+        trials = [study.ask() for _ in range(k)]
+        hps = []
+        for t in trials:
+            d = t.suggest_int("depth", int(depth[0]), int(depth[1]))
+            w = t.suggest_int("width", int(width[0]), int(width[1]))
+            hps.append({"hidden": (w,) * d, "lr": float(lr), "activation": activation, "init": init})
+            t.set_user_attr("seed", _study_seed(study_name, f"trial={t.number}"))
+        seeds = [batch_seed] + [t.user_attrs["seed"] for t in trials]
+        scores = ev(hps, seeds=seeds, numbers=[t.number for t in trials])
+        for t, s, rec in zip(trials, scores, ev.trials[-k:]):
+            t.set_user_attr("epochs_run", int(rec["epochs_run"]))
+            study.tell(t, float(s) if np.isfinite(s) else float("inf"))
+    finished = sorted(study.get_trials(deepcopy=False, states=(complete,)), key=lambda t: t.number)
+    trials = [{"hidden": [int(t.params["width"])] * int(t.params["depth"]), "lr": float(lr), "activation": activation,
+               "init": init, "rmse": float(t.value), "trial_number": int(t.number),
+               "epochs_run": t.user_attrs.get("epochs_run"), "depth": int(t.params["depth"]),
+               "width": int(t.params["width"]),
+               "here": any(r.get("trial_number") == t.number for r in ev.trials)} for t in finished]
+    best_t = min(finished, key=lambda t: (t.value, t.number))
+    best = {"hidden": [int(best_t.params["width"])] * int(best_t.params["depth"]), "lr": float(lr),
+            "activation": activation, "init": init}
+    mine = [r for r in ev.trials if r.get("trial_number") == best_t.number]
+    if mine and ev.best is not None and ev.best_rmse == float(best_t.value):
+        net = ev.best_net
+    else:  # trained by another process or an earlier run: the same candidate from the trial's seed
+        fn = train_candidates if batched_ok else train_candidates_sequential
+        net = fn(kind, [Candidate(tuple(best["hidden"]), lr=float(lr), activation=activation, init=init,
+                                  seed=int(best_t.user_attrs["seed"]))], xtr, ytr, config, seed=batch_seed,
+                 model_params=model_params)[0]
+    reading = (f"TPE over depth {depth} x width {width} (common width), lr={lr}, {activation}; "
+               "score = held-out RMSE (the seed's training-set MSE always favours the largest net); study "
+               f"{study_name!r} on optuna storage ({len(finished)} finished trials, {len(ev.trials)} trained in "
+               "this call)")
+    return TuningResult(best=best, best_rmse=float(best_t.value), net=net, trials=trials,
+                        generation_best=ev.generation_best, time_s=time.perf_counter() - t0, method="optuna-tpe",
+                        reading=reading, frequency=frequency_table(trials, top))

@@ -1,0 +1,23 @@
+"""robocal.parallel: one executor layer for sweeps, fleets and tuning.
+
+Serial by default; a Dask local cluster (``workers=N``, the CLI's ``--workers N``)
+or an existing Dask cluster (``scheduler=ADDRESS``, ``--scheduler``) when one
+machine is not enough. Sweeps are lists of keyed :class:`Task` objects run by
+:func:`run_tasks`; finished tasks are kept in a :class:`TaskStore` in the output
+folder, so an interrupted sweep resumes where it stopped. Seeds come from the
+task, never from the worker, and every result passes through the same exact
+serialisation (:mod:`robocal.parallel.codec`), so serial and distributed runs
+give the same numbers. See ``docs/scale_out.md``.
+"""
+
+from .codec import UnsupportedResultError
+from .executor import ClusterError, DaskExecutor, Executor, SerialExecutor, TaskError, execute, make_executor
+from .settings import current_executor, resume_enabled, sweep_settings
+from .store import TaskStore, fingerprint, sweep_store
+from .tasks import Task, parse_seeds, run_tasks, task_seed
+from .fleet import FLEET_COLUMNS, calibrate_fleet, calibration_kwargs, read_manifest
+
+__all__ = ["Task", "run_tasks", "task_seed", "parse_seeds", "Executor", "SerialExecutor", "DaskExecutor",
+           "make_executor", "execute", "TaskError", "ClusterError", "TaskStore", "sweep_store", "fingerprint",
+           "UnsupportedResultError", "calibrate_fleet", "read_manifest", "calibration_kwargs", "FLEET_COLUMNS",
+           "sweep_settings", "current_executor", "resume_enabled"]
