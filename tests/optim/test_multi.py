@@ -96,3 +96,18 @@ def test_variants_equal_single_runs(method, params):
         np.testing.assert_allclose(r.x[k], s.x, atol=1e-12, rtol=0)
         np.testing.assert_allclose(r[k].history.best, s.history.best, atol=1e-12, rtol=0)
         np.testing.assert_allclose(r[k].history.mean, s.history.mean, atol=1e-9, rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["pso", "ipso", "psoga", "ga"])
+def test_batches_given_to_the_objective_are_not_changed_afterwards(method):
+    # the vectorised path works in place on its own arrays; what the objective was given stays as it was
+    kept = []
+
+    def f(X):
+        kept.append((X, X.copy()))
+        return f_many(X)
+
+    minimize_many(f, [-4] * D, [4] * D, method, n_problems=K, seeds=range(K), max_iter=12, pop_size=10)
+    assert len(kept) == 13
+    for X, X0 in kept:
+        np.testing.assert_array_equal(X, X0)

@@ -34,7 +34,9 @@ import numpy as np
 
 from ..errors import DataError, ShapeError
 from ..validation import check_bounds
-from .base import OptimizeResult, Problem, _Recorder, _StopRule, _finite_mean, _planned_iterations, _stop_rules, get, sanitize
+from ._streams import Streams
+from .base import (History, OptimizeResult, Problem, _Recorder, _StopRule, _finite_mean, _planned_iterations,
+                   _stop_rules, get, sanitize)
 
 __all__ = ["MultiResult", "minimize_many", "MULTI_METHODS"]
 
@@ -208,12 +210,14 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
         raise ShapeError(f"all problems must have the same dimension, got {sorted(dims)}.")
     rngs = _child_generators(K, seed, seeds)
     planned = _planned_iterations(cls, max_iter, max_evals, pop_size)
+    vector = cls.name in _VECTOR_SWARMS and callback is None
+    # the vectorised path needs one optimizer object, for its parameters and schedules (all K share them)
     opts = [cls(Problem(_never, b[0], b[1]), pop_size=pop_size, seed=rngs[k], max_iter=planned, **params)
-            for k, b in enumerate(bounds)]
+            for k, b in enumerate(bounds[:1] if vector else bounds)]
     if max_iter is None and max_evals is None:
         max_iter = opts[0].max_iter
-    if cls.name in _VECTOR_SWARMS and callback is None:
-        return _run_swarms(f, opts, rngs, bounds, max_iter=max_iter, max_evals=max_evals, target=target, tol=tol,
+    if vector:
+        return _run_swarms(f, opts[0], rngs, bounds, max_iter=max_iter, max_evals=max_evals, target=target, tol=tol,
                            patience=patience, stagnation=stagnation)
 
     t0 = time.perf_counter()
@@ -299,31 +303,41 @@ def minimize_many(f: Callable[[np.ndarray], np.ndarray], lb, ub, method: str = "
 _VECTOR_SWARMS = ("pso", "ipso", "psoga", "ga")
 
 
-def _stack(rngs, draw):
-    return np.stack([draw(g) for g in rngs])
+def _select(mask, a, b):
+    """``np.where(mask, a, b)`` for float arrays of one shape, bit for bit: a bitwise blend of the two
+    (``np.where`` branches, and is slower on the dense random masks of the GA operators); ``mask``
+    broadcasts to their shape."""
+    ai, bi = a.view(np.int64), b.view(np.int64)
+    r = ai ^ bi
+    r &= -mask.astype(np.int64)
+    r ^= bi
+    return r.view(np.float64)
 
 
-def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, patience, stagnation) -> MultiResult:
-    """pso / ipso / psoga for K problems as arrays (K, n, d).
+def _run_swarms(f, tmpl, rngs, bounds, *, max_iter, max_evals, target, tol, patience, stagnation) -> MultiResult:
+    """pso / ipso / psoga / ga for K problems as arrays (K, n, d).
 
-    Problem k draws its random numbers from its own Generator in exactly the
-    order :class:`robocal.optim.pso.PSO` / ``ImprovedPSO`` / ``PSOGA`` do, and
-    the schedules (``_coefficients``, ``tau``) come from the optimizer object
-    itself, so each problem's run equals the single run (tests check 1e-12).
+    Problem k draws its random numbers from its own Generator exactly as the
+    optimizer classes do (:class:`~robocal.optim._streams.Streams`: same
+    kinds, same order, same lengths), and the schedules (``_coefficients``,
+    ``tau``) come from the optimizer object itself, so each problem's run is
+    the single run, bit for bit (tests check it). Per-problem bookkeeping
+    (best so far, History rows, the stop rules) is kept as (K,) arrays.
     """
-    tmpl = opts[0]
-    p = tmpl.params
-    K, n, d = len(opts), tmpl.pop_size, tmpl.dim
-    lb = np.stack([b[0] for b in bounds])[:, None, :]
-    ub = np.stack([b[1] for b in bounds])[:, None, :]
+    K, n, d = len(rngs), tmpl.pop_size, tmpl.dim
+    shape = (K, n, d)
+    LB = np.ascontiguousarray(np.broadcast_to(np.stack([b[0] for b in bounds])[:, None, :], shape))
+    UB = np.ascontiguousarray(np.broadcast_to(np.stack([b[1] for b in bounds])[:, None, :], shape))
+    SPAN = UB - LB
     ar = np.arange(K)
     t0 = time.perf_counter()
 
     best_f = np.full(K, np.inf)
     best_x = np.full((K, d), np.nan)
     rec_best, rec_mean, rec_evals, rec_t = [], [], [], []
-    stop: list[str | None] = [None] * K
+    stop = np.full(K, None, dtype=object)
     stopped_at = np.full(K, -1)
+    active = np.ones(K, dtype=bool)
     n_small = np.zeros(K, dtype=int)
     n_flat = np.zeros(K, dtype=int)
     prev_best = np.full(K, np.inf)
@@ -333,13 +347,15 @@ def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, pati
     final_f = np.full(K, np.inf)
     final_t = np.zeros(K, dtype=int)
 
-    def clip(X):
-        return np.minimum(np.maximum(X, lb), ub)
-
     def evaluate(X):
         nonlocal n_calls
-        F = np.asarray(f(X), dtype=float)
+        F = f(X)
         n_calls += 1
+        try:
+            F = np.asarray(F, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise DataError(f"objective f returned values that are not numbers ({exc}); return a float array "
+                            f"of shape {X.shape[:2]}.") from None
         if F.shape == X.shape[:2] + (1,):
             F = F[..., 0]
         if F.shape != X.shape[:2]:
@@ -347,42 +363,43 @@ def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, pati
                              f"one loss per problem and row, shape {X.shape[:2]}.")
         return sanitize(F)
 
-    def tell_best(X, F):
-        fin = np.isfinite(F).any(axis=1)
+    def record(X, F, it, truncated):
+        """Best so far, the History row and the stop rules after a complete iteration ``it``, for all
+        problems at once (the rule of :class:`~robocal.optim.base._StopRule`); True when all have stopped."""
         i = np.argmin(F, axis=1)
         fi = F[ar, i]
-        upd = fin & (fi < best_f)
-        best_f[upd] = fi[upd]
-        best_x[upd] = X[ar, i][upd]
-
-    def record(F, it, truncated):
-        """Bookkeeping after a complete iteration ``it``; returns True when every problem has stopped."""
+        upd = fi < best_f  # a non-finite row is all +inf and never below best_f
+        if upd.any():
+            best_f[upd] = fi[upd]
+            best_x[upd] = X[ar[upd], i[upd]]
         fin = np.isfinite(F)
-        cnt = fin.sum(axis=1)
-        with np.errstate(invalid="ignore"):
-            mean = np.where(cnt > 0, np.where(fin, F, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
         allfin = fin.all(axis=1)
-        if allfin.any():
-            mean[allfin] = F[allfin].mean(axis=1)
+        if allfin.all():
+            mean = F.mean(axis=1)
+        else:
+            cnt = fin.sum(axis=1)
+            with np.errstate(invalid="ignore"):
+                mean = np.where(cnt > 0, np.where(fin, F, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
+            if allfin.any():
+                mean[allfin] = F[allfin].mean(axis=1)
         rec_best.append(best_f.copy()); rec_mean.append(mean); rec_evals.append(n_evals)
         rec_t.append(time.perf_counter() - t0)
-        act = stopped_at < 0
         has = np.zeros(K, dtype=bool)
-        why = np.empty(K, dtype=object)
+        why = np.full(K, None, dtype=object)
         if truncated or (max_evals is not None and n_evals >= max_evals):
-            why[act], has[act] = "max_evals", True
+            why[active], has[active] = "max_evals", True
         else:
             if target is not None:
-                m = act & (best_f <= target)
+                m = active & (best_f <= target)
                 why[m], has[m] = "target", True
             if max_iter is not None and it >= max_iter:
-                m = act & ~has
+                m = active & ~has
                 why[m], has[m] = "max_iter", True
-        if it > 0:
-            pend = act & ~has
-            with np.errstate(invalid="ignore"):
-                improvement = np.where(np.isfinite(prev_best), prev_best - best_f, np.inf)
+        if it > 0 and (tol is not None or stagnation is not None):
+            pend = active & ~has
             if tol is not None:
+                with np.errstate(invalid="ignore"):
+                    improvement = np.where(np.isfinite(prev_best), prev_best - best_f, np.inf)
                 n_small[pend] = np.where(improvement < tol, n_small + 1, 0)[pend]
                 m = pend & (n_small >= patience)
                 why[m], has[m] = "tol", True
@@ -391,14 +408,14 @@ def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, pati
                 n_flat[pend] = np.where(~(best_f < prev_best), n_flat + 1, 0)[pend]
                 m = pend & (n_flat >= stagnation)
                 why[m], has[m] = "stagnation", True
-        prev_best[act] = best_f[act]
-        new = act & has
+        prev_best[active] = best_f[active]
+        new = active & has
         if new.any():
-            for k in np.flatnonzero(new):
-                stop[k] = why[k]
+            stop[new] = why[new]
             stopped_at[new] = len(rec_best)
             final_x[new], final_f[new], final_t[new] = best_x[new], best_f[new], it
-        return all(s is not None for s in stop)
+            active[new] = False
+        return not active.any()
 
     def run_batch(X):
         """Evaluate X (K, m, d) under the evaluation budget; returns F and whether it was truncated."""
@@ -407,32 +424,31 @@ def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, pati
         F = evaluate(X)
         if max_evals is not None and n_evals + m > max_evals:
             r = max_evals - n_evals
-            F = F.copy()
             F[:, r:] = np.inf
             n_evals += r
             return F, True
         n_evals += m
         return F, False
 
-    steps = (_ga_steps if tmpl.name == "ga" else _swarm_steps)(tmpl, rngs, lb, ub, clip)
-    X = next(steps)
-    t = 0
-    while True:
-        X = clip(X)
-        F, trunc = run_batch(X)
-        tell_best(X, F)
-        if record(F, t, trunc):
-            break
-        tmpl.t = t  # schedules read tau = (t + 1) / T
-        X = steps.send((X, F))
-        t += 1
+    streams = Streams(rngs, uniform_only=tmpl.name in ("pso", "ipso"))
+    steps = (_ga_steps if tmpl.name == "ga" else _swarm_steps)(tmpl, streams, LB, UB, SPAN)
+    try:
+        X = next(steps)  # every batch the steps yield lies inside the bounds already
+        t = 0
+        while True:
+            F, trunc = run_batch(X)
+            if record(X, F, t, trunc):
+                break
+            tmpl.t = t  # schedules read tau = (t + 1) / T
+            X = steps.send((X, F))
+            t += 1
+    finally:
+        streams.finish()
     total = time.perf_counter() - t0
     B, M, E, TT = np.array(rec_best), np.array(rec_mean), np.array(rec_evals, int), np.array(rec_t)
     results = []
     for k in range(K):
         L = stopped_at[k]
-        from .base import History
-
         results.append(OptimizeResult(x=final_x[k].copy(), fun=float(final_f[k]),
                                       history=History(B[:L, k].copy(), M[:L, k].copy(), E[:L].copy(), TT[:L].copy()),
                                       n_evals=int(E[L - 1]), n_iter=int(final_t[k]), stop_reason=stop[k],
@@ -440,54 +456,83 @@ def _run_swarms(f, opts, rngs, bounds, *, max_iter, max_evals, target, tol, pati
     return MultiResult(results=results, x=final_x, fun=final_f, method=tmpl.name, time_s=total, n_calls=n_calls)
 
 
-def _swarm_steps(tmpl, rngs, lb, ub, clip):
-    """PSO._steps (and ImprovedPSO / PSOGA) for K swarms; yields X (K, n, d), receives (X, F)."""
+def _swarm_steps(tmpl, S, LB, UB, SPAN):
+    """PSO._steps (and ImprovedPSO / PSOGA) for K swarms; yields X (K, n, d), receives (X, F).
+
+    The velocity update runs in place on work arrays in the class's order of operations
+    (``w V + c1 r1 (P - X) + c2 r2 (g - X)``, left to right), so every value is the class's.
+    """
     p = tmpl.params
-    K, n, d = len(rngs), tmpl.pop_size, tmpl.dim
-    span = ub - lb
-    vmax = p["vmax_frac"] * span
+    K, n, d = LB.shape
+    nd = n * d
+    vmax = p["vmax_frac"] * SPAN
+    nvmax = -vmax
     mode = p.get("boundary", "absorb")
     psoga = tmpl.name == "psoga"
-    kk = np.arange(K)[:, None]
-    ar = np.arange(K)
-    X = lb + _stack(rngs, lambda g: g.random((n, d))) * span
-    V = (_stack(rngs, lambda g: g.random((n, d))) * 2.0 - 1.0) * vmax
-    X, F = yield X
+    base = np.arange(K) * n
+    if mode == "periodic":
+        LBf = LB.reshape(-1)
+        SPf = np.where(SPAN > 0, SPAN, 1.0).reshape(-1)
+    U = S.random(2 * nd)
+    X = LB + U[:, :nd].reshape(K, n, d) * SPAN
+    V = (U[:, nd:].reshape(K, n, d) * 2.0 - 1.0) * vmax
+    X, F = yield _clip_(X, LB, UB)
     P, PF = X.copy(), F.copy()
+    Pr = P.reshape(K * n, d)
+    T1, T2 = np.empty((K, n, d)), np.empty((K, n, d))
+    W = (np.empty((K, n, d)), SPAN.reshape(-1)) if psoga else None
     while True:
-        tau = tmpl.tau
         if psoga:
-            X, F, V = _psoga_ops(X, F, V, p, tau, span, lb, ub, rngs, kk)
-        g = P[ar, np.argmin(PF, axis=1)][:, None, :]
+            X, F = _psoga_ops(X, F, V, W, p, tmpl.tau, LB, UB, S)
+        g = Pr[base + np.argmin(PF, axis=1)]
         w, c1, c2 = tmpl._coefficients()
-        R = _stack(rngs, lambda gg: gg.random((2, n, d)))
-        V = w * V + c1 * R[:, 0] * (P - X) + c2 * R[:, 1] * (g - X)
-        V = np.minimum(np.maximum(V, -vmax), vmax)
-        Xn = X + V
-        hit = (Xn < lb) | (Xn > ub)
+        R = S.random(2 * nd).reshape(K, 2, n, d)
+        np.multiply(R[:, 0], c1, out=T1)
+        T1 *= np.subtract(P, X, out=T2)
+        V *= w
+        V += T1
+        np.multiply(R[:, 1], c2, out=T1)
+        T1 *= np.subtract(g[:, None, :], X, out=T2)
+        V += T1
+        np.maximum(V, nvmax, out=V)
+        np.minimum(V, vmax, out=V)
+        Xn = X + V  # a new array: the objective may keep what it is given
         if mode == "periodic":
-            if hit.any():
-                sp = np.where(span > 0, span, 1.0)
-                Xn = np.where(hit, lb + np.mod(Xn - lb, sp), Xn)
+            i = np.flatnonzero((Xn < LB) | (Xn > UB))
+            if i.size:
+                Xf = Xn.reshape(-1)
+                Xf[i] = LBf[i] + np.mod(Xf[i] - LBf[i], SPf[i])
         elif mode == "absorb":
-            V = np.where(hit, 0.0, V)
+            V.reshape(-1)[np.flatnonzero((Xn < LB) | (Xn > UB))] = 0.0
         elif mode == "reflect":
-            Xn = np.where(Xn < lb, 2 * lb - Xn, np.where(Xn > ub, 2 * ub - Xn, Xn))
-            V = np.where(hit, -V, V)
-        X, F = yield clip(Xn)
+            hit = (Xn < LB) | (Xn > UB)
+            Xn = np.where(Xn < LB, 2 * LB - Xn, np.where(Xn > UB, 2 * UB - Xn, Xn))
+            np.negative(V, out=V, where=hit)
+        X, F = yield _clip_(Xn, LB, UB)
         better = F < PF
-        P[better] = X[better]
-        PF[better] = F[better]
+        np.copyto(P, X, where=np.repeat(better, d, axis=1).reshape(K, n, d))
+        np.copyto(PF, F, where=better)
 
 
-def _ga_steps(tmpl, rngs, lb, ub, clip):
-    """GA._steps for K populations; per-problem draws in the class's order (consecutive uniforms in one call)."""
+def _clip_(X, LB, UB):
+    """Clip X into [LB, UB] in place; returns X."""
+    np.maximum(X, LB, out=X)
+    return np.minimum(X, UB, out=X)
+
+
+def _ga_steps(tmpl, S, LB, UB, SPAN):
+    """GA._steps for K populations; per-problem draws in the class's order (consecutive uniforms in one call).
+
+    The two parents and the two children of each pair are handled together as (K, 2, npair, d) arrays
+    ([A, B] and [C1, C2]; C2's sum is C1's with the terms swapped, the same value), selections are
+    bitwise blends (:func:`_select`), and with tournament selection the draws, which do not depend on the
+    losses, are made several iterations at a time (:meth:`Streams.integers_random_normal`).
+    """
     p = tmpl.params
-    K, n, d = len(rngs), tmpl.pop_size, tmpl.dim
-    span = ub - lb
+    K, n, d = LB.shape
     kk = np.arange(K)[:, None]
-    X = lb + _stack(rngs, lambda g: g.random((n, d))) * span
-    X, F = yield X
+    X = LB + S.random(n * d).reshape(K, n, d) * SPAN
+    X, F = yield _clip_(X, LB, UB)
     pm = p["pm"] if p["pm"] is not None else 1.0 / d
     ne = p["n_elite"]
     nk = n - ne
@@ -495,20 +540,29 @@ def _ga_steps(tmpl, rngs, lb, ub, clip):
     ts = p["tournament_size"]
     sbx = p["crossover"] == "sbx"
     n_u = npair + (3 if sbx else 2) * npair * d + nk * d
+    LBc, UBc = LB[:, :nk], UB[:, :nk]
+    msig = p["mutation_sigma"] * SPAN[:, :nk]
+    base = np.arange(K) * n
+    e = 1 / (p["eta_c"] + 1)
+    chunk = int(np.clip((4 << 20) // (K * 8 * (3 * npair * ts + n_u + nk * d)), 2, 16))  # iterations, ~4-8 MB
     while True:
         order = np.argsort(F, axis=1, kind="stable")
+        Ff = F.reshape(-1)
         if p["selection"] == "tournament":
-            CA = np.empty((K, npair, ts), dtype=np.int64)
-            CB = np.empty((K, npair, ts), dtype=np.int64)
-            Uu = np.empty((K, n_u))
-            Nz = np.empty((K, nk * d))
-            for j, g in enumerate(rngs):
-                CA[j] = g.integers(0, n, (npair, ts))
-                CB[j] = g.integers(0, n, (npair, ts))
-                Uu[j] = g.random(n_u)
-                Nz[j] = g.standard_normal(nk * d)
-            ia = np.take_along_axis(CA, np.argmin(F[kk[..., None], CA], axis=2)[..., None], axis=2)[..., 0]
-            ib = np.take_along_axis(CB, np.argmin(F[kk[..., None], CB], axis=2)[..., None], axis=2)[..., 0]
+            # two integers(0, n, (npair, ts)) calls, one after the other: one stream of 2 npair ts integers;
+            # each tournament's winner is its first candidate of least loss (argmin's rule)
+            # (these draws do not depend on the losses: they are made `ahead` iterations at a time)
+            ahead = max(1, min(chunk, tmpl.max_iter - tmpl.t))
+            C, Uu, Nz = S.integers_random_normal(n, 2 * npair * ts, n_u, nk * d, ahead=ahead)
+            Nz = Nz.reshape(K, nk, d)
+            C = C.reshape(K, 2 * npair, ts) + base[:, None, None]
+            win, best = C[..., 0], Ff[C[..., 0]]
+            for t in range(1, ts):
+                ft = Ff[C[..., t]]
+                up = ft < best
+                win = np.where(up, C[..., t], win)
+                best = np.minimum(best, ft)
+            ia, ib = win[:, :npair], win[:, npair:]
         else:
             rank = np.empty((K, n))
             np.put_along_axis(rank, order, np.arange(n, dtype=float)[None].repeat(K, 0), axis=1)
@@ -516,105 +570,122 @@ def _ga_steps(tmpl, rngs, lb, ub, clip):
             prob = w / w.sum(axis=1, keepdims=True)
             ia = np.empty((K, npair), dtype=np.int64)
             ib = np.empty((K, npair), dtype=np.int64)
-            Uu = np.empty((K, n_u))
-            Nz = np.empty((K, nk * d))
-            for j, g in enumerate(rngs):
+            for j, g in enumerate(S.rngs):
                 ia[j] = g.choice(n, size=npair, p=prob[j])
                 ib[j] = g.choice(n, size=npair, p=prob[j])
-                Uu[j] = g.random(n_u)
-                Nz[j] = g.standard_normal(nk * d)
-        A, B = X[kk, ia], X[kk, ib]
+            ia += base[:, None]
+            ib += base[:, None]
+            Uu = S.random(n_u)
+            Nz = S.standard_normal(nk * d).reshape(K, nk, d)
+        # parents and children as (K, 2, npair, d): [A, B] and [C1, C2] (the brood is C1 then C2)
+        AB = X.reshape(K * n, d)[np.stack([ia, ib], axis=1)]
+        BA = AB[:, ::-1]
         o = 0
-        do = (Uu[:, o:o + npair] < p["pc"])[..., None]
+        do = Uu[:, None, o:o + npair, None] < p["pc"]
         o += npair
         blk = npair * d
         if sbx:
-            u = Uu[:, o:o + blk].reshape(K, npair, d); o += blk
-            eta = p["eta_c"]
-            beta = np.where(u <= 0.5, (2 * u) ** (1 / (eta + 1)), (1 / (2 * (1 - u))) ** (1 / (eta + 1)))
-            C1 = 0.5 * ((1 + beta) * A + (1 - beta) * B)
-            C2 = 0.5 * ((1 - beta) * A + (1 + beta) * B)
-            keep = Uu[:, o:o + blk].reshape(K, npair, d) >= p["var_prob"]; o += blk
-            C1, C2 = np.where(keep, A, C1), np.where(keep, B, C2)
-            swap = Uu[:, o:o + blk].reshape(K, npair, d) < 0.5; o += blk
-            C1, C2 = np.where(swap, C2, C1), np.where(swap, C1, C2)
+            u = Uu[:, o:o + blk].reshape(K, 1, npair, d); o += blk
+            # (2 u) ** e where u <= 0.5, else (1 / (2 (1 - u))) ** e: one power of the chosen base
+            beta = _select(u <= 0.5, 2 * u, 1 / (2 * (1 - u))) ** e
+            # C1 = 0.5 ((1 + beta) A + (1 - beta) B), C2 = 0.5 ((1 - beta) A + (1 + beta) B)
+            CC = (1 + beta) * AB
+            CC += (1 - beta) * BA
+            CC *= 0.5
+            keep = Uu[:, None, o:o + blk].reshape(K, 1, npair, d) >= p["var_prob"]; o += blk
+            swap = Uu[:, None, o:o + blk].reshape(K, 1, npair, d) < 0.5; o += blk
+            CC = _select(keep, AB, CC)  # C1 <- A, C2 <- B where keep
+            CC = _select(swap, CC[:, ::-1], CC)  # the two children exchange the gene where swap
         else:
             a = p["blend_alpha"]
+            A, B = AB[:, 0], AB[:, 1]
             lo, hi = np.minimum(A, B), np.maximum(A, B)
             w = hi - lo
             C1 = lo - a * w + Uu[:, o:o + blk].reshape(K, npair, d) * (1 + 2 * a) * w; o += blk
             C2 = lo - a * w + Uu[:, o:o + blk].reshape(K, npair, d) * (1 + 2 * a) * w; o += blk
-        C1, C2 = np.where(do, C1, A), np.where(do, C2, B)
-        C = np.concatenate([C1, C2], axis=1)[:, :nk]
-        sigma = p["mutation_sigma"] * span * max((1.0 - tmpl.tau) ** 2, 1e-6)
-        mask = Uu[:, o:o + nk * d].reshape(K, nk, d) < pm
-        C = np.where(mask, C + Nz.reshape(K, nk, d) * sigma, C)
-        C, FC = yield clip(C)
+            CC = np.stack([C1, C2], axis=1)
+        C = _select(do, CC, AB).reshape(K, 2 * npair, d)[:, :nk]
+        mut = Nz * (msig * max((1.0 - tmpl.tau) ** 2, 1e-6))
+        mut += C  # C + noise * sigma
+        C = _select(Uu[:, o:o + nk * d].reshape(K, nk, d) < pm, mut, C)
+        C, FC = yield _clip_(C, LBc, UBc)
         elite = order[:, :ne]
         X = np.concatenate([X[kk, elite], C], axis=1)
         F = np.concatenate([F[kk, elite], FC], axis=1)
 
 
-def _psoga_ops(X, F, V, p, tau, span, lb, ub, rngs, kk):
-    """PSOGA._post_eval for K swarms; per-problem draws in the class's order."""
+def _swap(mask, a, b):
+    """``(np.where(mask, b, a), np.where(mask, a, b))`` bit for bit."""
+    t = a.view(np.int64) ^ b.view(np.int64)
+    t &= -mask.astype(np.int64)
+    return (a.view(np.int64) ^ t).view(np.float64), (b.view(np.int64) ^ t).view(np.float64)
+
+
+def _psoga_ops(X, F, V, W, p, tau, LB, UB, S):
+    """PSOGA._post_eval for K swarms, per-problem draws in the class's order.
+
+    Returns X (written into the work array ``W[0]``: the objective's array stays as it was) and F; V
+    changes in place. ``W[1]`` is the flat span (K n d,).
+    """
     K, n, d = X.shape
+    ar = np.arange(K)
     order = np.argsort(F, axis=1, kind="stable")
-    X, F, V = X.copy(), F.copy(), V.copy()
+    Xw, SPf = W
+    np.copyto(Xw, X)
+    X, F = Xw, F.copy()
+    Xr, Vr, Ff = X.reshape(K * n, d), V.reshape(K * n, d), F.reshape(-1)  # rows of all problems, flat
+    base = (ar * n)[:, None]
     k = int(np.floor(p["selection_frac"] * n))
     if k > 0:
-        worst, best = order[:, n - k:], order[:, :k]
-        X[kk, worst], V[kk, worst], F[kk, worst] = X[kk, best], V[kk, best], F[kk, best]
+        worst, best = (base + order[:, n - k:]).ravel(), (base + order[:, :k]).ravel()
+        Xr[worst], Vr[worst], Ff[worst] = Xr[best], Vr[best], Ff[best]
     elite = order[:, 0]
     pc = p["pc_max"] - (p["pc_max"] - p["pc_min"]) * tau
     m = (n - 1) // 2
     nd = n * d
-    Perm = np.empty((K, n), dtype=np.int64)
-    U = np.empty((K, m))
-    Mr = np.empty((K, nd))
-    Nz = np.empty((K, nd))
-    r_parts = []
-    # per problem, in the class's order: permutation, crossover coin flips, blend weights
-    # (one per pair that crosses), mutation coins, mutation noise; consecutive uniform
-    # draws are concatenated into one call (the same stream values)
-    for j, g in enumerate(rngs):
-        Perm[j] = g.permutation(n)
-        u = g.random(m)
-        U[j] = u
-        c = int(np.count_nonzero(u < pc))
-        rest = g.random(c + nd)
-        r_parts.append(rest[:c])
-        Mr[j] = rest[c:]
-        Nz[j] = g.standard_normal(nd)
-    perm = Perm[Perm != elite[:, None]].reshape(K, n - 1)
-    A, Bi = perm[:, :m], perm[:, m:2 * m]
-    DO = U < pc
-    Rr = np.zeros((K, m))
-    Rr[DO] = np.concatenate(r_parts) if r_parts else np.zeros(0)
-    Rr = Rr[..., None]
-    masks = Mr.reshape(K, n, d)
-    noise = Nz.reshape(K, n, d)
-    do3 = DO[..., None]
-    xa, xb, va, vb = X[kk, A], X[kk, Bi], V[kk, A], V[kk, Bi]
-    X[kk, A] = np.where(do3, Rr * xa + (1 - Rr) * xb, xa)
-    X[kk, Bi] = np.where(do3, Rr * xb + (1 - Rr) * xa, xb)
-    V[kk, A] = np.where(do3, Rr * va + (1 - Rr) * vb, va)
-    V[kk, Bi] = np.where(do3, Rr * vb + (1 - Rr) * va, vb)
+    # per problem, in the class's order: permutation, crossover coins, blend weights (one per
+    # crossing pair: a count that differs between problems), mutation coins, mutation noise; the
+    # weights and the coins are consecutive uniforms of one draw, split so that the coins line up
+    perm = S.permutation(n)
+    DO = S.random(m) < pc
+    c = DO.sum(axis=1)
+    RW, RM = S.random_split(c, m, nd)
+    noise = S.standard_normal(nd)
+    perm = perm[perm != elite[:, None]].reshape(K, n - 1) + base
+    kr, j = np.nonzero(DO)  # crossing pairs, problem by problem, in pair order
+    if kr.size:  # arithmetic blends r x_a + (1 - r) x_b (and back), element by element over the flat arrays
+        dd = np.arange(d)
+        a = (perm[kr, j][:, None] * d + dd).ravel()
+        b = (perm[kr, m + j][:, None] * d + dd).ravel()
+        r = np.repeat(RW[np.arange(m)[None, :] < c[:, None]], d)
+        q = 1 - r
+        Xf, Vf = X.reshape(-1), V.reshape(-1)
+        xa, xb = Xf[a], Xf[b]
+        Xf[a], Xf[b] = r * xa + q * xb, r * xb + q * xa
+        va, vb = Vf[a], Vf[b]
+        Vf[a], Vf[b] = r * va + q * vb, r * vb + q * va
+    # adaptive mutation rates from the mean and least finite loss of each problem (nanmean / nanmin)
     fin = np.isfinite(F)
-    anyf = fin.any(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cnt = fin.sum(axis=1)
-        f_avg = np.where(anyf, np.where(fin, F, 0.0).sum(axis=1) / np.maximum(cnt, 1), 0.0)
-        allfin = fin.all(axis=1)
-        if allfin.any():
-            f_avg[allfin] = F[allfin].mean(axis=1)
-        f_min = np.where(anyf, np.where(fin, F, np.inf).min(axis=1), 0.0)
-        f_avg, f_min = f_avg[:, None], f_min[:, None]
+        if fin.all():
+            f_avg, f_min = F.mean(axis=1)[:, None], F.min(axis=1)[:, None]
+            good = F <= f_avg
+        else:
+            anyf = fin.any(axis=1)
+            cnt = fin.sum(axis=1)
+            f_avg = np.where(anyf, np.where(fin, F, 0.0).sum(axis=1) / np.maximum(cnt, 1), 0.0)
+            allfin = fin.all(axis=1)
+            if allfin.any():
+                f_avg[allfin] = F[allfin].mean(axis=1)
+            f_min = np.where(anyf, np.where(fin, F, np.inf).min(axis=1), 0.0)
+            f_avg, f_min = f_avg[:, None], f_min[:, None]
+            good = fin & (F <= f_avg)
         denom = f_avg - f_min
         frac = np.where(denom > 0, (f_avg - F) / denom, 0.0)
-    pm = np.where(fin & (F <= f_avg), p["pm_max"] - (p["pm_max"] - p["pm_min"]) * np.clip(frac, 0, 1), p["pm_max"])
-    pm[np.arange(K), elite] = 0.0
-    mask = masks < pm[..., None]
-    sigma = p["mutation_sigma"] * span * max(1.0 - tau, 1e-3)
-    X = np.where(mask, X + noise * sigma, X)
-    X = np.clip(X, lb, ub)
-    return X, F, V
+    pm = np.where(good, p["pm_max"] - (p["pm_max"] - p["pm_min"]) * np.clip(frac, 0, 1), p["pm_max"])
+    pm[ar, elite] = 0.0
+    mut = np.flatnonzero(RM < np.repeat(pm, d, axis=1))
+    if mut.size:  # X + noise * sigma, sigma = mutation_sigma (ub - lb) max(1 - tau, 1e-3), where the coin says so
+        Xf = X.reshape(-1)
+        Xf[mut] = Xf[mut] + noise.reshape(-1)[mut] * (p["mutation_sigma"] * SPf[mut] * max(1.0 - tau, 1e-3))
+    return _clip_(X, LB, UB), F
