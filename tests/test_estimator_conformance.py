@@ -358,6 +358,7 @@ def _all_non_default(nominal) -> dict:
         "payload_kg": 2.0,
         "payload_com": [10.0, 0.0, 20.0],
         "reference_temperature": 25.0,
+        "backlash": [2],
     }
 
 

@@ -946,6 +946,10 @@ def compensate_fit(
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
     epochs: int = typer.Option(500, min=1), seed: int = typer.Option(0, min=0),
     out: Path = typer.Option(Path("results/compensator"), help="Model folder to write."),
+    tune: Optional[str] = typer.Option(None, help="Hyperparameter search before the fit: ampso (seed 002) or optuna (seed 004)."),
+    tune_budget: Optional[int] = typer.Option(None, min=2, help="Candidate trainings of the search (optuna: finished trials the study should hold)."),
+    storage: Optional[str] = typer.Option(None, help="optuna only: study storage URL (default sqlite:///OUT/study.db; a database URL such as postgresql://... lets several machines add trials to one study; a rerun resumes it)."),
+    study_name: str = typer.Option("robocal-compensator", help="optuna only: the study's name in --storage."),
 ) -> None:
     """Fit a residual model and save it (compensator.pt and fit.json)."""
     from .calibrate.runner import fit_compensator
@@ -954,9 +958,23 @@ def compensate_fit(
         epochs = min(epochs, 50)
     columns = _parse_cols(col)
     _out_dir(out)
+    tkw = {}
+    if tune is not None:
+        if tune not in ("ampso", "optuna"):
+            _fail(f"--tune must be ampso or optuna, got {tune!r}.")
+        tkw["tune"] = tune
+        if tune_budget is not None:
+            tkw["tune_budget"] = int(tune_budget)
+    if storage is not None and tune != "optuna":
+        _fail("--storage holds an optuna study: add --tune optuna.")
+    if tune == "optuna":
+        from .nn.tuning import study_storage
+
+        tkw["tune_storage"] = storage or study_storage(out)
+        tkw["tune_study"] = study_name
     info = fit_compensator(data, inputs=inputs.split(","), targets=targets.split(",") if targets else None, model=model,
                            angle_unit=angle_unit.value, epochs=epochs, seed=seed, out=out, columns=columns,
-                           unit_check=not no_unit_check)
+                           unit_check=not no_unit_check, **tkw)
     console.print(f"fitted {model} on {info['n_samples']} samples ({', '.join(info['inputs'])} -> "
                   f"{', '.join(info['targets'])}): train RMSE {info['train_rmse']:.4f} mm")
     console.print(_files_line({**info["files"], **_report(out)}), soft_wrap=True)

@@ -145,6 +145,15 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     tune_budget : int or None
         About this many candidate trainings for the search (default 100 for
         AMPSO as 20 particles x 5 generations, 50 optuna trials).
+    tune_storage : str or None
+        ``tune="optuna"`` only: an optuna storage URL (``"sqlite:///study.db"``,
+        or a database URL such as PostgreSQL for several machines). The study
+        then lives there: several processes or machines add trials to one
+        study, and an interrupted search resumes (``tune_budget`` is the
+        number of finished trials the study should hold). Needs an integer
+        ``seed`` (every process derives the trial seeds from it).
+    tune_study : str
+        The study's name in ``tune_storage`` (created if missing, joined if it exists).
     init_params : dict or None
         Options for optimizer-chosen initial weights (``pop_size``, ``max_iter``, ``bound``).
     model_params : dict or None
@@ -195,7 +204,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                  patience: int | None = 100, weight_decay: float = 0.0, tune: str | None = None,
                  tune_budget: int | None = None, init_params: dict | None = None, model_params: dict | None = None,
                  gp_subsample: int | None = 400, seed: int | None = None, device: str = "cpu",
-                 dtype: str = "float64", progress: bool = False):
+                 dtype: str = "float64", progress: bool = False, tune_storage: str | None = None,
+                 tune_study: str = "robocal-compensator"):
         self.model = model
         self.inputs = inputs
         self.reference_rpy = reference_rpy
@@ -217,6 +227,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.device = device
         self.dtype = dtype
         self.progress = progress
+        self.tune_storage = tune_storage
+        self.tune_study = tune_study
 
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
     _param_constraints = {
@@ -234,6 +246,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         "weight_decay": [Interval(float, 0, None)],
         "tune": [Options(_TUNERS)],
         "tune_budget": [None, Interval(int, 2, None)],
+        "tune_storage": [None, Satisfies(lambda v: isinstance(v, str) and "://" in v,
+                                         "an optuna storage URL such as 'sqlite:///study.db'")],
+        "tune_study": [Satisfies(lambda v: isinstance(v, str) and v.strip() != "", "a non-empty study name")],
         "init_params": [None, dict],
         "model_params": [None, dict],
         "gp_subsample": [None, Interval(int, 1, None)],
@@ -328,6 +343,11 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             self._elm_params()
         elif kind != "gp":
             self._init_choice()
+        if self.tune_storage is not None and self.tune != "optuna":
+            raise ParameterError(f"tune_storage holds an optuna study: it needs tune='optuna', got tune={self.tune!r}.")
+        if self.tune_storage is not None and (self.seed is None or isinstance(self.seed, np.random.Generator)):
+            raise ParameterError("tune_storage needs an integer seed: every process sharing the study derives its "
+                                 "trial seeds from it; pass seed=0 (or any int).")
         if self.tune_budget is not None and int(self.tune_budget) < 2:
             raise ParameterError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
         if str(self.device) != "cpu":
@@ -413,8 +433,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             self.tuning_ = res.to_dict()
         elif self.tune == "optuna":
             res = optuna_tune(X, Y, kind=kind, n_trials=int(self.tune_budget or 50), lr=float(self.lr),
-                              activation=str(self.activation), init=scheme, config=cfg, seed=rng,
-                              model_params=mp)
+                              activation=str(self.activation), init=scheme, config=cfg,
+                              seed=rng if self.tune_storage is None else int(self.seed),
+                              model_params=mp, storage=self.tune_storage, study_name=str(self.tune_study))
             hp.update({"hidden": list(res.best["hidden"])})
             self.tuning_ = res.to_dict()
         net_model = build_model(kind, X.shape[1], Y.shape[1], hidden=tuple(hp["hidden"]),
