@@ -5,7 +5,11 @@ IRB 120, DH errors +-0.5 mm / +-0.2 deg, joint compliance 1e-5 rad/(N m) under
 gravity + 3 kg payload (0.31 mm RMS tool deflection), tracker noise 0.02 mm per
 coordinate (0.035 mm 3-D RMSE); 500 LHS training poses, 200 held-out poses.
 The default learned model: one GP per residual component in the joint-1 frame
-(robocal.calibrate.ResidualModel).
+(robocal.calibrate.ResidualModel). The twin here is the smooth one the learned stage
+was specified on: link masses at the segment middles, the payload at the tool point,
+no backlash (``robocal reproduce twin`` now adds those three to test the physical
+model, which leaves the GP's measured landing at 1.52x the noise; tests/experiments
+covers that scenario).
 """
 
 import warnings
@@ -23,7 +27,8 @@ from robocal.simulate import make_twin, sample_joints
 
 @pytest.fixture(scope="module")
 def result():
-    return run_twin_compensation(Config(n_train=500, n_test=200, seed=0))
+    return run_twin_compensation(Config(n_train=500, n_test=200, seed=0, backlash_rad=0.0, com_fraction=(0.5,) * 6,
+                                        payload_com_mm=(0.0, 0.0, 0.0), physics=False))
 
 
 def test_scenario_has_non_geometric_errors_well_above_noise(result):
