@@ -314,11 +314,7 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     while done < int(n_trials):
         k = min(int(trials_per_generation), int(n_trials) - done)
         trials = [study.ask() for _ in range(k)]
-        hps = []
-        for t in trials:
-            d = t.suggest_int("depth", int(depth[0]), int(depth[1]))
-            w = t.suggest_int("width", int(width[0]), int(width[1]))
-            hps.append({"hidden": (w,) * d, "lr": float(lr), "activation": activation, "init": init})
+        hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
         scores = ev(hps)
         for t, s in zip(trials, scores):
             study.tell(t, float(s) if np.isfinite(s) else float("inf"))
@@ -331,6 +327,13 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     return TuningResult(best={**ev.best, "hidden": list(ev.best["hidden"])}, best_rmse=ev.best_rmse,
                         net=ev.best_net, trials=ev.trials, generation_best=ev.generation_best,
                         time_s=time.perf_counter() - t0, method="optuna-tpe", reading=reading, frequency=freq)
+
+
+def _suggest(trial, depth, width, lr, activation, init) -> dict:
+    """One trial's hyperparameters: seed 004's depth and width (a net of ``depth`` layers of ``width``)."""
+    d = trial.suggest_int("depth", int(depth[0]), int(depth[1]))
+    w = trial.suggest_int("width", int(width[0]), int(width[1]))
+    return {"hidden": (w,) * d, "lr": float(lr), "activation": activation, "init": init}
 
 
 def study_storage(out_dir, filename: str = "study.db") -> str:
@@ -410,11 +413,8 @@ def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, w
     while n_done() < int(n_trials):
         k = min(int(trials_per_generation), int(n_trials) - n_done())
         trials = [study.ask() for _ in range(k)]
-        hps = []
+        hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
         for t in trials:
-            d = t.suggest_int("depth", int(depth[0]), int(depth[1]))
-            w = t.suggest_int("width", int(width[0]), int(width[1]))
-            hps.append({"hidden": (w,) * d, "lr": float(lr), "activation": activation, "init": init})
             t.set_user_attr("seed", _study_seed(study_name, f"trial={t.number}"))
         seeds = [batch_seed] + [t.user_attrs["seed"] for t in trials]
         scores = ev(hps, seeds=seeds, numbers=[t.number for t in trials])
