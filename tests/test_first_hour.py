@@ -224,8 +224,10 @@ def test_sigint_on_a_real_run(tmp_path):
     """Ctrl-C in a real process: exit 130, a message, no empty output folder."""
     out = tmp_path / "g"
     env = {**os.environ, "COLUMNS": "200"}
+    # a shell that starts the suite in the background ignores SIGINT, and a child would inherit that: restore it
     p = subprocess.Popen([sys.executable, "-m", "robocal.cli", "reproduce", "irb120-geometric", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.time()
     while not out.exists() and time.time() - t0 < 60:  # the output check has run: work has started
         time.sleep(0.1)

@@ -29,7 +29,9 @@ def test_sigint_then_restart_recomputes_only_missing_tasks(tmp_path):
     irb120_geometric.run(CFG, ref)
     out = tmp_path / "interrupted"
     with open(tmp_path / "first.log", "wb") as log:
-        p = subprocess.Popen(_cli(out), stdout=log, stderr=subprocess.STDOUT)
+        # a shell that starts the suite in the background ignores SIGINT, and a child would inherit it: restore it
+        p = subprocess.Popen(_cli(out), stdout=log, stderr=subprocess.STDOUT,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         deadline = time.time() + 240
         while _stored(out) < 3 and p.poll() is None and time.time() < deadline:
             time.sleep(0.05)
