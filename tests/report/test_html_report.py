@@ -531,3 +531,39 @@ def test_reports_render_in_headless_chromium(chromium, how, cal_dir_extended, ex
         assert len(probe["keyed"]) == len(_parse(html_path).keyed)
         _assert_numbers_equal_results([tuple(k) for k in probe["keyed"]], res)
         _assert_not_blank(png)
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory) -> Path:
+    """The demo's own output folder and report: `robocal demo` (experiments.irb120_mrbmo_gnn.demo + write_report),
+    at the quick size; with ROBOCAL_DEMO_DIR set, a folder `make demo` wrote (full size) instead."""
+    import os
+
+    from robocal.experiments.irb120_mrbmo_gnn import Config as Irb120Config, demo
+    from robocal.report import write_report
+
+    given = os.environ.get("ROBOCAL_DEMO_DIR")
+    if given:
+        return Path(given)
+    d = tmp_path_factory.mktemp("htmlrep_demo") / "demo"
+    demo(Irb120Config.quick(0), d)
+    write_report(d)
+    return d
+
+
+def test_demo_report_renders_in_headless_chromium(chromium, demo_dir, tmp_path):
+    """The report of the demo's own run opens without console errors, its figures load, the page is not blank
+    and the numbers the browser sees equal the demo's results.json."""
+    html_path = demo_dir / "report.html"
+    probe, logs, png = _render_webdriver(chromium, html_path)
+    assert probe["ready"] == "complete"
+    assert logs == [], logs
+    n_img = len(_parse(html_path).imgs)
+    assert len(probe["imgs"]) == n_img >= 2
+    for img in probe["imgs"]:
+        assert img["complete"] and img["w"] > 100 and img["h"] > 100, img
+    res = json.loads((demo_dir / "results.json").read_text())
+    assert json.loads(probe["results"]) == res and "demo_rows" in res
+    assert len(probe["keyed"]) == len(_parse(html_path).keyed) > 0
+    _assert_numbers_equal_results([tuple(k) for k in probe["keyed"]], res)
+    _assert_not_blank(png)
