@@ -129,12 +129,13 @@ def test_reproduce_lists_every_seed_experiment_and_runs_one(tmp_path):
     assert r.exit_code == 0, r.output
     for name in ("delta", "irb120-geometric", "irb120", "g3zi", "heavy-load", "twin"):
         assert name in r.output
-    out = tmp_path / "heavy"
-    r = runner.invoke(app, ["reproduce", "heavy-load", "--quick", "--out", str(out)], env={"COLUMNS": "200"})
+    # one of them end to end through the CLI (heavy-load --quick runs in the README tour test already)
+    out = tmp_path / "geo"
+    r = runner.invoke(app, ["reproduce", "irb120-geometric", "--quick", "--out", str(out)], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output
     res = json.loads((out / "results.json").read_text())
-    assert res["summary"]["ooa_dnn_mean_error_mm"] < res["summary"]["before_mean_error_mm"]
-    assert "heavy_transfer_mean_error_mm" in r.output
+    assert res["summary"]["lm_random_rmse_mm"] < res["summary"]["nominal_random_rmse_mm"]
+    assert "lm_random_rmse_mm" in r.output
 
 
 def test_reproduce_config_file_set_and_show_config(tmp_path):

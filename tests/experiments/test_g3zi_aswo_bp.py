@@ -278,7 +278,10 @@ def test_same_seed_same_summary(quick_run, tmp_path):
 
 @pytest.mark.slow
 def test_full_size_run(tmp_path):
-    cfg = G3ziConfig() if FULL else G3ziConfig(n_samples=1000, init_iter=50)
+    # CI: the quick trainer with every initialisation method and the theoretical-input row on 1000 samples
+    # (18 s; the published trainer sizes take 85 s here and run with ROBOCAL_FULL=1)
+    cfg = G3ziConfig() if FULL else G3ziConfig.quick(0).replace(n_samples=1000, init_methods=("ga", "pso", "swo", "aswo"),
+                                                                theoretical_input=True)
     s = run(cfg, tmp_path)["summary"]
     assert s["aswo_bp_mean_error_mm"] < 0.5 * s["before_mean_error_mm"]
     # the target: calibrated-model IK with compliance lands within 2.0 mm on average

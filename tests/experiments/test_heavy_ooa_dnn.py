@@ -182,9 +182,14 @@ def test_transfer_beats_scratch_at_smallest_size(quick_run):
     assert s[f"heavy_transfer_mean_error_mm_n{n}"] < 0.8 * s[f"heavy_scratch_mean_error_mm_n{n}"]
 
 
-def test_same_seed_same_numbers(quick_run, tmp_path):
-    again = run(Config.quick(0), tmp_path)
-    assert again["summary"] == quick_run[1]["summary"]
+def test_same_seed_same_numbers(tmp_path):
+    """Two runs of one seed give the same numbers, every row (a smaller configuration than quick, run twice)."""
+    cfg = Config.quick(0).replace(n_train=200, n_test=40, transfer_sizes=(20,), transfer_main=20, n_repeats=1,
+                                  epochs=150, patience=50, ooa_pop=8, ooa_iter=4, fine_tune_epochs=60,
+                                  unfreeze_epoch=20, strategy_n=20, backlash_sensitivity_rad=(0.0,))
+    a = run(cfg, tmp_path / "a")["summary"]
+    b = run(cfg, tmp_path / "b")["summary"]
+    assert a == b and len(a) > 40
 
 
 def test_bad_config_is_named():
