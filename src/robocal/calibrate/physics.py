@@ -333,7 +333,7 @@ class _PhysicsPass:
                 Jq = Jq.copy()
                 Jq[:, :3] *= (1.0 + a * self._dT)[None, None]
             th = self._theta
-            cidx, kc = rb._compliant, th[rb._slice("compliance")] * _C_SCALE
+            cidx = rb._compliant
             for j in phys:
                 c = int(cols[j])
                 kind, k = rb._phys_kind(c)
@@ -559,10 +559,11 @@ class PhysicsRobot:
         return f"PhysicsRobot({getattr(self.robot, 'name', '')!r}, {', '.join(self._phys_names()) or 'no physics'})"
 
     # ---------------------------------------------------------------- derived robots
-    def _copy(self, robot=None, params=None, conditions=None) -> "PhysicsRobot":
+    def _copy(self, robot=None, params=None, conditions=None, backlash_torque=None) -> "PhysicsRobot":
         return PhysicsRobot(self.robot if robot is None else robot, self.inertials,
                             compliance=self._compliant, thermal=self._thermal, refine_masses=self._refine,
-                            backlash=self._backlash, backlash_torque=self.backlash_torque,
+                            backlash=self._backlash,
+                            backlash_torque=self.backlash_torque if backlash_torque is None else backlash_torque,
                             payload_kg=self.payload_kg, payload_com=self.payload_com,
                             reference_temperature=self.reference_temperature, gravity=self.gravity,
                             params=self.params if params is None else params, _nominal=self._nominal,
@@ -570,12 +571,7 @@ class PhysicsRobot:
 
     def with_backlash_torque(self, backlash_torque) -> "PhysicsRobot":
         """A copy whose backlash settles over ``backlash_torque`` (n,) N m (``tanh(tau / backlash_torque)``)."""
-        r = self._copy()
-        r.__init__(r.robot, r.inertials, compliance=r._compliant, thermal=r._thermal, refine_masses=r._refine,
-                   payload_kg=r.payload_kg, payload_com=r.payload_com, reference_temperature=r.reference_temperature,
-                   gravity=r.gravity, params=r.params, backlash=r._backlash, backlash_torque=backlash_torque,
-                   _nominal=r._nominal, _conditions=r._conditions)
-        return r
+        return self._copy(backlash_torque=backlash_torque)
 
     def from_param_vector(self, p) -> "PhysicsRobot":
         p = np.asarray(p, float).reshape(-1)
