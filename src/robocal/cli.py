@@ -950,6 +950,11 @@ def compensate_fit(
     tune_budget: Optional[int] = typer.Option(None, min=2, help="Candidate trainings of the search (optuna: finished trials the study should hold)."),
     storage: Optional[str] = typer.Option(None, help="optuna only: study storage URL (default sqlite:///OUT/study.db; a database URL such as postgresql://... lets several machines add trials to one study; a rerun resumes it)."),
     study_name: str = typer.Option("robocal-compensator", help="optuna only: the study's name in --storage."),
+    tune_tasks: int = typer.Option(1, "--tune-tasks", min=1, help="Split each generation of the search into this "
+                                   "many tasks (the result depends on it, never on --workers); with --workers or "
+                                   "--scheduler they run in parallel."),
+    workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
 ) -> None:
     """Fit a residual model and save it (compensator.pt and fit.json)."""
     from .calibrate.runner import fit_compensator
@@ -972,9 +977,20 @@ def compensate_fit(
 
         tkw["tune_storage"] = storage or study_storage(out)
         tkw["tune_study"] = study_name
-    info = fit_compensator(data, inputs=inputs.split(","), targets=targets.split(",") if targets else None, model=model,
-                           angle_unit=angle_unit.value, epochs=epochs, seed=seed, out=out, columns=columns,
-                           unit_check=not no_unit_check, **tkw)
+    distributed = workers > 0 or scheduler is not None
+    if (tune_tasks > 1 or distributed) and tune is None:
+        _fail("--tune-tasks, --workers and --scheduler split a hyperparameter search: add --tune ampso or --tune optuna.")
+    if distributed and tune_tasks == 1:
+        _fail("--workers/--scheduler run the tasks of a split search: add --tune-tasks N (N > 1, e.g. the number "
+              "of workers; the result depends on --tune-tasks, never on --workers).")
+    if tune_tasks > 1:
+        tkw["tune_tasks"] = int(tune_tasks)
+    with _executor(workers, scheduler, _RichReporter("compensate fit") if distributed else None) as ex:
+        if distributed:
+            tkw["tune_executor"] = ex
+        info = fit_compensator(data, inputs=inputs.split(","), targets=targets.split(",") if targets else None,
+                               model=model, angle_unit=angle_unit.value, epochs=epochs, seed=seed, out=out,
+                               columns=columns, unit_check=not no_unit_check, **tkw)
     console.print(f"fitted {model} on {info['n_samples']} samples ({', '.join(info['inputs'])} -> "
                   f"{', '.join(info['targets'])}): train RMSE {info['train_rmse']:.4f} mm")
     console.print(_files_line({**info["files"], **_report(out)}), soft_wrap=True)

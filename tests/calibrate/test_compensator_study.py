@@ -61,3 +61,23 @@ def test_study_options_fail_clearly(residual_file, tmp_path):
         ErrorCompensator(model="dnn", tune="optuna", tune_storage="sqlite:///x.db").fit(X, Y)
     with pytest.raises(ParameterError, match="storage URL"):
         ErrorCompensator(model="dnn", tune="optuna", tune_storage="study.db", seed=0).fit(X, Y)
+
+
+def test_cli_split_search_records_its_tasks_and_fails_clearly(residual_file, tmp_path):
+    out = tmp_path / "split"
+    r = runner.invoke(app, ["compensate", "fit", str(residual_file), "--model", "mlp", "--epochs", "3", "--tune",
+                            "ampso", "--tune-budget", "4", "--tune-tasks", "2", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["config"]["tune_tasks"] == 2 and "tune_executor" not in fit["config"]
+    assert ErrorCompensator.load(out / "compensator.pt").tune_tasks == 2
+    r = runner.invoke(app, ["compensate", "fit", str(residual_file), "--workers", "2", "--out", str(tmp_path / "a")])
+    assert r.exit_code != 0 and "--tune ampso" in r.output
+    r = runner.invoke(app, ["compensate", "fit", str(residual_file), "--tune", "ampso", "--workers", "2",
+                            "--out", str(tmp_path / "b")])
+    assert r.exit_code != 0 and "--tune-tasks" in r.output
+    X, Y = np.zeros((10, 6)), np.zeros((10, 3))
+    with pytest.raises(ParameterError, match="need tune='ampso' or tune='optuna'"):
+        ErrorCompensator(model="mlp", tune_tasks=2).fit(X, Y)
+    with pytest.raises(ParameterError, match="tune_tasks > 1"):
+        ErrorCompensator(model="mlp", tune="ampso", tune_executor=type("E", (), {"map": print})()).fit(X, Y)

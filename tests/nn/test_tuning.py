@@ -61,3 +61,71 @@ def test_frequency_table_counts_the_top_trials():
     rows = frequency_table(trials, top=3)
     assert rows[0] == {"depth": 6, "width": 13, "count": 2, "share": 2 / 3, "best_rmse": 0.1}
     assert rows[1]["depth"] == 2 and len(rows) == 2
+
+
+# ------------------------------------------------------------------ a generation split into tasks
+def test_generation_chunks_partition_by_width_and_keep_order():
+    from robocal.nn.tuning import generation_chunks
+
+    hps = [{"hidden": h} for h in [(30, 5, 5), (4, 4, 4), (12, 40, 3), (8, 8), (20, 20, 20), (6, 6, 6), (9,)]]
+    parts = generation_chunks(hps, 3)
+    assert len(parts) == 3 and sorted(i for p in parts for i in p) == list(range(len(hps)))
+    assert all(p == sorted(p) for p in parts)  # the generation's order inside a task
+    # ordered by (depth, widest layer): the single-layer and two-layer nets come first, the widest last
+    assert 6 in parts[0] and 3 in parts[0] and 2 in parts[-1]
+    assert generation_chunks(hps, 3) == parts  # no randomness, no dependence on anything else
+    assert generation_chunks(hps, 100) == [[i] for i in sorted(range(7), key=lambda i: (
+        len(hps[i]["hidden"]), max(hps[i]["hidden"]), i))]  # never more tasks than candidates
+    assert generation_chunks(hps, 1) == [list(range(7))]
+
+
+def test_split_generations_match_one_batch_and_any_map():
+    """generation_tasks=3 trains the same candidates (float64: same numbers to 1e-9 as one batch); an executor
+    (anything with map) changes nothing."""
+    q, y = smooth6(160, seed=2)
+    cfg = TrainConfig(epochs=10, batch_size=32, patience=None, dtype="float64")
+    one = ampso_tune(q, y, kind="mlp", pop_size=5, max_iter=2, config=cfg, seed=4)
+    split = ampso_tune(q, y, kind="mlp", pop_size=5, max_iter=2, config=cfg, seed=4, generation_tasks=3)
+    assert [t["hidden"] for t in split.trials] == [t["hidden"] for t in one.trials]
+    np.testing.assert_allclose([t["rmse"] for t in split.trials], [t["rmse"] for t in one.trials], rtol=1e-9)
+    assert split.best == one.best
+
+    class ListMap:  # a stand-in executor: records the task keys
+        keys: list = []
+
+        def map(self, fn, arg_list, keys=None):
+            self.keys.extend(keys)
+            return [fn(*a) for a in arg_list]
+
+    ex = ListMap()
+    mapped = ampso_tune(q, y, kind="mlp", pop_size=5, max_iter=2, config=cfg, seed=4, generation_tasks=3, executor=ex)
+    assert [t["rmse"] for t in mapped.trials] == [t["rmse"] for t in split.trials]
+    assert np.array_equal(mapped.net.predict(q), split.net.predict(q))
+    assert ex.keys[:3] == ["generation=0/part=0", "generation=0/part=1", "generation=0/part=2"]
+    # the returned network is the best trial's: its RMSE on the tuning split is the best RMSE
+    assert len(ex.keys) == 3 * len(mapped.generation_best)
+
+
+def test_split_generation_errors_name_the_fix():
+    from robocal.errors import ParameterError
+
+    q, y = smooth6(60, seed=0)
+    cfg = TrainConfig(epochs=2, batch_size=None, patience=None)
+    with pytest.raises(ParameterError, match="generation_tasks > 1"):
+        ampso_tune(q, y, pop_size=2, max_iter=1, config=cfg, seed=0, executor=type("E", (), {"map": print})())
+    with pytest.raises(ParameterError, match="generation_tasks must be an int >= 1"):
+        ampso_tune(q, y, pop_size=2, max_iter=1, config=cfg, seed=0, generation_tasks=0)
+    with pytest.raises(ParameterError, match="map method"):
+        optuna_tune(q, y, n_trials=2, config=cfg, seed=0, generation_tasks=2, executor=object())
+
+
+def test_trained_net_payload_round_trip_is_exact():
+    from robocal.nn import TrainedNet
+
+    q, y = smooth6(80, seed=3)
+    cfg = TrainConfig(epochs=3, batch_size=None, patience=None)
+    r = ampso_tune(q, y, kind="gnn", pop_size=2, max_iter=1, config=cfg, seed=1)
+    back = TrainedNet.from_payload(r.net.to_payload())
+    assert back.dtype == r.net.dtype
+    assert np.array_equal(back.predict(q), r.net.predict(q))
+    assert back.history == r.net.history

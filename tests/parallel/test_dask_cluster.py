@@ -108,3 +108,25 @@ def test_seed_sweep_serial_equals_two_workers(cluster, tmp_path):
     assert spread["n"] == 2 and spread["min"] <= spread["mean"] <= spread["max"]
     st = TaskStore(next((tmp_path / "dask" / "tasks").iterdir()))
     assert sorted(st.keys()) == ["delta/seed=0", "delta/seed=1"]
+
+
+def test_ampso_generations_on_two_workers_equal_serial(cluster, tmp_path):
+    """ErrorCompensator(tune='ampso', tune_tasks=2): each generation's two tasks on the cluster give the search and
+    the final model this process gives; the saved model does not keep the executor."""
+    import numpy as np
+
+    from robocal.calibrate import ErrorCompensator
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, (150, 6))
+    y = np.sin(q[:, :3]) + 0.1 * q[:, 3:] ** 2
+    kw = dict(model="gnn", hidden=(8, 8, 8), epochs=8, tune="ampso", tune_budget=8, tune_tasks=2, seed=5)
+    here = ErrorCompensator(**kw).fit(q, y)
+    there = ErrorCompensator(**kw, tune_executor=cluster).fit(q, y)
+    assert [t["rmse"] for t in there.tuning_["trials"]] == [t["rmse"] for t in here.tuning_["trials"]]
+    assert there.hyperparameters_ == here.hyperparameters_
+    assert np.array_equal(there.predict(q), here.predict(q))
+    path = there.save(tmp_path / "c.pt")
+    back = ErrorCompensator.load(path)
+    assert back.tune_executor is None and back.tune_tasks == 2
+    assert np.array_equal(back.predict(q), here.predict(q))

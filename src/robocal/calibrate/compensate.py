@@ -154,6 +154,14 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         ``seed`` (every process derives the trial seeds from it).
     tune_study : str
         The study's name in ``tune_storage`` (created if missing, joined if it exists).
+    tune_tasks : int
+        Split each generation of the search into this many tasks (see
+        :func:`robocal.nn.ampso_tune`'s ``generation_tasks``); the result depends
+        on ``tune_tasks``, never on what runs them. 1 (default): one batch.
+    tune_executor : robocal.parallel.Executor or None
+        Runs the tasks of a split generation (e.g. ``DaskExecutor(workers=4)``
+        or one connected to a cluster); None runs them here. Needs
+        ``tune_tasks`` > 1. Not saved with the model.
     init_params : dict or None
         Options for optimizer-chosen initial weights (``pop_size``, ``max_iter``, ``bound``).
     model_params : dict or None
@@ -205,7 +213,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                  tune_budget: int | None = None, init_params: dict | None = None, model_params: dict | None = None,
                  gp_subsample: int | None = 400, seed: int | None = None, device: str = "cpu",
                  dtype: str = "float64", progress: bool = False, tune_storage: str | None = None,
-                 tune_study: str = "robocal-compensator"):
+                 tune_study: str = "robocal-compensator", tune_tasks: int = 1, tune_executor=None):
         self.model = model
         self.inputs = inputs
         self.reference_rpy = reference_rpy
@@ -229,6 +237,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         self.progress = progress
         self.tune_storage = tune_storage
         self.tune_study = tune_study
+        self.tune_tasks = tune_tasks
+        self.tune_executor = tune_executor
 
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
     _param_constraints = {
@@ -249,6 +259,9 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         "tune_storage": [None, Satisfies(lambda v: isinstance(v, str) and "://" in v,
                                          "an optuna storage URL such as 'sqlite:///study.db'")],
         "tune_study": [Satisfies(lambda v: isinstance(v, str) and v.strip() != "", "a non-empty study name")],
+        "tune_tasks": [Interval(int, 1, None)],
+        "tune_executor": [None, Satisfies(lambda v: callable(getattr(v, "map", None)),
+                                          "a robocal.parallel executor (DaskExecutor, SerialExecutor)")],
         "init_params": [None, dict],
         "model_params": [None, dict],
         "gp_subsample": [None, Interval(int, 1, None)],
@@ -350,6 +363,13 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                                  "trial seeds from it; pass seed=0 (or any int).")
         if self.tune_budget is not None and int(self.tune_budget) < 2:
             raise ParameterError(f"tune_budget must be >= 2 candidate trainings, got {self.tune_budget}.")
+        if (self.tune_executor is not None or int(self.tune_tasks) > 1) and self.tune is None:
+            raise ParameterError("tune_tasks and tune_executor split a hyperparameter search: they need "
+                                 "tune='ampso' or tune='optuna', got tune=None.")
+        if self.tune_executor is not None and int(self.tune_tasks) == 1:
+            raise ParameterError("tune_executor was given but tune_tasks=1 leaves nothing to distribute; pass "
+                                 "tune_tasks > 1 (e.g. the number of workers: the result depends on tune_tasks, "
+                                 "never on the executor).")
         if str(self.device) != "cpu":
             raise ParameterError(f"device {self.device!r} is not supported: robocal trains these small networks "
                             "on the CPU; use device='cpu'.")
@@ -428,14 +448,16 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             budget = int(self.tune_budget or 100)
             pop = min(20, budget)
             res = ampso_tune(X, Y, kind=kind, pop_size=pop, max_iter=max(1, budget // pop - 1), config=cfg,
-                             seed=rng, batched=kind in ("gnn", "mlp", "dnn"), model_params=mp)
+                             seed=rng, batched=kind in ("gnn", "mlp", "dnn"), model_params=mp,
+                             generation_tasks=int(self.tune_tasks), executor=self.tune_executor)
             hp.update({k: res.best[k] for k in ("hidden", "lr", "activation", "init")})
             self.tuning_ = res.to_dict()
         elif self.tune == "optuna":
             res = optuna_tune(X, Y, kind=kind, n_trials=int(self.tune_budget or 50), lr=float(self.lr),
                               activation=str(self.activation), init=scheme, config=cfg,
                               seed=rng if self.tune_storage is None else int(self.seed),
-                              model_params=mp, storage=self.tune_storage, study_name=str(self.tune_study))
+                              model_params=mp, storage=self.tune_storage, study_name=str(self.tune_study),
+                              generation_tasks=int(self.tune_tasks), executor=self.tune_executor)
             hp.update({"hidden": list(res.best["hidden"])})
             self.tuning_ = res.to_dict()
         net_model = build_model(kind, X.shape[1], Y.shape[1], hidden=tuple(hp["hidden"]),
@@ -667,7 +689,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------------ save / load
     def _meta(self) -> dict:
         meta = {"format": FORMAT, "version": FORMAT_VERSION,
-                "params": {k: encode_param(v) for k, v in self.get_params(deep=False).items()},
+                "params": {k: encode_param(v) for k, v in self.get_params(deep=False).items()
+                           if k != "tune_executor"},  # a connection, not a setting of the model
                 "n_features_in": int(self.n_features_in_), "n_outputs": int(self.n_outputs_),
                 "y_1d": bool(self._y_1d), "hyperparameters": _jsonable(self.hyperparameters_),
                 "tuning": _jsonable(self.tuning_)}

@@ -588,7 +588,10 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | Non
         "robocal_version": __version__, "model": model, "inputs": inputs, "targets": targets,
         "angle_unit_in_file": angle_unit, "columns": dict(columns or {}), "n_samples": int(len(X)), "seed": seed,
         "train_rmse": error_stats(resid)["rmse"], "time_s": time.perf_counter() - t0,
-        "config": {k: v for k, v in kw.items()}, "files": {k: str(v) for k, v in files.items()},
+        "config": {k: v for k, v in kw.items() if k != "tune_executor"},
+        **({"tune_executor": kw["tune_executor"].describe()} if kw.get("tune_executor") is not None
+           and hasattr(kw["tune_executor"], "describe") else {}),
+        "files": {k: str(v) for k, v in files.items()},
     }
     est.save(files["model"])
     write_json_atomic(files["fit"], info)

@@ -194,6 +194,29 @@ class TrainedNet:
     def dtype(self) -> torch.dtype:
         return next(self.model.parameters()).dtype
 
+    def to_payload(self) -> dict:
+        """Plain data (model ``config``, weights as numpy arrays, scalers, history) that
+        :meth:`from_payload` turns back into a network predicting exactly as this one; what a task of a
+        distributed search returns (no pickle, no torch objects)."""
+        return {"config": dict(self.model.config), "dtype": str(self.dtype).replace("torch.", ""),
+                "state": {k: v.detach().cpu().numpy().copy() for k, v in self.model.state_dict().items()},
+                "x_scaler": self.x_scaler.to_dict(), "y_scaler": self.y_scaler.to_dict(),
+                "history": dict(self.history)}
+
+    @classmethod
+    def from_payload(cls, payload: dict) -> "TrainedNet":
+        """The network :meth:`to_payload` described (same weights bit for bit, eval mode)."""
+        from .models import build_model
+
+        cfg = dict(payload["config"])
+        kind = cfg.pop("kind")
+        model = build_model(kind, cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
+        model.to(torch_dtype(payload["dtype"]))
+        model.load_state_dict({k: torch.as_tensor(np.asarray(v)) for k, v in payload["state"].items()})
+        model.eval()
+        return cls(model, Standardizer.from_dict(payload["x_scaler"]), Standardizer.from_dict(payload["y_scaler"]),
+                   dict(payload["history"]))
+
     def predict(self, x) -> np.ndarray:
         """Predict outputs (N, n_out) for inputs x (N, n_in), in the caller's units."""
         x = check_2d(x, "X")

@@ -36,12 +36,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, ParameterError
 from ..validation import check_2d, check_seed
 from .batched import Candidate, train_candidates, train_candidates_sequential
 from .train import TrainConfig, TrainedNet, as_2d_target
 
 __all__ = ["TuningResult", "AMPSO_BOUNDS", "decode_ampso", "ampso_tune", "optuna_tune", "frequency_table",
+           "generation_chunks", "train_generation_chunk",
            "study_storage"]
 
 AMPSO_ACTIVATIONS = ("relu", "leaky_relu", "tanh")  # seed 002: 1 = ReLU, 2 = LeakyReLU, 3 = Tanh
@@ -130,44 +131,129 @@ def _rmse(net: TrainedNet, x, y) -> float:
     return v if np.isfinite(v) else float("inf")
 
 
-class _Evaluator:
-    """Trains a generation of candidates (batched or one by one) and scores them."""
+def generation_chunks(hps: list[dict], n_tasks: int) -> list[list[int]]:
+    """Split one generation's candidates into ``n_tasks`` tasks (fewer if there are fewer candidates).
 
-    def __init__(self, kind, xtr, ytr, xte, yte, config, rng, batched, model_params):
+    Candidates are ordered by (depth, widest layer) and cut into contiguous, nearly equal groups, so each
+    task's batched stack pads little; within a task they keep their order in the generation. Depends on
+    the candidates and ``n_tasks`` only (never on the executor), so a split search gives the same numbers
+    in this process and on any cluster.
+    """
+    k = max(1, min(int(n_tasks), len(hps)))
+    order = sorted(range(len(hps)), key=lambda i: (len(hps[i]["hidden"]), max(hps[i]["hidden"]), i))
+    return [sorted(int(i) for i in part) for part in np.array_split(np.asarray(order, dtype=int), k)]
+
+
+def train_generation_chunk(kind: str, cands: list, xtr, ytr, xte, yte, config: dict, batch_seed: int,
+                           model_params: dict | None, batched: bool) -> dict:
+    """One task of a split generation: train ``cands`` (dicts of ``hidden``, ``lr``, ``activation``,
+    ``init``, ``seed``) together, score them on (xte, yte).
+
+    Runs with one torch thread wherever it runs (in this process or on a worker), so the numbers do not
+    depend on where. Returns plain data: ``rmse`` (k,), ``epochs_run`` (k,), ``best`` (index of the first
+    lowest RMSE) and that network as :meth:`TrainedNet.to_payload`.
+    """
+    from .train import torch_threads
+
+    with torch_threads(1):
+        cs = [Candidate(tuple(int(v) for v in c["hidden"]), lr=float(c["lr"]), activation=c["activation"],
+                        init=c["init"], seed=int(c["seed"])) for c in cands]
+        fn = train_candidates if batched else train_candidates_sequential
+        nets = fn(kind, cs, xtr, ytr, TrainConfig(**config), seed=int(batch_seed), model_params=model_params)
+        scores = np.array([_rmse(n, xte, yte) for n in nets], dtype=float)
+        best = int(np.argmin(scores))
+        return {"rmse": scores, "epochs_run": [int(n.history["n_epochs"]) for n in nets], "best": best,
+                "net": nets[best].to_payload()}
+
+
+class _Evaluator:
+    """Trains a generation of candidates (batched or one by one) and scores them; with ``n_tasks`` > 1 the
+    generation is split (:func:`generation_chunks`) and the parts run as tasks on ``executor``."""
+
+    def __init__(self, kind, xtr, ytr, xte, yte, config, rng, batched, model_params, n_tasks=1, executor=None):
         self.kind, self.xtr, self.ytr, self.xte, self.yte = kind, xtr, ytr, xte, yte
         self.config, self.rng, self.batched, self.model_params = config, rng, batched, model_params
+        self.n_tasks, self.executor = int(n_tasks), executor
         self.trials: list[dict] = []
         self.best_rmse = float("inf")
         self.best: dict | None = None
         self.best_net: TrainedNet | None = None
         self.generation_best: list[float] = []
 
+    def _train_split(self, hps, seeds):
+        """Scores, epochs run and {index: net} of the chunks' best candidates, the chunks run as tasks."""
+        from dataclasses import asdict
+
+        parts = generation_chunks(hps, self.n_tasks)
+        cfg = asdict(self.config)
+        args = [(self.kind, [{**{k: hps[i][k] for k in ("hidden", "lr", "activation", "init")},
+                              "hidden": [int(v) for v in hps[i]["hidden"]], "seed": int(seeds[1 + i])} for i in part],
+                 self.xtr, self.ytr, self.xte, self.yte, cfg, int(seeds[0]), self.model_params, self.batched)
+                for part in parts]
+        gen = len(self.generation_best)
+        keys = [f"generation={gen}/part={j}" for j in range(len(parts))]
+        if self.executor is None:
+            outs = [train_generation_chunk(*a) for a in args]
+        else:
+            outs = self.executor.map(train_generation_chunk, args, keys=keys)
+        scores = np.empty(len(hps))
+        epochs = [0] * len(hps)
+        nets = {}
+        for part, out in zip(parts, outs):
+            for j, i in enumerate(part):
+                scores[i], epochs[i] = float(out["rmse"][j]), int(out["epochs_run"][j])
+            nets[part[int(out["best"])]] = out["net"]
+        return scores, epochs, nets
+
     def __call__(self, hps: list[dict], seeds=None, numbers=None) -> np.ndarray:
         """Train and score one generation; ``seeds`` (batch seed, then one per candidate) default to draws
         from the evaluator's generator; ``numbers`` are recorded as the trials' ``trial_number``."""
         if seeds is None:
             seeds = self.rng.integers(0, 2**31 - 1, size=len(hps) + 1)
-        cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"],
-                           seed=int(s)) for h, s in zip(hps, seeds[1:])]
-        fn = train_candidates if self.batched else train_candidates_sequential
-        nets = fn(self.kind, cands, self.xtr, self.ytr, self.config, seed=int(seeds[0]),
-                  model_params=self.model_params)
+        if self.n_tasks > 1:
+            scores, epochs, payloads = self._train_split(hps, seeds)
+            nets = None
+        else:
+            cands = [Candidate(tuple(h["hidden"]), lr=h["lr"], activation=h["activation"], init=h["init"],
+                               seed=int(s)) for h, s in zip(hps, seeds[1:])]
+            fn = train_candidates if self.batched else train_candidates_sequential
+            nets = fn(self.kind, cands, self.xtr, self.ytr, self.config, seed=int(seeds[0]),
+                      model_params=self.model_params)
+            scores = np.array([_rmse(n, self.xte, self.yte) for n in nets])
+            epochs = [n.history["n_epochs"] for n in nets]
         gen = len(self.generation_best)
-        scores = np.array([_rmse(n, self.xte, self.yte) for n in nets])
-        for j, (h, s, net) in enumerate(zip(hps, scores, nets)):
+        new_best = None
+        for j, (h, s) in enumerate(zip(hps, scores)):
             self.trials.append({**{k: (list(v) if isinstance(v, tuple) else v) for k, v in h.items()},
-                                "rmse": float(s), "generation": gen, "epochs_run": net.history["n_epochs"],
+                                "rmse": float(s), "generation": gen, "epochs_run": epochs[j],
                                 **({} if numbers is None else {"trial_number": int(numbers[j])})})
             if s < self.best_rmse:
-                self.best_rmse, self.best, self.best_net = float(s), dict(h), net
+                self.best_rmse, self.best, new_best = float(s), dict(h), j
+        if new_best is not None:
+            # a split generation returns the net of each part's first best: the generation's first best is one
+            self.best_net = nets[new_best] if nets is not None else TrainedNet.from_payload(payloads[new_best])
         self.generation_best.append(self.best_rmse)
         return scores
+
+
+def _check_split(generation_tasks, executor) -> int:
+    if isinstance(generation_tasks, bool) or not isinstance(generation_tasks, (int, np.integer)) \
+            or int(generation_tasks) < 1:
+        raise ParameterError(f"generation_tasks must be an int >= 1 (tasks per generation), got {generation_tasks!r}.")
+    if executor is not None and not callable(getattr(executor, "map", None)):
+        raise ParameterError(f"executor must be a robocal.parallel executor (with a map method), got "
+                             f"{type(executor).__name__}; pass e.g. robocal.parallel.DaskExecutor(workers=2).")
+    if executor is not None and int(generation_tasks) == 1:
+        raise ParameterError("an executor was given but generation_tasks=1 leaves nothing to distribute; pass "
+                             "generation_tasks > 1 (e.g. the number of workers: the results depend on "
+                             "generation_tasks, never on the executor).")
+    return int(generation_tasks)
 
 
 def ampso_tune(x, y, *, kind: str = "gnn", pop_size: int = 20, max_iter: int = 10, x_test=None, y_test=None,
                test_fraction: float = 0.2, bounds=None, config: TrainConfig | None = None, target: float = 1e-3,
                seed=None, batched: bool = True, model_params: dict | None = None, progress: bool = False,
-               **ampso_params) -> TuningResult:
+               generation_tasks: int = 1, executor=None, **ampso_params) -> TuningResult:
     """Seed 002's AMPSO hyperparameter search (Algorithm 2).
 
     Parameters
@@ -193,6 +279,16 @@ def ampso_tune(x, y, *, kind: str = "gnn", pop_size: int = 20, max_iter: int = 1
         Train each generation batched (default) or one candidate after another.
     model_params : dict, optional
         Extra model options (e.g. ``{"root_weight": True}`` for the GNN).
+    progress : bool
+        Show the swarm's progress bar.
+    generation_tasks : int
+        Split each generation into this many tasks (:func:`generation_chunks`; each trains its candidates
+        batched). The numbers depend on ``generation_tasks`` and never on what runs the tasks; 1 (default)
+        trains a generation as one batch, as before.
+    executor : robocal.parallel.Executor, optional
+        Runs the tasks of a split generation (``DaskExecutor(workers=4)``, or one connected to a cluster);
+        anything with ``map(fn, list_of_arg_tuples, keys=...) -> list`` works. None runs them here, one
+        after another. Needs ``generation_tasks`` > 1.
     **ampso_params
         AMPSO parameters (``w_max``, ``w_min``, ``c1``, ``c2``, ``m_max``, ``m_min``, ``lam``).
 
@@ -202,12 +298,13 @@ def ampso_tune(x, y, *, kind: str = "gnn", pop_size: int = 20, max_iter: int = 1
     """
     from .. import optim
 
+    n_tasks = _check_split(generation_tasks, executor)
     rng = check_seed(seed)
     t0 = time.perf_counter()
     config = (config or TrainConfig()).validate()
     xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, rng)
     lb, ub = (AMPSO_BOUNDS if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float)))
-    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched, model_params)
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched, model_params, n_tasks, executor)
 
     def f(X):
         return ev([decode_ampso(row) for row in np.asarray(X)])
@@ -251,7 +348,7 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
                 activation: str = "relu", init: str = "he", x_test=None, y_test=None, test_fraction: float = 0.2,
                 config: TrainConfig | None = None, top: int = 100, seed=None, batched: bool = True,
                 model_params: dict | None = None, storage: str | None = None,
-                study_name: str = "robocal-optuna-tune") -> TuningResult:
+                study_name: str = "robocal-optuna-tune", generation_tasks: int = 1, executor=None) -> TuningResult:
     """Seed 004's Bayesian optimisation (optuna TPE) of depth and width.
 
     Parameters
@@ -280,6 +377,9 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
         None: an in-memory study (one process, as before).
     study_name : str
         The study's name in ``storage`` (created if missing, joined if it exists).
+    generation_tasks, executor
+        Split each generation of ``trials_per_generation`` trials into tasks run on ``executor``, as in
+        :func:`ampso_tune`.
 
     Returns
     -------
@@ -293,12 +393,13 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     """
     import optuna
 
+    n_tasks = _check_split(generation_tasks, executor)
     if storage is not None:
         return _optuna_tune_stored(x, y, kind=kind, n_trials=n_trials, trials_per_generation=trials_per_generation,
                                    depth=depth, width=width, lr=lr, activation=activation, init=init,
                                    x_test=x_test, y_test=y_test, test_fraction=test_fraction, config=config,
                                    top=top, seed=seed, batched=batched, model_params=model_params,
-                                   storage=storage, study_name=study_name)
+                                   storage=storage, study_name=study_name, n_tasks=n_tasks, executor=executor)
     rng = check_seed(seed)
     t0 = time.perf_counter()
     config = (config or TrainConfig()).validate()
@@ -306,7 +407,7 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
         raise DataError("n_trials and trials_per_generation must be >= 1.")
     xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, rng)
     batched_ok = batched and str(kind).lower() in ("gnn", "mlp", "bp", "dnn")
-    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched_ok, model_params)
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, rng, batched_ok, model_params, n_tasks, executor)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=int(rng.integers(0, 2**31 - 1)))
     study = optuna.create_study(direction="minimize", sampler=sampler)
@@ -384,7 +485,7 @@ def _storage_error(storage, e) -> DataError:
 
 def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, width, lr, activation, init,
                         x_test, y_test, test_fraction, config, top, seed, batched, model_params, storage,
-                        study_name) -> TuningResult:
+                        study_name, n_tasks=1, executor=None) -> TuningResult:
     """:func:`optuna_tune` on a persistent, shareable study (see its ``storage``)."""
     import optuna
 
@@ -401,7 +502,8 @@ def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, w
     split_seed = _study_seed(study_name, "split")
     xtr, ytr, xte, yte = _tuning_split(x, y, x_test, y_test, test_fraction, np.random.default_rng(split_seed))
     batched_ok = batched and str(kind).lower() in ("gnn", "mlp", "bp", "dnn")
-    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, np.random.default_rng(seed), batched_ok, model_params)
+    ev = _Evaluator(kind, xtr, ytr, xte, yte, config, np.random.default_rng(seed), batched_ok, model_params,
+                    n_tasks, executor)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = _open_study(storage, study_name, seed)
     batch_seed = _study_seed(study_name, "train")

@@ -101,6 +101,24 @@ class Executor:
         """Run ``calls``; call ``on_done(index, payload)`` in this process as each one finishes."""
         raise NotImplementedError
 
+    def map(self, fn: Callable, arg_list: Sequence[tuple], *, keys: Sequence[str] | None = None,
+            threads: int = 1) -> list:
+        """``[fn(*args) for args in arg_list]``, each call one task on this executor, results in order.
+
+        What the library layers below this one (``robocal.nn``, ``robocal.calibrate``) call when they are
+        handed an executor (e.g. :func:`robocal.nn.ampso_tune`'s ``executor``): ``fn`` must be a module-level
+        function, its results what :mod:`robocal.parallel.codec` encodes; ``keys`` name the tasks in errors
+        (default ``"map/<i>"``).
+        """
+        from .tasks import Task, run_tasks
+
+        arg_list = list(arg_list)
+        keys = [f"map/{i}" for i in range(len(arg_list))] if keys is None else list(keys)
+        if len(keys) != len(arg_list):
+            raise ValueError(f"map got {len(arg_list)} argument tuples but {len(keys)} keys.")
+        return run_tasks([Task(k, fn, tuple(a), threads=int(threads)) for k, a in zip(keys, arg_list)],
+                         executor=self)
+
     def describe(self) -> str:
         """One line for logs: what runs the tasks."""
         return "serial (this process)"
