@@ -130,3 +130,26 @@ def test_ampso_generations_on_two_workers_equal_serial(cluster, tmp_path):
     back = ErrorCompensator.load(path)
     assert back.tune_executor is None and back.tune_tasks == 2
     assert np.array_equal(back.predict(q), here.predict(q))
+
+
+def test_heavy_load_serial_equals_two_workers(cluster, tmp_path):
+    """Seed 004's repeated cases (base-load runs, target-load draws, strategies) as tasks: a 2-worker cluster gives
+    the serial results.json; a rerun reads every task back."""
+    from robocal.experiments.heavy_ooa_dnn import HeavyLoadConfig
+
+    exp = get_experiment("heavy-load")
+    assert exp.parallel
+    cfg = HeavyLoadConfig.quick(0).replace(n_train=200, n_test=40, transfer_sizes=(20, 40), transfer_main=20,
+                                           n_repeats=2, epochs=60, patience=None, ooa_pop=6, ooa_iter=2,
+                                           elm_hidden=(40,), elm_alpha=(1.0,), fine_tune_epochs=30, unfreeze_epoch=10,
+                                           strategy_n=20)
+    exp.run(cfg, tmp_path / "serial")
+    exp.run(cfg, tmp_path / "dask", executor=cluster, resume=True)
+    assert results_text(tmp_path / "dask") == results_text(tmp_path / "serial")
+    st = TaskStore(next((tmp_path / "dask" / "tasks").iterdir()))
+    n_base = 4  # one repeat of each base-load model
+    assert len(st) == n_base + 2 * 2 + 2
+    stamps = {p: p.stat().st_mtime_ns for p in st.folder.iterdir()}
+    exp.run(cfg, tmp_path / "dask", executor=cluster, resume=True)  # everything read back, nothing recomputed
+    assert {p: p.stat().st_mtime_ns for p in st.folder.iterdir()} == stamps
+    assert results_text(tmp_path / "dask") == results_text(tmp_path / "serial")

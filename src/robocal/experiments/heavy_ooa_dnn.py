@@ -82,10 +82,11 @@ import numpy as np
 
 from .. import __version__
 from ..errors import UnreachableError
-from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, torch_threads
+from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, TrainedNet, torch_threads
 from ..nn.transfer import STRATEGIES
 from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
 from ..validation import Interval, Options, Satisfies
+from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
 from .base import ExperimentConfig, as_reporter
 
 __all__ = ["HeavyLoadConfig", "Config", "PAPER", "INTERPRETATION", "BASE_MODELS", "run"]
@@ -93,6 +94,10 @@ __all__ = ["HeavyLoadConfig", "Config", "PAPER", "INTERPRETATION", "BASE_MODELS"
 #: Seed 004's own figures (%, mm), shown beside ours. Its Tables 3, 5 and 6
 #: (absolute errors) were lost in text extraction; the percentages and
 #: differences below are quoted in its text.
+#: the repeated cases (base-load model runs, target-load draws, fine-tuning strategies) are keyed tasks on the
+#: executor in scope (robocal.parallel); their seeds are drawn in the client, in the serial loop's order
+RUNS_TASKS = True
+
 PAPER = {
     "base_load_kg": 60.0,
     "heavy_load_kg": 120.0,
@@ -452,6 +457,102 @@ def _compliance_std_errors(cal) -> dict:
     return {k[len("compliance_"):]: float(v) for k, v in cal.std_errors_.items() if k.startswith("compliance_")}
 
 
+# ----------------------------------------------------------------------------- tasks
+def _evaluate(twin, robot, Tt, qt, pred, payload, seed, before_e=None):
+    """Landing errors (M, 3) at the held-out targets with predicted errors ``pred`` (None: uncompensated) and
+    their :func:`landing_stats`."""
+    from ..calibrate.poses import landing_errors
+
+    e, et = landing_errors(twin, robot, Tt, qt, pred, payload, seed, return_true=True)
+    return e, landing_stats(e, before=before_e, true_err=et)
+
+
+def _base_task(cfg, robot, twin, name, seed, eval_seed, T_tr, Y_base, Tt, qt, before_e) -> dict:
+    """One base-load run of model ``name``: fit on (T_tr, Y_base), landing statistics at the held-out targets.
+
+    Returns ``e`` (M, 3), ``stats`` and, for the OOA-DNN (the transfer source), its network
+    (:meth:`~robocal.nn.TrainedNet.to_payload`)."""
+    from ..errors import IdentifiabilityWarning
+
+    ts = time.perf_counter()
+    init = BASE_MODELS[name][1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        if init is None:
+            comp, best_elm, grid = _fit_elm(cfg, T_tr, Y_base, seed)
+            extra = {**best_elm, "grid": grid}
+        else:
+            comp = _dnn(cfg, seed, init).fit(T_tr, Y_base)
+            h = comp.history_
+            extra = {"val_mse": _val_mse(h), "epochs": int(h.get("n_epochs", 0)),
+                     "best_epoch": int(h.get("best_epoch", -1)) + 1}
+        e, st = _evaluate(twin, robot, Tt, qt, comp.predict(Tt), cfg.base_payload_kg, eval_seed, before_e)
+    st.update(extra, time_s=time.perf_counter() - ts)
+    out = {"e": e, "stats": st}
+    if name == "ooa_dnn":
+        out["net"] = comp.model_.to_payload()
+    return out
+
+
+def _draw_task(cfg, robot, twin, source, n, idx, seeds, data, keep_errors) -> dict:
+    """One draw of ``n`` target-load samples (pool indices ``idx``): the network from scratch, the fine-tuned
+    source, the physical model refitted on the base-load data plus the draw, and the hybrid on its residuals.
+
+    ``seeds``: net, scratch noise, transfer noise, hybrid ELM, physics noise, hybrid noise. ``data``: the
+    arrays the run shares (training, pool, held-out). Returns each row's statistics (and errors when
+    ``keep_errors``)."""
+    from ..errors import IdentifiabilityWarning
+    from ..nn import TrainedNet
+
+    d = data
+    B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
+    s1, n_scr, n_tr, p_hy, p_ph, p_hb = seeds
+    src = TrainedNet.from_payload(source)
+    hyb_n, hyb_a = d["hyb_choice"]["n_hidden"], d["hyb_choice"]["alpha"]
+    Ts, Xs, Ys = d["T_hp"][idx], d["X_hp"][idx], d["Y_heavy"][idx]
+    Tt, qt, Xt, hb = d["Tt"], d["qt"], d["Xt"], d["heavy_before_e"]
+    rows, errs = {}, {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        for name, ns in (("scratch", n_scr), ("transfer", n_tr)):
+            if name == "scratch":
+                pred = _dnn(cfg, s1, "he").fit(Ts, Ys).predict(Tt)
+            else:
+                pred = _fine_tune(cfg, src, Xs, Ys, s1).predict(Xt)
+            errs[name], rows[name] = _evaluate(twin, robot, Tt, qt, pred, H, ns, hb)
+        q_f = np.concatenate([d["q_tr"], d["q_hp"][idx]])
+        P_f = np.concatenate([d["P_base"], d["P_heavy"][idx]])
+        pl_f = np.concatenate([np.full(len(d["q_tr"]), B), np.full(len(idx), H)])
+        pr = _physics(cfg, robot).fit(q_f, P_f, payload_kg=pl_f)
+        hy = _elm(cfg, hyb_n, hyb_a, p_hy).fit(np.concatenate([d["T_tr"], Ts]), pr.residuals(q_f, P_f, payload_kg=pl_f))
+        errs["physics"], rows["physics"] = _evaluate(twin, robot, Tt, qt, _physics_error(pr, qt, Tt, H), H, p_ph, hb)
+        rows["physics"]["compliance_urad_per_nm"] = _compliances(pr)
+        rows["hybrid"] = _evaluate(twin, robot, Tt, qt, _physics_error(pr, qt, Tt, H) + hy.predict(Tt), H, p_hb,
+                                   hb)[1]
+        rest = np.setdiff1d(np.arange(len(d["q_hp"])), idx)  # target-load pool samples not drawn
+        if rest.size >= 5:
+            r_rest = pr.residuals(d["q_hp"][rest], d["P_heavy"][rest], payload_kg=H)
+            r_hyb = r_rest - hy.predict(d["T_hp"][rest])
+            rows["held_out"] = {"n": int(rest.size), "physics_rmse_mm": landing_stats(r_rest)["rmse"],
+                                "hybrid_rmse_mm": landing_stats(r_hyb)["rmse"]}
+    return {"rows": rows, "errors": errs if keep_errors else {}}
+
+
+def _strategy_task(cfg, robot, twin, source, idx, s1, noise_seeds, data) -> dict:
+    """Seed 004's three fine-tuning strategies on one draw of ``strategy_n`` target-load samples."""
+    from ..nn import TrainedNet
+
+    d = data
+    src = TrainedNet.from_payload(source)
+    Xs, Ys = d["X_hp"][idx], d["Y_heavy"][idx]
+    out = {}
+    for k, ns in zip(STRATEGIES, noise_seeds):
+        net = _fine_tune(cfg, src, Xs, Ys, s1, strategy=k)
+        out[k] = _evaluate(twin, robot, d["Tt"], d["qt"], net.predict(d["Xt"]), cfg.heavy_payload_kg, ns,
+                           d["heavy_before_e"])[1]
+    return out
+
+
 # ----------------------------------------------------------------------------- run
 @torch_threads(1)
 def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, reporter=None) -> dict:
@@ -525,39 +626,45 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         rep.log(f"{len(q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
 
         def evaluate(pred, payload, before_e=None, noise_seed=None):
-            e, et = landing_errors(twin, robot, Tt, qt, pred, payload, noise() if noise_seed is None else noise_seed,
-                                   return_true=True)
-            return e, landing_stats(e, before=before_e, true_err=et)
+            return _evaluate(twin, robot, Tt, qt, pred, payload, noise() if noise_seed is None else noise_seed,
+                             before_e)
+
+        executor = current_executor()
+        store = sweep_store(out, "heavy-load", cfg.to_dict()) if resume_enabled() else None
 
         # ------------------------------------------------ base load
         before_e, before = evaluate(None, cfg.base_payload_kg)
         heavy_before_e, heavy_before = evaluate(None, cfg.heavy_payload_kg)
+        # seeds drawn here in the serial loop's order (network seed, then the evaluation's noise seed)
+        base_tasks = []
+        for r in range(cfg.n_source_repeats):
+            for name in BASE_MODELS:
+                if name in ("dnn", "ooa_dnn"):
+                    seed, eval_seed = next(ns), None
+                else:
+                    seed, eval_seed = next(more_seeds), next(more_seeds)
+                eval_seed = noise() if eval_seed is None else eval_seed
+                base_tasks.append(Task(f"base/repeat={r}/{name}", _base_task,
+                                       (cfg, robot, twin, name, seed, eval_seed, T_all[tr], Y_base, Tt, qt, before_e)))
+
+        def base_done(task, res):
+            r, name = task.key.split("/")[1:]
+            st = res["stats"]
+            rep.log(f"base load {BASE_MODELS[name][0]} run {int(r.split('=')[1]) + 1}/{cfg.n_source_repeats}: mean "
+                    f"{st['mean']:.3f} mm ({st['reduction_pct']['mean']:.1f} %), {st['time_s']:.1f} s")
+
         runs = {k: [] for k in BASE_MODELS}
         errs = {}
         src = []
-        for r in range(cfg.n_source_repeats):
-            for name, (label, init) in BASE_MODELS.items():
-                ts = time.perf_counter()
-                seed = next(ns) if name in ("dnn", "ooa_dnn") else next(more_seeds)
-                nseed = None if name in ("dnn", "ooa_dnn") else next(more_seeds)
-                if init is None:
-                    comp, best_elm, grid = _fit_elm(cfg, T_all[tr], Y_base, seed)
-                    extra = {**best_elm, "grid": grid}
-                else:
-                    comp = _dnn(cfg, seed, init).fit(T_all[tr], Y_base)
-                    h = comp.history_
-                    extra = {"val_mse": _val_mse(h), "epochs": int(h.get("n_epochs", 0)),
-                             "best_epoch": int(h.get("best_epoch", -1)) + 1}
-                e, st = evaluate(comp.predict(Tt), cfg.base_payload_kg, before_e, nseed)
-                st.update(extra, time_s=time.perf_counter() - ts)
-                runs[name].append(st)
-                errs.setdefault(name, e)
-                if name == "ooa_dnn":
-                    src.append(comp)
-                rep.log(f"base load {label} run {r + 1}/{cfg.n_source_repeats}: mean {st['mean']:.3f} mm "
-                        f"({st['reduction_pct']['mean']:.1f} %), {st['time_s']:.1f} s")
-        best = int(np.argmin([_val_mse(c.history_) for c in src]))
-        source = src[best].model_  # the OOA-DNN's TrainedNet (features -> error), fine-tuned below
+        for t, res in zip(base_tasks, run_tasks(base_tasks, executor=executor, store=store, on_result=base_done)):
+            name = t.key.rsplit("/", 1)[1]
+            runs[name].append(res["stats"])
+            errs.setdefault(name, res["e"])
+            if name == "ooa_dnn":
+                src.append(res["net"])
+        best = int(np.argmin([_val_mse(c["history"]) for c in src]))
+        source_payload = src[best]
+        source = TrainedNet.from_payload(source_payload)  # the OOA-DNN's network (features -> error), fine-tuned below
 
         # ------------------------------------------------ physics beyond geometry (not in the seed)
         B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
@@ -600,42 +707,46 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                 f"source as is {source_as_is['mean']:.3f} mm")
         sweep = {}
         heavy_errs = {"physics zero-shot": zero_e}
+        shared = {"T_tr": T_all[tr], "q_tr": q_all[tr], "P_base": P_base, "T_hp": T_all[hp], "X_hp": X_all[hp],
+                  "q_hp": q_all[hp], "P_heavy": P_heavy, "Y_heavy": Y_heavy, "Tt": Tt, "qt": qt, "Xt": Xt,
+                  "heavy_before_e": heavy_before_e, "hyb_choice": hyb_choice}
+        draw_tasks = []
+        for n in cfg.transfer_sizes:  # seeds in the serial loop's order: the draw, the network, the noises
+            for r in range(cfg.n_repeats):
+                idx = s_sub.permutation(n_heavy_pool)[:n]
+                s1 = next(ns)
+                n_scr, n_tr = noise(), noise()
+                seeds = (s1, n_scr, n_tr, next(ps), next(ps), next(ps))
+                draw_tasks.append(Task(f"heavy/n={n}/repeat={r}", _draw_task,
+                                       (cfg, robot, twin, source_payload, n, idx, seeds, shared,
+                                        n == cfg.transfer_main and r == 0)))
+        strategy_tasks = []
+        for r in range(cfg.n_repeats):
+            idx = s_sub.permutation(n_heavy_pool)[: cfg.strategy_n]
+            s1 = next(ns)
+            strategy_tasks.append(Task(f"strategies/repeat={r}", _strategy_task,
+                                       (cfg, robot, twin, source_payload, idx, s1, [noise() for _ in STRATEGIES],
+                                        shared)))
+        def draw_done(task, res):
+            if task.key.startswith("heavy/"):
+                n, r = (int(v.split("=")[1]) for v in task.key.split("/")[1:])
+                rep.log(f"n = {n} draw {r + 1}/{cfg.n_repeats}: scratch {res['rows']['scratch']['mean']:.3f} mm, "
+                        f"transfer {res['rows']['transfer']['mean']:.3f} mm, physics "
+                        f"{res['rows']['physics']['mean']:.3f} mm")
+
+        done = dict(zip((t.key for t in draw_tasks + strategy_tasks),
+                        run_tasks(draw_tasks + strategy_tasks, executor=executor, store=store, on_result=draw_done)))
+        if store is not None and store.reused:
+            rep.log(f"{store.reused} tasks read back from {store.folder} (computed before); {store.computed} "
+                    "computed now")
         for n in cfg.transfer_sizes:
             rows = {"scratch": [], "transfer": [], "physics": [], "hybrid": [], "held_out": []}
             for r in range(cfg.n_repeats):
-                idx = s_sub.permutation(n_heavy_pool)[:n]
-                Ts, Xs, Ys = T_all[hp][idx], X_all[hp][idx], Y_heavy[idx]
-                s1 = next(ns)
-                for name in ("scratch", "transfer"):
-                    if name == "scratch":
-                        pred = _dnn(cfg, s1, "he").fit(Ts, Ys).predict(Tt)
-                    else:
-                        pred = _fine_tune(cfg, source, Xs, Ys, s1).predict(Xt)
-                    e, st = evaluate(pred, cfg.heavy_payload_kg, heavy_before_e)
-                    rows[name].append(st)
-                    if n == cfg.transfer_main and r == 0:
-                        heavy_errs[name] = e
-                # the physical model refitted on the base-load data plus these samples (payload per sample), and
-                # the hybrid on its residuals
-                q_f = np.concatenate([q_all[tr], q_all[hp][idx]])
-                P_f = np.concatenate([P_base, P_heavy[idx]])
-                pl_f = np.concatenate([np.full(cfg.n_train, B), np.full(n, H)])
-                pr = _physics(cfg, robot).fit(q_f, P_f, payload_kg=pl_f)
-                hy = _elm(cfg, hyb_choice["n_hidden"], hyb_choice["alpha"], next(ps)).fit(
-                    np.concatenate([T_all[tr], Ts]), pr.residuals(q_f, P_f, payload_kg=pl_f))
-                e, st = evaluate(_physics_error(pr, qt, Tt, H), H, heavy_before_e, next(ps))
-                st["compliance_urad_per_nm"] = _compliances(pr)
-                rows["physics"].append(st)
-                if n == cfg.transfer_main and r == 0:
-                    heavy_errs["physics"] = e
-                rows["hybrid"].append(evaluate(_physics_error(pr, qt, Tt, H) + hy.predict(Tt), H, heavy_before_e,
-                                               next(ps))[1])
-                rest = np.setdiff1d(np.arange(n_heavy_pool), idx)  # target-load pool samples not drawn
-                if rest.size >= 5:
-                    r_rest = pr.residuals(q_all[hp][rest], P_heavy[rest], payload_kg=H)
-                    r_hyb = r_rest - hy.predict(T_all[hp][rest])
-                    rows["held_out"].append({"n": int(rest.size), "physics_rmse_mm": landing_stats(r_rest)["rmse"],
-                                             "hybrid_rmse_mm": landing_stats(r_hyb)["rmse"]})
+                res = done[f"heavy/n={n}/repeat={r}"]
+                for name in rows:
+                    if name in res["rows"]:
+                        rows[name].append(res["rows"][name])
+                heavy_errs.update(res["errors"])
             if not rows["held_out"]:
                 del rows["held_out"]
             sweep[n] = {name: _median_stats(v) for name, v in rows.items()}
@@ -658,15 +769,8 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         if sens:
             rep.log("physical model zero-shot at {:g} kg vs twin backlash: {}".format(H, ", ".join(
                 f"{v['backlash_rad']:g} rad {v['mean']:.3f} mm" for v in sens)))
-        # seed 4.1: the three fine-tuning strategies on the same draws
-        strat_rows = {k: [] for k in STRATEGIES}
-        for r in range(cfg.n_repeats):
-            idx = s_sub.permutation(n_heavy_pool)[: cfg.strategy_n]
-            Xs, Ys = X_all[hp][idx], Y_heavy[idx]
-            s1 = next(ns)
-            for k in STRATEGIES:
-                net = _fine_tune(cfg, source, Xs, Ys, s1, strategy=k)
-                strat_rows[k].append(evaluate(net.predict(Xt), cfg.heavy_payload_kg, heavy_before_e)[1])
+        # seed 4.1: the three fine-tuning strategies on the same draws (computed with the draws above)
+        strat_rows = {k: [done[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)] for k in STRATEGIES}
         strategies = {k: _median_stats(v) for k, v in strat_rows.items()}
         rep.log("strategies at n = {}: {}".format(cfg.strategy_n, ", ".join(
             f"{k} {v['mean']:.3f} mm" for k, v in strategies.items())))
