@@ -334,21 +334,20 @@ def calibrate(
     Otherwise it writes calibration.json, dh_calibrated.csv, parameters.csv, residuals.csv (input of
     `robocal compensate fit`), point_errors.png and results.json to --out.
     """
-    from .calibrate.runner import run_calibration
+    from .calibrate.runner import calibration_options, run_calibration
 
-    box = None
-    if bounds:
-        if bounds == "box":
-            box = "box"
-        else:
-            try:
-                mm, deg = (float(v) for v in bounds.split(","))
-            except ValueError:
-                raise typer.BadParameter(f"--bounds expects 'box' or 'MM,DEG' (e.g. 5,2), got {bounds!r}") from None
-            box = (mm, deg)
     columns = _parse_cols(col)
+    kw = None if _is_delta(robot) else calibration_options(
+        robot=robot, measurement=measurement.value, method=method, columns=columns, angle_unit=angle_unit.value,
+        split=split.value, session_offsets=session_offsets, run_from=run_from, seed=seed, bounds=bounds,
+        pop_size=pop_size, max_iter=max_iter, relinearize=relinearize, unit_check=not no_unit_check,
+        base_link=base_link, tip_link=tip_link, markers=markers, rotation_weight=rotation_weight,
+        parameterization=parameterization.value, register_first=register_first, cable_gain=cable_gain,
+        compliance=compliance, payload_col=payload_col, payload_kg=payload_kg, payload_com=payload_com,
+        backlash=backlash, thermal=thermal, temperature_col=temperature_col,
+        reference_temperature=reference_temperature)
     _out_dir(out)
-    if _is_delta(robot):
+    if kw is None:
         from .calibrate.delta import run_delta_calibration
 
         if split == SplitKind.grouped:
@@ -358,17 +357,7 @@ def calibrate(
         console.print(_table(f"delta calibration, platform positions ({res['split']})", res["table"]))
         console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
         return
-    res = run_calibration(
-        data, robot=robot, measurement=measurement.value, method=method, out=out, columns=columns,
-        angle_unit=angle_unit.value, split=split.value, session_offsets=session_offsets,
-        run_from=run_from.split(",") if run_from else None, seed=seed, progress=True,
-        bounds=box, pop_size=pop_size, max_iter=max_iter, relinearize=relinearize, unit_check=not no_unit_check,
-        base_link=base_link, tip_link=tip_link, n_markers=markers, rotation_weight=rotation_weight,
-        parameterization=parameterization.value, register_first=register_first,
-        **({"cable_gain": True} if cable_gain else {}),
-        **_physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature,
-                      backlash),
-    )
+    res = run_calibration(data, out=out, progress=True, **kw)
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
                          f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
@@ -383,41 +372,6 @@ def calibrate(
                               for k, v in res["physics"]["parameters"].items()], floatfmt=".4g"))
         console.print(res["physics"]["units"])
     console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
-
-
-def _physics_kw(compliance, payload_col, payload_kg, payload_com, thermal, temperature_col, reference_temperature,
-                backlash=False):
-    """Calibrator / runner keywords of the physics options (only those set, so the defaults stay the library's)."""
-    kw = {}
-    if backlash and not compliance:
-        _fail("--backlash needs --compliance (the same masses and payload give the torques it settles by).")
-    if backlash:
-        kw["backlash"] = True
-    if (payload_col or payload_kg is not None or payload_com) and not compliance:
-        _fail("--payload-col / --payload-kg / --payload-com need --compliance (a payload only matters to a "
-              "compliance model).")
-    if temperature_col and not thermal:
-        _fail("--temperature-col needs --thermal.")
-    if compliance:
-        kw["compliance"] = True
-        if payload_col:
-            kw["payload_col"] = payload_col
-        if payload_kg is not None:
-            kw["payload_kg"] = float(payload_kg)
-        if payload_com:
-            try:
-                kw["payload_com"] = [float(v) for v in payload_com.split(",")]
-                assert len(kw["payload_com"]) == 3
-            except (ValueError, AssertionError):
-                _fail(f"--payload-com expects 'X,Y,Z' in mm (e.g. 0,0,80), got {payload_com!r}.")
-        if not payload_col and payload_kg is None:
-            _fail("--compliance needs the payload: --payload-col COLUMN (kg per sample) or --payload-kg KG (0 for none).")
-    if thermal:
-        kw["thermal"] = True
-        kw["reference_temperature"] = float(reference_temperature)
-        if temperature_col:
-            kw["temperature_col"] = temperature_col
-    return kw
 
 
 @app.command()

@@ -110,3 +110,38 @@ def test_runner_names_nan_payload_and_temperature_rows(loaded_file, tmp_path):
     with pytest.raises(DataError, match=r"column 'temp_c' has 1 at file line\(s\) 9"):
         run_calibration(p, measurement="position", out=tmp_path / "b", thermal=True, temperature_col="temp_c")
     assert not (tmp_path / "a" / "calibration.json").exists()  # nothing half-written
+
+
+def test_fleet_row_with_physics_columns_equals_calibrate(loaded_file, tmp_path):
+    """A manifest row's physics columns go through the options function `robocal calibrate` uses: same numbers."""
+    path, _, _ = loaded_file
+    (tmp_path / "fleet.csv").write_text("name,robot,data,measurement,compliance,payload_col,payload_com,thermal,"
+                                        f"temperature_col\ncell,abb_irb120,{path},position,true,load,\"0,0,0\",true,"
+                                        "temp_c\n")
+    r = runner.invoke(app, ["fleet", str(tmp_path / "fleet.csv"), "--out", str(tmp_path / "fleet")],
+                      env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["calibrate", str(path), "--measurement", "position", "--compliance", "--payload-col",
+                            "load", "--payload-com", "0,0,0", "--thermal", "--temperature-col", "temp_c", "--out",
+                            str(tmp_path / "one"), "--no-report"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    fleet = json.loads((tmp_path / "fleet" / "cell" / "results.json").read_text())
+    one = json.loads((tmp_path / "one" / "results.json").read_text())
+    assert fleet["held_out"] == one["held_out"] and fleet["physics"] == one["physics"]
+    assert fleet["physics"]["parameters"]["compliance_j2"] > 0 and fleet["config"]["payload_col"] == "load"
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"bounds": "5"}, "bounds .*'MM,DEG'"),
+    ({"compliance": True, "payload_kg": 1.0, "payload_com": "1,2"}, "payload_com .*X,Y,Z"),
+    ({"compliance": True, "payload_kg": -1.0}, "payload_kg .*>= 0"),
+    ({"temperature_col": "t"}, "needs thermal"),
+    ({"columns": "q1:J1"}, "CANONICAL=FILE_COLUMN"),
+])
+def test_calibration_options_name_the_option(kw, match):
+    from robocal.calibrate.runner import calibration_options
+
+    with pytest.raises(DataError, match=match):
+        calibration_options(**kw)
+    ok = calibration_options(bounds="5,2", run_from="q3,q4", columns="q1=J1 L=wire")
+    assert ok["bounds"] == (5.0, 2.0) and ok["run_from"] == ["q3", "q4"] and ok["columns"] == {"q1": "J1", "L": "wire"}

@@ -22,7 +22,7 @@ from ..report import check_writable_dir, check_writable_file, error_stats, fold_
 from ..report.figures import plot_point_errors
 from ..validation import check_finite
 
-__all__ = ["read_measurements", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
+__all__ = ["read_measurements", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
            "parameter_rows", "residual_table", "register_calibration"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"],
@@ -290,6 +290,103 @@ def read_conditions(data, *, payload_col: str | None = None, temperature_col: st
             raise DataError(f"{data}: column {col!r} has {len(v)} values for {n} measurements; the file's rows "
                             "must match.")
     return out
+
+
+def parse_columns(columns) -> dict:
+    """``{"q1": "J1"}`` as it is, or ``"q1=J1 q2=J2 L=wire"`` (space- or ;-separated) parsed."""
+    import re
+
+    if columns is None or isinstance(columns, Mapping):
+        return dict(columns or {})
+    out = {}
+    for part in filter(None, re.split(r"[;\s]+", str(columns))):
+        if "=" not in part:
+            raise DataError(f"columns: {part!r} is not CANONICAL=FILE_COLUMN; write e.g. 'q1=J1 q2=J2 L=wire'.")
+        k, v = part.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _parse_bounds(bounds):
+    if bounds is None or bounds == "" or bounds == "box" or isinstance(bounds, tuple):
+        return None if bounds == "" else bounds
+    try:
+        mm, deg = (float(v) for v in str(bounds).split(","))
+    except ValueError:
+        raise DataError(f"bounds (--bounds) {bounds!r}: write 'box' or 'MM,DEG' DH half-widths (e.g. 5,2), or leave it "
+                        "empty for unbounded LM.") from None
+    return (mm, deg)
+
+
+def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
+                        columns=None, angle_unit: str = "deg", split: str = "random", session_offsets: bool = False,
+                        run_from=None, seed: int = 0, bounds=None, pop_size: int = 50, max_iter: int = 50,
+                        relinearize: int | None = None, unit_check: bool = True, base_link: str | None = None,
+                        tip_link: str | None = None, markers: int = 3, rotation_weight: float = 100.0,
+                        parameterization: str = "auto", register_first: int | None = None, cable_gain: bool = False,
+                        compliance: bool = False, payload_col: str | None = None, payload_kg: float | None = None,
+                        payload_com=None, backlash: bool = False, thermal: bool = False,
+                        temperature_col: str | None = None, reference_temperature: float = 20.0) -> dict:
+    """Keywords of :func:`run_calibration` from the options of ``robocal calibrate`` or a fleet manifest row.
+
+    The one place both are turned into calibration settings (same defaults, same checks). Options come as a
+    user writes them: ``bounds`` ``"box"``, ``"MM,DEG"`` (e.g. ``"5,2"``) or None; ``columns`` a mapping or
+    ``"q1=J1 q2=J2 L=wire"``; ``run_from`` ``"q3,q4"`` or a list; ``payload_com`` ``"X,Y,Z"`` (mm, tool frame)
+    or three numbers. Physics options are passed on only when set, so the calibrator's defaults stay.
+
+    Raises
+    ------
+    DataError
+        A malformed option, or one that needs another (``backlash`` and the payload options need
+        ``compliance``; ``compliance`` needs ``payload_col`` or ``payload_kg``; ``temperature_col`` needs
+        ``thermal``), naming the option and its CLI flag.
+    """
+    if isinstance(run_from, str):
+        run_from = [c.strip() for c in run_from.split(",") if c.strip()] or None
+    kw = dict(robot=robot, measurement=measurement, method=method, columns=parse_columns(columns),
+              angle_unit=angle_unit, split=split, session_offsets=bool(session_offsets), run_from=run_from,
+              seed=int(seed), bounds=_parse_bounds(bounds), pop_size=int(pop_size), max_iter=int(max_iter),
+              relinearize=relinearize, unit_check=bool(unit_check), base_link=base_link, tip_link=tip_link,
+              n_markers=int(markers), rotation_weight=float(rotation_weight), parameterization=parameterization,
+              register_first=register_first)
+    if cable_gain:
+        kw["cable_gain"] = True
+    if backlash and not compliance:
+        raise DataError("backlash (--backlash) needs compliance (--compliance): the same masses and payload give the "
+                        "torques it settles by.")
+    if (payload_col or payload_kg is not None or payload_com) and not compliance:
+        raise DataError("payload_col / payload_kg / payload_com (--payload-col / --payload-kg / --payload-com) need "
+                        "compliance (--compliance): a payload only matters to a compliance model.")
+    if temperature_col and not thermal:
+        raise DataError("temperature_col (--temperature-col) needs thermal (--thermal).")
+    if backlash:
+        kw["backlash"] = True
+    if compliance:
+        kw["compliance"] = True
+        if payload_col:
+            kw["payload_col"] = payload_col
+        if payload_kg is not None:
+            if not (np.isfinite(float(payload_kg)) and float(payload_kg) >= 0):
+                raise DataError(f"payload_kg (--payload-kg) must be a finite mass >= 0 kg, got {payload_kg!r}.")
+            kw["payload_kg"] = float(payload_kg)
+        if payload_com is not None and payload_com != "":
+            try:
+                com = [float(v) for v in (payload_com.split(",") if isinstance(payload_com, str) else payload_com)]
+                if len(com) != 3:
+                    raise ValueError
+            except (TypeError, ValueError):
+                raise DataError(f"payload_com (--payload-com) expects 'X,Y,Z' in mm in the tool frame (e.g. 0,0,80), "
+                                f"got {payload_com!r}.") from None
+            kw["payload_com"] = com
+        if not payload_col and payload_kg is None:
+            raise DataError("compliance (--compliance) needs the payload: payload_col (--payload-col COLUMN, kg per "
+                            "sample) or payload_kg (--payload-kg KG; 0 for none).")
+    if thermal:
+        kw["thermal"] = True
+        kw["reference_temperature"] = float(reference_temperature)
+        if temperature_col:
+            kw["temperature_col"] = temperature_col
+    return kw
 
 
 def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",

@@ -27,6 +27,9 @@ Manifest columns (``robot`` and ``data`` required; an empty cell keeps the defau
 ``session_offsets``, ``cable_gain``, ``unit_check``: true/false;
 ``run_from`` (e.g. ``q3,q4``), ``pop_size``, ``max_iter``, ``relinearize``, ``register_first``,
 ``markers``, ``rotation_weight``, ``parameterization``, ``base_link``, ``tip_link``
+physics               ``compliance``, ``backlash``, ``thermal``: true/false; ``payload_col``,
+                      ``payload_kg``, ``payload_com`` (``X,Y,Z`` mm), ``temperature_col``,
+                      ``reference_temperature`` (as ``robocal calibrate --compliance ...``)
 ====================  ==================================================================
 
 A row that fails with a robocal error (a missing file, wrong columns) is
@@ -58,7 +61,9 @@ FLEET_COLUMNS: dict[str, tuple[type, Any]] = {
     "unit_check": (bool, True), "run_from": (str, None), "pop_size": (int, 50), "max_iter": (int, 50),
     "relinearize": (int, None), "register_first": (int, None), "markers": (int, 3),
     "rotation_weight": (float, 100.0), "parameterization": (str, "auto"), "base_link": (str, None),
-    "tip_link": (str, None),
+    "tip_link": (str, None), "compliance": (bool, False), "payload_col": (str, None), "payload_kg": (float, None),
+    "payload_com": (str, None), "backlash": (bool, False), "thermal": (bool, False), "temperature_col": (str, None),
+    "reference_temperature": (float, 20.0),
 }
 
 _ROBOT_FILE = (".urdf", ".yaml", ".yml", ".csv")
@@ -149,28 +154,6 @@ def read_manifest(path) -> list[dict]:
     return rows
 
 
-def _columns(text: str | None) -> dict:
-    out = {}
-    for part in filter(None, re.split(r"[;\s]+", text or "")):
-        if "=" not in part:
-            raise DataError(f"columns: {part!r} is not CANONICAL=FILE_COLUMN; write e.g. 'q1=J1 q2=J2 L=wire'.")
-        k, v = part.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
-
-
-def _bounds(text: str | None):
-    if not text:
-        return None
-    if text.strip() == "box":
-        return "box"
-    try:
-        mm, deg = (float(v) for v in text.split(","))
-    except ValueError:
-        raise DataError(f"bounds {text!r}: write 'box' or 'MM,DEG' (e.g. 5,2), or leave it empty.") from None
-    return (mm, deg)
-
-
 def _is_delta(robot: str) -> bool:
     from .. import robots
 
@@ -181,17 +164,12 @@ def _is_delta(robot: str) -> bool:
 
 
 def calibration_kwargs(row: dict) -> dict:
-    """Keyword arguments of :func:`robocal.calibrate.runner.run_calibration` for a manifest row, exactly as
-    ``robocal calibrate`` passes them for the same options (without ``data`` and ``out``)."""
-    return dict(robot=row["robot"], measurement=row["measurement"], method=row["method"],
-                columns=_columns(row["columns"]), angle_unit=row["angle_unit"], split=row["split"],
-                session_offsets=row["session_offsets"],
-                run_from=row["run_from"].split(",") if row["run_from"] else None, seed=row["seed"],
-                bounds=_bounds(row["bounds"]), pop_size=row["pop_size"], max_iter=row["max_iter"],
-                relinearize=row["relinearize"], unit_check=row["unit_check"], base_link=row["base_link"],
-                tip_link=row["tip_link"], n_markers=row["markers"], rotation_weight=row["rotation_weight"],
-                parameterization=row["parameterization"], register_first=row["register_first"],
-                **({"cable_gain": True} if row["cable_gain"] else {}))
+    """Keyword arguments of :func:`robocal.calibrate.runner.run_calibration` for a manifest row: the row's options
+    through :func:`robocal.calibrate.runner.calibration_options`, as ``robocal calibrate`` passes them (without
+    ``data`` and ``out``)."""
+    from ..calibrate.runner import calibration_options
+
+    return calibration_options(**{k: row[k] for k in FLEET_COLUMNS if k not in ("name", "data")})
 
 
 def _calibrate_row(row: dict, out_dir: str) -> dict:
@@ -205,7 +183,9 @@ def _calibrate_row(row: dict, out_dir: str) -> dict:
 
             if row["split"] == "grouped":
                 raise DataError("split 'grouped' is not available for the Delta robot yet; use random or none.")
-            res = run_delta_calibration(row["data"], out=out_dir, columns=_columns(row["columns"]),
+            from ..calibrate.runner import parse_columns
+
+            res = run_delta_calibration(row["data"], out=out_dir, columns=parse_columns(row["columns"]),
                                         angle_unit=row["angle_unit"], split=row["split"], seed=row["seed"])
         else:
             from ..calibrate.runner import run_calibration
