@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import optuna
@@ -13,14 +14,21 @@ from robocal.nn import TrainConfig, optuna_tune
 from robocal.nn.tuning import study_storage
 
 _WORKER = """
-import json, sys
+import json, pathlib, sys, time
 import numpy as np
 from robocal.nn import TrainConfig, optuna_tune
 from robocal.nn.tuning import study_storage
+# a barrier: both processes start their trials together (one that imports faster would otherwise finish the
+# whole study before the other one joins)
+folder = pathlib.Path(sys.argv[4])
+(folder / f"ready_{sys.argv[2]}").touch()
+t0 = time.time()
+while not (folder / "go").exists() and time.time() - t0 < 120:
+    time.sleep(0.01)
 rng = np.random.default_rng(0)
 q = rng.uniform(-1, 1, (120, 3)); y = np.sin(q[:, 0]) + 0.3 * q[:, 1]
 r = optuna_tune(q, y, n_trials=int(sys.argv[3]), trials_per_generation=2, depth=(1, 2), width=(2, 6),
-                config=TrainConfig(epochs=4, batch_size=None), seed=int(sys.argv[2]), storage=sys.argv[1],
+                config=TrainConfig(epochs=40, batch_size=None), seed=int(sys.argv[2]), storage=sys.argv[1],
                 study_name="shared")
 print(json.dumps([t["trial_number"] for t in r.trials if t["here"]]))
 """
@@ -34,8 +42,14 @@ def _data():
 
 def test_two_processes_share_one_sqlite_study(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.db'}"
-    procs = [subprocess.Popen([sys.executable, "-c", _WORKER, url, str(seed), "10"], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for seed in (1, 2)]
+    procs = [subprocess.Popen([sys.executable, "-c", _WORKER, url, str(seed), "10", str(tmp_path)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for seed in (1, 2)]
+    t0 = time.time()
+    while not all((tmp_path / f"ready_{seed}").exists() for seed in (1, 2)) and time.time() - t0 < 240:
+        if any(p.poll() is not None for p in procs):
+            break
+        time.sleep(0.05)
+    (tmp_path / "go").touch()
     outs = [p.communicate(timeout=300) for p in procs]
     for p, (o, e) in zip(procs, outs):
         assert p.returncode == 0, e[-2000:]
