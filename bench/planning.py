@@ -83,7 +83,9 @@ def run_robot(name: str, seeds: int, n_candidates: int, quick: bool, log) -> dic
     nominal = make_twin(name, seed=0).nominal
     probe = plan_poses(nominal, 12, n_candidates=min(n_candidates, 2000), seed=0, n_random=0)
     p = len(probe.parameters)
-    grid = [12, 24, 2 * p] if quick else sorted({12, 16, 24, 32, 2 * p, 64, 96})
+    # fewest poses the calibrator takes: one position equation per parameter before the identifiability test
+    n_min = -(-len(probe.fixed + probe.parameters) // 3)
+    grid = [12, 24, 2 * p] if quick else sorted({n_min, 12, 16, 24, 32, 2 * p, 64, 96})
     rgrid = sorted(set(grid) | {2 * n for n in grid})
     runs = []
     bounds = []
