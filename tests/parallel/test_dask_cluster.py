@@ -153,3 +153,32 @@ def test_heavy_load_serial_equals_two_workers(cluster, tmp_path):
     exp.run(cfg, tmp_path / "dask", executor=cluster, resume=True)  # everything read back, nothing recomputed
     assert {p: p.stat().st_mtime_ns for p in st.folder.iterdir()} == stamps
     assert results_text(tmp_path / "dask") == results_text(tmp_path / "serial")
+
+
+def test_irb120_ampso_generations_as_tasks_of_the_sweep(cluster, tmp_path):
+    """irb120 with tune_tasks=2: inside the cluster each AMPSO-GNN task submits its generations' parts to the same
+    cluster; results.json equals the serial run (the parts one after another in the task)."""
+    from robocal.experiments.irb120_mrbmo_gnn import Irb120Config
+
+    exp = get_experiment("irb120")
+    cfg = Irb120Config.quick(0).replace(models=("ampso_gnn",), n_cases=1, evaluations=("protocol", "random"),
+                                        tune_budget=6, tune_tasks=2)
+    exp.run(cfg, tmp_path / "serial")
+    exp.run(cfg, tmp_path / "dask", executor=cluster)
+    assert results_text(tmp_path / "dask") == results_text(tmp_path / "serial")
+
+
+def _nested(x):
+    from robocal.parallel import inner_executor
+
+    ex = inner_executor()
+    return [ex.kind, ex.map(_ok, [(x,), (x + 1,)], keys=[f"inner/{x}/0", f"inner/{x}/1"])]
+
+
+def test_inner_executor_submits_to_the_same_cluster(cluster):
+    from robocal.parallel import inner_executor
+
+    assert inner_executor() is None  # not inside a worker: the caller runs its parts here
+    # two tasks, each waiting on two sub-tasks, on two single-thread workers: no deadlock
+    res = run_tasks([Task(f"outer/{i}", _nested, (i,)) for i in (1, 5)], executor=cluster)
+    assert res == [["worker", [2, 4]], ["worker", [10, 12]]]

@@ -126,6 +126,12 @@ class Irb120Config(ExperimentConfig):
         GP kernel hyperparameters are learned on a seeded subset of this many samples.
     tune_budget : int
         AMPSO candidate trainings of "ampso_gnn".
+    tune_tasks : int
+        "ampso_gnn": parts each AMPSO generation is split into (1, the default: each search trains its
+        generations as one batch inside its own task, the published numbers). With k > 1, on a Dask cluster
+        the parts run as tasks of their own (the search's task waits outside its worker's pool), so the
+        longest tasks of the sweep no longer bound it; serially they run one after another. The numbers
+        depend on k, never on the executor (a split generation changes only summation order).
     n_folds : int
         Folds of the grouped evaluation (by measurement run).
     evaluations : tuple of str
@@ -156,6 +162,7 @@ class Irb120Config(ExperimentConfig):
     batch_size: int = 128
     gp_subsample: int = 300
     tune_budget: int = 40
+    tune_tasks: int = 1
     n_folds: int = 5
     evaluations: tuple[str, ...] = _EVALUATIONS[:3]
     register_first: int = 5
@@ -182,6 +189,7 @@ class Irb120Config(ExperimentConfig):
         "batch_size": [Interval(int, 1, None)],
         "gp_subsample": [Interval(int, 2, None)],
         "tune_budget": [Interval(int, 1, None)],
+        "tune_tasks": [Interval(int, 1, None)],
         "n_folds": [Interval(int, 2, None)],
         "evaluations": [distinct_names(_EVALUATIONS)],
         "register_first": [Interval(int, 1, None)],
@@ -214,6 +222,10 @@ def _compensator(label: str, cfg: Irb120Config, seed: int):
         kw.update(gp_subsample=cfg.gp_subsample)
     if kw.get("tune"):
         kw["tune_budget"] = int(cfg.tune_budget)
+        if cfg.tune_tasks > 1:
+            from ..parallel import inner_executor
+
+            kw.update(tune_tasks=int(cfg.tune_tasks), tune_executor=inner_executor())
     return ErrorCompensator(seed=seed, **kw)
 
 

@@ -11,13 +11,14 @@ give the same numbers. See ``docs/scale_out.md``.
 """
 
 from .codec import UnsupportedResultError
-from .executor import ClusterError, DaskExecutor, Executor, SerialExecutor, TaskError, execute, make_executor
+from .executor import (ClusterError, DaskExecutor, Executor, SerialExecutor, TaskError, execute, inner_executor,
+                       make_executor)
 from .settings import current_executor, resume_enabled, sweep_settings
 from .store import TaskStore, fingerprint, sweep_store
 from .tasks import Task, parse_seeds, run_tasks, task_seed
 from .fleet import FLEET_COLUMNS, calibrate_fleet, calibration_kwargs, read_manifest
 
 __all__ = ["Task", "run_tasks", "task_seed", "parse_seeds", "Executor", "SerialExecutor", "DaskExecutor",
-           "make_executor", "execute", "TaskError", "ClusterError", "TaskStore", "sweep_store", "fingerprint",
+           "make_executor", "inner_executor", "execute", "TaskError", "ClusterError", "TaskStore", "sweep_store", "fingerprint",
            "UnsupportedResultError", "calibrate_fleet", "read_manifest", "calibration_kwargs", "FLEET_COLUMNS",
            "sweep_settings", "current_executor", "resume_enabled"]

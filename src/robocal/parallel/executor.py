@@ -38,7 +38,8 @@ from typing import Callable, Sequence
 from ..errors import RobocalError
 from . import codec
 
-__all__ = ["Executor", "SerialExecutor", "DaskExecutor", "make_executor", "execute", "TaskError", "ClusterError"]
+__all__ = ["Executor", "SerialExecutor", "DaskExecutor", "make_executor", "inner_executor", "execute", "TaskError",
+           "ClusterError"]
 
 
 class TaskError(RobocalError, RuntimeError):
@@ -157,6 +158,39 @@ def _dask_key(key: str) -> str:
     return f"robocal-{re.sub(r'[^A-Za-z0-9_.=-]+', '_', key)[:60]}-{uuid.uuid4().hex[:10]}"
 
 
+def _run_on_client(client, calls, on_done) -> None:
+    """Submit ``calls`` through ``client`` (each via :func:`execute`), hand results back as they finish; a failing
+    task is a :class:`TaskError` naming it, and what is still pending is cancelled."""
+    from distributed import as_completed
+
+    index = {}
+    for i, (key, fn, args, kwargs, threads) in enumerate(calls):
+        f = client.submit(execute, fn, args, kwargs, threads, True, key=_dask_key(key), pure=False)
+        index[f.key] = (i, key, f)
+    pending = dict(index)
+    try:
+        for f in as_completed([v[2] for v in index.values()]):
+            i, key, _ = index[f.key]
+            try:
+                payload, warned = f.result()
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as e:  # noqa: BLE001 - a task's own error or KilledWorker, named by its key
+                raise TaskError(key, e) from e
+            for category, message in warned:
+                warnings.warn(message, category if isinstance(category, type) and issubclass(category, Warning)
+                              else UserWarning, stacklevel=2)
+            del pending[f.key]
+            f.release()
+            on_done(i, payload)
+    finally:
+        if pending:
+            try:
+                client.cancel([v[2] for v in pending.values()])
+            except Exception:  # noqa: BLE001 - cancelling on the way out must not hide the real error
+                pass
+
+
 class DaskExecutor(Executor):
     """Tasks on Dask distributed workers: a local cluster (``workers=N``) or an existing one (``scheduler``).
 
@@ -216,34 +250,7 @@ class DaskExecutor(Executor):
         return self.client.run(os.getpid)
 
     def run(self, calls, on_done) -> None:
-        from distributed import as_completed
-
-        index = {}
-        for i, (key, fn, args, kwargs, threads) in enumerate(calls):
-            f = self.client.submit(execute, fn, args, kwargs, threads, True, key=_dask_key(key), pure=False)
-            index[f.key] = (i, key, f)
-        pending = dict(index)
-        try:
-            for f in as_completed([v[2] for v in index.values()]):
-                i, key, _ = index[f.key]
-                try:
-                    payload, warned = f.result()
-                except (KeyboardInterrupt, SystemExit):
-                    raise
-                except Exception as e:  # noqa: BLE001 - a task's own error or KilledWorker, named by its key
-                    raise TaskError(key, e) from e
-                for category, message in warned:
-                    warnings.warn(message, category if isinstance(category, type) and issubclass(category, Warning)
-                                  else UserWarning, stacklevel=2)
-                del pending[f.key]
-                f.release()
-                on_done(i, payload)
-        finally:
-            if pending:
-                try:
-                    self.client.cancel([v[2] for v in pending.values()])
-                except Exception:  # noqa: BLE001 - cancelling on the way out must not hide the real error
-                    pass
+        _run_on_client(self.client, calls, on_done)
 
     def close(self) -> None:
         client, cluster = getattr(self, "client", None), self._cluster
@@ -258,6 +265,35 @@ class DaskExecutor(Executor):
                 cluster.close()
             except Exception:  # noqa: BLE001
                 pass
+
+
+class _WorkerClientExecutor(Executor):
+    """Tasks submitted from inside a Dask task to the same cluster (``distributed.worker_client``: the calling
+    task leaves its worker's thread pool while it waits, so its sub-tasks can run anywhere, its own worker too)."""
+
+    kind = "worker"
+
+    def describe(self) -> str:
+        return "the Dask cluster this task runs on"
+
+    def run(self, calls, on_done) -> None:
+        from distributed import worker_client
+
+        with worker_client() as client:
+            _run_on_client(client, calls, on_done)
+
+
+def inner_executor() -> Executor | None:
+    """For a task that wants to spread its own work (e.g. an AMPSO search's generations): inside a Dask worker,
+    an executor submitting to the same cluster; anywhere else None (run the parts in this process). The parts'
+    numbers must not depend on which (the callers split their work by a fixed rule)."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return None
+    return _WorkerClientExecutor()
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
