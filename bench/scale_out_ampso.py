@@ -49,6 +49,18 @@ def _warm(i: int) -> int:
     return i
 
 
+def _one_batch_vs_split(a: list, b: list) -> dict:
+    """How the one-batch search and the split one differ: the same candidates (hyperparameters) in the same order,
+    and per trial |d rmse| (summation order inside the batched matmuls; a long training can amplify it)."""
+    same = [{k: t[k] for k in ("hidden", "lr", "activation", "init")} for t in a] == \
+        [{k: t[k] for k in ("hidden", "lr", "activation", "init")} for t in b]
+    d = np.abs(np.subtract([t["rmse"] for t in a], [t["rmse"] for t in b])) if same else np.array([np.nan])
+    return {"one_batch_vs_split_same_candidates": same,
+            "one_batch_vs_split_max_abs_rmse_diff_mm": float(np.max(d)),
+            "one_batch_vs_split_median_abs_rmse_diff_mm": float(np.median(d)),
+            "one_batch_vs_split_trials_over_1e-6_mm": int(np.sum(d > 1e-6)), "n_compared": int(d.size)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", type=int, default=60, help="candidate trainings (20 per generation)")
@@ -99,8 +111,7 @@ def main() -> None:
         "identical_split_here_and_cluster": same,
         "best": {k: v[1].tuning_["best"] for k, v in runs.items()},
         "best_rmse_mm": {k: float(v[1].tuning_["best_rmse"]) for k, v in runs.items()},
-        "one_batch_vs_split_max_abs_rmse_diff_mm": float(np.max(np.abs(
-            np.subtract([t["rmse"] for t in one.tuning_["trials"]], [t["rmse"] for t in here.tuning_["trials"]])))),
+        **_one_batch_vs_split(one.tuning_["trials"], here.tuning_["trials"]),
         "n_trials": len(here.tuning_["trials"]), "load_before": load0, "load_after": os.getloadavg()})
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(rec, indent=1) + "\n")
@@ -111,8 +122,11 @@ def main() -> None:
         print(f"{k:28s} {search[k]:11.1f} {rec['wall_s'][k]:9.1f}")
     print(f"split here / split cluster: {rec['ratio_split_here_over_cluster']:.2f}; one batch / split cluster: "
           f"{rec['ratio_one_batch_over_cluster']:.2f} (cluster start {startup:.1f} s apart)")
-    print(f"split here == split cluster (trials, choice, predictions): {same}; one batch vs split: max |d rmse| "
-          f"{rec['one_batch_vs_split_max_abs_rmse_diff_mm']:.2e} mm (float32 summation order)")
+    print(f"split here == split cluster (trials, choice, predictions): {same}")
+    print(f"one batch vs split: same candidates {rec['one_batch_vs_split_same_candidates']}, |d rmse| median "
+          f"{rec['one_batch_vs_split_median_abs_rmse_diff_mm']:.1e} mm, max {rec['one_batch_vs_split_max_abs_rmse_diff_mm']:.1e}"
+          f" mm, {rec['one_batch_vs_split_trials_over_1e-6_mm']} of {rec['n_compared']} trials over 1e-6 mm "
+          "(summation order inside the batched matmuls, amplified by long trainings)")
     print(f"load {load0[0]:.2f} before, {rec['load_after'][0]:.2f} after; wrote {a.out}")
 
 
