@@ -647,7 +647,11 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                 base_tasks.append(Task(f"base/repeat={r}/{name}", _base_task,
                                        (cfg, robot, twin, name, seed, eval_seed, T_all[tr], Y_base, Tt, qt, before_e)))
 
+        n_tasks = len(base_tasks) + len(cfg.transfer_sizes) * cfg.n_repeats + cfg.n_repeats
+        rep.start(n_tasks, f"seed 004: {n_tasks} repeated cases")
+
         def base_done(task, res):
+            rep.advance()
             r, name = task.key.split("/")[1:]
             st = res["stats"]
             rep.log(f"base load {BASE_MODELS[name][0]} run {int(r.split('=')[1]) + 1}/{cfg.n_source_repeats}: mean "
@@ -728,6 +732,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                                        (cfg, robot, twin, source_payload, idx, s1, [noise() for _ in STRATEGIES],
                                         shared)))
         def draw_done(task, res):
+            rep.advance()
             if task.key.startswith("heavy/"):
                 n, r = (int(v.split("=")[1]) for v in task.key.split("/")[1:])
                 rep.log(f"n = {n} draw {r + 1}/{cfg.n_repeats}: scratch {res['rows']['scratch']['mean']:.3f} mm, "
@@ -736,6 +741,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
 
         done = dict(zip((t.key for t in draw_tasks + strategy_tasks),
                         run_tasks(draw_tasks + strategy_tasks, executor=executor, store=store, on_result=draw_done)))
+        rep.stop()
         if store is not None and store.reused:
             rep.log(f"{store.reused} tasks read back from {store.folder} (computed before); {store.computed} "
                     "computed now")
