@@ -310,7 +310,10 @@ def test_correct_delta_commands_network_from_separate_training_targets(fitted, t
     before = np.linalg.norm(ROB.fk(ROB.ik(T), err) - T, axis=1).mean()
     after = np.linalg.norm(landed - T, axis=1).mean()
     assert after < 0.02 * before  # measured 0.63 % of the mean error left (120 training targets, 200 iterations)
-    np.testing.assert_allclose(cmd["predicted_error_mm"], comp.landing_error(T), rtol=0, atol=1e-12)
+    # at the targets as given (cmd.csv holds them to 12 significant digits, which moves the error by ~1e-12 mm)
+    T_given = pd.read_csv(tmp_path / "targets.csv")[["X", "Y", "Z"]].to_numpy()
+    np.testing.assert_allclose(T, T_given, rtol=1e-11, atol=0)
+    np.testing.assert_allclose(cmd["predicted_error_mm"], comp.landing_error(T_given), rtol=1e-11, atol=1e-15)
     with pytest.raises(DataError, match="fit_network"):
         correct_delta_commands(tmp_path, tmp_path / "targets.csv", out=tmp_path / "x.csv", columns=cols,
                                fit_targets=tmp_path / "train.csv")

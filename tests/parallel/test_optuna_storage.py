@@ -28,7 +28,7 @@ while not (folder / "go").exists() and time.time() - t0 < 120:
 rng = np.random.default_rng(0)
 q = rng.uniform(-1, 1, (120, 3)); y = np.sin(q[:, 0]) + 0.3 * q[:, 1]
 r = optuna_tune(q, y, n_trials=int(sys.argv[3]), trials_per_generation=2, depth=(1, 2), width=(2, 6),
-                config=TrainConfig(epochs=40, batch_size=None), seed=int(sys.argv[2]), storage=sys.argv[1],
+                config=TrainConfig(epochs=200, batch_size=None), seed=int(sys.argv[2]), storage=sys.argv[1],
                 study_name="shared")
 print(json.dumps([t["trial_number"] for t in r.trials if t["here"]]))
 """
@@ -42,6 +42,9 @@ def _data():
 
 def test_two_processes_share_one_sqlite_study(tmp_path):
     url = f"sqlite:///{tmp_path / 'study.db'}"
+    # the study exists before either process starts: neither loses time retrying a race to create the tables
+    # (a process that did could find the study full when it joined; the race itself is retried, see _open_study)
+    optuna.create_study(direction="minimize", storage=url, study_name="shared")
     procs = [subprocess.Popen([sys.executable, "-c", _WORKER, url, str(seed), "10", str(tmp_path)],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for seed in (1, 2)]
     t0 = time.time()
