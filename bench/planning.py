@@ -109,6 +109,12 @@ def run_robot(name: str, seeds: int, n_candidates: int, quick: bool, log) -> dic
                          "plan_time_s": t_plan})
             log(f"{name} seed {s} planned N={n:3d}: held-out {r['rmse']:.4f} mm, model {r['model_error']:.4f} mm "
                 f"(plan {t_plan:.1f} s)")
+        for n in grid:  # I-optimality: the same candidates (same seed), trace(M A^-1) minimised
+            pl = plan_poses(twin.nominal, n, n_candidates=n_candidates, criterion="I", margin=MARGIN, seed=base + 3,
+                            n_random=0)
+            r = _fit_score(twin, pl.q, base + 100 + n, qt, yt, ytrue)
+            runs.append({"seed": s, "poses": "planned_I", "n": n, **r, "noise_floor": floor,
+                         "rms_gain": pl.values["rms_gain"], "D": pl.values["D"], "O1": pl.values["O1"]})
         for n in rgrid:
             q = sample_joints(twin.nominal, n, margin=MARGIN, seed=base + 5000 + n)
             r = _fit_score(twin, q, base + 200 + n, qt, yt, ytrue)
@@ -124,7 +130,7 @@ def run_robot(name: str, seeds: int, n_candidates: int, quick: bool, log) -> dic
     rows = []
     floor = float(np.mean([r["noise_floor"] for r in runs if r["poses"] == "random" and r["n"] == rgrid[0]]))
     agg = {}
-    for kind, g in (("planned", grid), ("random", rgrid)):
+    for kind, g in (("planned", grid), ("planned_I", grid), ("random", rgrid)):
         for n in g:
             sel = [r for r in runs if r["poses"] == kind and r["n"] == n]
             agg[(kind, n)] = {k: (float(np.mean([r[k] for r in sel])), float(np.std([r[k] for r in sel])))
@@ -152,18 +158,29 @@ def run_robot(name: str, seeds: int, n_candidates: int, quick: bool, log) -> dic
             row["planned / floor"] = None
         row["random / floor"] = agg[("random", n)]["rmse"][0] / floor
         rows.append(row)
+    i_rows = []
+    for n in grid:
+        d, i = agg[("planned", n)], agg[("planned_I", n)]
+        i_rows.append({"N": n, "D held-out": d["rmse"][0], "I held-out": i["rmse"][0], "I sd": i["rmse"][1],
+                       "D model error": d["model_error"][0], "I model error": i["model_error"][0],
+                       "D rms_gain": d["rms_gain"][0], "I rms_gain": i["rms_gain"][0],
+                       "random at 2N": agg[("random", 2 * n)]["rmse"][0],
+                       "I <= random at 2N": bool(i["rmse"][0] <= agg[("random", 2 * n)]["rmse"][0]),
+                       "I equiv. N / N": _n_equivalent(rgrid, r_rand, i["rmse"][0]) / n})
     at2p = next(r for r in rows if r["N"] == 2 * p)
     planned_rows = [r for r in rows if r["N"] in grid]
     return {"robot": name, "label": LABELS[name], "n_parameters": p, "parameters": probe.parameters,
             "fixed": probe.fixed, "grid_planned": grid, "grid_random": rgrid, "noise_floor_mm": floor,
             "leverage_bound": {"mean": float(np.mean(bounds)), "per_seed": bounds},
-            "rows": rows, "runs": runs,
+            "rows": rows, "i_rows": i_rows, "runs": runs,
             "checks": {
                 "planned_at_N_le_random_at_2N": [r["planned <= random at 2N"] for r in planned_rows],
                 "random_equivalent_ratio": [r["random-equivalent N / N"] for r in planned_rows],
                 "random_equivalent_ratio_model_error": [r["same, on the model error"] for r in planned_rows],
                 "random_equivalent_ratio_first_order": [r["same, first order"] for r in planned_rows],
                 "two_x_target_met": all(r["planned <= random at 2N"] for r in planned_rows),
+                "i_planned_at_N_le_random_at_2N": [r["I <= random at 2N"] for r in i_rows],
+                "i_random_equivalent_ratio": [r["I equiv. N / N"] for r in i_rows],
                 "planned_at_2p_over_floor": at2p["planned / floor"],
                 "random_at_2p_over_floor": at2p["random / floor"],
                 "within_1_2_noise_floor_met": bool(at2p["planned / floor"] <= 1.2)}}
@@ -294,7 +311,13 @@ def write_doc(res: dict) -> str:
               f"{'met' if c['within_1_2_noise_floor_met'] else 'missed'}**.",
               f"- largest candidate leverage / p: {rr['leverage_bound']['mean']:.2f} (mean over seeds), the most "
               "an N-pose selection from these candidates can be worth in ideal random poses (first order; see "
-              "below).", ""]
+              "below).", "",
+              "I-optimal poses (`criterion='I'`: `trace(M A^-1)`, the first-order mean squared model error over the "
+              "candidates, minimised; same candidates, same twins) against the D-optimal ones above:", "",
+              markdown_table(rr["i_rows"], floatfmt=".4f"), "",
+              f"- I-optimal at N against random at 2N: {sum(c['i_planned_at_N_le_random_at_2N'])} of "
+              f"{len(c['i_planned_at_N_le_random_at_2N'])} N reach it; random-equivalent N / N: "
+              f"{_fmt_ratios(c['i_random_equivalent_ratio'])}.", ""]
     L += [f"## Timing: 50 poses out of {cfg['candidates']} candidates", "",
           markdown_table([{k: v for k, v in t.items() if k not in ("times_s",)} for t in res["timing"]],
                          ["robot", "criterion", "n", "candidates", "best_s", "median_s", "under_10_s", "sweeps",

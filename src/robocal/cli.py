@@ -736,6 +736,7 @@ def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), 
 class PlanCriterion(str, Enum):
     D = "D"
     O1 = "O1"
+    I = "I"  # noqa: E741 - the criterion's name
 
 
 def _floats(text: Optional[str], count: int, option: str, example: str) -> Optional[list]:
@@ -756,7 +757,7 @@ def plan(
     n: int = typer.Option(..., "--n", help="Number of poses to choose (at least the identifiable parameters / values per pose)."),
     candidates: int = typer.Option(5000, "--candidates", min=1, help="Candidate configurations drawn in the joint limits (Latin hypercube; the Delta: in its workspace)."),
     measurement: Measurement = typer.Option(Measurement.position, help="What will be measured: position (tracker), base_position, pose or distance (needs --instrument, the wire's fixed point)."),
-    criterion: PlanCriterion = typer.Option(PlanCriterion.D, help="D: maximise log det of the scaled information matrix; O1: its smallest singular value."),
+    criterion: PlanCriterion = typer.Option(PlanCriterion.D, help="D: maximise log det of the scaled information matrix; O1: its smallest singular value; I: minimise the first-order mean squared model error over the candidates (rms_gain)."),
     box: Optional[str] = typer.Option(None, help="Keep candidates whose nominal tool point lies in X0,Y0,Z0,X1,Y1,Z1 (mm, robot frame)."),
     instrument: Optional[str] = typer.Option(None, help="Instrument position X,Y,Z (mm, robot frame): with --range and --fov, what it can see; for distance the wire's fixed point."),
     range_mm: Optional[str] = typer.Option(None, "--range", help="Instrument distance range MIN,MAX (mm); needs --instrument."),

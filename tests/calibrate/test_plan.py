@@ -196,3 +196,27 @@ def test_write_plan_delta_columns(tmp_path):
     vals = np.loadtxt(csv, delimiter=",", skiprows=1)
     np.testing.assert_allclose(np.deg2rad(vals[:, :3]), pl.q)
     assert json.loads(js.read_text())["parameters"] == pl.parameters
+
+
+def test_i_optimal_plan_minimises_the_first_order_model_error():
+    """criterion='I' minimises rms_gain (trace(M A^-1)): lower than D's plan and than every random draw, its
+    exchange never raises it, and its Woodbury gains equal a direct numpy trace of each augmented matrix."""
+    from robocal.calibrate.plan import _i_gains
+
+    pl = plan_poses(IRB, 16, n_candidates=NC, criterion="I", seed=0)
+    d = plan_poses(IRB, 16, n_candidates=NC, criterion="D", seed=0)
+    assert pl.criterion == "I" and pl.values["rms_gain"] < d.values["rms_gain"]
+    assert pl.values["rms_gain"] <= pl.greedy_values["rms_gain"] + 1e-12
+    assert np.all(np.diff(pl.history) <= 1e-12)  # rms_gain after each sweep, non-increasing
+    rng = np.random.default_rng(2)
+    rand = [pl.criteria(pl.candidates[rng.choice(NC, 16, replace=False)])["rms_gain"] for _ in range(30)]
+    assert pl.values["rms_gain"] < min(rand)
+    # the gains against a direct computation, on the plan's own scaled rows
+    G = pl.rows(pl.candidates[pl.feasible])
+    M = pl.candidate_information
+    A = np.einsum("ckp,ckq->pq", G[pl.index[:10]], G[pl.index[:10]])
+    Ainv = np.linalg.inv(A)
+    g = _i_gains(np.ascontiguousarray(G.transpose(1, 0, 2)), Ainv, M)
+    for c in (0, 7, 123):
+        direct = np.trace(M @ Ainv) - np.trace(M @ np.linalg.inv(A + G[c].T @ G[c]))
+        assert g[c] == pytest.approx(direct, rel=1e-8)

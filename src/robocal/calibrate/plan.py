@@ -23,7 +23,11 @@ measurement model and the parameter set the calibrator would identify:
 * **criteria** of the chosen scaled rows ``J`` (``n k`` by ``p``): ``"D"``,
   ``log det(J^T J)`` (D-optimality), and ``"O1"``, the smallest singular value
   of ``J`` (the weakest direction in parameter space; Borm and Menq call the
-  minimum singular value O3, the issue and this module O1);
+  minimum singular value O3, the issue and this module O1), and ``"I"``,
+  ``trace(M A^-1)`` minimised (I-optimality: ``rms_gain`` squared, the
+  first-order mean squared model error over the candidate poses; its greedy
+  and exchange gains come from the Woodbury identity, for every candidate at
+  once, like D's);
 * **algorithm**: a greedy start (add the candidate that most increases the
   criterion; for D the gain of pose i is ``log det(I_k + J_i A^-1 J_i^T)`` by
   the matrix determinant lemma, for every candidate at once with numpy), then
@@ -38,9 +42,10 @@ measurement model and the parameter set the calibrator would identify:
 error over the candidate poses per mm of measurement noise; ``bench/planning.py``
 checks it against calibrations of digital twins and compares planned with
 random poses (docs/results/planning.md: against Latin-hypercube poses from the
-same joint space as the held-out ones, planned poses are worth about 1.1 to 1.5
-times as many random ones, largest near the minimum number of poses, and no
-selection from the candidates can be worth more than ``max leverage / p`` times).
+same joint space as the held-out ones, planned poses are worth about 1.0 to 1.7
+times as many random ones, largest near the minimum number of poses (I-optimal
+1.74x, D-optimal 1.63x at the IRB 120's minimum of 11), and no selection from
+the candidates can be worth more than ``max leverage / p`` times to first order).
 
 Units: mm and radians inside; :func:`write_plan` writes revolute joints in
 degrees (as :func:`robocal.simulate.simulate_dataset` does).
@@ -60,8 +65,9 @@ from ..validation import check_2d, check_finite, check_seed
 
 __all__ = ["plan_poses", "PosePlan", "Instrument", "write_plan", "pose_criteria", "CRITERIA"]
 
-#: the observability criteria :func:`plan_poses` maximises
-CRITERIA = ("D", "O1")
+#: the criteria :func:`plan_poses` optimises: D-optimality, the smallest singular value, and I-optimality (the
+#: first-order mean squared model error over the candidate poses, ``rms_gain`` squared, minimised)
+CRITERIA = ("D", "O1", "I")
 
 #: Tikhonov term (scaled units: one random pose adds about 1 per diagonal entry) that makes the
 #: information matrix of fewer poses than parameters invertible during the greedy start
@@ -166,8 +172,8 @@ class PosePlan:
         Rows of ``candidates`` chosen.
     positions : ndarray, shape (n, 3)
         Nominal tool (platform) points of the chosen poses in the robot's frame, mm.
-    criterion : {"D", "O1"}
-        The criterion maximised.
+    criterion : {"D", "O1", "I"}
+        The criterion optimised.
     values : dict
         Criteria of the chosen poses: ``"D"`` (log det of the scaled
         information matrix), ``"O1"`` (smallest singular value of the scaled
@@ -554,6 +560,22 @@ def _d_gains(Gt: np.ndarray, Ainv: np.ndarray) -> np.ndarray:
     return np.linalg.slogdet(np.moveaxis(Q, 2, 0))[1]
 
 
+def _i_gains(Gt: np.ndarray, Ainv: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Decrease of ``trace(M A^-1)`` when candidate i is added, for every candidate (Woodbury):
+    ``trace(S_i^-1 B_i M B_i^T)`` with ``B_i = G_i A^-1`` and ``S_i = I_k + B_i G_i^T``; (C,)."""
+    k, C, p = Gt.shape
+    B = (Gt.reshape(k * C, p) @ Ainv).reshape(k, C, p)
+    BM = (B.reshape(k * C, p) @ M).reshape(k, C, p)
+    S = np.empty((C, k, k))
+    W = np.empty((C, k, k))
+    for a in range(k):
+        for b in range(k):
+            S[:, a, b] = np.einsum("cp,cp->c", B[a], Gt[b])
+            W[:, a, b] = np.einsum("cp,cp->c", BM[a], B[b])
+        S[:, a, a] += 1.0
+    return np.einsum("cii->c", np.linalg.solve(S, W))
+
+
 def _logdet_inv(A: np.ndarray) -> tuple[float, np.ndarray]:
     """log det and inverse of a symmetric positive definite matrix (Cholesky)."""
     L = np.linalg.cholesky(A)
@@ -603,7 +625,7 @@ def _lmin(A) -> float:
     return float(np.linalg.eigvalsh(A)[0])
 
 
-def _greedy(G, n, criterion, K):
+def _greedy(G, n, criterion, K, M=None):
     C, k, p = G.shape
     Gt = np.ascontiguousarray(G.transpose(1, 0, 2))
     chosen: list[int] = []
@@ -612,9 +634,9 @@ def _greedy(G, n, criterion, K):
     n_rank = int(np.ceil(p / k))
     for t in range(n):
         use_d = criterion == "D" or t < n_rank or _lmin(A) <= 1e-9 * max(np.trace(A) / p, 1e-300)
-        if use_d:
+        if use_d or criterion == "I":
             _, Ainv = _logdet_inv(A)
-            g = _d_gains(Gt, Ainv)
+            g = _d_gains(Gt, Ainv) if use_d else _i_gains(Gt, Ainv, M)
             g[~avail] = -np.inf
             j = int(np.argmax(g))
         else:
@@ -625,7 +647,7 @@ def _greedy(G, n, criterion, K):
     return chosen
 
 
-def _exchange(G, chosen, criterion, K, max_sweeps, tol=1e-7):
+def _exchange(G, chosen, criterion, K, max_sweeps, tol=1e-7, M=None):
     """Sequential exchange: each chosen pose in turn is swapped for the best candidate if that improves."""
     C, k, p = G.shape
     Gt = np.ascontiguousarray(G.transpose(1, 0, 2))
@@ -633,7 +655,7 @@ def _exchange(G, chosen, criterion, K, max_sweeps, tol=1e-7):
     avail = np.ones(C, bool)
     avail[chosen] = False
     A = _EPS * np.eye(p) + _info(G, chosen)
-    cur = _logdet_inv(A)[0] if criterion == "D" else _lmin(A)
+    cur = _value(A, criterion, M)
     hist = [cur]
     swaps = 0
     sweeps = 0
@@ -643,16 +665,20 @@ def _exchange(G, chosen, criterion, K, max_sweeps, tol=1e-7):
         for t in range(len(chosen)):
             i = chosen[t]
             Am = A - G[i].T @ G[i]
-            if criterion == "D":
+            if criterion in ("D", "I"):
                 try:
                     ldm, Aminv = _logdet_inv(Am)
                 except np.linalg.LinAlgError:  # numerically singular without pose i: nothing safe to compare
                     continue
-                g = _d_gains(Gt, Aminv)
+                g = _d_gains(Gt, Aminv) if criterion == "D" else _i_gains(Gt, Aminv, M)
                 g[~avail] = -np.inf
                 j = int(np.argmax(g))
-                new = ldm + float(g[j])
-                better = new > cur + tol * max(1.0, abs(cur))
+                if criterion == "D":
+                    new = ldm + float(g[j])
+                    better = new > cur + tol * max(1.0, abs(cur))
+                else:  # trace(M A^-1), lower is better
+                    new = float(np.sum(Aminv * M)) - float(g[j])
+                    better = new < cur - tol * max(1.0, abs(cur))
             else:
                 j, new = _best_o1(G, Am, _shortlist(G, Gt, Am, avail, K))
                 better = new > cur * (1.0 + tol) + 1e-15
@@ -661,13 +687,22 @@ def _exchange(G, chosen, criterion, K, max_sweeps, tol=1e-7):
                 avail[i], avail[j] = True, False
                 A = Am + G[j].T @ G[j]
                 A = 0.5 * (A + A.T)
-                cur = _logdet_inv(A)[0] if criterion == "D" else _lmin(A)
+                cur = _value(A, criterion, M)
                 swaps += 1
                 changed = True
         hist.append(cur)
         if not changed:
             break
     return chosen, swaps, sweeps, hist
+
+
+def _value(A, criterion, M=None) -> float:
+    """The exchange's running value: log det A (D), smallest eigenvalue (O1), trace(M A^-1) (I)."""
+    if criterion == "D":
+        return _logdet_inv(A)[0]
+    if criterion == "I":
+        return float(np.sum(_logdet_inv(A)[1] * M))
+    return _lmin(A)
 
 
 def _check_box(box) -> np.ndarray | None:
@@ -715,9 +750,13 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
     measurement : str or Measurement, optional
         Measurement model (``"position"``, ``"distance"``, ``"base_position"``,
         ``"pose"``, ``"markers"``). Default: the calibrator's, ``"position"`` for a robot.
-    criterion : {"D", "O1"}
+    criterion : {"D", "O1", "I"}
         ``"D"``: maximise ``log det(J^T J)`` of the column-scaled Jacobian;
-        ``"O1"``: maximise its smallest singular value.
+        ``"O1"``: maximise its smallest singular value; ``"I"``: minimise
+        ``trace(M (J^T J)^-1)`` (``rms_gain`` squared: the first-order mean
+        squared model error over the candidate poses per unit noise, M the
+        mean information of one candidate), the criterion for accuracy over
+        the candidates' workspace rather than for the parameters.
     box : array_like, shape (2, 3), optional
         ``((x0, y0, z0), (x1, y1, z1))``: keep candidates whose nominal tool
         point (robot frame, mm) lies inside.
@@ -771,7 +810,7 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     n = _int(n, "n (poses to plan)", 1)
     if criterion not in CRITERIA:
         raise ParameterError(f"criterion must be one of {', '.join(CRITERIA)} (D-optimality, minimum singular "
-                             f"value); got {criterion!r}.")
+                             f"value, I-optimality); got {criterion!r}.")
     _int(max_sweeps, "max_sweeps", 0)
     K = _int(shortlist, "shortlist", 1)
     n_random = _int(n_random, "n_random", 0)
@@ -835,15 +874,17 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     G = np.ascontiguousarray(J / scale)
     Mc = _info(G, np.arange(nf)) / nf
     # ---- greedy start, exchange refinement
-    chosen = _greedy(G, n, criterion, K)
+    chosen = _greedy(G, n, criterion, K, Mc)
     greedy_values = _criteria_of(_info(G, chosen), Mc)
-    swaps, sweeps, hist = 0, 0, [greedy_values["D"] if criterion == "D" else greedy_values["O1"] ** 2]
+    swaps, sweeps = 0, 0
+    hist = [{"D": greedy_values["D"], "O1": greedy_values["O1"] ** 2,
+             "I": greedy_values["rms_gain"] ** 2}[criterion]]
     if exchange and max_sweeps > 0:
-        chosen, swaps, sweeps, hist = _exchange(G, chosen, criterion, K, max_sweeps)
+        chosen, swaps, sweeps, hist = _exchange(G, chosen, criterion, K, max_sweeps, M=Mc)
     A = _info(G, chosen)
     values = _criteria_of(A, Mc)
-    if criterion == "O1":
-        hist = [float(np.sqrt(max(h, 0.0))) for h in hist]
+    if criterion in ("O1", "I"):
+        hist = [float(np.sqrt(max(h, 0.0))) for h in hist]  # O1: singular value; I: rms_gain
     # ---- random comparison
     rand = {}
     if n_random:
