@@ -39,9 +39,9 @@ def test_exchange_improves_greedy_and_beats_random(irb_plans, crit):
 
 
 def test_same_seed_same_plan_other_seed_other_candidates():
-    a = plan_poses(IRB, 10, n_candidates=300, seed=3)
-    b = plan_poses(IRB, 10, n_candidates=300, seed=3)
-    c = plan_poses(IRB, 10, n_candidates=300, seed=4)
+    a = plan_poses(IRB, 12, n_candidates=300, seed=3)
+    b = plan_poses(IRB, 12, n_candidates=300, seed=3)
+    c = plan_poses(IRB, 12, n_candidates=300, seed=4)
     np.testing.assert_array_equal(a.q, b.q)
     assert a.values == b.values and a.random_values == b.random_values
     assert not np.allclose(a.candidates, c.candidates)
@@ -134,9 +134,16 @@ def test_fewer_candidates_than_n():
 
 
 def test_n_below_the_identifiable_minimum_says_the_minimum():
-    with pytest.raises(DataError, match=r"24 identifiable parameters .*plan at least 8 poses"):
-        plan_poses(IRB, 7, n_candidates=300)
-    plan_poses(IRB, 8, n_candidates=300)  # the minimum itself works
+    """The minimum is what GeometricCalibrator.fit takes: one position value per tested parameter (33 for the
+    IRB 120 with a tracker: 24 identifiable, 9 fixed by its test), so a plan of the minimum can be calibrated."""
+    with pytest.raises(DataError, match=r"24 identifiable parameters .*33 candidate parameters.*plan at least 11 poses"):
+        plan_poses(IRB, 10, n_candidates=300)
+    pl = plan_poses(IRB, 11, n_candidates=300)  # the minimum itself works, and calibrates
+    from robocal.simulate import make_twin
+
+    tw = make_twin("abb_irb120", seed=0)
+    with pytest.warns(IdentifiabilityWarning):
+        GeometricCalibrator(tw.nominal, measurement="position").fit(pl.q, tw.measure(pl.q, seed=1))
 
 
 def test_no_candidate_satisfies_the_constraints():
@@ -185,7 +192,7 @@ def test_cli_writes_a_file_the_data_readers_accept(tmp_path):
     assert rec["min_poses"] == 8 and rec["n_parameters"] == 24
     # too few poses: one red line naming the minimum, exit code 2
     r = CliRunner().invoke(app, ["plan", "--n", "3", "--candidates", "200", "--out", str(tmp_path / "x.csv")])
-    assert r.exit_code == 2 and "plan at least 8 poses" in r.output
+    assert r.exit_code == 2 and "plan at least 11 poses" in r.output
 
 
 def test_write_plan_delta_columns(tmp_path):

@@ -443,6 +443,7 @@ class _SerialModel:
         kept, fixed, _merged, _cond = self.cal._identifiability(J.reshape(M * self.n_values, -1), self.cand,
                                                                  self.all_names, self.rgroups)
         self.cols = np.asarray(kept, int)
+        self.n_tested = len(self.cand)  # GeometricCalibrator.fit wants one value per tested parameter
         return [self.all_names[i] for i in kept], [self.all_names[i] for i in fixed]
 
     def rows(self, q) -> np.ndarray:
@@ -862,11 +863,14 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     if p == 0:
         raise DataError("no parameter is identifiable from these candidates; check the measurement and identify "
                         "settings.")
-    n_min = int(np.ceil(p / k))
+    n_tested = max(p, int(getattr(model, "n_tested", p)))
+    n_min = int(np.ceil(n_tested / k))
     if n < n_min:
+        why = "" if n_tested == p else (f"; the calibrator tests all {n_tested} candidate parameters before fixing "
+                                        f"the {n_tested - p} unidentifiable ones, so its fit needs {n_tested} values")
         raise DataError(f"n={n} poses give {n * k} values for {p} identifiable parameters ({model.kind_name} "
-                        f"measurement, {k} values per pose); plan at least {n_min} poses (several times that is "
-                        "advisable), or identify fewer parameters.")
+                        f"measurement, {k} values per pose{why}); plan at least {n_min} poses (several times that "
+                        "is advisable), or identify fewer parameters.")
     J = model.rows(Qf)
     scale = np.sqrt(np.mean(np.sum(J**2, axis=1), axis=0))
     scale = np.where(scale > 0, scale, 1.0)
