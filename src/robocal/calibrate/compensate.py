@@ -739,9 +739,7 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         ModelFileError
             The file is missing, corrupt, not a robocal compensator or of another format version.
         """
-        import torch
-
-        from ..nn import Standardizer, TrainedNet, build_model
+        from ..nn import TrainedNet
 
         payload = _read_payload(path)
         meta = _parse_meta(payload, path)
@@ -767,15 +765,11 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                 est.hyperparameters_ = meta["hyperparameters"]
                 est.history_ = meta.get("history", {})
             else:
-                cfg = dict(meta["net_config"])
-                kind = cfg.pop("kind")
-                model = build_model(kind, cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
-                model.to(getattr(torch, meta.get("net_dtype", "float64")))
-                model.load_state_dict(payload["state_dict"])
-                model.eval()
                 hist = meta.get("history", {})
-                est.model_ = TrainedNet(model, Standardizer.from_dict(meta["x_scaler"]),
-                                        Standardizer.from_dict(meta["y_scaler"]), hist)
+                est.model_ = TrainedNet.from_payload({"config": meta["net_config"],
+                                                      "dtype": meta.get("net_dtype", "float64"),
+                                                      "state": payload["state_dict"], "x_scaler": meta["x_scaler"],
+                                                      "y_scaler": meta["y_scaler"], "history": hist})
                 est.hyperparameters_ = meta["hyperparameters"]
                 est.history_ = hist
         except ModelFileError:

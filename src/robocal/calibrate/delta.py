@@ -1070,8 +1070,7 @@ class DeltaCompensator(BaseEstimator):
             The file is missing, corrupt, not a DeltaCompensator file, of another format version,
             or its content does not match its header (the message names the file).
         """
-        from ..nn import Standardizer, TrainedNet, build_model
-        from ..nn.train import torch_dtype
+        from ..nn import TrainedNet
         from .compensate import _read_payload
 
         path = Path(path)
@@ -1086,13 +1085,9 @@ class DeltaCompensator(BaseEstimator):
             params["calibrator"] = None if cal is None else DeltaCalibrator.from_dict(
                 cal, source=f"the calibrator in model file {path}")
             est = cls(**params)
-            cfg = dict(meta["net_config"])
-            model = build_model(cfg.pop("kind"), cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
-            model.to(torch_dtype(meta["net_dtype"]))
-            model.load_state_dict(payload["state_dict"])
-            model.eval()
-            est.net_ = TrainedNet(model, Standardizer.from_dict(meta["x_scaler"]),
-                                  Standardizer.from_dict(meta["y_scaler"]), meta["history"])
+            est.net_ = TrainedNet.from_payload({"config": meta["net_config"], "dtype": meta["net_dtype"],
+                                                "state": payload["state_dict"], "x_scaler": meta["x_scaler"],
+                                                "y_scaler": meta["y_scaler"], "history": meta["history"]})
             est.history_ = meta["history"]
             est.train_targets_ = payload["train_targets"].numpy().astype(float)
             est.train_corrections_ = payload["train_corrections"].numpy().astype(float)

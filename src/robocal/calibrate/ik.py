@@ -397,8 +397,7 @@ class LearnedIK(RegressorMixin, BaseEstimator):
         ModelFileError
             Missing, corrupt, not a LearnedIK file, or another format version.
         """
-        from ..nn import Standardizer, TrainedNet, build_model
-        from ..nn.train import torch_dtype
+        from ..nn import TrainedNet
         from .compensate import _read_payload
 
         path = Path(path)
@@ -415,16 +414,12 @@ class LearnedIK(RegressorMixin, BaseEstimator):
                 if isinstance(hp.get("hidden"), list):
                     hp["hidden"] = tuple(hp["hidden"])
             obj = cls(**hp)
-            cfg = dict(meta["net_config"])
-            model = build_model(cfg.pop("kind"), cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
-            model.to(torch_dtype(meta["net_dtype"]))
-            model.load_state_dict(payload["state_dict"])
+            obj.net_ = TrainedNet.from_payload({"config": meta["net_config"], "dtype": meta["net_dtype"],
+                                                "state": payload["state_dict"], "x_scaler": meta["x_scaler"],
+                                                "y_scaler": meta["y_scaler"], "history": meta.get("history", {})})
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
             raise ModelFileError(f"model file {path} is damaged ({type(exc).__name__}: {exc}); re-fit and save "
                                  "the model again.") from None
-        model.eval()
-        obj.net_ = TrainedNet(model, Standardizer.from_dict(meta["x_scaler"]), Standardizer.from_dict(meta["y_scaler"]),
-                              meta.get("history", {}))
         obj.init_info_ = obj.net_.history.get("init")
         obj.n_features_in_ = int(meta["n_features_in"])
         obj.n_joints_ = int(meta["n_joints"])

@@ -205,14 +205,16 @@ class TrainedNet:
 
     @classmethod
     def from_payload(cls, payload: dict) -> "TrainedNet":
-        """The network :meth:`to_payload` described (same weights bit for bit, eval mode)."""
+        """The network :meth:`to_payload` described (same weights bit for bit, eval mode); ``state`` may hold
+        numpy arrays or torch tensors (the model files' ``state_dict``)."""
         from .models import build_model
 
         cfg = dict(payload["config"])
         kind = cfg.pop("kind")
         model = build_model(kind, cfg.pop("n_in"), cfg.pop("n_out"), **cfg)
         model.to(torch_dtype(payload["dtype"]))
-        model.load_state_dict({k: torch.as_tensor(np.asarray(v)) for k, v in payload["state"].items()})
+        model.load_state_dict({k: v if isinstance(v, torch.Tensor) else torch.as_tensor(np.asarray(v))
+                               for k, v in payload["state"].items()})
         model.eval()
         return cls(model, Standardizer.from_dict(payload["x_scaler"]), Standardizer.from_dict(payload["y_scaler"]),
                    dict(payload["history"]))
