@@ -41,3 +41,22 @@ def test_compliance_fit_reads_the_catalog_robots_inertials_without_link_masses()
     with pytest.raises(DataError, match="link masses"):  # without them on the robot, they are asked for
         GeometricCalibrator(irb.replace(inertials=None), measurement="position", compliance=True,
                             payload_kg=3.0).fit(q, y)
+
+
+def test_ur10_catalog_inertials_serve_a_compliance_fit():
+    """ur10 carries the ur_description link masses (7.778, 12.93, 3.87, 1.96, 1.96, 0.202 kg) at the DH segment
+    middles: a twin built with those masses and a 10 kg payload is fitted to its noise by compliance=True alone."""
+    ur = get("ur10")
+    assert ur.inertials is not None
+    masses = [7.778, 12.93, 3.87, 1.96, 1.96, 0.202]
+    tw = make_twin(ur, compliance=2e-6, payload_kg=10.0, link_mass_kg=masses, seed=0)
+    q = sample_joints(ur, 300, seed=11, margin=0.05)
+    qt = sample_joints(ur, 300, seed=31, margin=0.05)
+    yt, noise = tw.measure(qt, seed=41, return_noise=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        cal = GeometricCalibrator(ur, measurement="position", compliance=True, payload_kg=10.0).fit(
+            q, tw.measure(q, seed=21))
+    assert _rmse(yt - cal.predict(qt)) < 1.2 * _rmse(noise)
+    for j in (2, 3):  # 2e-6 rad / (N m) = 2 urad / (N m) on the shoulder and elbow, which carry the arm
+        assert cal.physical_[f"compliance_j{j}"] == pytest.approx(2.0, rel=0.15), cal.physical_

@@ -205,6 +205,10 @@ def ur10() -> SerialRobot:
     DH (mm, deg): d = (127.3, 0, 0, 163.941, 115.7, 92.2),
     a = (0, -612, -572.3, 0, 0, 0), alpha = (90, 0, 0, 90, -90, 0), theta
     offsets all 0. Joint limits +/-360 deg on every joint.
+
+    Link inertials: masses 7.778, 12.93, 3.87, 1.96, 1.96, 0.202 kg (shoulder, upper arm, forearm, wrists 1-3:
+    the values of the ROS-Industrial ``ur_description`` UR10 model), each centre of mass at the middle of its
+    DH segment (:func:`segment_middles`, an approximation).
     """
     dh = _dh_table([0] * 6, [127.3, 0, 0, 163.941, 115.7, 92.2], [0, -612, -572.3, 0, 0, 0], [90, 0, 0, 90, -90, 0])
     lim = np.deg2rad([[-360, 360]] * 6)
@@ -214,8 +218,11 @@ def ur10() -> SerialRobot:
         convention="dh",
         joint_types="RRRRRR",
         limits=lim,
-        description="Universal Robots UR10 collaborative 6R, 10 kg, 1300 mm reach",
-        source="Universal Robots published nominal DH parameters (UR10)",
+        description="Universal Robots UR10 collaborative 6R, 10 kg, 1300 mm reach; link masses 7.778, 12.93, 3.87, "
+                    "1.96, 1.96, 0.202 kg with centres of mass at the DH segment middles",
+        source="Universal Robots published nominal DH parameters (UR10); link masses of the ROS-Industrial "
+               "ur_description UR10 model, centres at segment middles (an approximation)",
+        inertials=segment_middles(dh, [7.778, 12.93, 3.87, 1.96, 1.96, 0.202]),
     )
 
 
