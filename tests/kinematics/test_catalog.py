@@ -145,9 +145,9 @@ def test_catalog_inertials_are_the_stated_masses_at_segment_middles(name):
     np.testing.assert_allclose(T2[:3, :3] @ r.inertials[1, 1:] + T2[:3, 3], mid, atol=1e-9)
 
 
-def test_irb120_arm_weighs_25_kg_and_ur10_and_delta_carry_no_inertials():
+def test_irb120_arm_weighs_25_kg_ur10_carries_ur_description_masses_and_delta_none():
     assert robots.get("abb_irb120").inertials[:, 0].sum() == 25.0
-    assert robots.get("ur10").inertials is None
+    np.testing.assert_array_equal(robots.get("ur10").inertials[:, 0], [7.778, 12.93, 3.87, 1.96, 1.96, 0.202])
     assert getattr(robots.get("delta"), "inertials", None) is None
 
 

@@ -682,8 +682,8 @@ def test_chain_inertials_survive_errors_replace_dict_and_chain_robot():
     assert as_chain_robot(chain).inertials is chain.inertials
     old = {k: v for k, v in d.items() if k != "inertials"}  # written before inertials existed
     assert Chain.from_dict(old).inertials is None
-    assert "inertials" not in Chain.from_serial(robots.get("ur10")).to_dict()
-    assert ChainRobot(Chain.from_serial(robots.get("ur10"))).inertials is None
+    assert "inertials" not in Chain.from_serial(robots.get("ur10").replace(inertials=None)).to_dict()
+    assert ChainRobot(Chain.from_serial(robots.get("ur10").replace(inertials=None))).inertials is None
     sub = chain.replace(origins=chain.origins[:4], axes=chain.axes[:4], joint_types="RRRR", offsets=chain.offsets[:4],
                         limits=chain.limits[:4], joint_names=chain.joint_names[:4])
     np.testing.assert_array_equal(sub.inertials, chain.inertials[:4])

@@ -335,8 +335,9 @@ def test_dh_inertials_round_trip(tmp_path, fmt, length_unit):
     if length_unit == "m":  # the file holds metres: 1000x smaller numbers than the mm values
         assert f"{r.inertials[0, 1] / 1000.0:.6f}"[:7] in text
     # no inertials: no columns, no keys
-    plain = save_robot_file(catalog.get("ur10"), tmp_path / f"u.{fmt}", length_unit=length_unit)
-    assert "mass" not in plain.read_text() and load_robot_file(plain).inertials is None
+    plain = save_robot_file(catalog.get("ur10").replace(inertials=None), tmp_path / f"u.{fmt}", length_unit=length_unit)
+    text = plain.read_text()
+    assert "mass:" not in text and "mass,com_x" not in text and load_robot_file(plain).inertials is None
 
 
 def test_ets_inertials_round_trip(tmp_path):
@@ -345,7 +346,8 @@ def test_ets_inertials_round_trip(tmp_path):
         back = load_robot_file(save_robot_file(ch, tmp_path / f"c_{lu}.yaml", length_unit=lu))
         assert isinstance(back, Chain)
         np.testing.assert_allclose(back.inertials, ch.inertials, rtol=1e-15, atol=1e-12)
-    assert load_robot_file(save_robot_file(Chain.from_serial(catalog.get("ur10")), tmp_path / "u.yaml")).inertials is None
+    assert load_robot_file(save_robot_file(Chain.from_serial(catalog.get("ur10").replace(inertials=None)),
+                                       tmp_path / "u.yaml")).inertials is None
 
 
 _HEAD = "kind: dh\nname: two\nangle_unit: deg\nlength_unit: m\njoints:\n"

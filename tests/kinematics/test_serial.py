@@ -366,7 +366,7 @@ def _q_in(robot, M=50, seed=1):
 
 
 def test_inertials_default_none_stored_read_only_and_ignored_by_kinematics():
-    bare = robots.get("ur10")
+    bare = robots.get("ur10").replace(inertials=None)
     assert bare.inertials is None
     ine = _inertials(6)
     r = bare.replace(inertials=ine.tolist())
@@ -407,7 +407,7 @@ def test_inertials_survive_replace_param_vector_and_dict_round_trip():
     # a description written before inertials existed still loads, without them
     old = {k: v for k, v in r.to_dict().items() if k != "inertials"}
     assert SerialRobot.from_dict(old).inertials is None
-    assert "inertials" not in robots.get("ur10").to_dict()
+    assert "inertials" not in robots.get("ur10").replace(inertials=None).to_dict()
 
 
 def test_replace_with_fewer_dh_rows_keeps_the_sub_chains_links_and_more_rows_need_inertials():
