@@ -494,15 +494,14 @@ def _base_task(cfg, robot, twin, name, seed, eval_seed, T_tr, Y_base, Tt, qt, be
     return out
 
 
-def _draw_task(cfg, robot, twin, source, n, idx, seeds, data, keep_errors) -> dict:
-    """One draw of ``n`` target-load samples (pool indices ``idx``): the network from scratch, the fine-tuned
+def _draw_task(cfg, robot, twin, source, idx, seeds, data, keep_errors) -> dict:
+    """One draw of target-load samples (pool indices ``idx``): the network from scratch, the fine-tuned
     source, the physical model refitted on the base-load data plus the draw, and the hybrid on its residuals.
 
     ``seeds``: net, scratch noise, transfer noise, hybrid ELM, physics noise, hybrid noise. ``data``: the
     arrays the run shares (training, pool, held-out). Returns each row's statistics (and errors when
     ``keep_errors``)."""
     from ..errors import IdentifiabilityWarning
-    from ..nn import TrainedNet
 
     d = data
     B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
@@ -540,8 +539,6 @@ def _draw_task(cfg, robot, twin, source, n, idx, seeds, data, keep_errors) -> di
 
 def _strategy_task(cfg, robot, twin, source, idx, s1, noise_seeds, data) -> dict:
     """Seed 004's three fine-tuning strategies on one draw of ``strategy_n`` target-load samples."""
-    from ..nn import TrainedNet
-
     d = data
     src = TrainedNet.from_payload(source)
     Xs, Ys = d["X_hp"][idx], d["Y_heavy"][idx]
@@ -722,7 +719,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                 n_scr, n_tr = noise(), noise()
                 seeds = (s1, n_scr, n_tr, next(ps), next(ps), next(ps))
                 draw_tasks.append(Task(f"heavy/n={n}/repeat={r}", _draw_task,
-                                       (cfg, robot, twin, source_payload, n, idx, seeds, shared,
+                                       (cfg, robot, twin, source_payload, idx, seeds, shared,
                                         n == cfg.transfer_main and r == 0)))
         strategy_tasks = []
         for r in range(cfg.n_repeats):
