@@ -91,7 +91,8 @@ def test_split_generations_match_one_batch_and_any_map():
     assert split.best == one.best
 
     class ListMap:  # a stand-in executor: records the task keys
-        keys: list = []
+        def __init__(self):
+            self.keys = []
 
         def map(self, fn, arg_list, keys=None):
             self.keys.extend(keys)
