@@ -766,6 +766,10 @@ def plan(
     parameterization: Parameterization = typer.Option(Parameterization.auto, help="dh, chain or auto, as for `robocal calibrate`."),
     base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain."),
     tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain."),
+    compliance: bool = typer.Option(False, "--compliance", help="Plan for a joint geometric + compliance fit (`robocal calibrate --compliance`; link masses from the robot file); needs --payload-kg."),
+    backlash: bool = typer.Option(False, "--backlash", help="With --compliance: the fit also identifies each joint's backlash."),
+    payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Payload the poses will be measured with, kg (with --compliance)."),
+    target_payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Payload the model must predict, kg (with --compliance; default --payload-kg): use --criterion I to choose poses for predicting another load."),
     out: Path = typer.Option(Path("poses.csv"), help="CSV of the chosen poses (q1..qn in degrees); <stem>_plan.json beside it."),
     seed: int = typer.Option(0, min=0, help="Random seed (candidates, random comparison)."),
 ) -> None:
@@ -793,11 +797,17 @@ def plan(
             inst.update(direction=view[:3], half_angle_deg=view[3])
     _out_file(out)
     r = catalog.get(robot, base_link=base_link, tip_link=tip_link)
+    if backlash and not compliance:
+        raise typer.BadParameter("--backlash models the settling under gravity torque: add --compliance")
+    if (payload_kg is not None or target_payload_kg is not None) and not compliance:
+        raise typer.BadParameter("--payload-kg and --target-payload-kg plan for a compliance model: add --compliance")
     target = r if type(r).__name__ == "DeltaRobot" else GeometricCalibrator(
-        r, measurement=measurement.value, parameterization=parameterization.value)
+        r, measurement=measurement.value, parameterization=parameterization.value, compliance=compliance,
+        backlash=backlash)
     res = plan_poses(target, n, n_candidates=candidates, criterion=criterion.value,
                      measurement=measurement.value if target is r else None,
-                     box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin, seed=seed)
+                     box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin,
+                     payload_kg=payload_kg, target_payload_kg=target_payload_kg, seed=seed)
     files = write_plan(res, out)
     rows = [{"poses": f"planned ({criterion.value})", **res.values},
             {"poses": "greedy only", **res.greedy_values},

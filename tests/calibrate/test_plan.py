@@ -227,3 +227,85 @@ def test_i_optimal_plan_minimises_the_first_order_model_error():
     for c in (0, 7, 123):
         direct = np.trace(M @ Ainv) - np.trace(M @ np.linalg.inv(A + G[c].T @ G[c]))
         assert g[c] == pytest.approx(direct, rel=1e-8)
+
+
+# ---------------------------------------------------------------- physics: compliance under a payload
+@pytest.fixture(scope="module")
+def compliance_plans():
+    cal = GeometricCalibrator(IRB, measurement="position", compliance=True)
+    cand = sample_joints(IRB, 800, seed=3)
+    kw = dict(candidates=cand, criterion="I", payload_kg=1.0, seed=0)
+    return cal, plan_poses(cal, 40, target_payload_kg=3.0, **kw), plan_poses(cal, 40, **kw)
+
+
+def test_plan_for_a_compliance_model_weighs_the_target_payload(compliance_plans):
+    """With compliance=True the plan's rows carry the compliance columns under the measured payload; planned
+    for a heavier target payload, M is the targets' information at that payload, and the plan's rms_gain
+    there is lower than that of the poses planned for the measured payload (on the same M)."""
+    _, heavy, same = compliance_plans
+    assert any(p.startswith("compliance_") for p in heavy.parameters)
+    assert heavy.parameters == same.parameters
+    assert heavy.settings["payload_kg"] == 1.0 and heavy.settings["target_payload_kg"] == 3.0
+    assert same.settings["target_payload_kg"] is None
+    assert not np.allclose(heavy.candidate_information, same.candidate_information)
+    assert heavy.values["rms_gain"] < heavy.criteria(same.q)["rms_gain"]
+    assert same.values["rms_gain"] < same.criteria(heavy.q)["rms_gain"]  # and the other way round
+
+
+def test_compliance_plan_rms_gain_is_the_fitted_models_propagated_error(compliance_plans):
+    """rms_gain at the target payload equals the first-order RMS prediction error of the model fitted on the
+    planned poses (its parameter covariance propagated to the candidates at 3 kg, per unit residual sigma)."""
+    from robocal.simulate import make_twin
+
+    cal, heavy, _ = compliance_plans
+    twin = make_twin(IRB, measurement="position", compliance=2e-6, payload_kg=1.0,
+                     link_mass_kg=IRB.inertials[:, 0], noise_mm=0.02, seed=5)
+    with pytest.warns(IdentifiabilityWarning):  # the unidentifiable ones, as in the plan
+        fit = GeometricCalibrator(IRB, measurement="position", compliance=True).fit(
+            heavy.q, twin.measure(heavy.q, payload_kg=1.0, seed=6), payload_kg=1.0)
+    assert sorted(fit.identified_) == sorted(heavy.parameters)
+    Q = heavy.candidates[heavy.feasible]
+    C = fit.predict_covariance(Q, payload_kg=3.0) / fit.uncertainty_.residual_variance
+    assert np.sqrt(np.trace(C, axis1=1, axis2=2).mean()) == pytest.approx(heavy.values["rms_gain"], rel=0.05)
+
+
+def test_plan_targets_replace_the_candidates_in_m():
+    """targets: M is the mean information of the given configurations (here a subset of the candidates)."""
+    cand = sample_joints(IRB, NC, seed=0)
+    pl = plan_poses(IRB, 16, candidates=cand, criterion="I", targets=cand[:50], seed=0)
+    G = pl.rows(cand[:50])
+    assert np.allclose(pl.candidate_information, np.einsum("ckp,ckq->pq", G, G) / 50)
+    assert pl.settings["targets"] == 50
+
+
+def test_plan_physics_conditions_bad_input():
+    cal = GeometricCalibrator(IRB, measurement="position", compliance=True)
+    with pytest.raises(DataError, match="payload_kg=<the payload the poses will be measured with"):
+        plan_poses(cal, 40, n_candidates=NC)
+    with pytest.raises(DataError, match="models no physics"):
+        plan_poses(IRB, 16, n_candidates=NC, payload_kg=2.0)
+    with pytest.raises(DataError, match="one finite number"):
+        plan_poses(cal, 40, n_candidates=NC, payload_kg=1.0, target_payload_kg=float("nan"))
+    with pytest.raises(DataError, match="targets"):
+        plan_poses(IRB, 16, n_candidates=NC, targets=np.zeros((5, 4)))
+    with pytest.raises(DataError, match="Delta calibrator models no physics"):
+        plan_poses(robots.get("delta"), 10, n_candidates=300, payload_kg=1.0)
+
+
+def test_cli_plans_for_a_compliance_model_and_a_target_payload(tmp_path):
+    from robocal.cli import app
+
+    out = tmp_path / "poses.csv"
+    args = ["plan", "--robot", "abb_irb120", "--n", "40", "--candidates", "800", "--criterion", "I", "--compliance",
+            "--payload-kg", "1", "--target-payload-kg", "3", "--out", str(out)]
+    r = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    rec = json.loads((tmp_path / "poses_plan.json").read_text())
+    cal = GeometricCalibrator(IRB, measurement="position", compliance=True)
+    expect = plan_poses(cal, 40, n_candidates=800, criterion="I", payload_kg=1.0, target_payload_kg=3.0, seed=0)
+    assert rec["values"]["rms_gain"] == pytest.approx(expect.values["rms_gain"])
+    assert rec["settings"]["target_payload_kg"] == 3.0 and "compliance_j2" in rec["parameters"]
+    for bad, msg in ((["--payload-kg", "1"], "add --compliance"), (["--compliance"], "payload_kg=")):
+        r = CliRunner().invoke(app, ["plan", "--n", "40", "--candidates", "300", "--out", str(tmp_path / "x.csv"),
+                                     *bad], env={"COLUMNS": "200"})
+        assert r.exit_code == 2 and msg in r.output, r.output

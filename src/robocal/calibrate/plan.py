@@ -38,6 +38,18 @@ measurement model and the parameter set the calibrator would identify:
   on a shortlist of candidates (the best by the first-order gain along the
   weakest eigenvectors and by the D gain); exchange steps likewise.
 
+With a physical model (``GeometricCalibrator(..., compliance=True)``, backlash,
+thermal growth) the rows are those of the joint geometric + physical fit under
+the payload (temperature) the poses will be measured at (``payload_kg=``), and
+``criterion="I"`` can aim at another condition (``target_payload_kg=``): its
+``M`` is then the information of the targets under that payload, so the plan
+minimises the first-order error of the model's prediction at the load it will
+carry (seed 004: 1500 poses measured at 60 kg, planned for 120 kg, predict the
+120 kg errors with zero samples there to 0.079 mm against 0.126 mm for the
+seed's Latin-hypercube poses; docs/results/heavy_load.md). ``targets=`` gives
+the configurations where the model must be accurate, when they are not the
+candidates.
+
 ``rms_gain`` (:attr:`PosePlan.values`) predicts, to first order, the RMS model
 error over the candidate poses per mm of measurement noise; ``bench/planning.py``
 checks it against calibrations of digital twins and compares planned with
@@ -180,8 +192,8 @@ class PosePlan:
         Jacobian), ``"condition_number"`` (largest / smallest singular value)
         and ``"rms_gain"``: ``sqrt(trace(M A^-1))`` with ``A`` the chosen
         poses' information and ``M`` the mean information of one feasible
-        candidate, the first-order RMS error of the calibrated model over the
-        candidate poses per unit of measurement noise (a tracker noise of
+        candidate (or target), the first-order RMS error of the calibrated
+        model over the candidate (target) poses per unit of measurement noise (a tracker noise of
         0.02 mm per coordinate and ``rms_gain`` 0.75 predict a model error of
         0.015 mm RMS; independent of the column scale).
     greedy_values : dict
@@ -195,7 +207,8 @@ class PosePlan:
     scale : ndarray, shape (p,)
         Column scale (RMS per pose over the feasible candidates; mm per mm or per rad).
     candidate_information : ndarray, shape (p, p)
-        ``M``: mean scaled information ``J_c^T J_c`` of one feasible candidate.
+        ``M``: mean scaled information ``J_c^T J_c`` of one feasible candidate
+        (of one of ``targets``, under the target conditions, when given).
     leverage : ndarray, shape (n,)
         ``trace(J_i A^-1 J_i^T)`` per chosen pose (sums to p): its share of the
         information; a pose with a high leverage is the one to re-measure if in doubt.
@@ -368,17 +381,23 @@ class _SerialModel:
         self.kind_name = meas.kind
         self.nominal = cal._model_robot(kind)
         fitted = hasattr(cal, "theta_")
-        D = len(self.nominal.param_names())
         # linearised at the nominal geometry, where GeometricCalibrator.fit runs its identifiability test (at an
         # estimate, parameters redundant to first order look barely identifiable); a fitted calibrator gives the
         # measurement's own parameters (fixed point, marker offsets)
         self.robot = self.nominal
-        names = self.nominal.param_names() + meas.extra_names()
+        # physics (compliance under gravity and payload, backlash, thermal growth): the rows of the model the fit
+        # identifies, under the conditions the poses are measured at (``set_conditions``)
+        self.physics = bool(getattr(cal, "has_physics", False))
+        self._phys = cal._physics_robot(self.nominal) if self.physics else None
+        base = self._phys if self.physics else self.nominal
+        D = len(base.param_names())
+        names = base.param_names() + meas.extra_names()
         self.extras = self._extras(meas, extras, instrument, cal.theta_[D:] if fitted and
                                    len(cal.theta_) == len(names) else None)
         self.all_names = names
-        self.cand = cal._candidates(self.nominal, meas)
-        self.rgroups = cal._robot_groups(self.nominal)
+        self.cand = cal._candidates(base, meas)
+        self.rgroups = cal._robot_groups(base)
+        self.target_robot = None
         self.n_values = int(meas.n_values)
         self.n_joints = int(self.nominal.n_joints)
         self.revolute = np.asarray(getattr(self.nominal, "revolute", np.ones(self.n_joints, bool)), bool)
@@ -420,15 +439,52 @@ class _SerialModel:
 
         return sample_joints(self.nominal, n, method="lhs", margin=margin, seed=rng)
 
-    def check_q(self, q) -> np.ndarray:
+    def set_conditions(self, q, payload_kg, temperature, target_payload_kg, target_temperature) -> None:
+        """Bind the physics model to the measured conditions (and the targets' conditions).
+
+        ``q`` are the feasible candidates: like the fit, the model's backlash
+        settles over 2 % of each joint's torque range over them.
+        """
+        given = {"payload_kg": payload_kg, "temperature": temperature, "target_payload_kg": target_payload_kg,
+                 "target_temperature": target_temperature}
+        if not self.physics:
+            extra = [k for k, v in given.items() if v is not None]
+            if extra:
+                raise DataError(f"{', '.join(extra)} given, but this calibrator models no physics (compliance, "
+                                "thermal growth): plan for GeometricCalibrator(robot, compliance=True, ...) (or "
+                                f"thermal=True), or drop {', '.join(extra)}.")
+            return
+        cal, rb = self.cal, self._phys
+        if rb.has_compliance and payload_kg is None and cal.payload_kg is None:
+            raise DataError("this calibrator models joint compliance: give payload_kg=<the payload the poses will be "
+                            "measured with, kg> (0 for none; --payload-kg), and target_payload_kg=<the payload the "
+                            "model must predict> if that differs.")
+        if getattr(rb, "_thermal", False) and temperature is None:
+            raise DataError("this calibrator models thermal growth: give temperature=<the temperature the poses will "
+                            f"be measured at> (the geometry holds at {rb.reference_temperature:g}), and "
+                            "target_temperature=<where the model must predict> if that differs.")
+        for k, v in given.items():
+            if v is not None and (np.ndim(v) or not np.isfinite(float(v))):
+                raise DataError(f"{k} must be one finite number for the planned poses, got {v!r}.")
+        m = cal._bound(rb, len(q), payload_kg, temperature)
+        if getattr(m, "_backlash", np.zeros(0)).size:
+            tau = np.abs(m.torques(q)).max(axis=0)
+            m = m.with_backlash_torque(np.where(tau > 0, 0.02 * tau, 1.0))
+        self.robot = m
+        tp = payload_kg if target_payload_kg is None else target_payload_kg
+        tt = temperature if target_temperature is None else target_temperature
+        if (tp, tt) != (payload_kg, temperature):
+            self.target_robot = cal._bound(m, len(q), tp, tt)
+
+    def check_q(self, q, name: str = "candidates") -> np.ndarray:
         from ..validation import check_radians
 
-        a = check_2d(q, "candidates", self.n_joints)
+        a = check_2d(q, name, self.n_joints)
         lim = np.asarray(getattr(self.nominal, "limits", None) if getattr(self.nominal, "limits", None) is not None
                          else np.full((self.n_joints, 2), np.nan), float)
         rev = lim[self.revolute] if self.revolute.any() else np.zeros((0, 2))
         big = np.nanmax(np.abs(rev)) if rev.size and np.isfinite(rev).any() else 0.0
-        check_radians(a, "candidates", self.revolute, limit=max(2 * np.pi, big) + 1e-9)  # joints beyond 2 pi
+        check_radians(a, name, self.revolute, limit=max(2 * np.pi, big) + 1e-9)  # joints beyond 2 pi
         return a
 
     def positions(self, q) -> np.ndarray:
@@ -446,12 +502,13 @@ class _SerialModel:
         self.n_tested = len(self.cand)  # GeometricCalibrator.fit wants one value per tested parameter
         return [self.all_names[i] for i in kept], [self.all_names[i] for i in fixed]
 
-    def rows(self, q) -> np.ndarray:
+    def rows(self, q, target: bool = False) -> np.ndarray:
         groups = None if self.groups is None else np.full(len(q), "planned")
-        return self.meas.jacobian(self.robot, q, self.extras, groups)[:, :, self.cols]
+        robot = self.target_robot if target and self.target_robot is not None else self.robot
+        return self.meas.jacobian(robot, q, self.extras, groups)[:, :, self.cols]
 
-    def scaled_rows(self, q) -> np.ndarray:
-        return self.rows(q) / self.scale
+    def scaled_rows(self, q, target: bool = False) -> np.ndarray:
+        return self.rows(q, target) / self.scale
 
 
 class _DeltaModel:
@@ -492,8 +549,8 @@ class _DeltaModel:
         _, ok = self.robot.fk_reachable(th)
         return th[np.asarray(ok, bool).reshape(len(th), -1).all(axis=1)]
 
-    def check_q(self, q) -> np.ndarray:
-        return check_2d(q, "candidates", 3)
+    def check_q(self, q, name: str = "candidates") -> np.ndarray:
+        return check_2d(q, name, 3)
 
     def positions(self, q) -> np.ndarray:
         return self.robot.fk(q)
@@ -505,10 +562,17 @@ class _DeltaModel:
         self.cols = np.asarray(free, int)
         return [ERROR_PARAM_NAMES[i] for i in free], list(fixed)
 
-    def rows(self, q) -> np.ndarray:
+    def set_conditions(self, q, payload_kg, temperature, target_payload_kg, target_temperature) -> None:
+        extra = [k for k, v in {"payload_kg": payload_kg, "temperature": temperature,
+                                "target_payload_kg": target_payload_kg,
+                                "target_temperature": target_temperature}.items() if v is not None]
+        if extra:
+            raise DataError(f"{', '.join(extra)} given, but the Delta calibrator models no physics; drop them.")
+
+    def rows(self, q, target: bool = False) -> np.ndarray:
         return self.robot.error_jacobian(q, self.errors)[:, :, self.cols]
 
-    def scaled_rows(self, q) -> np.ndarray:
+    def scaled_rows(self, q, target: bool = False) -> np.ndarray:
         return self.rows(q) / self.scale
 
 
@@ -724,6 +788,7 @@ def _int(v, name, minimum):
 def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: int = 5000, measurement=None,
                criterion: str = "D", box=None, instrument=None, extras=None, margin: float = 0.05,
                exchange: bool = True, max_sweeps: int = 20, shortlist: int = 16, n_random: int = 20,
+               payload_kg=None, temperature=None, targets=None, target_payload_kg=None, target_temperature=None,
                seed=0) -> PosePlan:
     """Choose ``n`` measurement poses that make the calibration parameters most observable.
 
@@ -779,6 +844,24 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
     n_random : int
         Random draws of ``n`` feasible candidates whose mean criteria are
         reported for comparison (0: none).
+    payload_kg : float, optional
+        Payload the poses will be measured with, kg: needed when the
+        calibrator models joint compliance (``compliance=True``) and has no
+        fixed ``payload_kg``. The rows are then those of the joint geometric +
+        physical fit (compliances and backlash columns, linearised at zero
+        compliance; the torques are the nominal model's under this payload).
+    temperature : float, optional
+        Temperature the poses will be measured at (a calibrator with
+        ``thermal=True``).
+    targets : array_like, shape (T, n_joints), optional
+        Joint configurations where the calibrated model must be accurate: ``M``
+        (``"I"``'s criterion and ``rms_gain``) is their mean information instead
+        of the feasible candidates'. Default: the feasible candidates.
+    target_payload_kg, target_temperature : float, optional
+        Conditions at the targets when they differ from the measured ones: with
+        ``criterion="I"`` the poses are chosen for predicting another payload
+        (measure at 60 kg, use at 120 kg: the compliance columns weigh by the
+        torque change). Default: ``payload_kg`` / ``temperature``.
     seed : int, Generator or None
         Seeds the candidates and the random comparison; same seed, same plan.
 
@@ -792,7 +875,9 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
         Fewer candidates (or feasible candidates) than ``n``; ``n`` below the
         minimum ``ceil(p / k)`` (the message says it); no candidate inside the
         box or the instrument's range and field of view; ``"distance"`` or
-        ``"markers"`` without their measurement parameters.
+        ``"markers"`` without their measurement parameters; a compliance
+        model without ``payload_kg`` (a thermal one without ``temperature``),
+        or conditions given for a calibrator without physics.
     ParameterError
         A bad ``n``, ``criterion``, ``n_candidates``, ``margin`` ...
     """
@@ -801,13 +886,15 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
         plan = _plan(calibrator_or_robot, n, candidates=candidates, n_candidates=n_candidates,
                      measurement=measurement, criterion=criterion, box=box, instrument=instrument, extras=extras,
                      margin=margin, exchange=exchange, max_sweeps=max_sweeps, shortlist=shortlist,
-                     n_random=n_random, seed=seed)
+                     n_random=n_random, payload_kg=payload_kg, temperature=temperature, targets=targets,
+                     target_payload_kg=target_payload_kg, target_temperature=target_temperature, seed=seed)
     plan.time_s = time.perf_counter() - t0
     return plan
 
 
 def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, instrument, extras, margin, exchange,
-          max_sweeps, shortlist, n_random, seed) -> PosePlan:
+          max_sweeps, shortlist, n_random, payload_kg, temperature, targets, target_payload_kg, target_temperature,
+          seed) -> PosePlan:
     n = _int(n, "n (poses to plan)", 1)
     if criterion not in CRITERIA:
         raise ParameterError(f"criterion must be one of {', '.join(CRITERIA)} (D-optimality, minimum singular "
@@ -857,6 +944,11 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
                         f"the n={n} poses to choose; draw more candidates (n_candidates) or relax the constraints.")
     feas = np.flatnonzero(ok)
     Qf = Q[feas]
+    Qt = None if targets is None else model.check_q(targets, "targets")
+    if Qt is not None and len(Qt) == 0:
+        raise DataError("targets is empty; give at least one joint configuration where the model must be accurate "
+                        "(or leave targets out: the candidates).")
+    model.set_conditions(Qf, payload_kg, temperature, target_payload_kg, target_temperature)
     # ---- identifiable parameters and scaled rows
     params, fixed = model.identify(Qf)
     p, k = len(params), model.n_values
@@ -876,7 +968,11 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     scale = np.where(scale > 0, scale, 1.0)
     model.scale = scale
     G = np.ascontiguousarray(J / scale)
-    Mc = _info(G, np.arange(nf)) / nf
+    if Qt is None and getattr(model, "target_robot", None) is None:
+        Mc = _info(G, np.arange(nf)) / nf
+    else:  # the information of the poses (and conditions) the model must predict
+        Gm = model.scaled_rows(Qf if Qt is None else Qt, target=True)
+        Mc = _info(Gm, np.arange(len(Gm))) / len(Gm)
     # ---- greedy start, exchange refinement
     chosen = _greedy(G, n, criterion, K, Mc)
     greedy_values = _criteria_of(_info(G, chosen), Mc)
@@ -908,6 +1004,10 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
                 "instrument": None if inst is None else inst.to_dict(), "margin": float(margin),
                 "exchange": bool(exchange), "max_sweeps": int(max_sweeps), "shortlist": K, "n_random": n_random,
                 "seed": seed if isinstance(seed, (int, type(None))) else None,
+                **{k: None if v is None else float(v) for k, v in (
+                    ("payload_kg", payload_kg), ("temperature", temperature),
+                    ("target_payload_kg", target_payload_kg), ("target_temperature", target_temperature))},
+                "targets": None if Qt is None else int(len(Qt)),
                 "robot": getattr(getattr(model, "nominal", getattr(model, "robot", None)), "name", None)}
     return PosePlan(q=Q[idx].copy(), index=idx, positions=P[idx].copy(), criterion=criterion, values=values,
                     greedy_values=greedy_values, random_values=rand, parameters=params, fixed=fixed, scale=scale,
