@@ -164,6 +164,30 @@ def test_backlash_term_makes_zero_shot_insensitive_to_backlash(quick_run):
     assert se["j3"] > 2.0 * se["j2"]
 
 
+def test_planned_base_load_poses_for_the_heavier_load(quick_run):
+    """The planned 60 kg poses are better on the plan's own criterion (the first-order zero-shot error at 120 kg)
+    than the seed's Latin-hypercube poses, their rows and repeats are recorded, and the zero-shot rows are
+    landings at the heavier load."""
+    res = quick_run[1]
+    cfg = HeavyLoadConfig.quick()
+    pl = res["physics"]["planned"]
+    s = res["summary"]
+    assert pl["n"] == cfg.n_train and pl["n_candidates"] == cfg.plan_candidates and pl["criterion"] == "I"
+    d = pl["designs"]
+    assert d["planned"]["rms_gain"] < 0.9 * d["seed"]["rms_gain"]
+    for k in ("seed", "planned"):
+        assert d[k]["predicted_rms_model_error_mm"] == pytest.approx(cfg.noise_mm * d[k]["rms_gain"])
+        r = pl["repeats"][k]
+        assert len(r) == cfg.plan_noise_repeats
+        assert d[k]["repeats_mean_mm"]["mean"] == pytest.approx(np.mean([x["mean"] for x in r]))
+        assert s[f"heavy_physics_{k}_zero_shot_repeats_mean_mm"] == d[k]["repeats_mean_mm"]["mean"]
+    assert s["heavy_physics_planned_zero_shot_mean_error_mm"] == pl["zero_shot"]["mean"]
+    assert pl["zero_shot"]["mean"] < 0.5 * s["heavy_before_mean_error_mm"]
+    assert "compliance_j2" in res["physics"]["identified"] and "compliance_j2" not in pl["fixed"]
+    tables = (quick_run[0] / "tables.md").read_text()
+    assert "poses planned for 120 kg (zero-shot)" in tables and "Zero-shot at 120 kg from planned" in tables
+
+
 def test_held_out_comparison_of_the_learned_stage(quick_run):
     res = quick_run[1]
     s = res["summary"]
@@ -224,6 +248,9 @@ def test_bad_config_is_named():
         HeavyLoadConfig(backlash_rad=-1e-4)
     with pytest.raises(ParameterError, match="backlash_sensitivity_rad"):
         HeavyLoadConfig(backlash_sensitivity_rad=(0.0, -1e-4))
+    with pytest.raises(ParameterError, match="plan_candidates.*n_train=1500"):
+        HeavyLoadConfig(plan_candidates=1000)
+    HeavyLoadConfig(plan_candidates=0)  # no planned rows
     HeavyLoadConfig(backlash_sensitivity_rad=(), com_fraction=(0.0,) * 6)  # no cause check; masses at the joints
     HeavyLoadConfig(val_fraction=0.5, fine_tune_epochs=300, unfreeze_epoch=299)  # edges accepted
 

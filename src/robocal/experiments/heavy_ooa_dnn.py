@@ -287,11 +287,14 @@ class HeavyLoadConfig(ExperimentConfig):
     backlash_rad: float = 2e-4
     backlash_sensitivity_rad: tuple[float, ...] = (0.0, 1e-4)
     model_backlash: bool = True
+    plan_candidates: int = 20000
+    plan_noise_repeats: int = 10
 
     _param_constraints: ClassVar[dict] = {
         **{k: [Interval(int, 1, None)] for k in ("n_train", "n_test", "n_repeats", "n_source_repeats", "epochs",
                                                  "ooa_pop", "ooa_iter", "fine_tune_epochs", "batch_size",
                                                  "patience")},
+        **{k: [Interval(int, 0, None)] for k in ("plan_candidates", "plan_noise_repeats")},
         "tool_mm": [Satisfies(_finite_numbers(3), "three finite numbers (x, y, z), mm")],
         "box_mm": [Satisfies(_box_ok, "((x0, y0, z0), (x1, y1, z1)) in mm with min < max on every axis")],
         "reference_rpy_deg": [Satisfies(_finite_numbers(3), "three finite angles (rx, ry, rz), degrees")],
@@ -335,6 +338,10 @@ class HeavyLoadConfig(ExperimentConfig):
             self._fail(f"unfreeze_epoch must be an integer in 0..fine_tune_epochs-1={self.fine_tune_epochs - 1} "
                        "(freeze then unfreeze would otherwise never unfreeze and quietly become 'freeze'), got "
                        f"{self.unfreeze_epoch!r}; lower unfreeze_epoch or raise fine_tune_epochs.")
+        if self.plan_candidates and self.plan_candidates < self.n_train:
+            self._fail(f"plan_candidates must be 0 (no planned base-load poses) or at least n_train={self.n_train} "
+                       f"(the planner picks n_train of them; several times more is the point), got "
+                       f"{self.plan_candidates}.")
         if self.strategy_n > max(self.transfer_sizes):
             self._fail(f"strategy_n must be in 5..max(transfer_sizes)={max(self.transfer_sizes)} (it draws from the "
                        f"same target-load pool), got {self.strategy_n}.")
@@ -345,7 +352,8 @@ class HeavyLoadConfig(ExperimentConfig):
         result: one unlucky draw doubled it), about a minute on one core."""
         return cls(seed=seed, n_train=400, n_test=80, transfer_sizes=(20, 100), transfer_main=100, n_repeats=3,
                    n_source_repeats=1, epochs=600, patience=200, ooa_pop=16, ooa_iter=10, elm_hidden=(50, 200),
-                   elm_alpha=(1e-2, 1.0), fine_tune_epochs=300, unfreeze_epoch=100, strategy_n=100)
+                   elm_alpha=(1e-2, 1.0), fine_tune_epochs=300, unfreeze_epoch=100, strategy_n=100,
+                   plan_candidates=2000, plan_noise_repeats=2)
 
 
 #: the module-level name every experiment exposes (robocal.experiments.base)
@@ -550,6 +558,77 @@ def _strategy_task(cfg, robot, twin, source, idx, s1, noise_seeds, data) -> dict
     return out
 
 
+# ----------------------------------------------------------------------------- planned base-load poses
+def _planned_zero_shot(cfg, robot, twin, q_ref, ref, rng, q_seed, Tt, qt, before_e, heavy_before_e, evaluate,
+                       rep) -> dict:
+    """The physical model identified at the base load on poses planned for the heavier load (not in the seed).
+
+    ``n_train`` poses are chosen by :func:`robocal.calibrate.plan_poses` (I-optimal: the first-order mean squared
+    error of the model's prediction at ``plan_candidates`` box poses under the heavy payload, measured under the
+    base payload) out of ``plan_candidates`` poses drawn like the seed's (Latin hypercube in the seed's box and
+    orientation ranges, one IK branch); the plan is linearised at the nominal geometry with zero compliance,
+    from the link masses and payload centre the model is given. Measured at the base load (zero samples at the
+    heavy one), fitted like the seed-pose model, and evaluated at the same held-out targets. The zero-shot
+    prediction is then repeated over ``plan_noise_repeats`` tracker-noise draws on both pose sets.
+    """
+    from ..calibrate import plan_poses
+    from ..calibrate.poses import sample_box_poses
+
+    B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
+    ts = time.perf_counter()
+    q_cand, _ = sample_box_poses(robot, cfg.plan_candidates, cfg.box_mm, np.deg2rad(cfg.orientation_half_range_deg),
+                                 ref, q_ref, rng)
+    # greedy only: exchange sweeps over 1500 chosen poses take minutes and moved rms_gain by < 0.1 % (measured
+    # on 10000 candidates: 2.7097 -> 2.7090)
+    plan = plan_poses(_physics(cfg, robot), cfg.n_train, candidates=q_cand, criterion="I", payload_kg=B,
+                      target_payload_kg=H, exchange=False, n_random=0, seed=0)
+    plan_time = time.perf_counter() - ts
+    seeds = iter(int(v) for v in rng.integers(0, 2**31 - 1, size=4096))
+    q_pl = plan.q
+    ts = time.perf_counter()
+    cal = _physics(cfg, robot).fit(q_pl, twin.measure(q_pl, payload_kg=B, seed=next(seeds)), payload_kg=B)
+    fit_time = time.perf_counter() - ts
+    _, base = evaluate(_physics_error(cal, qt, Tt, B), B, before_e, next(seeds))
+    base["time_s"] = fit_time
+    zero_e, zero = evaluate(_physics_error(cal, qt, Tt, H), H, heavy_before_e, next(seeds))
+    designs = {"seed": q_seed, "planned": q_pl}
+    repeats = {k: [] for k in designs}
+    for _ in range(cfg.plan_noise_repeats):
+        for key, qd in designs.items():
+            c = _physics(cfg, robot).fit(qd, twin.measure(qd, payload_kg=B, seed=next(seeds)), payload_kg=B)
+            st = evaluate(_physics_error(c, qt, Tt, H), H, heavy_before_e, next(seeds))[1]
+            repeats[key].append({"mean": st["mean"], "max": st["max"], "true_mean": st["true"]["mean"],
+                                 "compliance_urad_per_nm": _compliances(c)})
+
+    def design(key, qd):
+        tau3 = twin.gravity_torques(qd, B)[:, 2]
+        out = {"rms_gain": plan.criteria(qd)["rms_gain"], "tau3_min_nm": float(tau3.min()),
+               "tau3_max_nm": float(tau3.max()), "tau3_std_nm": float(tau3.std())}
+        out["predicted_rms_model_error_mm"] = float(cfg.noise_mm * out["rms_gain"])
+        r = repeats[key]
+        if r:
+            for q in ("mean", "true_mean"):
+                v = np.array([x[q] for x in r])
+                out[f"repeats_{q}_mm"] = {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
+                                          "max": float(v.max()), "n_at_most_0.08": int(np.sum(v <= 0.08))}
+            j3 = np.array([x["compliance_urad_per_nm"].get("j3", np.nan) for x in r])
+            out["repeats_compliance_j3"] = {"mean": float(np.mean(j3)), "std": float(np.std(j3))}
+        return out
+
+    res = {"n": int(cfg.n_train), "n_candidates": int(cfg.plan_candidates), "criterion": "I",
+           "plan_time_s": plan_time, "plan_values": plan.values, "base_load": base, "zero_shot": zero,
+           "compliance_urad_per_nm": _compliances(cal), "compliance_std_error_urad_per_nm":
+           _compliance_std_errors(cal), "fixed": list(cal.fixed_), "plan_fixed": list(plan.fixed),
+           "designs": {k: design(k, qd) for k, qd in designs.items()}, "repeats": repeats,
+           "n_noise_repeats": int(cfg.plan_noise_repeats), "errors": zero_e}
+    d = res["designs"]
+    rep.log(f"planned {cfg.n_train} of {cfg.plan_candidates} box poses for {H:g} kg in {plan_time:.1f} s: rms_gain "
+            f"{d['planned']['rms_gain']:.3f} (seed poses {d['seed']['rms_gain']:.3f}); zero-shot {zero['mean']:.3f} mm"
+            + (f"; over {cfg.plan_noise_repeats} noise draws {d['planned']['repeats_mean_mm']['mean']:.3f} mm "
+               f"(seed poses {d['seed']['repeats_mean_mm']['mean']:.3f})" if cfg.plan_noise_repeats else ""))
+    return res
+
+
 # ----------------------------------------------------------------------------- run
 @torch_threads(1)
 def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, reporter=None) -> dict:
@@ -587,8 +666,9 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
 
     ss = np.random.SeedSequence([cfg.seed, 4])
     # the sixth stream (PSO-DNN and ELM seeds and noise) leaves the first five as they were without those rows,
-    # the seventh (physical model: noise and ELM seeds) the first six
-    s_twin, s_pose, s_noise, s_sub, s_net, s_more, s_phys = (np.random.default_rng(c) for c in ss.spawn(7))
+    # the seventh (physical model: noise and ELM seeds) the first six, the eighth (planned base-load poses:
+    # candidates and noise) the first seven
+    s_twin, s_pose, s_noise, s_sub, s_net, s_more, s_phys, s_plan = (np.random.default_rng(c) for c in ss.spawn(8))
     ns = iter(int(v) for v in s_net.integers(0, 2**31 - 1, size=4096))
     noise = lambda: int(s_noise.integers(0, 2**31 - 1))  # noqa: E731
     more_seeds = iter(int(v) for v in s_more.integers(0, 2**31 - 1, size=4096))
@@ -772,6 +852,9 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         if sens:
             rep.log("physical model zero-shot at {:g} kg vs twin backlash: {}".format(H, ", ".join(
                 f"{v['backlash_rad']:g} rad {v['mean']:.3f} mm" for v in sens)))
+        # planned base-load poses: the seed's count in the seed's box, chosen for the zero-shot prediction
+        planned = _planned_zero_shot(cfg, robot, twin, q_ref, ref, s_plan, q_all[tr], Tt, qt, before_e,
+                                     heavy_before_e, evaluate, rep) if cfg.plan_candidates else None
         # seed 4.1: the three fine-tuning strategies on the same draws (computed with the draws above)
         strat_rows = {k: [done[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)] for k in STRATEGIES}
         strategies = {k: _median_stats(v) for k, v in strat_rows.items()}
@@ -855,6 +938,23 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         if "held_out" in sweep[n]:
             summary[f"heavy_physics_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["physics_rmse_mm"]
             summary[f"heavy_hybrid_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["hybrid_rmse_mm"]
+    if planned is not None:
+        pd_ = planned["designs"]
+        summary.update({"physics_planned_mean_error_mm": planned["base_load"]["mean"],
+                        "physics_planned_true_mean_error_mm": planned["base_load"]["true"]["mean"],
+                        "heavy_physics_planned_zero_shot_mean_error_mm": planned["zero_shot"]["mean"],
+                        "heavy_physics_planned_zero_shot_max_error_mm": planned["zero_shot"]["max"],
+                        "heavy_physics_planned_zero_shot_true_mean_error_mm": planned["zero_shot"]["true"]["mean"],
+                        "plan_rms_gain_planned": pd_["planned"]["rms_gain"],
+                        "plan_rms_gain_seed": pd_["seed"]["rms_gain"]})
+        for j, v in planned["compliance_urad_per_nm"].items():
+            summary[f"physics_planned_compliance_{j}_urad_per_nm"] = v
+        if planned["n_noise_repeats"]:
+            for k in ("seed", "planned"):
+                r = pd_[k]["repeats_mean_mm"]
+                summary[f"heavy_physics_{k}_zero_shot_repeats_mean_mm"] = r["mean"]
+                summary[f"heavy_physics_{k}_zero_shot_repeats_std_mm"] = r["std"]
+                summary[f"heavy_physics_{k}_zero_shot_repeats_true_mean_mm"] = pd_[k]["repeats_true_mean_mm"]["mean"]
     for v in sens:
         u = f"{1e6 * v['backlash_rad']:.0f}urad"
         summary[f"heavy_physics_zero_shot_mean_error_mm_backlash_{u}"] = v["mean"]
@@ -879,7 +979,8 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
                     "compliance_std_error_urad_per_nm": comp_base_se,
                     "twin_compliance_urad_per_nm": twin_c, "identified": list(phys.identified_),
                     "fixed": list(phys.fixed_), "hybrid_elm": {**hyb_choice, "grid": hyb_grid},
-                    "held_out_base_load": base_held, "backlash_sensitivity": sens},
+                    "held_out_base_load": base_held, "backlash_sensitivity": sens,
+                    "planned": None if planned is None else {k: v for k, v in planned.items() if k != "errors"}},
         "time_s": time.perf_counter() - t0,
     }
     write_json_atomic(out / "results.json", results)
@@ -927,6 +1028,9 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
     B, H, nm = cfg.base_payload_kg, cfg.heavy_payload_kg, cfg.transfer_main
     rows.append({"model": "physical model (compliance; no network)", **_row(ph["base_load"])})
     rows.append({"model": "physics + ELM on its residuals (hybrid)", **_row(ph["hybrid_base_load"])})
+    pl = ph.get("planned")
+    if pl:
+        rows.append({"model": f"physical model, {pl['n']} planned poses (see below)", **_row(pl["base_load"])})
     elm_runs = ", ".join(f"{int(r['n_hidden'])} / {r['alpha']:g}" for r in b["runs"]["elm"])
     h = R["heavy_load"]
     main = h["sweep"][str(cfg.transfer_main)]
@@ -939,6 +1043,8 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
               "paper std red. %": P["transfer_std_reduction_pct"]},
              {"model": f"physical model from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["zero_shot"])},
              {"model": f"hybrid from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["hybrid_zero_shot"])},
+             *([{"model": f"physical model from {B:g} kg, {pl['n']} poses planned for {H:g} kg (zero-shot)",
+                 "n target samples": 0, **_row(pl["zero_shot"])}] if pl else []),
              {"model": f"physical model refitted ({B:g} kg + {H:g} kg samples)", "n target samples": nm,
               **_row(main["physics"])},
              {"model": "hybrid refitted", "n target samples": nm, **_row(main["hybrid"])}]
@@ -964,6 +1070,23 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
                       "max (mm)": ph["zero_shot"]["max"], "noise-free mean (mm)": ph["zero_shot"]["true"]["mean"],
                       **{f"identified {j}": ph["compliance_urad_per_nm"].get(j) for j in ("j2", "j3", "j4", "j5")}})
         brows.sort(key=lambda r: r["twin backlash (urad)"])
+    prows = []
+    if pl:
+        for key, label in (("seed", f"seed's poses (Latin hypercube, {cfg.n_train})"),
+                           ("planned", f"planned ({pl['n']} of {pl['n_candidates']}, I-optimal for {H:g} kg)")):
+            d = pl["designs"][key]
+            r = d.get("repeats_mean_mm", {})
+            prows.append({"poses at " + f"{B:g} kg": label, "rms_gain": d["rms_gain"],
+                          "predicted rms model error (mm)": d["predicted_rms_model_error_mm"],
+                          "j3 torque range (N m)": f"{d['tau3_min_nm']:.0f} - {d['tau3_max_nm']:.0f}",
+                          "j3 torque std (N m)": d["tau3_std_nm"],
+                          "zero-shot mean, mean over draws (mm)": r.get("mean"), "sd": r.get("std"),
+                          "min": r.get("min"), "max": r.get("max"),
+                          "draws <= 0.08 mm": f"{r['n_at_most_0.08']} / {pl['n_noise_repeats']}" if r else None,
+                          "noise-free mean (mm)": d.get("repeats_true_mean_mm", {}).get("mean"),
+                          "identified j3 (mean, sd)": (f"{d['repeats_compliance_j3']['mean']:.3f}, "
+                                                       f"{d['repeats_compliance_j3']['std']:.3f}")
+                          if "repeats_compliance_j3" in d else None})
     hb = ph["held_out_base_load"]
     hrows_rule = [{"held-out data": f"{hb['n']} {B:g} kg training poses left out (validation split)",
                    "physics RMSE (mm)": hb["physics_rmse_mm"], "hybrid RMSE (mm)": hb["hybrid_rmse_mm"],
@@ -1016,6 +1139,17 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
         f"{', '.join(ph['fixed']) or 'none'}.\n",
         f"## Cause check: physical model zero-shot at {H:g} kg vs the twin's backlash (same poses and noise)\n",
         markdown_table(brows) if brows else "(backlash_sensitivity_rad is empty)\n",
+        *([f"## Zero-shot at {H:g} kg from planned {B:g} kg poses (not in the paper)\n",
+           markdown_table(prows),
+           f"Same count ({pl['n']}), same box and orientation ranges, same tracker, measured at {B:g} kg only: the "
+           f"poses are chosen by `plan_poses(GeometricCalibrator(..., compliance=True, ...), {pl['n']}, "
+           f"candidates=<{pl['n_candidates']} box poses>, criterion='I', payload_kg={B:g}, "
+           f"target_payload_kg={H:g})` ({pl['plan_time_s']:.0f} s, greedy), linearised at the nominal geometry. "
+           f"rms_gain: first-order RMS error of the {H:g} kg prediction over the candidates per mm of noise. "
+           f"Over {pl['n_noise_repeats']} tracker-noise draws per pose set (same targets); the row in the "
+           f"table above is one more draw. Identified compliance on the planned poses (that draw): "
+           + ", ".join(f"{j} {v:.3f}" for j, v in pl["compliance_urad_per_nm"].items()) + " urad/(N m).\n"]
+          if pl else []),
         "## Is the learned stage worth it? Residual RMSE on measured poses neither stage saw\n",
         markdown_table(hrows_rule),
         f"Tracker noise alone gives an RMSE of {R['summary']['noise_floor_rmse_mm']:.3f} mm. Hybrid ELM: "
