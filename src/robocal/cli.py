@@ -202,15 +202,6 @@ def _parse_cols(cols: list[str] | None) -> dict[str, str]:
     return out
 
 
-def _is_delta(robot: str) -> bool:
-    from . import robots as catalog
-
-    try:
-        return type(catalog.get(robot)).__name__ == "DeltaRobot"
-    except RobocalError:
-        return False
-
-
 def _report(folder: Path, skip: bool = False) -> dict:
     """Write ``folder/report.html`` (robocal.report.write_report); {"report": path}, or {} when skipped."""
     if skip:
@@ -335,9 +326,10 @@ def calibrate(
     `robocal compensate fit`), point_errors.png and results.json to --out.
     """
     from .calibrate.runner import calibration_options, run_calibration
+    from .robots import is_delta as catalog_is_delta
 
     columns = _parse_cols(col)
-    kw = None if _is_delta(robot) else calibration_options(
+    kw = None if catalog_is_delta(robot) else calibration_options(
         robot=robot, measurement=measurement.value, method=method, columns=columns, angle_unit=angle_unit.value,
         split=split.value, session_offsets=session_offsets, run_from=run_from, seed=seed, bounds=bounds,
         pop_size=pop_size, max_iter=max_iter, relinearize=relinearize, unit_check=not no_unit_check,
@@ -416,11 +408,12 @@ def simulate(
     """Write a digital-twin dataset: data.csv (joint values in degrees, measurements) and data_truth.json."""
     from .simulate import simulate_dataset
     from .simulate.dataset import MAX_POSES
+    from .robots import is_delta as catalog_is_delta
 
     if not 1 <= n <= MAX_POSES:
         _fail(f"--n must lie in 1..{MAX_POSES:,} (number of poses), got {n}; pass e.g. --n 300.")
     _out_dir(out)
-    if _is_delta(robot):
+    if catalog_is_delta(robot):
         from .calibrate.delta import simulate_delta_dataset
 
         if measurement != Measurement.position:

@@ -12,12 +12,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .errors import DataError, UnknownNameError
+from .errors import DataError, RobocalError, UnknownNameError
 from .kinematics import catalog as _catalog
 from .kinematics.catalog import describe, names
 from .kinematics.robotfile import ROBOT_FILE_SUFFIXES, catalog_file, load_robot_file
 
-__all__ = ["get", "names", "describe", "is_robot_file", "catalog_file"]
+__all__ = ["get", "names", "describe", "is_robot_file", "is_delta", "catalog_file"]
 
 
 def _catalog_key(name: str) -> str:
@@ -90,3 +90,15 @@ def get(name_or_path, *, base_link: str | None = None, tip_link: str | None = No
             raise DataError(f"robot {name_or_path!r} is a {type(robot).__name__}, not a serial chain; drop as_chain.")
         robot = Chain.from_serial(robot)
     return robot
+
+
+def is_delta(name_or_path) -> bool:
+    """Whether ``name_or_path`` names a Delta (parallel) robot: the catalog ``delta`` or a Delta robot file.
+
+    False for serial robots and for names that cannot be read (the caller's own
+    :func:`get` then says why).
+    """
+    try:
+        return type(get(name_or_path)).__name__ == "DeltaRobot"
+    except RobocalError:
+        return False

@@ -154,15 +154,6 @@ def read_manifest(path) -> list[dict]:
     return rows
 
 
-def _is_delta(robot: str) -> bool:
-    from .. import robots
-
-    try:
-        return type(robots.get(robot)).__name__ == "DeltaRobot"
-    except RobocalError:
-        return False
-
-
 def calibration_kwargs(row: dict) -> dict:
     """Keyword arguments of :func:`robocal.calibrate.runner.run_calibration` for a manifest row: the row's options
     through :func:`robocal.calibrate.runner.calibration_options`, as ``robocal calibrate`` passes them (without
@@ -174,11 +165,13 @@ def calibration_kwargs(row: dict) -> dict:
 
 def _calibrate_row(row: dict, out_dir: str) -> dict:
     """One robot of the fleet (a task): its calibration folder and its summary record."""
+    from ..robots import is_delta
+
     t0 = time.perf_counter()
     rec = {"name": row["name"], "robot": row["robot"], "measurement": row["measurement"], "method": row["method"],
            "seed": row["seed"], "data": row["data"], "out": out_dir}
     try:
-        if _is_delta(row["robot"]):
+        if is_delta(row["robot"]):
             from ..calibrate.delta import run_delta_calibration
 
             if row["split"] == "grouped":
