@@ -28,6 +28,7 @@ import time
 import warnings
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 
 from robocal import __version__

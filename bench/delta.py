@@ -22,6 +22,7 @@ import platform
 import time
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 
 try:

@@ -26,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 
 from robocal.kinematics.urdf import load_urdf

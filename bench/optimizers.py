@@ -35,6 +35,7 @@ import sys
 import time
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 from scipy.stats import mannwhitneyu
 

@@ -34,6 +34,7 @@ import time
 import warnings
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 from threadpoolctl import threadpool_limits
 

@@ -44,6 +44,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 
 from robocal.experiments import irb120_mrbmo_gnn as exp

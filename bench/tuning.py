@@ -40,6 +40,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import robocal  # noqa: F401 - first: pins the numerical kernels before NumPy and PyTorch load (robocal.numerics)
 import numpy as np
 import torch
 

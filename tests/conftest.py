@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+import robocal  # noqa: F401 - before NumPy and PyTorch load: it pins their kernels (robocal.numerics)
+
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 FULL = os.environ.get("ROBOCAL_FULL") == "1"
 

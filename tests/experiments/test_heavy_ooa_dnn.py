@@ -43,6 +43,9 @@ def test_quick_run_writes_files(quick_run):
     disk = json.loads((out / "results.json").read_text())
     assert disk["summary"] == pytest.approx(res["summary"])
     assert disk["quick"] is True and disk["config"] == Config.quick(0).to_dict()
+    from robocal.numerics import numerics
+
+    assert disk["numerics"] == numerics()  # the kernels that ran, recorded (robocal.numerics)
     assert set(KEYS) <= set(res["summary"])
     assert all(isinstance(v, float) and np.isfinite(v) for v in res["summary"].values())
     text = (out / "tables.md").read_text()

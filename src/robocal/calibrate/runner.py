@@ -16,6 +16,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .. import __version__
+from ..numerics import numerics
 from ..data import grouped_kfold, random_split, read_table
 from ..errors import DataError
 from ..report import check_writable_dir, check_writable_file, error_stats, fold_stats, write_json_atomic, write_text_atomic
@@ -544,7 +545,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "results": out / "results.json",
     }
     results = {
-        "robocal_version": __version__, "seed": seed, "split": split_desc, "data": str(data),
+        "robocal_version": __version__, "numerics": numerics(), "seed": seed, "split": split_desc, "data": str(data),
         "config": {"robot": str(robot), "base_link": base_link, "tip_link": tip_link, "measurement": measurement, "method": method, "angle_unit": angle_unit,
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
                    "unit_check": unit_check, "register_first": register_first, "bootstrap": int(bootstrap),
@@ -682,7 +683,7 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | Non
     resid = Y - est.predict(X)
     files = {"model": out / _MODEL_FILE, "fit": out / "fit.json"}
     info = {
-        "robocal_version": __version__, "model": model, "inputs": inputs, "targets": targets,
+        "robocal_version": __version__, "numerics": numerics(), "model": model, "inputs": inputs, "targets": targets,
         "angle_unit_in_file": angle_unit, "columns": dict(columns or {}), "n_samples": int(len(X)), "seed": seed,
         "train_rmse": error_stats(resid)["rmse"], "time_s": time.perf_counter() - t0,
         "config": {k: v for k, v in kw.items() if k != "tune_executor"},

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..numerics import numerics
 from ..calibrate.delta import bp_scaled_mse, exact_angle_corrections, predict_bp, search_angle_corrections, train_bp
 from ..errors import UnreachableError
 from ..kinematics.delta import DeltaErrors, DeltaRobot, default_delta
@@ -491,7 +492,7 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
         "time_s": time_s,
     }
     results = {
-        "experiment": "delta_psoga_bp", "seed_paper": "000", "robocal_version": __version__, "seed": cfg.seed,
+        "experiment": "delta_psoga_bp", "seed_paper": "000", "robocal_version": __version__, "numerics": numerics(), "seed": cfg.seed,
         "quick": cfg == Config.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
         "robot": robot.to_dict(), "true_errors": errors.to_dict(),
         "summary": summary, "paper": PAPER,

@@ -73,6 +73,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
+from ..numerics import numerics
 from ..calibrate.ik import LearnedIK, branch_ik, branch_joints, linear_branch
 from ..errors import DataError, IdentifiabilityWarning
 from ..nn import ACTIVATIONS, torch_threads
@@ -552,7 +553,7 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     summary["time_s"] = time.perf_counter() - t_start
 
     results = {
-        "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "seed": cfg.seed,
+        "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "numerics": numerics(), "seed": cfg.seed,
         "quick": cfg == G3ziConfig.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
         "paper": PAPER,
         "network_input_note": _INPUT_NOTE[cfg.network_input],

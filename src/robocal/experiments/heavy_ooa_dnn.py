@@ -81,6 +81,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
+from ..numerics import numerics
 from ..errors import UnreachableError
 from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, TrainedNet, torch_threads
 from ..nn.transfer import STRATEGIES
@@ -962,7 +963,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
     summary = {k: float(v) for k, v in summary.items()}
     results = {
         "experiment": "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load",
-        "robocal_version": __version__,
+        "robocal_version": __version__, "numerics": numerics(),
         "seed": cfg.seed,
         "quick": cfg == HeavyLoadConfig.quick(cfg.seed),
         "config": cfg.to_dict(),

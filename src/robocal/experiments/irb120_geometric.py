@@ -39,6 +39,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
+from ..numerics import numerics
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
@@ -599,6 +600,7 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
         "experiment": "irb120-geometric",
         "seed": cfg.seed,
         "version": __version__,
+        "numerics": numerics(),
         "config": cfg.to_dict(),
         "quick": cfg == Irb120GeometricConfig.quick(cfg.seed),
         "random_split_seeds": list(split_seeds),

@@ -40,6 +40,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
+from ..numerics import numerics
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, ParameterError
 from ..nn import torch_threads
@@ -533,7 +534,7 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
     summary = _summary(R, models)
     results = {
         "experiment": "irb120 (seed 002): MRBMO geometric calibration + learned residual compensation",
-        "robocal_version": __version__,
+        "robocal_version": __version__, "numerics": numerics(),
         "seed": seed,
         "config": cfg.to_dict(),
         "quick": cfg == Irb120Config.quick(seed),

@@ -72,6 +72,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .. import __version__
+from ..numerics import numerics
 from ..calibrate import GeometricCalibrator, ResidualModel, segment_inertials
 from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning
@@ -444,7 +445,7 @@ def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, r
         })
     results = {
         "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
-        "robocal_version": __version__,
+        "robocal_version": __version__, "numerics": numerics(),
         "seed": int(cfg.seed),
         "quick": cfg == Config.quick(cfg.seed),
         "config": cfg.to_dict(),
