@@ -759,6 +759,9 @@ def plan(
     parameterization: Parameterization = typer.Option(Parameterization.auto, help="dh, chain or auto, as for `robocal calibrate`."),
     base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain."),
     tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain."),
+    candidates_file: Optional[Path] = typer.Option(None, "--candidates-file", help="Your own candidate configurations (CSV/xlsx, q1..qn; a1..a3 for the Delta; degrees unless --angle-unit rad), e.g. collision-free poses or poses from your own IK inside a box and orientation range; replaces --candidates."),
+    targets_file: Optional[Path] = typer.Option(None, "--targets-file", help="Configurations where the model must be accurate (same columns): --criterion I's M and rms_gain are taken over them instead of the candidates."),
+    angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help="Unit of the joint columns of --candidates-file and --targets-file."),
     compliance: bool = typer.Option(False, "--compliance", help="Plan for a joint geometric + compliance fit (`robocal calibrate --compliance`; link masses from the robot file); needs --payload-kg."),
     backlash: bool = typer.Option(False, "--backlash", help="With --compliance: the fit also identifies each joint's backlash."),
     payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Payload the poses will be measured with, kg (with --compliance)."),
@@ -797,7 +800,12 @@ def plan(
     target = r if type(r).__name__ == "DeltaRobot" else GeometricCalibrator(
         r, measurement=measurement.value, parameterization=parameterization.value, compliance=compliance,
         backlash=backlash)
-    res = plan_poses(target, n, n_candidates=candidates, criterion=criterion.value,
+    from .calibrate.runner import read_joints
+
+    cand = None if candidates_file is None else read_joints(candidates_file, r, angle_unit=angle_unit.value,
+                                                           what="candidates")
+    tq = None if targets_file is None else read_joints(targets_file, r, angle_unit=angle_unit.value, what="targets")
+    res = plan_poses(target, n, n_candidates=candidates, candidates=cand, targets=tq, criterion=criterion.value,
                      measurement=measurement.value if target is r else None,
                      box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin,
                      payload_kg=payload_kg, target_payload_kg=target_payload_kg, seed=seed)

@@ -309,3 +309,51 @@ def test_cli_plans_for_a_compliance_model_and_a_target_payload(tmp_path):
         r = CliRunner().invoke(app, ["plan", "--n", "40", "--candidates", "300", "--out", str(tmp_path / "x.csv"),
                                      *bad], env={"COLUMNS": "200"})
         assert r.exit_code == 2 and msg in r.output, r.output
+
+
+def test_cli_plans_from_your_own_candidates_and_targets(tmp_path):
+    """--candidates-file / --targets-file (degrees): the plan equals plan_poses on the same configurations, and
+    a file without the joint columns is refused with their names."""
+    import pandas as pd
+
+    from robocal.cli import app
+
+    rng = np.random.default_rng(4)
+    cand = sample_joints(IRB, 300, seed=rng)
+    tq = sample_joints(IRB, 40, seed=rng)
+    cols = [f"q{i}" for i in range(1, 7)]
+    pd.DataFrame(np.rad2deg(cand), columns=cols).to_csv(tmp_path / "cand.csv", index=False)
+    pd.DataFrame(np.rad2deg(tq), columns=cols).to_csv(tmp_path / "tgt.csv", index=False)
+    out = tmp_path / "poses.csv"
+    r = CliRunner().invoke(app, ["plan", "--n", "16", "--criterion", "I", "--candidates-file", str(tmp_path / "cand.csv"),
+                                 "--targets-file", str(tmp_path / "tgt.csv"), "--out", str(out)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    rec = json.loads((tmp_path / "poses_plan.json").read_text())
+    expect = plan_poses(IRB, 16, candidates=np.deg2rad(np.rad2deg(cand)), targets=np.deg2rad(np.rad2deg(tq)),
+                        criterion="I", seed=0)
+    assert rec["values"]["rms_gain"] == pytest.approx(expect.values["rms_gain"], rel=1e-9)
+    assert rec["settings"]["candidates"] == "given" and rec["settings"]["targets"] == 40
+    pd.DataFrame(np.rad2deg(cand[:, :5]), columns=cols[:5]).to_csv(tmp_path / "bad.csv", index=False)
+    r = CliRunner().invoke(app, ["plan", "--n", "16", "--candidates-file", str(tmp_path / "bad.csv"), "--out",
+                                 str(tmp_path / "x.csv")], env={"COLUMNS": "200"})
+    assert r.exit_code == 2 and "q6" in r.output, r.output
+
+
+def test_cli_delta_plan_reads_its_own_file_back_as_candidates(tmp_path):
+    """A Delta plan's CSV (a1..a3, degrees) serves as --candidates-file: planning from all of its poses keeps
+    every one of them."""
+    from robocal.cli import app
+
+    first = tmp_path / "delta.csv"
+    r = CliRunner().invoke(app, ["plan", "--robot", "delta", "--n", "20", "--candidates", "400", "--out", str(first)],
+                           env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    again = tmp_path / "again.csv"
+    r = CliRunner().invoke(app, ["plan", "--robot", "delta", "--n", "20", "--candidates-file", str(first), "--out",
+                                 str(again)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    import pandas as pd
+
+    a = pd.read_csv(first)[["a1", "a2", "a3"]].to_numpy()
+    b = pd.read_csv(again)[["a1", "a2", "a3"]].to_numpy()
+    assert sorted(map(tuple, np.round(a, 9))) == sorted(map(tuple, np.round(b, 9)))

@@ -23,7 +23,7 @@ from ..report import check_writable_dir, check_writable_file, error_stats, fold_
 from ..report.figures import plot_point_errors
 from ..validation import check_finite
 
-__all__ = ["read_measurements", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
+__all__ = ["read_measurements", "read_joints", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
            "parameter_rows", "residual_table", "register_calibration"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"],
@@ -126,6 +126,43 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
                         "session offsets; add one, map it with --col run=NAME, or derive runs from joints that "
                         "stay fixed within a run with --run-from (e.g. --run-from q3,q4,q5,q6).")
     return df[qcols].to_numpy(dtype=float), y, run
+
+
+def read_joints(path, robot, *, columns: Mapping[str, str] | None = None, angle_unit: str = "deg",
+                unit_check: bool = True, what: str = "joints") -> np.ndarray:
+    """Joint configurations from a file: ``q1..qn`` (a Delta's actuation angles ``a1..a3``), to rad / mm.
+
+    Parameters
+    ----------
+    path : str, Path or DataFrame
+        CSV, xlsx or parquet file, one configuration per row (other columns are ignored).
+    robot : robot
+        Serial robot (revolute columns are converted, prismatic ones stay mm) or DeltaRobot.
+    columns : mapping, optional
+        Canonical name -> file column.
+    angle_unit : {"deg", "rad"}
+    unit_check : bool
+        Stop on values impossible in ``angle_unit`` or outside the joint limits' range.
+    what : str
+        What the rows are, for the error messages ("candidates", "targets").
+
+    Returns
+    -------
+    ndarray, shape (M, n)
+    """
+    if type(robot).__name__ == "DeltaRobot":
+        cols, rev = ["a1", "a2", "a3"], ["a1", "a2", "a3"]
+        lim = None
+    else:
+        cols = [f"q{i + 1}" for i in range(robot.n_joints)]
+        rev = [c for c, r in zip(cols, robot.revolute) if r]
+        lim = _limits(robot, rev)
+    df = read_table(path, columns=columns, required=cols, angle_columns=rev, angle_unit=angle_unit,
+                    angle_limits=lim, unit_check=unit_check)
+    q = df[cols].to_numpy(dtype=float)
+    if len(q) == 0:
+        raise DataError(f"{path}: no {what} in the file; give one configuration per row ({', '.join(cols)}).")
+    return q
 
 
 def _limits(robot, cols: Sequence[str]) -> dict | None:
@@ -799,10 +836,7 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
         rb = robots.get(robot)
         _require_serial(rb, robot)
     qcols = [f"q{i + 1}" for i in range(rb.n_joints)]
-    rev = [c for c, r in zip(qcols, rb.revolute) if r]
-    df = read_table(targets, columns=columns, required=qcols, angle_columns=rev, angle_unit=angle_unit,
-                    angle_limits=_limits(rb, rev), unit_check=unit_check)
-    q = df[qcols].to_numpy(dtype=float)
+    q = read_joints(targets, rb, columns=columns, angle_unit=angle_unit, unit_check=unit_check, what="targets")
     q_cmd, cinfo = est.compensate(rb, q, tol=tol, return_info=True)
     shown = q_cmd.copy()
     if angle_unit == "deg":
