@@ -525,7 +525,8 @@ def _summary_section(res: dict, cal_dir: Path) -> str:
                          ("method", ["config", "method"]), ("parameterization", ["config", "parameterization"]),
                          ("samples", ["n_samples"]), ("samples", ["n_points"]), ("training samples", ["n_train"]),
                          ("test samples", ["n_test"]), ("data file", ["data"]), ("seed", ["seed"]),
-                         ("time (s)", ["time_s"]), ("robocal version", ["robocal_version"])):
+                         ("time (s)", ["time_s"]), ("robocal version", ["robocal_version"]),
+                         ("CPU", ["numerics", "cpu"]), ("numerical kernels pinned", ["numerics", "pinned"])):
         v = _get(res, *parts, default=KeyError)
         if v is not KeyError:
             items.append((label, v, parts))
@@ -852,6 +853,7 @@ def write_experiment_report(results_dir, out=None) -> Path:
     for key, title in (("uncertainty", "Uncertainty"), ("iso9283", "ISO 9283 pose accuracy and repeatability")):
         parts.append(_optional_section(res, key, title))
     parts.append(_optional_section(res, "config", "Configuration"))
+    parts.append(_optional_section(res, "numerics", "Numerical kernels (robocal.numerics)"))
     parts.append(_files_section(d))
     title = f"Experiment report: {res.get('experiment') or d.name}"
     subtitle = f"robocal {res.get('robocal_version', '?')}; folder {d}"
