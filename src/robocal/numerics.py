@@ -26,8 +26,12 @@ leaves all three alone (the libraries' fastest kernels, numbers that may differ
 between machines). OpenBLAS reads its switch when NumPy is first imported and
 MKL and ATen theirs at their first operation: a process that used NumPy or
 PyTorch before importing robocal keeps its kernels, and :func:`numerics` (in
-every experiment's ``results.json``) says which ones ran. The cost is small
-here: the networks are small and the SSE2 GEMM is a few percent of a run.
+every experiment's ``results.json``) says which ones ran. The cost, measured
+on the 2-core AMD EPYC with both settings run one after the other: ``robocal
+demo`` 98 s pinned against 83 s native (1.19x; the chain GNN and AMPSO's
+trainings are GEMM-bound), the quick ``reproduce irb120`` 9.5 s against 8.9 s.
+``ROBOCAL_NATIVE_KERNELS=1`` buys the speed back where bit-equal numbers across
+machines do not matter.
 
 No NumPy or PyTorch import at module level: this module runs before they load.
 """

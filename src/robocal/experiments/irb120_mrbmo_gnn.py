@@ -610,7 +610,8 @@ def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter
     residuals, 10 cases), the whole dataset with a random 80/20 split and with
     grouped 5-fold splits by run (LM in a +-5 mm / +-2 deg box, then the same
     residual models), and writes ``results.json``, tables and PNG figures to
-    ``out_dir``. 1-4 minutes on 2 cores (the new-session row included; 42 s on an idle AMD EPYC). Prints nothing: the CLI
+    ``out_dir``. 1-4 minutes on 2 cores (the new-session row included; 42 s on an idle AMD EPYC with native
+    kernels, about 1.2x that with the pinned ones, :mod:`robocal.numerics`). Prints nothing: the CLI
     (``robocal demo``) shows ``demo_rows`` and ``demo_notes``.
 
     Parameters
