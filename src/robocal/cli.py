@@ -323,7 +323,8 @@ def calibrate(
 
     For the Delta robot (--robot delta) the file holds a1, a2, a3 (actuation angles) and x, y, z.
     Otherwise it writes calibration.json, dh_calibrated.csv, parameters.csv, residuals.csv (input of
-    `robocal compensate fit`), point_errors.png and results.json to --out.
+    `robocal compensate fit`), held_out.csv (each fold's test points and residuals), point_errors.png and
+    results.json to --out.
     """
     from .calibrate.runner import calibration_options, run_calibration
     from .robots import is_delta as catalog_is_delta

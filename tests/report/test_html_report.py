@@ -246,25 +246,64 @@ def test_calibration_report_is_self_contained_with_its_figures(cal_dir):
     # the point_errors.png of the folder is embedded byte for byte
     assert page.imgs[0]["src"].split(",", 1)[1] == base64.b64encode((cal_dir / "point_errors.png").read_bytes()).decode()
     for h in ("Robot and data", "Accuracy before and after (held out)", "Parameters", "Identifiability",
-              "Spatial error map", "Error histograms, before and after", "Per-axis residuals"):
+              "Spatial error map (held out)", "Error histograms, before and after (held out)",
+              "Per-axis residuals (held out)"):
         assert f">{h}<" in text, h
 
 
-def test_report_arrays_are_the_calibrations_residuals(cal_dir):
-    """The figures' before/after arrays equal the saved calibration's residuals, recomputed from data.csv."""
+def test_report_arrays_are_the_held_out_residuals_of_the_table(cal_dir):
+    """The figures' before/after arrays are held out (held_out.csv): their RMSE is the held-out table's, and the
+    tool points are the saved calibration's at those configurations."""
     cal = GeometricCalibrator.load(cal_dir / "calibration.json")
     res = json.loads((cal_dir / "results.json").read_text())
+    arr = _calibration_arrays(cal_dir)
+    assert arr["held_out"] and arr["source"] == "held_out.csv" and arr["n_folds"] == 1
+    assert arr["n"] == res["held_out"]["calibrated"]["n"] < res["n_samples"]
+    assert arr["columns"] == ["residual_x", "residual_y", "residual_z"]
+    for key, stage in (("after", "calibrated"), ("before", "nominal")):
+        rmse = np.sqrt(np.mean(np.sum(arr[key] ** 2, axis=1)))
+        assert rmse == pytest.approx(res["held_out"][stage]["rmse"], rel=1e-9), key
+    raw = np.genfromtxt(cal_dir / "held_out.csv", delimiter=",", names=True)
+    q = np.deg2rad(np.column_stack([raw[f"q{i}"] for i in range(1, 7)]))
+    np.testing.assert_allclose(arr["positions"], cal.robot_.position(q), atol=1e-6)
+    assert np.sqrt(np.mean(arr["before"] ** 2)) > 10 * np.sqrt(np.mean(arr["after"] ** 2))
+
+
+def test_held_out_file_of_a_grouped_split_gives_each_folds_rmse(tmp_path):
+    """Grouped 5-fold by run on the bundled RobotCali data: held_out.csv holds every sample once, and each
+    fold's rows give that fold's RMSE of the held-out table (per_fold_rmse)."""
+    from importlib import resources
+
+    out = tmp_path / "cal"
+    res = run_calibration(str(resources.files("robocal.data") / "bundled" / "robotcali.csv"), robot="abb_irb120", measurement="distance", split="grouped",
+                          run_from=["q3", "q4", "q5", "q6"], bounds="box", out=out, seed=0)
+    raw = np.genfromtxt(out / "held_out.csv", delimiter=",", names=True)
+    assert len(raw) == res["n_samples"] and res["files"]["held_out"] == str(out / "held_out.csv")
+    for stage, col in (("calibrated", "residual"), ("nominal", "nominal_residual")):
+        per = [float(np.sqrt(np.mean(raw[col][raw["fold"] == f] ** 2))) for f in range(5)]
+        np.testing.assert_allclose(per, res["held_out"][stage]["per_fold_rmse"], rtol=1e-9)
+    arr = _calibration_arrays(out)
+    assert arr["held_out"] and arr["n_folds"] == 5 and arr["n"] == res["n_samples"]
+
+
+def test_report_arrays_fall_back_to_the_in_sample_residuals(cal_dir, tmp_path):
+    """Without held_out.csv (a folder of an older robocal, or --split none) the figures use residuals.csv, the
+    saved calibration's in-sample residuals recomputed from data.csv, and the page says in-sample."""
+    d = tmp_path / "cal"
+    shutil.copytree(cal_dir, d)
+    (d / "held_out.csv").unlink()
+    cal = GeometricCalibrator.load(d / "calibration.json")
+    res = json.loads((d / "results.json").read_text())
     raw = np.genfromtxt(res["data"], delimiter=",", names=True)
     q = np.deg2rad(np.column_stack([raw[f"q{i}"] for i in range(1, 7)]))
     y = np.column_stack([raw[c] for c in "xyz"])
-    arr = _calibration_arrays(cal_dir)
-    assert arr["n"] == len(q) == res["n_samples"]
-    assert arr["columns"] == ["residual_x", "residual_y", "residual_z"]
+    arr = _calibration_arrays(d)
+    assert not arr["held_out"] and arr["n"] == len(q) == res["n_samples"]
     np.testing.assert_allclose(arr["after"], cal.residuals(q, y), atol=1e-6)
     np.testing.assert_allclose(arr["before"], y - cal.predict_nominal(q), atol=1e-6)
     np.testing.assert_allclose(arr["positions"], cal.robot_.position(q), atol=1e-6)
-    # the nominal is worse than the calibration, as the held-out table says
-    assert np.sqrt(np.mean(arr["before"] ** 2)) > 10 * np.sqrt(np.mean(arr["after"] ** 2))
+    write_calibration_report(d)
+    assert ">Error histograms, before and after (in-sample)<" in (d / "report.html").read_text()
 
 
 def test_intervals_iso9283_and_escaping(cal_dir_extended):

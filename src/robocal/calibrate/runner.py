@@ -472,7 +472,10 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     measurement setup: nominal, calibrated, difference, unit, standard error and 95 %
     interval), ``residuals.csv``
     (joint values in degrees, measurements and residuals of the final calibration,
-    ready for ``robocal compensate fit``), ``point_errors.png`` and ``results.json``.
+    ready for ``robocal compensate fit``), ``held_out.csv`` (random or grouped split without
+    ``register_first``: every fold's test points with the residuals of that fold's calibration and of
+    its nominal reference, and the fold; the held-out table's rows), ``point_errors.png`` and
+    ``results.json``.
 
     Returns
     -------
@@ -522,8 +525,9 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         raise DataError("bootstrap_runs=True resamples whole measurement runs: the data need a 'run' column (or "
                         "run_from); add one or bootstrap over samples.")
     folds = _folds(split, len(q), run, seed)
-    before, after = [], []
+    before, after, tested = [], [], []
     for tr, te in folds:
+        tested.append(np.asarray(te))
         g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr], **at(tr))
         grp = None if run is None else run[te]
         if register_first is not None:
@@ -578,6 +582,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         **({"dh_table": out / "dh_calibrated.csv"} if has_dh else {}),
         "parameters": out / "parameters.csv",
         "residuals": out / "residuals.csv",
+        **({"held_out": out / "held_out.csv"} if register_first is None and split != "none" else {}),
         "figure": out / "point_errors.png",
         "results": out / "results.json",
     }
@@ -614,6 +619,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     _write_csv(files["parameters"], list(prow[0]), [list(r.values()) for r in prow])
     header, table_rows = residual_table(rb, q, y, res_final, run, cond)
     _write_csv(files["residuals"], header, table_rows)
+    if "held_out" in files:  # every fold's test points: what its calibration left, and the nominal reference
+        _write_held_out(files["held_out"], rb, q, y, run, tested, before, after)
     fold_note = "" if n_f == 1 else f", all {n_f} folds' test points"
     plot_point_errors({"nominal": _point_errors(np.concatenate(before)), "calibrated": _point_errors(np.concatenate(after))},
                       files["figure"], title=f"{getattr(rb, 'name', robot)}: held-out errors ({split_desc.split(' (')[0]}{fold_note})",
@@ -621,6 +628,22 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                       legend_label="RMSE" if n_f == 1 else f"RMSE, mean of {n_f} folds")
     write_json_atomic(files["results"], results)
     return results
+
+
+def _write_held_out(path, robot, q, y, run, tested, before, after) -> Path:
+    """``held_out.csv``: each fold's test points with the residuals of that fold's calibration (``residual*``)
+    and of its nominal reference (``nominal_residual*``), and the ``fold`` (from 0), as residuals.csv lays
+    them out; the held-out table's numbers are statistics of these rows."""
+    idx = np.concatenate(tested)
+    a, b = np.concatenate(after), np.concatenate(before)
+    header, rows = residual_table(robot, q[idx], y[idx], a, None if run is None else np.asarray(run)[idx])
+    b2 = b[:, None] if b.ndim == 1 else b.copy()
+    if b2.shape[1] == 6:  # pose orientation in degrees, as residual_table writes it
+        b2[:, 3:] = np.rad2deg(b2[:, 3:])
+    rcols = [c for c in header if c == "residual" or c.startswith("residual_")]
+    fold = np.concatenate([np.full(len(t), i) for i, t in enumerate(tested)]).astype(float)
+    return _write_csv(path, [*header, *(f"nominal_{c}" for c in rcols), "fold"],
+                      np.column_stack([rows, b2, fold[:, None]]))
 
 
 def _iso9283_of(data, columns, cal, q, y, measurement: str, cond=None) -> dict | None:

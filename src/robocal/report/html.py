@@ -342,20 +342,28 @@ def _calibration_arrays(cal_dir: Path) -> dict:
     Returns
     -------
     dict
-        ``n``; ``columns`` (residual column names); ``after`` (M, k) residuals of the saved calibration
-        (``residuals.csv``; mm, degrees for a pose's orientation); ``before`` (M, k) residuals of the nominal
-        reference (:meth:`GeometricCalibrator.predict_nominal`) or None; ``positions`` (M, 3) tool points of
+        ``n``; ``columns`` (residual column names); ``after`` (M, k) residuals: of each fold's calibration
+        at its test points when the folder has ``held_out.csv`` (``held_out`` True; ``robocal calibrate``
+        writes it for a random or grouped split), else of the saved calibration at every sample
+        (``residuals.csv``, in-sample); mm, degrees for a pose's orientation; ``before`` (M, k) residuals
+        of the nominal reference (held_out.csv's ``nominal_residual*``, or
+        :meth:`GeometricCalibrator.predict_nominal` of the saved calibration) or None; ``positions`` (M, 3) tool points of
         the calibrated model in the robot's world frame (mm), or the measured x, y, z when the calibration
         cannot be loaded, or None; ``positions_from`` (str); ``notes`` (list of str: what is missing and why).
     """
     notes: list[str] = []
     path = cal_dir / "residuals.csv"
+    held = cal_dir / "held_out.csv"
+    held_out = held.is_file()
+    if held_out:  # every fold's test points, with that fold's calibration and nominal reference (calibrate)
+        path = held
     if not path.is_file():
         return {"n": 0, "columns": [], "after": None, "before": None, "positions": None, "positions_from": "",
                 "notes": [f"no residuals.csv in {cal_dir}: the per-sample figures are left out."]}
     header, rows = _read_csv(path)
     qidx = [j for j, c in enumerate(header) if re.fullmatch(r"q[1-9][0-9]*", c)]
     ridx = [j for j, c in enumerate(header) if c == "residual" or c.startswith("residual_")]
+    nidx = [header.index(f"nominal_{header[j]}") for j in ridx if f"nominal_{header[j]}" in header]
     if not ridx:
         raise DataError(f"{path} has no residual column (expected 'residual' or 'residual_<column>', as "
                         f"`robocal calibrate` writes); it has {header}.")
@@ -364,7 +372,11 @@ def _calibration_arrays(cal_dir: Path) -> dict:
     yidx = [header.index(c) for c in ycols if c in header]
     after = _floats(rows, ridx, path, header)
     out = {"n": len(rows), "columns": rcols, "after": after, "before": None, "positions": None,
-           "positions_from": "", "notes": notes}
+           "positions_from": "", "notes": notes, "held_out": held_out, "source": path.name}
+    if held_out and len(nidx) == len(ridx):
+        out["before"] = _floats(rows, nidx, path, header)
+    if held_out and "fold" in header:
+        out["n_folds"] = len({r[header.index("fold")] for r in rows})
     q = _floats(rows, qidx, path, header) if qidx else None
     y = _floats(rows, yidx, path, header) if len(yidx) == len(ycols) else None
     cal = None
@@ -386,7 +398,9 @@ def _calibration_arrays(cal_dir: Path) -> dict:
             notes.append(f"calibration.json is a {fmt!r} file: the nominal reference per sample is left out.")
     if cal is not None:
         try:
-            out["before"], out["positions"] = _nominal_residuals(cal, q, y)
+            before, out["positions"] = _nominal_residuals(cal, q, y)
+            if out["before"] is None:
+                out["before"] = before
             out["positions_from"] = "tool points of the calibrated model, in its world frame"
         except (RobocalError, ValueError) as exc:
             notes.append(f"the nominal reference could not be evaluated on residuals.csv ({exc}); it is left out.")
@@ -671,18 +685,26 @@ def _figures_section(cal_dir: Path, arrays: dict) -> str:
         if arrays.get("before") is not None:
             series["nominal"] = arrays["before"]
         series["calibrated"] = after
-        where = (f"all {arrays['n']} samples of residuals.csv; the saved calibration was fitted on all of them, "
-                 "so these are in-sample (the held-out figures are in the table above)")
-        out.append("<h3>Error histograms, before and after</h3>"
+        if arrays.get("held_out"):
+            folds = arrays.get("n_folds", 1)
+            where = (f"the {arrays['n']} held-out points of held_out.csv, "
+                     + ("each fold's test points against that fold's calibration and nominal reference"
+                        if folds > 1 else "the test points against the calibration fitted on the rest")
+                     + " (held out: the statistics of the table above)")
+        else:
+            where = (f"all {arrays['n']} samples of residuals.csv; the saved calibration was fitted on all of "
+                     "them, so these are in-sample (the held-out figures are in the table above)")
+        tag = " (held out)" if arrays.get("held_out") else " (in-sample)"
+        out.append(f"<h3>Error histograms, before and after{tag}</h3>"
                    + _figure(_fig_histogram({k: _point_errors(v) for k, v in series.items()},
                                             "per-point error magnitude"),
                              "error histograms before and after calibration",
                              f"Per-point error magnitude (position part; mm), {where}."))
-        out.append("<h3>Per-axis residuals</h3>"
+        out.append(f"<h3>Per-axis residuals{tag}</h3>"
                    + _figure(_fig_axes(series, arrays["columns"]), "per-axis residuals before and after",
                              f"Signed residuals per measured column, {where}."))
         if arrays.get("positions") is not None:
-            out.append("<h3>Spatial error map</h3>"
+            out.append(f"<h3>Spatial error map{tag}</h3>"
                        + _figure(_fig_spatial(arrays["positions"], {k: _point_errors(v) for k, v in series.items()},
                                               arrays["positions_from"]),
                                  "error magnitude over the workspace",
@@ -733,7 +755,7 @@ def write_calibration_report(cal_dir, out=None) -> Path:
     ----------
     cal_dir : str or Path
         Folder with ``results.json`` (required), and, as ``robocal calibrate`` writes them,
-        ``calibration.json``, ``parameters.csv``, ``residuals.csv`` and ``point_errors.png``;
+        ``calibration.json``, ``parameters.csv``, ``residuals.csv``, ``held_out.csv`` and ``point_errors.png``;
         sections whose files are missing are left out (the page says so).
     out : str or Path, optional
         HTML file to write (default ``cal_dir/report.html``); written atomically.
@@ -749,8 +771,10 @@ def write_calibration_report(cal_dir, out=None) -> Path:
     (``held_out``: RMSE, std, max, mean in mm), the parameter table (every column of
     ``parameters.csv``, with standard errors and 95 % intervals where present), the held-out
     per-point figure, histograms, per-axis box plots and an x-y / x-z map of the per-sample
-    errors of ``residuals.csv`` before (the nominal reference, recomputed from
-    ``calibration.json``) and after, the identifiability result, and, when ``results.json`` has
+    errors before and after: held out from ``held_out.csv`` (each fold's calibration and nominal
+    reference at its test points) where the folder has it, otherwise in-sample from
+    ``residuals.csv`` (the nominal reference recomputed from ``calibration.json``; the page says
+    which), the identifiability result, and, when ``results.json`` has
     them, the ``iso9283`` and ``uncertainty`` entries. Raw values sit in ``data-key`` /
     ``data-value`` attributes and in a ``<script type="application/json" id="results">`` block.
 
