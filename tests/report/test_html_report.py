@@ -286,6 +286,22 @@ def test_held_out_file_of_a_grouped_split_gives_each_folds_rmse(tmp_path):
     assert arr["held_out"] and arr["n_folds"] == 5 and arr["n"] == res["n_samples"]
 
 
+def test_held_out_file_with_re_registration_holds_the_scored_samples(tmp_path):
+    """--register-first 5: held_out.csv holds the scored samples only (each held-out run after its first 5), and
+    each fold's rows give that fold's RMSE of the held-out table."""
+    from importlib import resources
+
+    out = tmp_path / "cal"
+    res = run_calibration(str(resources.files("robocal.data") / "bundled" / "robotcali.csv"), robot="abb_irb120",
+                          measurement="distance", split="grouped", run_from=["q3", "q4", "q5", "q6"], bounds="box",
+                          session_offsets=True, register_first=5, out=out, seed=0)
+    raw = np.genfromtxt(out / "held_out.csv", delimiter=",", names=True)
+    assert len(raw) == res["held_out"]["calibrated"]["n"] < res["n_samples"]
+    for stage, col in (("calibrated", "residual"), ("nominal", "nominal_residual")):
+        per = [float(np.sqrt(np.mean(raw[col][raw["fold"] == f] ** 2))) for f in range(5)]
+        np.testing.assert_allclose(per, res["held_out"][stage]["per_fold_rmse"], rtol=1e-9)
+
+
 def test_report_arrays_fall_back_to_the_in_sample_residuals(cal_dir, tmp_path):
     """Without held_out.csv (a folder of an older robocal, or --split none) the figures use residuals.csv, the
     saved calibration's in-sample residuals recomputed from data.csv, and the page says in-sample."""

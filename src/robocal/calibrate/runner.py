@@ -472,9 +472,10 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     measurement setup: nominal, calibrated, difference, unit, standard error and 95 %
     interval), ``residuals.csv``
     (joint values in degrees, measurements and residuals of the final calibration,
-    ready for ``robocal compensate fit``), ``held_out.csv`` (random or grouped split without
-    ``register_first``: every fold's test points with the residuals of that fold's calibration and of
-    its nominal reference, and the fold; the held-out table's rows), ``point_errors.png`` and
+    ready for ``robocal compensate fit``), ``held_out.csv`` (random or grouped split: every fold's
+    scored test points, with ``register_first`` those after each run's first K, with the residuals of
+    that fold's calibration and of its nominal reference, and the fold; the held-out table's rows),
+    ``point_errors.png`` and
     ``results.json``.
 
     Returns
@@ -533,7 +534,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         if register_first is not None:
             from .geometric import new_session_residuals
 
-            r, _, b = new_session_residuals(g, q[te], y[te], grp, first=int(register_first), reference=True)
+            r, scored, b = new_session_residuals(g, q[te], y[te], grp, first=int(register_first), reference=True)
+            tested[-1] = np.asarray(te)[np.asarray(scored, int)]  # the scored samples (after each run's first K)
             before.append(b)
             after.append(r)
             continue
@@ -582,7 +584,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         **({"dh_table": out / "dh_calibrated.csv"} if has_dh else {}),
         "parameters": out / "parameters.csv",
         "residuals": out / "residuals.csv",
-        **({"held_out": out / "held_out.csv"} if register_first is None and split != "none" else {}),
+        **({"held_out": out / "held_out.csv"} if split != "none" else {}),
         "figure": out / "point_errors.png",
         "results": out / "results.json",
     }
