@@ -719,9 +719,8 @@ class GeometricCalibrator(BaseEstimator):
         q = check_joints(q, n, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
         robot = self._bound(robot, M, payload_kg, temperature, payload_com)
-        if getattr(robot, "_backlash", np.zeros(0)).size:  # the model's own settling torque: 2 % of each joint's range
-            tau = np.abs(robot.torques(q)).max(axis=0)
-            robot = robot.with_backlash_torque(np.where(tau > 0, 0.02 * tau, 1.0))
+        if hasattr(robot, "settling_over"):  # the model's own settling torque: 2 % of each joint's range
+            robot = robot.settling_over(q)
         if groups is not None:
             groups = np.asarray(groups)
             if groups.shape != (M,):

@@ -573,6 +573,15 @@ class PhysicsRobot:
         """A copy whose backlash settles over ``backlash_torque`` (n,) N m (``tanh(tau / backlash_torque)``)."""
         return self._copy(backlash_torque=backlash_torque)
 
+    def settling_over(self, q, fraction: float = 0.02) -> "PhysicsRobot":
+        """A copy whose backlash settles over ``fraction`` of each joint's gravity-torque range at ``q`` (M, n)
+        (1 N m for a joint without torque there); itself when it models no backlash. The calibrator's rule
+        (:meth:`GeometricCalibrator.fit` on its data, :func:`robocal.calibrate.plan_poses` on its candidates)."""
+        if not self._backlash.size:
+            return self
+        tau = np.abs(self.torques(q)).max(axis=0)
+        return self.with_backlash_torque(np.where(tau > 0, fraction * tau, 1.0))
+
     def from_param_vector(self, p) -> "PhysicsRobot":
         p = np.asarray(p, float).reshape(-1)
         return self._copy(self.robot.from_param_vector(p[: self._D0]), p[self._D0:].copy())

@@ -466,10 +466,7 @@ class _SerialModel:
         for k, v in given.items():
             if v is not None and (np.ndim(v) or not np.isfinite(float(v))):
                 raise DataError(f"{k} must be one finite number for the planned poses, got {v!r}.")
-        m = cal._bound(rb, len(q), payload_kg, temperature)
-        if getattr(m, "_backlash", np.zeros(0)).size:
-            tau = np.abs(m.torques(q)).max(axis=0)
-            m = m.with_backlash_torque(np.where(tau > 0, 0.02 * tau, 1.0))
+        m = cal._bound(rb, len(q), payload_kg, temperature).settling_over(q)
         self.robot = m
         tp = payload_kg if target_payload_kg is None else target_payload_kg
         tt = temperature if target_temperature is None else target_temperature
