@@ -637,15 +637,13 @@ def _write_held_out(path, robot, q, y, run, tested, before, after) -> Path:
     and of its nominal reference (``nominal_residual*``), and the ``fold`` (from 0), as residuals.csv lays
     them out; the held-out table's numbers are statistics of these rows."""
     idx = np.concatenate(tested)
-    a, b = np.concatenate(after), np.concatenate(before)
-    header, rows = residual_table(robot, q[idx], y[idx], a, None if run is None else np.asarray(run)[idx])
-    b2 = b[:, None] if b.ndim == 1 else b.copy()
-    if b2.shape[1] == 6:  # pose orientation in degrees, as residual_table writes it
-        b2[:, 3:] = np.rad2deg(b2[:, 3:])
-    rcols = [c for c in header if c == "residual" or c.startswith("residual_")]
+    run_t = None if run is None else np.asarray(run)[idx]
+    header, rows = residual_table(robot, q[idx], y[idx], np.concatenate(after), run_t)
+    _, rows_b = residual_table(robot, q[idx], y[idx], np.concatenate(before), run_t)  # same units (pose: deg)
+    rcols = [j for j, c in enumerate(header) if c == "residual" or c.startswith("residual_")]
     fold = np.concatenate([np.full(len(t), i) for i, t in enumerate(tested)]).astype(float)
-    return _write_csv(path, [*header, *(f"nominal_{c}" for c in rcols), "fold"],
-                      np.column_stack([rows, b2, fold[:, None]]))
+    return _write_csv(path, [*header, *(f"nominal_{header[j]}" for j in rcols), "fold"],
+                      np.column_stack([rows, rows_b[:, rcols], fold[:, None]]))
 
 
 def _iso9283_of(data, columns, cal, q, y, measurement: str, cond=None) -> dict | None:

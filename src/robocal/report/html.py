@@ -352,11 +352,9 @@ def _calibration_arrays(cal_dir: Path) -> dict:
         cannot be loaded, or None; ``positions_from`` (str); ``notes`` (list of str: what is missing and why).
     """
     notes: list[str] = []
-    path = cal_dir / "residuals.csv"
-    held = cal_dir / "held_out.csv"
-    held_out = held.is_file()
-    if held_out:  # every fold's test points, with that fold's calibration and nominal reference (calibrate)
-        path = held
+    # held_out.csv: every fold's test points with that fold's calibration and nominal reference (calibrate)
+    held_out = (cal_dir / "held_out.csv").is_file()
+    path = cal_dir / ("held_out.csv" if held_out else "residuals.csv")
     if not path.is_file():
         return {"n": 0, "columns": [], "after": None, "before": None, "positions": None, "positions_from": "",
                 "notes": [f"no residuals.csv in {cal_dir}: the per-sample figures are left out."]}
@@ -376,7 +374,8 @@ def _calibration_arrays(cal_dir: Path) -> dict:
     if held_out and len(nidx) == len(ridx):
         out["before"] = _floats(rows, nidx, path, header)
     if held_out and "fold" in header:
-        out["n_folds"] = len({r[header.index("fold")] for r in rows})
+        jf = header.index("fold")
+        out["n_folds"] = len({r[jf] for r in rows})
     q = _floats(rows, qidx, path, header) if qidx else None
     y = _floats(rows, yidx, path, header) if len(yidx) == len(ycols) else None
     cal = None
@@ -398,9 +397,10 @@ def _calibration_arrays(cal_dir: Path) -> dict:
             notes.append(f"calibration.json is a {fmt!r} file: the nominal reference per sample is left out.")
     if cal is not None:
         try:
-            before, out["positions"] = _nominal_residuals(cal, q, y)
             if out["before"] is None:
-                out["before"] = before
+                out["before"], out["positions"] = _nominal_residuals(cal, q, y)
+            else:  # held_out.csv has the folds' nominal reference: only the tool points are needed
+                out["positions"] = _tool_points(cal, _file_joints(cal, q))
             out["positions_from"] = "tool points of the calibrated model, in its world frame"
         except (RobocalError, ValueError) as exc:
             notes.append(f"the nominal reference could not be evaluated on residuals.csv ({exc}); it is left out.")
@@ -429,9 +429,7 @@ def _nominal_residuals(cal, q: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, n
     positions : ndarray, shape (M, 3)
         Tool points of the calibrated robot (mm).
     """
-    qr = q.copy()
-    rev = np.asarray(cal.robot_nominal_.revolute, bool)
-    qr[:, rev] = np.deg2rad(qr[:, rev])
+    qr = _file_joints(cal, q)
     yr = y.copy()
     if yr.shape[1] == 6:
         yr[:, 3:] = np.deg2rad(yr[:, 3:])
@@ -440,8 +438,22 @@ def _nominal_residuals(cal, q: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, n
     before = np.asarray(meas.difference(meas.check_y(yr[:, 0] if yr.shape[1] == 1 else yr, len(qr), "y"), pred), float)
     if before.shape[1] == 6:
         before[:, 3:] = np.rad2deg(before[:, 3:])
-    rb = cal.robot_.geometric() if hasattr(cal.robot_, "geometric") else cal.robot_  # tool points to plot: the
-    return before, np.asarray(rb.position(qr), float).reshape(len(qr), 3)  # kinematic model (no payload needed)
+    return before, _tool_points(cal, qr)
+
+
+def _file_joints(cal, q: np.ndarray) -> np.ndarray:
+    """Joint columns as the residual files hold them (degrees revolute, mm prismatic) in rad / mm."""
+    qr = q.copy()
+    rev = np.asarray(cal.robot_nominal_.revolute, bool)
+    qr[:, rev] = np.deg2rad(qr[:, rev])
+    return qr
+
+
+def _tool_points(cal, qr: np.ndarray) -> np.ndarray:
+    """Tool points (M, 3) mm of the calibrated model at joints ``qr`` (rad / mm): its kinematic part (the points
+    to plot need no payload)."""
+    rb = cal.robot_.geometric() if hasattr(cal.robot_, "geometric") else cal.robot_
+    return np.asarray(rb.position(qr), float).reshape(len(qr), 3)
 
 
 # ---------------------------------------------------------------------- figures (matplotlib, no pyplot state)
