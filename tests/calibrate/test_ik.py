@@ -9,7 +9,7 @@ import pytest
 from robocal.calibrate.ik import (LearnedIK, branch_ik, branch_joints, ik_dls, linear_branch, pose_features,
                                   run_learned_ik)
 from robocal.errors import DataError, ModelFileError, NotFittedError, ParameterError, UnknownNameError
-from robocal.experiments.g3zi_aswo_bp import g3zi_branch
+from robocal.kinematics.ik import g3zi_branch
 from robocal.robots import get
 
 G3 = get("g3zi")

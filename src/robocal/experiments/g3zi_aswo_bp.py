@@ -74,8 +74,9 @@ import numpy as np
 
 from .. import __version__
 from ..numerics import numerics
-from ..calibrate.ik import LearnedIK, branch_ik, branch_joints, linear_branch
-from ..errors import DataError, IdentifiabilityWarning
+from ..calibrate.ik import LearnedIK, branch_ik, branch_joints
+from ..kinematics.ik import g3zi_branch  # noqa: F401 - re-exported (__all__): the experiment's branch
+from ..errors import IdentifiabilityWarning
 from ..nn import ACTIVATIONS, torch_threads
 from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
 from ..validation import Interval, Options, Satisfies, check_seed
@@ -324,36 +325,6 @@ Config = G3ziConfig
 
 
 # ----------------------------------------------------------------------------- building blocks
-def g3zi_branch(robot, *, theta6_0_deg: float = 20.0, k6: float = 0.3):
-    """The sampled redundancy branch of the ``g3zi`` arm (``INTERPRETATION["branch"]``) as a library branch.
-
-    Free coordinates ``u`` = (theta1 rad, theta2 rad, d3 mm) within their limits;
-    theta4 = 0, theta5 = -theta1, theta6 = theta6_0 - k6 theta2,
-    d7 = (d3 - low3) * span7 / span3 + low7 (telescopes in proportion).
-
-    Parameters
-    ----------
-    robot : SerialRobot
-        The ``g3zi`` arm (7 joints, RRPRRRP), for its limits.
-    theta6_0_deg : float
-        Feed-holding angle theta6 at theta2 = 0, degrees (the experiment's
-        ``G3ziConfig.theta6_0_deg``).
-    k6 : float
-        Slope of the holding rule theta6 = theta6_0 - k6 theta2 (``G3ziConfig.k6``).
-
-    Returns
-    -------
-    robocal.kinematics.ik.JointBranch
-    """
-    if robot.n_joints != 7 or robot.joint_types != "RRPRRRP":
-        raise DataError(f"the branch needs the 7-joint g3zi arm (joint types RRPRRRP), got {robot.joint_types!r}.")
-    lim = np.asarray(robot.limits, float)
-    span3, span7 = lim[2, 1] - lim[2, 0], lim[6, 1] - lim[6, 0]
-    return linear_branch(robot, free=(0, 1, 2),
-                         rules={3: (0.0, {}), 4: (0.0, {0: -1.0}), 5: (np.deg2rad(theta6_0_deg), {1: -k6}),
-                                6: (lim[6, 0] - lim[2, 0] * span7 / span3, {2: span7}, span3)})
-
-
 # ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
 def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=None) -> dict:

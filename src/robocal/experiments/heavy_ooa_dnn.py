@@ -608,9 +608,9 @@ def _planned_zero_shot(cfg, robot, twin, q_ref, ref, rng, q_seed, Tt, qt, before
         out["predicted_rms_model_error_mm"] = float(cfg.noise_mm * out["rms_gain"])
         r = repeats[key]
         if r:
-            for q in ("mean", "true_mean"):
-                v = np.array([x[q] for x in r])
-                out[f"repeats_{q}_mm"] = {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
+            for stat in ("mean", "true_mean"):
+                v = np.array([x[stat] for x in r])
+                out[f"repeats_{stat}_mm"] = {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
                                           "max": float(v.max()), "n_at_most_0.08": int(np.sum(v <= 0.08))}
             j3 = np.array([x["compliance_urad_per_nm"].get("j3", np.nan) for x in r])
             out["repeats_compliance_j3"] = {"mean": float(np.mean(j3)), "std": float(np.std(j3))}

@@ -31,8 +31,8 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["finite_limits", "ik_dls", "JointBranch", "linear_branch", "branch_map", "branch_joints", "branch_ik",
-           "branch_newton"]
+__all__ = ["finite_limits", "ik_dls", "JointBranch", "linear_branch", "g3zi_branch", "branch_map", "branch_joints",
+           "branch_ik", "branch_newton"]
 
 
 def finite_limits(robot, limits=None, prismatic_span: float = 100.0) -> np.ndarray:
@@ -296,6 +296,39 @@ def linear_branch(robot, free: Sequence[int], rules: Mapping[int, tuple] | None 
                             f"{free}, got {rule!r}.") from None
     ul = lim[free] if u_limits is None else np.asarray(u_limits, float)
     return JointBranch(A, c, lim, ul, dv)
+
+
+def g3zi_branch(robot, *, theta6_0_deg: float = 20.0, k6: float = 0.3):
+    """The redundancy branch of the catalog ``g3zi`` arm that seed 003's data lie on, as a :class:`JointBranch`.
+
+    (The holding rule of :mod:`robocal.experiments.g3zi_aswo_bp`, ``INTERPRETATION["branch"]``; a user with
+    that arm solves IK on it with :func:`branch_ik`.)
+
+    Free coordinates ``u`` = (theta1 rad, theta2 rad, d3 mm) within their limits;
+    theta4 = 0, theta5 = -theta1, theta6 = theta6_0 - k6 theta2,
+    d7 = (d3 - low3) * span7 / span3 + low7 (telescopes in proportion).
+
+    Parameters
+    ----------
+    robot : SerialRobot
+        The ``g3zi`` arm (7 joints, RRPRRRP), for its limits.
+    theta6_0_deg : float
+        Feed-holding angle theta6 at theta2 = 0, degrees (the experiment's
+        ``G3ziConfig.theta6_0_deg``, 20).
+    k6 : float
+        Slope of the holding rule theta6 = theta6_0 - k6 theta2 (``G3ziConfig.k6``, 0.3).
+
+    Returns
+    -------
+    JointBranch
+    """
+    if robot.n_joints != 7 or robot.joint_types != "RRPRRRP":
+        raise DataError(f"the branch needs the 7-joint g3zi arm (joint types RRPRRRP), got {robot.joint_types!r}.")
+    lim = np.asarray(robot.limits, float)
+    span3, span7 = lim[2, 1] - lim[2, 0], lim[6, 1] - lim[6, 0]
+    return linear_branch(robot, free=(0, 1, 2),
+                         rules={3: (0.0, {}), 4: (0.0, {0: -1.0}), 5: (np.deg2rad(theta6_0_deg), {1: -k6}),
+                                6: (lim[6, 0] - lim[2, 0] * span7 / span3, {2: span7}, span3)})
 
 
 def branch_map(u, branch: JointBranch) -> np.ndarray:
