@@ -55,6 +55,7 @@ __all__ += ["Chain", "ChainPass", "Joint", "ParamLayout", "load_urdf", "urdf_tre
             "save_robot_file", "export_catalog", "catalog_file"]
 
 # --- link inertials (masses and centres of mass carried by robots) ------------
-from .inertials import check_link_inertials, link_frames, transfer_inertials  # noqa: E402
+from .inertial_frames import link_frames, transfer_inertials  # noqa: E402
+from .inertials import check_link_inertials  # noqa: E402
 
 __all__ += ["check_link_inertials", "link_frames", "transfer_inertials"]

@@ -14,7 +14,10 @@ The link frame is the one the physics model
 
 ``None`` means the masses are unknown. This module validates tables, moves
 centres between frames rigidly attached to the same link and lumps rigidly
-joined bodies into one (the URDF reader's fixed joints).
+joined bodies into one (the URDF reader's fixed joints). It imports no robot
+class (chain and serial both import it); the link frames of a robot and the
+transfer of a table between two models of one arm are in
+:mod:`robocal.kinematics.inertial_frames`.
 """
 
 from __future__ import annotations
@@ -23,8 +26,7 @@ import numpy as np
 
 from ..errors import DataError, ShapeError
 
-__all__ = ["check_link_inertials", "transform_inertials", "lump_bodies", "link_frames", "transfer_inertials",
-           "INERTIAL_COLUMNS"]
+__all__ = ["check_link_inertials", "transform_inertials", "lump_bodies", "INERTIAL_COLUMNS"]
 
 #: Column names of an inertials table (kg, mm, mm, mm).
 INERTIAL_COLUMNS = ("mass_kg", "cx_mm", "cy_mm", "cz_mm")
@@ -125,83 +127,3 @@ def lump_bodies(masses, centres) -> tuple[float, np.ndarray]:
     if total <= 0.0:
         return 0.0, np.zeros(3)
     return total, (m[:, None] * c).sum(axis=0) / total
-
-
-def link_frames(robot, q) -> np.ndarray:
-    """World <- link frame of every joint's link (the frames an inertials table refers to).
-
-    Parameters
-    ----------
-    robot : SerialRobot, Chain or ChainRobot
-        A SerialRobot gives its DH frames ``1 .. n``; a Chain the frame moved
-        by each joint; a ChainRobot those of its chain with its current errors.
-    q : array_like, shape (M, n)
-        Joint values, rad / mm.
-
-    Returns
-    -------
-    ndarray, shape (M, n, 4, 4)
-        mm; the robot's base transform included.
-    """
-    from .chain import Chain
-
-    if hasattr(robot, "calibrated_chain"):
-        robot = robot.calibrated_chain()
-    q = np.atleast_2d(np.asarray(q, float))
-    n = robot.n_joints
-    out = np.empty((q.shape[0], n, 4, 4))
-    for k in range(n):
-        if isinstance(robot, Chain):
-            sub = Chain(robot.name, robot.origins[:k + 1], robot.axes[:k + 1], joint_types=robot.joint_types[:k + 1],
-                        offsets=robot.offsets[:k + 1], limits=robot.limits[:k + 1], base=robot.base)
-        else:
-            sub = robot.replace(dh=robot.dh[:k + 1], joint_types=robot.joint_types[:k + 1],
-                                limits=robot.limits[:k + 1], tool=np.zeros(3), inertials=None)
-        out[:, k] = sub.fk(q[:, :k + 1])
-    return out
-
-
-def transfer_inertials(inertials, source, target, *, tol_mm: float = 1e-6) -> np.ndarray:
-    """An inertials table of ``source``'s link frames re-expressed in ``target``'s.
-
-    For two models of the same arm (a chain and the DH table fitted to it,
-    say): each centre of mass is moved by the constant transform between the
-    two robots' frames of the same link, found at ``q = 0`` and checked at
-    other joint values.
-
-    Parameters
-    ----------
-    inertials : array_like, shape (n, 4)
-        ``mass, cx, cy, cz`` in ``source``'s link frames (kg, mm).
-    source, target : SerialRobot, Chain or ChainRobot
-        Same joints, same tool motion.
-    tol_mm : float
-        How far the two frames of one link may drift apart over the check
-        configurations (mm, on points 1 m from the frame origin).
-
-    Returns
-    -------
-    ndarray, shape (n, 4)
-
-    Raises
-    ------
-    DataError
-        The robots' link frames do not move together (not the same arm).
-    """
-    n = source.n_joints
-    ine = check_link_inertials(inertials, n, getattr(source, "name", "robot"))
-    if target.n_joints != n:
-        raise DataError(f"transfer_inertials: {getattr(source, 'name', 'source')} has {n} joints, "
-                        f"{getattr(target, 'name', 'target')} {target.n_joints}; they must be models of one arm.")
-    lim = np.clip(np.asarray(source.limits, float), -1.0, 1.0)
-    rng = np.random.default_rng(0)
-    q = np.vstack([np.zeros(n), rng.uniform(lim[:, 0], lim[:, 1], size=(8, n))])
-    Fs, Ft = link_frames(source, q), link_frames(target, q)
-    S = np.linalg.solve(Ft, Fs)  # target frame <- source frame, per configuration
-    drift = np.abs(S - S[:1]) * np.array([1000.0, 1000.0, 1000.0, 1.0])[None, None, None, :]
-    if drift.max() > tol_mm:
-        k = int(np.unravel_index(np.argmax(drift), drift.shape)[1])
-        raise DataError(f"transfer_inertials: link {k + 1}'s frames of {getattr(source, 'name', 'source')} and "
-                        f"{getattr(target, 'name', 'target')} move apart by {drift.max():.3g} mm; the robots are not "
-                        "models of the same arm.")
-    return transform_inertials(ine, S[0])
