@@ -15,7 +15,8 @@ from .executor import (ClusterError, DaskExecutor, Executor, SerialExecutor, Tas
                        make_executor)
 from .settings import current_executor, resume_enabled, sweep_settings
 from .store import TaskStore, fingerprint, sweep_store
-from .tasks import Task, parse_seeds, run_tasks, task_seed
+from .tasks import Task, parse_seeds, task_seed
+from .sweep import run_tasks
 from .fleet import FLEET_COLUMNS, calibrate_fleet, calibration_kwargs, read_manifest
 
 __all__ = ["Task", "run_tasks", "task_seed", "parse_seeds", "Executor", "SerialExecutor", "DaskExecutor",

@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 
 from ..errors import RobocalError
 from . import codec
+from .tasks import Task, check_tasks
 
 __all__ = ["Executor", "SerialExecutor", "DaskExecutor", "make_executor", "inner_executor", "execute", "TaskError",
            "ClusterError"]
@@ -111,14 +112,18 @@ class Executor:
         function, its results what :mod:`robocal.parallel.codec` encodes; ``keys`` name the tasks in errors
         (default ``"map/<i>"``).
         """
-        from .tasks import Task, run_tasks
-
         arg_list = list(arg_list)
         keys = [f"map/{i}" for i in range(len(arg_list))] if keys is None else list(keys)
         if len(keys) != len(arg_list):
             raise ValueError(f"map got {len(arg_list)} argument tuples but {len(keys)} keys.")
-        return run_tasks([Task(k, fn, tuple(a), threads=int(threads)) for k, a in zip(keys, arg_list)],
-                         executor=self)
+        tasks = check_tasks(Task(k, fn, tuple(a), threads=int(threads)) for k, a in zip(keys, arg_list))
+        results: list = [None] * len(tasks)
+
+        def done(i: int, payload: bytes) -> None:
+            results[i] = codec.loads(payload)
+
+        self.run([t.call() for t in tasks], done)
+        return results
 
     def describe(self) -> str:
         """One line for logs: what runs the tasks."""

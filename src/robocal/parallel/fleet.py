@@ -49,7 +49,8 @@ from ..errors import DataError, RobocalError
 from ..report import markdown_table, write_json_atomic, write_text_atomic
 from .executor import Executor
 from .store import sweep_store
-from .tasks import Task, run_tasks
+from .sweep import run_tasks
+from .tasks import Task
 
 __all__ = ["FLEET_COLUMNS", "read_manifest", "calibration_kwargs", "calibrate_fleet"]
 

@@ -1,12 +1,11 @@
-"""Tasks and sweeps: :class:`Task`, :func:`run_tasks`, :func:`task_seed`, :func:`parse_seeds`.
+"""Tasks: :class:`Task`, :func:`task_seed`, :func:`parse_seeds` (what a sweep is made of).
 
 A sweep is a list of independent tasks, each with a unique key that says
-what it computes (``"protocol/case=3/method=mrbmo"``). :func:`run_tasks`
-takes what a :class:`~robocal.parallel.TaskStore` already holds, runs the
-rest on an :class:`~robocal.parallel.Executor`, stores each result the moment
-it arrives and returns all results in task order, every one of them decoded
-from the same bytes (:mod:`robocal.parallel.codec`) whether it was computed
-now, elsewhere, or before an interruption.
+what it computes (``"protocol/case=3/method=mrbmo"``); :func:`check_tasks`
+enforces that. This module describes tasks and imports no executor: the
+executors (:mod:`robocal.parallel.executor`) run the calls of
+:meth:`Task.call`, and :func:`robocal.parallel.run_tasks`
+(:mod:`robocal.parallel.sweep`) runs a sweep with its store.
 
 Seeds: a task's seed is an argument of the task, chosen by the caller from the
 configuration seed and the task's place in the sweep (an experiment keeps its
@@ -20,14 +19,11 @@ from __future__ import annotations
 import hashlib
 import re
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Callable, Iterable
 
 from ..errors import DataError, DuplicateNameError
-from . import codec
-from .executor import Executor, SerialExecutor
-from .store import TaskStore
 
-__all__ = ["Task", "run_tasks", "task_seed", "parse_seeds"]
+__all__ = ["Task", "task_seed", "parse_seeds", "check_tasks"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +48,31 @@ class Task:
     args: tuple = ()
     kwargs: dict = field(default_factory=dict)
     threads: int = 1
+
+    def call(self) -> tuple:
+        """The call an executor runs: ``(key, fn, args, kwargs, threads)`` (see :meth:`robocal.parallel.Executor.run`)."""
+        return (self.key, self.fn, tuple(self.args), dict(self.kwargs), int(self.threads))
+
+
+def check_tasks(tasks: Iterable[Task]) -> list[Task]:
+    """``tasks`` as a list, checked: every one a :class:`Task`, no key twice.
+
+    Raises
+    ------
+    DataError
+        Something that is not a Task.
+    DuplicateNameError
+        Two tasks share a key.
+    """
+    tasks = list(tasks)
+    seen = set()
+    for t in tasks:
+        if not isinstance(t, Task):
+            raise DataError(f"run_tasks takes Task objects, got {type(t).__name__}.")
+        if t.key in seen:
+            raise DuplicateNameError(f"two tasks of one sweep share the key {t.key!r}; every task needs its own key.")
+        seen.add(t.key)
+    return tasks
 
 
 def task_seed(seed: int, key: str) -> int:
@@ -92,66 +113,3 @@ def parse_seeds(text: str | Iterable[int]) -> list[int]:
     if dup:
         raise DataError(f"--seeds {text!r} names seed(s) {dup} more than once.")
     return out
-
-
-def run_tasks(tasks: Sequence[Task], *, executor: Executor | None = None, store: TaskStore | None = None,
-              on_result: Callable[[Task, Any], None] | None = None) -> list:
-    """Run a sweep: stored results are reused, the rest computed on ``executor`` and stored as they finish.
-
-    Parameters
-    ----------
-    tasks : sequence of Task
-        Keys must be unique.
-    executor : Executor, optional
-        Default :class:`~robocal.parallel.SerialExecutor`.
-    store : TaskStore, optional
-        Where finished tasks are kept (resumable sweeps); None keeps nothing.
-    on_result : callable, optional
-        ``on_result(task, result)`` in this process for every task, stored ones first (in task order), then
-        as computed tasks finish (progress bars, log lines).
-
-    Returns
-    -------
-    list
-        One result per task, in the order of ``tasks``.
-
-    Raises
-    ------
-    TaskError
-        A task raised (its key and exception are named); the tasks finished before are stored.
-    """
-    tasks = list(tasks)
-    seen = set()
-    for t in tasks:
-        if not isinstance(t, Task):
-            raise DataError(f"run_tasks takes Task objects, got {type(t).__name__}.")
-        if t.key in seen:
-            raise DuplicateNameError(f"two tasks of one sweep share the key {t.key!r}; every task needs its own key.")
-        seen.add(t.key)
-    ex = executor if executor is not None else SerialExecutor()
-    results: list = [None] * len(tasks)
-    todo = []
-    for i, t in enumerate(tasks):
-        payload = store.get_payload(t.key) if store is not None else None
-        if payload is None:
-            todo.append(i)
-            continue
-        results[i] = codec.loads(payload)
-        store.reused += 1
-        if on_result is not None:
-            on_result(t, results[i])
-    if not todo:
-        return results
-
-    def done(j: int, payload: bytes) -> None:
-        i = todo[j]
-        if store is not None:
-            store.put(tasks[i].key, payload)
-            store.computed += 1
-        results[i] = codec.loads(payload)
-        if on_result is not None:
-            on_result(tasks[i], results[i])
-
-    ex.run([(tasks[i].key, tasks[i].fn, tuple(tasks[i].args), dict(tasks[i].kwargs), int(tasks[i].threads))
-            for i in todo], done)
-    return results
