@@ -341,7 +341,7 @@ def calibrate(
         reference_temperature=reference_temperature)
     _out_dir(out)
     if kw is None:
-        from .calibrate.delta import run_delta_calibration
+        from .calibrate.delta_runner import run_delta_calibration
 
         if split == SplitKind.grouped:
             _fail("--split grouped is not available for the Delta robot yet; use --split random or none.")
@@ -415,7 +415,7 @@ def simulate(
         _fail(f"--n must lie in 1..{MAX_POSES:,} (number of poses), got {n}; pass e.g. --n 300.")
     _out_dir(out)
     if catalog_is_delta(robot):
-        from .calibrate.delta import simulate_delta_dataset
+        from .calibrate.delta_runner import simulate_delta_dataset
 
         if measurement != Measurement.position:
             _fail("the Delta twin measures platform positions: pass --measurement position.")
@@ -1001,7 +1001,7 @@ def compensate_delta(
     seed: int = typer.Option(0, min=0),
 ) -> None:
     """Delta robot: corrected actuation commands for target positions, from the identified model (seed 000)."""
-    from .calibrate.delta import correct_delta_commands
+    from .calibrate.delta_runner import correct_delta_commands
 
     _out_file(out)
     if fit_network is not None:

@@ -290,7 +290,7 @@ def test_delta_cli_workspace_network_fit_then_use_on_the_true_robot(tmp_path):
 def test_correct_delta_commands_network_from_separate_training_targets(fitted, tmp_path):
     import pandas as pd
 
-    from robocal.calibrate.delta import correct_delta_commands
+    from robocal.calibrate import correct_delta_commands
 
     cal, err, _, _ = fitted
     cal.save(tmp_path / "calibration.json")

@@ -362,7 +362,7 @@ def test_experiment_report(exp_dir):
 
 def test_delta_calibration_report(tmp_path):
     """A Delta folder (results.json with a "table", no parameters.csv or residuals.csv) still reports."""
-    from robocal.calibrate.delta import run_delta_calibration, simulate_delta_dataset
+    from robocal.calibrate import run_delta_calibration, simulate_delta_dataset
 
     info = simulate_delta_dataset(n=60, out_dir=tmp_path / "sim", seed=1)
     out = tmp_path / "cal"

@@ -22,6 +22,7 @@ from ..errors import DataError
 from ..report import check_writable_dir, check_writable_file, error_stats, fold_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
 from ..validation import check_finite
+from .paths import registration_paths
 
 __all__ = ["read_measurements", "read_joints", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
            "parameter_rows", "residual_table", "register_calibration"]
@@ -870,18 +871,6 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
 
 
 # ---------------------------------------------------------------------- register
-def registration_paths(calibration, out) -> tuple[Path, Path]:
-    """The calibration file to re-register and a checked, writable output folder that is not its folder."""
-    p = Path(calibration)
-    src = p / "calibration.json" if p.is_dir() else p
-    out = Path(out)
-    if out.resolve() == src.parent.resolve():
-        raise DataError(f"--out {out} is the folder of the calibration being re-registered; write the re-registered "
-                        "calibration to a new folder so that the original is kept.")
-    check_writable_dir(out)
-    return src, out
-
-
 def register_calibration(calibration, data, *, out="results/registered", columns=None, angle_unit: str = "deg",
                          params="auto", session: str = "registered", unit_check: bool = True) -> dict:
     """Re-register a saved calibration to a new measurement session from a few points (``robocal register``).
@@ -920,7 +909,7 @@ def register_calibration(calibration, data, *, out="results/registered", columns
     except (OSError, ValueError, AttributeError):
         fmt = None  # the loader below names the problem
     if fmt == "robocal.delta_calibration":
-        from .delta import register_delta_calibration
+        from .delta_runner import register_delta_calibration
 
         return register_delta_calibration(src, data, out=out, columns=columns, angle_unit=angle_unit)
     src, out = registration_paths(src, out)

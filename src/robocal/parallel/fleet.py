@@ -4,7 +4,7 @@ A plant recalibrates many robots at once. The manifest (CSV or YAML) has one
 row per robot: its name, the robot (catalog name or robot file), the data file
 and the measurement, and any option of ``robocal calibrate``. Each row runs
 :func:`robocal.calibrate.runner.run_calibration` (or, for the Delta,
-:func:`robocal.calibrate.delta.run_delta_calibration`), the function behind
+:func:`robocal.calibrate.run_delta_calibration`), the function behind
 ``robocal calibrate``, with that command's defaults, into ``OUT/<name>/``, so a
 fleet's numbers are those of one ``robocal calibrate`` per robot. Rows run as
 tasks of :mod:`robocal.parallel` (serial, a local cluster or an existing Dask
@@ -173,7 +173,7 @@ def _calibrate_row(row: dict, out_dir: str) -> dict:
            "seed": row["seed"], "data": row["data"], "out": out_dir}
     try:
         if is_delta(row["robot"]):
-            from ..calibrate.delta import run_delta_calibration
+            from ..calibrate.delta_runner import run_delta_calibration
 
             if row["split"] == "grouped":
                 raise DataError("split 'grouped' is not available for the Delta robot yet; use random or none.")
