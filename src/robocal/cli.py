@@ -203,12 +203,22 @@ def _parse_cols(cols: list[str] | None) -> dict[str, str]:
 
 
 def _report(folder: Path, skip: bool = False) -> dict:
-    """Write ``folder/report.html`` (robocal.report.write_report); {"report": path}, or {} when skipped."""
+    """Write ``folder/report.html`` (:func:`_write_report`); {"report": path}, or {} when skipped."""
     if skip:
         return {}
-    from .report import write_report
+    return {"report": _write_report(folder)}
 
-    return {"report": write_report(folder)}
+
+def _write_report(folder: Path, out: Path | None = None) -> Path:
+    """robocal.report.write_report; for a calibration folder with the per-sample nominal reference and tool
+    points its figures need, computed from the saved model here (robocal.report evaluates no calibrator)."""
+    from .report import report_kind, write_calibration_report, write_report
+
+    if report_kind(folder) == "calibration":
+        from .calibrate.report_inputs import calibration_report_inputs
+
+        return write_calibration_report(folder, out, **calibration_report_inputs(folder))
+    return write_report(folder, out)
 
 
 def _files_line(files: dict) -> str:
@@ -891,12 +901,12 @@ def report_command(
 
     A folder with calibration.json gets the calibration report (summary, split, before/after table, parameters with intervals, error histograms, per-axis plots, spatial error map, identifiability, ISO 9283 where present); a reproduce/demo folder gets its summary, tables.md and figures.
     """
-    from .report import report_kind, write_report
+    from .report import report_kind
 
     kind = report_kind(folder)
     if out is not None:
         _out_file(out)
-    path = write_report(folder, out)
+    path = _write_report(folder, out)
     console.print(f"wrote {path} ({kind} report)", soft_wrap=True)
 
 

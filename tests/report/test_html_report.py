@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from robocal.calibrate import calibration_report_inputs
 from robocal.calibrate.geometric import GeometricCalibrator
 from robocal.calibrate.runner import run_calibration
 from robocal.cli import app
@@ -152,7 +153,7 @@ def cal_dir(tmp_path_factory) -> Path:
     data = simulate_dataset("abb_irb120", n=120, measurement="position", out_dir=root / "sim", seed=3)[0]
     out = root / "cal"
     run_calibration(data, robot="abb_irb120", measurement="position", out=out, seed=0)
-    write_calibration_report(out)
+    write_calibration_report(out, **calibration_report_inputs(out))  # as robocal calibrate writes it
     return out
 
 
@@ -177,7 +178,7 @@ def cal_dir_extended(cal_dir, tmp_path_factory) -> Path:
     res["iso9283"] = {"before": to_jsonable(iso9283(c, a, ids)), "after": to_jsonable(iso9283(c, a - 0.05, ids))}
     res["data"] = "<script>alert('x')</script> & data.csv"  # text must be escaped
     (d / "results.json").write_text(json.dumps(res, indent=1))
-    write_calibration_report(d)
+    write_calibration_report(d, **calibration_report_inputs(d))
     return d
 
 
@@ -256,7 +257,9 @@ def test_report_arrays_are_the_held_out_residuals_of_the_table(cal_dir):
     tool points are the saved calibration's at those configurations."""
     cal = GeometricCalibrator.load(cal_dir / "calibration.json")
     res = json.loads((cal_dir / "results.json").read_text())
-    arr = _calibration_arrays(cal_dir)
+    inputs = calibration_report_inputs(cal_dir)
+    assert inputs["nominal_residuals"] is None and not inputs["notes"]  # held_out.csv carries them
+    arr = _calibration_arrays(cal_dir, **inputs)
     assert arr["held_out"] and arr["source"] == "held_out.csv" and arr["n_folds"] == 1
     assert arr["n"] == res["held_out"]["calibrated"]["n"] < res["n_samples"]
     assert arr["columns"] == ["residual_x", "residual_y", "residual_z"]
@@ -313,13 +316,32 @@ def test_report_arrays_fall_back_to_the_in_sample_residuals(cal_dir, tmp_path):
     raw = np.genfromtxt(res["data"], delimiter=",", names=True)
     q = np.deg2rad(np.column_stack([raw[f"q{i}"] for i in range(1, 7)]))
     y = np.column_stack([raw[c] for c in "xyz"])
-    arr = _calibration_arrays(d)
+    arr = _calibration_arrays(d, **calibration_report_inputs(d))
     assert not arr["held_out"] and arr["n"] == len(q) == res["n_samples"]
     np.testing.assert_allclose(arr["after"], cal.residuals(q, y), atol=1e-6)
     np.testing.assert_allclose(arr["before"], y - cal.predict_nominal(q), atol=1e-6)
     np.testing.assert_allclose(arr["positions"], cal.robot_.position(q), atol=1e-6)
-    write_calibration_report(d)
+    write_calibration_report(d, **calibration_report_inputs(d))
     assert ">Error histograms, before and after (in-sample)<" in (d / "report.html").read_text()
+
+
+def test_report_without_the_models_inputs_draws_the_files_and_says_what_is_left_out(cal_dir, tmp_path):
+    """robocal.report evaluates no calibrator: without calibration_report_inputs an in-sample folder's figures
+    have no nominal reference (the page says how to get it) and the spatial map uses the measured points;
+    inputs of the wrong length are refused."""
+    d = tmp_path / "cal"
+    shutil.copytree(cal_dir, d)
+    (d / "held_out.csv").unlink()
+    arr = _calibration_arrays(d)
+    assert arr["before"] is None and arr["positions_from"] == "measured positions (instrument frame)"
+    assert any("calibration_report_inputs" in n for n in arr["notes"])
+    raw = np.genfromtxt(d / "residuals.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(arr["positions"], np.column_stack([raw[c] for c in "xyz"]))
+    write_calibration_report(d)
+    assert "calibration_report_inputs" in (d / "report.html").read_text()
+    inputs = calibration_report_inputs(d)
+    with pytest.raises(DataError, match="one row per sample"):
+        write_calibration_report(d, nominal_residuals=inputs["nominal_residuals"][:-1])
 
 
 def test_intervals_iso9283_and_escaping(cal_dir_extended):

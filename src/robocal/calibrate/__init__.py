@@ -24,3 +24,7 @@ __all__ += ["plan_poses", "PosePlan", "Instrument", "write_plan", "pose_criteria
 from .physics import PhysicsRobot, gravity_torques, segment_inertials
 
 __all__ += ["PhysicsRobot", "gravity_torques", "segment_inertials"]
+
+from .report_inputs import calibration_report_inputs  # noqa: E402
+
+__all__ += ["calibration_report_inputs"]

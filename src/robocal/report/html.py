@@ -13,9 +13,12 @@ the page against the file; numbers from ``parameters.csv`` carry
 raw CSV text in ``data-value``; a count of a list in ``results.json`` carries
 ``data-count-of`` (the list's pointer). Shown numbers have 6 significant digits.
 
-The calibration report recomputes the nominal ("before") residual of each row
-of ``residuals.csv`` from ``calibration.json``; that one step imports the
-geometric calibrator, inside the function, so importing this package does not.
+The calibration report draws what the folder's files hold; what needs the
+calibrated model (the nominal, "before", residual of each row of
+``residuals.csv`` and the tool points of the spatial map) is computed by the
+caller and passed in (:func:`robocal.calibrate.calibration_report_inputs`,
+which ``robocal calibrate`` and ``robocal report`` use): this package imports
+nothing from :mod:`robocal.calibrate`.
 
 Lengths are mm, angles degrees (as in the folder's files).
 """
@@ -34,11 +37,11 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..errors import DataError, RobocalError
+from ..errors import DataError
 from .io import check_writable_file, write_text_atomic
 
 __all__ = ["write_calibration_report", "write_compensator_report", "write_experiment_report", "write_report",
-           "report_kind", "markdown_to_html"]
+           "report_kind", "markdown_to_html", "calibration_samples"]
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 _NUM_FMT = ".6g"
@@ -336,28 +339,38 @@ def _point_errors(r: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.sum(r.reshape(len(r), -1, 3) ** 2, axis=-1), axis=1))
 
 
-def _calibration_arrays(cal_dir: Path) -> dict:
-    """Per-sample arrays behind the calibration report's figures.
+def calibration_samples(cal_dir) -> dict:
+    """The per-sample rows of a calibration folder, as its files hold them (no model is evaluated).
+
+    Parameters
+    ----------
+    cal_dir : str or Path
+        A ``robocal calibrate`` output folder.
 
     Returns
     -------
     dict
-        ``n``; ``columns`` (residual column names); ``after`` (M, k) residuals: of each fold's calibration
-        at its test points when the folder has ``held_out.csv`` (``held_out`` True; ``robocal calibrate``
-        writes it for a random or grouped split), else of the saved calibration at every sample
-        (``residuals.csv``, in-sample); mm, degrees for a pose's orientation; ``before`` (M, k) residuals
-        of the nominal reference (held_out.csv's ``nominal_residual*``, or
-        :meth:`GeometricCalibrator.predict_nominal` of the saved calibration) or None; ``positions`` (M, 3) tool points of
-        the calibrated model in the robot's world frame (mm), or the measured x, y, z when the calibration
-        cannot be loaded, or None; ``positions_from`` (str); ``notes`` (list of str: what is missing and why).
+        ``n``; ``source`` (``"held_out.csv"`` when the folder has it, else ``"residuals.csv"``) and
+        ``held_out`` (bool); ``columns`` (residual column names); ``after`` (M, k) residuals: of each fold's
+        calibration at its test points (``held_out.csv``, ``robocal calibrate`` writes it for a random or
+        grouped split), else of the saved calibration at every sample (``residuals.csv``, in-sample); mm,
+        degrees for a pose's orientation; ``before`` (M, k) held_out.csv's ``nominal_residual*`` columns, or
+        None; ``n_folds`` (held_out.csv with a fold column); ``q`` (M, n) joint columns as the file holds them
+        (degrees revolute, mm prismatic) and ``y`` (M, k) measured columns (a pose's orientation in degrees),
+        each None when the file lacks them; ``xyz`` (M, 3) measured positions or None; ``notes`` (list of str).
+
+    Raises
+    ------
+    DataError
+        The file has no residual column, or non-numbers in the columns read.
     """
-    notes: list[str] = []
-    # held_out.csv: every fold's test points with that fold's calibration and nominal reference (calibrate)
+    cal_dir = Path(cal_dir)
     held_out = (cal_dir / "held_out.csv").is_file()
     path = cal_dir / ("held_out.csv" if held_out else "residuals.csv")
     if not path.is_file():
-        return {"n": 0, "columns": [], "after": None, "before": None, "positions": None, "positions_from": "",
-                "notes": [f"no residuals.csv in {cal_dir}: the per-sample figures are left out."]}
+        return {"n": 0, "columns": [], "after": None, "before": None, "q": None, "y": None, "xyz": None,
+                "held_out": False, "source": "", "notes": [f"no residuals.csv in {cal_dir}: the per-sample "
+                                                           "figures are left out."]}
     header, rows = _read_csv(path)
     qidx = [j for j, c in enumerate(header) if re.fullmatch(r"q[1-9][0-9]*", c)]
     ridx = [j for j, c in enumerate(header) if c == "residual" or c.startswith("residual_")]
@@ -368,92 +381,65 @@ def _calibration_arrays(cal_dir: Path) -> dict:
     rcols = [header[j] for j in ridx]
     ycols = [c[len("residual_"):] if c.startswith("residual_") else "L" for c in rcols]
     yidx = [header.index(c) for c in ycols if c in header]
-    after = _floats(rows, ridx, path, header)
-    out = {"n": len(rows), "columns": rcols, "after": after, "before": None, "positions": None,
-           "positions_from": "", "notes": notes, "held_out": held_out, "source": path.name}
+    out = {"n": len(rows), "columns": rcols, "after": _floats(rows, ridx, path, header), "before": None,
+           "q": _floats(rows, qidx, path, header) if qidx else None,
+           "y": _floats(rows, yidx, path, header) if len(yidx) == len(ycols) else None,
+           "xyz": _floats(rows, [header.index(c) for c in "xyz"], path, header) if all(c in header for c in "xyz")
+           else None, "held_out": held_out, "source": path.name, "notes": []}
     if held_out and len(nidx) == len(ridx):
         out["before"] = _floats(rows, nidx, path, header)
     if held_out and "fold" in header:
         jf = header.index("fold")
         out["n_folds"] = len({r[jf] for r in rows})
-    q = _floats(rows, qidx, path, header) if qidx else None
-    y = _floats(rows, yidx, path, header) if len(yidx) == len(ycols) else None
-    cal = None
-    if (cal_dir / "calibration.json").is_file() and q is not None and y is not None:
-        try:
-            fmt = json.loads((cal_dir / "calibration.json").read_text(encoding="utf-8")).get("format")
-        except (OSError, ValueError, AttributeError):
-            fmt = None
-        # the nominal reference and the tool points need the saved model (imported here only: the
-        # report package does not depend on the calibrators otherwise)
-        from ..calibrate.geometric import FORMAT, GeometricCalibrator
+    return out
 
-        if fmt == FORMAT:
-            try:
-                cal = GeometricCalibrator.load(cal_dir / "calibration.json")
-            except RobocalError as exc:
-                notes.append(f"calibration.json could not be loaded ({exc}); the nominal reference is left out.")
-        else:
-            notes.append(f"calibration.json is a {fmt!r} file: the nominal reference per sample is left out.")
-    if cal is not None:
-        try:
-            if out["before"] is None:
-                out["before"], out["positions"] = _nominal_residuals(cal, q, y)
-            else:  # held_out.csv has the folds' nominal reference: only the tool points are needed
-                out["positions"] = _tool_points(cal, _file_joints(cal, q))
-            out["positions_from"] = "tool points of the calibrated model, in its world frame"
-        except (RobocalError, ValueError) as exc:
-            notes.append(f"the nominal reference could not be evaluated on residuals.csv ({exc}); it is left out.")
-    if out["positions"] is None and all(c in header for c in "xyz"):
-        out["positions"] = _floats(rows, [header.index(c) for c in "xyz"], path, header)
+
+def _calibration_arrays(cal_dir: Path, nominal_residuals=None, tool_points=None, notes: Sequence[str] = ()) -> dict:
+    """Per-sample arrays behind the calibration report's figures.
+
+    Parameters
+    ----------
+    cal_dir : Path
+    nominal_residuals : array_like, shape (M, k), optional
+        Residuals of the nominal reference at the rows of :func:`calibration_samples` (used where the file
+        has none), computed by the caller from the saved calibration (mm; degrees for orientations).
+    tool_points : array_like, shape (M, 3), optional
+        Tool points of the calibrated model at those rows, in its world frame (mm).
+    notes : sequence of str
+        What the caller could not compute, and why.
+
+    Returns
+    -------
+    dict
+        :func:`calibration_samples` with ``before`` (the file's nominal reference, else
+        ``nominal_residuals``, else None), ``positions`` (M, 3) (``tool_points``, or the measured x, y, z,
+        or None) and ``positions_from`` (str) added, and ``notes`` extended.
+    """
+    out = calibration_samples(cal_dir)
+    out["positions"], out["positions_from"] = None, ""
+    out["notes"] = list(out["notes"]) + list(notes)
+    n, k = out["n"], len(out["columns"])
+    if n and out["before"] is None and nominal_residuals is not None:
+        out["before"] = _sample_array(nominal_residuals, (n, k), "nominal_residuals", out["source"])
+    if n and tool_points is not None:
+        out["positions"] = _sample_array(tool_points, (n, 3), "tool_points", out["source"])
+        out["positions_from"] = "tool points of the calibrated model, in its world frame"
+    if n and out["before"] is None and not notes and (Path(cal_dir) / "calibration.json").is_file():
+        out["notes"].append("the nominal reference per sample is left out: it needs the calibrated model (`robocal "
+                            "report` computes it; from Python pass robocal.calibrate.calibration_report_inputs(folder) "
+                            "to write_calibration_report).")
+    if out["positions"] is None and out["xyz"] is not None:
+        out["positions"] = out["xyz"]
         out["positions_from"] = "measured positions (instrument frame)"
     return out
 
 
-def _nominal_residuals(cal, q: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals of the nominal reference and tool points of the calibrated model at the rows of residuals.csv.
-
-    Parameters
-    ----------
-    cal : GeometricCalibrator
-        Fitted (loaded from calibration.json).
-    q : ndarray, shape (M, n)
-        Joint columns as residuals.csv holds them: degrees (revolute), mm (prismatic).
-    y : ndarray, shape (M, k)
-        Measured columns as the file holds them (a pose's orientation in degrees).
-
-    Returns
-    -------
-    before : ndarray, shape (M, k)
-        Measured minus :meth:`~GeometricCalibrator.predict_nominal` (mm; degrees for orientations).
-    positions : ndarray, shape (M, 3)
-        Tool points of the calibrated robot (mm).
-    """
-    qr = _file_joints(cal, q)
-    yr = y.copy()
-    if yr.shape[1] == 6:
-        yr[:, 3:] = np.deg2rad(yr[:, 3:])
-    meas = cal.measurement_
-    pred = np.asarray(cal.predict_nominal(qr), float).reshape(len(qr), -1)
-    before = np.asarray(meas.difference(meas.check_y(yr[:, 0] if yr.shape[1] == 1 else yr, len(qr), "y"), pred), float)
-    if before.shape[1] == 6:
-        before[:, 3:] = np.rad2deg(before[:, 3:])
-    return before, _tool_points(cal, qr)
-
-
-def _file_joints(cal, q: np.ndarray) -> np.ndarray:
-    """Joint columns as the residual files hold them (degrees revolute, mm prismatic) in rad / mm."""
-    qr = q.copy()
-    rev = np.asarray(cal.robot_nominal_.revolute, bool)
-    qr[:, rev] = np.deg2rad(qr[:, rev])
-    return qr
-
-
-def _tool_points(cal, qr: np.ndarray) -> np.ndarray:
-    """Tool points (M, 3) mm of the calibrated model at joints ``qr`` (rad / mm): its kinematic part (the points
-    to plot need no payload)."""
-    rb = cal.robot_.geometric() if hasattr(cal.robot_, "geometric") else cal.robot_
-    return np.asarray(rb.position(qr), float).reshape(len(qr), 3)
+def _sample_array(a, shape: tuple[int, int], name: str, source: str) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.shape != shape:
+        raise DataError(f"{name} must have one row per sample of {source}, shape {shape}, got {a.shape}; compute it "
+                        "with robocal.calibrate.calibration_report_inputs on the same folder.")
+    return a
 
 
 # ---------------------------------------------------------------------- figures (matplotlib, no pyplot state)
@@ -760,7 +746,8 @@ def _out_path(folder: Path, out) -> Path:
     return out
 
 
-def write_calibration_report(cal_dir, out=None) -> Path:
+def write_calibration_report(cal_dir, out=None, *, nominal_residuals=None, tool_points=None,
+                             notes: Sequence[str] = ()) -> Path:
     """Write a self-contained HTML report of a ``robocal calibrate`` output folder.
 
     Parameters
@@ -771,6 +758,18 @@ def write_calibration_report(cal_dir, out=None) -> Path:
         sections whose files are missing are left out (the page says so).
     out : str or Path, optional
         HTML file to write (default ``cal_dir/report.html``); written atomically.
+    nominal_residuals : array_like, shape (M, k), optional
+        The nominal reference's residuals at the M rows of ``held_out.csv`` (or ``residuals.csv``), used
+        where the file has none (mm; degrees for orientations); left out when None (the page says so).
+    tool_points : array_like, shape (M, 3), optional
+        The calibrated model's tool points at those rows (mm, its world frame), for the spatial map; the
+        measured x, y, z when None.
+    notes : sequence of str
+        Shown under the figures (what the caller could not compute).
+
+    The last three need the calibrated model: :func:`robocal.calibrate.calibration_report_inputs` computes
+    them from the folder (``write_calibration_report(d, **calibration_report_inputs(d))``); this package
+    evaluates no model.
 
     Returns
     -------
@@ -785,7 +784,7 @@ def write_calibration_report(cal_dir, out=None) -> Path:
     per-point figure, histograms, per-axis box plots and an x-y / x-z map of the per-sample
     errors before and after: held out from ``held_out.csv`` (each fold's calibration and nominal
     reference at its test points) where the folder has it, otherwise in-sample from
-    ``residuals.csv`` (the nominal reference recomputed from ``calibration.json``; the page says
+    ``residuals.csv`` (the nominal reference passed in, from ``calibration.json``; the page says
     which), the identifiability result, and, when ``results.json`` has
     them, the ``iso9283`` and ``uncertainty`` entries. Raw values sit in ``data-key`` /
     ``data-value`` attributes and in a ``<script type="application/json" id="results">`` block.
@@ -801,7 +800,7 @@ def write_calibration_report(cal_dir, out=None) -> Path:
                         "folder of `robocal calibrate`.")
     res = _read_json(cal_dir / "results.json", "pass a folder written by `robocal calibrate` (it writes results.json).")
     out = _out_path(cal_dir, out)
-    arrays = _calibration_arrays(cal_dir)
+    arrays = _calibration_arrays(cal_dir, nominal_residuals, tool_points, notes)
     robot = _get(res, "config", "robot", default=None) or res.get("kind") or "robot"
     meas = _get(res, "config", "measurement", default=None)
     title = f"Calibration report: {robot}"
