@@ -66,7 +66,7 @@ def test_moved_tracker_reregistered_from_a_few_points(moved, k, limit):
     assert reg.registration_["params"] == ["base"] and reg.registration_["n_points"] == k
     # the geometry is the calibrated one: only the six base parameters moved
     D = len(cal.robot_.param_names())
-    lay = cal._layout(cal.robot_nominal_).slice("base")
+    lay = cal.problem_.layout.slice("base")
     keep = np.ones(D, bool)
     keep[lay] = False
     np.testing.assert_array_equal(reg.theta_[:D][keep], cal.theta_[:D][keep])

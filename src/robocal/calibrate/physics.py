@@ -44,6 +44,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataError, ModelFileError, ShapeError
+from ..kinematics.robot_io import robot_from_dict as _robot_from_dict, robot_to_dict as _robot_to_dict
 
 __all__ = ["GRAVITY", "PhysicsRobot", "gravity_torque_basis", "gravity_torques", "check_inertials",
            "check_payload", "check_temperature", "segment_inertials"]
@@ -736,8 +737,6 @@ class PhysicsRobot:
 
     # ---------------------------------------------------------------- persistence
     def to_dict(self) -> dict:
-        from .geometric import _robot_to_dict
-
         return {"type": "physics", "robot": _robot_to_dict(self.robot), "nominal": _robot_to_dict(self._nominal),
                 "inertials": self.inertials.tolist(), "compliance_joints": (self._compliant + 1).tolist(),
                 "backlash_joints": (self._backlash + 1).tolist(), "backlash_torque_nm": self.backlash_torque.tolist(),
@@ -748,8 +747,6 @@ class PhysicsRobot:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PhysicsRobot":
-        from .geometric import _robot_from_dict
-
         try:
             r = cls(_robot_from_dict(d["robot"]), np.asarray(d["inertials"], float),
                     compliance=[int(i) - 1 for i in d["compliance_joints"]], thermal=bool(d["thermal"]),
@@ -763,3 +760,14 @@ class PhysicsRobot:
             raise ModelFileError(f"physics robot description is incomplete or corrupt ({type(exc).__name__}: {exc}); "
                                  "refit and save again.") from None
         return r
+
+
+def model_robot_to_dict(r) -> dict:
+    """A calibration's model robot as a JSON-able dict: a :class:`PhysicsRobot` or a kinematic robot
+    (:func:`robocal.kinematics.robot_io.robot_to_dict`)."""
+    return r.to_dict() if isinstance(r, PhysicsRobot) else _robot_to_dict(r)
+
+
+def model_robot_from_dict(d: dict):
+    """Inverse of :func:`model_robot_to_dict`."""
+    return PhysicsRobot.from_dict(d) if d.get("type") == "physics" else _robot_from_dict(d)

@@ -14,7 +14,7 @@ measurement model and the parameter set the calibrator would identify:
   extras, groups)`` (``(M, k, n_params)``, k values per pose) on the columns of
   the parameters that are identifiable from the candidate set (the
   calibrator's own candidate list and priority-ordered rank test:
-  :meth:`GeometricCalibrator._candidates` / ``_identifiability``;
+  :meth:`SerialProblem.identifiability` of :meth:`GeometricCalibrator.problem`;
   :meth:`DeltaCalibrator.identifiable` and :meth:`DeltaRobot.error_jacobian`
   for the Delta). Each column is divided by its RMS over the candidates (per
   pose), so lengths and angles weigh alike and a random pose adds about 1 to
@@ -351,8 +351,7 @@ class _SerialModel:
     kind = "serial"
 
     def __init__(self, cal, measurement, extras, instrument):
-        from ..measure import DistanceMeasurement, get_measurement
-        from ..measure.models import MEASUREMENTS, Measurement
+        from ..measure.models import MEASUREMENTS
         from ..validation import validate_params
 
         if measurement is not None and measurement != cal.measurement:
@@ -365,38 +364,29 @@ class _SerialModel:
         kind = m if isinstance(m, str) else getattr(m, "kind", None)
         if isinstance(m, str) and m not in MEASUREMENTS:
             raise DataError(f"unknown measurement kind {m!r}; choose one of {', '.join(MEASUREMENTS)}.")
-        # the measurement object GeometricCalibrator.fit builds for these hyperparameters (one session)
+        # the problem GeometricCalibrator.fit poses for these hyperparameters (one session)
         self.groups = None
-        if isinstance(m, Measurement):
-            meas = m
-        elif kind == "distance":
-            meas = DistanceMeasurement(sessions=["planned"] if cal.session_offsets else None, gain=cal.cable_gain)
-        elif kind == "pose":
-            meas = get_measurement("pose", rotation_weight=cal.rotation_weight)
-        elif kind == "markers":
-            meas = get_measurement("markers", n_markers=cal.n_markers)
-        else:
-            meas = get_measurement(m)
+        sessions = np.array(["planned"]) if kind == "distance" and cal.session_offsets else None
+        self.problem = prob = cal.problem(sessions)
+        meas = prob.measurement
         self.meas = meas
         self.kind_name = meas.kind
-        self.nominal = cal._model_robot(kind)
         fitted = hasattr(cal, "theta_")
         # linearised at the nominal geometry, where GeometricCalibrator.fit runs its identifiability test (at an
         # estimate, parameters redundant to first order look barely identifiable); a fitted calibrator gives the
         # measurement's own parameters (fixed point, marker offsets)
-        self.robot = self.nominal
         # physics (compliance under gravity and payload, backlash, thermal growth): the rows of the model the fit
         # identifies, under the conditions the poses are measured at (``set_conditions``)
-        self.physics = bool(getattr(cal, "has_physics", False))
-        self._phys = cal._physics_robot(self.nominal) if self.physics else None
-        base = self._phys if self.physics else self.nominal
-        D = len(base.param_names())
-        names = base.param_names() + meas.extra_names()
+        self.physics = prob.has_physics
+        self._phys = prob.robot if self.physics else None
+        self.nominal = prob.robot.geometric() if self.physics else prob.robot
+        self.robot = self.nominal
+        names = prob.names
+        D = prob.D
         self.extras = self._extras(meas, extras, instrument, cal.theta_[D:] if fitted and
                                    len(cal.theta_) == len(names) else None)
         self.all_names = names
-        self.cand = cal._candidates(base, meas)
-        self.rgroups = cal._robot_groups(base)
+        self.cand = prob.candidates
         self.target_robot = None
         self.n_values = int(meas.n_values)
         self.n_joints = int(self.nominal.n_joints)
@@ -466,12 +456,12 @@ class _SerialModel:
         for k, v in given.items():
             if v is not None and (np.ndim(v) or not np.isfinite(float(v))):
                 raise DataError(f"{k} must be one finite number for the planned poses, got {v!r}.")
-        m = cal._bound(rb, len(q), payload_kg, temperature).settling_over(q)
+        m = self.problem.bind(rb, len(q), payload_kg, temperature).settling_over(q)
         self.robot = m
         tp = payload_kg if target_payload_kg is None else target_payload_kg
         tt = temperature if target_temperature is None else target_temperature
         if (tp, tt) != (payload_kg, temperature):
-            self.target_robot = cal._bound(m, len(q), tp, tt)
+            self.target_robot = self.problem.bind(m, len(q), tp, tt)
 
     def check_q(self, q, name: str = "candidates") -> np.ndarray:
         from ..validation import check_radians
@@ -493,8 +483,8 @@ class _SerialModel:
             self.groups = np.full(len(q), "planned")
         J = self.meas.jacobian(self.robot, q, self.extras, self.groups)
         M = len(q)
-        kept, fixed, _merged, _cond = self.cal._identifiability(J.reshape(M * self.n_values, -1), self.cand,
-                                                                 self.all_names, self.rgroups)
+        dec = self.problem.identifiability(J.reshape(M * self.n_values, -1))
+        kept, fixed = dec.kept, dec.fixed
         self.cols = np.asarray(kept, int)
         self.n_tested = len(self.cand)  # GeometricCalibrator.fit wants one value per tested parameter
         return [self.all_names[i] for i in kept], [self.all_names[i] for i in fixed]

@@ -224,18 +224,18 @@ def parameter_rows(cal) -> list[dict]:
     unc = getattr(cal, "uncertainty_", None)
     std = {} if unc is None else dict(zip(unc.names, (float(v) for v in unc.std)))
     tq = None if unc is None else unc.quantile(0.95)
-    model = getattr(cal, "robot_nominal_", cal.robot)
-    lay = cal._layout(model)
+    model = cal.robot_nominal_
+    lay = cal.problem_.layout
     D = lay.size
     ident = set(cal.identified_)
-    ref = np.asarray(getattr(cal, "_theta_reference", cal._theta_initial), float)
+    ref = np.asarray(cal.theta_reference_, float)
     rows = []
     physics = ("compliance", "mass", "thermal")
     for i, nm in enumerate(names):
         grp = (lay.groups[i] if lay.groups[i] in ("base", "tool") + physics else
                ("dh" if hasattr(model, "dh") else lay.groups[i])) if i < D else "measurement"
         if i < D:
-            nom = float(cal._theta_nominal[i])
+            nom = float(cal.theta_nominal_[i])
         else:  # the "before" reference's value: its fixed point; it has no session offsets
             nom = float(ref[i]) if nm.startswith("pd_") and i < ref.size else 0.0
         ang = bool(lay.is_angle[i]) if i < D else False

@@ -453,3 +453,123 @@ def set_estimator_uncertainty(est, cov, values, keep=None) -> None:
     est.std_errors_ = {nm: float(v) for nm, v in zip(cov.names, cov.std)}
     iv = cov.intervals(np.asarray(values, float), LEVEL) if cov.names else np.zeros((0, 2))
     est.intervals_ = {nm: (float(a), float(b)) for nm, (a, b) in zip(cov.names, iv) if keep is None or nm in keep}
+
+
+def prediction_summary(pred, J, cov: ParameterCovariance, level: float = LEVEL) -> dict:
+    """A prediction with its standard deviation, intervals and error ellipsoid (``predict_uncertainty``).
+
+    Parameters
+    ----------
+    pred : ndarray, shape (M,) or (M, k)
+        The prediction, mm.
+    J : ndarray, shape (M, k, p)
+        Its Jacobian with respect to ``cov.names``.
+    cov : ParameterCovariance
+    level : float
+
+    Returns
+    -------
+    dict
+        ``prediction``, ``std`` (the shape of ``pred``), ``lower``, ``upper``
+        (Student t per component), ``covariance`` (M, k, k), ``quantile``,
+        ``ellipsoid_quantile``, ``level`` and, for k >= 3, ``radius`` (M,): a
+        conservative bound on the length of the position error at ``level``, mm.
+    """
+    C = propagate_covariance(J, cov.covariance)
+    std = np.sqrt(np.clip(np.diagonal(C, axis1=1, axis2=2), 0.0, None))
+    std = std[:, 0] if np.ndim(pred) == 1 else std
+    t = t_quantile(level, cov.dof)
+    k = C.shape[1]
+    c = ellipsoid_quantile(min(k, 3), level, cov.dof)
+    out = {"prediction": pred, "std": std, "lower": pred - t * std, "upper": pred + t * std, "covariance": C,
+           "quantile": t, "ellipsoid_quantile": c, "level": float(level)}
+    if k >= 3:
+        lam = np.linalg.eigvalsh(C[:, :3, :3])[:, -1]
+        out["radius"] = np.sqrt(c * np.clip(lam, 0.0, None))
+    return out
+
+
+def bootstrap_calibrator(cal, q, y, groups=None, *, n: int = 100, seed=0, runs=None, level: float = LEVEL) -> dict:
+    """Bootstrap a fitted :class:`~robocal.calibrate.GeometricCalibrator`: refit on resampled data.
+
+    Each resample refits a clone of ``cal`` (same hyperparameters, ``identify``
+    restricted to the parameters identified by ``cal``, no re-linearisation) on
+    ``n_samples`` samples drawn with replacement, or on whole runs drawn with
+    replacement (``runs``: a cluster bootstrap, for data measured in runs).
+
+    Parameters
+    ----------
+    cal : GeometricCalibrator
+        Fitted on ``q, y, groups``.
+    q, y, groups
+        The training data given to ``fit``.
+    n : int
+        Number of resamples (at least 2; 100 or more for intervals).
+    seed : int or Generator
+    runs : array_like, shape (M,), optional
+        Run label per sample: resample runs instead of samples.
+    level : float
+        Level of the percentile intervals.
+
+    Returns
+    -------
+    dict
+        ``names`` (the identified parameters), ``estimate``, ``std`` (mm, rad),
+        ``interval`` (p, 2) percentile intervals, ``covariance``, ``samples``
+        (n, p; nan where a refit did not identify a parameter), ``n``,
+        ``n_valid``, ``over`` ("samples" or "groups"), ``seed``.
+    """
+    from sklearn.base import clone
+
+    cov = cal._require_uncertainty()
+    q = np.asarray(q, float)
+    M = q.shape[0]
+    y = np.asarray(y, float)
+    if len(y) != M:
+        raise DataError(f"q has {M} rows but y has {len(y)}; pass the training data given to fit.")
+    g = None if groups is None else np.asarray(groups)
+    rb_names = set(cal.robot_nominal_.param_names())
+    ident = [nm for nm in cal.identified_ if nm in rb_names] or cal.identify
+    names = list(cov.names)
+    est = np.array([cal.theta_[cal.param_names_.index(nm)] for nm in names], float)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise DataError(f"the bootstrap needs at least 2 resamples (100 or more for intervals); got n={n!r}.")
+    S = np.full((int(n), len(names)), np.nan)
+    for b, idx in enumerate(bootstrap_indices(M, n, seed=seed, groups=runs)):
+        est_b = clone(cal).set_params(identify=ident, relinearize=0, progress=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                est_b.fit(q[idx], y[idx], None if g is None else g[idx])
+            except (DataError, np.linalg.LinAlgError):
+                continue
+        pos = {nm: i for i, nm in enumerate(est_b.param_names_)}
+        got = set(est_b.identified_)
+        S[b] = [est_b.theta_[pos[nm]] if nm in got else np.nan for nm in names]
+    out = bootstrap_summary(S, est, names, level=level, groups=runs is not None)
+    out["seed"] = seed if isinstance(seed, (int, np.integer, type(None))) else None
+    return out
+
+
+def bootstrap_to_json(b):
+    """A bootstrap summary without its samples (names, std, interval, covariance, counts), JSON-able."""
+    if b is None:
+        return None
+
+    def f(x):
+        x = float(x)
+        return x if np.isfinite(x) else str(x)
+
+    return {"names": list(b["names"]), "estimate": [f(v) for v in b["estimate"]], "std": [f(v) for v in b["std"]],
+            "interval": [[f(v) for v in row] for row in np.asarray(b["interval"])],
+            "covariance": [[f(v) for v in row] for row in np.atleast_2d(b["covariance"])],
+            "n": int(b["n"]), "n_valid": int(b["n_valid"]), "over": b["over"], "level": float(b["level"]),
+            "seed": b.get("seed")}
+
+
+def bootstrap_from_json(d) -> dict:
+    """Inverse of :func:`bootstrap_to_json` (arrays restored)."""
+    out = dict(d)
+    for k in ("estimate", "std", "interval", "covariance"):
+        out[k] = np.array(d[k], dtype=float)
+    return out
