@@ -44,6 +44,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from ..errors import DataError, IdentifiabilityWarning, ModelFileError, NotFittedError, ParameterError, ShapeError
 from ..kinematics.delta import ERROR_PARAM_NAMES, DeltaErrors, DeltaRobot, DeltaWorkspace, default_delta
 from ..validation import Interval, Options, Satisfies, decode_param, encode_param, validate_params
+from .problem import DeltaProblem
 
 __all__ = ["DeltaCalibrator", "DeltaCompensator", "angle_fitness", "exact_angle_corrections",
            "search_angle_corrections", "safe_corrections", "train_bp", "predict_bp", "bp_scaled_mse",
@@ -239,20 +240,18 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             raise NotFittedError("this DeltaCalibrator is not fitted yet; call fit(X, y) first (or "
                                  "DeltaCalibrator.load(path) a saved one).")
 
-    # -- identifiability ----------------------------------------------------------
-    def _candidate_index(self) -> np.ndarray:
-        groups = list(self.params)
-        unknown = [g for g in groups if g not in _GROUPS]
-        if unknown or not groups:
-            raise ParameterError(f"params must be a non-empty subset of {_GROUPS}, got {groups!r}.")
-        return np.array([3 * _GROUPS.index(g) + i for g in _GROUPS if g in groups for i in range(3)])
+    # -- the problem ----------------------------------------------------------------
+    def problem(self) -> DeltaProblem:
+        """The identification problem these hyperparameters pose (:class:`~robocal.calibrate.problem.DeltaProblem`)."""
+        return DeltaProblem(self.robot_, self.params, rank_tol=self.rank_tol)
 
     def identifiable(self, X) -> tuple[np.ndarray, list[str], int]:
         """Rank test on the column-scaled error Jacobian at the nominal robot.
 
         Columns are taken in ``ERROR_PARAM_NAMES`` order and kept when they
         raise the rank of those kept before (so the later of two
-        indistinguishable parameters is the one fixed).
+        indistinguishable parameters is the one fixed;
+        :meth:`DeltaProblem.identifiability`).
 
         Returns
         -------
@@ -263,26 +262,9 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         rank : int
         """
         X = _check_xy(X)
-        idx = self._candidate_index()
-        J = self.robot_.error_jacobian(X).reshape(-1, 21)[:, idx]
-        norms = np.linalg.norm(J, axis=0)
-        Js = J / np.where(norms > 0, norms, 1.0)
-        keep: list[int] = []
-        rank = 0
-        s_ref = None
-        for j in range(Js.shape[1]):
-            if norms[j] == 0:
-                continue
-            trial = Js[:, keep + [j]]
-            s = np.linalg.svd(trial, compute_uv=False)
-            s_ref = s[0] if s_ref is None else max(s_ref, s[0])
-            r = int(np.sum(s > self.rank_tol * s_ref * max(trial.shape)))
-            if r > rank:
-                keep.append(j)
-                rank = r
-        free = idx[keep]
-        fixed = [ERROR_PARAM_NAMES[i] for i in idx if i not in set(free.tolist())]
-        return free, fixed, rank
+        prob = self.problem()
+        dec = prob.identifiability_at(np.zeros(21), X)
+        return np.asarray(dec.kept, int), [ERROR_PARAM_NAMES[i] for i in dec.fixed], len(dec.kept)
 
     # -- fit / predict ------------------------------------------------------------
     def fit(self, X, y) -> "DeltaCalibrator":
@@ -301,27 +283,24 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         """
         t0 = time.perf_counter()
         validate_params(self)
-        idx = self._candidate_index()
-        X, y = _check_xy(X, y, min_rows=max(2, int(np.ceil(idx.size / 3)) + 1))
-        robot = self.robot_
+        prob = self.problem()
+        X, y = _check_xy(X, y, min_rows=max(2, int(np.ceil(len(prob.candidates) / 3)) + 1))
         free, fixed, rank = self.identifiable(X)
         if fixed:
             warnings.warn(f"parameters {', '.join(fixed)} cannot be separated from the others by these measurements "
-                          f"(rank {rank} of {idx.size}); they are fixed at 0.", IdentifiabilityWarning, stacklevel=2)
+                          f"(rank {rank} of {len(prob.candidates)}); they are fixed at 0.", IdentifiabilityWarning,
+                          stacklevel=2)
 
-        def errors_of(v):
+        def theta(v):
             e = np.zeros(21)
             e[free] = v
-            return _errors_signed_dc(e)
+            return e
 
         def resid(v):
-            P, ok = robot.fk_reachable(X, errors_of(v))
-            r = P - y
-            r[~ok] = 1e6
-            return r.ravel()
+            return prob.residuals(theta(v), X, y)
 
         def jac(v):
-            return robot.error_jacobian(X, errors_of(v)).reshape(-1, 21)[:, free]
+            return prob.jacobian(theta(v), X)[:, free]
 
         v0 = np.zeros(free.size)
         if self.method == "lm":
@@ -342,22 +321,22 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
                            seed=self.seed)
             v = res.x
             self.n_iter_ = int(res.n_iter)
-        self.errors_ = errors_of(v)
+        self.problem_ = prob
+        self.errors_ = prob.errors(theta(v))
         self.free_ = [ERROR_PARAM_NAMES[i] for i in free]
         self.fixed_ = fixed
         self.rank_ = int(rank)
         self.n_points_ = int(len(X))
         self.n_features_in_ = 3
         self.cost_ = float(np.sqrt(np.mean(np.sum((self.predict(X) - y) ** 2, axis=1))))
-        from .uncertainty import parameter_covariance
-
         # at the solution, for LM and population methods alike (the residual vector the fit minimised)
-        self._set_uncertainty(parameter_covariance(jac(v), resid(v), self.free_))
+        self.set_uncertainty(prob.covariance(theta(v), free, X, y))
         self.time_s_ = time.perf_counter() - t0
         return self
 
     # -- uncertainty ----------------------------------------------------------------
-    def _set_uncertainty(self, cov) -> None:
+    def set_uncertainty(self, cov) -> None:
+        """Set ``uncertainty_``, ``covariance_``, ``std_errors_`` and ``intervals_`` (None: none known)."""
         from .uncertainty import set_estimator_uncertainty
 
         vec = self.errors_.vector()
@@ -378,7 +357,7 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             raise DataError("this Delta calibration has no parameter covariance (a file written by an older "
                             "robocal); fit it again with this robocal to get predicted uncertainties.")
         err_names = [nm for nm in cov.names if not nm.startswith("frame_")]
-        J = self.robot_.error_jacobian(X, self.errors_)[:, :, [ERROR_PARAM_NAMES.index(nm) for nm in err_names]]
+        J = self.problem().prediction_jacobian(self.errors_.vector(), X, err_names)
         F = self._frame()
         if F is not None:
             J = np.einsum("ij,mjp->mip", F[:3, :3], J)
@@ -527,7 +506,7 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
         F[:3, 3] = yc - F[:3, :3] @ pc
         new = copy.deepcopy(self)
         new.frame_ = F
-        new._set_uncertainty(self._registered_covariance(new, X))
+        new.set_uncertainty(self._registered_covariance(new, X))
         r = new.predict(X) - y
         new.registration_ = {"params": ["frame"], "n_points": int(len(X)),
                              "rmse_mm": float(np.sqrt(np.mean(np.sum(r**2, axis=1)))),
@@ -601,6 +580,7 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             if v.shape != (21,):
                 raise ValueError(f"error_vector has shape {v.shape}, expected (21,)")
             c.errors_ = _errors_signed_dc(v)
+            c.problem_ = c.problem()
             c.free_, c.fixed_, c.rank_ = list(d["free"]), list(d["fixed"]), int(d["rank"])
             c.n_points_, c.cost_ = int(d["n_points"]), float(d["train_rmse_mm"])
             c.n_iter_, c.time_s_ = int(d.get("n_iter", 0)), float(d.get("time_s", 0.0))
@@ -617,7 +597,7 @@ class DeltaCalibrator(RegressorMixin, BaseEstimator):
             unc = covariance_from_json(d.get("covariance"))
             if unc is not None and any(nm not in (*ERROR_PARAM_NAMES, *_FRAME_NAMES) for nm in unc.names):
                 raise ValueError("covariance names parameters that are not Delta error parameters")
-            c._set_uncertainty(unc)
+            c.set_uncertainty(unc)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"{source} is an incomplete or damaged Delta calibration ({type(exc).__name__}: "
                                  f"{exc}); calibrate and save again.") from None
@@ -675,11 +655,7 @@ def _covariance_json(cov):
 
 def _errors_signed_dc(e: np.ndarray) -> DeltaErrors:
     """DeltaErrors from a 21-vector whose clearance part may be negative: fold negative dc into dLb."""
-    e = np.array(e, dtype=float)
-    neg = e[18:] < 0
-    e[9:12] += np.where(neg, e[18:], 0.0)
-    e[18:] = np.where(neg, 0.0, e[18:])
-    return DeltaErrors.from_vector(e)
+    return DeltaProblem.errors(e)
 
 
 # ============================================================================ per-point corrections

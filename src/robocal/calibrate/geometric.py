@@ -116,6 +116,46 @@ def _joint_numbers(v) -> bool:
         isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= 1 for x in v)
 
 
+#: GeometricCalibrator's hyperparameters: name -> constraints (any one satisfied)
+_CONSTRAINTS = {
+    "robot": [Satisfies(_is_robot, "a SerialRobot, Chain or ChainRobot (a serial chain)")],
+    "measurement": [Options(lambda: list(MEASUREMENTS)),
+                    Satisfies(_is_measurement, "a robocal.measure Measurement")],
+    "method": [Options(_method_names, ignore_case=True)],
+    "identify": [Options(lambda: list(IDENTIFY_PRESETS)), Satisfies(_is_name_list, "a non-empty list of "
+                 "parameter names (robot.param_names()) or groups 'dh', 'base', 'tool'"),
+                 Satisfies(lambda v: isinstance(v, str), "a parameter name")],
+    "session_offsets": ["boolean"],
+    "bounds": [None, Options(["box"]), Satisfies(_is_pair, "a (length_mm, angle_deg) pair of positive numbers"),
+               Satisfies(_is_bounds_dict, "a dict of parameter name -> (lo, hi) with lo <= hi, or "
+                         "DEFAULT_BOUNDS key -> positive half-width")],
+    "pop_size": [Interval(int, 1, None)],
+    "max_iter": [Interval(int, 1, None)],
+    "tol": [None, Interval(float, 0, None)],
+    "patience": [None, Interval(int, 1, None)],
+    "seed": [None, Interval(int, 0, None), np.random.Generator],
+    "progress": ["boolean"],
+    "rank_tol": [Interval(float, 0, 1, closed="neither")],
+    "relinearize": [None, Interval(int, 0, None)],
+    "fallback_to_initial": ["boolean"],
+    "method_params": [None, dict],
+    # a DataError (not UnknownNameError), as before the declared table
+    "parameterization": [Satisfies(lambda v: v in ("auto", "dh", "chain"), "one of 'auto', 'dh', 'chain'")],
+    "rotation_weight": [Interval(float, 0, None, closed="neither")],
+    "n_markers": [Interval(int, 1, None)],
+    "cable_gain": ["boolean"],
+    "compliance": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
+    "thermal": ["boolean"],
+    "link_masses": [None, Satisfies(lambda v: np.ndim(v) in (1, 2), "an (n,) or (n, 4) array of link masses")],
+    "refine_masses": ["boolean"],
+    "payload_kg": [None, Interval(float, 0, None)],
+    "payload_com": [None, Satisfies(lambda v: np.shape(v) == (3,) and np.all(np.isfinite(np.asarray(v, float))),
+                                    "a finite (x, y, z) point in mm")],
+    "reference_temperature": [Interval(float)],
+    "backlash": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
+}
+
+
 class GeometricCalibrator(BaseEstimator):
     """Identify a serial robot's geometry from measurements (scikit-learn style).
 
@@ -324,45 +364,8 @@ class GeometricCalibrator(BaseEstimator):
         self.reference_temperature = reference_temperature
         self.backlash = backlash
 
-    # ------------------------------------------------------------------ declared hyperparameters
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
-    _param_constraints = {
-        "robot": [Satisfies(_is_robot, "a SerialRobot, Chain or ChainRobot (a serial chain)")],
-        "measurement": [Options(lambda: list(MEASUREMENTS)),
-                        Satisfies(_is_measurement, "a robocal.measure Measurement")],
-        "method": [Options(_method_names, ignore_case=True)],
-        "identify": [Options(lambda: list(IDENTIFY_PRESETS)), Satisfies(_is_name_list, "a non-empty list of "
-                     "parameter names (robot.param_names()) or groups 'dh', 'base', 'tool'"),
-                     Satisfies(lambda v: isinstance(v, str), "a parameter name")],
-        "session_offsets": ["boolean"],
-        "bounds": [None, Options(["box"]), Satisfies(_is_pair, "a (length_mm, angle_deg) pair of positive numbers"),
-                   Satisfies(_is_bounds_dict, "a dict of parameter name -> (lo, hi) with lo <= hi, or "
-                             "DEFAULT_BOUNDS key -> positive half-width")],
-        "pop_size": [Interval(int, 1, None)],
-        "max_iter": [Interval(int, 1, None)],
-        "tol": [None, Interval(float, 0, None)],
-        "patience": [None, Interval(int, 1, None)],
-        "seed": [None, Interval(int, 0, None), np.random.Generator],
-        "progress": ["boolean"],
-        "rank_tol": [Interval(float, 0, 1, closed="neither")],
-        "relinearize": [None, Interval(int, 0, None)],
-        "fallback_to_initial": ["boolean"],
-        "method_params": [None, dict],
-        # a DataError (not UnknownNameError), as before the declared table
-        "parameterization": [Satisfies(lambda v: v in ("auto", "dh", "chain"), "one of 'auto', 'dh', 'chain'")],
-        "rotation_weight": [Interval(float, 0, None, closed="neither")],
-        "n_markers": [Interval(int, 1, None)],
-        "cable_gain": ["boolean"],
-        "compliance": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
-        "thermal": ["boolean"],
-        "link_masses": [None, Satisfies(lambda v: np.ndim(v) in (1, 2), "an (n,) or (n, 4) array of link masses")],
-        "refine_masses": ["boolean"],
-        "payload_kg": [None, Interval(float, 0, None)],
-        "payload_com": [None, Satisfies(lambda v: np.shape(v) == (3,) and np.all(np.isfinite(np.asarray(v, float))),
-                                        "a finite (x, y, z) point in mm")],
-        "reference_temperature": [Interval(float)],
-        "backlash": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
-    }
+    _param_constraints = _CONSTRAINTS
 
     def __repr__(self) -> str:
         return (f"GeometricCalibrator(robot={getattr(self.robot, 'name', self.robot)!r}, "
