@@ -63,6 +63,35 @@ def test_two_processes_share_one_sqlite_study(tmp_path):
     assert len(numbers) >= 10 and mine[0] and mine[1]
 
 
+def test_another_process_finishing_trials_mid_generation_is_no_error(tmp_path, monkeypatch):
+    """The cause of the two-process test's "candidates is empty" under load: the study was counted twice per
+    generation (to decide whether to go on, then how many trials to ask), and another process that finished a
+    trial between the two reads left zero to ask. Here "another process" adds a finished trial right after the
+    count that says one is missing: the generation asks that one, and the study ends with every trial."""
+    q, y = _data()
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    original = optuna.study.Study.get_trials
+    state = {"added": False}
+
+    def get_trials(self, *args, **kwargs):
+        found = original(self, *args, **kwargs)
+        if not state["added"] and len(found) == 3:
+            state["added"] = True
+            other = optuna.load_study(study_name="s", storage=url)  # a second handle, as another process has
+            dist = {"depth": optuna.distributions.IntDistribution(1, 2),
+                    "width": optuna.distributions.IntDistribution(2, 6)}
+            other.add_trial(optuna.trial.create_trial(params={"depth": 1, "width": 2}, distributions=dist,
+                                                      value=1e6, user_attrs={"seed": 7, "epochs_run": 1}))
+        return found
+
+    monkeypatch.setattr(optuna.study.Study, "get_trials", get_trials)
+    r = optuna_tune(q, y, n_trials=4, trials_per_generation=3, depth=(1, 2), width=(2, 6),
+                    config=TrainConfig(epochs=4, batch_size=None), seed=0, storage=url, study_name="s")
+    assert state["added"]
+    assert len(r.trials) == 5 and sum(t["here"] for t in r.trials) == 4  # 3, then the 1 still missing
+    assert r.best_rmse < 1e6
+
+
 def test_interrupted_study_resumes_with_only_missing_trials(tmp_path):
     q, y = _data()
     url = study_storage(tmp_path / "out")  # the default: an SQLite file in the output folder

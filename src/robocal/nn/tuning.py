@@ -512,8 +512,13 @@ def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, w
     def n_done() -> int:
         return len(study.get_trials(deepcopy=False, states=(complete,)))
 
-    while n_done() < int(n_trials):
-        k = min(int(trials_per_generation), int(n_trials) - n_done())
+    while True:
+        # one count per generation: another process may finish trials between two reads, and a second read
+        # could then ask for zero (or fewer) trials while the first still said some were missing
+        missing = int(n_trials) - n_done()
+        if missing <= 0:
+            break
+        k = min(int(trials_per_generation), missing)
         trials = [study.ask() for _ in range(k)]
         hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
         for t in trials:
