@@ -619,6 +619,11 @@ class PhysicsRobot:
         return self._copy(conditions=cond)
 
     # ---------------------------------------------------------------- physics
+    def conditions_for(self, M: int):
+        """The bound conditions for M samples: payload (M,) kg, payload centre (1 or M, 3) mm, temperature
+        rise (M,) K or None; raises :class:`DataError` where a payload is needed and none is known."""
+        return self._conditions_for(M)
+
     def _conditions_for(self, M: int):
         c = self._conditions
         if self.has_compliance:

@@ -417,7 +417,7 @@ class SerialProblem(IdentificationProblem):
             raise DataError("this calibration models thermal growth: give temperature=<one value per sample or a "
                             f"scalar> (the geometry holds at {robot.reference_temperature:g}; pass that for none).")
         rb = robot.at(payload_kg=payload_kg, temperature=temperature, payload_com=payload_com)
-        rb._conditions_for(M)  # a missing payload is an error here, not deep inside the model
+        rb.conditions_for(M)  # a missing payload is an error here, not deep inside the model
         return rb
 
     def at(self, M: int, payload_kg=None, temperature=None, payload_com=None) -> "SerialProblem":

@@ -850,7 +850,7 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
         rb = cal.robot_
         if hasattr(rb, "at"):  # a physical model: its conditions (payload) must be known for every target
             rb = rb.at(payload_kg=payload_kg)
-            rb._conditions_for(1)
+            rb.conditions_for(1)
         elif payload_kg is not None:
             raise DataError(f"--payload-kg was given but {calibration} models no joint compliance; drop it or "
                             "calibrate with --compliance.")

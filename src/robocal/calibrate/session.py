@@ -17,8 +17,9 @@ import copy
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..errors import DataError, UnknownNameError
+from ..errors import DataError, NotFittedError, UnknownNameError
 from ..measure import DistanceMeasurement
+from ..validation import check_joints
 from . import uncertainty as _unc
 
 __all__ = ["SESSION_PARAMS", "register_calibration", "new_session_residuals", "model_commands"]
@@ -27,6 +28,19 @@ __all__ = ["SESSION_PARAMS", "register_calibration", "new_session_residuals", "m
 SESSION_PARAMS = {"distance": (("offset", "fixed_point"), ("offset",)),
                   "position": (("base",), ("base",)), "pose": (("base",), ("base",)),
                   "markers": (("base", "markers"), ("base",))}
+
+
+def _require_fitted(cal) -> None:
+    if not hasattr(cal, "theta_"):
+        raise NotFittedError(f"this {type(cal).__name__} is not fitted yet; call fit(q, y) first (or load a saved "
+                             "one).")
+
+
+def _fitted_joints(cal, q, name: str = "q") -> np.ndarray:
+    """``q`` checked against a fitted calibrator's robot (joint count, radians, limits)."""
+    _require_fitted(cal)
+    rb = cal.robot_
+    return check_joints(q, cal.n_features_in_, name, getattr(rb, "revolute", None), getattr(rb, "limits", None))
 
 
 def register_calibration(cal, q, y, *, params="auto", session="registered", extra=None):
@@ -71,7 +85,7 @@ def register_calibration(cal, q, y, *, params="auto", session="registered", extr
     UnknownNameError
         An unknown parameter name.
     """
-    cal._check_fitted()
+    _require_fitted(cal)
     kind = cal.measurement_.kind
     if kind not in SESSION_PARAMS:
         raise DataError(f"measurement {kind!r} has no session parameters to re-register (positions are already in "
@@ -84,7 +98,7 @@ def register_calibration(cal, q, y, *, params="auto", session="registered", extr
         raise UnknownNameError(f"register: params {list(bad) or list(wanted)} are not session parameters of a "
                                f"{kind!r} calibration; choose from {list(allowed)} (or 'auto').")
     robot = cal.robot_
-    q = cal._joints(q)
+    q = _fitted_joints(cal, q)
     M = q.shape[0]
     new = copy.deepcopy(cal)
     # ---- the new session's measurement model and starting values
@@ -297,7 +311,7 @@ def model_commands(cal, targets, *, q0=None, payload_kg=None, temperature=None, 
     """
     from .compensate import fixed_point_commands
 
-    cal._check_fitted()
+    _require_fitted(cal)
     kind = cal.measurement_.kind
     if kind not in ("position", "base_position", "pose"):
         raise DataError(f"compensate aims tool positions in the measurement frame; a {kind!r} calibration has "
@@ -308,7 +322,7 @@ def model_commands(cal, targets, *, q0=None, payload_kg=None, temperature=None, 
     if t.ndim != 2 or t.shape[1] not in (n, 3):
         raise DataError(f"targets must be (M, {n}) joint commands or (M, 3) positions in mm, got shape {t.shape}.")
     if t.shape[1] == n and (n != 3 or q0 is None):
-        qt = cal._joints(t, "targets")
+        qt = _fitted_joints(cal, t, "targets")
         p_star = np.asarray(cal.predict_nominal(qt), float)[:, :3]
         start = qt if q0 is None else q0
     else:
@@ -317,7 +331,7 @@ def model_commands(cal, targets, *, q0=None, payload_kg=None, temperature=None, 
                             "nominal inverse kinematics of the targets.")
         p_star = t
         start = q0
-    start = cal._joints(start, "q0")
+    start = _fitted_joints(cal, start, "q0")
     if len(start) != len(p_star):
         raise DataError(f"q0 has {len(start)} rows for {len(p_star)} targets; give one start per target.")
     M = len(start)

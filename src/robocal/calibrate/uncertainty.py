@@ -521,7 +521,10 @@ def bootstrap_calibrator(cal, q, y, groups=None, *, n: int = 100, seed=0, runs=N
     """
     from sklearn.base import clone
 
-    cov = cal._require_uncertainty()
+    cov = getattr(cal, "uncertainty_", None)
+    if cov is None:
+        raise DataError("this calibration has no parameter covariance (not fitted, or a file written by an older "
+                        "robocal); fit it with this robocal before bootstrapping it.")
     q = np.asarray(q, float)
     M = q.shape[0]
     y = np.asarray(y, float)
