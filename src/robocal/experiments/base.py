@@ -46,7 +46,7 @@ from ..errors import DataError, ParameterError, UnknownNameError
 from ..validation import Interval, Satisfies, check_param
 
 __all__ = ["ExperimentConfig", "Reporter", "NullReporter", "Experiment", "EXPERIMENTS", "get_experiment",
-           "as_reporter", "distinct_names", "positive_pair", "run_seeds"]
+           "as_reporter", "distinct_names", "numbers", "positive_pair", "run_seeds"]
 
 
 # ============================================================================ reporting
@@ -119,6 +119,15 @@ def positive_pair(what: str = "(mm, deg) of positive half-widths, e.g. (5.0, 2.0
     return Satisfies(lambda v: len(v) == 2 and all(
         isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool) and np.isfinite(b) and b > 0
         for b in v), f"a pair {what}")
+
+
+def numbers(what: str, n: int | None = None, low=None, high=None, kind=float, allow_empty: bool = False) -> Satisfies:
+    """Constraint: a tuple (of ``n`` when given; non-empty unless ``allow_empty``) of finite numbers in ``[low,
+    high]`` (integers, not bools, when ``kind`` is int); ``what`` says what is allowed, e.g. ``"six link masses >= 0,
+    kg"``."""
+    each = Interval(kind, low, high)
+    return Satisfies(lambda v: isinstance(v, tuple) and (allow_empty or len(v) > 0) and (n is None or len(v) == n)
+                     and all(each.is_satisfied_by(x) for x in v), what)
 
 
 def _annotation_constraints(tp) -> list | None:

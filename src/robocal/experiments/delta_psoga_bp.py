@@ -35,8 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..numerics import numerics
 from ..calibrate.delta import bp_scaled_mse, exact_angle_corrections, predict_bp, search_angle_corrections, train_bp
 from ..errors import UnreachableError
 from ..kinematics.delta import DeltaErrors, DeltaRobot, default_delta
@@ -45,10 +43,12 @@ from ..optim import functions as _testfns
 from ..optim import minimize as _minimize
 from ..optim.base import Problem
 from ..optim.pso import INERTIA_STRATEGIES, ImprovedPSO, inertia_weight
-from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
-from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..parallel import Task
+from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
+from ..report.plots import plot_lines
 from ..validation import Interval, Options, Satisfies
-from .base import ExperimentConfig, as_reporter
+from .base import ExperimentConfig, numbers
+from .common import header, run_keyed, start, task_store
 
 #: the batched runs are tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
@@ -92,10 +92,6 @@ INTERPRETATION = {
 
 
 _POS = [Interval(int, 1, None)]
-
-
-def _positive_ints(v) -> bool:
-    return isinstance(v, tuple) and len(v) > 0 and all(Interval(int, 1, None).is_satisfied_by(x) for x in v)
 
 
 def _range(v) -> bool:
@@ -186,12 +182,12 @@ class DeltaExperimentConfig(ExperimentConfig):
                                       and all(x in INERTIA_STRATEGIES for x in v),
                                       f"a non-empty tuple of inertia strategies from {INERTIA_STRATEGIES}")],
         "ipso_strategy": [Options(INERTIA_STRATEGIES)],
-        "budget_sweep_iters": [Satisfies(_positive_ints, "a non-empty tuple of positive iteration counts")],
-        "hidden_candidates": [Satisfies(_positive_ints, "a non-empty tuple of positive hidden widths")],
+        "budget_sweep_iters": [numbers("a non-empty tuple of positive iteration counts", low=1, kind=int)],
+        "hidden_candidates": [numbers("a non-empty tuple of positive hidden widths", low=1, kind=int)],
         "mse_goal": [Interval(float, 0, None)],
         "test_size": [Interval(float, 0, 1, closed="neither")],
         "network_input": [Options(["actual", "target"])],
-        "rastrigin_dims": [Satisfies(_positive_ints, "a non-empty tuple of positive dimensions")],
+        "rastrigin_dims": [numbers("a non-empty tuple of positive dimensions", low=1, kind=int)],
     }
 
     def check(self) -> None:
@@ -210,7 +206,7 @@ class DeltaExperimentConfig(ExperimentConfig):
 Config = DeltaExperimentConfig
 
 
-# ----------------------------------------------------------------------------- library calls
+# ----------------------------------------------------------------------------- tasks (plain arrays in, numbers out)
 def _swarm_task(robot, errors, theta, targets, method, bound_deg, pop_size, max_iter, seed, params) -> dict:
     """Per-point corrections with robocal.calibrate.delta.search_angle_corrections (one batched run; a task)."""
     r = search_angle_corrections(robot, errors, theta, targets, method=method, bound_deg=bound_deg,
@@ -245,6 +241,27 @@ def _rastrigin_task(dim, method, pop_size, max_iter, seeds) -> dict:
     return {"curves": curves, "finals": finals, "time_s": time.perf_counter() - t0}
 
 
+def _tasks(robot, errors, cfg, ipso, forty, network, opt_seeds, rng_net, rng_ras) -> tuple[list, dict]:
+    """Every batched run of the experiment as keyed tasks, their seeds drawn in one fixed order; and the forty-point
+    runs (key -> (robocal.optim name, parameters))."""
+    runs = {"pso": ("pso", {}), **{f"ipso_{s}": ("ipso", {"strategy": s}) for s in cfg.ipso_strategies},
+            "psoga": ("psoga", {"strategy": ipso})}
+    tasks = [_swarm(robot, errors, forty[1], forty[0], meth, cfg, opt_seeds, prm, f"forty/{key}")
+             for key, (meth, prm) in runs.items()]
+    for meth in ("pso", "ipso", "psoga"):
+        prm = {} if meth == "pso" else {"strategy": ipso}
+        tasks += [_swarm(robot, errors, forty[1], forty[0], meth, cfg, opt_seeds, {**prm, "max_iter": T},
+                         f"sweep/{meth}/T={T}") for T in cfg.budget_sweep_iters]
+    tasks.append(_swarm(robot, errors, network[1], network[0], "psoga", cfg, rng_net, {"strategy": ipso},
+                        "network/psoga"))
+    tasks += [Task(f"rastrigin/d={dim}/{meth}", _rastrigin_task,
+                   (int(dim), meth, cfg.rastrigin_pop, cfg.rastrigin_iter,
+                    [int(rng_ras.integers(2**31)) for _ in range(cfg.rastrigin_runs)]))
+              for dim in cfg.rastrigin_dims for meth in ("pso", "ipso", "psoga")]
+    return tasks, runs
+
+
+# ----------------------------------------------------------------------------- measurement
 def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
     """Measured error (true FK + repeatability noise - target) and noise-free model error, (K, 3) each (mm).
 
@@ -260,27 +277,20 @@ def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple
     return P + noise - targets, P - targets
 
 
-# ----------------------------------------------------------------------------- the experiment
 def _scenario(robot: DeltaRobot, errors: DeltaErrors, n: int, rng, sigma: float):
+    """Targets drawn in the workspace, ideal angles from nominal IK, measured errors of the uncompensated robot."""
     targets = robot.workspace.sample(n, seed=rng)
     theta = robot.ik(targets)  # all workspace targets are reachable (checked); raises with names otherwise
     before, _ = _measure(robot, errors, theta, targets, sigma, rng)
     return targets, theta, before
 
 
-def _per_point_rows(targets, before, corr_deg, after, status=None, limit=None) -> list[dict]:
-    rows = []
-    n = len(targets) if limit is None else min(limit, len(targets))
-    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
-    for k in range(n):
-        rows.append({"point": k + 1, "x_mm": targets[k, 0], "y_mm": targets[k, 1], "z_mm": targets[k, 2],
-                     "e_before_mm": cb[k], "dth1_deg": corr_deg[k, 0], "dth2_deg": corr_deg[k, 1],
-                     "dth3_deg": corr_deg[k, 2], "ex_after_mm": after[k, 0], "ey_after_mm": after[k, 1],
-                     "ez_after_mm": after[k, 2], "e_after_mm": ca[k],
-                     "status": "ok" if status is None else str(status[k])})
-    return rows
+def _compared(before, after, true_err) -> dict:
+    """Landing statistics before and after a compensation of the same points (robocal.report.landing_stats)."""
+    return {"before": landing_stats(before), "after": landing_stats(after, before=before, true_err=true_err)}
 
 
+# ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
 def run(config: Config | None = None, out_dir="results/delta", *, reporter=None) -> dict:
     """Run seed 000 end to end and write ``results.json``, ``tables.md`` and PNG figures.
@@ -308,246 +318,241 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
         ``after`` with ``reduction_pct``, ``points_made_worse`` and ``true`` (the noise-free errors).
     """
     t_start = time.perf_counter()
-    cfg = DeltaExperimentConfig.resolve(config)
-    rep = as_reporter(reporter)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, rep, out = start(Config, config, out_dir, reporter)
 
     def say(msg: str) -> None:
         rep.log(f"[delta {time.perf_counter() - t_start:6.1f}s] {msg}")
 
-    ss = np.random.SeedSequence(cfg.seed)
-    s_err, s_pts, s_opt, s_net, s_nn, s_ras = ss.spawn(6)
+    # 1. one true robot: the catalog Delta with per-chain errors drawn once
+    s_err, s_pts, s_opt, s_net, s_nn, s_ras = np.random.SeedSequence(cfg.seed).spawn(6)
     robot = default_delta()
     errors = DeltaErrors.random(np.random.default_rng(s_err), length_range=cfg.length_error_mm,
                                 angle_range_deg=cfg.angle_error_deg, clearance_range=cfg.clearance_mm)
-    sigma = cfg.repeatability_sigma_mm
-    b = np.deg2rad(cfg.correction_bound_deg)
-    ipso_default = cfg.ipso_strategy or ImprovedPSO.defaults["strategy"]
-    timings = {}
+    sigma, ipso = cfg.repeatability_sigma_mm, cfg.ipso_strategy or ImprovedPSO.defaults["strategy"]
+    # 2. targets, ideal angles from nominal IK, measured comprehensive errors (one shared "after" noise draw)
+    rng_pts, rng_net = np.random.default_rng(s_pts), np.random.default_rng(s_net)
+    targets, theta, before = forty = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
+    noise_after = rng_pts.normal(0.0, sigma, targets.shape)
+    network_pts = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
+    # 3-6. PSO / IPSO / PSO-GA per point (and at small budgets), PSO-GA on the network points, Rastrigin: tasks
+    tasks, runs = _tasks(robot, errors, cfg, ipso, forty, network_pts, np.random.default_rng(s_opt), rng_net,
+                         np.random.default_rng(s_ras))
+    store = task_store(out, "delta", cfg)
+    done = run_keyed(tasks, store)
 
-    # ---- 40-point study -----------------------------------------------------
-    rng_pts = np.random.default_rng(s_pts)
-    targets, theta, before = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
-    before_stats = landing_stats(before)
-    opt_seeds = np.random.default_rng(s_opt)
-    runs = {"pso": ("pso", {})}
-    for s in cfg.ipso_strategies:
-        runs[f"ipso_{s}"] = ("ipso", {"strategy": s})
-    runs["psoga"] = ("psoga", {"strategy": ipso_default})
-    point_results, methods = {}, {}
-    noise_after = rng_pts.normal(0.0, sigma, targets.shape)  # one "after" measurement noise shared by all methods
-    # every batched run is one task; seeds are drawn here, in a fixed order, before anything runs
-    tasks = [_swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, prm, f"forty/{key}")
-             for key, (meth, prm) in runs.items()]
-    for meth in ("pso", "ipso", "psoga"):
-        prm = {} if meth == "pso" else {"strategy": ipso_default}
-        tasks += [_swarm(robot, errors, theta, targets, meth, cfg, opt_seeds, {**prm, "max_iter": T},
-                         f"sweep/{meth}/T={T}") for T in cfg.budget_sweep_iters]
-    rng_net = np.random.default_rng(s_net)
-    nt, nth, nbefore = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
-    tasks.append(_swarm(robot, errors, nth, nt, "psoga", cfg, rng_net, {"strategy": ipso_default}, "network/psoga"))
-    rr = np.random.default_rng(s_ras)
-    for dim in cfg.rastrigin_dims:
-        for meth in ("pso", "ipso", "psoga"):
-            tasks.append(Task(f"rastrigin/d={dim}/{meth}", _rastrigin_task,
-                              (int(dim), meth, cfg.rastrigin_pop, cfg.rastrigin_iter,
-                               [int(rr.integers(2**31)) for _ in range(cfg.rastrigin_runs)])))
-    store = sweep_store(out, "delta", cfg.to_dict()) if resume_enabled() else None
-    executor = current_executor()
-    done = dict(zip((t.key for t in tasks), run_tasks(tasks, executor=executor, store=store)))
-    for key, (meth, prm) in runs.items():
-        r = done[f"forty/{key}"]
-        after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
-        cmp = {"before": before_stats, "after": landing_stats(after, before=before, true_err=after_m),
-               "n_no_valid_correction": int(np.sum(r["status"] != "ok")),
-               "method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
-               "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
-               "n_evals_per_point": r["n_evals"]}
-        methods[key] = cmp
-        point_results[key] = (r, after)
-        say(f"{key}: {cmp['after']['reduction_pct']['mean']:.2f} % in {r['time_s']:.2f}s")
-    ex = exact_angle_corrections(robot, errors, theta, targets)
-    after_ex, after_ex_m = _measure(robot, errors, theta + ex["x"], targets, sigma, rng_pts, noise_after)
-    exc = {"before": before_stats, "after": landing_stats(after_ex, before=before, true_err=after_ex_m)}
-    exc.update({"method": "newton", "model_residual_max_mm": float(ex["residual_mm"].max()),
-                "n_converged": int(ex["converged"].sum()), "n_within_limits": int(ex["within_limits"].sum()),
-                "n_outside_search_box": int(np.sum(np.any(np.abs(ex["x"]) > b, axis=1)))})
-    methods["exact"] = exc
-    # closed-form cross-check: the true robot's IK gives the same commands
-    th_cf, ok_cf = robot.ik_reachable(targets, errors)
-    exc["closed_form_ik_max_diff_deg"] = float(np.rad2deg(np.nanmax(np.abs(th_cf - (theta + ex["x"])))))
-    ipso_key = f"ipso_{ipso_default}"
-    sweep = {}
-    for meth in ("pso", "ipso", "psoga"):
-        sweep[meth] = {}
-        for T in cfg.budget_sweep_iters:
-            r = done[f"sweep/{meth}/T={T}"]
-            after, after_m = _measure(robot, errors, theta + r["x"], targets, sigma, rng_pts, noise_after)
-            c = landing_stats(after, before=before, true_err=after_m)
-            sweep[meth][str(T)] = {"mean_reduction_pct": c["reduction_pct"]["mean"],
-                                   "model_after_mean_mm": c["true"]["mean"],
-                                   "model_after_max_mm": c["true"]["max"],
-                                   "points_made_worse": c["points_made_worse"]}
-    # compute time of each stage, summed over its tasks (the wall time depends on the executor)
-    timings["forty_points_s"] = float(sum(v["time_s"] for k, v in done.items() if k.startswith(("forty/", "sweep/"))))
-    say(f"exact: {exc['after']['reduction_pct']['mean']:.2f} %")
+    def measured(x):  # compensated by x (K, 3), with the shared noise
+        return _measure(robot, errors, theta + x, targets, sigma, rng_pts, noise_after)
 
-    # ---- network stage --------------------------------------------------------
-    t_net = time.perf_counter()
-    rn = done["network/psoga"]
-    timings["network_psoga_s"] = rn["time_s"]
-    say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
-    actual_meas = nt + nbefore  # measured actual positions of the uncompensated robot
-    Xin = actual_meas if cfg.network_input == "actual" else nt
-    Ydeg = np.rad2deg(rn["x"])
-    perm = rng_net.permutation(cfg.n_network_points)
-    n_test = int(round(cfg.test_size * cfg.n_network_points))
-    te, tr = np.sort(perm[:n_test]), np.sort(perm[n_test:])
-    # hidden width from the seed's rule 8..13, chosen by validation MSE inside the training set
-    t_tr = time.perf_counter()
-    hid_scores = {}
-    if len(cfg.hidden_candidates) > 1:
-        vperm = rng_net.permutation(tr)
-        nv = max(1, len(tr) // 5)
-        va, fi = vperm[:nv], vperm[nv:]
-        h_tasks = [Task(f"network/hidden={int(h)}", _hidden_task,
-                        (Xin[fi], Ydeg[fi], Xin[va], Ydeg[va], int(h), cfg.mse_goal, cfg.max_epochs,
-                         int(np.random.default_rng(s_nn).integers(2**31)))) for h in cfg.hidden_candidates]
-        for h, score in zip(cfg.hidden_candidates, run_tasks(h_tasks, executor=executor, store=store)):
-            hid_scores[int(h)] = score
-        hidden = min(hid_scores, key=hid_scores.get)
-    else:
-        hidden = int(cfg.hidden_candidates[0])
-    net = train_bp(Xin[tr], Ydeg[tr], hidden=hidden, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs,
-                   seed=int(np.random.default_rng(s_nn).integers(2**31)))
-    timings["network_training_s"] = time.perf_counter() - t_tr
-    net_curve = np.asarray(net.history["lbfgs_loss"] or [net.history["train_loss"][-1]])
-    net_epochs, net_goal = int(net_curve.size), net.history["stop_reason"] == "goal"
-    say(f"BP 3-{hidden}-3: {net_epochs} epochs, goal reached {net_goal}, {net.history['time_s']:.1f}s")
-    pred_deg = predict_bp(net, Xin[te])
-    pred = np.deg2rad(pred_deg)
-    # predicted corrections that leave the search box or the joint limits are reported, then clipped to the box
-    out_box = np.any(np.abs(pred) > b, axis=1)
-    pred_c = np.clip(pred, -b, b)
-    cmd = nth[te] + pred_c
-    out_lim = ~np.all((cmd >= robot.limits[:, 0]) & (cmd <= robot.limits[:, 1]), axis=1)
-    noise_te = rng_net.normal(0.0, sigma, (n_test, 3))
-    after_bp, after_bp_m = _measure(robot, errors, cmd, nt[te], sigma, rng_net, noise_te)
-    after_opt, after_opt_m = _measure(robot, errors, nth[te] + rn["x"][te], nt[te], sigma, rng_net, noise_te)
-    k40 = min(cfg.n_table_points, n_test)
-    b_all, b40 = nbefore[te], nbefore[te][:k40]
-    bp_cmp = {"before": landing_stats(b_all), "after": landing_stats(after_bp, before=b_all, true_err=after_bp_m)}
-    opt_cmp = {"before": bp_cmp["before"], "after": landing_stats(after_opt, before=b_all, true_err=after_opt_m)}
-    bp40 = {"before": landing_stats(b40), "after": landing_stats(after_bp[:k40], before=b40, true_err=after_bp_m[:k40])}
-    opt40 = {"before": bp40["before"],
-             "after": landing_stats(after_opt[:k40], before=b40, true_err=after_opt_m[:k40])}
-    network = {
-        "n_points": cfg.n_network_points, "n_train": int(len(tr)), "n_test": int(n_test), "hidden": hidden,
-        "hidden_validation_mse": hid_scores, "epochs": net_epochs, "reached_goal": bool(net_goal),
-        "final_train_mse_scaled": float(net_curve[-1]), "test_mse_scaled": bp_scaled_mse(net, Xin[te], Ydeg[te]),
-        "impl": "robocal.nn.MLP + robocal.nn.train (L-BFGS, minmax scaling, MSE goal)",
-        "train_time_s": net.history["time_s"],
-        "psoga_model_error_mean_mm": float(rn["f"].mean()), "psoga_model_error_max_mm": float(rn["f"].max()),
-        "held_out": {"bp_predicted": bp_cmp, "psoga_optimised": opt_cmp},
-        "table7_points": {"bp_predicted": bp40, "psoga_optimised": opt40},
-        "n_pred_outside_search_box": int(out_box.sum()), "n_pred_outside_limits": int(out_lim.sum()),
-        "n_no_valid_correction": int(np.sum(rn["status"] != "ok")),
-    }
-    timings["network_stage_s"] = time.perf_counter() - t_net + rn["time_s"]
-
-    # ---- Rastrigin (Figures 4 and 8) -----------------------------------------------
-    ras = {}
-    for dim in cfg.rastrigin_dims:
-        ras[str(dim)] = {}
-        for meth in ("pso", "ipso", "psoga"):
-            rd = done[f"rastrigin/d={dim}/{meth}"]
-            curves, finals = rd["curves"], rd["finals"]
-            L = min(len(c) for c in curves)
-            ras[str(dim)][meth] = {"median_curve": np.median([c[:L] for c in curves], axis=0),
-                                   "final_median": float(np.median(finals)), "final_mean": float(np.mean(finals)),
-                                   "finals": finals}
+    methods, point_results = _forty_points(done, runs, before, measured, say)
+    ipso_key = f"ipso_{ipso}"
+    # 4. the exact reference (batched Newton): the physical limit of angle-only compensation
+    methods["exact"], after_ex = _exact(robot, errors, theta, targets, before, measured, cfg)
+    sweep = _budget_sweep(done, cfg, before, measured)
+    timings = {"forty_points_s": float(sum(v["time_s"] for k, v in done.items() if k.startswith(("forty/", "sweep/"))))}
+    say(f"exact: {methods['exact']['after']['reduction_pct']['mean']:.2f} %")
+    # 5. the BP network on PSO-GA corrections of new points, predictive compensation on held-out points
+    network, net_fig = _network_stage(robot, errors, cfg, done["network/psoga"], network_pts, rng_net, s_nn, store,
+                                      timings, say)
+    ras = _rastrigin(done, cfg)
     timings["rastrigin_s"] = float(sum(v["time_s"] for k, v in done.items() if k.startswith("rastrigin/")))
 
-    time_s = time.perf_counter() - t_start
-    ps = methods["psoga"]
-    red = lambda rec: rec["after"]["reduction_pct"]["mean"]  # noqa: E731
-    summary = {
-        "pso_mean_reduction_pct": red(methods["pso"]),
-        "ipso_mean_reduction_pct": red(methods[ipso_key]),
-        "ipso_strategy": ipso_default,
-        "psoga_mean_reduction_pct": red(ps),
-        "exact_mean_reduction_pct": red(exc),
-        "psoga_bp_mean_reduction_pct": red(bp_cmp),
-        "psoga_bp_table7_mean_reduction_pct": red(bp40),
-        "points_made_worse": ps["after"]["points_made_worse"],
-        "points_made_worse_bp": bp_cmp["after"]["points_made_worse"],
-        "mean_error_before_mm": ps["before"]["mean"],
-        "psoga_mean_error_after_mm": ps["after"]["mean"],
-        "noise_floor_mean_mm": float(sigma * np.sqrt(8 / np.pi)),
-        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean"])),
-        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["after"]["true"]["mean"] / ps["before"]["mean"])),
-        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp_cmp["after"]["true"]["mean"]
-                                                             / bp_cmp["before"]["mean"])),
-        "time_s": time_s,
-    }
     results = {
-        "experiment": "delta_psoga_bp", "seed_paper": "000", "robocal_version": __version__, "numerics": numerics(), "seed": cfg.seed,
-        "quick": cfg == Config.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
+        **header(cfg, "delta_psoga_bp", seed_paper="000"), "interpretation": INTERPRETATION,
         "robot": robot.to_dict(), "true_errors": errors.to_dict(),
-        "summary": summary, "paper": PAPER,
-        "forty_points": methods,
+        "summary": _summary(methods, network, ipso_key, ipso, sigma, time.perf_counter() - t_start),
+        "paper": PAPER, "forty_points": methods,
         "budget_sweep": {"pop_size": cfg.pop_size, "by_method": sweep},
         "forty_points_table": {k: _per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
-                                                  point_results[k][1], point_results[k][0]["status"]) for k in (ipso_key, "psoga")},
+                                                  point_results[k][1], point_results[k][0]["status"])
+                               for k in (ipso_key, "psoga")},
         "network": network, "rastrigin": {"dims": list(cfg.rastrigin_dims), "runs": cfg.rastrigin_runs,
-                                           "iterations": cfg.rastrigin_iter, "pop_size": cfg.rastrigin_pop, "by_dim": ras},
+                                           "iterations": cfg.rastrigin_iter, "pop_size": cfg.rastrigin_pop,
+                                           "by_dim": ras},
         "timings_s": timings,
     }
     _write_tables(out, results, ipso_key)
-    _write_figures(out, cfg, results, point_results, ipso_key, before, after_ex, nbefore[te][:k40],
-                   after_opt[:k40], after_bp[:k40], net_curve)
-    time_s = time.perf_counter() - t_start  # includes tables and figures
-    summary["time_s"] = time_s
+    _write_figures(out, cfg, results, point_results, ipso_key, before, after_ex, **net_fig)
+    results["summary"]["time_s"] = time_s = time.perf_counter() - t_start  # includes tables and figures
     write_json_atomic(out / "results.json", results)
     say(f"done in {time_s:.1f}s -> {out / 'results.json'}")
     return results
 
 
+# ----------------------------------------------------------------------------- the stages' records
+def _forty_points(done, runs, before, measured, say) -> tuple[dict, dict]:
+    """Each forty-point run's record (landing statistics, model error, time) and (run result, measured errors)."""
+    methods, point_results = {}, {}
+    for key, (meth, prm) in runs.items():
+        r = done[f"forty/{key}"]
+        after, after_m = measured(r["x"])
+        methods[key] = {**_compared(before, after, after_m),
+                        "n_no_valid_correction": int(np.sum(r["status"] != "ok")),
+                        "method": meth, "params": prm, "model_error_after_mean_mm": float(r["f"].mean()),
+                        "model_error_after_max_mm": float(r["f"].max()), "time_s": r["time_s"],
+                        "n_evals_per_point": r["n_evals"]}
+        point_results[key] = (r, after)
+        say(f"{key}: {methods[key]['after']['reduction_pct']['mean']:.2f} % in {r['time_s']:.2f}s")
+    return methods, point_results
+
+
+def _exact(robot, errors, theta, targets, before, measured, cfg) -> tuple[dict, np.ndarray]:
+    """The exact angle corrections' record, with the closed-form cross-check (the true robot's IK)."""
+    ex = exact_angle_corrections(robot, errors, theta, targets)
+    after_ex, after_ex_m = measured(ex["x"])
+    b = np.deg2rad(cfg.correction_bound_deg)
+    th_cf, _ = robot.ik_reachable(targets, errors)
+    return {**_compared(before, after_ex, after_ex_m),
+            "method": "newton", "model_residual_max_mm": float(ex["residual_mm"].max()),
+            "n_converged": int(ex["converged"].sum()), "n_within_limits": int(ex["within_limits"].sum()),
+            "n_outside_search_box": int(np.sum(np.any(np.abs(ex["x"]) > b, axis=1))),
+            "closed_form_ik_max_diff_deg": float(np.rad2deg(np.nanmax(np.abs(th_cf - (theta + ex["x"])))))}, after_ex
+
+
+def _budget_sweep(done, cfg, before, measured) -> dict:
+    """pso / ipso / psoga after few iterations on the same points: method -> T -> reduction and model error."""
+    sweep = {}
+    for meth in ("pso", "ipso", "psoga"):
+        sweep[meth] = {}
+        for T in cfg.budget_sweep_iters:
+            after, after_m = measured(done[f"sweep/{meth}/T={T}"]["x"])
+            c = landing_stats(after, before=before, true_err=after_m)
+            sweep[meth][str(T)] = {"mean_reduction_pct": c["reduction_pct"]["mean"],
+                                   "model_after_mean_mm": c["true"]["mean"], "model_after_max_mm": c["true"]["max"],
+                                   "points_made_worse": c["points_made_worse"]}
+    return sweep
+
+
+def _network_stage(robot, errors, cfg, rn, network_pts, rng_net, s_nn, store, timings, say) -> tuple[dict, dict]:
+    """The PSO-GA-BP stage: a 3-h-3 BP network from measured positions to PSO-GA corrections (4:1 split, h chosen
+    by validation MSE inside the training set), then predictive compensation of the held-out points.
+
+    Returns the stage's record and the arrays of its figures (the Table 7 points, the training curve).
+    """
+    t_net = time.perf_counter()
+    nt, nth, nbefore = network_pts
+    sigma, b = cfg.repeatability_sigma_mm, np.deg2rad(cfg.correction_bound_deg)
+    timings["network_psoga_s"] = rn["time_s"]
+    say(f"PSO-GA on {cfg.n_network_points} points: {rn['time_s']:.1f}s, model error mean {rn['f'].mean():.4f} mm")
+    Xin = nt + nbefore if cfg.network_input == "actual" else nt  # measured actual positions, uncompensated
+    Ydeg = np.rad2deg(rn["x"])
+    perm = rng_net.permutation(cfg.n_network_points)
+    n_test = int(round(cfg.test_size * cfg.n_network_points))
+    te, tr = np.sort(perm[:n_test]), np.sort(perm[n_test:])
+    nn_seed = int(np.random.default_rng(s_nn).integers(2**31))
+    t_tr = time.perf_counter()
+    hid_scores = {}
+    if len(cfg.hidden_candidates) > 1:  # the seed's rule 8..13, chosen by validation MSE inside the training set
+        vperm = rng_net.permutation(tr)
+        nv = max(1, len(tr) // 5)
+        va, fi = vperm[:nv], vperm[nv:]
+        h_tasks = [Task(f"network/hidden={int(h)}", _hidden_task, (Xin[fi], Ydeg[fi], Xin[va], Ydeg[va], int(h),
+                                                                   cfg.mse_goal, cfg.max_epochs, nn_seed))
+                   for h in cfg.hidden_candidates]
+        hid_scores = {int(h): v for h, v in zip(cfg.hidden_candidates, run_keyed(h_tasks, store).values())}
+        hidden = min(hid_scores, key=hid_scores.get)
+    else:
+        hidden = int(cfg.hidden_candidates[0])
+    net = train_bp(Xin[tr], Ydeg[tr], hidden=hidden, mse_goal=cfg.mse_goal, max_epochs=cfg.max_epochs, seed=nn_seed)
+    timings["network_training_s"] = time.perf_counter() - t_tr
+    curve = np.asarray(net.history["lbfgs_loss"] or [net.history["train_loss"][-1]])
+    epochs, goal = int(curve.size), net.history["stop_reason"] == "goal"
+    say(f"BP 3-{hidden}-3: {epochs} epochs, goal reached {goal}, {net.history['time_s']:.1f}s")
+    # predicted corrections that leave the search box or the joint limits are reported, then clipped to the box
+    pred = np.deg2rad(predict_bp(net, Xin[te]))
+    cmd = nth[te] + np.clip(pred, -b, b)
+    out_lim = ~np.all((cmd >= robot.limits[:, 0]) & (cmd <= robot.limits[:, 1]), axis=1)
+    noise_te = rng_net.normal(0.0, sigma, (n_test, 3))
+    after_bp, after_bp_m = _measure(robot, errors, cmd, nt[te], sigma, rng_net, noise_te)
+    after_opt, after_opt_m = _measure(robot, errors, nth[te] + rn["x"][te], nt[te], sigma, rng_net, noise_te)
+    k = min(cfg.n_table_points, n_test)
+    b_all = nbefore[te]
+    network = {
+        "n_points": cfg.n_network_points, "n_train": int(len(tr)), "n_test": int(n_test), "hidden": hidden,
+        "hidden_validation_mse": hid_scores, "epochs": epochs, "reached_goal": bool(goal),
+        "final_train_mse_scaled": float(curve[-1]), "test_mse_scaled": bp_scaled_mse(net, Xin[te], Ydeg[te]),
+        "impl": "robocal.nn.MLP + robocal.nn.train (L-BFGS, minmax scaling, MSE goal)",
+        "train_time_s": net.history["time_s"],
+        "psoga_model_error_mean_mm": float(rn["f"].mean()), "psoga_model_error_max_mm": float(rn["f"].max()),
+        "held_out": {"bp_predicted": _compared(b_all, after_bp, after_bp_m),
+                     "psoga_optimised": _compared(b_all, after_opt, after_opt_m)},
+        "table7_points": {"bp_predicted": _compared(b_all[:k], after_bp[:k], after_bp_m[:k]),
+                          "psoga_optimised": _compared(b_all[:k], after_opt[:k], after_opt_m[:k])},
+        "n_pred_outside_search_box": int(np.any(np.abs(pred) > b, axis=1).sum()),
+        "n_pred_outside_limits": int(out_lim.sum()), "n_no_valid_correction": int(np.sum(rn["status"] != "ok")),
+    }
+    timings["network_stage_s"] = time.perf_counter() - t_net + rn["time_s"]
+    return network, {"b40": b_all[:k], "o40": after_opt[:k], "p40": after_bp[:k], "curve": curve}
+
+
+def _rastrigin(done, cfg) -> dict:
+    """Figures 4 and 8: per dimension and method, the median best-so-far curve and the final values."""
+    ras = {}
+    for dim in cfg.rastrigin_dims:
+        ras[str(dim)] = {}
+        for meth in ("pso", "ipso", "psoga"):
+            curves, finals = done[f"rastrigin/d={dim}/{meth}"]["curves"], done[f"rastrigin/d={dim}/{meth}"]["finals"]
+            L = min(len(c) for c in curves)
+            ras[str(dim)][meth] = {"median_curve": np.median([c[:L] for c in curves], axis=0),
+                                   "final_median": float(np.median(finals)), "final_mean": float(np.mean(finals)),
+                                   "finals": finals}
+    return ras
+
+
+def _summary(methods, network, ipso_key, ipso, sigma, time_s) -> dict:
+    ps, bp = methods["psoga"], network["held_out"]["bp_predicted"]
+    red = lambda rec: rec["after"]["reduction_pct"]["mean"]  # noqa: E731
+    floor = float(sigma * np.sqrt(8 / np.pi))
+    return {
+        "pso_mean_reduction_pct": red(methods["pso"]), "ipso_mean_reduction_pct": red(methods[ipso_key]),
+        "ipso_strategy": ipso, "psoga_mean_reduction_pct": red(ps), "exact_mean_reduction_pct": red(methods["exact"]),
+        "psoga_bp_mean_reduction_pct": red(bp),
+        "psoga_bp_table7_mean_reduction_pct": red(network["table7_points"]["bp_predicted"]),
+        "points_made_worse": ps["after"]["points_made_worse"], "points_made_worse_bp": bp["after"]["points_made_worse"],
+        "mean_error_before_mm": ps["before"]["mean"], "psoga_mean_error_after_mm": ps["after"]["mean"],
+        "noise_floor_mean_mm": floor,
+        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean"])),
+        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["after"]["true"]["mean"] / ps["before"]["mean"])),
+        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp["after"]["true"]["mean"] / bp["before"]["mean"])),
+        "time_s": time_s,
+    }
+
+
+# ----------------------------------------------------------------------------- tables and figures
+def _per_point_rows(targets, before, corr_deg, after, status) -> list[dict]:
+    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
+    return [{"point": k + 1, "x_mm": targets[k, 0], "y_mm": targets[k, 1], "z_mm": targets[k, 2],
+             "e_before_mm": cb[k], "dth1_deg": corr_deg[k, 0], "dth2_deg": corr_deg[k, 1],
+             "dth3_deg": corr_deg[k, 2], "ex_after_mm": after[k, 0], "ey_after_mm": after[k, 1],
+             "ez_after_mm": after[k, 2], "e_after_mm": ca[k], "status": str(status[k])} for k in range(len(targets))]
+
+
 def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
-    m, P = R["forty_points"], R["paper"]
+    m, P, n, s, c = R["forty_points"], R["paper"], R["network"], R["summary"], R["config"]
     paper_red = {ipso_key: P["ipso_40"]["mean_reduction_pct"], "psoga": P["psoga_40"]["mean_reduction_pct"]}
-    rows = []
-    for k, v in m.items():
-        a, r = v["after"], v["after"]["reduction_pct"]
-        rows.append({"method": k, "mean before (mm)": v["before"]["mean"], "mean after (mm)": a["mean"],
-                     "std after (mm)": a["std"], "max after (mm)": a["max"],
-                     "reduction %": r["mean"], "x red. %": r["x"], "y red. %": r["y"], "z red. %": r["z"],
-                     "made worse": a["points_made_worse"], "no valid corr.": v.get("n_no_valid_correction", 0),
-                     "model-only after (mm)": f"{a['true']['mean']:.2e}",
-                     "paper red. %": paper_red.get(k, "")})
-    n = R["network"]
-    nrows = []
-    for label, key in (("held-out (all)", "held_out"), (f"Table 7 ({n['table7_points']['bp_predicted']['after']['n']} pts)", "table7_points")):
-        for meth in ("psoga_optimised", "bp_predicted"):
-            v = n[key][meth]
-            a = v["after"]
-            nrows.append({"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean"],
-                          "mean after (mm)": a["mean"], "std after (mm)": a["std"],
-                          "reduction %": a["reduction_pct"]["mean"], "made worse": a["points_made_worse"],
-                          "model-only after (mm)": f"{a['true']['mean']:.2e}",
-                          "paper red. %": P["psoga_bp_40"]["mean_reduction_pct"] if meth == "bp_predicted"
-                          else P["psoga_bp_40"]["psoga_optimised_reduction_pct"]})
-    sw = R["budget_sweep"]["by_method"]
-    sweep_rows = [{"method": m, **{f"T={T}: red. % / model (mm)": f"{v['mean_reduction_pct']:.2f} / {v['model_after_mean_mm']:.2e}"
-                                   for T, v in byT.items()}} for m, byT in sw.items()]
+    rows = [{"method": k, "mean before (mm)": v["before"]["mean"], "mean after (mm)": a["mean"],
+             "std after (mm)": a["std"], "max after (mm)": a["max"], "reduction %": r["mean"], "x red. %": r["x"],
+             "y red. %": r["y"], "z red. %": r["z"], "made worse": a["points_made_worse"],
+             "no valid corr.": v.get("n_no_valid_correction", 0), "model-only after (mm)": f"{a['true']['mean']:.2e}",
+             "paper red. %": paper_red.get(k, "")}
+            for k, v in m.items() for a in (v["after"],) for r in (a["reduction_pct"],)]
+    nrows = [{"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean"],
+              "mean after (mm)": v["after"]["mean"], "std after (mm)": v["after"]["std"],
+              "reduction %": v["after"]["reduction_pct"]["mean"], "made worse": v["after"]["points_made_worse"],
+              "model-only after (mm)": f"{v['after']['true']['mean']:.2e}",
+              "paper red. %": P["psoga_bp_40"]["mean_reduction_pct" if meth == "bp_predicted"
+                                                else "psoga_optimised_reduction_pct"]}
+             for label, key in (("held-out (all)", "held_out"),
+                                (f"Table 7 ({n['table7_points']['bp_predicted']['after']['n']} pts)", "table7_points"))
+             for meth in ("psoga_optimised", "bp_predicted") for v in (n[key][meth],)]
+    sweep_rows = [{"method": k, **{f"T={T}: red. % / model (mm)": f"{v['mean_reduction_pct']:.2f} / "
+                                                                  f"{v['model_after_mean_mm']:.2e}"
+                                   for T, v in byT.items()}} for k, byT in R["budget_sweep"]["by_method"].items()]
     rast = [{"dim": d, "method": k, "final median": v["final_median"], "final mean": v["final_mean"]}
             for d, byd in R["rastrigin"]["by_dim"].items() for k, v in byd.items()]
-    s = R["summary"]
     text = [f"# Seed 000: Delta robot angle compensation (robocal {R['robocal_version']}, seed {R['seed']})", "",
-            f"True robot errors drawn once; repeatability noise sigma = {R['config']['repeatability_sigma_mm']} mm "
+            f"True robot errors drawn once; repeatability noise sigma = {c['repeatability_sigma_mm']} mm "
             f"per axis (noise-floor mean error {s['noise_floor_mean_mm']:.4f} mm). Compute time {s['time_s']:.1f} s.", "",
-            f"## Tables 3 and 5: {R['config']['n_points']}-point compensation (paper: ipso 74.4 %, PSO-GA 83.3 %)", "",
+            f"## Tables 3 and 5: {c['n_points']}-point compensation (paper: ipso 74.4 %, PSO-GA 83.3 %)", "",
             markdown_table(rows, floatfmt=".4f"), "",
             f"## Table 7: PSO-GA-BP predictive compensation (BP 3-{n['hidden']}-3, {n['epochs']} epochs, "
             f"goal reached: {n['reached_goal']}; paper: 83.8 %)", "",
@@ -555,76 +560,49 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
             f"Predicted corrections outside the search box: {n['n_pred_outside_search_box']}; outside joint limits: "
             f"{n['n_pred_outside_limits']}.", "",
             f"## Small budgets: measured mean reduction % / noise-free mean error (mm) after T iterations "
-            f"(pop {R['budget_sweep']['pop_size']}, same {R['config']['n_points']} points)", "",
+            f"(pop {R['budget_sweep']['pop_size']}, same {c['n_points']} points)", "",
             markdown_table(sweep_rows), "",
             f"## Figures 4 and 8: Rastrigin, best value after {R['rastrigin']['iterations']} iterations "
             f"(pop {R['rastrigin']['pop_size']}), over {R['rastrigin']['runs']} runs", "",
             markdown_table(rast, floatfmt=".4g"), ""]
     for key in (ipso_key, "psoga"):
-        text += [f"## Tables 2/4: per-point results, {key}", "", markdown_table(R["forty_points_table"][key], floatfmt=".4f"), ""]
+        text += [f"## Tables 2/4: per-point results, {key}", "", markdown_table(R["forty_points_table"][key],
+                                                                                 floatfmt=".4f"), ""]
     write_text_atomic(out / "tables.md", "\n".join(text))
 
 
 def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, o40, p40, curve) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cb = np.linalg.norm(before, axis=1)
-    # Figure 3: inertia strategies
-    tau = np.linspace(0, 1, 101)
-    p = ImprovedPSO.defaults
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for s in cfg.ipso_strategies:
-        ax.plot(tau, [inertia_weight(s, t, p["w_max"], p["w_min"], p["c"]) for t in tau], label=s)
-    ax.set_xlabel("t / T"); ax.set_ylabel("inertia weight w"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig3_inertia_strategies.png")
-    # Figures 4 and 8: Rastrigin
+    p, tau, logy = ImprovedPSO.defaults, np.linspace(0, 1, 101), {"yscale": "log", "legend": 7}
+    plot_lines(out / "fig3_inertia_strategies.png", {  # Figure 3: inertia strategies
+        "lines": {s: (tau, [inertia_weight(s, t, p["w_max"], p["w_min"], p["c"]) for t in tau])
+                  for s in cfg.ipso_strategies}, "xlabel": "t / T", "ylabel": "inertia weight w", "legend": 7},
+        figsize=(5, 3.2))
     byd = R["rastrigin"]["by_dim"]
-    fig, axs = plt.subplots(1, len(byd), figsize=(5 * len(byd), 3.2), squeeze=False)
-    for ax, (d, methods) in zip(axs[0], byd.items()):
-        for k, v in methods.items():
-            ax.plot(v["median_curve"], label=k)
-        ax.set_yscale("symlog", linthresh=1e-3); ax.set_xlabel("iteration"); ax.set_ylabel("best value (median)")
-        ax.set_title(f"Rastrigin d = {d}"); ax.legend(); ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig4_fig8_rastrigin.png")
-    # Figure 5: convergence on point 1
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for k in ("pso", ipso_key, "psoga"):
-        ax.plot(point_results[k][0]["history"][:, 0], label=k)
-    ax.set_yscale("log"); ax.set_xlabel("iteration"); ax.set_ylabel("fitness of point 1 (mm)"); ax.legend(); ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig5_convergence_point1.png")
-    # Figures 6 and 9: before/after per point
-    for k, name in ((ipso_key, "fig6_ipso_40_points.png"), ("psoga", "fig9_psoga_40_points.png")):
-        fig, ax = plt.subplots(figsize=(7, 3.2))
-        i = np.arange(1, len(cb) + 1)
-        ax.plot(i, cb, "o-", ms=3, label="before")
-        ax.plot(i, np.linalg.norm(point_results[k][1], axis=1), "s-", ms=3, label=f"after {k}")
-        ax.plot(i, np.linalg.norm(after_ex, axis=1), "x:", ms=3, label="after exact (Newton)")
-        ax.set_yscale("log"); ax.set_xlabel("point"); ax.set_ylabel("comprehensive error (mm)"); ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
-        save_figure_atomic(fig, out / name)
-    # budget sweep (not in the seed): error after T iterations
-    sw = R["budget_sweep"]["by_method"]
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for m, byT in sw.items():
-        Ts = [int(t) for t in byT]
-        ax.plot(Ts, [byT[str(t)]["model_after_mean_mm"] for t in Ts], "o-", label=m)
-    ax.set_xscale("log"); ax.set_yscale("log"); ax.set_xlabel("iterations T"); ax.set_ylabel("noise-free mean error (mm)")
-    ax.set_title(f"{cfg.n_points} points, pop {cfg.pop_size}"); ax.legend(); ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig_budget_sweep.png")
-    # Figure 11: training MSE
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.plot(np.arange(1, curve.size + 1), curve)
-    ax.axhline(cfg.mse_goal, color="k", ls="--", lw=0.8, label="goal")
-    ax.set_yscale("log"); ax.set_xlabel("epoch"); ax.set_ylabel("MSE (scaled outputs)"); ax.legend(); ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig11_training.png")
-    # Figure 12: BP predictive compensation
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    plot_lines(out / "fig4_fig8_rastrigin.png", [  # Figures 4 and 8: Rastrigin
+        {"lines": {k: v["median_curve"] for k, v in methods.items()}, "yscale": "symlog", "xlabel": "iteration",
+         "ylabel": "best value (median)", "title": f"Rastrigin d = {d}"} for d, methods in byd.items()],
+        figsize=(5 * len(byd), 3.2))
+    plot_lines(out / "fig5_convergence_point1.png", {  # Figure 5: convergence on point 1
+        "lines": {k: point_results[k][0]["history"][:, 0] for k in ("pso", ipso_key, "psoga")}, "yscale": "log",
+        "xlabel": "iteration", "ylabel": "fitness of point 1 (mm)"}, figsize=(5, 3.2))
+    i = np.arange(1, len(before) + 1)
+    for k, name in ((ipso_key, "fig6_ipso_40_points.png"), ("psoga", "fig9_psoga_40_points.png")):  # Figures 6, 9
+        plot_lines(out / name, {"lines": {"before": (i, np.linalg.norm(before, axis=1), "o-"),
+                                          f"after {k}": (i, np.linalg.norm(point_results[k][1], axis=1), "s-"),
+                                          "after exact (Newton)": (i, np.linalg.norm(after_ex, axis=1), "x:")},
+                                "xlabel": "point", "ylabel": "comprehensive error (mm)", "ms": 3, **logy},
+                   figsize=(7, 3.2))
+    plot_lines(out / "fig_budget_sweep.png", {  # budget sweep (not in the seed): error after T iterations
+        "lines": {m: ([int(t) for t in byT], [v["model_after_mean_mm"] for v in byT.values()], "o-")
+                  for m, byT in R["budget_sweep"]["by_method"].items()}, "xscale": "log", "yscale": "log",
+        "xlabel": "iterations T", "ylabel": "noise-free mean error (mm)",
+        "title": f"{cfg.n_points} points, pop {cfg.pop_size}"}, figsize=(5, 3.2))
+    plot_lines(out / "fig11_training.png", {  # Figure 11: training MSE
+        "lines": {None: (np.arange(1, curve.size + 1), curve)}, "hlines": [(cfg.mse_goal, "goal", {
+            "color": "k", "ls": "--", "lw": 0.8})], "yscale": "log", "xlabel": "epoch",
+        "ylabel": "MSE (scaled outputs)"}, figsize=(5, 3.2))
     i = np.arange(1, len(b40) + 1)
-    for e, lab, mk in ((b40, "uncompensated", "o-"), (o40, "PSO-GA optimised", "s-"), (p40, "PSO-GA-BP predicted", "^-")):
-        ax.plot(i, np.linalg.norm(e, axis=1), mk, ms=3, label=lab)
-    ax.set_yscale("log"); ax.set_xlabel("held-out point"); ax.set_ylabel("comprehensive error (mm)"); ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig12_psoga_bp.png")
+    plot_lines(out / "fig12_psoga_bp.png", {  # Figure 12: BP predictive compensation
+        "lines": {lab: (i, np.linalg.norm(e, axis=1), mk) for e, lab, mk in (
+            (b40, "uncompensated", "o-"), (o40, "PSO-GA optimised", "s-"), (p40, "PSO-GA-BP predicted", "^-"))},
+        "xlabel": "held-out point", "ylabel": "comprehensive error (mm)", "ms": 3, **logy}, figsize=(7, 3.2))

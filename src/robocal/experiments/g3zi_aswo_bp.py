@@ -65,22 +65,23 @@ Units: mm and radians inside; degrees only in tables.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import ClassVar
 
 import numpy as np
 
-from .. import __version__
-from ..numerics import numerics
+from ..calibrate import GeometricCalibrator, segment_inertials
 from ..calibrate.ik import LearnedIK, branch_ik, branch_joints
 from ..kinematics.ik import g3zi_branch  # noqa: F401 - re-exported (__all__): the experiment's branch
 from ..errors import IdentifiabilityWarning
-from ..nn import ACTIVATIONS, torch_threads
-from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
-from ..validation import Interval, Options, Satisfies, check_seed
-from .base import ExperimentConfig, as_reporter
+from ..nn import ACTIVATIONS, n_weights, torch_threads
+from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
+from ..report.plots import plot_lines
+from ..validation import Interval, Options, check_seed
+from .base import ExperimentConfig, numbers
+from .common import header, quiet, start
 
 __all__ = ["G3ziConfig", "Config", "PAPER", "INTERPRETATION", "g3zi_branch", "run"]
 
@@ -162,11 +163,6 @@ INTERPRETATION = {
     "evaluation": "targets are the true positions of the held-out configurations (reachable by construction); "
                   "the landing point is the noise-free true position of the commanded joints",
 }
-
-
-def _is_real(v) -> bool:
-    """A finite real number (not a bool)."""
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and bool(np.isfinite(v))
 
 
 @dataclass(frozen=True)
@@ -278,16 +274,12 @@ class G3ziConfig(ExperimentConfig):
         "val_fraction": [Interval(float, 0.0, 0.5, closed="left")],
         **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "payload_kg",
                                                      "noise_mm", "init_bound", "backlash_rad")},
-        "link_mass_kg": [Satisfies(lambda v: len(v) == 7 and all(
-            isinstance(m, (int, float, np.integer, np.floating)) and not isinstance(m, bool) and np.isfinite(m)
-            and m >= 0 for m in v), "a tuple of 7 finite masses >= 0 (kg), one per joint")],
-        "com_fraction": [Satisfies(lambda v: len(v) == 7 and all(_is_real(f) and 0.0 <= f <= 1.0 for f in v),
-                                   "a tuple of 7 fractions in [0, 1], one per link (0.5 = the segment's middle)")],
-        "payload_com_mm": [Satisfies(lambda v: len(v) == 3 and all(_is_real(c) for c in v),
-                                     "a tuple of 3 finite coordinates (x, y, z) in mm, flange frame")],
-        "hidden": [Satisfies(lambda v: len(v) > 0 and all(
-            isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
-            "a non-empty tuple of positive integer widths, e.g. hidden=(22, 18) (the seed's layers)")],
+        "link_mass_kg": [numbers("a tuple of 7 finite masses >= 0 (kg), one per joint", 7, 0.0)],
+        "com_fraction": [numbers("a tuple of 7 fractions in [0, 1], one per link (0.5 = the segment's middle)", 7,
+                                 0.0, 1.0)],
+        "payload_com_mm": [numbers("a tuple of 3 finite coordinates (x, y, z) in mm, flange frame", 3)],
+        "hidden": [numbers("a non-empty tuple of positive integer widths, e.g. hidden=(22, 18) (the seed's layers)",
+                           low=1, kind=int)],
         "activation": [Options(ACTIVATIONS)],
         "lr": [Interval(float, 0.0, None, closed="neither")],
         **{k: [Interval(int, 1, None)] for k in ("adam_epochs", "patience", "init_iter", "ik_max_iter")},
@@ -324,7 +316,6 @@ class G3ziConfig(ExperimentConfig):
 Config = G3ziConfig
 
 
-# ----------------------------------------------------------------------------- building blocks
 # ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
 def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=None) -> dict:
@@ -347,202 +338,182 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     dict
         The results (also in ``results.json``); ``summary`` is a flat dict of floats.
     """
-    from ..calibrate import GeometricCalibrator, segment_inertials
-    from ..nn import n_weights
-    from ..robots import get
-    from ..simulate import make_twin
-
-    cfg = G3ziConfig.resolve(config)
-    rep = as_reporter(reporter)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-
-    root = check_seed(cfg.seed)
-    s_twin, s_data, s_split, s_noise, s_net = (int(v) for v in root.integers(0, 2**31 - 1, 5))
-    robot = get("g3zi")
-    comp = np.where(robot.revolute, cfg.compliance, 0.0)
-    # the twin's structure differs from the models' (INTERPRETATION["twin_structure"])
-    structure = dict(link_mass_kg=np.asarray(cfg.link_mass_kg, float), payload_kg=cfg.payload_kg,
-                     com_fraction=np.asarray(cfg.com_fraction, float),
-                     payload_com_mm=np.asarray(cfg.payload_com_mm, float),
-                     backlash=np.where(robot.revolute, cfg.backlash_rad, 0.0))
-    twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
-                     compliance=comp, noise_mm=cfg.noise_mm, seed=s_twin, **structure)
+    cfg, rep, out = start(G3ziConfig, config, out_dir, reporter)
+    s_twin, s_data, s_split, s_noise, s_net = (int(v) for v in check_seed(cfg.seed).integers(0, 2**31 - 1, 5))
+    # 1. the true arm: drawn DH errors, gravity deflection, a structure the models do not share
+    twin, rigid = _twins(cfg, s_twin)
     nominal = twin.nominal
-    # the same arm without compliance (same DH errors and backlash): twin - rigid = the gravity deflection
-    rigid = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
-                      compliance=0.0, noise_mm=0.0, seed=s_twin, **structure)
-
-    # ---- data set ---------------------------------------------------------------------------
+    # 2. the data set on one redundancy branch, measured in the base frame; train / validation / held-out targets
     branch = g3zi_branch(nominal, theta6_0_deg=cfg.theta6_0_deg, k6=cfg.k6)
-    q = branch_joints(branch, cfg.n_samples, seed=s_data)
-    p_meas = twin.measure(q, seed=s_noise)
-    p_true = twin.true_values(q)
-    p_theo = nominal.position(q)
-    att_theo = nominal.fk(q)[:, :3, :3].reshape(-1, 9)  # nominal FK attitude (9 elements)
-    R_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3]
-    att_true = R_true.reshape(-1, 9)  # true deflected attitude (the targets' full-pose attitude)
-    att_meas = _measured_attitude(R_true, cfg.noise_mm / cfg.attitude_baseline_mm,
-                                  np.random.default_rng([s_noise, 1])).reshape(-1, 9)
-    perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
-    n_test = int(round(cfg.test_size * cfg.n_samples))
-    te, trall = np.sort(perm[:n_test]), perm[n_test:]
-    n_val = int(round(cfg.val_fraction * len(trall)))
-    va, tr = np.sort(trall[:n_val]), np.sort(trall[n_val:])
-    trall = np.sort(trall)
-    fk_err = p_true - p_theo
-    grav = twin.base_frame_positions(q) - rigid.base_frame_positions(q)
-    rep.log(f"data: {cfg.n_samples} samples ({len(tr)} train, {len(va)} validation, {n_test} test); forward error "
-        f"mean |.| = {np.abs(fk_err).mean(0).round(1).tolist()} mm, gravity part {np.abs(grav).mean(0).round(1).tolist()} mm")
+    d = _dataset(twin, rigid, branch, cfg, s_data, s_split, s_noise)
+    rep.log(f"data: {cfg.n_samples} samples ({len(d.tr)} train, {len(d.va)} validation, {len(d.te)} test); forward "
+            f"error mean |.| = {np.abs(d.fk_err).mean(0).round(1).tolist()} mm, gravity part "
+            f"{np.abs(d.grav).mean(0).round(1).tolist()} mm")
+    methods, errs, timings = {}, {}, {}
 
-    targets = p_true[te]
-    u_start = q[trall, :3].mean(axis=0)
-    lim = np.asarray(nominal.limits, float)
-    methods: dict[str, dict] = {}
-    errs: dict[str, np.ndarray] = {}
-    timings: dict[str, float] = {}
+    def inverse(name, timing, model, cal=None, t0=None):  # branch IK of a model, commanded to the true arm
+        t0 = time.perf_counter() if t0 is None else t0
+        q_ik, ok = branch_ik(model, d.targets, branch, d.u_start, max_iter=cfg.ik_max_iter)
+        errs[name] = twin.base_frame_positions(q_ik) - d.targets  # landed minus target, mm
+        methods[name] = {**landing_stats(errs[name], before=errs.get("before", errs[name])),
+                         **({"ik_converged": int(ok.sum())} if cal is None else _model_record(cal, q_ik, ok, d))}
+        timings[timing] = time.perf_counter() - t0
+        rep.log(f"{_label(name)}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm" + (
+            "" if cal is None else f" (forward model held-out RMSE {methods[name]['forward_model_test_rmse_mm']:.2f} mm)"))
+        return q_ik
 
-    # ---- before: nominal IK (the seed's Jacobi iteration method) ----------------------------
+    # the seed's "before": IK (its Jacobi iteration) on the nominal model
+    q_nom = inverse("before", "nominal_ik_s", nominal)
+    # 3. forward error models by LM on the training measurements, inverted by the same IK: DH errors alone, then
+    # DH errors and the revolute joints' compliance (link masses at the segment middles, the drill as known)
     t0 = time.perf_counter()
-    q_nom, ok_nom = branch_ik(nominal, targets, branch, u_start, max_iter=cfg.ik_max_iter)
-    errs["before"] = twin.base_frame_positions(q_nom) - targets  # landed minus target, mm
-    methods["before"] = {**landing_stats(errs["before"], before=errs["before"]), "ik_converged": int(ok_nom.sum())}
-    timings["nominal_ik_s"] = time.perf_counter() - t0
-    rep.log(f"before (nominal IK): mean |e| = {np.abs(errs['before']).mean(0).round(2).tolist()} mm")
-
-    # ---- forward error model: geometric calibration, then its IK ----------------------------
-    t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
-        cal = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh",
-                                  max_iter=100).fit(q[trall], p_meas[trall])
-    q_cal, ok_cal = branch_ik(cal.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
-    errs["calibrated_ik"] = twin.base_frame_positions(q_cal) - targets
-    methods["calibrated_ik"] = {**landing_stats(errs["calibrated_ik"], before=errs["before"]),
-                                **_model_record(cal, q_cal, ok_cal, targets, q[te], p_meas[te], p_true[te])}
-    timings["calibration_ik_s"] = time.perf_counter() - t0
-    rep.log(f"calibrated-model IK: mean |e| = {np.abs(errs['calibrated_ik']).mean(0).round(2).tolist()} mm "
-        f"(forward model held-out RMSE {methods['calibrated_ik']['forward_model_test_rmse_mm']:.1f} mm)")
-
-    # ---- the same with joint compliance: masses at the segment middles, the drill as the user knows it ----
+    cal = _calibrate(nominal, d)
+    inverse("calibrated_ik", "calibration_ik_s", cal.robot_, cal, t0)
     t0 = time.perf_counter()
     compliant = [j + 1 for j in np.flatnonzero(nominal.revolute)]  # 1-based: the revolute joints
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)  # compliance_j1 (vertical axis) is fixed, named
-        cal_c = GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh", max_iter=100,
-                                    compliance=compliant, link_masses=segment_inertials(nominal, cfg.link_mass_kg),
-                                    payload_kg=cfg.payload_kg,
-                                    payload_com=np.asarray(cfg.payload_com_mm, float)).fit(q[trall], p_meas[trall])
-    # the fitted PhysicsRobot carries the fixed payload: its position includes the deflection
-    q_cc, ok_cc = branch_ik(cal_c.robot_, targets, branch, u_start, max_iter=cfg.ik_max_iter)
-    errs["calibrated_compliance_ik"] = twin.base_frame_positions(q_cc) - targets
-    twin_c = {f"compliance_j{j}": float(twin.compliance[j - 1] * 1e6) for j in compliant}
-    methods["calibrated_compliance_ik"] = {
-        **landing_stats(errs["calibrated_compliance_ik"], before=errs["before"]),
-        **_model_record(cal_c, q_cc, ok_cc, targets, q[te], p_meas[te], p_true[te]),
-        "compliance_urad_per_nm": dict(cal_c.physical_), "twin_compliance_urad_per_nm": twin_c,
-        "fixed": list(cal_c.fixed_)}
-    timings["calibration_compliance_ik_s"] = time.perf_counter() - t0
-    rep.log(f"calibrated-model IK with compliance: mean |e| = "
-            f"{np.abs(errs['calibrated_compliance_ik']).mean(0).round(2).tolist()} mm (forward model held-out RMSE "
-            f"{methods['calibrated_compliance_ik']['forward_model_test_rmse_mm']:.2f} mm)")
-
-    # ---- networks ----------------------------------------------------------------------------
-    # query attitude at the held-out targets: none (position), the target's own true attitude (pose: full-pose
-    # targets, an oracle for position-only targets), or the nominal IK solution's nominal-FK attitude (pose_nominal)
-    query_att = {"position": None, "pose": att_true[te],
-                 "pose_nominal": nominal.fk(q_nom)[:, :3, :3].reshape(-1, 9)}[cfg.network_input]
-    nets = {}
-    inits = {}
+    cal_c = _calibrate(nominal, d, compliance=compliant, link_masses=segment_inertials(nominal, cfg.link_mass_kg),
+                       payload_kg=cfg.payload_kg, payload_com=np.asarray(cfg.payload_com_mm, float))
+    # its PhysicsRobot carries the payload: its position includes the deflection
+    inverse("calibrated_compliance_ik", "calibration_compliance_ik_s", cal_c.robot_, cal_c, t0)
+    methods["calibrated_compliance_ik"].update(
+        compliance_urad_per_nm=dict(cal_c.physical_),
+        twin_compliance_urad_per_nm={f"compliance_j{j}": float(twin.compliance[j - 1] * 1e6) for j in compliant},
+        fixed=list(cal_c.fixed_))
+    # 4. BP inverse kinematics: random initial weights, or chosen by a weight search at the same budget
+    query = {"position": None, "pose": d.att_true[d.te],  # the held-out targets' attitude (INTERPRETATION)
+             "pose_nominal": nominal.fk(q_nom)[:, :3, :3].reshape(-1, 9)}[cfg.network_input]
+    nets, inits = {}, {}
     variants = [("bp", None, "actual")] + [(f"{m}_bp", m, "actual") for m in cfg.init_methods]
-    if cfg.theoretical_input:
-        variants.append(("aswo_bp_theoretical", "aswo", "theoretical"))
-    for k, (name, init, inp) in enumerate(variants):
+    for name, init, inp in variants + ([("aswo_bp_theoretical", "aswo", "theoretical")]
+                                       if cfg.theoretical_input else []):
         t0 = time.perf_counter()
-        X = p_meas if inp == "actual" else p_theo
-        if cfg.network_input != "position":  # measured attitude (noisy) / nominal-FK attitude for training
-            X = np.hstack([X, att_meas if inp == "actual" else att_theo])
-        # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
-        ik = LearnedIK(hidden=tuple(cfg.hidden), activation=cfg.activation, init=init, init_pop=cfg.init_pop,
-                       init_iter=cfg.init_iter, init_bound=cfg.init_bound, epochs=cfg.adam_epochs, lr=cfg.lr,
-                       batch_size=None, patience=cfg.patience, lbfgs_iter=cfg.lbfgs_iter, dtype="float64",
-                       seed=s_net).fit(X[tr], q[tr], X_val=X[va], q_val=q[va])
-        net, info = ik.net_, ik.init_info_
-        q_hat = ik.predict(targets if query_att is None else np.hstack([targets, query_att]))
-        outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
-        q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
-        errs[name] = twin.base_frame_positions(q_cmd) - targets
-        dq = q_cmd - q[te]
-        ys = net.y_scaler
-        mse_std = float(np.mean(((q_hat - q[te]) / ys.scale) ** 2))
-        methods[name] = {**landing_stats(errs[name], before=errs["before"]), "n_outside_limits": int(outside.sum()),
-                         "test_mse_standardised": mse_std,
-                         "joint_error_range": {"theta1_deg": np.rad2deg([dq[:, 0].min(), dq[:, 0].max()]).tolist(),
-                                               "theta2_deg": np.rad2deg([dq[:, 1].min(), dq[:, 1].max()]).tolist(),
-                                               "d3_mm": [float(dq[:, 2].min()), float(dq[:, 2].max())]},
-                         "adam_best_val_mse": float(min(net.history["val_loss"])) if net.history["val_loss"] else float("nan"),
-                         "init": init, "input": inp, "epochs": net.history["n_epochs"],
-                         "n_weights": n_weights(net.model), "n_inputs": int(X.shape[1]),
-                         "stop_reason": net.history["stop_reason"], "train_time_s": time.perf_counter() - t0}
+        methods[name], errs[name], nets[name], info = _network(init, inp, twin, d, cfg, s_net, query, errs["before"])
         if info is not None:
-            methods[name]["init_mse_before"] = info["mse_before"]
-            methods[name]["init_mse_after"] = info["mse_after"]
-            methods[name]["init_evals"] = info["n_evals"]
             inits[name] = info["history_best"]
-        nets[name] = net
         timings[f"{name}_s"] = time.perf_counter() - t0
         rep.log(f"{name}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm, "
-            f"{methods[name]['train_time_s']:.1f}s")
-
-    # ---- summary -----------------------------------------------------------------------------
-    # every method's landing_stats: Euclidean rmse/std/max/mean, per-axis mean_abs/max_abs/min/max, and
-    # reduction_pct against the nominal IK (mean, max, std, rmse of the Euclidean error; x, y, z of mean |e|)
-    summary: dict[str, float] = {
-        "before_mean_error_mm": methods["before"]["mean"],
-        "calibrated_ik_mean_error_mm": methods["calibrated_ik"]["mean"],
-        "calibrated_compliance_ik_mean_error_mm": methods["calibrated_compliance_ik"]["mean"],
-        "bp_mean_error_mm": methods["bp"]["mean"],
-        "swo_bp_mean_error_mm": methods["swo_bp"]["mean"],
-        "aswo_bp_mean_error_mm": methods["aswo_bp"]["mean"],
-    }
-    if "aswo_bp_theoretical" in methods:
-        summary["aswo_bp_theoretical_mean_error_mm"] = methods["aswo_bp_theoretical"]["mean"]
-    for ax in "xyz":
-        summary[f"before_mean_abs_{ax}_mm"] = methods["before"]["axis"][ax]["mean_abs"]
-        summary[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["axis"][ax]["mean_abs"]
-        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik", "calibrated_compliance_ik"):
-            summary[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
-    bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
-    for name in bp_names[1:]:
-        summary[f"{name}_init_mse"] = methods[name]["init_mse_after"]
-        summary.setdefault(f"{name}_mean_error_mm", methods[name]["mean"])
-    for name in bp_names:  # validation MSE after the Adam phase alone (before L-BFGS)
-        summary[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
-    summary["forward_error_mean_mm"] = float(np.linalg.norm(fk_err, axis=1).mean())
-    summary["gravity_deflection_mean_mm"] = float(np.linalg.norm(grav, axis=1).mean())
-    summary["time_s"] = time.perf_counter() - t_start
+                f"{methods[name]['train_time_s']:.1f}s")
 
     results = {
-        "experiment": "g3zi_aswo_bp", "seed_paper": "003", "robocal_version": __version__, "numerics": numerics(), "seed": cfg.seed,
-        "quick": cfg == G3ziConfig.quick(cfg.seed), "config": cfg.to_dict(), "interpretation": INTERPRETATION,
-        "paper": PAPER,
-        "network_input_note": _INPUT_NOTE[cfg.network_input],
-        "twin": twin.truth(), "summary": summary, "methods": methods,
-        "data": {"n_samples": cfg.n_samples, "n_train": int(len(tr)), "n_val": int(len(va)), "n_test": int(n_test),
-                 "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(fk_err).mean(0).tolist())),
-                 "gravity_deflection_mean_abs_mm": dict(zip("xyz", np.abs(grav).mean(0).tolist())),
-                 "target_box_mm": [targets.min(0).tolist(), targets.max(0).tolist()]},
+        **header(cfg, "g3zi_aswo_bp", seed_paper="003"), "interpretation": INTERPRETATION, "paper": PAPER,
+        "network_input_note": _INPUT_NOTE[cfg.network_input], "twin": twin.truth(),
+        "summary": _summary(methods, cfg, d, time.perf_counter() - t_start), "methods": methods,
+        "data": {"n_samples": cfg.n_samples, "n_train": int(len(d.tr)), "n_val": int(len(d.va)),
+                 "n_test": int(len(d.te)), "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(d.fk_err).mean(0).tolist())),
+                 "gravity_deflection_mean_abs_mm": dict(zip("xyz", np.abs(d.grav).mean(0).tolist())),
+                 "target_box_mm": [d.targets.min(0).tolist(), d.targets.max(0).tolist()]},
         "init_history_best": inits,
         "training_loss": {k: {"train": v.history["train_loss"], "val": v.history["val_loss"]} for k, v in nets.items()},
         "timings_s": timings,
     }
-    summary["time_s"] = time.perf_counter() - t_start
+    results["summary"]["time_s"] = time.perf_counter() - t_start
     write_json_atomic(out / "results.json", results)  # first: a table or figure failure cannot lose the results
     _write_tables(out, results)
     _write_figures(out, results, errs)
-    rep.log(f"done in {summary['time_s']:.1f}s -> {out / 'results.json'}")
+    rep.log(f"done in {results['summary']['time_s']:.1f}s -> {out / 'results.json'}")
     return results
+
+
+# ----------------------------------------------------------------------------- the stages
+def _twins(cfg: G3ziConfig, seed: int):
+    """The true arm (drawn DH errors, compliance of the revolute joints, the twin's own link mass centres, drill
+    centre of mass and backlash) and the same arm without compliance (twin - rigid = the gravity deflection)."""
+    from ..robots import get
+    from ..simulate import make_twin
+
+    robot = get("g3zi")
+    structure = dict(link_mass_kg=np.asarray(cfg.link_mass_kg, float), payload_kg=cfg.payload_kg,
+                     com_fraction=np.asarray(cfg.com_fraction, float),
+                     payload_com_mm=np.asarray(cfg.payload_com_mm, float),
+                     backlash=np.where(robot.revolute, cfg.backlash_rad, 0.0))
+    kw = dict(dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position", seed=seed,
+              **structure)
+    return (make_twin(robot, compliance=np.where(robot.revolute, cfg.compliance, 0.0), noise_mm=cfg.noise_mm, **kw),
+            make_twin(robot, compliance=0.0, noise_mm=0.0, **kw))
+
+
+def _dataset(twin, rigid, branch, cfg: G3ziConfig, s_data: int, s_split: int, s_noise: int) -> SimpleNamespace:
+    """Joint values on the branch (Latin hypercube), measured / true / nominal positions, attitudes (9 elements:
+    nominal FK, true deflected, measured), the split and the held-out targets (their true positions)."""
+    nominal = twin.nominal
+    q = branch_joints(branch, cfg.n_samples, seed=s_data)
+    R_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3]
+    d = SimpleNamespace(q=q, p_meas=twin.measure(q, seed=s_noise), p_true=twin.true_values(q), p_theo=nominal.position(q),
+                        att_theo=nominal.fk(q)[:, :3, :3].reshape(-1, 9), att_true=R_true.reshape(-1, 9),
+                        att_meas=_measured_attitude(R_true, cfg.noise_mm / cfg.attitude_baseline_mm,
+                                                    np.random.default_rng([s_noise, 1])).reshape(-1, 9))
+    perm = np.random.default_rng(s_split).permutation(cfg.n_samples)
+    n_test = int(round(cfg.test_size * cfg.n_samples))
+    d.te, trall = np.sort(perm[:n_test]), perm[n_test:]
+    n_val = int(round(cfg.val_fraction * len(trall)))
+    d.va, d.tr, d.trall = np.sort(trall[:n_val]), np.sort(trall[n_val:]), np.sort(trall)
+    d.fk_err = d.p_true - d.p_theo
+    d.grav = twin.base_frame_positions(q) - rigid.base_frame_positions(q)
+    d.targets, d.u_start = d.p_true[d.te], q[d.trall, :3].mean(axis=0)
+    return d
+
+
+def _calibrate(nominal, d, **physics):
+    """GeometricCalibrator (LM, DH errors, base-frame positions) fitted on the training measurements."""
+    with quiet(IdentifiabilityWarning):  # compliance_j1 (vertical axis) is fixed, named in the results
+        return GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh", max_iter=100,
+                                   **physics).fit(d.q[d.trall], d.p_meas[d.trall])
+
+
+def _network(init, inp, twin, d, cfg: G3ziConfig, seed: int, query, before) -> tuple:
+    """One BP inverse-kinematics network (LearnedIK) trained on measured (or theoretical) positions, commanded
+    to the true arm at the held-out targets: its record, landing errors (M, 3), network and weight-search info."""
+    X = d.p_meas if inp == "actual" else d.p_theo
+    if cfg.network_input != "position":  # measured attitude (noisy) / nominal-FK attitude for training
+        X = np.hstack([X, d.att_meas if inp == "actual" else d.att_theo])
+    t0 = time.perf_counter()
+    # the same network seed for bp / swo_bp / aswo_bp: only the initial weights differ
+    ik = LearnedIK(hidden=tuple(cfg.hidden), activation=cfg.activation, init=init, init_pop=cfg.init_pop,
+                   init_iter=cfg.init_iter, init_bound=cfg.init_bound, epochs=cfg.adam_epochs, lr=cfg.lr,
+                   batch_size=None, patience=cfg.patience, lbfgs_iter=cfg.lbfgs_iter, dtype="float64",
+                   seed=seed).fit(X[d.tr], d.q[d.tr], X_val=X[d.va], q_val=d.q[d.va])
+    net, info, lim = ik.net_, ik.init_info_, np.asarray(twin.nominal.limits, float)
+    q_hat = ik.predict(d.targets if query is None else np.hstack([d.targets, query]))
+    outside = ~np.all((q_hat >= lim[:, 0]) & (q_hat <= lim[:, 1]), axis=1)
+    q_cmd = np.clip(q_hat, lim[:, 0], lim[:, 1])
+    e = twin.base_frame_positions(q_cmd) - d.targets
+    dq, q_te = q_cmd - d.q[d.te], d.q[d.te]
+    rec = {**landing_stats(e, before=before), "n_outside_limits": int(outside.sum()),
+           "test_mse_standardised": float(np.mean(((q_hat - q_te) / net.y_scaler.scale) ** 2)),
+           "joint_error_range": {"theta1_deg": np.rad2deg([dq[:, 0].min(), dq[:, 0].max()]).tolist(),
+                                 "theta2_deg": np.rad2deg([dq[:, 1].min(), dq[:, 1].max()]).tolist(),
+                                 "d3_mm": [float(dq[:, 2].min()), float(dq[:, 2].max())]},
+           "adam_best_val_mse": float(min(net.history["val_loss"])) if net.history["val_loss"] else float("nan"),
+           "init": init, "input": inp, "epochs": net.history["n_epochs"], "n_weights": n_weights(net.model),
+           "n_inputs": int(X.shape[1]), "stop_reason": net.history["stop_reason"],
+           "train_time_s": time.perf_counter() - t0}
+    if info is not None:
+        rec.update(init_mse_before=info["mse_before"], init_mse_after=info["mse_after"], init_evals=info["n_evals"])
+    return rec, e, net, info
+
+
+def _summary(methods: dict, cfg: G3ziConfig, d, time_s: float) -> dict[str, float]:
+    """Every method's landing_stats (Euclidean rmse/std/max/mean, per-axis mean_abs/max_abs/min/max, reduction_pct
+    against the nominal IK), flattened."""
+    s = {f"{k}_mean_error_mm": methods[k]["mean"] for k in ("before", "calibrated_ik", "calibrated_compliance_ik",
+                                                             "bp", "swo_bp", "aswo_bp", "aswo_bp_theoretical")
+         if k in methods}
+    for ax in "xyz":
+        s[f"before_mean_abs_{ax}_mm"] = methods["before"]["axis"][ax]["mean_abs"]
+        s[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["axis"][ax]["mean_abs"]
+        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik", "calibrated_compliance_ik"):
+            s[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
+    bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
+    for name in bp_names[1:]:
+        s[f"{name}_init_mse"] = methods[name]["init_mse_after"]
+        s.setdefault(f"{name}_mean_error_mm", methods[name]["mean"])
+    for name in bp_names:  # validation MSE after the Adam phase alone (before L-BFGS)
+        s[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
+    s["forward_error_mean_mm"] = float(np.linalg.norm(d.fk_err, axis=1).mean())
+    s["gravity_deflection_mean_mm"] = float(np.linalg.norm(d.grav, axis=1).mean())
+    s["time_s"] = time_s
+    return s
 
 
 _INPUT_NOTE = {
@@ -555,7 +526,7 @@ _INPUT_NOTE = {
 }
 
 
-def _model_record(cal, q_ik, ok, targets, q_test, p_meas_test, p_true_test) -> dict:
+def _model_record(cal, q_ik, ok, d) -> dict:
     """IK and forward-model figures of a fitted calibrator (mm).
 
     ``ik_model_residual_max_mm``: the largest |model position of the IK
@@ -564,12 +535,12 @@ def _model_record(cal, q_ik, ok, targets, q_test, p_meas_test, p_true_test) -> d
     Euclidean RMSE of the held-out measurements (noise included) minus the
     model's prediction; ``..._true_mm`` the same against the noise-free positions.
     """
-    res = np.linalg.norm(cal.robot_.position(q_ik) - targets, axis=1)
-    pred = cal.predict(q_test)
+    res = np.linalg.norm(cal.robot_.position(q_ik) - d.targets, axis=1)
+    pred = cal.predict(d.q[d.te])
     return {"ik_converged": int(ok.sum()),
             "ik_model_residual_max_mm": float(res[ok].max()) if ok.any() else float("nan"),
-            "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum((p_meas_test - pred) ** 2, 1)))),
-            "forward_model_test_rmse_true_mm": float(np.sqrt(np.mean(np.sum((p_true_test - pred) ** 2, 1)))),
+            "forward_model_test_rmse_mm": float(np.sqrt(np.mean(np.sum((d.p_meas[d.te] - pred) ** 2, 1)))),
+            "forward_model_test_rmse_true_mm": float(np.sqrt(np.mean(np.sum((d.p_true[d.te] - pred) ** 2, 1)))),
             "forward_model_train_rmse_mm": float(cal.train_rmse_), "n_identified": len(cal.identified_)}
 
 
@@ -674,32 +645,18 @@ def _write_tables(out: Path, R: dict) -> None:
 
 
 def _write_figures(out: Path, R: dict, errs: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))
-    for k, h in R["init_history_best"].items():
-        axs[0].plot(h, label=_label(k))
-    axs[0].set_yscale("log"); axs[0].set_xlabel("iteration"); axs[0].set_ylabel("best training MSE (std.)")
-    axs[0].set_title("weight search (Figure 9 analogue)"); axs[0].legend(fontsize=7); axs[0].grid(alpha=0.3)
-    for k, h in R["training_loss"].items():
-        axs[1].plot(h["val"], label=_label(k))
-    axs[1].set_yscale("log"); axs[1].set_xlabel("Adam epoch"); axs[1].set_ylabel("validation MSE (std.)")
-    axs[1].legend(fontsize=7); axs[1].grid(alpha=0.3)
-    save_figure_atomic(fig, out / "fig9_init_and_training.png")
-    plt.close(fig)
-
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    log = {"yscale": "log", "legend": 7}
+    plot_lines(out / "fig9_init_and_training.png", [
+        {"lines": {_label(k): h for k, h in R["init_history_best"].items()}, "xlabel": "iteration",
+         "ylabel": "best training MSE (std.)", "title": "weight search (Figure 9 analogue)", **log},
+        {"lines": {_label(k): h["val"] for k, h in R["training_loss"].items()}, "xlabel": "Adam epoch",
+         "ylabel": "validation MSE (std.)", **log}], figsize=(10, 3.4))
     n = min(55, len(errs["before"]))
     i = np.arange(1, n + 1)
-    for j, ax in enumerate(axs):
-        for k, mk in (("before", "o"), ("calibrated_ik", "x"), ("calibrated_compliance_ik", "+"), ("aswo_bp", "*")):
-            ax.plot(i, errs[k][:n, j], mk, ms=4, label=_label(k))
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_ylabel(f"{'XYZ'[j]} error (mm)"); ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=7); axs[-1].set_xlabel("held-out target")
-    axs[0].set_title(f"first {n} held-out targets (Figure 12 analogue)")
-    save_figure_atomic(fig, out / "fig12_errors_per_target.png")
-    plt.close(fig)
+    shown = (("before", "o"), ("calibrated_ik", "x"), ("calibrated_compliance_ik", "+"), ("aswo_bp", "*"))
+    plot_lines(out / "fig12_errors_per_target.png", [
+        {"lines": {_label(k): (i, errs[k][:n, j], mk) for k, mk in shown}, "ms": 4,
+         "hlines": [(0, None, {"color": "k", "lw": 0.6})], "ylabel": f"{'XYZ'[j]} error (mm)",
+         "legend": 7 if j == 0 else None, "xlabel": "held-out target" if j == 2 else "",
+         "title": f"first {n} held-out targets (Figure 12 analogue)" if j == 0 else ""} for j in range(3)],
+        figsize=(8, 7), layout=(3, 1), sharex=True)

@@ -71,34 +71,33 @@ Units: mm, radians inside, degrees only in the configuration and tables; kg.
 
 from __future__ import annotations
 
-import time
-import warnings
 import dataclasses
+import time
 from dataclasses import dataclass
-from pathlib import Path
+from types import SimpleNamespace
 from typing import ClassVar
 
 import numpy as np
 
-from .. import __version__
-from ..numerics import numerics
-from ..errors import UnreachableError
+from ..errors import IdentifiabilityWarning, UnreachableError
 from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, TrainedNet, torch_threads
 from ..nn.transfer import STRATEGIES
-from ..report import landing_stats, markdown_table, save_figure_atomic, write_json_atomic, write_text_atomic
+from ..parallel import Task
+from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
+from ..report.plots import plot_lines
 from ..validation import Interval, Options, Satisfies
-from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
-from .base import ExperimentConfig, as_reporter
+from .base import ExperimentConfig, numbers
+from .common import header, log_reused, quiet, run_keyed, start, task_store
 
 __all__ = ["HeavyLoadConfig", "Config", "PAPER", "INTERPRETATION", "BASE_MODELS", "run"]
 
-#: Seed 004's own figures (%, mm), shown beside ours. Its Tables 3, 5 and 6
-#: (absolute errors) were lost in text extraction; the percentages and
-#: differences below are quoted in its text.
 #: the repeated cases (base-load model runs, target-load draws, fine-tuning strategies) are keyed tasks on the
 #: executor in scope (robocal.parallel); their seeds are drawn in the client, in the serial loop's order
 RUNS_TASKS = True
 
+#: Seed 004's own figures (%, mm), shown beside ours. Its Tables 3, 5 and 6
+#: (absolute errors) were lost in text extraction; the percentages and
+#: differences below are quoted in its text.
 PAPER = {
     "base_load_kg": 60.0,
     "heavy_load_kg": 120.0,
@@ -168,19 +167,6 @@ INTERPRETATION = {
 #: base-load models: result key -> (table label, ErrorCompensator init of the DNN, or None for the ELM)
 BASE_MODELS = {"dnn": ("DNN (random init)", "he"), "ooa_dnn": ("OOA-DNN", "ooa"), "pso_dnn": ("PSO-DNN", "pso"),
                "elm": ("ELM", None)}
-
-
-def _finite_numbers(n: int | None = None, low: float | None = None):
-    def ok(v) -> bool:
-        return (isinstance(v, tuple) and len(v) > 0 and (n is None or len(v) == n)
-                and all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-                        and np.isfinite(x) and (low is None or x >= low) for x in v))
-    return ok
-
-
-def _positive_ints(min_value: int = 1):
-    return lambda v: (isinstance(v, tuple) and len(v) > 0 and all(
-        isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= min_value for h in v))
 
 
 def _box_ok(v) -> bool:
@@ -296,34 +282,33 @@ class HeavyLoadConfig(ExperimentConfig):
                                                  "ooa_pop", "ooa_iter", "fine_tune_epochs", "batch_size",
                                                  "patience")},
         **{k: [Interval(int, 0, None)] for k in ("plan_candidates", "plan_noise_repeats")},
-        "tool_mm": [Satisfies(_finite_numbers(3), "three finite numbers (x, y, z), mm")],
+        "tool_mm": [numbers("three finite numbers (x, y, z), mm", 3)],
         "box_mm": [Satisfies(_box_ok, "((x0, y0, z0), (x1, y1, z1)) in mm with min < max on every axis")],
-        "reference_rpy_deg": [Satisfies(_finite_numbers(3), "three finite angles (rx, ry, rz), degrees")],
+        "reference_rpy_deg": [numbers("three finite angles (rx, ry, rz), degrees", 3)],
         "orientation_half_range_deg": [Interval(float, 0.0, 90.0, closed="neither")],
         "base_payload_kg": [Interval(float, 0.0, None)],
         "heavy_payload_kg": [Interval(float, 0.0, None)],
-        "transfer_sizes": [Satisfies(_positive_ints(5), "a non-empty tuple of sizes >= 5")],
+        "transfer_sizes": [numbers("a non-empty tuple of sizes >= 5", low=5, kind=int)],
         "transfer_main": [Interval(int, 5, None)],
-        "hidden": [Satisfies(_positive_ints(), "a non-empty tuple of positive layer widths, e.g. (13,) * 6")],
+        "hidden": [numbers("a non-empty tuple of positive layer widths, e.g. (13,) * 6", low=1, kind=int)],
         "activation": [Options(ACTIVATIONS)],
         "lr": [Interval(float, 0.0, None, closed="neither")],
         "fine_tune_lr": [Interval(float, 0.0, None, closed="neither")],
         "val_fraction": [Interval(float, 0.0, 0.5, closed="right")],
         "ooa_bound": [Interval(float, 0.0, None, closed="neither")],
-        "elm_hidden": [Satisfies(_positive_ints(), "a non-empty tuple of positive hidden sizes, e.g. (100, 200)")],
-        "elm_alpha": [Satisfies(_finite_numbers(low=0.0), "a non-empty tuple of ridge penalties >= 0")],
+        "elm_hidden": [numbers("a non-empty tuple of positive hidden sizes, e.g. (100, 200)", low=1, kind=int)],
+        "elm_alpha": [numbers("a non-empty tuple of ridge penalties >= 0", low=0.0)],
         "elm_activation": [Options(ELM_ACTIVATIONS)],
         "unfreeze_epoch": [Interval(int, 0, None)],
         "strategy": [Options(STRATEGIES)],
         "strategy_n": [Interval(int, 5, None)],
         **{k: [Interval(float, 0.0, None)] for k in ("dh_error_mm", "dh_error_deg", "compliance", "noise_mm")},
-        "link_mass_kg": [Satisfies(_finite_numbers(6, 0.0), "six finite link masses >= 0, kg")],
-        "com_fraction": [Satisfies(lambda v: _finite_numbers(6, 0.0)(v) and all(x <= 1.0 for x in v),
-                                   "six fractions in [0, 1] (0.5: the middle of each link's segment)")],
-        "payload_com_mm": [Satisfies(_finite_numbers(3), "three finite numbers (x, y, z), mm from the gripper point")],
+        "link_mass_kg": [numbers("six finite link masses >= 0, kg", 6, 0.0)],
+        "com_fraction": [numbers("six fractions in [0, 1] (0.5: the middle of each link's segment)", 6, 0.0, 1.0)],
+        "payload_com_mm": [numbers("three finite numbers (x, y, z), mm from the gripper point", 3)],
         "backlash_rad": [Interval(float, 0.0, 0.01)],
-        "backlash_sensitivity_rad": [Satisfies(lambda v: v == () or (_finite_numbers(low=0.0)(v) and max(v) <= 0.01),
-                                               "a tuple (possibly empty) of backlash values in [0, 0.01] rad")],
+        "backlash_sensitivity_rad": [numbers("a tuple (possibly empty) of backlash values in [0, 0.01] rad",
+                                             low=0.0, high=0.01, allow_empty=True)],
     }
 
     def check(self) -> None:
@@ -481,12 +466,9 @@ def _base_task(cfg, robot, twin, name, seed, eval_seed, T_tr, Y_base, Tt, qt, be
 
     Returns ``e`` (M, 3), ``stats`` and, for the OOA-DNN (the transfer source), its network
     (:meth:`~robocal.nn.TrainedNet.to_payload`)."""
-    from ..errors import IdentifiabilityWarning
-
     ts = time.perf_counter()
     init = BASE_MODELS[name][1]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
+    with quiet(IdentifiabilityWarning):
         if init is None:
             comp, best_elm, grid = _fit_elm(cfg, T_tr, Y_base, seed)
             extra = {**best_elm, "grid": grid}
@@ -510,8 +492,6 @@ def _draw_task(cfg, robot, twin, source, idx, seeds, data, keep_errors) -> dict:
     ``seeds``: net, scratch noise, transfer noise, hybrid ELM, physics noise, hybrid noise. ``data``: the
     arrays the run shares (training, pool, held-out). Returns each row's statistics (and errors when
     ``keep_errors``)."""
-    from ..errors import IdentifiabilityWarning
-
     d = data
     B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
     s1, n_scr, n_tr, p_hy, p_ph, p_hb = seeds
@@ -520,8 +500,7 @@ def _draw_task(cfg, robot, twin, source, idx, seeds, data, keep_errors) -> dict:
     Ts, Xs, Ys = d["T_hp"][idx], d["X_hp"][idx], d["Y_heavy"][idx]
     Tt, qt, Xt, hb = d["Tt"], d["qt"], d["Xt"], d["heavy_before_e"]
     rows, errs = {}, {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
+    with quiet(IdentifiabilityWarning):
         for name, ns in (("scratch", n_scr), ("transfer", n_tr)):
             if name == "scratch":
                 pred = _dnn(cfg, s1, "he").fit(Ts, Ys).predict(Tt)
@@ -560,8 +539,7 @@ def _strategy_task(cfg, robot, twin, source, idx, s1, noise_seeds, data) -> dict
 
 
 # ----------------------------------------------------------------------------- planned base-load poses
-def _planned_zero_shot(cfg, robot, twin, q_ref, ref, rng, q_seed, Tt, qt, before_e, heavy_before_e, evaluate,
-                       rep) -> dict:
+def _planned_zero_shot(c, rep) -> dict:
     """The physical model identified at the base load on poses planned for the heavier load (not in the seed).
 
     ``n_train`` poses are chosen by :func:`robocal.calibrate.plan_poses` (I-optimal: the first-order mean squared
@@ -575,16 +553,17 @@ def _planned_zero_shot(cfg, robot, twin, q_ref, ref, rng, q_seed, Tt, qt, before
     from ..calibrate import plan_poses
     from ..calibrate.poses import sample_box_poses
 
-    B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
+    cfg, robot, twin, rng, evaluate, Tt, qt = c.cfg, c.robot, c.twin, c.s_plan, c.evaluate, c.Tt, c.qt
+    B, H, q_seed, before_e, heavy_before_e = cfg.base_payload_kg, cfg.heavy_payload_kg, c.q_all[c.tr], c.before_e, c.heavy_before_e
     ts = time.perf_counter()
     q_cand, _ = sample_box_poses(robot, cfg.plan_candidates, cfg.box_mm, np.deg2rad(cfg.orientation_half_range_deg),
-                                 ref, q_ref, rng)
+                                 c.ref, c.q_ref, rng)
     # greedy only: exchange sweeps over 1500 chosen poses take minutes and moved rms_gain by < 0.1 % (measured
     # on 10000 candidates: 2.7097 -> 2.7090)
     plan = plan_poses(_physics(cfg, robot), cfg.n_train, candidates=q_cand, criterion="I", payload_kg=B,
                       target_payload_kg=H, exchange=False, n_random=0, seed=0)
     plan_time = time.perf_counter() - ts
-    seeds = iter(int(v) for v in rng.integers(0, 2**31 - 1, size=4096))
+    seeds = _seeds(rng)
     q_pl = plan.q
     ts = time.perf_counter()
     cal = _physics(cfg, robot).fit(q_pl, twin.measure(q_pl, payload_kg=B, seed=next(seeds)), payload_kg=B)
@@ -655,341 +634,316 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
     import torch
     from threadpoolctl import threadpool_limits
 
-    from ..calibrate.poses import landing_errors, relative_pose_features, sample_box_poses
-    from ..errors import IdentifiabilityWarning
-    from ..simulate import make_twin
-
-    cfg = HeavyLoadConfig.resolve(config)
-    rep = as_reporter(reporter)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    cfg, rep, out = start(HeavyLoadConfig, config, out_dir, reporter)
+    store = task_store(out, "heavy-load", cfg)
+    # one BLAS thread too (the ELM's SVD, the IK); the physical model's identifiability test fixes the same
+    # parameters in every fit: recorded in results.json ("physics" -> "fixed"), not warned about at each fit
+    with torch.random.fork_rng(), quiet(IdentifiabilityWarning), threadpool_limits(limits=1):
+        torch.manual_seed(cfg.seed)
+        # 1-2. the twin, poses in the seed's box on one IK branch, tracker measurements at both loads
+        c = _setup(cfg)
+        rep.log(f"{len(c.q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
+        n_tasks = cfg.n_source_repeats * len(BASE_MODELS) + (len(cfg.transfer_sizes) + 1) * cfg.n_repeats
+        rep.start(n_tasks, f"seed 004: {n_tasks} repeated cases")
+        # 3. base load: OOA-DNN, DNN, PSO-DNN and ELM over repeated trainings; the best OOA-DNN is the source
+        base, base_errs, source = _base_load(c, store, rep)
+        # 6. physics beyond geometry: geometry + joint compliance, the hybrid, zero-shot at the heavier load
+        phys, phys_model, phys_errs = _physics_stage(c, rep)
+        # 4-5. the heavier load: the source as is, from scratch, transfer, physics refitted, over sample sizes
+        heavy, heavy_errs = _heavy_load(c, source, phys, phys_errs["zero-shot"], store, rep)
+        rep.stop()
+        log_reused(rep, store, n_tasks)
+        # the cause check (backlash) and planned base-load poses (not in the seed)
+        phys["backlash_sensitivity"] = _backlash_check(c, phys_errs["zero_noise"], rep)
+        planned = _planned_zero_shot(c, rep) if cfg.plan_candidates else None
+        phys["planned"] = None if planned is None else {k: v for k, v in planned.items() if k != "errors"}
+        heavy["strategies"] = _strategies(c, heavy.pop("strategy_rows"), rep)  # computed with the draws
+
+    results = {**header(cfg, "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load"),
+               "interpretation": INTERPRETATION, "paper": PAPER, "twin": c.twin.truth(),
+               "summary": _summary(cfg, c, base, phys, heavy, planned), "base_load": base, "heavy_load": heavy,
+               "physics": phys, "time_s": time.perf_counter() - t0}
+    write_json_atomic(out / "results.json", results)
+    write_text_atomic(out / "tables.md", _tables(results, cfg))
+    _figures(out, cfg, c, {**base_errs, "physics": phys_errs["base"]}, heavy_errs, heavy, phys)
+    rep.log(f"done in {results['time_s']:.1f} s, wrote {out}")
+    return results
+
+
+def _seeds(rng, n: int = 4096):
+    """A stream of task seeds drawn at once from ``rng``."""
+    return iter(int(v) for v in rng.integers(0, 2**31 - 1, size=n))
+
+
+def _setup(cfg: HeavyLoadConfig) -> SimpleNamespace:
+    """What every stage shares: the seed streams, robot, twin, poses (training, target-load pool, held-out), the
+    measurements at both loads, the uncompensated landings and ``evaluate`` (landing statistics at the held-out
+    targets of predicted errors)."""
+    from ..calibrate.poses import relative_pose_features, sample_box_poses
+    from ..simulate import make_twin
 
     ss = np.random.SeedSequence([cfg.seed, 4])
     # the sixth stream (PSO-DNN and ELM seeds and noise) leaves the first five as they were without those rows,
     # the seventh (physical model: noise and ELM seeds) the first six, the eighth (planned base-load poses:
     # candidates and noise) the first seven
     s_twin, s_pose, s_noise, s_sub, s_net, s_more, s_phys, s_plan = (np.random.default_rng(c) for c in ss.spawn(8))
-    ns = iter(int(v) for v in s_net.integers(0, 2**31 - 1, size=4096))
-    noise = lambda: int(s_noise.integers(0, 2**31 - 1))  # noqa: E731
-    more_seeds = iter(int(v) for v in s_more.integers(0, 2**31 - 1, size=4096))
-    ps = iter(int(v) for v in s_phys.integers(0, 2**31 - 1, size=4096))
+    c = SimpleNamespace(cfg=cfg, s_sub=s_sub, s_phys=s_phys, s_plan=s_plan, ns=_seeds(s_net), more=_seeds(s_more),
+                        ps=_seeds(s_phys), noise=lambda: int(s_noise.integers(0, 2**31 - 1)))
+    c.robot = robot = _robot(cfg)
+    c.twin = twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg,
+                              measurement="base_position", compliance=cfg.compliance,
+                              link_mass_kg=list(cfg.link_mass_kg), noise_mm=cfg.noise_mm,
+                              payload_kg=cfg.base_payload_kg, com_fraction=list(cfg.com_fraction),
+                              payload_com_mm=list(cfg.payload_com_mm), backlash=cfg.backlash_rad, seed=s_twin)
+    c.q_ref, c.ref, c.pool = _reference_q(robot, cfg), _reference_rpy(cfg), max(cfg.transfer_sizes)
+    c.q_all, c.T_all = sample_box_poses(robot, cfg.n_train + c.pool + cfg.n_test, cfg.box_mm,
+                                        np.deg2rad(cfg.orientation_half_range_deg), c.ref, c.q_ref, s_pose)
+    c.X_all = relative_pose_features(c.T_all, c.ref)  # the compensators' features, for fine-tuning their networks
+    c.tr, c.hp, c.te = slice(0, cfg.n_train), slice(cfg.n_train, cfg.n_train + c.pool), slice(cfg.n_train + c.pool, None)
+    # training data: commanded pose -> measured position minus commanded position
+    c.base_noise = c.noise()
+    c.P_base = twin.measure(c.q_all[c.tr], payload_kg=cfg.base_payload_kg, seed=c.base_noise)
+    c.P_heavy = twin.measure(c.q_all[c.hp], payload_kg=cfg.heavy_payload_kg, seed=c.noise())
+    c.Y_base, c.Y_heavy = c.P_base - c.T_all[c.tr, :3, 3], c.P_heavy - c.T_all[c.hp, :3, 3]
+    c.Tt, c.qt, c.Xt = c.T_all[c.te], c.q_all[c.te], c.X_all[c.te]
 
-    robot = _robot(cfg)
-    twin = make_twin(robot, dh_error_mm=cfg.dh_error_mm, dh_error_deg=cfg.dh_error_deg, measurement="base_position",
-                     compliance=cfg.compliance, link_mass_kg=list(cfg.link_mass_kg), noise_mm=cfg.noise_mm,
-                     payload_kg=cfg.base_payload_kg, com_fraction=list(cfg.com_fraction),
-                     payload_com_mm=list(cfg.payload_com_mm), backlash=cfg.backlash_rad, seed=s_twin)
-    q_ref = _reference_q(robot, cfg)
-    ref = _reference_rpy(cfg)
-    n_heavy_pool = max(cfg.transfer_sizes)
-    # one BLAS thread too (the ELM's SVD, the IK): the numbers do not depend on the core count
-    with torch.random.fork_rng(), warnings.catch_warnings(), threadpool_limits(limits=1):
-        # the physical model's identifiability test fixes the same parameters in every fit: recorded in
-        # results.json ("physics" -> "fixed") and reported once, not warned about at each fit
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
-        torch.manual_seed(cfg.seed)
-        q_all, T_all = sample_box_poses(robot, cfg.n_train + n_heavy_pool + cfg.n_test, cfg.box_mm,
-                                        np.deg2rad(cfg.orientation_half_range_deg), ref, q_ref, s_pose)
-        X_all = relative_pose_features(T_all, ref)  # the compensators' features, for fine-tuning their networks
-        tr = slice(0, cfg.n_train)
-        hp = slice(cfg.n_train, cfg.n_train + n_heavy_pool)
-        te = slice(cfg.n_train + n_heavy_pool, None)
-        # training data: commanded pose -> measured position minus commanded position
-        base_noise = noise()
-        P_base = twin.measure(q_all[tr], payload_kg=cfg.base_payload_kg, seed=base_noise)
-        P_heavy = twin.measure(q_all[hp], payload_kg=cfg.heavy_payload_kg, seed=noise())
-        Y_base, Y_heavy = P_base - T_all[tr, :3, 3], P_heavy - T_all[hp, :3, 3]
-        Tt, qt, Xt = T_all[te], q_all[te], X_all[te]
-        rep.log(f"{len(q_all)} poses sampled on one IK branch; training {cfg.n_train} at {cfg.base_payload_kg:g} kg")
+    def evaluate(pred, payload, before_e=None, noise_seed=None):
+        return _evaluate(twin, robot, c.Tt, c.qt, pred, payload, c.noise() if noise_seed is None else noise_seed,
+                         before_e)
 
-        def evaluate(pred, payload, before_e=None, noise_seed=None):
-            return _evaluate(twin, robot, Tt, qt, pred, payload, noise() if noise_seed is None else noise_seed,
-                             before_e)
+    c.evaluate = evaluate
+    c.before_e, c.before = evaluate(None, cfg.base_payload_kg)
+    c.heavy_before_e, c.heavy_before = evaluate(None, cfg.heavy_payload_kg)
+    return c
 
-        executor = current_executor()
-        store = sweep_store(out, "heavy-load", cfg.to_dict()) if resume_enabled() else None
 
-        # ------------------------------------------------ base load
-        before_e, before = evaluate(None, cfg.base_payload_kg)
-        heavy_before_e, heavy_before = evaluate(None, cfg.heavy_payload_kg)
-        # seeds drawn here in the serial loop's order (network seed, then the evaluation's noise seed)
-        base_tasks = []
-        for r in range(cfg.n_source_repeats):
-            for name in BASE_MODELS:
-                if name in ("dnn", "ooa_dnn"):
-                    seed, eval_seed = next(ns), None
-                else:
-                    seed, eval_seed = next(more_seeds), next(more_seeds)
-                eval_seed = noise() if eval_seed is None else eval_seed
-                base_tasks.append(Task(f"base/repeat={r}/{name}", _base_task,
-                                       (cfg, robot, twin, name, seed, eval_seed, T_all[tr], Y_base, Tt, qt, before_e)))
+def _base_load(c, store, rep) -> tuple[dict, dict, str]:
+    """The seed's four base-load models, ``n_source_repeats`` trainings each (tasks): the record (before, runs,
+    medians, source index), the first run's landing errors per model, and the transfer source's network."""
+    cfg, tasks = c.cfg, []
+    for r in range(cfg.n_source_repeats):  # seeds drawn here in the serial loop's order (network, then noise)
+        for name in BASE_MODELS:
+            seed, eval_seed = (next(c.ns), c.noise()) if name in ("dnn", "ooa_dnn") else (next(c.more), next(c.more))
+            tasks.append(Task(f"base/repeat={r}/{name}", _base_task, (cfg, c.robot, c.twin, name, seed, eval_seed,
+                                                                      c.T_all[c.tr], c.Y_base, c.Tt, c.qt, c.before_e)))
 
-        n_tasks = len(base_tasks) + len(cfg.transfer_sizes) * cfg.n_repeats + cfg.n_repeats
-        rep.start(n_tasks, f"seed 004: {n_tasks} repeated cases")
+    def done(task, res):
+        rep.advance()
+        r, name = task.key.split("/")[1:]
+        st = res["stats"]
+        rep.log(f"base load {BASE_MODELS[name][0]} run {int(r.split('=')[1]) + 1}/{cfg.n_source_repeats}: mean "
+                f"{st['mean']:.3f} mm ({st['reduction_pct']['mean']:.1f} %), {st['time_s']:.1f} s")
 
-        def base_done(task, res):
-            rep.advance()
-            r, name = task.key.split("/")[1:]
-            st = res["stats"]
-            rep.log(f"base load {BASE_MODELS[name][0]} run {int(r.split('=')[1]) + 1}/{cfg.n_source_repeats}: mean "
-                    f"{st['mean']:.3f} mm ({st['reduction_pct']['mean']:.1f} %), {st['time_s']:.1f} s")
+    runs, errs, src = {k: [] for k in BASE_MODELS}, {}, []
+    for key, res in run_keyed(tasks, store, done).items():
+        name = key.rsplit("/", 1)[1]
+        runs[name].append(res["stats"])
+        errs.setdefault(name, res["e"])
+        if name == "ooa_dnn":
+            src.append(res["net"])
+    best = int(np.argmin([_val_mse(s["history"]) for s in src]))
+    return ({"before": c.before, "runs": runs, "median": {k: _median_stats(v) for k, v in runs.items()},
+             "source_index": best}, errs, src[best])
 
-        runs = {k: [] for k in BASE_MODELS}
-        errs = {}
-        src = []
-        for t, res in zip(base_tasks, run_tasks(base_tasks, executor=executor, store=store, on_result=base_done)):
-            name = t.key.rsplit("/", 1)[1]
-            runs[name].append(res["stats"])
-            errs.setdefault(name, res["e"])
-            if name == "ooa_dnn":
-                src.append(res["net"])
-        best = int(np.argmin([_val_mse(c["history"]) for c in src]))
-        source_payload = src[best]
-        source = TrainedNet.from_payload(source_payload)  # the OOA-DNN's network (features -> error), fine-tuned below
 
-        # ------------------------------------------------ physics beyond geometry (not in the seed)
-        B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
-        ts = time.perf_counter()
-        phys = _physics(cfg, robot).fit(q_all[tr], P_base, payload_kg=np.full(cfg.n_train, B))
-        phys_time = time.perf_counter() - ts
-        phys_e, phys_base = evaluate(_physics_error(phys, qt, Tt, B), B, before_e, next(ps))
-        phys_base["time_s"] = phys_time
-        # hybrid: an ELM on the physical model's training residuals (size and penalty by validation, kept below)
-        ts = time.perf_counter()
-        hyb, hyb_choice, hyb_grid = _fit_elm(cfg, T_all[tr], phys.residuals(q_all[tr], P_base, payload_kg=B),
-                                             next(ps))
-        hyb_time = time.perf_counter() - ts
-        hyb_e, hyb_base = evaluate(_physics_error(phys, qt, Tt, B) + hyb.predict(Tt), B, before_e, next(ps))
-        hyb_base.update(n_hidden=hyb_choice["n_hidden"], alpha=hyb_choice["alpha"], time_s=phys_time + hyb_time)
-        # the heavier load from the payload mass alone: zero target-load samples
-        zero_noise = next(ps)
-        zero_e, phys_zero = evaluate(_physics_error(phys, qt, Tt, H), H, heavy_before_e, zero_noise)
-        _, hyb_zero = evaluate(_physics_error(phys, qt, Tt, H) + hyb.predict(Tt), H, heavy_before_e, next(ps))
-        # held-out comparison on base-load poses neither stage was fitted on
-        perm = s_phys.permutation(cfg.n_train)
-        n_val = max(1, int(round(cfg.n_train * cfg.val_fraction)))
-        va, fi = perm[:n_val], perm[n_val:]
-        q_b, T_b = q_all[tr], T_all[tr]
-        p_fi = _physics(cfg, robot).fit(q_b[fi], P_base[fi], payload_kg=B)
-        h_fi = _elm(cfg, hyb_choice["n_hidden"], hyb_choice["alpha"], next(ps)).fit(
-            T_b[fi], p_fi.residuals(q_b[fi], P_base[fi], payload_kg=B))
-        r_va = p_fi.residuals(q_b[va], P_base[va], payload_kg=B)
-        base_held = {"n": int(n_val), "physics_rmse_mm": landing_stats(r_va)["rmse"],
-                     "hybrid_rmse_mm": landing_stats(r_va - h_fi.predict(T_b[va]))["rmse"]}
-        comp_base, comp_base_se = _compliances(phys), _compliance_std_errors(phys)
-        rep.log(f"physical model at {B:g} kg: mean {phys_base['mean']:.3f} mm, hybrid {hyb_base['mean']:.3f} mm; "
-                f"zero-shot at {H:g} kg {phys_zero['mean']:.3f} mm (hybrid {hyb_zero['mean']:.3f}); compliance "
-                + ", ".join(f"{k} {v:.3f}" for k, v in comp_base.items()) + " urad/(N m); fixed by the "
-                f"identifiability test: {', '.join(phys.fixed_) or 'none'}")
+def _physics_stage(c, rep) -> tuple[dict, object, dict]:
+    """The physical model (geometry + joint compliance, LM) and the hybrid (an ELM on its residuals) at the base
+    load, both zero-shot at the heavier load, and their residuals on base-load poses neither was fitted on."""
+    cfg, ev = c.cfg, c.evaluate
+    B, H, q_b, T_b, P, Tt, qt = cfg.base_payload_kg, cfg.heavy_payload_kg, c.q_all[c.tr], c.T_all[c.tr], c.P_base, c.Tt, c.qt
+    ts = time.perf_counter()
+    phys = _physics(cfg, c.robot).fit(q_b, P, payload_kg=np.full(cfg.n_train, B))
+    phys_time = time.perf_counter() - ts
+    phys_e, phys_base = ev(_physics_error(phys, qt, Tt, B), B, c.before_e, next(c.ps))
+    phys_base["time_s"] = phys_time
+    ts = time.perf_counter()  # size and penalty by validation, kept for the sweep
+    hyb, choice, grid = _fit_elm(cfg, T_b, phys.residuals(q_b, P, payload_kg=B), next(c.ps))
+    hyb_time = time.perf_counter() - ts
+    _, hyb_base = ev(_physics_error(phys, qt, Tt, B) + hyb.predict(Tt), B, c.before_e, next(c.ps))
+    hyb_base.update(n_hidden=choice["n_hidden"], alpha=choice["alpha"], time_s=phys_time + hyb_time)
+    zero_noise = next(c.ps)  # the heavier load from the payload mass alone: zero target-load samples
+    zero_e, zero = ev(_physics_error(phys, qt, Tt, H), H, c.heavy_before_e, zero_noise)
+    _, hyb_zero = ev(_physics_error(phys, qt, Tt, H) + hyb.predict(Tt), H, c.heavy_before_e, next(c.ps))
+    perm = c.s_phys.permutation(cfg.n_train)  # held out: base-load poses neither stage was fitted on
+    n_val = max(1, int(round(cfg.n_train * cfg.val_fraction)))
+    va, fi = perm[:n_val], perm[n_val:]
+    p_fi = _physics(cfg, c.robot).fit(q_b[fi], P[fi], payload_kg=B)
+    h_fi = _elm(cfg, choice["n_hidden"], choice["alpha"], next(c.ps)).fit(T_b[fi], p_fi.residuals(q_b[fi], P[fi],
+                                                                                                 payload_kg=B))
+    r_va = p_fi.residuals(q_b[va], P[va], payload_kg=B)
+    comp = _compliances(phys)
+    rep.log(f"physical model at {B:g} kg: mean {phys_base['mean']:.3f} mm, hybrid {hyb_base['mean']:.3f} mm; "
+            f"zero-shot at {H:g} kg {zero['mean']:.3f} mm (hybrid {hyb_zero['mean']:.3f}); compliance "
+            + ", ".join(f"{k} {v:.3f}" for k, v in comp.items()) + " urad/(N m); fixed by the "
+            f"identifiability test: {', '.join(phys.fixed_) or 'none'}")
+    return ({"base_load": phys_base, "hybrid_base_load": hyb_base, "zero_shot": zero, "hybrid_zero_shot": hyb_zero,
+             "compliance_urad_per_nm": comp, "compliance_std_error_urad_per_nm": _compliance_std_errors(phys),
+             "twin_compliance_urad_per_nm": {f"j{i + 1}": 1e6 * float(v) for i, v in enumerate(c.twin.compliance)},
+             "identified": list(phys.identified_), "fixed": list(phys.fixed_),
+             "hybrid_elm": {**choice, "grid": grid},
+             "held_out_base_load": {"n": int(n_val), "physics_rmse_mm": landing_stats(r_va)["rmse"],
+                                    "hybrid_rmse_mm": landing_stats(r_va - h_fi.predict(T_b[va]))["rmse"]}},
+            phys, {"base": phys_e, "zero-shot": zero_e, "zero_noise": zero_noise})
 
-        # ------------------------------------------------ heavier load
-        src_e, source_as_is = evaluate(source.predict(Xt), cfg.heavy_payload_kg, heavy_before_e)
-        rep.log(f"heavy load {cfg.heavy_payload_kg:g} kg: before {heavy_before['mean']:.3f} mm, "
-                f"source as is {source_as_is['mean']:.3f} mm")
-        sweep = {}
-        heavy_errs = {"physics zero-shot": zero_e}
-        shared = {"T_tr": T_all[tr], "q_tr": q_all[tr], "P_base": P_base, "T_hp": T_all[hp], "X_hp": X_all[hp],
-                  "q_hp": q_all[hp], "P_heavy": P_heavy, "Y_heavy": Y_heavy, "Tt": Tt, "qt": qt, "Xt": Xt,
-                  "heavy_before_e": heavy_before_e, "hyb_choice": hyb_choice}
-        draw_tasks = []
-        for n in cfg.transfer_sizes:  # seeds in the serial loop's order: the draw, the network, the noises
-            for r in range(cfg.n_repeats):
-                idx = s_sub.permutation(n_heavy_pool)[:n]
-                s1 = next(ns)
-                n_scr, n_tr = noise(), noise()
-                seeds = (s1, n_scr, n_tr, next(ps), next(ps), next(ps))
-                draw_tasks.append(Task(f"heavy/n={n}/repeat={r}", _draw_task,
-                                       (cfg, robot, twin, source_payload, idx, seeds, shared,
-                                        n == cfg.transfer_main and r == 0)))
-        strategy_tasks = []
+
+def _heavy_load(c, source, phys, zero_e, store, rep) -> tuple[dict, dict]:
+    """The heavier load: the source OOA-DNN as is, then per sample size and draw (tasks) a DNN from scratch,
+    transfer, the physical model refitted and its hybrid; and the strategy comparison's draws (tasks)."""
+    cfg = c.cfg
+    src_e, as_is = c.evaluate(TrainedNet.from_payload(source).predict(c.Xt), cfg.heavy_payload_kg, c.heavy_before_e)
+    rep.log(f"heavy load {cfg.heavy_payload_kg:g} kg: before {c.heavy_before['mean']:.3f} mm, "
+            f"source as is {as_is['mean']:.3f} mm")
+    shared = {"T_tr": c.T_all[c.tr], "q_tr": c.q_all[c.tr], "P_base": c.P_base, "T_hp": c.T_all[c.hp],
+              "X_hp": c.X_all[c.hp], "q_hp": c.q_all[c.hp], "P_heavy": c.P_heavy, "Y_heavy": c.Y_heavy, "Tt": c.Tt,
+              "qt": c.qt, "Xt": c.Xt, "heavy_before_e": c.heavy_before_e, "hyb_choice": phys["hybrid_elm"]}
+    tasks = []
+    for n in cfg.transfer_sizes:  # seeds in the serial loop's order: the draw, the network, the noises
         for r in range(cfg.n_repeats):
-            idx = s_sub.permutation(n_heavy_pool)[: cfg.strategy_n]
-            s1 = next(ns)
-            strategy_tasks.append(Task(f"strategies/repeat={r}", _strategy_task,
-                                       (cfg, robot, twin, source_payload, idx, s1, [noise() for _ in STRATEGIES],
-                                        shared)))
-        def draw_done(task, res):
-            rep.advance()
-            if task.key.startswith("heavy/"):
-                n, r = (int(v.split("=")[1]) for v in task.key.split("/")[1:])
-                rep.log(f"n = {n} draw {r + 1}/{cfg.n_repeats}: scratch {res['rows']['scratch']['mean']:.3f} mm, "
-                        f"transfer {res['rows']['transfer']['mean']:.3f} mm, physics "
-                        f"{res['rows']['physics']['mean']:.3f} mm")
+            idx = c.s_sub.permutation(c.pool)[:n]
+            seeds = (next(c.ns), c.noise(), c.noise(), next(c.ps), next(c.ps), next(c.ps))
+            tasks.append(Task(f"heavy/n={n}/repeat={r}", _draw_task, (cfg, c.robot, c.twin, source, idx, seeds, shared,
+                                                                      n == cfg.transfer_main and r == 0)))
+    for r in range(cfg.n_repeats):
+        idx = c.s_sub.permutation(c.pool)[: cfg.strategy_n]
+        tasks.append(Task(f"strategies/repeat={r}", _strategy_task, (cfg, c.robot, c.twin, source, idx, next(c.ns),
+                                                                     [c.noise() for _ in STRATEGIES], shared)))
 
-        done = dict(zip((t.key for t in draw_tasks + strategy_tasks),
-                        run_tasks(draw_tasks + strategy_tasks, executor=executor, store=store, on_result=draw_done)))
-        rep.stop()
-        if store is not None and store.reused:
-            rep.log(f"{store.reused} tasks read back from {store.folder} (computed before); {store.computed} "
-                    "computed now")
-        for n in cfg.transfer_sizes:
-            rows = {"scratch": [], "transfer": [], "physics": [], "hybrid": [], "held_out": []}
-            for r in range(cfg.n_repeats):
-                res = done[f"heavy/n={n}/repeat={r}"]
-                for name in rows:
-                    if name in res["rows"]:
-                        rows[name].append(res["rows"][name])
-                heavy_errs.update(res["errors"])
-            if not rows["held_out"]:
-                del rows["held_out"]
-            sweep[n] = {name: _median_stats(v) for name, v in rows.items()}
-            sweep[n]["repeats"] = {name: v for name, v in rows.items()}
-            rep.log(f"n = {n}: scratch {sweep[n]['scratch']['mean']:.3f} mm, "
-                    f"transfer {sweep[n]['transfer']['mean']:.3f} mm, physics {sweep[n]['physics']['mean']:.3f} mm, "
-                    f"hybrid {sweep[n]['hybrid']['mean']:.3f} mm (median of {cfg.n_repeats})")
-        # cause check: the zero-shot prediction on twins that differ from this one only in their backlash (same
-        # poses, same noise)
-        sens = []
-        for b in cfg.backlash_sensitivity_rad:
-            tw_b = dataclasses.replace(twin, backlash=float(b))
-            cal_b = _physics(cfg, robot).fit(q_all[tr], tw_b.measure(q_all[tr], payload_kg=B, seed=base_noise),
-                                             payload_kg=B)
-            e_b, et_b = landing_errors(tw_b, robot, Tt, qt, _physics_error(cal_b, qt, Tt, H), H, zero_noise,
-                                       return_true=True)
-            st_b = landing_stats(e_b, true_err=et_b)
-            sens.append({"backlash_rad": float(b), "mean": st_b["mean"], "max": st_b["max"],
-                         "true_mean": st_b["true"]["mean"], "compliance_urad_per_nm": _compliances(cal_b)})
-        if sens:
-            rep.log("physical model zero-shot at {:g} kg vs twin backlash: {}".format(H, ", ".join(
-                f"{v['backlash_rad']:g} rad {v['mean']:.3f} mm" for v in sens)))
-        # planned base-load poses: the seed's count in the seed's box, chosen for the zero-shot prediction
-        planned = _planned_zero_shot(cfg, robot, twin, q_ref, ref, s_plan, q_all[tr], Tt, qt, before_e,
-                                     heavy_before_e, evaluate, rep) if cfg.plan_candidates else None
-        # seed 4.1: the three fine-tuning strategies on the same draws (computed with the draws above)
-        strat_rows = {k: [done[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)] for k in STRATEGIES}
-        strategies = {k: _median_stats(v) for k, v in strat_rows.items()}
-        rep.log("strategies at n = {}: {}".format(cfg.strategy_n, ", ".join(
-            f"{k} {v['mean']:.3f} mm" for k, v in strategies.items())))
+    def done(task, res):
+        rep.advance()
+        if task.key.startswith("heavy/"):
+            n, r = (int(v.split("=")[1]) for v in task.key.split("/")[1:])
+            rep.log(f"n = {n} draw {r + 1}/{cfg.n_repeats}: scratch {res['rows']['scratch']['mean']:.3f} mm, "
+                    f"transfer {res['rows']['transfer']['mean']:.3f} mm, physics "
+                    f"{res['rows']['physics']['mean']:.3f} mm")
 
-    base = {k: _median_stats(v) for k, v in runs.items()}
-    main = sweep[cfg.transfer_main]
-    summary = {
-        "before_mean_error_mm": before["mean"],
-        "before_max_error_mm": before["max"],
-        "before_std_error_mm": before["std"],
-        "noise_floor_mean_mm": float(cfg.noise_mm * np.sqrt(8.0 / np.pi)),
-    }
+    res = run_keyed(tasks, store, done)
+    sweep, errs = {}, {"physics zero-shot": zero_e}
+    for n in cfg.transfer_sizes:
+        rows = {"scratch": [], "transfer": [], "physics": [], "hybrid": [], "held_out": []}
+        for r in range(cfg.n_repeats):
+            d = res[f"heavy/n={n}/repeat={r}"]
+            for name in rows:
+                if name in d["rows"]:
+                    rows[name].append(d["rows"][name])
+            errs.update(d["errors"])
+        if not rows["held_out"]:
+            del rows["held_out"]
+        sweep[str(n)] = {**{name: _median_stats(v) for name, v in rows.items()}, "repeats": rows}
+        rep.log(f"n = {n}: " + ", ".join(f"{k} {sweep[str(n)][k]['mean']:.3f} mm" for k in ("scratch", "transfer",
+                                                                                             "physics", "hybrid"))
+                + f" (median of {cfg.n_repeats})")
+    return ({"before": c.heavy_before, "source_as_is": as_is, "sweep": sweep,
+             "strategy_rows": {k: [res[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)] for k in STRATEGIES}},
+            {**errs, "source as is": src_e})
+
+
+def _strategies(c, rows: dict, rep) -> dict:
+    """Seed 4.1: the three fine-tuning strategies on the same draws (medians over the draws)."""
+    med = {k: _median_stats(v) for k, v in rows.items()}
+    rep.log("strategies at n = {}: {}".format(c.cfg.strategy_n, ", ".join(f"{k} {v['mean']:.3f} mm"
+                                                                            for k, v in med.items())))
+    return {"n": c.cfg.strategy_n, "median": med, "repeats": rows}
+
+
+def _backlash_check(c, zero_noise: int, rep) -> list[dict]:
+    """The physical model's zero-shot prediction on twins that differ from this one only in their backlash (same
+    poses, same noise)."""
+    from ..calibrate.poses import landing_errors
+
+    cfg, q_b, sens = c.cfg, c.q_all[c.tr], []
+    B, H = cfg.base_payload_kg, cfg.heavy_payload_kg
+    for b in cfg.backlash_sensitivity_rad:
+        tw_b = dataclasses.replace(c.twin, backlash=float(b))
+        cal_b = _physics(cfg, c.robot).fit(q_b, tw_b.measure(q_b, payload_kg=B, seed=c.base_noise), payload_kg=B)
+        e_b, et_b = landing_errors(tw_b, c.robot, c.Tt, c.qt, _physics_error(cal_b, c.qt, c.Tt, H), H, zero_noise,
+                                   return_true=True)
+        st_b = landing_stats(e_b, true_err=et_b)
+        sens.append({"backlash_rad": float(b), "mean": st_b["mean"], "max": st_b["max"],
+                     "true_mean": st_b["true"]["mean"], "compliance_urad_per_nm": _compliances(cal_b)})
+    if sens:
+        rep.log("physical model zero-shot at {:g} kg vs twin backlash: {}".format(H, ", ".join(
+            f"{v['backlash_rad']:g} rad {v['mean']:.3f} mm" for v in sens)))
+    return sens
+
+
+#: summary key suffix -> where it is in a landing_stats record
+_STAT_KEYS = {"mean": ("mean_error_mm", "mean"), "max": ("max_error_mm", "max"), "std": ("std_error_mm", "std"),
+              "red": ("mean_reduction_pct", "reduction_pct", "mean"),
+              "red_max": ("max_reduction_pct", "reduction_pct", "max"),
+              "red_std": ("std_reduction_pct", "reduction_pct", "std"), "true": ("true_mean_error_mm", "true", "mean")}
+
+
+def _keys(prefix: str, st: dict, *which: str) -> dict:
+    """Summary entries ``<prefix>_<suffix>`` of a landing_stats record, e.g. ``_keys("dnn", st, "mean")``."""
+    out = {}
+    for w in which:
+        suffix, *path = _STAT_KEYS[w]
+        v = st
+        for p in path:
+            v = v[p]
+        out[f"{prefix}_{suffix}"] = v
+    return out
+
+
+def _summary(cfg, c, base, phys, heavy, planned) -> dict[str, float]:
+    """Every headline number, flat (floats)."""
+    b, hb, med, sweep = c.before, c.heavy_before, base["median"], heavy["sweep"]
+    main = sweep[str(cfg.transfer_main)]
+    s = {**_keys("before", b, "mean", "max", "std"), "noise_floor_mean_mm": float(cfg.noise_mm * np.sqrt(8.0 / np.pi))}
     for name in BASE_MODELS:
-        m = base[name]
-        summary.update({f"{name}_mean_error_mm": m["mean"], f"{name}_max_error_mm": m["max"],
-                        f"{name}_std_error_mm": m["std"], f"{name}_mean_reduction_pct": m["reduction_pct"]["mean"],
-                        f"{name}_max_reduction_pct": m["reduction_pct"]["max"],
-                        f"{name}_std_reduction_pct": m["reduction_pct"]["std"],
-                        f"{name}_true_mean_error_mm": m["true"]["mean"]})
-        if name == "elm":
-            summary.update(elm_n_hidden=m["n_hidden"], elm_alpha=m["alpha"])
-        else:
-            summary.update({f"{name}_epochs": m["epochs"], f"{name}_best_epoch": m["best_epoch"]})
-    summary.update({
-        "heavy_before_mean_error_mm": heavy_before["mean"],
-        "heavy_before_max_error_mm": heavy_before["max"],
-        "heavy_before_std_error_mm": heavy_before["std"],
-        "load_increase_mean_mm": heavy_before["mean"] - before["mean"],
-        "load_increase_max_mm": heavy_before["max"] - before["max"],
-        "load_increase_std_mm": heavy_before["std"] - before["std"],
-        "heavy_source_as_is_mean_error_mm": source_as_is["mean"],
-        "heavy_scratch_mean_error_mm": main["scratch"]["mean"],
-        "heavy_scratch_max_error_mm": main["scratch"]["max"],
-        "heavy_transfer_mean_error_mm": main["transfer"]["mean"],
-        "heavy_transfer_max_error_mm": main["transfer"]["max"],
-        "heavy_scratch_true_mean_error_mm": main["scratch"]["true"]["mean"],
-        "heavy_transfer_true_mean_error_mm": main["transfer"]["true"]["mean"],
-        "heavy_transfer_mean_reduction_pct": main["transfer"]["reduction_pct"]["mean"],
-        "heavy_transfer_max_reduction_pct": main["transfer"]["reduction_pct"]["max"],
-        "heavy_transfer_std_reduction_pct": main["transfer"]["reduction_pct"]["std"],
-        "heavy_transfer_n": float(cfg.transfer_main),
-    })
+        s.update(_keys(name, med[name], "mean", "max", "std", "red", "red_max", "red_std", "true"))
+        s.update({"elm_n_hidden": med[name]["n_hidden"], "elm_alpha": med[name]["alpha"]} if name == "elm" else
+                 {f"{name}_epochs": med[name]["epochs"], f"{name}_best_epoch": med[name]["best_epoch"]})
+    s.update({**_keys("heavy_before", hb, "mean", "max", "std"), "load_increase_mean_mm": hb["mean"] - b["mean"],
+              "load_increase_max_mm": hb["max"] - b["max"], "load_increase_std_mm": hb["std"] - b["std"],
+              "heavy_source_as_is_mean_error_mm": heavy["source_as_is"]["mean"],
+              **_keys("heavy_scratch", main["scratch"], "mean", "max"), **_keys("heavy_transfer", main["transfer"],
+                                                                                "mean", "max"),
+              **_keys("heavy_scratch", main["scratch"], "true"),
+              **_keys("heavy_transfer", main["transfer"], "true", "red", "red_max", "red_std"),
+              "heavy_transfer_n": float(cfg.transfer_main)})
     for n in cfg.transfer_sizes:
-        summary[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[n]["scratch"]["mean"]
-        summary[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[n]["transfer"]["mean"]
-    for k, v in strategies.items():
-        summary[f"heavy_strategy_{k}_mean_error_mm"] = v["mean"]
+        s[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[str(n)]["scratch"]["mean"]
+        s[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[str(n)]["transfer"]["mean"]
+    s.update({f"heavy_strategy_{k}_mean_error_mm": v["mean"] for k, v in heavy["strategies"]["median"].items()})
     # physics beyond geometry
-    twin_c = {f"j{i + 1}": 1e6 * float(c) for i, c in enumerate(twin.compliance)}
-    for key, st in (("physics", phys_base), ("hybrid", hyb_base)):
-        summary.update({f"{key}_mean_error_mm": st["mean"], f"{key}_max_error_mm": st["max"],
-                        f"{key}_std_error_mm": st["std"], f"{key}_mean_reduction_pct": st["reduction_pct"]["mean"],
-                        f"{key}_true_mean_error_mm": st["true"]["mean"]})
-    for key, st in (("physics", phys_zero), ("hybrid", hyb_zero)):
-        summary.update({f"heavy_{key}_zero_shot_mean_error_mm": st["mean"],
-                        f"heavy_{key}_zero_shot_max_error_mm": st["max"],
-                        f"heavy_{key}_zero_shot_true_mean_error_mm": st["true"]["mean"],
-                        f"heavy_{key}_zero_shot_mean_reduction_pct": st["reduction_pct"]["mean"]})
-    summary.update({
-        "heavy_physics_mean_error_mm": main["physics"]["mean"],
-        "heavy_physics_max_error_mm": main["physics"]["max"],
-        "heavy_physics_true_mean_error_mm": main["physics"]["true"]["mean"],
-        "heavy_hybrid_mean_error_mm": main["hybrid"]["mean"],
-        "heavy_hybrid_true_mean_error_mm": main["hybrid"]["true"]["mean"],
-        "physics_val_rmse_mm": base_held["physics_rmse_mm"],
-        "hybrid_val_rmse_mm": base_held["hybrid_rmse_mm"],
-        "noise_floor_rmse_mm": float(cfg.noise_mm * np.sqrt(3.0)),
-        "twin_backlash_rad": float(cfg.backlash_rad),
-    })
-    for j, v in twin_c.items():
-        summary[f"twin_compliance_{j}_urad_per_nm"] = v
-    for j, v in comp_base.items():
-        summary[f"physics_compliance_{j}_urad_per_nm"] = v
-    for j, v in main["physics"]["compliance_urad_per_nm"].items():
-        summary[f"heavy_physics_compliance_{j}_urad_per_nm"] = v
+    for key, st in (("physics", phys["base_load"]), ("hybrid", phys["hybrid_base_load"])):
+        s.update(_keys(key, st, "mean", "max", "std", "red", "true"))
+    for key, zero in (("physics", phys["zero_shot"]), ("hybrid", phys["hybrid_zero_shot"])):
+        s.update(_keys(f"heavy_{key}_zero_shot", zero, "mean", "max", "true", "red"))
+    s.update({**_keys("heavy_physics", main["physics"], "mean", "max", "true"),
+              **_keys("heavy_hybrid", main["hybrid"], "mean", "true"),
+              "physics_val_rmse_mm": phys["held_out_base_load"]["physics_rmse_mm"],
+              "hybrid_val_rmse_mm": phys["held_out_base_load"]["hybrid_rmse_mm"],
+              "noise_floor_rmse_mm": float(cfg.noise_mm * np.sqrt(3.0)), "twin_backlash_rad": float(cfg.backlash_rad)})
+    for what, comp in (("twin", phys["twin_compliance_urad_per_nm"]), ("physics", phys["compliance_urad_per_nm"]),
+                       ("heavy_physics", main["physics"]["compliance_urad_per_nm"])):
+        s.update({f"{what}_compliance_{j}_urad_per_nm": v for j, v in comp.items()})
     for n in cfg.transfer_sizes:
-        summary[f"heavy_physics_mean_error_mm_n{n}"] = sweep[n]["physics"]["mean"]
-        summary[f"heavy_hybrid_mean_error_mm_n{n}"] = sweep[n]["hybrid"]["mean"]
-        if "held_out" in sweep[n]:
-            summary[f"heavy_physics_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["physics_rmse_mm"]
-            summary[f"heavy_hybrid_heldout_rmse_mm_n{n}"] = sweep[n]["held_out"]["hybrid_rmse_mm"]
+        v = sweep[str(n)]
+        s[f"heavy_physics_mean_error_mm_n{n}"] = v["physics"]["mean"]
+        s[f"heavy_hybrid_mean_error_mm_n{n}"] = v["hybrid"]["mean"]
+        if "held_out" in v:
+            s[f"heavy_physics_heldout_rmse_mm_n{n}"] = v["held_out"]["physics_rmse_mm"]
+            s[f"heavy_hybrid_heldout_rmse_mm_n{n}"] = v["held_out"]["hybrid_rmse_mm"]
     if planned is not None:
-        pd_ = planned["designs"]
-        summary.update({"physics_planned_mean_error_mm": planned["base_load"]["mean"],
-                        "physics_planned_true_mean_error_mm": planned["base_load"]["true"]["mean"],
-                        "heavy_physics_planned_zero_shot_mean_error_mm": planned["zero_shot"]["mean"],
-                        "heavy_physics_planned_zero_shot_max_error_mm": planned["zero_shot"]["max"],
-                        "heavy_physics_planned_zero_shot_true_mean_error_mm": planned["zero_shot"]["true"]["mean"],
-                        "plan_rms_gain_planned": pd_["planned"]["rms_gain"],
-                        "plan_rms_gain_seed": pd_["seed"]["rms_gain"]})
-        for j, v in planned["compliance_urad_per_nm"].items():
-            summary[f"physics_planned_compliance_{j}_urad_per_nm"] = v
-        if planned["n_noise_repeats"]:
-            for k in ("seed", "planned"):
-                r = pd_[k]["repeats_mean_mm"]
-                summary[f"heavy_physics_{k}_zero_shot_repeats_mean_mm"] = r["mean"]
-                summary[f"heavy_physics_{k}_zero_shot_repeats_std_mm"] = r["std"]
-                summary[f"heavy_physics_{k}_zero_shot_repeats_true_mean_mm"] = pd_[k]["repeats_true_mean_mm"]["mean"]
-    for v in sens:
+        d = planned["designs"]
+        s.update({**_keys("physics_planned", planned["base_load"], "mean", "true"),
+                  **_keys("heavy_physics_planned_zero_shot", planned["zero_shot"], "mean", "max", "true"),
+                  "plan_rms_gain_planned": d["planned"]["rms_gain"], "plan_rms_gain_seed": d["seed"]["rms_gain"]})
+        s.update({f"physics_planned_compliance_{j}_urad_per_nm": v
+                  for j, v in planned["compliance_urad_per_nm"].items()})
+        for k in ("seed", "planned") if planned["n_noise_repeats"] else ():
+            s[f"heavy_physics_{k}_zero_shot_repeats_mean_mm"] = d[k]["repeats_mean_mm"]["mean"]
+            s[f"heavy_physics_{k}_zero_shot_repeats_std_mm"] = d[k]["repeats_mean_mm"]["std"]
+            s[f"heavy_physics_{k}_zero_shot_repeats_true_mean_mm"] = d[k]["repeats_true_mean_mm"]["mean"]
+    for v in phys["backlash_sensitivity"]:
         u = f"{1e6 * v['backlash_rad']:.0f}urad"
-        summary[f"heavy_physics_zero_shot_mean_error_mm_backlash_{u}"] = v["mean"]
-        summary[f"heavy_physics_zero_shot_true_mean_error_mm_backlash_{u}"] = v["true_mean"]
-    summary = {k: float(v) for k, v in summary.items()}
-    results = {
-        "experiment": "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load",
-        "robocal_version": __version__, "numerics": numerics(),
-        "seed": cfg.seed,
-        "quick": cfg == HeavyLoadConfig.quick(cfg.seed),
-        "config": cfg.to_dict(),
-        "interpretation": INTERPRETATION,
-        "paper": PAPER,
-        "twin": twin.truth(),
-        "summary": summary,
-        "base_load": {"before": before, "runs": runs, "median": base, "source_index": best},
-        "heavy_load": {"before": heavy_before, "source_as_is": source_as_is,
-                       "sweep": {str(n): v for n, v in sweep.items()},
-                       "strategies": {"n": cfg.strategy_n, "median": strategies, "repeats": strat_rows}},
-        "physics": {"base_load": phys_base, "hybrid_base_load": hyb_base, "zero_shot": phys_zero,
-                    "hybrid_zero_shot": hyb_zero, "compliance_urad_per_nm": comp_base,
-                    "compliance_std_error_urad_per_nm": comp_base_se,
-                    "twin_compliance_urad_per_nm": twin_c, "identified": list(phys.identified_),
-                    "fixed": list(phys.fixed_), "hybrid_elm": {**hyb_choice, "grid": hyb_grid},
-                    "held_out_base_load": base_held, "backlash_sensitivity": sens,
-                    "planned": None if planned is None else {k: v for k, v in planned.items() if k != "errors"}},
-        "time_s": time.perf_counter() - t0,
-    }
-    write_json_atomic(out / "results.json", results)
-    write_text_atomic(out / "tables.md", _tables(results, cfg))
-    _figures(out, cfg, before_e, {**errs, "physics": phys_e}, heavy_before_e, src_e, heavy_errs, sweep, heavy_before,
-             source_as_is, phys_zero)
-    rep.log(f"done in {results['time_s']:.1f} s, wrote {out}")
-    return results
+        s[f"heavy_physics_zero_shot_mean_error_mm_backlash_{u}"] = v["mean"]
+        s[f"heavy_physics_zero_shot_true_mean_error_mm_backlash_{u}"] = v["true_mean"]
+    return {k: float(v) for k, v in s.items()}
+
 
 
 def _median_stats(rows: list[dict]) -> dict:
@@ -1166,46 +1120,27 @@ def _row(s: dict) -> dict:
             "mean red. %": red.get("mean"), "max red. %": red.get("max"), "std red. %": red.get("std")}
 
 
-def _figures(out, cfg, before_e, errs, heavy_before_e, src_e, heavy_errs, sweep, heavy_before, source_as_is,
-             phys_zero):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    nrm = lambda e: np.linalg.norm(e, axis=1)  # noqa: E731
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
-    i = np.arange(1, len(before_e) + 1)
-    ax = axes[0]
-    ax.plot(i, nrm(before_e), "o-", ms=2, lw=0.7, label="before")
-    for (name, (label, _)), mk in zip(BASE_MODELS.items(), ("s-", "^-", "v-", "x-")):
-        ax.plot(i, nrm(errs[name]), mk, ms=2, lw=0.7, label=label)
-    ax.plot(i, nrm(errs["physics"]), "+-", ms=3, lw=0.7, label="physical model")
-    ax.set_xlabel("held-out pose"); ax.set_ylabel("position error (mm)")
-    ax.set_title(f"{cfg.base_payload_kg:g} kg"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
-    ax = axes[1]
-    ax.plot(i, nrm(heavy_before_e), "o-", ms=2, lw=0.7, label="before")
-    ax.plot(i, nrm(src_e), "d-", ms=2, lw=0.7, label="source as is")
-    for k, mk in (("scratch", "s-"), ("transfer", "^-"), ("physics", "+-")):
-        if k in heavy_errs:
-            ax.plot(i, nrm(heavy_errs[k]), mk, ms=2, lw=0.7, label=f"{k} (n={cfg.transfer_main})")
-    ax.plot(i, nrm(heavy_errs["physics zero-shot"]), "x-", ms=2, lw=0.7, label="physics zero-shot (n=0)")
-    ax.set_xlabel("held-out pose"); ax.set_title(f"{cfg.heavy_payload_kg:g} kg"); ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure_atomic(fig, out / "fig_compensation.png")
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    ns = sorted(sweep)
-    ax.plot(ns, [sweep[n]["scratch"]["mean"] for n in ns], "s-", label="DNN from scratch")
-    ax.plot(ns, [sweep[n]["transfer"]["mean"] for n in ns], "^-", label="transfer")
-    ax.plot(ns, [sweep[n]["physics"]["mean"] for n in ns], "o-", label="physical model refitted")
-    ax.plot(ns, [sweep[n]["hybrid"]["mean"] for n in ns], "d--", label="hybrid (physics + ELM)")
-    ax.axhline(heavy_before["mean"], color="k", ls="--", lw=0.8, label="before")
-    ax.axhline(source_as_is["mean"], color="C3", ls=":", lw=1.0, label="source as is")
-    ax.axhline(phys_zero["mean"], color="C2", ls="-.", lw=1.0, label="physical model zero-shot")
-    ax.set_xlabel(f"target-load ({cfg.heavy_payload_kg:g} kg) training samples"); ax.set_ylabel("mean error (mm)")
-    ax.set_yscale("log"); ax.legend(fontsize=7); ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure_atomic(fig, out / "fig_transfer_sweep.png")
-    plt.close(fig)
+def _figures(out, cfg, c, errs, heavy_errs, heavy, phys) -> None:
+    B, H, main, i = cfg.base_payload_kg, cfg.heavy_payload_kg, cfg.transfer_main, np.arange(1, len(c.before_e) + 1)
+    line = lambda e, mk: (i, np.linalg.norm(e, axis=1), mk)  # noqa: E731
+    base = {"before": line(c.before_e, "o-"), **{label: line(errs[name], mk) for (name, (label, _)), mk in zip(
+        BASE_MODELS.items(), ("s-", "^-", "v-", "x-"))}, "physical model": line(errs["physics"], "+-")}
+    heavy_lines = {"before": line(c.heavy_before_e, "o-"), "source as is": line(heavy_errs["source as is"], "d-"),
+                   **{f"{k} (n={main})": line(heavy_errs[k], mk) for k, mk in (("scratch", "s-"), ("transfer", "^-"),
+                                                                             ("physics", "+-")) if k in heavy_errs},
+                   "physics zero-shot (n=0)": line(heavy_errs["physics zero-shot"], "x-")}
+    small = {"ms": 2, "lw": 0.7, "legend": 7, "xlabel": "held-out pose"}
+    plot_lines(out / "fig_compensation.png", [
+        {"lines": base, "ylabel": "position error (mm)", "title": f"{B:g} kg", **small},
+        {"lines": heavy_lines, "title": f"{H:g} kg", **small}], figsize=(10, 3.4), tight=True)
+    sw = heavy["sweep"]
+    ns = sorted(sw, key=int)
+    plot_lines(out / "fig_transfer_sweep.png", {
+        "lines": {label: ([int(n) for n in ns], [sw[n][k]["mean"] for n in ns], mk) for k, label, mk in (
+            ("scratch", "DNN from scratch", "s-"), ("transfer", "transfer", "^-"),
+            ("physics", "physical model refitted", "o-"), ("hybrid", "hybrid (physics + ELM)", "d--"))},
+        "hlines": [(heavy["before"]["mean"], "before", {"color": "k", "ls": "--", "lw": 0.8}),
+                   (heavy["source_as_is"]["mean"], "source as is", {"color": "C3", "ls": ":", "lw": 1.0}),
+                   (phys["zero_shot"]["mean"], "physical model zero-shot", {"color": "C2", "ls": "-.", "lw": 1.0})],
+        "xlabel": f"target-load ({H:g} kg) training samples", "ylabel": "mean error (mm)", "yscale": "log",
+        "legend": 7}, figsize=(5, 3.4), tight=True)

@@ -31,7 +31,6 @@ tables and in ``results.json``.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -39,15 +38,16 @@ from typing import ClassVar
 import numpy as np
 
 from .. import __version__
-from ..numerics import numerics
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
-from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
+from ..numerics import numerics
+from ..parallel import Task
 from ..report import landing_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
 from ..robots import get as get_robot
 from ..validation import Interval, Options, Satisfies
-from .base import ExperimentConfig, as_reporter, distinct_names
+from .base import ExperimentConfig, distinct_names
+from .common import log_reused, quiet, run_keyed, start, task_store
 
 #: the fits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
@@ -195,17 +195,11 @@ def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
         kw.update(pop_size=cfg.pop_size, max_iter=cfg.max_iter, tol=cfg.tol, patience=cfg.patience)
     if session_offsets:
         kw.update(session_offsets=True)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
+    with quiet(IdentifiabilityWarning):
         t = time.perf_counter()
         cal = GeometricCalibrator(robot, **kw).fit(q, L, groups=groups if session_offsets else None)
         dt = time.perf_counter() - t
     return cal, dt
-
-
-def _evaluate(cal, q, L, groups=None):
-    r = cal.residuals(q, L, groups)
-    return r, landing_stats(r)
 
 
 #: Held-out RMSE (mm) of LM on a random 80/20 split of RobotCali that the dataset supports: an independent
@@ -245,8 +239,8 @@ def _fit_task(method, q_tr, L_tr, q_te, L_te, cfg, seed, g_tr=None, g_te=None, o
     robot = get_robot("abb_irb120")
     cal, dt = _fit(robot, method, q_tr, L_tr, cfg, seed, groups=g_tr, session_offsets=offsets)
     g = g_te if offsets else None
-    r, st = _evaluate(cal, q_te, L_te, g)
-    return {"r": r, "st": st, "dt": dt, "train_rmse": cal.train_rmse_, "n_iter": cal.n_iter_,
+    r = cal.residuals(q_te, L_te, g)
+    return {"r": r, "st": landing_stats(r), "dt": dt, "train_rmse": cal.train_rmse_, "n_iter": cal.n_iter_,
             "stop_reason": cal.stop_reason_, "history": cal.history_["rmse"], "errors": dict(cal.errors_),
             "fixed": cal.fixed_, "implausible": cal.implausible_, "rn": L_te - cal.predict_nominal(q_te, g)}
 
@@ -264,12 +258,8 @@ class _Sweep:
         self.log[key] = line
         return key
 
-    def run(self, executor, store, rep):
-        def said(task, r):
-            rep.log(self.log[task.key](r))
-
-        for t, r in zip(self.tasks, run_tasks(self.tasks, executor=executor, store=store, on_result=said)):
-            self.res[t.key] = r
+    def run(self, store, rep):
+        self.res = run_keyed(self.tasks, store, lambda task, r: rep.log(self.log[task.key](r)))
 
 
 def _protocol_tasks(sweep, data, cfg, patience, tag):
@@ -419,6 +409,7 @@ def _table3(robot, proto, random_res) -> list[dict]:
     return rows
 
 
+
 def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geometric", *, reporter=None) -> dict:
     """Run the experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
 
@@ -442,110 +433,128 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
     dict
         The content of ``results.json``.
     """
-    cfg = Irb120GeometricConfig.resolve(config)
-    rep = as_reporter(reporter)
     t0 = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    robot = get_robot("abb_irb120")
-    data = load_robotcali()
-    methods = cfg.methods
-
-    # every fit of every evaluation is one task of one sweep (robocal.parallel): serial by default, spread over
-    # a Dask cluster with ``executor``; each task's seed is the documented one (1000 seed + case / fold)
+    cfg, rep, out = start(Irb120GeometricConfig, config, out_dir, reporter)
+    robot, data = get_robot("abb_irb120"), load_robotcali()
+    # every fit of every evaluation is one task of one sweep, each with its documented seed (1000 seed + case / fold)
     sweep = _Sweep(data)
+    # 1. the paper's protocol: random cases of 200 samples, 80/20 in each, every method (and the literal rule)
     p_main = _protocol_tasks(sweep, data, cfg, cfg.patience, "protocol")
     p_lit = _protocol_tasks(sweep, data, cfg, cfg.literal_patience, "protocol-literal") if cfg.run_literal else None
+    # 2. the whole dataset, random 80/20: every method, LM with one length offset per run, LM over split seeds
     split_seeds = cfg.split_seeds
     rnd_splits = {s: random_split(len(data), 0.2, seed=s) for s in split_seeds}
     main_split = [rnd_splits[split_seeds[0]]]
     s_rand = _split_tasks(sweep, cfg, main_split, cfg.random_methods, "random 80/20", f"random/seed={split_seeds[0]}")
-    offset_methods = ["lm"] + [m for m in ("lm_box",) if m in cfg.random_methods]
-    s_off = _split_tasks(sweep, cfg, main_split, offset_methods, "random 80/20 + run offsets",
-                         f"random-offsets/seed={split_seeds[0]}", offsets=True)
+    s_off = _split_tasks(sweep, cfg, main_split, ["lm"] + [m for m in ("lm_box",) if m in cfg.random_methods],
+                         "random 80/20 + run offsets", f"random-offsets/seed={split_seeds[0]}", offsets=True)
     seed_methods = ["lm"] + [m for m in ("lm_relin",) if m in cfg.random_methods]
     s_seeds = {s: _split_tasks(sweep, cfg, [sp], seed_methods, f"random seed {s}", f"random/seed={s}")
                for s, sp in rnd_splits.items() if s != split_seeds[0]}
-    gsplits = grouped_kfold(data.run, cfg.grouped_splits, seed=cfg.seed)
-    s_grp = _split_tasks(sweep, cfg, gsplits, cfg.grouped_methods, f"grouped {cfg.grouped_splits}-fold", "grouped")
-    store = sweep_store(out, "irb120-geometric", cfg.to_dict()) if resume_enabled() else None
-    sweep.run(current_executor(), store, rep)
-    if store is not None and store.reused:
-        rep.log(f"{store.reused} of {len(sweep.tasks)} fits read back from {store.folder} (computed before); "
-                f"{store.computed} computed now")
+    # 3. the whole dataset, grouped k-fold by measurement run (no run on both sides)
+    s_grp = _split_tasks(sweep, cfg, grouped_kfold(data.run, cfg.grouped_splits, seed=cfg.seed), cfg.grouped_methods,
+                         f"grouped {cfg.grouped_splits}-fold", "grouped")
+    store = task_store(out, "irb120-geometric", cfg)
+    sweep.run(store, rep)
+    log_reused(rep, store, len(sweep.tasks), "fits")
 
     proto = _protocol(sweep, p_main, cfg)
     literal = _protocol(sweep, p_lit, cfg) if p_lit is not None else None
-    random_res = _split_eval(sweep, s_rand)
-    random_off = _split_eval(sweep, s_off)
+    random_res, random_off, grouped = _split_eval(sweep, s_rand), _split_eval(sweep, s_off), _split_eval(sweep, s_grp)
     lm_seeds = {}
     for s in rnd_splits:
         r = random_res if s == split_seeds[0] else _split_eval(sweep, s_seeds[s])
         lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
-    grouped = _split_eval(sweep, s_grp)
+    tables = _tables(robot, cfg, proto, literal, random_res, random_off, grouped)
+    figures = _plots(out, proto, cfg)
+    write_text_atomic(out / "tables.md", _markdown(cfg, tables, lm_seeds, seed_methods))
+    results = {
+        "experiment": "irb120-geometric", "seed": cfg.seed, "version": __version__, "numerics": numerics(),
+        "config": cfg.to_dict(), "quick": cfg == Irb120GeometricConfig.quick(cfg.seed),
+        "random_split_seeds": list(split_seeds),
+        "data": {"name": "RobotCali", "n_samples": len(data), "n_runs": int(np.unique(data.run).size),
+                 "source": data.source},
+        "splits_used": {"protocol": "seed 002: random 200-sample cases from the whole file, 80/20 inside each",
+                        "random": f"random 80/20 of all samples, seed {split_seeds[0]}",
+                        "grouped": f"GroupKFold({cfg.grouped_splits}) by measurement run (no run on both sides)"},
+        "readings": _READINGS,
+        "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},
+        "protocol_curves_mean": {m: np.mean([_pad(h, cfg.max_iter + 1) for h in proto["curves"][m]], axis=0).tolist()
+                                 for m in cfg.methods},
+        "protocol_literal": {k: literal[k] for k in ("summary", "wilcoxon", "patience")} if literal else None,
+        **{k: tables[k] for k in ("table3", "table4", "table5")},
+        "random_split": random_res, "random_split_run_offsets": random_off, "random_split_lm_over_seeds": lm_seeds,
+        "grouped_5fold": grouped, "paper": PAPER,
+        "summary": _summary(cfg, proto["summary"], random_res, random_off, grouped, lm_seeds, seed_methods),
+        "figures": figures, "time_s": time.perf_counter() - t0,
+    }
+    write_json_atomic(out / "results.json", results)
+    return results
 
+
+#: how the paper is read (results.json's "readings")
+_READINGS = [
+    "stopping rule: improvement < 1e-3 mm of RMSE for `patience` successive iterations (main: 10); "
+    "literal patience 1 reported separately",
+    "objective: RMSE of cable-length residuals over the training samples (the paper's mean squared "
+    "error has the same minimiser)",
+    "parameters fixed as unidentifiable at the nominal geometry (theta1, d1 merged with Pd; d3 with d2; "
+    "a5/alpha5 with theta5/d5; theta6, alpha6 without effect) are not searched by population methods; "
+    "LM keeps them fixed too (default); the 're-linearised' LM variant re-tests them at its estimate and "
+    "frees those that became identifiable, which lets them drift to implausible values",
+    "std = standard deviation of the signed held-out residuals",
+    f"search box: {_BOUNDS}",
+]
+
+
+def _label(key: str) -> str:
+    return "before" if key == "before" else _LABEL[key]
+
+
+def _tables(robot, cfg, proto, literal, random_res, random_off, grouped) -> dict:
+    """Tables 3-5 (ours beside the paper's), the whole-dataset table and the literal-rule table (rows of dicts)."""
     S = proto["summary"]
     table4 = []
-    for key in ["before"] + list(methods):
-        ours = S[key]
-        paper = PAPER["table4"].get(key, {})
-        table4.append({"method": "before" if key == "before" else _LABEL[key],
-                       "RMSE": ours["rmse"], "paper RMSE": paper.get("rmse"),
-                       "Std": ours["std"], "paper Std": paper.get("std"),
-                       "Max": ours["max"], "paper Max": paper.get("max"),
-                       "time (s)": ours.get("time_s"), "paper time (s)": paper.get("time_s"),
-                       "iterations": ours.get("n_iter")})
+    for key in ["before"] + list(cfg.methods):
+        ours, paper = S[key], PAPER["table4"].get(key, {})
+        table4.append({"method": _label(key), "RMSE": ours["rmse"], "paper RMSE": paper.get("rmse"),
+                       "Std": ours["std"], "paper Std": paper.get("std"), "Max": ours["max"],
+                       "paper Max": paper.get("max"), "time (s)": ours.get("time_s"),
+                       "paper time (s)": paper.get("time_s"), "iterations": ours.get("n_iter")})
     table5 = []
     for m, d in proto["wilcoxon"].items():
-        row = {"MRBMO vs": _LABEL[m]}
-        for k in ("rmse", "std", "max"):
-            row[f"{k} R+"] = d[k]["R+"]
-            row[f"{k} R-"] = d[k]["R-"]
-            row[f"{k} p"] = d[k]["p_value"]
         pp = PAPER["table5"].get(m)
-        row["paper (R+, R-, p)"] = f"{pp['R+']}, {pp['R-']}, {pp['p_value']}" if pp else "-"
-        table5.append(row)
-    table3 = _table3(robot, proto, random_res)
-    split_rows = []
+        table5.append({"MRBMO vs": _LABEL[m], **{f"{k} {w}": d[k][v] for k in ("rmse", "std", "max")
+                                                for w, v in (("R+", "R+"), ("R-", "R-"), ("p", "p_value"))},
+                       "paper (R+, R-, p)": f"{pp['R+']}, {pp['R-']}, {pp['p_value']}" if pp else "-"})
+    splits = []
     for key in ["before"] + list(SPLIT_METHODS):
-        if key not in random_res and key not in grouped:
-            continue
-        split_rows.append({"method": "before" if key == "before" else _LABEL[key],
-                           "random 80/20 RMSE": random_res.get(key, {}).get("rmse"),
-                           "random max": random_res.get(key, {}).get("max"),
-                           "grouped 5-fold RMSE (pooled)": grouped.get(key, {}).get("rmse"),
-                           "grouped mean of folds": grouped.get(key, {}).get("mean_split_rmse"),
-                           "time per fit (s)": random_res.get(key, {}).get("time_s")})
-    for key in ("lm", "lm_box"):
-        if key in random_off:
-            split_rows.append({"method": f"{_LABEL[key]} + one length offset per run",
-                               "random 80/20 RMSE": random_off[key]["rmse"], "random max": random_off[key]["max"],
-                               "time per fit (s)": random_off[key]["time_s"]})
-    literal_rows = []
-    if literal:
-        for key in ["before"] + list(methods):
-            s = literal["summary"][key]
-            literal_rows.append({"method": "before" if key == "before" else _LABEL[key], "RMSE": s["rmse"],
-                                 "Std": s["std"], "Max": s["max"], "iterations": s.get("n_iter"),
-                                 "time (s)": s.get("time_s")})
+        if key in random_res or key in grouped:
+            r, g = random_res.get(key, {}), grouped.get(key, {})
+            splits.append({"method": _label(key), "random 80/20 RMSE": r.get("rmse"), "random max": r.get("max"),
+                           "grouped 5-fold RMSE (pooled)": g.get("rmse"), "grouped mean of folds": g.get("mean_split_rmse"),
+                           "time per fit (s)": r.get("time_s")})
+    splits += [{"method": f"{_LABEL[key]} + one length offset per run", "random 80/20 RMSE": random_off[key]["rmse"],
+                "random max": random_off[key]["max"], "time per fit (s)": random_off[key]["time_s"]}
+               for key in ("lm", "lm_box") if key in random_off]
+    lit = [{"method": _label(key), "RMSE": s["rmse"], "Std": s["std"], "Max": s["max"], "iterations": s.get("n_iter"),
+            "time (s)": s.get("time_s")} for key in ["before"] + list(cfg.methods) if literal
+           for s in (literal["summary"][key],)]
+    return {"table3": _table3(robot, proto, random_res), "table4": table4, "table5": table5, "splits": splits,
+            "literal": lit}
 
-    figures = _plots(out, proto, cfg)
+
+def _markdown(cfg, t: dict, lm_seeds: dict, seed_methods) -> str:
     md = [
-        "# irb120-geometric: seed 002 stage 1 on RobotCali",
-        "",
+        "# irb120-geometric: seed 002 stage 1 on RobotCali", "",
         f"Protocol: {cfg.n_cases} cases x {cfg.case_size} random samples, 80/20, population {cfg.pop_size}, "
         f"at most {cfg.max_iter} iterations, stop after {cfg.patience} iterations improving < {cfg.tol} mm. "
-        "Held-out (test) errors, mean over cases. Paper = seed 002 Table 4.",
-        "",
-        "## Table 4 (ours vs paper)",
-        markdown_table(table4),
-        "",
+        "Held-out (test) errors, mean over cases. Paper = seed 002 Table 4.", "",
+        "## Table 4 (ours vs paper)", markdown_table(t["table4"]), "",
         "## Table 5: Wilcoxon signed-rank, MRBMO vs each (R+ = ranks where MRBMO is better)",
-        markdown_table(table5),
-        "",
+        markdown_table(t["table5"]), "",
         "## Whole dataset (1042 samples): random 80/20 and grouped 5-fold by run (held-out RMSE, mm)",
-        markdown_table(split_rows),
-        "",
+        markdown_table(t["splits"]), "",
         "LM over random split seeds (held-out RMSE, mm): " + "; ".join(
             f"seed {s}: before {v['before']:.3f}, LM {v['lm']:.3f}"
             + (f", LM re-linearised {v['lm_relin']:.3f}" if "lm_relin" in v else "") for s, v in lm_seeds.items()),
@@ -561,13 +570,16 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
         "redundant at the nominal geometry fixed, and gives up training fit for plausible values.",
         "",
     ]
-    if literal_rows:
-        md += ["## Protocol with the stopping rule read literally (patience 1)", markdown_table(literal_rows), ""]
+    if t["literal"]:
+        md += ["## Protocol with the stopping rule read literally (patience 1)", markdown_table(t["literal"]), ""]
     md += ["## Table 3: identified DH errors (MRBMO mean over cases; LM on the random 80/20 training set)",
-           markdown_table(table3, floatfmt=".4f"), ""]
-    write_text_atomic(out / "tables.md", "\n".join(md))
+           markdown_table(t["table3"], floatfmt=".4f"), ""]
+    return "\n".join(md)
 
-    summary = {
+
+def _summary(cfg, S, random_res, random_off, grouped, lm_seeds, seed_methods) -> dict:
+    relin = "lm_relin" in seed_methods
+    return {
         "lm_random_rmse_mm": random_res["lm"]["rmse"],
         "nominal_random_rmse_mm": random_res["before"]["rmse"],
         "lm_random_offsets_rmse_mm": random_off["lm"]["rmse"],
@@ -580,7 +592,7 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
         "lm_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm"] for v in lm_seeds.values()])),
         "lm_relin_random_rmse_mm": random_res.get("lm_relin", {}).get("rmse"),
         "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
-        if "lm_relin" in seed_methods else None,
+        if relin else None,
         **{f"{m}_random_{k}": v for m in seed_methods for k, v in _spread([r[m] for r in lm_seeds.values()]).items()},
         "reference_lm_random_rmse_mm": REFERENCE_LM_RANDOM_MM,
         "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
@@ -592,50 +604,7 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
         "nominal_protocol_rmse_mm": S["before"]["rmse"],
         "lm_protocol_rmse_mm": S["lm"]["rmse"],
         "mrbmo_protocol_time_s": S["mrbmo"]["time_s"],
-        "best_protocol_method": min(methods, key=lambda m: S[m]["rmse"]),
+        "best_protocol_method": min(cfg.methods, key=lambda m: S[m]["rmse"]),
         "paper_mrbmo_protocol_rmse_mm": PAPER["table4"]["mrbmo"]["rmse"],
         "paper_nominal_protocol_rmse_mm": PAPER["table4"]["before"]["rmse"],
     }
-    results = {
-        "experiment": "irb120-geometric",
-        "seed": cfg.seed,
-        "version": __version__,
-        "numerics": numerics(),
-        "config": cfg.to_dict(),
-        "quick": cfg == Irb120GeometricConfig.quick(cfg.seed),
-        "random_split_seeds": list(split_seeds),
-        "data": {"name": "RobotCali", "n_samples": len(data), "n_runs": int(np.unique(data.run).size),
-                 "source": data.source},
-        "splits_used": {"protocol": "seed 002: random 200-sample cases from the whole file, 80/20 inside each",
-                        "random": f"random 80/20 of all samples, seed {split_seeds[0]}",
-                        "grouped": f"GroupKFold({cfg.grouped_splits}) by measurement run (no run on both sides)"},
-        "readings": [
-            "stopping rule: improvement < 1e-3 mm of RMSE for `patience` successive iterations (main: 10); "
-            "literal patience 1 reported separately",
-            "objective: RMSE of cable-length residuals over the training samples (the paper's mean squared "
-            "error has the same minimiser)",
-            "parameters fixed as unidentifiable at the nominal geometry (theta1, d1 merged with Pd; d3 with d2; "
-            "a5/alpha5 with theta5/d5; theta6, alpha6 without effect) are not searched by population methods; "
-            "LM keeps them fixed too (default); the 're-linearised' LM variant re-tests them at its estimate and "
-            "frees those that became identifiable, which lets them drift to implausible values",
-            "std = standard deviation of the signed held-out residuals",
-            f"search box: {_BOUNDS}",
-        ],
-        "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},
-        "protocol_curves_mean": {m: np.mean([_pad(h, cfg.max_iter + 1) for h in proto["curves"][m]], axis=0).tolist()
-                                 for m in methods},
-        "protocol_literal": {k: literal[k] for k in ("summary", "wilcoxon", "patience")} if literal else None,
-        "table3": table3,
-        "table4": table4,
-        "table5": table5,
-        "random_split": random_res,
-        "random_split_run_offsets": random_off,
-        "random_split_lm_over_seeds": lm_seeds,
-        "grouped_5fold": grouped,
-        "paper": PAPER,
-        "summary": summary,
-        "figures": figures,
-        "time_s": time.perf_counter() - t0,
-    }
-    write_json_atomic(out / "results.json", results)
-    return results

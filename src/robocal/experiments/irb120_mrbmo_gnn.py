@@ -31,7 +31,6 @@ tuning or early stopping.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -44,11 +43,12 @@ from ..numerics import numerics
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, ParameterError
 from ..nn import torch_threads
-from ..parallel import Task, current_executor, resume_enabled, run_tasks, sweep_store
+from ..parallel import Task
 from ..report import fold_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
 from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
-from ..validation import Interval, Options, Satisfies
-from .base import ExperimentConfig, as_reporter, distinct_names, positive_pair
+from ..validation import Interval, Options
+from .base import ExperimentConfig, distinct_names, numbers, positive_pair
+from .common import log_reused, quiet, run_keyed, start, task_store
 
 #: the splits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
@@ -182,9 +182,7 @@ class Irb120Config(ExperimentConfig):
         "tol": [Interval(float, 0.0, None)],
         "patience": [Interval(int, 1, None)],
         "models": [distinct_names(_MODELS, allow_empty=True)],
-        "hidden": [Satisfies(lambda v: len(v) > 0 and all(
-            isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v),
-            "a non-empty tuple of positive integer widths, e.g. (30, 30, 30)")],
+        "hidden": [numbers("a non-empty tuple of positive integer widths, e.g. (30, 30, 30)", low=1, kind=int)],
         "epochs": [Interval(int, 1, None)],
         "lr": [Interval(float, 0.0, None, closed="neither")],
         "batch_size": [Interval(int, 1, None)],
@@ -241,8 +239,7 @@ def _geometric(method: str, cfg: Irb120Config, seed: int, bounds=None):
 
 def _geometric_stage(q, L, tr, te, *, geometric: str, cfg: Irb120Config, seed: int, bounds=None) -> dict:
     """Stage 1 on one split: the fit, nominal and geometric held-out errors, training residuals (mm)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)  # reported once, by the calibrator's fields
+    with quiet(IdentifiabilityWarning):  # reported once, by the calibrator's fields
         t0 = time.perf_counter()
         geo = _geometric(geometric, cfg, seed, bounds).fit(q[tr], L[tr])
     dt = time.perf_counter() - t0
@@ -344,8 +341,7 @@ def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: 
     from ..calibrate import new_session_residuals
 
     out = {"errors": {}, "time_s": {}, "loss_curves": {}}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", IdentifiabilityWarning)
+    with quiet(IdentifiabilityWarning):
         t0 = time.perf_counter()
         b = cfg.new_session_bounds
         geo = _geometric(cfg.full_geometric, cfg, seed, b).set_params(
@@ -381,7 +377,7 @@ def _stage_args(kind: str, cfg: Irb120Config):
     return geometric, bounds
 
 
-def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, executor, store) -> dict:
+def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, store) -> dict:
     """Every split of every evaluation as tasks (robocal.parallel): stage 1 per split, then one task per split and
     residual model ("new_session" splits: one task each); evaluation -> list of :func:`evaluate_split` records.
 
@@ -416,7 +412,7 @@ def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, e
             rep.advance()
 
     g_res = dict(zip((t.key.rsplit("/", 1)[0] for t in geo_tasks),
-                     run_tasks(geo_tasks, executor=executor, store=store, on_result=geo_done)))
+                     run_keyed(geo_tasks, store, geo_done).values()))
     model_tasks = []
     for split, g in g_res.items():
         kind, i = split.split("/split=")
@@ -426,8 +422,8 @@ def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, e
                                     {"cfg": cfg, "seed": seed + int(i)}))
     for t in whole:
         left[t.key] = 0
-    done = run_tasks(model_tasks + whole, executor=executor, store=store, on_result=split_done)
-    by_key = {t.key: r for t, r in zip(model_tasks + whole, done)}
+    by_key = run_keyed(model_tasks + whole, store, split_done)
+    log_reused(rep, store, len(geo_tasks) + len(model_tasks) + len(whole))
     runs = {}
     for kind, sp in splits.items():
         runs[kind] = [by_key[f"{kind}/split={i}"] if kind == "new_session" else
@@ -506,11 +502,8 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
     dict
         The content of ``results.json``.
     """
-    cfg = Irb120Config.resolve(config)
-    rep = as_reporter(reporter)
+    cfg, rep, out = start(Irb120Config, config, out_dir, reporter)
     seed = cfg.seed
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     data = load_robotcali()
     t0 = time.perf_counter()
     models = tuple(cfg.models)
@@ -521,11 +514,8 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
         # one torch and one BLAS thread: the small networks and GP matrices gain nothing from more, and on a
         # busy shared machine extra threads slow the run several times (the numbers do not change)
         with torch_threads(1), threadpool_limits(limits=1):
-            store = sweep_store(out, "irb120", cfg.to_dict()) if resume_enabled() else None
-            runs = _run_splits(data, splits, cfg, seed, models, rep, current_executor(), store)
-            if store is not None and store.reused:
-                rep.log(f"{store.reused} tasks read back from {store.folder} (computed before); {store.computed} "
-                        "computed now")
+            store = task_store(out, "irb120", cfg)
+            runs = _run_splits(data, splits, cfg, seed, models, rep, store)
             for kind in cfg.evaluations:
                 R[kind] = _evaluate(kind, splits[kind], cfg, models, runs[kind])
     finally:
@@ -632,8 +622,7 @@ def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter
         "std/max" in mm) and ``demo_notes`` (the lines that explain the table), both also in results.json.
     """
     cfg = DEMO_CONFIG if config is None else config
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)  # MRBMO falling back to nominal is in the table
+    with quiet(ConvergenceWarning):  # MRBMO falling back to nominal is in the table
         res = run(cfg, out_dir, reporter=reporter)
     rows = []
     for kind, r in res["evaluations"].items():

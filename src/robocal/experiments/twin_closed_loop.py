@@ -63,7 +63,6 @@ Units: mm, radians, kg, N m.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -71,16 +70,15 @@ from typing import ClassVar
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .. import __version__
-from ..numerics import numerics
 from ..calibrate import GeometricCalibrator, ResidualModel, segment_inertials
 from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning
 from ..nn import torch_threads
 from ..report import landing_stats, markdown_table, rmse, write_json_atomic, write_text_atomic
 from ..simulate import make_twin, sample_joints
-from ..validation import Interval, Satisfies
-from .base import ExperimentConfig, as_reporter
+from ..validation import Interval
+from .base import ExperimentConfig, numbers
+from .common import header, quiet, start
 
 __all__ = ["TwinExperimentConfig", "Config", "run", "run_twin_compensation", "SCENARIO", "MODEL_KEYS"]
 
@@ -152,10 +150,8 @@ class TwinExperimentConfig(ExperimentConfig):
         "compliance": [Interval(float, 0, None)],
         "payload_kg": [Interval(float, 0, None)],
         "noise_mm": [Interval(float, 0, None, closed="neither")],
-        "com_fraction": [Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) == 6 and all(
-            isinstance(x, (int, float)) and 0.0 <= x <= 1.0 for x in v), "6 fractions in [0, 1], one per link")],
-        "payload_com_mm": [Satisfies(lambda v: isinstance(v, (list, tuple)) and len(v) == 3 and all(
-            isinstance(x, (int, float)) and np.isfinite(x) for x in v), "a finite (x, y, z) in mm")],
+        "com_fraction": [numbers("6 fractions in [0, 1], one per link", 6, 0.0, 1.0)],
+        "payload_com_mm": [numbers("a finite (x, y, z) in mm", 3)],
         "backlash_rad": [Interval(float, 0, None)],
         "physics": ["boolean"],
     }
@@ -206,155 +202,154 @@ def run_twin_compensation(config: TwinExperimentConfig | None = None) -> dict:
         return _run(cfg, lambda msg: None)[0]
 
 
+class _Scores:
+    """The held-out and closed-loop scores of the stages, as they are fitted (name -> record; errors kept)."""
+
+    def __init__(self, twin, q, qh, yh, seed, noise, log):
+        self.twin, self.q, self.qh, self.yh, self.seed, self.noise, self.log = twin, q, qh, yh, seed, noise, log
+        self.true_h = twin.true_values(qh)
+        # closed-loop targets: the nominal robot's tool positions for the held-out q, in the tracker frame
+        self.targets = twin.nominal.replace(base=twin.true.base).position(qh)
+        self.q_start = qh.copy()
+        self.held, self.loop, self.errs = {}, {}, {"held_out": {}, "closed_loop": {}}
+
+    def row(self, name, pred_meas, pred_true=None) -> dict:
+        """Held-out measured minus predicted positions of one stage."""
+        e = self.yh - pred_meas
+        self.errs["held_out"][name] = e
+        st = landing_stats(e)
+        self.held[name] = out = {"rmse_mm": st["rmse"], "ratio_to_noise": st["rmse"] / self.noise,
+                                 **{k: st[k] for k in ("rmse", "std", "max", "mean")}}
+        if pred_true is not None:
+            out["noise_free_rmse_mm"] = rmse(self.true_h - pred_true)
+        return out
+
+    def landing(self, name, qc, s, conv=None) -> dict:
+        """Landing errors of commands ``qc`` executed on the true twin, over the converged targets (all when ``conv``
+        is None) and over all targets."""
+        twin, targets, noise = self.twin, self.targets, self.noise
+        meas, n_l = twin.measure(qc, seed=s, return_noise=True)
+        e_true = twin.true_values(qc) - targets
+        ok = np.ones(len(qc), bool) if conv is None else np.asarray(conv, bool)
+        self.errs["closed_loop"][name] = e_true[ok]
+        st = landing_stats(e_true[ok], allow_empty=True)
+        meas_rmse = landing_stats((meas - targets)[ok], allow_empty=True)["rmse"]
+        noise_rmse = landing_stats(n_l[ok], allow_empty=True)["rmse"]
+        all_rmse = landing_stats(e_true)["rmse"]
+        self.loop[name] = out = {
+            "true_std_mm": st["std"], "true_mean_mm": st["mean"], "n_targets": int(len(qc)), "n_converged": int(ok.sum()),
+            "true_rmse_mm": st["rmse"], "true_ratio_to_noise": st["rmse"] / noise, "measured_rmse_mm": meas_rmse,
+            "measured_ratio_to_noise": meas_rmse / noise_rmse, "measurement_noise_rmse_mm": noise_rmse,
+            "true_max_mm": st["max"], "all_true_rmse_mm": all_rmse, "all_true_ratio_to_noise": all_rmse / noise,
+            "unconverged_true_error_mm": np.linalg.norm(e_true[~ok], axis=1).tolist()}
+        return out
+
+    def model(self, name, cal, s) -> None:
+        """A calibrated model alone: held out, and the closed loop on its geometry (the learned error e = 0)."""
+        self.row(name, cal.predict(self.qh), cal.predict(self.qh))
+        qc, info = fixed_point_commands(cal.robot_, self.targets, self.q_start, lambda qq: np.zeros((len(qq), 3)),
+                                        tol=_TOL)
+        self.landing(name, qc, s, info["converged"])
+
+    def learned(self, name, kw, cal, resid, s) -> None:
+        """A learned residual model on a calibrated model's residuals: held out, and its closed loop."""
+        B = np.asarray(cal.robot_.base)[:3, :3]
+        m = ResidualModel(base_rotation=B, seed=self.seed, **kw).fit(self.q, resid)
+        pr = m.predict(self.qh)
+        h = self.row(name, cal.predict(self.qh) + pr, cal.predict(self.qh) + pr)
+        h["fit_time_s"] = m.fit_time_s_
+        self.log(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {h['rmse_mm']:.3f} mm")
+        t1 = time.perf_counter()
+        with quiet(ConvergenceWarning):  # reported as n_converged
+            qc, ic = m.compensate(cal.robot_, self.targets, q0=self.q_start, tol=_TOL, return_info=True)
+        c = self.landing(name, qc, s, ic["converged"])
+        c.update(n_iter=ic["n_iter"], time_s=time.perf_counter() - t1)
+        self.log(f"closed loop, {name}: landing RMSE {c['true_rmse_mm']:.3f} mm, {c['n_converged']}/{len(qc)} converged")
+
+
 def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     """The twin run; returns the JSON-able results and the error vectors per stage (``held_out``,
     ``closed_loop``: name -> (M, 3) mm, closed loop over the converged targets)."""
     from ..robots import get
 
-    seed = cfg.seed
-    robot = get(SCENARIO["robot"])
-    twin = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
-                     measurement="position", compliance=cfg.compliance, payload_kg=cfg.payload_kg,
-                     noise_mm=cfg.noise_mm, com_fraction=list(cfg.com_fraction),
-                     payload_com_mm=list(cfg.payload_com_mm), backlash=cfg.backlash_rad, seed=seed)
+    seed, robot = cfg.seed, get(SCENARIO["robot"])
+    geo = dict(dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"], measurement="position",
+               noise_mm=cfg.noise_mm, seed=seed)
+    loaded = dict(compliance=cfg.compliance, payload_kg=cfg.payload_kg, com_fraction=list(cfg.com_fraction),
+                  payload_com_mm=list(cfg.payload_com_mm))
+    twin = make_twin(robot, **geo, **loaded, backlash=cfg.backlash_rad)
     q = sample_joints(robot, cfg.n_train, seed=seed + 1, margin=SCENARIO["margin"])
     qh = sample_joints(robot, cfg.n_test, seed=seed + 2, margin=SCENARIO["margin"])
     y = twin.measure(q, seed=seed + 3)
     yh, nh = twin.measure(qh, seed=seed + 4, return_noise=True)
     noise = rmse(nh)
     log(f"twin: {cfg.n_train} training poses, {cfg.n_test} held-out poses, noise {noise:.3f} mm (3-D RMSE)")
-    errs: dict = {"held_out": {}, "closed_loop": {}}
-
+    # stage 1: geometric calibration (LM; the identifiability warning, 9 fixed parameters, is expected here)
     t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the identifiability warning (9 fixed parameters) is expected here
+    with quiet():
         cal = GeometricCalibrator(robot, measurement="position", method="lm").fit(q, y)
     geo_time = time.perf_counter() - t0
-    res = cal.residuals(q, y)
-    true_h = twin.true_values(qh)
-    ng_nominal = twin.base_frame_positions(qh) - twin.base_frame_positions(qh, payload_kg=0.0)
-    rigid = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
-                      measurement="position", compliance=0.0, payload_kg=0.0, noise_mm=cfg.noise_mm, seed=seed)
-    compliance_defl = twin.base_frame_positions(qh) - rigid.base_frame_positions(qh)
-    no_backlash = make_twin(robot, dh_error_mm=SCENARIO["dh_error_mm"], dh_error_deg=SCENARIO["dh_error_deg"],
-                            measurement="position", compliance=cfg.compliance, payload_kg=cfg.payload_kg,
-                            noise_mm=cfg.noise_mm, com_fraction=list(cfg.com_fraction),
-                            payload_com_mm=list(cfg.payload_com_mm), backlash=0.0, seed=seed)
-    backlash_part = twin.base_frame_positions(qh) - no_backlash.base_frame_positions(qh)
-
     log(f"geometric calibration (LM): {geo_time:.2f} s")
-
-    def row(name, pred_meas, pred_true=None):
-        e = yh - pred_meas
-        errs["held_out"][name] = e
-        st = landing_stats(e)
-        out = {"rmse_mm": st["rmse"], "ratio_to_noise": st["rmse"] / noise,
-               **{k: st[k] for k in ("rmse", "std", "max", "mean")}}
-        if pred_true is not None:
-            out["noise_free_rmse_mm"] = rmse(true_h - pred_true)
-        return out
-
-    held = {"nominal": row("nominal", cal.predict_nominal(qh)),
-            "geometric": row("geometric", cal.predict(qh), cal.predict(qh))}
-
-    # closed-loop targets: the nominal robot's tool positions for the held-out q, in the tracker frame
-    targets = twin.nominal.replace(base=twin.true.base).position(qh)
-    q_start = qh.copy()
-
-    def landing(name, qc, s, conv=None):
-        """Landing errors over the converged targets (all when ``conv`` is None) and over all targets."""
-        meas, n_l = twin.measure(qc, seed=s, return_noise=True)
-        e_true = twin.true_values(qc) - targets
-        ok = np.ones(len(qc), bool) if conv is None else np.asarray(conv, bool)
-        errs["closed_loop"][name] = e_true[ok]
-        st = landing_stats(e_true[ok], allow_empty=True)
-        meas_rmse = landing_stats((meas - targets)[ok], allow_empty=True)["rmse"]
-        noise_rmse = landing_stats(n_l[ok], allow_empty=True)["rmse"]
-        all_rmse = landing_stats(e_true)["rmse"]
-        return {"true_std_mm": st["std"], "true_mean_mm": st["mean"],
-                "n_targets": int(len(qc)), "n_converged": int(ok.sum()),
-                "true_rmse_mm": st["rmse"], "true_ratio_to_noise": st["rmse"] / noise,
-                "measured_rmse_mm": meas_rmse, "measured_ratio_to_noise": meas_rmse / noise_rmse,
-                "measurement_noise_rmse_mm": noise_rmse, "true_max_mm": st["max"],
-                "all_true_rmse_mm": all_rmse, "all_true_ratio_to_noise": all_rmse / noise,
-                "unconverged_true_error_mm": np.linalg.norm(e_true[~ok], axis=1).tolist()}
-
-    loop = {"open_loop_nominal": landing("open_loop_nominal", qh, seed + 5)}
-    qg, ig = fixed_point_commands(cal.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
-    loop["geometric"] = landing("geometric", qg, seed + 6, ig["converged"])
-    log(f"closed loop, geometric model: landing RMSE {loop['geometric']['true_rmse_mm']:.3f} mm, "
-        f"{loop['geometric']['n_converged']}/{cfg.n_test} converged")
-    learned = {}
-
-    def learned_stage(name, kw, calib, resid, s):
-        B = np.asarray(calib.robot_.base)[:3, :3]
-        m = ResidualModel(base_rotation=B, seed=seed, **kw).fit(q, resid)
-        pr = m.predict(qh)
-        held[name] = {**row(name, calib.predict(qh) + pr, calib.predict(qh) + pr), "fit_time_s": m.fit_time_s_}
-        log(f"{name}: fitted in {m.fit_time_s_:.1f} s, held-out RMSE {held[name]['rmse_mm']:.3f} mm")
-        t1 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)  # reported as n_converged
-            qc, ic = m.compensate(calib.robot_, targets, q0=q_start, tol=_TOL, return_info=True)
-        loop[name] = {**landing(name, qc, s, ic["converged"]), "n_iter": ic["n_iter"],
-                      "time_s": time.perf_counter() - t1}
-        log(f"closed loop, {name}: landing RMSE {loop[name]['true_rmse_mm']:.3f} mm, "
-            f"{loop[name]['n_converged']}/{cfg.n_test} converged")
-
+    # what the non-geometric effects are: the payload's part, the compliance's (vs a rigid twin), the backlash's
+    payload_part = twin.base_frame_positions(qh) - twin.base_frame_positions(qh, payload_kg=0.0)
+    compliance_defl = twin.base_frame_positions(qh) - make_twin(robot, **geo, compliance=0.0,
+                                                               payload_kg=0.0).base_frame_positions(qh)
+    backlash_part = twin.base_frame_positions(qh) - make_twin(robot, **geo, **loaded,
+                                                             backlash=0.0).base_frame_positions(qh)
+    sc = _Scores(twin, q, qh, yh, seed, noise, log)
+    sc.row("nominal", cal.predict_nominal(qh))
+    sc.landing("open_loop_nominal", qh, seed + 5)
+    sc.model("geometric", cal, seed + 6)
+    log(f"closed loop, geometric model: landing RMSE {sc.loop['geometric']['true_rmse_mm']:.3f} mm, "
+        f"{sc.loop['geometric']['n_converged']}/{cfg.n_test} converged")
+    # stage 2: the learned residual models on the geometric residuals, held out and in the closed loop
+    res = cal.residuals(q, y)
     for i, (name, kw) in enumerate(cfg.models.items()):
-        learned_stage(name, dict(kw), cal, res, seed + 7 + i)
-        learned[name] = dict(kw)
-    physics = {}
-    if cfg.physics:
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # fixed parameters (incl. compliance_j1 of the vertical axis) are expected
-            calp = GeometricCalibrator(robot, measurement="position", method="lm", compliance=True,
-                                       link_masses=segment_inertials(robot, twin.link_mass_kg),
-                                       payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
-        phys_time = time.perf_counter() - t0
-        log(f"geometric + compliance calibration (LM): {phys_time:.2f} s")
-        held["geometric_compliance"] = row("geometric_compliance", calp.predict(qh), calp.predict(qh))
-        qp, ip = fixed_point_commands(calp.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
-        loop["geometric_compliance"] = landing("geometric_compliance", qp, seed + 20, ip["converged"])
-        log(f"closed loop, geometric + compliance: landing RMSE {loop['geometric_compliance']['true_rmse_mm']:.3f} "
-            f"mm, {loop['geometric_compliance']['n_converged']}/{cfg.n_test} converged")
-        resp = calp.residuals(q, y)
-        for i, (name, kw) in enumerate(cfg.models.items()):
-            learned_stage(f"geometric_compliance_{name}", dict(kw), calp, resp, seed + 21 + i)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            calb = GeometricCalibrator(robot, measurement="position", method="lm", compliance=True, backlash=True,
-                                       link_masses=segment_inertials(robot, twin.link_mass_kg),
-                                       payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
-        held["geometric_compliance_backlash"] = row("geometric_compliance_backlash", calb.predict(qh), calb.predict(qh))
-        qb, ib = fixed_point_commands(calb.robot_, targets, q_start, lambda qq: np.zeros((len(qq), 3)), tol=_TOL)
-        loop["geometric_compliance_backlash"] = landing("geometric_compliance_backlash", qb, seed + 40, ib["converged"])
-        log(f"geometric + compliance + backlash: held-out RMSE {held['geometric_compliance_backlash']['rmse_mm']:.3f} "
-            f"mm, landing RMSE {loop['geometric_compliance_backlash']['true_rmse_mm']:.3f} mm")
-        physics = {"physics_time_s": phys_time, "physics_identified": len(calp.identified_),
-                   "physics_fixed": list(calp.fixed_),
-                   "compliance_identified_urad_per_nm": calp.physical_,
-                   "compliance_true_urad_per_nm": (twin.compliance * 1e6).tolist(),
-                   "backlash_identified_urad": {k: v for k, v in calb.physical_.items() if k.startswith("backlash_")},
-                   "backlash_true_urad": (twin.backlash * 1e6).tolist(),
-                   "backlash_part_rmse_mm": rmse(backlash_part)}
+        sc.learned(name, dict(kw), cal, res, seed + 7 + i)
+    physics = _physics_stages(robot, twin, cfg, q, y, sc, log) if cfg.physics else {}
+    if physics:
+        physics["backlash_part_rmse_mm"] = rmse(backlash_part)
     return {
         "scenario": {**SCENARIO, "compliance_rad_per_nm": cfg.compliance, "payload_kg": cfg.payload_kg,
                      "noise_mm": cfg.noise_mm, "n_train": cfg.n_train, "n_test": cfg.n_test, "seed": seed,
                      "com_fraction": list(cfg.com_fraction), "payload_com_mm": list(cfg.payload_com_mm),
-                     "backlash_rad": cfg.backlash_rad, "models": learned},
-        "noise_rmse_mm": noise,
-        "noise_rmse_expected_mm": float(cfg.noise_mm * np.sqrt(3)),
-        "compliance_deflection_rmse_mm": rmse(compliance_defl),
-        "payload_part_rmse_mm": rmse(ng_nominal),
-        "geometric_identified": len(cal.identified_),
-        "geometric_fixed": list(cal.fixed_),
-        "geometric_time_s": geo_time,
-        **physics,
-        "held_out": held,
-        "closed_loop": loop,
-    }, errs
+                     "backlash_rad": cfg.backlash_rad, "models": {name: dict(kw) for name, kw in cfg.models.items()}},
+        "noise_rmse_mm": noise, "noise_rmse_expected_mm": float(cfg.noise_mm * np.sqrt(3)),
+        "compliance_deflection_rmse_mm": rmse(compliance_defl), "payload_part_rmse_mm": rmse(payload_part),
+        "geometric_identified": len(cal.identified_), "geometric_fixed": list(cal.fixed_), "geometric_time_s": geo_time,
+        **physics, "held_out": sc.held, "closed_loop": sc.loop,
+    }, sc.errs
+
+
+def _physics_stages(robot, twin, cfg, q, y, sc, log) -> dict:
+    """Geometry with joint compliance (LM; link masses at the segment middles, the payload at its known centre),
+    its hybrid with each learned model, and the same with a backlash term."""
+    def fit(**extra):
+        with quiet():  # fixed parameters (incl. compliance_j1 of the vertical axis) are expected
+            return GeometricCalibrator(robot, measurement="position", method="lm", compliance=True, **extra,
+                                       link_masses=segment_inertials(robot, twin.link_mass_kg),
+                                       payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
+
+    seed, t0 = cfg.seed, time.perf_counter()
+    calp = fit()
+    phys_time = time.perf_counter() - t0
+    log(f"geometric + compliance calibration (LM): {phys_time:.2f} s")
+    sc.model("geometric_compliance", calp, seed + 20)
+    lp = sc.loop["geometric_compliance"]
+    log(f"closed loop, geometric + compliance: landing RMSE {lp['true_rmse_mm']:.3f} mm, "
+        f"{lp['n_converged']}/{cfg.n_test} converged")
+    resp = calp.residuals(q, y)
+    for i, (name, kw) in enumerate(cfg.models.items()):
+        sc.learned(f"geometric_compliance_{name}", dict(kw), calp, resp, seed + 21 + i)
+    calb = fit(backlash=True)
+    sc.model("geometric_compliance_backlash", calb, seed + 40)
+    log(f"geometric + compliance + backlash: held-out RMSE {sc.held['geometric_compliance_backlash']['rmse_mm']:.3f} "
+        f"mm, landing RMSE {sc.loop['geometric_compliance_backlash']['true_rmse_mm']:.3f} mm")
+    return {"physics_time_s": phys_time, "physics_identified": len(calp.identified_), "physics_fixed": list(calp.fixed_),
+            "compliance_identified_urad_per_nm": calp.physical_,
+            "compliance_true_urad_per_nm": (twin.compliance * 1e6).tolist(),
+            "backlash_identified_urad": {k: v for k, v in calb.physical_.items() if k.startswith("backlash_")},
+            "backlash_true_urad": (twin.backlash * 1e6).tolist()}
 
 
 _STAGE_DESC = {
@@ -403,67 +398,55 @@ def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, r
         ``config``, ``quick``, the seed, the package version and ``time_s``.
     """
     t0 = time.perf_counter()
-    rep = as_reporter(reporter)
-    cfg = TwinExperimentConfig.resolve(config)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, rep, out = start(TwinExperimentConfig, config, out_dir, reporter)
     with threadpool_limits(limits=1), torch_threads(1):
         res, errs = _run(cfg, rep.log)
     before = errs["held_out"]["nominal"]
     stats = {"held_out": {name: landing_stats(e, before=None if name == "nominal" else before)
                           for name, e in errs["held_out"].items()},
              "closed_loop": {name: landing_stats(e, allow_empty=True) for name, e in errs["closed_loop"].items()}}
-    models = cfg.models
-    best = min(models, key=lambda m: res["held_out"][m]["rmse_mm"])
-    summary = {
-        "noise_rmse_mm": res["noise_rmse_mm"],
-        "nominal_held_out_rmse_mm": res["held_out"]["nominal"]["rmse_mm"],
-        "geometric_held_out_rmse_mm": res["held_out"]["geometric"]["rmse_mm"],
-        "learned_held_out_rmse_mm": res["held_out"][best]["rmse_mm"],
-        "learned_held_out_ratio_to_noise": res["held_out"][best]["ratio_to_noise"],
-        "open_loop_landing_rmse_mm": res["closed_loop"]["open_loop_nominal"]["true_rmse_mm"],
-        "geometric_landing_rmse_mm": res["closed_loop"]["geometric"]["true_rmse_mm"],
-        "learned_landing_rmse_mm": res["closed_loop"][best]["true_rmse_mm"],
-        "learned_landing_ratio_to_noise": res["closed_loop"][best]["true_ratio_to_noise"],
-        "learned_n_converged": res["closed_loop"][best]["n_converged"],
-        "n_targets": res["closed_loop"][best]["n_targets"],
-        "best_model": best,
-    }
-    if "geometric_compliance" in res["held_out"]:
-        hp, lp = res["held_out"]["geometric_compliance"], res["closed_loop"]["geometric_compliance"]
-        hyb = f"geometric_compliance_{best}"
-        summary.update({
-            "physics_held_out_rmse_mm": hp["rmse_mm"], "physics_held_out_ratio_to_noise": hp["ratio_to_noise"],
-            "physics_landing_rmse_mm": lp["true_rmse_mm"], "physics_landing_ratio_to_noise": lp["true_ratio_to_noise"],
-            "physics_n_converged": lp["n_converged"],
-            "hybrid_held_out_rmse_mm": res["held_out"][hyb]["rmse_mm"],
-            "hybrid_held_out_ratio_to_noise": res["held_out"][hyb]["ratio_to_noise"],
-            "hybrid_landing_rmse_mm": res["closed_loop"][hyb]["true_rmse_mm"],
-            "hybrid_landing_ratio_to_noise": res["closed_loop"][hyb]["true_ratio_to_noise"],
-            "backlash_model_held_out_ratio_to_noise": res["held_out"]["geometric_compliance_backlash"]["ratio_to_noise"],
-            "backlash_model_landing_rmse_mm": res["closed_loop"]["geometric_compliance_backlash"]["true_rmse_mm"],
-        })
     results = {
-        "experiment": "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
-        "robocal_version": __version__, "numerics": numerics(),
-        "seed": int(cfg.seed),
-        "quick": cfg == Config.quick(cfg.seed),
-        "config": cfg.to_dict(),
+        **header(cfg, "twin: IRB 120 digital twin, geometric + learned compensation and the closed loop"),
         "method": {"closed_loop": f"q <- q + J(q)^+ (p* - robot.position(q) - e(q)) until |predicted landing - "
                                   f"target| < {_TOL:g} mm; commands executed on the true (noise-free) twin and "
                                   "measured with tracker noise",
                    "errors": "3-D position errors, mm: rmse = sqrt(mean |e|^2); std, max, mean of |e| "
                              "(robocal.report.landing_stats)"},
-        **res,
-        "stats": stats,
-        "summary": summary,
+        **res, "stats": stats, "summary": _summary(res, cfg.models),
     }
-    files = _twin_outputs(out, results, errs, models)
-    results["figures"] = files
+    results["figures"] = files = _twin_outputs(out, results, errs, cfg.models)
     results["time_s"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
     rep.log(f"wrote {out / 'results.json'}, tables.md and {len(files)} figures")
     return results
+
+
+def _summary(res: dict, models: dict) -> dict:
+    """The headline numbers: the best learned model (held-out RMSE) against geometry and the noise; the physical
+    model and its hybrid when they ran."""
+    held, loop = res["held_out"], res["closed_loop"]
+    best = min(models, key=lambda m: held[m]["rmse_mm"])
+    s = {"noise_rmse_mm": res["noise_rmse_mm"], "nominal_held_out_rmse_mm": held["nominal"]["rmse_mm"],
+         "geometric_held_out_rmse_mm": held["geometric"]["rmse_mm"], "learned_held_out_rmse_mm": held[best]["rmse_mm"],
+         "learned_held_out_ratio_to_noise": held[best]["ratio_to_noise"],
+         "open_loop_landing_rmse_mm": loop["open_loop_nominal"]["true_rmse_mm"],
+         "geometric_landing_rmse_mm": loop["geometric"]["true_rmse_mm"],
+         "learned_landing_rmse_mm": loop[best]["true_rmse_mm"],
+         "learned_landing_ratio_to_noise": loop[best]["true_ratio_to_noise"],
+         "learned_n_converged": loop[best]["n_converged"], "n_targets": loop[best]["n_targets"], "best_model": best}
+    if "geometric_compliance" in held:
+        hp, lp, hyb = held["geometric_compliance"], loop["geometric_compliance"], f"geometric_compliance_{best}"
+        s.update({
+            "physics_held_out_rmse_mm": hp["rmse_mm"], "physics_held_out_ratio_to_noise": hp["ratio_to_noise"],
+            "physics_landing_rmse_mm": lp["true_rmse_mm"], "physics_landing_ratio_to_noise": lp["true_ratio_to_noise"],
+            "physics_n_converged": lp["n_converged"], "hybrid_held_out_rmse_mm": held[hyb]["rmse_mm"],
+            "hybrid_held_out_ratio_to_noise": held[hyb]["ratio_to_noise"],
+            "hybrid_landing_rmse_mm": loop[hyb]["true_rmse_mm"],
+            "hybrid_landing_ratio_to_noise": loop[hyb]["true_ratio_to_noise"],
+            "backlash_model_held_out_ratio_to_noise": held["geometric_compliance_backlash"]["ratio_to_noise"],
+            "backlash_model_landing_rmse_mm": loop["geometric_compliance_backlash"]["true_rmse_mm"],
+        })
+    return s
 
 
 def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
