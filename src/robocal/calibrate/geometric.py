@@ -145,6 +145,7 @@ _CONSTRAINTS = {
     "n_markers": [Interval(int, 1, None)],
     "cable_gain": ["boolean"],
     "compliance": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
+    "compliance_model": [Options(["auto", "masses", "lumped"])],
     "thermal": ["boolean"],
     "link_masses": [None, Satisfies(lambda v: np.ndim(v) in (1, 2), "an (n,) or (n, 4) array of link masses")],
     "refine_masses": ["boolean"],
@@ -153,6 +154,9 @@ _CONSTRAINTS = {
                                     "a finite (x, y, z) point in mm")],
     "reference_temperature": [Interval(float)],
     "backlash": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
+    "priors": [None, "boolean", Interval(float, 0, None, closed="neither"),
+               Satisfies(lambda v: isinstance(v, dict) and all(isinstance(k, str) for k in v),
+                         "a dict of 'length_mm' / 'angle_deg' / parameter name -> standard deviation")],
 }
 
 
@@ -237,11 +241,22 @@ class GeometricCalibrator(BaseEstimator):
     compliance : bool or list of int
         Identify joint compliances under gravity and payload jointly with the
         geometry (:mod:`robocal.calibrate.physics`): True for every joint, or
-        the 1-based joints to model. Needs link masses (``link_masses`` or the
-        robot's ``inertials``) and a payload per sample (``fit(...,
-        payload_kg=)``) or a fixed ``payload_kg``. A joint whose torque barely
+        the 1-based joints to model. Needs a payload per sample (``fit(...,
+        payload_kg=)``) or a fixed ``payload_kg``; the link masses (``link_masses``
+        or the robot's ``inertials``) where there are any, otherwise the
+        lumped model (``compliance_model``). A joint whose torque barely
         varies over the data (a vertical first axis) is fixed and named by the
         identifiability test. Compliances are in urad / (N m) (prismatic: um / N).
+    compliance_model : {"auto", "masses", "lumped"}
+        How ``compliance`` models the gravity torques. ``"masses"``: from the
+        link masses (required); ``"lumped"``: no mass table, the compliance x
+        mass-moment products of every loading link are identified as
+        coefficients of known functions of q (``lumped_<joint>_l<link>_m`` in
+        urad / m, ``..._mx/_my/_mz`` in urad; ``compliance_<joint>`` then
+        multiplies the payload's torque alone, identified where the payload
+        varies; see :class:`robocal.calibrate.PhysicsRobot`); no ``backlash``
+        or ``refine_masses`` with it. ``"auto"`` (default): the masses where
+        known, lumped otherwise.
     thermal : bool
         Identify one linear expansion coefficient of the arm (ppm / K) from a
         temperature per sample (``fit(..., temperature=)``).
@@ -334,7 +349,7 @@ class GeometricCalibrator(BaseEstimator):
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
                  parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False, compliance=False,
                  thermal=False, link_masses=None, refine_masses=False, payload_kg=None, payload_com=None,
-                 reference_temperature=20.0, backlash=False):
+                 reference_temperature=20.0, backlash=False, priors=False, compliance_model="auto"):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -363,6 +378,8 @@ class GeometricCalibrator(BaseEstimator):
         self.payload_com = payload_com
         self.reference_temperature = reference_temperature
         self.backlash = backlash
+        self.priors = priors
+        self.compliance_model = compliance_model
 
     #: name -> constraints (any one satisfied); checked by validate_params at the start of fit
     _param_constraints = _CONSTRAINTS
@@ -394,7 +411,7 @@ class GeometricCalibrator(BaseEstimator):
             cable_gain=self.cable_gain, rotation_weight=self.rotation_weight, n_markers=self.n_markers,
             compliance=self.compliance, backlash=self.backlash, thermal=self.thermal, link_masses=self.link_masses,
             refine_masses=self.refine_masses, payload_kg=self.payload_kg, payload_com=self.payload_com,
-            reference_temperature=self.reference_temperature)
+            reference_temperature=self.reference_temperature, compliance_model=self.compliance_model)
 
     @property
     def has_physics(self) -> bool:
@@ -402,11 +419,12 @@ class GeometricCalibrator(BaseEstimator):
         return bool(self.compliance) or bool(self.thermal) or bool(self.backlash)
 
     def relinearize_rounds(self, problem) -> int:
-        """Rounds of re-testing identifiability at the estimate: ``relinearize``, or by default 0 on
-        the DH path and 2 on the general chain (whose errors freed at the estimate are physical)."""
+        """Rounds of re-testing identifiability at the estimate: ``relinearize``, or by default 3 with priors
+        (a parameter freed at the estimate is held near nominal by its prior) and, without priors, 0 on the DH
+        path and 2 on the general chain (whose errors freed at the estimate are physical)."""
         r = self.relinearize
         if r is None:
-            r = 2 if hasattr(problem.robot, "chain") else 0
+            r = 3 if self.priors is not False else (2 if hasattr(problem.robot, "chain") else 0)
         elif isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise DataError(f"relinearize must be a non-negative integer or None (automatic), got {r!r}.")
         if getattr(problem.robot, "_refine", False):  # masses act only once a compliance is nonzero
@@ -492,17 +510,20 @@ class GeometricCalibrator(BaseEstimator):
                 f"{int(np.ceil(len(prob.candidates) / meas.n_values))} poses (several times that is advisable) or "
                 "identify fewer parameters.")
 
-        theta0 = prob.initial_theta(q, Y, groups)  # nominal robot, registered base, fitted extras
+        # nominal robot, registered base, fitted extras (with priors: the whole measurement setup fitted)
+        theta0 = prob.initial_theta(q, Y, groups, fit_setup=self.priors is not False)
         self.theta_nominal_ = prob.nominal_theta(theta0[D:])
         self.theta_initial_ = theta0.copy()
         self.theta_reference_, self.reference_problem_ = prob.reference(q, Y)
 
         t_opt = time.perf_counter()
         self.relinearize_ = self.relinearize_rounds(prob)
+        sigma = prob.prior_sigmas(self.priors)
         sol = _identify(prob, q, Y, groups, theta0, method=method, bounds=self.bounds, relinearize=self.relinearize_,
-                        max_iter=self.max_iter, pop_size=self.pop_size, tol=self.tol, patience=self.patience,
-                        seed=self.seed, progress=self.progress, fallback_to_initial=self.fallback_to_initial,
-                        method_params=self.method_params)
+                        prior=None if self.priors is False else (self.theta_nominal_, sigma), max_iter=self.max_iter, pop_size=self.pop_size,
+                        tol=self.tol, patience=self.patience, seed=self.seed, progress=self.progress,
+                        fallback_to_initial=self.fallback_to_initial, method_params=self.method_params)
+        self.prior_sigma_ = sol.prior_sigma  # None: no priors (population methods, priors=False)
         theta, dec = sol.theta, sol.decision
         if dec.fixed:
             desc = "; ".join(f"{names[i]}" + (f" (merged with {', '.join(dec.merged.get(names[i], []))})"
@@ -540,7 +561,8 @@ class GeometricCalibrator(BaseEstimator):
         r = self.residuals(q, Y if meas.n_values > 1 else Y[:, 0], groups, payload_kg=payload_kg,
                            temperature=temperature, payload_com=payload_com)
         self.train_rmse_ = float(np.sqrt(np.mean(np.sum(np.atleast_2d(r.T).T ** 2, axis=-1) if r.ndim > 1 else r**2)))
-        self.set_uncertainty(prob.covariance(theta, np.asarray(dec.kept, int), q, Y, groups))
+        self.set_uncertainty(prob.covariance(theta, np.asarray(dec.kept, int), q, Y, groups, prior=None if
+                                             sol.prior_sigma is None else (self.theta_nominal_, sigma, sol.noise)))
         _plaus.warn_negative_compliance(self)
         return self
 

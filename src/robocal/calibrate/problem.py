@@ -48,6 +48,7 @@ from ..measure.models import MEASUREMENTS, LeastSquaresProblem, Measurement
 from . import uncertainty as _unc
 
 __all__ = ["IdentificationProblem", "SerialProblem", "DeltaProblem", "Identifiability", "DEFAULT_BOUNDS",
+           "DEFAULT_PRIORS",
            "IDENTIFY_PRESETS", "problem_from_dict", "model_robot", "physics_robot", "build_measurement"]
 
 #: default half-widths of the search box around the initial value
@@ -66,6 +67,18 @@ DEFAULT_BOUNDS = {
     "thermal_ppm_per_k": 50.0,
     "backlash_urad": 1000.0,
 }
+
+#: default prior standard deviations of the joint geometry about its nominal value: weakly informative,
+#: ten times a typical manufacturing tolerance (1 mm, 0.25 deg). A robot's nominal model is often off by
+#: more than its tolerances (a data sheet's rounded lengths, a joint zero set by eye); on RobotCali's real
+#: draw-wire data, tolerance-wide priors predicted held-out lengths worse than plain least squares from 100
+#: samples, these as well or better from 30, 50 and 100 (bench/defaults_accuracy.py). They keep directions
+#: the data cannot see near nominal instead of letting them drift. Lengths: link lengths, offsets, a chain
+#: frame's translations; angles: twists, joint zero offsets, a chain frame's rotations. The measurement
+#: setup (instrument frame, tool, markers, fixed point, cable offsets) has no prior: it is unknown, not
+#: toleranced. robocal.calibrate.select_calibration also tries priors 10 times tighter (the tolerances
+#: themselves), 10 times wider and none, by cross-validation.
+DEFAULT_PRIORS = {"length_mm": 10.0, "angle_deg": 2.5}
 
 #: layout groups of the physical parameters (robocal.calibrate.physics)
 PHYSICS_GROUPS = ("compliance", "backlash", "mass", "thermal")
@@ -139,7 +152,8 @@ def _joint_list(v, what: str, n: int) -> list[int]:
 
 
 def physics_robot(given, model, *, compliance=False, backlash=False, thermal=False, link_masses=None,
-                  refine_masses=False, payload_kg=None, payload_com=None, reference_temperature=20.0):
+                  refine_masses=False, payload_kg=None, payload_com=None, reference_temperature=20.0,
+                  compliance_model="auto"):
     """``model`` wrapped in a :class:`~robocal.calibrate.physics.PhysicsRobot` when physics is asked for.
 
     Parameters
@@ -156,6 +170,11 @@ def physics_robot(given, model, *, compliance=False, backlash=False, thermal=Fal
         Default: ``given.inertials``.
     payload_kg, payload_com, reference_temperature
         As for :class:`~robocal.calibrate.GeometricCalibrator`.
+    compliance_model : {"auto", "masses", "lumped"}
+        ``"masses"``: compliances under the torques of a mass table (needed);
+        ``"lumped"``: compliance x mass-moment products, no mass table
+        (:class:`~robocal.calibrate.physics.PhysicsRobot` ``lumped``); ``"auto"``:
+        the mass table where there is one, else lumped.
     """
     if not (bool(compliance) or bool(thermal) or bool(backlash)):
         return model
@@ -167,17 +186,33 @@ def physics_robot(given, model, *, compliance=False, backlash=False, thermal=Fal
     joints = _joint_list(compliance, "compliance", n)
     lash = _joint_list(backlash, "backlash", n)
     masses = link_masses if link_masses is not None else getattr(given, "inertials", None)
-    if masses is None:
+    # --- compliance model (lumped compliance, issue 24): "auto" takes the mass table where there is one
+    if compliance_model not in ("auto", "masses", "lumped"):
+        raise DataError(f"compliance_model must be 'auto', 'masses' or 'lumped', got {compliance_model!r}.")
+    lumped = bool(joints) and (compliance_model == "lumped" or (compliance_model == "auto" and masses is None))
+    name = getattr(model, "name", "the robot")
+    if lumped and lash:
+        raise DataError(f"backlash settles to the side the gravity torque pushes, which needs the link masses of "
+                        f"{name!r} (a lumped compliance model does not know the torques' signs): give "
+                        "link_masses=<(n,) kg or (n, 4) kg + centre of mass in mm> or add 'mass' and 'com' to each "
+                        "joint of the robot file, or drop backlash.")
+    if lumped and refine_masses:
+        raise DataError("refine_masses refines a mass table, and this compliance model is lumped (no masses: "
+                        "compliance x mass products are identified directly); drop refine_masses, or give "
+                        "link_masses with compliance_model='masses'.")
+    if masses is None and not lumped:
         if joints or lash:
-            raise DataError(f"compliance needs the link masses of {getattr(model, 'name', 'the robot')!r}: give "
+            raise DataError(f"compliance needs the link masses of {name!r}: give "
                             "link_masses=<(n,) kg or (n, 4) kg + centre of mass in mm> or add 'mass' and 'com' "
-                            "to each joint of the robot file (a URDF's <inertial> is read).")
+                            "to each joint of the robot file (a URDF's <inertial> is read), or use "
+                            "compliance_model='lumped' (compliance x mass products, no mass table).")
         masses = np.zeros(n)
+    # --- end compliance model
     nominal = as_chain_robot(given) if isinstance(given, Chain) else given
     return PhysicsRobot(model, masses, compliance=joints, thermal=bool(thermal),
                         refine_masses=bool(refine_masses) and bool(joints), payload_kg=payload_kg,
                         payload_com=payload_com, reference_temperature=float(reference_temperature),
-                        backlash=lash, _nominal=nominal)
+                        backlash=lash, lumped=lumped, _nominal=nominal)
 
 
 def build_measurement(measurement, *, session_offsets: bool = False, sessions=None, cable_gain: bool = False,
@@ -474,6 +509,63 @@ class SerialProblem(IdentificationProblem):
         ex = np.zeros(len(self.names) - self.D) if extras is None else np.asarray(extras, float)
         return np.concatenate([self.robot.param_vector(), ex])
 
+    def setup_indices(self) -> list[int]:
+        """Indices into ``theta`` of the measurement setup: the robot's base / tool parameters the measurement
+        needs (instrument frame, tool offset) and the measurement's own extras."""
+        groups = self.measurement.robot_groups
+        return [i for i, g in enumerate(self.param_groups) if g in groups] + list(range(self.D, len(self.names)))
+
+    def prior_sigmas(self, priors=None) -> np.ndarray:
+        """Prior standard deviation of every entry of ``theta`` about its nominal value (inf: no prior).
+
+        Parameters
+        ----------
+        priors : None, True, float, False or dict
+            None or True: :data:`DEFAULT_PRIORS` on the joint geometry (group "dh")
+            and none elsewhere; a positive number k: k times those; False: no
+            prior at all (plain least squares); a dict
+            overrides ``length_mm`` / ``angle_deg`` and/or gives a parameter name
+            -> standard deviation (mm or deg; ``inf`` for none).
+
+        Returns
+        -------
+        ndarray, shape (len(names),)
+            mm or rad (physics and setup entries: inf).
+        """
+        sig = np.full(len(self.names), np.inf)
+        if priors is False:
+            return sig
+        cfg = dict(DEFAULT_PRIORS)
+        per_name = {}
+        if isinstance(priors, dict):
+            for k, v in priors.items():
+                if k in cfg:
+                    cfg[k] = float(v)
+                elif k in self.names:
+                    per_name[k] = float(v)
+                else:
+                    raise UnknownNameError(f"priors key {k!r} is neither a parameter name nor one of "
+                                           f"{', '.join(DEFAULT_PRIORS)}.")
+        elif isinstance(priors, (int, float, np.floating, np.integer)) and not isinstance(priors, bool) \
+                and np.isfinite(priors) and priors > 0:
+            cfg = {k: float(priors) * v for k, v in cfg.items()}  # a scale of the default tolerances
+        elif priors is not None and priors is not True:
+            raise DataError(f"priors must be True or None (the default tolerances), a positive scale of them, "
+                            f"False (none) or a dict, got {priors!r}.")
+        for nm, v in cfg.items():
+            if not v > 0:
+                raise DataError(f"priors[{nm!r}] must be a positive standard deviation, got {v!r}.")
+        lay = self.layout
+        for i, g in enumerate(self.param_groups):
+            if g == "dh":
+                sig[i] = np.deg2rad(cfg["angle_deg"]) if lay.is_angle[i] else cfg["length_mm"]
+        for nm, v in per_name.items():
+            i = self.names.index(nm)
+            if not v > 0:
+                raise DataError(f"priors[{nm!r}] must be a positive standard deviation (inf for none), got {v!r}.")
+            sig[i] = np.deg2rad(v) if i < self.D and lay.is_angle[i] else v
+        return sig
+
     def robot_at(self, theta):
         """The model robot at ``theta``."""
         return self.robot.from_param_vector(np.asarray(theta, float)[: self.D])
@@ -572,8 +664,13 @@ class SerialProblem(IdentificationProblem):
         """
         return _scaled_rank_test(np.asarray(J), self.candidates, self.names, self.priority, self.rank_tol)
 
-    def covariance(self, theta, free, q, Y, groups=None) -> "_unc.ParameterCovariance":
-        """Covariance of the ``free`` entries at ``theta``: one kinematics pass gives residuals and columns."""
+    def covariance(self, theta, free, q, Y, groups=None, *, prior=None) -> "_unc.ParameterCovariance":
+        """Covariance of the ``free`` entries at ``theta``: one kinematics pass gives residuals and columns.
+
+        With ``prior=(mu, sigma, s)`` (Gaussian priors about ``mu``, standard
+        deviations ``sigma`` over ``theta``, noise ``s``): the posterior covariance
+        ``(J^T J / s^2 + diag(1 / sigma^2))^-1`` of the MAP estimate.
+        """
         D = self.D
         meas = self.measurement
         free = np.asarray(free, int)
@@ -585,7 +682,18 @@ class SerialProblem(IdentificationProblem):
         r = meas.residual_vector(meas.values_from_chain(chain, ex, sidx), np.asarray(Y, float).reshape(q.shape[0], -1))
         J = meas.jacobian_t_from_chain(chain, ex, sidx, free[free < D], free[free >= D] - D).T if free.size \
             else np.zeros((r.size, 0))
-        return _unc.parameter_covariance(J, r, [self.names[i] for i in free])
+        m = r.size
+        if prior is not None:
+            mu, sigma, s_noise = prior
+            sig = np.asarray(sigma, float)[free]
+            rows = np.flatnonzero(np.isfinite(sig))
+            if rows.size:
+                w = s_noise / sig[rows]
+                P = np.zeros((rows.size, free.size))
+                P[np.arange(rows.size), rows] = w
+                J = np.vstack([J, P])
+                r = np.concatenate([r, w * (theta[free[rows]] - np.asarray(mu, float)[free[rows]])])
+        return _unc.parameter_covariance(J, r, [self.names[i] for i in free], n_equations=m)
 
     def prediction_jacobian(self, theta, q, names, groups=None) -> np.ndarray:
         """Jacobian (M, n_values, len(names)) of :meth:`predict` (unweighted) with respect to ``names``."""
@@ -665,15 +773,37 @@ class SerialProblem(IdentificationProblem):
 
         return least_squares(fun, extras0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12).x
 
-    def initial_theta(self, q, Y, groups=None) -> np.ndarray:
-        """Starting ``theta``: the nominal robot, the instrument frame registered, the extras fitted."""
+    def initial_theta(self, q, Y, groups=None, *, fit_setup: bool = True) -> np.ndarray:
+        """Starting ``theta``: the nominal geometry with the measurement setup fitted.
+
+        The instrument frame is registered (Kabsch), the extras fitted, and with
+        ``fit_setup`` the whole setup (instrument frame, tool, extras:
+        :meth:`setup_indices`) refined by least squares with the geometry held
+        nominal, so that a long tool or marker offset is known before the
+        geometry is identified (and before identifiability is judged).
+        """
         D, meas = self.D, self.measurement
         theta0 = self.nominal_theta()
         if "base" in meas.robot_groups:
             theta0[self.layout.slice("base")] = self.register_base(q, meas.registration_points(Y))
         r0 = self.robot_at(theta0)
         theta0[D:] = self.fit_extras(r0, q, Y, groups)
+        if fit_setup:
+            theta0 = self.refine(theta0, self.setup_indices(), q, Y, groups)
         return theta0
+
+    def refine(self, theta, free, q, Y, groups=None) -> np.ndarray:
+        """``theta`` with the ``free`` entries fitted by Levenberg-Marquardt (the others held)."""
+        free = np.asarray(free, int)
+        M = np.shape(q)[0]
+        if not free.size or M * self.n_values < free.size:
+            return np.array(theta, float)
+        lsq = self.least_squares(theta, free, q, Y, groups)
+        res = least_squares(lsq.residuals, np.zeros(free.size), jac=lambda x: lsq.jacobian_t(x).T, method="lm",
+                            xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        out = np.array(theta, float)
+        out[free] += res.x
+        return out
 
     def reference(self, q, Y, robot=None) -> tuple[np.ndarray, "SerialProblem"]:
         """The "before" reference: nominal geometry with only the measurement setup fitted.
