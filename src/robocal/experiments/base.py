@@ -2,32 +2,28 @@
 
 Every experiment module in :mod:`robocal.experiments` exposes
 
-* a frozen dataclass ``Config`` derived from :class:`ExperimentConfig` (its
-  fields are the experiment's knobs; ``Config()`` is the full size and
-  ``Config.quick(seed)`` the reduced smoke size), validated on construction,
-  saved in ``results.json`` (:meth:`ExperimentConfig.to_dict`) and read back
-  from a JSON or YAML file (:meth:`ExperimentConfig.from_file`);
-* ``run(config=None, out_dir=..., *, reporter=None) -> dict``: writes
-  ``results.json``, ``tables.md`` and figures to ``out_dir`` and returns the
-  content of ``results.json``. Experiments never print: what they have to
-  say goes to the :class:`Reporter` (the CLI shows it).
+* a frozen dataclass ``Config`` derived from :class:`ExperimentConfig` (its fields are the experiment's knobs;
+  ``Config()`` is the full size and ``Config.quick(seed)`` the reduced smoke size), validated on construction, saved
+  in ``results.json`` (:meth:`ExperimentConfig.to_dict`) and read back from a JSON or YAML file
+  (:meth:`ExperimentConfig.from_file`);
+* ``run(config=None, out_dir=..., *, reporter=None) -> dict``: writes ``results.json``, ``tables.md`` and figures to
+  ``out_dir`` (created) and returns the content of ``results.json``; ``config`` None is the full size ``Config()``.
+  Experiments never print: what they have to say goes to the ``reporter`` (:func:`as_reporter`: None, a callable
+  taking one line, or a :class:`Reporter`; the CLI shows it). :mod:`robocal.experiments.common` holds the steps
+  every ``run`` shares around its method.
 
 :data:`EXPERIMENTS` lists them; ``robocal reproduce NAME`` is built from it.
 
-Scale-out (:mod:`robocal.parallel`): an experiment module with ``RUNS_TASKS =
-True`` runs its cases as keyed tasks on the executor in scope
-(:func:`robocal.parallel.current_executor`: serial, or the Dask cluster that
-:meth:`Experiment.run` was given), with the same numbers, keeping finished tasks
-in ``out_dir/tasks`` when ``resume`` is in scope; :func:`run_seeds` runs any
-experiment over several seeds, one task per seed (``robocal reproduce NAME
---seeds 0-9``).
+Scale-out (:mod:`robocal.parallel`): an experiment module with ``RUNS_TASKS = True`` runs its cases as keyed tasks
+on the executor in scope (:func:`robocal.parallel.current_executor`: serial, or the Dask cluster that
+:meth:`Experiment.run` was given), with the same numbers, keeping finished tasks in ``out_dir/tasks`` when
+``resume`` is in scope; :func:`run_seeds` runs any experiment over several seeds, one task per seed
+(``robocal reproduce NAME --seeds 0-9``).
 
-Validation: each field is checked against its type annotation (ints are
-integers, floats finite numbers, tuples tuples, ``X | None`` may be None) and
-against the class's ``_param_constraints`` (same entries as the estimators',
-:mod:`robocal.validation`), then :meth:`ExperimentConfig.check` runs the
-cross-field rules. Errors are :class:`robocal.errors.ParameterError` naming
-the config class, the field and what is allowed.
+Validation: each field is checked against its type annotation (ints are integers, floats finite numbers, tuples
+tuples, ``X | None`` may be None) and against the class's ``_param_constraints`` (same entries as the estimators',
+:mod:`robocal.validation`), then :meth:`ExperimentConfig.check` runs the cross-field rules. Errors are
+:class:`robocal.errors.ParameterError` naming the config class, the field and what is allowed.
 """
 
 from __future__ import annotations
@@ -276,7 +272,8 @@ class ExperimentConfig:
             else:
                 d = json.loads(text)
         except Exception as e:  # noqa: BLE001 - any parser error becomes one message
-            raise DataError(f"the configuration file {p} is not valid {'YAML' if p.suffix.lower() in ('.yaml', '.yml') else 'JSON'}: "
+            kind = "YAML" if p.suffix.lower() in (".yaml", ".yml") else "JSON"
+            raise DataError(f"the configuration file {p} is not valid {kind}: "
                             f"{e}. Fix the file or write it with Config.to_dict().") from None
         fields = {f.name for f in dataclasses.fields(cls)}
         if isinstance(d, dict) and isinstance(d.get("config"), dict) and "config" not in fields:
@@ -313,8 +310,8 @@ class Experiment:
         Parameters
         ----------
         executor : robocal.parallel.Executor, optional
-            Runs the experiment's tasks where it has them (:attr:`parallel`); default serial. The others run in
-            this process as before.
+            Runs the experiment's tasks where it has them (:attr:`parallel`); default serial. The others run in this
+            process as before.
         resume : bool
             Keep finished tasks in ``out_dir/tasks`` and reuse those an interrupted run of the same configuration
             left there.
@@ -366,11 +363,10 @@ def run_seeds(experiment: Experiment | str, config: ExperimentConfig, seeds, out
               executor=None, resume: bool = False) -> dict:
     """Run an experiment once per seed, one task per seed, and summarise the spread over seeds.
 
-    Seed ``s`` runs ``config.replace(seed=s)`` in ``out_dir/seed_<s>`` (its own ``results.json``, tables,
-    figures, and, with ``resume``, its own stored tasks), on ``executor`` (serial by default). The sweep's
-    ``results.json`` in ``out_dir`` holds every seed's summary (``per_seed``) and, for every summary number,
-    mean, standard deviation (n - 1), min and max over the seeds (``spread``; ``summary`` holds the means);
-    ``tables.md`` shows them.
+    Seed ``s`` runs ``config.replace(seed=s)`` in ``out_dir/seed_<s>`` (its own ``results.json``, tables, figures,
+    and, with ``resume``, its own stored tasks), on ``executor`` (serial by default). The sweep's ``results.json``
+    in ``out_dir`` holds every seed's summary (``per_seed``) and, for every summary number, mean, standard deviation
+    (n - 1), min and max over the seeds (``spread``; ``summary`` holds the means); ``tables.md`` shows them.
 
     Parameters
     ----------
@@ -385,8 +381,8 @@ def run_seeds(experiment: Experiment | str, config: ExperimentConfig, seeds, out
     reporter : Reporter or callable, optional
         Counts the seeds as they finish.
     executor : robocal.parallel.Executor, optional
-        Runs the seeds (a worker runs one seed's experiment serially). Workers write the seed folders: on a
-        cluster of several machines put ``out_dir`` on a filesystem they share.
+        Runs the seeds (a worker runs one seed's experiment serially). Workers write the seed folders: on a cluster
+        of several machines put ``out_dir`` on a filesystem they share.
     resume : bool
         Keep each finished seed in ``out_dir/tasks`` and skip the seeds a previous run finished.
 

@@ -1,7 +1,7 @@
 """What every experiment's ``run`` does around its method: start, run keyed tasks, quiet fits, the results header.
 
-The experiments (:mod:`robocal.experiments`) share these steps; each ``run`` then reads as its paper's method:
-a short sequence of library calls between :func:`start` and writing ``results.json``.
+The experiments (:mod:`robocal.experiments`) share these steps; each ``run`` then reads as its paper's method: a
+short sequence of library calls between :func:`start` and writing ``results.json``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ def start(config_class, config, out_dir, reporter):
     Parameters
     ----------
     config_class : type
-        The experiment's :class:`~robocal.experiments.base.ExperimentConfig` subclass; ``config`` goes through
-        its :meth:`~robocal.experiments.base.ExperimentConfig.resolve` (None: the full size).
+        The experiment's :class:`~robocal.experiments.base.ExperimentConfig` subclass; ``config`` goes through its
+        :meth:`~robocal.experiments.base.ExperimentConfig.resolve` (None: the full size).
     config, out_dir, reporter
         ``run``'s arguments.
 

@@ -2,29 +2,24 @@
 
 Pipeline (seed 000, sections 3-5):
 
-1. One true robot: the catalog Delta (:func:`robocal.kinematics.delta.default_delta`)
-   plus per-chain errors drawn once (R, r, La, Lb and spherical-joint clearance
-   in [0, 0.100] mm, actuation-angle offsets in [0, 0.100] deg).
-2. Targets drawn uniformly in the workspace; ideal angles from nominal IK;
-   actual positions from the true robot's FK; comprehensive error = Euclidean
-   distance target - actual (plus per-axis errors).
-3. Per-point compensation, D = 3 angle corrections per point, fitness = the
-   comprehensive error when the true robot is commanded ideal + correction.
-   Standard PSO, improved PSO (each inertia strategy, time-varying learning
+1. One true robot: the catalog Delta (:func:`robocal.kinematics.delta.default_delta`) plus per-chain errors drawn
+   once (R, r, La, Lb and spherical-joint clearance in [0, 0.100] mm, actuation-angle offsets in [0, 0.100] deg).
+2. Targets drawn uniformly in the workspace; ideal angles from nominal IK; actual positions from the true robot's
+   FK; comprehensive error = Euclidean distance target - actual (plus per-axis errors).
+3. Per-point compensation, D = 3 angle corrections per point, fitness = the comprehensive error when the true robot
+   is commanded ideal + correction. Standard PSO, improved PSO (each inertia strategy, time-varying learning
    factors) and improved PSO-GA. All points of a run are one batched problem:
-   :func:`robocal.calibrate.delta.search_angle_corrections` runs K independent
-   swarms through :func:`robocal.optim.minimize_many` (``robocal.optim``'s own
-   ``pso`` / ``ipso`` / ``psoga``, their defaults, one seed stream per point).
+   :func:`robocal.calibrate.delta.search_angle_corrections` runs K independent swarms through
+   :func:`robocal.optim.minimize_many` (``robocal.optim``'s own ``pso`` / ``ipso`` / ``psoga``, their defaults, one
+   seed stream per point).
 4. The exact reference: batched Newton on the three angles of every point
    (:func:`robocal.calibrate.delta.exact_angle_corrections`), the physical limit of angle-only compensation.
-5. Network stage: PSO-GA corrections for 5000 new points, a 3-h-3 BP network
-   (h from the seed's empirical rule, 8..13), 4:1 split, trained to the seed's
-   MSE goal or the epoch limit, predictive compensation on held-out points.
+5. Network stage: PSO-GA corrections for 5000 new points, a 3-h-3 BP network (h from the seed's empirical rule,
+   8..13), 4:1 split, trained to the seed's MSE goal or the epoch limit, predictive compensation on held-out points.
 6. The seed's Rastrigin comparisons (Figures 4 and 8) with ``robocal.optim``.
 
-Reported positions are *measured*: true FK plus an isotropic repeatability
-noise (``repeatability_sigma_mm`` per axis, drawn afresh for every
-measurement), which is the floor no compensation can beat.
+Reported positions are *measured*: true FK plus an isotropic repeatability noise (``repeatability_sigma_mm`` per
+axis, drawn afresh for every measurement), which is the floor no compensation can beat.
 """
 
 from __future__ import annotations
@@ -122,14 +117,13 @@ class DeltaExperimentConfig(ExperimentConfig):
     ipso_strategies : tuple of str
         Inertia strategies compared (``robocal.optim.pso.INERTIA_STRATEGIES``).
     ipso_strategy : str or None
-        The one called "improved PSO" in the headline (default: robocal.optim's ``ipso`` default,
-        ``"convex"``); None means that default too.
+        The one called "improved PSO" in the headline (default: robocal.optim's ``ipso`` default, ``"convex"``);
+        None means that default too.
     budget_sweep_iters : tuple of int
-        Small iteration budgets at which pso / ipso / psoga are also compared on
-        the same points (at full budget all reach the noise floor).
+        Small iteration budgets at which pso / ipso / psoga are also compared on the same points (at full budget all
+        reach the noise floor).
     hidden_candidates : tuple of int
-        Hidden widths allowed by the seed's rule (8..13); chosen by validation MSE
-        inside the training set.
+        Hidden widths allowed by the seed's rule (8..13); chosen by validation MSE inside the training set.
     mse_goal : float
         Training goal on [-1, 1]-scaled outputs (seed: 0.0025).
     max_epochs : int
@@ -265,13 +259,14 @@ def _tasks(robot, errors, cfg, ipso, forty, network, opt_seeds, rng_net, rng_ras
 def _measure(robot, errors, theta_cmd, targets, sigma, rng, noise=None) -> tuple[np.ndarray, np.ndarray]:
     """Measured error (true FK + repeatability noise - target) and noise-free model error, (K, 3) each (mm).
 
-    ``noise`` (K, 3), when given, is used instead of a fresh draw (common random
-    numbers, so that methods compared on the same points see the same noise).
+    ``noise`` (K, 3), when given, is used instead of a fresh draw (common random numbers, so that methods compared
+    on the same points see the same noise).
     """
     P, ok = robot.fk_reachable(theta_cmd, errors)
     if not ok.all():
         bad = np.flatnonzero(~ok)
-        raise UnreachableError(f"commanded angles of point(s) {bad[:8].tolist()} cannot be assembled by the true robot.")
+        raise UnreachableError(f"commanded angles of point(s) {bad[:8].tolist()} cannot be assembled by the true "
+                               "robot.")
     if noise is None:
         noise = rng.normal(0.0, sigma, P.shape) if sigma > 0 else np.zeros_like(P)
     return P + noise - targets, P - targets
@@ -293,29 +288,12 @@ def _compared(before, after, true_err) -> dict:
 # ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
 def run(config: Config | None = None, out_dir="results/delta", *, reporter=None) -> dict:
-    """Run seed 000 end to end and write ``results.json``, ``tables.md`` and PNG figures.
+    """Seed 000 end to end (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Parameters
-    ----------
-    config : Config, optional
-        The configuration; None means ``Config()`` (full size). ``Config.quick(seed)`` is the smoke size.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Receives the progress messages (:func:`robocal.experiments.base.as_reporter`); nothing is printed.
-
-    The batched swarm runs, the hidden-width candidates and the Rastrigin runs are tasks of
-    :mod:`robocal.parallel`, run on the executor in scope (serial unless ``EXPERIMENTS["delta"].run(...,
-    executor=...)`` or the CLI's ``--workers``/``--scheduler`` chose one). Every seed is drawn here in one fixed
-    order, so the numbers do not depend on what runs them; with ``resume`` in scope finished tasks are kept in
-    ``out_dir/tasks/`` and reused by a restart.
-
-    Returns
-    -------
-    dict
-        The content of ``results.json`` (``summary``, ``paper``, ``config``, tables). Every error
-        record is :func:`robocal.report.landing_stats`: ``before`` of the uncompensated points, and
-        ``after`` with ``reduction_pct``, ``points_made_worse`` and ``true`` (the noise-free errors).
+    The batched swarm runs, the hidden-width candidates and the Rastrigin runs are tasks (``RUNS_TASKS``) whose
+    seeds are drawn here in one fixed order. Every error record in the results is
+    :func:`robocal.report.landing_stats`: ``before`` of the uncompensated points, and ``after`` with
+    ``reduction_pct``, ``points_made_worse`` and ``true`` (the noise-free errors).
     """
     t_start = time.perf_counter()
     cfg, rep, out = start(Config, config, out_dir, reporter)
@@ -334,7 +312,8 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     targets, theta, before = forty = _scenario(robot, errors, cfg.n_points, rng_pts, sigma)
     noise_after = rng_pts.normal(0.0, sigma, targets.shape)
     network_pts = _scenario(robot, errors, cfg.n_network_points, rng_net, sigma)
-    # 3-6. PSO / IPSO / PSO-GA per point (and at small budgets), PSO-GA on the network points, Rastrigin: tasks
+    # 3. PSO, IPSO and PSO-GA per point (and at small budgets), with PSO-GA on step 5's points and step 6's
+    # Rastrigin runs: one batch of tasks
     tasks, runs = _tasks(robot, errors, cfg, ipso, forty, network_pts, np.random.default_rng(s_opt), rng_net,
                          np.random.default_rng(s_ras))
     store = task_store(out, "delta", cfg)
@@ -353,7 +332,7 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     # 5. the BP network on PSO-GA corrections of new points, predictive compensation on held-out points
     network, net_fig = _network_stage(robot, errors, cfg, done["network/psoga"], network_pts, rng_net, s_nn, store,
                                       timings, say)
-    ras = _rastrigin(done, cfg)
+    ras = _rastrigin(done, cfg)  # 6. the seed's Rastrigin comparisons (Figures 4 and 8)
     timings["rastrigin_s"] = float(sum(v["time_s"] for k, v in done.items() if k.startswith("rastrigin/")))
 
     results = {
@@ -551,7 +530,8 @@ def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
             for d, byd in R["rastrigin"]["by_dim"].items() for k, v in byd.items()]
     text = [f"# Seed 000: Delta robot angle compensation (robocal {R['robocal_version']}, seed {R['seed']})", "",
             f"True robot errors drawn once; repeatability noise sigma = {c['repeatability_sigma_mm']} mm "
-            f"per axis (noise-floor mean error {s['noise_floor_mean_mm']:.4f} mm). Compute time {s['time_s']:.1f} s.", "",
+            f"per axis (noise-floor mean error {s['noise_floor_mean_mm']:.4f} mm). Compute time {s['time_s']:.1f} s.",
+            "",
             f"## Tables 3 and 5: {c['n_points']}-point compensation (paper: ipso 74.4 %, PSO-GA 83.3 %)", "",
             markdown_table(rows, floatfmt=".4f"), "",
             f"## Table 7: PSO-GA-BP predictive compensation (BP 3-{n['hidden']}-3, {n['epochs']} epochs, "

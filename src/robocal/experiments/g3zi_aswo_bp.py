@@ -2,62 +2,40 @@
 
 Pipeline (seed 003, sections 2, 4 and 5):
 
-1. True robot: the catalog arm ``g3zi`` (7 joints: theta1, theta2, d3, theta4,
-   theta5, theta6, d7) in a digital twin (:func:`robocal.simulate.make_twin`)
-   with drawn DH errors and a gravity deflection: every revolute joint yields
-   by ``compliance * gravity torque`` of point link masses and a drill
-   payload, so the error grows with reach and is largest in z. The twin's
-   structure is not the model's: each link's point mass sits at
-   ``com_fraction`` of its segment (not the middle), the drill's centre of
-   mass is ``payload_com_mm`` off the tool point, and every revolute joint has
-   ``backlash_rad`` of lost motion (``INTERPRETATION["twin_structure"]``).
-2. Data set (seed: 3095 samples, 85 % train / 15 % test): joint values drawn
-   by Latin hypercube (:func:`robocal.simulate.sample_joints`) on one
-   redundancy branch (see ``INTERPRETATION["branch"]``), measured actual
-   positions in the robot base frame (total-station noise ``noise_mm``).
-3. Forward error model: a :class:`robocal.calibrate.GeometricCalibrator`
-   (``measurement="base_position"``, Levenberg-Marquardt) fitted on the
-   training measurements; its inverse (:func:`robocal.calibrate.ik.branch_ik`, batched damped
-   Newton on the sampled redundancy branch, of the calibrated model) is the
-   model-based baseline; the same IK on the nominal model is "before".
-   The same calibrator with joint compliance (``compliance=`` the revolute
-   joints, the link masses at their segment middles by
-   :func:`robocal.calibrate.segment_inertials`, the drill's mass and centre of
-   mass as a user knows them from the drill's data sheet) identifies the
-   compliances jointly with the DH errors; the same IK on its
-   :class:`robocal.calibrate.PhysicsRobot` (whose positions include the
-   deflection) is "calibrated-model IK with compliance".
-4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured
-   actual* end position to the 7 joint values, with random (Xavier) initial
-   weights (BP), or initial weights chosen by GA, PSO, SWO or ASWO at the
-   same budget (:func:`robocal.nn.init_weights_with_optimizer`, fitness =
-   training MSE; seed 003's Figure 9 and Table 2), then gradient training
-   (:func:`robocal.nn.train`) from the same network seed. One more ASWO-BP is
-   trained on the *theoretical* (nominal-FK) positions, the seed's
-   Experiment 1.
-   ``network_input`` chooses the inputs: "position" (default, 3 inputs, the
-   usable method for position-only targets); "pose" adds the 9 attitude
-   elements, measured (with noise) for training and the target's own true
-   attitude at the held-out targets -- FULL-POSE TARGETS: the user specifies
-   a reachable target attitude (as when the drill direction is prescribed);
-   for position-only targets this is an oracle upper bound, not a usable
-   method; "pose_nominal" queries with the attitude a user can compute for a
-   position-only target (nominal-model :func:`branch_ik`, then nominal FK).
-5. Evaluation on held-out targets: each method's joint values are commanded
-   to the TRUE twin and the landing point is compared with the target:
-   mean |error| per axis, mean Euclidean error, reduction % per axis against
-   the nominal IK ("before", the seed's Jacobi iteration method).
+1. True robot: the catalog arm ``g3zi`` (7 joints: theta1, theta2, d3, theta4, theta5, theta6, d7) in a digital twin
+   (:func:`robocal.simulate.make_twin`) with drawn DH errors and a gravity deflection: every revolute joint yields
+   by ``compliance * gravity torque`` of point link masses and a drill payload, so the error grows with reach and is
+   largest in z. The twin's structure is not the model's: each link's point mass sits at ``com_fraction`` of its
+   segment (not the middle), the drill's centre of mass is ``payload_com_mm`` off the tool point, and every revolute
+   joint has ``backlash_rad`` of lost motion (``INTERPRETATION["twin_structure"]``).
+2. Data set (seed: 3095 samples, 85 % train / 15 % test): joint values drawn by Latin hypercube
+   (:func:`robocal.simulate.sample_joints`) on one redundancy branch (see ``INTERPRETATION["branch"]``), measured
+   actual positions in the robot base frame (total-station noise ``noise_mm``).
+3. Forward error model: a :class:`robocal.calibrate.GeometricCalibrator` (``measurement="base_position"``,
+   Levenberg-Marquardt) fitted on the training measurements; its inverse (:func:`robocal.calibrate.ik.branch_ik`,
+   batched damped Newton on the sampled redundancy branch, of the calibrated model) is the model-based baseline; the
+   same IK on the nominal model is "before". The same calibrator with joint compliance (``compliance=`` the revolute
+   joints, the link masses at their segment middles by :func:`robocal.calibrate.segment_inertials`, the drill's mass
+   and centre of mass as a user knows them from the drill's data sheet) identifies the compliances jointly with the
+   DH errors; the same IK on its :class:`robocal.calibrate.PhysicsRobot` (whose positions include the deflection) is
+   "calibrated-model IK with compliance".
+4. Networks: BP (22-18 tanh hidden layers, seed 003) mapping the *measured actual* end position to the 7 joint
+   values, with random (Xavier) initial weights (BP), or initial weights chosen by GA, PSO, SWO or ASWO at the same
+   budget (:func:`robocal.nn.init_weights_with_optimizer`, fitness = training MSE; seed 003's Figure 9 and Table 2),
+   then gradient training (:func:`robocal.nn.train`) from the same network seed. One more ASWO-BP is trained on the
+   *theoretical* (nominal-FK) positions, the seed's Experiment 1. ``network_input`` chooses the inputs: the position
+   (default), or the position and the attitude (``INTERPRETATION["network_input"]``).
+5. Evaluation on held-out targets: each method's joint values are commanded to the TRUE twin and the landing point
+   is compared with the target: mean |error| per axis, mean Euclidean error, reduction % per axis against the
+   nominal IK ("before", the seed's Jacobi iteration method).
 
-Error sizes. The seed's "before" (Jacobi iteration on the nominal model) has
-mean |error| (91.3, 87.38, 117.31) mm per axis on an arm of 7.8-11.5 m.
-The twin's sizes were chosen to be of that order, not fitted to it: DH
-errors uniform in +-``dh_error_mm`` (20 mm) and +-``dh_error_deg``
-(0.8 deg), a joint compliance of ``compliance`` (6e-8 rad / (N m), a
-stiffness of 1.7e7 N m / rad) with link masses of a multi-tonne boom
-(``link_mass_kg``) and a 400 kg rock drill, which together give tens of mm
-to about 200 mm per axis depending on the draw (seed 0: 67 / 115 / 160 mm;
-gravity alone 27 / 11 / 76 mm, z the largest). The figures actually reached
-are in ``results.json`` / ``tables.md``.
+Error sizes. The seed's "before" (Jacobi iteration on the nominal model) has mean |error| (91.3, 87.38, 117.31) mm
+per axis on an arm of 7.8-11.5 m. The twin's sizes were chosen to be of that order, not fitted to it: DH errors
+uniform in +-``dh_error_mm`` (20 mm) and +-``dh_error_deg`` (0.8 deg), a joint compliance of ``compliance`` (6e-8
+rad / (N m), a stiffness of 1.7e7 N m / rad) with link masses of a multi-tonne boom (``link_mass_kg``) and a 400 kg
+rock drill, which together give tens of mm to about 200 mm per axis depending on the draw (seed 0: 67 / 115 / 160
+mm; gravity alone 27 / 11 / 76 mm, z the largest). The figures actually reached are in ``results.json`` /
+``tables.md``.
 
 Units: mm and radians inside; degrees only in tables.
 """
@@ -188,22 +166,18 @@ class G3ziConfig(ExperimentConfig):
     payload_kg : float
         Rock drill, kg.
     com_fraction : tuple of 7 floats
-        Twin only: where each link's point mass sits on the segment from DH
-        frame i-1 to frame i (0 = at frame i-1, 1 = at frame i). The model puts
-        every mass at the middle of its DH segment
-        (:func:`robocal.calibrate.segment_inertials`), so any value but 0.5 is
-        structure the model does not share. The default pattern was fixed
-        before any measurement.
+        Twin only: where each link's point mass sits on the segment from DH frame i-1 to frame i (0 = at frame i-1,
+        1 = at frame i). The model puts every mass at the middle of its DH segment
+        (:func:`robocal.calibrate.segment_inertials`), so any value but 0.5 is structure the model does not share.
+        The default pattern was fixed before any measurement.
     payload_com_mm : tuple of 3 floats
-        The drill's centre of mass relative to the tool point, in the flange
-        (DH frame 7) frame, mm: default 120 mm off the feed axis (x) and 800 mm
-        back along it (-z). Twin and compliance model both use it (a user knows
-        it from the drill's data sheet).
+        The drill's centre of mass relative to the tool point, in the flange (DH frame 7) frame, mm: default 120 mm
+        off the feed axis (x) and 800 mm back along it (-z). Twin and compliance model both use it (a user knows it
+        from the drill's data sheet).
     backlash_rad : float
-        Twin only: full backlash of every revolute joint, rad (default 1e-4:
-        pin clearance of about 0.1 mm over a ~1 m cylinder lever; a hydraulic
-        boom has no gear trains). Each joint settles to the side its gravity
-        torque pushes it. The models have no backlash.
+        Twin only: full backlash of every revolute joint, rad (default 1e-4: pin clearance of about 0.1 mm over a ~1
+        m cylinder lever; a hydraulic boom has no gear trains). Each joint settles to the side its gravity torque
+        pushes it. The models have no backlash.
     noise_mm : float
         Measurement noise per coordinate (total station), mm.
     theta6_0_deg, k6 : float
@@ -215,8 +189,8 @@ class G3ziConfig(ExperimentConfig):
     lr, adam_epochs, lbfgs_iter, patience : float, int, int, int
         Gradient training.
     init_methods : tuple of str
-        Weight-search methods compared (robocal.optim names; "swo" and "aswo" are required):
-        each gives a network ``<name>_bp``.
+        Weight-search methods compared (robocal.optim names; "swo" and "aswo" are required): each gives a network
+        ``<name>_bp``.
     init_pop, init_iter : int
         Population and iterations of every weight search (the same budget for all).
     init_bound : float
@@ -226,17 +200,12 @@ class G3ziConfig(ExperimentConfig):
     theoretical_input : bool
         Also train ASWO-BP on theoretical positions (seed's Experiment 1).
     network_input : {"position", "pose", "pose_nominal"}
-        Network inputs: the 3 position coordinates (usable for position-only
-        targets), or position plus the 9 attitude-matrix elements (the seed's
-        12 inputs, 833 weights). "pose" = full-pose targets: the user
-        specifies a reachable target attitude (as when the drill direction is
-        prescribed); for position-only targets it is an oracle upper bound,
-        not a usable method. "pose_nominal" queries with the attitude of the
-        nominal-model IK solution of the target (what a user can compute).
+        Network inputs: the 3 position coordinates (usable for position-only targets), or position plus the 9
+        attitude-matrix elements (the seed's 12 inputs) queried with the target's true attitude ("pose": full-pose
+        targets) or its nominal-model IK attitude ("pose_nominal"); ``INTERPRETATION["network_input"]``.
     attitude_baseline_mm : float
-        Training attitudes (pose inputs) are measured with angular noise of
-        ``noise_mm / attitude_baseline_mm`` rad per axis (points this far apart
-        on the tool sighted by the same instrument).
+        Training attitudes (pose inputs) are measured with angular noise of ``noise_mm / attitude_baseline_mm`` rad
+        per axis (points this far apart on the tool sighted by the same instrument).
     """
 
     n_samples: int = 3095
@@ -319,24 +288,10 @@ Config = G3ziConfig
 # ----------------------------------------------------------------------------- the experiment
 @torch_threads(1)
 def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=None) -> dict:
-    """Run seed 003 end to end and write ``results.json``, ``tables.md`` and figures.
+    """Seed 003 end to end (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Parameters
-    ----------
-    config : G3ziConfig, optional
-        ``None`` is the full size ``G3ziConfig()``; ``G3ziConfig.quick(seed)`` the smoke size.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
-
-    Torch runs on one thread inside (restored afterwards), so the numbers do
-    not depend on the machine's core count.
-
-    Returns
-    -------
-    dict
-        The results (also in ``results.json``); ``summary`` is a flat dict of floats.
+    Torch runs on one thread inside (restored afterwards), so the numbers do not depend on the machine's core count;
+    ``summary`` is a flat dict of floats.
     """
     t_start = time.perf_counter()
     cfg, rep, out = start(G3ziConfig, config, out_dir, reporter)
@@ -359,8 +314,8 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
         methods[name] = {**landing_stats(errs[name], before=errs.get("before", errs[name])),
                          **({"ik_converged": int(ok.sum())} if cal is None else _model_record(cal, q_ik, ok, d))}
         timings[timing] = time.perf_counter() - t0
-        rep.log(f"{_label(name)}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm" + (
-            "" if cal is None else f" (forward model held-out RMSE {methods[name]['forward_model_test_rmse_mm']:.2f} mm)"))
+        rep.log(f"{_label(name)}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm" + ("" if cal is None
+                else f" (forward model held-out RMSE {methods[name]['forward_model_test_rmse_mm']:.2f} mm)"))
         return q_ik
 
     # the seed's "before": IK (its Jacobi iteration) on the nominal model
@@ -400,7 +355,8 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
         "network_input_note": _INPUT_NOTE[cfg.network_input], "twin": twin.truth(),
         "summary": _summary(methods, cfg, d, time.perf_counter() - t_start), "methods": methods,
         "data": {"n_samples": cfg.n_samples, "n_train": int(len(d.tr)), "n_val": int(len(d.va)),
-                 "n_test": int(len(d.te)), "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(d.fk_err).mean(0).tolist())),
+                 "n_test": int(len(d.te)),
+                 "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(d.fk_err).mean(0).tolist())),
                  "gravity_deflection_mean_abs_mm": dict(zip("xyz", np.abs(d.grav).mean(0).tolist())),
                  "target_box_mm": [d.targets.min(0).tolist(), d.targets.max(0).tolist()]},
         "init_history_best": inits,
@@ -439,7 +395,8 @@ def _dataset(twin, rigid, branch, cfg: G3ziConfig, s_data: int, s_split: int, s_
     nominal = twin.nominal
     q = branch_joints(branch, cfg.n_samples, seed=s_data)
     R_true = twin.true.replace(base=np.eye(4)).fk(q + twin.joint_deviation(q))[:, :3, :3]
-    d = SimpleNamespace(q=q, p_meas=twin.measure(q, seed=s_noise), p_true=twin.true_values(q), p_theo=nominal.position(q),
+    d = SimpleNamespace(q=q, p_meas=twin.measure(q, seed=s_noise), p_true=twin.true_values(q),
+                        p_theo=nominal.position(q),
                         att_theo=nominal.fk(q)[:, :3, :3].reshape(-1, 9), att_true=R_true.reshape(-1, 9),
                         att_meas=_measured_attitude(R_true, cfg.noise_mm / cfg.attitude_baseline_mm,
                                                     np.random.default_rng([s_noise, 1])).reshape(-1, 9))
@@ -529,11 +486,10 @@ _INPUT_NOTE = {
 def _model_record(cal, q_ik, ok, d) -> dict:
     """IK and forward-model figures of a fitted calibrator (mm).
 
-    ``ik_model_residual_max_mm``: the largest |model position of the IK
-    solution - target| over the targets the IK reached (the IK inverted the
-    model it was given, deflection included); ``forward_model_test_rmse_mm``:
-    Euclidean RMSE of the held-out measurements (noise included) minus the
-    model's prediction; ``..._true_mm`` the same against the noise-free positions.
+    ``ik_model_residual_max_mm``: the largest |model position of the IK solution - target| over the targets the IK
+    reached (the IK inverted the model it was given, deflection included); ``forward_model_test_rmse_mm``: Euclidean
+    RMSE of the held-out measurements (noise included) minus the model's prediction; ``..._true_mm`` the same
+    against the noise-free positions.
     """
     res = np.linalg.norm(cal.robot_.position(q_ik) - d.targets, axis=1)
     pred = cal.predict(d.q[d.te])
@@ -567,20 +523,14 @@ _LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_
 
 def _write_tables(out: Path, R: dict) -> None:
     P, M = R["paper"], R["methods"]
-    rows = []
-    for k, m in M.items():
-        a, red = m["axis"], m["reduction_pct"]
-        rows.append({"method": _label(k), "mean abs ex": a["x"]["mean_abs"], "mean abs ey": a["y"]["mean_abs"],
-                     "mean abs ez": a["z"]["mean_abs"], "mean eucl.": m["mean"], "max eucl.": m["max"],
-                     "red. x %": red["x"], "red. y %": red["y"], "red. z %": red["z"]})
-    pb, pa, pt, pr = P["before_mean_abs_mm"], P["aswo_bp_mean_abs_mm"], P["theoretical_input_mean_abs_mm"], P["reduction_pct"]
-    rows.append({"method": "paper: Jacobi iteration (before)", "mean abs ex": pb["x"], "mean abs ey": pb["y"],
-                 "mean abs ez": pb["z"]})
-    rows.append({"method": "paper: ASWO-BP", "mean abs ex": pa["x"], "mean abs ey": pa["y"], "mean abs ez": pa["z"],
-                 "mean eucl.": P["aswo_bp_mean_euclidean_mm"], "red. x %": pr["x"], "red. y %": pr["y"],
-                 "red. z %": pr["z"]})
-    rows.append({"method": "paper: ASWO-BP, theoretical input", "mean abs ex": pt["x"], "mean abs ey": pt["y"],
-                 "mean abs ez": pt["z"]})
+    xyz = lambda fmt, d: {fmt.format(ax): d[ax] for ax in "xyz"}  # noqa: E731
+    rows = [{"method": _label(k), **xyz("mean abs e{}", {ax: v["mean_abs"] for ax, v in m["axis"].items()}),
+             "mean eucl.": m["mean"], "max eucl.": m["max"], **xyz("red. {} %", m["reduction_pct"])}
+            for k, m in M.items()]
+    rows += [{"method": "paper: Jacobi iteration (before)", **xyz("mean abs e{}", P["before_mean_abs_mm"])},
+             {"method": "paper: ASWO-BP", **xyz("mean abs e{}", P["aswo_bp_mean_abs_mm"]),
+              "mean eucl.": P["aswo_bp_mean_euclidean_mm"], **xyz("red. {} %", P["reduction_pct"])},
+             {"method": "paper: ASWO-BP, theoretical input", **xyz("mean abs e{}", P["theoretical_input_mean_abs_mm"])}]
     t2 = []
     for k in [k for k in M if k.endswith("bp")]:
         m = M[k]
@@ -589,13 +539,14 @@ def _write_tables(out: Path, R: dict) -> None:
         t2.append({"model": _label(k), "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
                    "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
                    "Adam-phase val. MSE": f"{m['adam_best_val_mse']:.2e}",
-                   "init MSE": m.get("init_mse_after", float("nan")), "init evals": m.get("init_evals", "–"), "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]),
-                   "dZ (mm)": f(r["z"])})
+                   "init MSE": m.get("init_mse_after", float("nan")), "init evals": m.get("init_evals", "–"),
+                   "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]), "dZ (mm)": f(r["z"])})
     for k in ("ga_bp", "pso_bp", "swo_bp", "aswo_bp"):
         p = P["table2_simulation"][k]
         f = lambda v: f"{v[0]} ~ {v[1]}"  # noqa: E731
-        t2.append({"model": f"paper: {_label(k)}", "test MSE (std.)": p["mse"], "init MSE": P["best_fitness"][k.split('_')[0]],
-                   "dX (mm)": f(p["dx_range_mm"]), "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
+        t2.append({"model": f"paper: {_label(k)}", "test MSE (std.)": p["mse"],
+                   "init MSE": P["best_fitness"][k.split('_')[0]], "dX (mm)": f(p["dx_range_mm"]),
+                   "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
     d, s, c = R["data"], R["summary"], R["config"]
     calib = [{"model": lab, "parameters identified": M[k]["n_identified"],
               "train (measured)": M[k]["forward_model_train_rmse_mm"],
@@ -614,7 +565,8 @@ def _write_tables(out: Path, R: dict) -> None:
             f"Forward error "
             f"(true - nominal FK) mean |.| x, y, z = "
             + ", ".join(f"{v:.1f}" for v in d["forward_error_mean_abs_mm"].values())
-            + " mm, of which gravity deflection (compliance) " + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
+            + " mm, of which gravity deflection (compliance) "
+            + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
             + f" mm. Data: {d['n_samples']} samples, {d['n_train']} train / {d['n_val']} validation / "
             f"{d['n_test']} held-out targets. Compute time {s['time_s']:.1f} s.", "",
             f"**{R['network_input_note']}**", "",

@@ -1,70 +1,48 @@
 """Seed 004 end to end: OOA-DNN position-error compensation of a heavy-load robot, and transfer to a heavier load.
 
-Pipeline (seed 004, sections 2-4), on a digital twin because the seed's data
-are not public:
+Pipeline (seed 004, sections 2-4), on a digital twin because the seed's data are not public:
 
-1. Robot: catalog ``heavy6`` (the seed's 3.5 m, 100 kg-class BRTIRUS3511A
-   stand-in) with a 250 mm gripper. The true robot
-   (:func:`robocal.simulate.make_twin`) has DH errors and joint compliance
-   under gravity of heavy links plus the payload, so the error grows with
-   load (seed Table 3: 60 kg -> 120 kg raises the mean error by 0.395 mm).
-   Its structure is not the physical model's (step 6): each link's point
-   mass sits at ``com_fraction`` of its segment (not the middle), the
-   payload's centre of mass is ``payload_com_mm`` off the gripper point, and
-   every joint has ``backlash_rad`` of backlash. Positions are measured in
-   the robot base frame (the seed transforms tracker data there, its
-   equations 1-2) with tracker noise.
-2. Poses: a Latin hypercube in the seed's sampling space (Table 2): a
-   400 x 600 x 300 mm box (X, Y, Z) and +-15 deg on each of u, v, w around a
-   tool pointing down (:func:`robocal.calibrate.poses.sample_box_poses`). Each
-   pose is solved by batched DLS inverse kinematics of the nominal robot from
-   one reference configuration (one IK branch, as a controller would). The
-   network input is the commanded pose ``(x, y, z, u, v, w)``: mm, and radians
-   relative to the reference orientation (``R = R_ref Rz(w) Ry(v) Rx(u)``,
-   :func:`robocal.calibrate.poses.relative_pose_features`), the output the
-   measured position error ``E = p_measured - p_commanded`` (mm, 3 components).
-   The models are :class:`robocal.calibrate.ErrorCompensator` with
-   ``inputs="pose"``: they take the target frames and compute these features.
-3. Base load (seed 60 kg, 1500 training poses), the seed's four models
-   (its Table 5): a 6 x 13 ReLU DNN (:class:`robocal.nn.models.DNN`, the
-   seed's Bayesian-search pick) trained from random (He) weights; the same
-   network whose initial weights the osprey optimisation algorithm chose
-   (``robocal.optim`` "ooa", through :func:`robocal.nn.population.init_weights_with_optimizer`),
-   then the same gradient training (OOA-DNN); the same with particle swarm
-   optimisation ("pso", same population, iterations and box: PSO-DNN); and an
-   extreme learning machine (:class:`robocal.nn.ELM`, one random sigmoid
-   hidden layer, output weights by ridge regression; its size and penalty
-   chosen by validation MSE, since the seed's Table 4 with its parameters was
-   lost).
-4. Compensation (seed: "the theoretical values adjusted inversely with their
-   predicted errors"): the command sent for a target pose is the target
-   position minus the predicted error, orientation unchanged; the nominal IK
-   turns it into joint commands, the TRUE twin at that load executes them and
-   the tracker measures where the tool lands
-   (:func:`robocal.calibrate.poses.landing_errors`). Errors are Euclidean
-   distances to the target (:func:`robocal.report.landing_stats`: mean, max,
-   std with ddof 0, reduction %), on held-out poses.
-5. Heavier load (seed 120 kg): few target-load samples. Compared: the source
-   OOA-DNN applied as is, a DNN trained from scratch on the few samples, and
-   transfer (:func:`robocal.nn.transfer.fine_tune` of the source model, the
-   seed's best strategy "freeze then unfreeze", 500 iterations, unfrozen at
-   200). A sweep over the number of target-load samples, repeated over
-   sample draws, gives the gain of transfer over scratch.
-6. Physics beyond geometry (not in the seed): a
-   :class:`robocal.calibrate.GeometricCalibrator` with ``compliance=True``,
-   given the link masses with their centres at the segment middles
-   (:func:`robocal.calibrate.segment_inertials`: the right masses, the wrong
-   centres) and the payload's true centre of mass (a user who knows the
-   gripper), identifies the geometry and the joint compliances from the
-   base-load poses (payload per sample). Its predicted error at a target is
-   its position at the target's command minus the commanded position, and
-   it is compensated like the networks. At the heavier load it predicts from
-   the payload mass alone (zero target-load samples); with a few target-load
-   samples it is refitted on the base-load data plus those (payload per
-   sample). The hybrid adds an ELM compensator (``inputs="pose"``) trained on
-   the physical model's residuals; held-out residual RMSEs say whether that
-   learned stage is worth it. A cause check repeats the zero-shot prediction
-   on twins that differ only in their backlash.
+1. Robot: catalog ``heavy6`` (the seed's 3.5 m, 100 kg-class BRTIRUS3511A stand-in) with a 250 mm gripper. The true
+   robot (:func:`robocal.simulate.make_twin`) has DH errors and joint compliance under gravity of heavy links plus
+   the payload, so the error grows with load (seed Table 3: 60 kg -> 120 kg raises the mean error by 0.395 mm). Its
+   structure is not the physical model's (step 6): each link's point mass sits at ``com_fraction`` of its segment
+   (not the middle), the payload's centre of mass is ``payload_com_mm`` off the gripper point, and every joint has
+   ``backlash_rad`` of backlash. Positions are measured in the robot base frame (the seed transforms tracker data
+   there, its equations 1-2) with tracker noise.
+2. Poses: a Latin hypercube in the seed's sampling space (Table 2): a 400 x 600 x 300 mm box (X, Y, Z) and +-15 deg
+   on each of u, v, w around a tool pointing down (:func:`robocal.calibrate.poses.sample_box_poses`). Each pose is
+   solved by batched DLS inverse kinematics of the nominal robot from one reference configuration (one IK branch, as
+   a controller would). The network input is the commanded pose ``(x, y, z, u, v, w)``: mm, and radians relative to
+   the reference orientation (``R = R_ref Rz(w) Ry(v) Rx(u)``,
+   :func:`robocal.calibrate.poses.relative_pose_features`), the output the measured position error
+   ``E = p_measured - p_commanded`` (mm, 3 components). The models are :class:`robocal.calibrate.ErrorCompensator`
+   with ``inputs="pose"``: they take the target frames and compute these features.
+3. Base load (seed 60 kg, 1500 training poses), the seed's four models (its Table 5): a 6 x 13 ReLU DNN
+   (:class:`robocal.nn.models.DNN`, the seed's Bayesian-search pick) trained from random (He) weights; the same
+   network whose initial weights the osprey optimisation algorithm chose (``robocal.optim`` "ooa", through
+   :func:`robocal.nn.population.init_weights_with_optimizer`), then the same gradient training (OOA-DNN); the same
+   with particle swarm optimisation ("pso", same population, iterations and box: PSO-DNN); and an extreme learning
+   machine (:class:`robocal.nn.ELM`, one random sigmoid hidden layer, output weights by ridge regression; its size
+   and penalty chosen by validation MSE, since the seed's Table 4 with its parameters was lost).
+4. Compensation (seed: "the theoretical values adjusted inversely with their predicted errors"): the command sent
+   for a target pose is the target position minus the predicted error, orientation unchanged; the nominal IK turns
+   it into joint commands, the TRUE twin at that load executes them and the tracker measures where the tool lands
+   (:func:`robocal.calibrate.poses.landing_errors`). Errors are Euclidean distances to the target
+   (:func:`robocal.report.landing_stats`: mean, max, std with ddof 0, reduction %), on held-out poses.
+5. Heavier load (seed 120 kg): few target-load samples. Compared: the source OOA-DNN applied as is, a DNN trained
+   from scratch on the few samples, and transfer (:func:`robocal.nn.transfer.fine_tune` of the source model, the
+   seed's best strategy "freeze then unfreeze", 500 iterations, unfrozen at 200). A sweep over the number of
+   target-load samples, repeated over sample draws, gives the gain of transfer over scratch.
+6. Physics beyond geometry (not in the seed): a :class:`robocal.calibrate.GeometricCalibrator` with
+   ``compliance=True``, given the link masses with their centres at the segment middles
+   (:func:`robocal.calibrate.segment_inertials`: the right masses, the wrong centres) and the payload's true centre
+   of mass (a user who knows the gripper), identifies the geometry and the joint compliances from the base-load
+   poses (payload per sample). Its predicted error at a target is its position at the target's command minus the
+   commanded position, and it is compensated like the networks. At the heavier load it predicts from the payload
+   mass alone (zero target-load samples); with a few target-load samples it is refitted on the base-load data plus
+   those (payload per sample). The hybrid adds an ELM compensator (``inputs="pose"``) trained on the physical
+   model's residuals; held-out residual RMSEs say whether that learned stage is worth it. A cause check repeats the
+   zero-shot prediction on twins that differ only in their backlash.
 
 Units: mm, radians inside, degrees only in the configuration and tables; kg.
 """
@@ -201,8 +179,8 @@ class HeavyLoadConfig(ExperimentConfig):
     n_repeats : int
         Draws of the target-load subset (and network seeds) per size; medians are reported.
     n_source_repeats : int
-        Independent trainings per base-load method; medians reported, the best
-        OOA-DNN by validation MSE is the transfer source (the seed keeps the best-scoring model).
+        Independent trainings per base-load method; medians reported, the best OOA-DNN by validation MSE is the
+        transfer source (the seed keeps the best-scoring model).
     hidden, activation : network (seed: 6 hidden layers of 13).
     epochs, lr, batch_size, patience, val_fraction : base-load training (Adam).
     ooa_pop, ooa_iter, ooa_bound : initial-weight search of OOA-DNN and PSO-DNN (the same budget for both).
@@ -215,22 +193,20 @@ class HeavyLoadConfig(ExperimentConfig):
         Target-load samples of the comparison of the three fine-tuning strategies (seed: 300).
     dh_error_mm, dh_error_deg, compliance, link_mass_kg, noise_mm : the twin.
     com_fraction : tuple of 6 floats
-        Where each link's point mass sits on its segment between consecutive
-        joint frame origins, in [0, 1] (0.5: the middle, where the physical
-        model puts it). A fixed pattern, chosen before any measurement.
+        Where each link's point mass sits on its segment between consecutive joint frame origins, in [0, 1] (0.5:
+        the middle, where the physical model puts it). A fixed pattern, chosen before any measurement.
     payload_com_mm : tuple of 3 floats
-        Payload centre of mass relative to the gripper point, flange (tool)
-        frame, mm; the twin's and what the physical model is told.
+        Payload centre of mass relative to the gripper point, flange (tool) frame, mm; the twin's and what the
+        physical model is told.
     backlash_rad : float
         Full backlash of every joint of the twin, rad (the physical model has none).
     backlash_sensitivity_rad : tuple of float
-        Twin backlash values (rad; may be empty) at which the physical model's
-        zero-shot prediction is repeated, on twins otherwise identical.
+        Twin backlash values (rad; may be empty) at which the physical model's zero-shot prediction is repeated, on
+        twins otherwise identical.
     model_backlash : bool
-        The physical model also identifies each joint's backlash
-        (``GeometricCalibrator(backlash=True)``: half of it to the side the
-        gravity torque pushes, a smooth sign over 2 % of the joint's torque range;
-        the twin's own settling is over a fixed 0.5 N m).
+        The physical model also identifies each joint's backlash (``GeometricCalibrator(backlash=True)``: half of it
+        to the side the gravity torque pushes, a smooth sign over 2 % of the joint's torque range; the twin's own
+        settling is over a fixed 0.5 N m).
     """
 
     tool_mm: tuple[float, float, float] = (0.0, 0.0, 250.0)
@@ -424,9 +400,8 @@ def _val_mse(history: dict) -> float:
 def _physics(cfg: HeavyLoadConfig, robot):
     """The physical model: geometry + joint compliance under gravity and payload, identified by LM.
 
-    The link masses are the twin's, with their centres at the segment middles
-    (what a user knowing only the masses gives); the payload's centre of mass is
-    the twin's (a user who knows the gripper).
+    The link masses are the twin's, with their centres at the segment middles (what a user knowing only the masses
+    gives); the payload's centre of mass is the twin's (a user who knows the gripper).
     """
     from ..calibrate import GeometricCalibrator, segment_inertials
 
@@ -545,16 +520,17 @@ def _planned_zero_shot(c, rep) -> dict:
     ``n_train`` poses are chosen by :func:`robocal.calibrate.plan_poses` (I-optimal: the first-order mean squared
     error of the model's prediction at ``plan_candidates`` box poses under the heavy payload, measured under the
     base payload) out of ``plan_candidates`` poses drawn like the seed's (Latin hypercube in the seed's box and
-    orientation ranges, one IK branch); the plan is linearised at the nominal geometry with zero compliance,
-    from the link masses and payload centre the model is given. Measured at the base load (zero samples at the
-    heavy one), fitted like the seed-pose model, and evaluated at the same held-out targets. The zero-shot
-    prediction is then repeated over ``plan_noise_repeats`` tracker-noise draws on both pose sets.
+    orientation ranges, one IK branch); the plan is linearised at the nominal geometry with zero compliance, from
+    the link masses and payload centre the model is given. Measured at the base load (zero samples at the heavy
+    one), fitted like the seed-pose model, and evaluated at the same held-out targets. The zero-shot prediction is
+    then repeated over ``plan_noise_repeats`` tracker-noise draws on both pose sets.
     """
     from ..calibrate import plan_poses
     from ..calibrate.poses import sample_box_poses
 
     cfg, robot, twin, rng, evaluate, Tt, qt = c.cfg, c.robot, c.twin, c.s_plan, c.evaluate, c.Tt, c.qt
-    B, H, q_seed, before_e, heavy_before_e = cfg.base_payload_kg, cfg.heavy_payload_kg, c.q_all[c.tr], c.before_e, c.heavy_before_e
+    B, H, q_seed = cfg.base_payload_kg, cfg.heavy_payload_kg, c.q_all[c.tr]
+    before_e, heavy_before_e = c.before_e, c.heavy_before_e
     ts = time.perf_counter()
     q_cand, _ = sample_box_poses(robot, cfg.plan_candidates, cfg.box_mm, np.deg2rad(cfg.orientation_half_range_deg),
                                  c.ref, c.q_ref, rng)
@@ -612,24 +588,10 @@ def _planned_zero_shot(c, rep) -> dict:
 # ----------------------------------------------------------------------------- run
 @torch_threads(1)
 def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, reporter=None) -> dict:
-    """Run the seed 004 experiment and write ``results.json``, ``tables.md`` and figures.
+    """Seed 004 end to end (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Parameters
-    ----------
-    config : HeavyLoadConfig, optional
-        ``None`` is the full size ``HeavyLoadConfig()``; ``HeavyLoadConfig.quick(seed)`` the smoke size.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
-
-    Torch and BLAS run on one thread inside (restored afterwards), so the
-    numbers do not depend on the machine's core count.
-
-    Returns
-    -------
-    dict
-        The content of ``results.json``; ``summary`` is a flat dict of floats.
+    The repeated cases are tasks (``RUNS_TASKS``); torch and BLAS run on one thread inside (restored afterwards), so
+    the numbers do not depend on the machine's core count; ``summary`` is a flat dict of floats.
     """
     import torch
     from threadpoolctl import threadpool_limits
@@ -700,7 +662,8 @@ def _setup(cfg: HeavyLoadConfig) -> SimpleNamespace:
     c.q_all, c.T_all = sample_box_poses(robot, cfg.n_train + c.pool + cfg.n_test, cfg.box_mm,
                                         np.deg2rad(cfg.orientation_half_range_deg), c.ref, c.q_ref, s_pose)
     c.X_all = relative_pose_features(c.T_all, c.ref)  # the compensators' features, for fine-tuning their networks
-    c.tr, c.hp, c.te = slice(0, cfg.n_train), slice(cfg.n_train, cfg.n_train + c.pool), slice(cfg.n_train + c.pool, None)
+    n = cfg.n_train
+    c.tr, c.hp, c.te = slice(0, n), slice(n, n + c.pool), slice(n + c.pool, None)
     # training data: commanded pose -> measured position minus commanded position
     c.base_noise = c.noise()
     c.P_base = twin.measure(c.q_all[c.tr], payload_kg=cfg.base_payload_kg, seed=c.base_noise)
@@ -751,7 +714,8 @@ def _physics_stage(c, rep) -> tuple[dict, object, dict]:
     """The physical model (geometry + joint compliance, LM) and the hybrid (an ELM on its residuals) at the base
     load, both zero-shot at the heavier load, and their residuals on base-load poses neither was fitted on."""
     cfg, ev = c.cfg, c.evaluate
-    B, H, q_b, T_b, P, Tt, qt = cfg.base_payload_kg, cfg.heavy_payload_kg, c.q_all[c.tr], c.T_all[c.tr], c.P_base, c.Tt, c.qt
+    B, H, Tt, qt = cfg.base_payload_kg, cfg.heavy_payload_kg, c.Tt, c.qt
+    q_b, T_b, P = c.q_all[c.tr], c.T_all[c.tr], c.P_base
     ts = time.perf_counter()
     phys = _physics(cfg, c.robot).fit(q_b, P, payload_kg=np.full(cfg.n_train, B))
     phys_time = time.perf_counter() - ts
@@ -834,7 +798,8 @@ def _heavy_load(c, source, phys, zero_e, store, rep) -> tuple[dict, dict]:
                                                                                              "physics", "hybrid"))
                 + f" (median of {cfg.n_repeats})")
     return ({"before": c.heavy_before, "source_as_is": as_is, "sweep": sweep,
-             "strategy_rows": {k: [res[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)] for k in STRATEGIES}},
+             "strategy_rows": {k: [res[f"strategies/repeat={r}"][k] for r in range(cfg.n_repeats)]
+                               for k in STRATEGIES}},
             {**errs, "source as is": src_e})
 
 
@@ -994,7 +959,8 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
               **_row(h["source_as_is"])},
              {"model": "DNN from scratch", "n target samples": cfg.transfer_main, **_row(main["scratch"])},
              {"model": f"transfer ({cfg.strategy})", "n target samples": cfg.transfer_main, **_row(main["transfer"]),
-              "paper mean red. %": P["transfer_mean_reduction_pct"], "paper max red. %": P["transfer_max_reduction_pct"],
+              "paper mean red. %": P["transfer_mean_reduction_pct"],
+              "paper max red. %": P["transfer_max_reduction_pct"],
               "paper std red. %": P["transfer_std_reduction_pct"]},
              {"model": f"physical model from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["zero_shot"])},
              {"model": f"hybrid from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["hybrid_zero_shot"])},
@@ -1052,10 +1018,12 @@ def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
             hrows_rule.append({"held-out data": f"{int(ho['n'])} {H:g} kg pool samples not drawn, n = {n} (median)",
                                "physics RMSE (mm)": ho["physics_rmse_mm"], "hybrid RMSE (mm)": ho["hybrid_rmse_mm"],
                                "hybrid vs physics %": 100.0 * (ho["hybrid_rmse_mm"] / ho["physics_rmse_mm"] - 1.0)})
-    lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"], "paper": P["load_increase_mean_mm"],
+    lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"],
+              "paper": P["load_increase_mean_mm"],
               "note": "matched by construction (twin compliance set to it, on the twin before com_fraction, "
                       "payload_com_mm and backlash_rad)"},
-             {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"], "paper": P["load_increase_max_mm"]},
+             {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"],
+              "paper": P["load_increase_max_mm"]},
              {"quantity": "std increase (mm)", "ours": S["load_increase_std_mm"], "paper": P["load_increase_std_mm"]}]
     st = h["strategies"]
     strows = [{"strategy": k, "mean (mm)": v["mean"], "max (mm)": v["max"],

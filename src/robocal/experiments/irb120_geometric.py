@@ -2,30 +2,24 @@
 
 What runs (``robocal reproduce irb120-geometric``):
 
-1. **Paper protocol** (seed 002, section 5.1): ``n_cases`` = 10 cases of 200
-   samples drawn at random from the whole file, each split 80/20; every method
-   identifies the 24 DH errors and the draw-wire fixed point ``Pd`` on the 160
-   training samples and is scored on the 40 held-out ones. Methods: PSO, GA,
-   ACO (ACO_R), RBMO, MRBMO (population 50, at most 50 iterations, stop when the
-   best RMSE improves by less than 1e-3 mm) and LM. Table 4 (RMSE, std, max,
-   time, mean over the cases), Table 5 (Wilcoxon signed-rank MRBMO vs each),
-   Table 3 (identified parameters), Figure 7 (training RMSE per iteration).
-2. **Whole dataset, random 80/20** (one split, seeded), every method; LM also
-   with one length offset per measurement run (``session_offsets``), and LM
-   over several split seeds.
+1. **Paper protocol** (seed 002, section 5.1): ``n_cases`` = 10 cases of 200 samples drawn at random from the whole
+   file, each split 80/20; every method identifies the 24 DH errors and the draw-wire fixed point ``Pd`` on the 160
+   training samples and is scored on the 40 held-out ones. Methods: PSO, GA, ACO (ACO_R), RBMO, MRBMO (population
+   50, at most 50 iterations, stop when the best RMSE improves by less than 1e-3 mm) and LM. Table 4 (RMSE, std,
+   max, time, mean over the cases), Table 5 (Wilcoxon signed-rank MRBMO vs each), Table 3 (identified parameters),
+   Figure 7 (training RMSE per iteration).
+2. **Whole dataset, random 80/20** (one split, seeded), every method; LM also with one length offset per measurement
+   run (``session_offsets``), and LM over several split seeds.
 3. **Whole dataset, grouped 5-fold by run** (no run on both sides), every method.
 
-Reading of the stopping rule (stated in ``results.json``): seed 002 stops
-"when the improvement of the objective between two successive iterations falls
-below 1e-3". Taken literally (patience 1) an elitist population method stops at
-its first iteration without a new best, typically after 3 iterations, which
-contradicts the paper's 50-iteration curves (Figure 7). The main tables use
-patience 10 (ten successive iterations below 1e-3 mm); the literal reading is
+Reading of the stopping rule (stated in ``results.json``): seed 002 stops "when the improvement of the objective
+between two successive iterations falls below 1e-3". Taken literally (patience 1) an elitist population method stops
+at its first iteration without a new best, typically after 3 iterations, which contradicts the paper's 50-iteration
+curves (Figure 7). The main tables use patience 10 (ten successive iterations below 1e-3 mm); the literal reading is
 reported beside them (full mode).
 
-Honesty notes: the paper reports 2.240 mm before and 0.428 mm after MRBMO.
-Our numbers are whatever the code reaches and sit beside the paper's in the
-tables and in ``results.json``.
+Honesty notes: the paper reports 2.240 mm before and 0.428 mm after MRBMO. Our numbers are whatever the code reaches
+and sit beside the paper's in the tables and in ``results.json``.
 """
 
 from __future__ import annotations
@@ -86,8 +80,8 @@ class Irb120GeometricConfig(ExperimentConfig):
         Seed of the protocol cases, the grouped folds and every optimiser (case ``c`` / fold ``k`` uses
         ``1000 seed + c`` / ``1000 seed + k``).
     methods : tuple of str
-        Protocol methods (from :data:`METHODS`; "mrbmo" and "lm" are required: the Wilcoxon tests compare
-        MRBMO with each, the summary quotes LM).
+        Protocol methods (from :data:`METHODS`; "mrbmo" and "lm" are required: the Wilcoxon tests compare MRBMO with
+        each, the summary quotes LM).
     measurement : {"distance"}
         RobotCali's measurement (draw-wire cable lengths).
     identify : {"dh", "dh+tool", "dh+base", "all"}
@@ -95,8 +89,8 @@ class Irb120GeometricConfig(ExperimentConfig):
     n_cases, case_size, test_size : int, int, float
         Protocol: ``n_cases`` cases of ``case_size`` random samples, ``test_size`` of each held out.
     pop_size, max_iter, tol, patience : int, int, float, int
-        Population methods: population, iterations, and stop after ``patience`` successive iterations that
-        improve the best training RMSE by less than ``tol`` mm.
+        Population methods: population, iterations, and stop after ``patience`` successive iterations that improve
+        the best training RMSE by less than ``tol`` mm.
     literal_patience : int
         The stopping rule read literally (reported beside the main tables when ``run_literal``).
     run_literal : bool
@@ -104,14 +98,14 @@ class Irb120GeometricConfig(ExperimentConfig):
     lm_max_iter : int
         Levenberg-Marquardt iterations.
     random_split_seeds : tuple of int or None
-        Seeds of the whole-dataset random 80/20 splits over which LM's spread is reported; the first is the
-        main random split. None: ``seed, seed + 1, ..., seed + 9``.
+        Seeds of the whole-dataset random 80/20 splits over which LM's spread is reported; the first is the main
+        random split. None: ``seed, seed + 1, ..., seed + 9``.
     grouped_splits : int
         Folds of the grouped k-fold by measurement run.
     grouped_methods, random_methods : tuple of str
-        Methods of the grouped and random whole-dataset evaluations (from :data:`SPLIT_METHODS`; "lm" and
-        "mrbmo" are required). "lm_box" in ``random_methods`` adds its run-offset row, "lm_relin" its
-        spread over the split seeds.
+        Methods of the grouped and random whole-dataset evaluations (from :data:`SPLIT_METHODS`; "lm" and "mrbmo"
+        are required). "lm_box" in ``random_methods`` adds its run-offset row, "lm_relin" its spread over the split
+        seeds.
     """
 
     methods: tuple[str, ...] = METHODS
@@ -297,7 +291,8 @@ def _protocol(sweep, plan, cfg):
                 nominal.append(landing_stats(f["rn"]))
     summary = {}
     for m in methods:
-        summary[m] = {k: float(np.mean([s[k] for s in per[m]])) for k in ("rmse", "std", "max", "mean", "time_s", "train_rmse", "n_iter")}
+        summary[m] = {k: float(np.mean([s[k] for s in per[m]]))
+                      for k in ("rmse", "std", "max", "mean", "time_s", "train_rmse", "n_iter")}
         summary[m]["rmse_sd_over_cases"] = float(np.std([s["rmse"] for s in per[m]]))
     summary["before"] = {k: float(np.mean([s[k] for s in nominal])) for k in ("rmse", "std", "max", "mean")}
     wil = {}
@@ -411,27 +406,9 @@ def _table3(robot, proto, random_res) -> list[dict]:
 
 
 def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geometric", *, reporter=None) -> dict:
-    """Run the experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
+    """Seed 002 stage 1 (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Parameters
-    ----------
-    config : Irb120GeometricConfig, optional
-        ``None`` is the full size ``Irb120GeometricConfig()`` (a few minutes);
-        ``Irb120GeometricConfig.quick(seed)`` the smoke size.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Receives one line per fit (:func:`robocal.experiments.base.as_reporter`).
-
-    Every fit is one task of :mod:`robocal.parallel`, run on the executor in scope (serial unless
-    ``EXPERIMENTS["irb120-geometric"].run(..., executor=...)`` or the CLI's ``--workers``/``--scheduler`` chose
-    one; same numbers whatever runs them); with ``resume`` in scope finished fits are kept in
-    ``out_dir/tasks/`` and reused by a restart.
-
-    Returns
-    -------
-    dict
-        The content of ``results.json``.
+    Every fit is a task (``RUNS_TASKS``) and says one line to the reporter; the full size takes a few minutes.
     """
     t0 = time.perf_counter()
     cfg, rep, out = start(Irb120GeometricConfig, config, out_dir, reporter)
@@ -532,7 +509,8 @@ def _tables(robot, cfg, proto, literal, random_res, random_off, grouped) -> dict
         if key in random_res or key in grouped:
             r, g = random_res.get(key, {}), grouped.get(key, {})
             splits.append({"method": _label(key), "random 80/20 RMSE": r.get("rmse"), "random max": r.get("max"),
-                           "grouped 5-fold RMSE (pooled)": g.get("rmse"), "grouped mean of folds": g.get("mean_split_rmse"),
+                           "grouped 5-fold RMSE (pooled)": g.get("rmse"),
+                           "grouped mean of folds": g.get("mean_split_rmse"),
                            "time per fit (s)": r.get("time_s")})
     splits += [{"method": f"{_LABEL[key]} + one length offset per run", "random 80/20 RMSE": random_off[key]["rmse"],
                 "random max": random_off[key]["max"], "time per fit (s)": random_off[key]["time_s"]}

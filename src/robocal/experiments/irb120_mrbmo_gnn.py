@@ -1,31 +1,25 @@
 """Seed 002 end to end: MRBMO geometric calibration + learned residual compensation on RobotCali.
 
-Stage 1 identifies the IRB 120's DH errors and the draw-wire sensor's fixed
-point from cable lengths (:class:`robocal.calibrate.GeometricCalibrator`).
-Stage 2 learns what geometry cannot explain, the residual cable length
-``L_measured - L_geometric`` as a function of the six joint angles
-(:class:`robocal.calibrate.ErrorCompensator`): BP, ResNN and the chain GNN
-(all 6-30-30-30-1, 500 epochs, as the seed), the AMPSO-tuned GNN and a
-Gaussian process. The compensated prediction is ``L_geometric + residual``;
-every figure is the RMSE (mm) of measured minus predicted length on held-out
-samples.
+Stage 1 identifies the IRB 120's DH errors and the draw-wire sensor's fixed point from cable lengths
+(:class:`robocal.calibrate.GeometricCalibrator`). Stage 2 learns what geometry cannot explain, the residual cable
+length ``L_measured - L_geometric`` as a function of the six joint angles
+(:class:`robocal.calibrate.ErrorCompensator`): BP, ResNN and the chain GNN (all 6-30-30-30-1, 500 epochs, as the
+seed), the AMPSO-tuned GNN and a Gaussian process. The compensated prediction is ``L_geometric + residual``; every
+figure is the RMSE (mm) of measured minus predicted length on held-out samples.
 
 Evaluations, each stated in ``results.json``:
 
-- ``protocol``: seed 002's protocol as written: 10 cases of 200 samples drawn
-  at random from the whole file, each split 80/20; MRBMO stops at 50
-  iterations or an improvement below 1e-3.
+- ``protocol``: seed 002's protocol as written: 10 cases of 200 samples drawn at random from the whole file, each
+  split 80/20; MRBMO stops at 50 iterations or an improvement below 1e-3.
 - ``random``: the whole dataset, one random 80/20 split.
-- ``grouped``: the whole dataset, 5-fold grouped by measurement run, so no
-  run is on both sides (the honest figure for a new session).
-- ``new_session`` (in the demo; not in the default ``reproduce``): grouped as
-  above, and each held-out run re-registered from its first few samples
-  (its cable offset), the rest scored: the figure for a user who re-registers
-  a new session before using the calibration (``robocal register``).
+- ``grouped``: the whole dataset, 5-fold grouped by measurement run, so no run is on both sides (the honest figure
+  for a new session).
+- ``new_session`` (in the demo; not in the default ``reproduce``): grouped as above, and each held-out run
+  re-registered from its first few samples (its cable offset), the rest scored: the figure for a user who
+  re-registers a new session before using the calibration (``robocal register``).
 
-Hyperparameter tuning (AMPSO) scores candidates on a validation split carved
-out of the *training* samples; the test samples are never seen during
-tuning or early stopping.
+Hyperparameter tuning (AMPSO) scores candidates on a validation split carved out of the *training* samples; the test
+samples are never seen during tuning or early stopping.
 """
 
 from __future__ import annotations
@@ -109,14 +103,14 @@ class Irb120Config(ExperimentConfig):
     protocol_geometric, full_geometric : str
         Geometric method of the protocol and of the whole-dataset evaluations (robocal.optim names).
     full_geometric_bounds : (float, float) or None
-        Search box of the whole-dataset geometric stage, (mm, deg) around nominal. Unbounded LM reaches a
-        lower random-split RMSE with impossible geometry (d4 hundreds of mm off) that extrapolates to new
-        runs at 6-11 mm; None runs it unbounded.
+        Search box of the whole-dataset geometric stage, (mm, deg) around nominal. Unbounded LM reaches a lower
+        random-split RMSE with impossible geometry (d4 hundreds of mm off) that extrapolates to new runs at 6-11 mm;
+        None runs it unbounded.
     pop_size, max_iter, tol : int, int, float
         Population methods: population, iterations, improvement threshold (mm).
     patience : int
-        Successive iterations below ``tol`` before a population method stops; the literal reading (1)
-        stops an elitist method after about 3 iterations (see irb120_geometric).
+        Successive iterations below ``tol`` before a population method stops; the literal reading (1) stops an
+        elitist method after about 3 iterations (see irb120_geometric).
     models : tuple of str
         Residual models, from "bp", "resnn", "gnn", "ampso_gnn", "gp".
     hidden, epochs, lr : tuple of int, int, float
@@ -128,11 +122,11 @@ class Irb120Config(ExperimentConfig):
     tune_budget : int
         AMPSO candidate trainings of "ampso_gnn".
     tune_tasks : int
-        "ampso_gnn": parts each AMPSO generation is split into (1, the default: each search trains its
-        generations as one batch inside its own task, the published numbers). With k > 1, on a Dask cluster
-        the parts run as tasks of their own (the search's task waits outside its worker's pool), so the
-        longest tasks of the sweep no longer bound it; serially they run one after another. The numbers
-        depend on k, never on the executor (a split generation changes only summation order).
+        "ampso_gnn": parts each AMPSO generation is split into (1, the default: each search trains its generations
+        as one batch inside its own task, the published numbers). With k > 1, on a Dask cluster the parts run as
+        tasks of their own (the search's task waits outside its worker's pool), so the longest tasks of the sweep no
+        longer bound it; serially they run one after another. The numbers depend on k, never on the executor (a
+        split generation changes only summation order).
     n_folds : int
         Folds of the grouped evaluation (by measurement run).
     evaluations : tuple of str
@@ -292,8 +286,8 @@ def evaluate_split(q, L, tr, te, *, geometric: str, cfg: Irb120Config, models, s
     Returns
     -------
     dict
-        ``errors`` (stage/model -> held-out signed errors (mm)), ``time_s``
-        per stage, the geometric history and identified parameters.
+        ``errors`` (stage/model -> held-out signed errors (mm)), ``time_s`` per stage, the geometric history and
+        identified parameters.
     """
     g = _geometric_stage(q, L, tr, te, geometric=geometric, cfg=cfg, seed=seed, bounds=bounds)
     return _merge_stages(g, {label: _model_stage(label, q, tr, te, g["r_tr"], g["geometric"], cfg=cfg, seed=seed)
@@ -330,13 +324,11 @@ _SPLIT_DESC = {
 def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: int) -> dict:
     """Both stages on one grouped split under the "new session" protocol.
 
-    The geometric stage is LM with one cable offset per training run (and the
-    sensor gain when ``cfg.new_session_cable_gain``) inside ``cfg.new_session_bounds``;
-    the residual models learn the training residuals (offsets removed). Each
-    held-out run is re-registered from its first ``cfg.register_first`` samples
-    (:func:`robocal.calibrate.new_session_residuals`: its offset, for the geometric
-    model alone and for geometric + learned) and only the rest of it is scored.
-    Returns the same record as :func:`evaluate_split`.
+    The geometric stage is LM with one cable offset per training run (and the sensor gain when
+    ``cfg.new_session_cable_gain``) inside ``cfg.new_session_bounds``; the residual models learn the training
+    residuals (offsets removed). Each held-out run is re-registered from its first ``cfg.register_first`` samples
+    (:func:`robocal.calibrate.new_session_residuals`: its offset, for the geometric model alone and for geometric +
+    learned) and only the rest of it is scored. Returns the same record as :func:`evaluate_split`.
     """
     from ..calibrate import new_session_residuals
 
@@ -381,8 +373,8 @@ def _run_splits(data, splits: dict, cfg: Irb120Config, seed: int, models, rep, s
     """Every split of every evaluation as tasks (robocal.parallel): stage 1 per split, then one task per split and
     residual model ("new_session" splits: one task each); evaluation -> list of :func:`evaluate_split` records.
 
-    Split ``i`` of an evaluation uses seed ``seed + i`` (both stages), whatever runs it. The reporter advances
-    once per split, when its last task is done.
+    Split ``i`` of an evaluation uses seed ``seed + i`` (both stages), whatever runs it. The reporter advances once
+    per split, when its last task is done.
     """
     q, L = data.q, data.L
     geo_tasks, whole = [], []
@@ -479,28 +471,10 @@ def _paper_rows() -> list[dict]:
 
 
 def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporter=None) -> dict:
-    """Run the seed 002 experiment and write ``results.json``, ``tables.md`` and figures.
+    """Seed 002 end to end (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Parameters
-    ----------
-    config : Irb120Config, optional
-        ``None`` is the full size ``Irb120Config()`` (about 25 minutes on 2 cores);
-        ``Irb120Config.quick(seed)`` the smoke size.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Counts the train/test splits as they finish (``start``/``advance``/``stop``;
-        :func:`robocal.experiments.base.as_reporter`).
-
-    Stage 1 of each split, then each (split, residual model), is one task of :mod:`robocal.parallel`, run on
-    the executor in scope (serial unless ``EXPERIMENTS["irb120"].run(..., executor=...)`` or the CLI's
-    ``--workers``/``--scheduler`` chose one; same numbers whatever runs them); with ``resume`` in scope
-    finished tasks are kept in ``out_dir/tasks/`` and reused by a restart.
-
-    Returns
-    -------
-    dict
-        The content of ``results.json``.
+    Stage 1 of each split, then each (split, residual model), is a task (``RUNS_TASKS``); the reporter counts the
+    splits as they finish. The full size takes about 25 minutes on 2 cores.
     """
     cfg, rep, out = start(Irb120Config, config, out_dir, reporter)
     seed = cfg.seed
@@ -596,13 +570,12 @@ def _write_outputs(out: Path, results: dict, R: dict, errs: dict, models) -> Non
 def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter=None) -> dict:
     """The newcomer's first run: both stages on the bundled RobotCali data, beside the paper.
 
-    Runs the paper's protocol (MRBMO, then the chain GNN and a GP on the
-    residuals, 10 cases), the whole dataset with a random 80/20 split and with
-    grouped 5-fold splits by run (LM in a +-5 mm / +-2 deg box, then the same
-    residual models), and writes ``results.json``, tables and PNG figures to
-    ``out_dir``. 1-4 minutes on 2 cores (the new-session row included; 42 s on an idle AMD EPYC with native
-    kernels, about 1.2x that with the pinned ones, :mod:`robocal.numerics`). Prints nothing: the CLI
-    (``robocal demo``) shows ``demo_rows`` and ``demo_notes``.
+    Runs the paper's protocol (MRBMO, then the chain GNN and a GP on the residuals, 10 cases), the whole dataset
+    with a random 80/20 split and with grouped 5-fold splits by run (LM in a +-5 mm / +-2 deg box, then the same
+    residual models), and writes ``results.json``, tables and PNG figures to ``out_dir``. 1-4 minutes on 2 cores
+    (the new-session row included; 42 s on an idle AMD EPYC with native kernels, about 1.2x that with the pinned
+    ones, :mod:`robocal.numerics`). Prints nothing: the CLI (``robocal demo``) shows ``demo_rows`` and
+    ``demo_notes``.
 
     Parameters
     ----------
@@ -617,9 +590,9 @@ def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter
     -------
     dict
         :func:`run`'s results plus ``demo_rows`` (one dict per evaluation and one for the paper: ``split``,
-        ``before``, ``geometric``, ``full (+GNN)``, ``full (+GP)``, held-out RMSE in mm as float, None where
-        there is no such figure, or a string with a note; ``std/max best``: std and max of the best model,
-        "std/max" in mm) and ``demo_notes`` (the lines that explain the table), both also in results.json.
+        ``before``, ``geometric``, ``full (+GNN)``, ``full (+GP)``, held-out RMSE in mm as float, None where there
+        is no such figure, or a string with a note; ``std/max best``: std and max of the best model, "std/max" in
+        mm) and ``demo_notes`` (the lines that explain the table), both also in results.json.
     """
     cfg = DEMO_CONFIG if config is None else config
     with quiet(ConvergenceWarning):  # MRBMO falling back to nominal is in the table
@@ -643,7 +616,8 @@ def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter
     notes.append(
         "Random splits put samples of the same measurement run on both sides; the grouped split does not. "
         f"Learned stage helps on grouped splits: {'yes' if s.get('learned_helps_grouped') else 'no'} "
-        f"({s.get('geometric_grouped_rmse_mm', float('nan')):.3f} -> {s.get('full_grouped_rmse_mm', float('nan')):.3f} mm)."
+        f"({s.get('geometric_grouped_rmse_mm', float('nan')):.3f} -> "
+        f"{s.get('full_grouped_rmse_mm', float('nan')):.3f} mm)."
     )
     if "new_session" in res["evaluations"]:
         notes.append(

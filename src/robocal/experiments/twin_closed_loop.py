@@ -1,61 +1,46 @@
 """Two-stage compensation and closed-loop correction on the IRB 120 digital twin (``robocal reproduce twin``).
 
-What it shows: geometric calibration plus a learned residual model brings
-held-out prediction errors and closed-loop landing errors of a compliant,
-loaded robot down to the measurement noise, and geometry alone does not; so
-does geometry identified jointly with the joint compliances (a physical
-model that needs only the link masses), and the learned stage then has
-little left to take.
+What it shows: geometric calibration plus a learned residual model brings held-out prediction errors and closed-loop
+landing errors of a compliant, loaded robot down to the measurement noise, and geometry alone does not; so does
+geometry identified jointly with the joint compliances (a physical model that needs only the link masses), and the
+learned stage then has little left to take.
 
-Physics stage (``geometric_compliance``): :class:`robocal.calibrate.GeometricCalibrator`
-with ``compliance=True``: one compliance per joint identified with the
-geometry by LM, gravity torques from the link masses with their centres at
-the middles of the DH segments (:func:`robocal.calibrate.segment_inertials`,
-what a user who knows only the masses gives) and the 3 kg payload at its
-known centre of mass. The twin does not share that structure: its point masses
-sit at ``com_fraction`` of each segment (not the middle) and every joint has
-``backlash_rad`` of backlash, which the model lacks. The hybrid
-(``geometric_compliance_gp``) fits the same learned residual model on the
-physical model's residuals.
+Physics stage (``geometric_compliance``): :class:`robocal.calibrate.GeometricCalibrator` with ``compliance=True``:
+one compliance per joint identified with the geometry by LM, gravity torques from the link masses with their centres
+at the middles of the DH segments (:func:`robocal.calibrate.segment_inertials`, what a user who knows only the
+masses gives) and the 3 kg payload at its known centre of mass. The twin does not share that structure: its point
+masses sit at ``com_fraction`` of each segment (not the middle) and every joint has ``backlash_rad`` of backlash,
+which the model lacks. The hybrid (``geometric_compliance_gp``) fits the same learned residual model on the physical
+model's residuals.
 
-Scenario (chosen before measuring, from the physics, not from the result):
-an ABB IRB 120 twin with DH errors drawn in +-0.5 mm / +-0.2 deg, joint
-compliance ``1e-5`` rad / (N m) on every joint (a joint stiffness of 1e5
-N m / rad) under gravity of the default link masses (about 25 kg) plus the
-rated 3 kg payload at the flange. The compliance moves the tool by 0.31 mm RMS
-(0.6 mm max) over the joint workspace, far above the laser-tracker noise of
-0.02 mm per coordinate (0.035 mm as a 3-D RMSE). Poses are Latin-hypercube
-samples of joint space (5 % margin at the limits).
+Scenario (chosen before measuring, from the physics, not from the result): an ABB IRB 120 twin with DH errors drawn
+in +-0.5 mm / +-0.2 deg, joint compliance ``1e-5`` rad / (N m) on every joint (a joint stiffness of 1e5 N m / rad)
+under gravity of the default link masses (about 25 kg) plus the rated 3 kg payload at the flange. The compliance
+moves the tool by 0.31 mm RMS (0.6 mm max) over the joint workspace, far above the laser-tracker noise of 0.02 mm
+per coordinate (0.035 mm as a 3-D RMSE). Poses are Latin-hypercube samples of joint space (5 % margin at the
+limits).
 
-Stage 1: :class:`robocal.calibrate.GeometricCalibrator` (``method="lm"``,
-tracker frame: DH + base + tool). Stage 2: a learned model of the residual
-position error (M, 3) as a function of the joint angles q,
-:class:`robocal.calibrate.ResidualModel` (default: one GP per component in
-the frame of joint 1, built with the calibrated base rotation; gravity is
-along the base z axis, so a gravity deflection seen from joint 1 does not
+Stage 1: :class:`robocal.calibrate.GeometricCalibrator` (``method="lm"``, tracker frame: DH + base + tool). Stage 2:
+a learned model of the residual position error (M, 3) as a function of the joint angles q,
+:class:`robocal.calibrate.ResidualModel` (default: one GP per component in the frame of joint 1, built with the
+calibrated base rotation; gravity is along the base z axis, so a gravity deflection seen from joint 1 does not
 depend on ``q1``).
 
-Closed loop: targets are tool positions in the tracker frame; a command ``q``
-is iterated ``q <- q + J(q)^+ (p* - robot.position(q) - e(q))`` (``J`` the
-position Jacobian of the calibrated model, ``e`` the learned error) until the
-predicted landing is within 1e-4 mm:
-:meth:`robocal.calibrate.ResidualModel.compensate`, and for geometry alone
-:func:`robocal.calibrate.compensate.fixed_point_commands` with ``e = 0``;
-their backtracking keeps targets near the elbow singularity (stretched arm)
-from wandering off. Targets whose predicted landing does not converge (the
-model robot cannot reach them) are counted and reported apart; the landing
-RMSE is given over the converged targets and over all. Commands are then
-executed on the TRUE twin (noise-free tool positions) and also measured with
-tracker noise.
+Closed loop: targets are tool positions in the tracker frame; a command ``q`` is iterated
+``q <- q + J(q)^+ (p* - robot.position(q) - e(q))`` (``J`` the position Jacobian of the calibrated model, ``e`` the
+learned error) until the predicted landing is within 1e-4 mm: :meth:`robocal.calibrate.ResidualModel.compensate`,
+and for geometry alone :func:`robocal.calibrate.compensate.fixed_point_commands` with ``e = 0``; their backtracking
+keeps targets near the elbow singularity (stretched arm) from wandering off. Targets whose predicted landing does
+not converge (the model robot cannot reach them) are counted and reported apart; the landing RMSE is given over the
+converged targets and over all. Commands are then executed on the TRUE twin (noise-free tool positions) and also
+measured with tracker noise.
 
-"Before" (the ``nominal`` row) is the nominal robot with only the tracker
-frame (base) fitted on the training data,
-:meth:`robocal.calibrate.GeometricCalibrator.predict_nominal`, the same
-definition as ``robocal calibrate`` and the other experiments.
+"Before" (the ``nominal`` row) is the nominal robot with only the tracker frame (base) fitted on the training data,
+:meth:`robocal.calibrate.GeometricCalibrator.predict_nominal`, the same definition as ``robocal calibrate`` and the
+other experiments.
 
-Statistics are :func:`robocal.report.landing_stats` of the 3-D errors.
-:func:`run` writes ``results.json``, ``tables.md`` and PNG figures;
-:func:`run_twin_compensation` returns the core numbers as a dict and writes nothing.
+Statistics are :func:`robocal.report.landing_stats` of the 3-D errors. :func:`run` writes ``results.json``,
+``tables.md`` and PNG figures; :func:`run_twin_compensation` returns the core numbers as a dict and writes nothing.
 
 Units: mm, radians, kg, N m.
 """
@@ -112,8 +97,8 @@ class TwinExperimentConfig(ExperimentConfig):
     n_test : int
         Held-out poses: scoring, and the closed-loop targets.
     models : dict
-        Name -> :class:`robocal.calibrate.ResidualModel` keyword arguments (keys among
-        :data:`MODEL_KEYS`); default one GP per component in the joint-1 frame.
+        Name -> :class:`robocal.calibrate.ResidualModel` keyword arguments (keys among :data:`MODEL_KEYS`); default
+        one GP per component in the joint-1 frame.
     compliance : float
         Joint compliance of the twin, rad / (N m).
     payload_kg : float
@@ -121,8 +106,8 @@ class TwinExperimentConfig(ExperimentConfig):
     noise_mm : float
         Tracker noise standard deviation per coordinate, mm (> 0: results are ratios to it).
     com_fraction : tuple of float
-        Where each link's point mass sits between its joint frame origins in the twin (0.5: the middle,
-        where the physical model puts it).
+        Where each link's point mass sits between its joint frame origins in the twin (0.5: the middle, where the
+        physical model puts it).
     payload_com_mm : tuple of float
         Payload centre of mass relative to the tool point (flange frame), mm; the physical model is told it.
     backlash_rad : float
@@ -189,13 +174,11 @@ def run_twin_compensation(config: TwinExperimentConfig | None = None) -> dict:
     Returns
     -------
     dict
-        JSON-able: ``scenario``, ``noise_rmse_mm`` (held-out noise, 3-D RMSE),
-        ``held_out`` (RMSE of measured minus model, mm, for nominal, geometric and each
-        learned model, with ratios to the noise), ``closed_loop`` (landing RMSE of
-        true and of measured positions against the targets, mm, open loop / geometric /
-        each learned model, with ratios; over the targets whose corrected command
-        converged, ``n_converged`` of ``n_targets``, and ``all_true_rmse_mm`` over
-        all), timings.
+        JSON-able: ``scenario``, ``noise_rmse_mm`` (held-out noise, 3-D RMSE), ``held_out`` (RMSE of measured minus
+        model, mm, for nominal, geometric and each learned model, with ratios to the noise), ``closed_loop``
+        (landing RMSE of true and of measured positions against the targets, mm, open loop / geometric / each
+        learned model, with ratios; over the targets whose corrected command converged, ``n_converged`` of
+        ``n_targets``, and ``all_true_rmse_mm`` over all), timings.
     """
     cfg = TwinExperimentConfig.resolve(config)
     with threadpool_limits(limits=1), torch_threads(1):  # small dense algebra: one thread is fastest on shared cores
@@ -237,7 +220,8 @@ class _Scores:
         noise_rmse = landing_stats(n_l[ok], allow_empty=True)["rmse"]
         all_rmse = landing_stats(e_true)["rmse"]
         self.loop[name] = out = {
-            "true_std_mm": st["std"], "true_mean_mm": st["mean"], "n_targets": int(len(qc)), "n_converged": int(ok.sum()),
+            "true_std_mm": st["std"], "true_mean_mm": st["mean"], "n_targets": int(len(qc)),
+            "n_converged": int(ok.sum()),
             "true_rmse_mm": st["rmse"], "true_ratio_to_noise": st["rmse"] / noise, "measured_rmse_mm": meas_rmse,
             "measured_ratio_to_noise": meas_rmse / noise_rmse, "measurement_noise_rmse_mm": noise_rmse,
             "true_max_mm": st["max"], "all_true_rmse_mm": all_rmse, "all_true_ratio_to_noise": all_rmse / noise,
@@ -264,7 +248,8 @@ class _Scores:
             qc, ic = m.compensate(cal.robot_, self.targets, q0=self.q_start, tol=_TOL, return_info=True)
         c = self.landing(name, qc, s, ic["converged"])
         c.update(n_iter=ic["n_iter"], time_s=time.perf_counter() - t1)
-        self.log(f"closed loop, {name}: landing RMSE {c['true_rmse_mm']:.3f} mm, {c['n_converged']}/{len(qc)} converged")
+        self.log(f"closed loop, {name}: landing RMSE {c['true_rmse_mm']:.3f} mm, {c['n_converged']}/{len(qc)} "
+                 "converged")
 
 
 def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
@@ -345,7 +330,8 @@ def _physics_stages(robot, twin, cfg, q, y, sc, log) -> dict:
     sc.model("geometric_compliance_backlash", calb, seed + 40)
     log(f"geometric + compliance + backlash: held-out RMSE {sc.held['geometric_compliance_backlash']['rmse_mm']:.3f} "
         f"mm, landing RMSE {sc.loop['geometric_compliance_backlash']['true_rmse_mm']:.3f} mm")
-    return {"physics_time_s": phys_time, "physics_identified": len(calp.identified_), "physics_fixed": list(calp.fixed_),
+    return {"physics_time_s": phys_time, "physics_identified": len(calp.identified_),
+            "physics_fixed": list(calp.fixed_),
             "compliance_identified_urad_per_nm": calp.physical_,
             "compliance_true_urad_per_nm": (twin.compliance * 1e6).tolist(),
             "backlash_identified_urad": {k: v for k, v in calb.physical_.items() if k.startswith("backlash_")},
@@ -373,29 +359,12 @@ def _stage_desc(name: str, models: dict) -> str:
 
 
 def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, reporter=None) -> dict:
-    """Run the twin experiment; write ``results.json``, ``tables.md`` and PNG figures in ``out_dir``.
+    """The twin experiment (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
-    Geometric calibration, then the learned residual models (default: one GP
-    per axis in the joint-1 frame), scored on held-out poses and in the
-    closed loop (corrected commands executed on the true twin), against the
-    tracker noise.
-
-    Parameters
-    ----------
-    config : TwinExperimentConfig, optional
-        Default ``Config()``, the published full size; ``Config.quick(seed)`` for smoke runs.
-    out_dir : str or Path
-        Output folder (created).
-    reporter : Reporter or callable, optional
-        Receives one progress line per stage (:func:`robocal.experiments.base.as_reporter`).
-
-    Returns
-    -------
-    dict
-        The content of ``results.json``: :func:`run_twin_compensation`'s
-        numbers plus ``stats`` (held-out and closed-loop :func:`robocal.report.landing_stats`
-        per stage, mm; held-out ones with the reduction from ``nominal``), ``summary``,
-        ``config``, ``quick``, the seed, the package version and ``time_s``.
+    Geometric calibration, then the learned residual models, scored on held-out poses and in the closed loop against
+    the tracker noise: :func:`run_twin_compensation`'s numbers plus ``stats`` (held-out and closed-loop
+    :func:`robocal.report.landing_stats` per stage, mm; held-out ones with the reduction from ``nominal``),
+    ``summary``, ``figures`` and the experiment's header.
     """
     t0 = time.perf_counter()
     cfg, rep, out = start(TwinExperimentConfig, config, out_dir, reporter)
@@ -452,19 +421,14 @@ def _summary(res: dict, models: dict) -> dict:
 def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
     from ..report.figures import plot_histograms
 
-    noise = R["noise_rmse_mm"]
-    held_rows = []
-    for name, h in R["held_out"].items():
-        held_rows.append({"stage": name, "what": _stage_desc(name, models), "rmse": h["rmse"], "std": h["std"],
-                          "max": h["max"], "mean": h["mean"], "rmse / noise": h["ratio_to_noise"],
-                          "noise-free rmse": h.get("noise_free_rmse_mm")})
-    loop_rows = []
-    for name, c in R["closed_loop"].items():
-        st = R["stats"]["closed_loop"][name]
-        loop_rows.append({"commands": name, "what": _stage_desc(name, models), "converged": f"{c['n_converged']}/"
-                          f"{c['n_targets']}", "rmse": st["rmse"], "std": st["std"], "max": st["max"],
-                          "mean": st["mean"], "rmse / noise": c["true_ratio_to_noise"],
-                          "measured rmse": c["measured_rmse_mm"], "rmse, all targets": c["all_true_rmse_mm"]})
+    noise, stat = R["noise_rmse_mm"], ("rmse", "std", "max", "mean")
+    held_rows = [{"stage": name, "what": _stage_desc(name, models), **{k: h[k] for k in stat},
+                  "rmse / noise": h["ratio_to_noise"], "noise-free rmse": h.get("noise_free_rmse_mm")}
+                 for name, h in R["held_out"].items()]
+    loop_rows = [{"commands": name, "what": _stage_desc(name, models), "converged": f"{c['n_converged']}/"
+                  f"{c['n_targets']}", **{k: R["stats"]["closed_loop"][name][k] for k in stat},
+                  "rmse / noise": c["true_ratio_to_noise"], "measured rmse": c["measured_rmse_mm"],
+                  "rmse, all targets": c["all_true_rmse_mm"]} for name, c in R["closed_loop"].items()]
     sc = R["scenario"]
     floor = [{"quantity": "tracker noise, 3-D RMSE of the held-out measurements", "mm": noise},
              {"quantity": f"expected: {sc['noise_mm']:g} mm per coordinate x sqrt(3)",
@@ -475,13 +439,10 @@ def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
     if "backlash_part_rmse_mm" in R:
         floor.append({"quantity": f"backlash ({sc['backlash_rad']:g} rad per joint), RMS over held-out poses",
                       "mm": R["backlash_part_rmse_mm"]})
-    comp_rows = []
-    if "compliance_identified_urad_per_nm" in R:
-        ident = R["compliance_identified_urad_per_nm"]
-        for i, tv in enumerate(R["compliance_true_urad_per_nm"]):
-            nm = f"compliance_j{i + 1}"
-            comp_rows.append({"joint": i + 1, "twin (urad/(N m))": tv,
-                              "identified": ident.get(nm) if nm not in R["physics_fixed"] else "fixed (no effect on the data)"})
+    comp_rows = [{"joint": i + 1, "twin (urad/(N m))": tv,
+                  "identified": R["compliance_identified_urad_per_nm"].get(f"compliance_j{i + 1}")
+                  if f"compliance_j{i + 1}" not in R["physics_fixed"] else "fixed (no effect on the data)"}
+                 for i, tv in enumerate(R.get("compliance_true_urad_per_nm", ()))]
     md = [
         "# twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
         "",
@@ -514,15 +475,12 @@ def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
                "values absorb the difference in torque and are not expected to equal the twin's.", "",
                markdown_table(comp_rows), ""]
     write_text_atomic(out / "tables.md", "\n".join(md))
-    files = []
     held = {k: np.linalg.norm(v, axis=1) for k, v in errs["held_out"].items()}
-    nl = f"noise {noise:.3f} mm"
-    plot_histograms(held, out / "held_out_errors.png", vline=noise, logx=True, vline_label=nl,
-                    title=f"held-out |measured - predicted| per stage ({len(next(iter(held.values())))} poses)",
-                    xlabel="|error| (mm, log scale)")
-    files.append("held_out_errors.png")
     loop = {k: np.linalg.norm(v, axis=1) for k, v in errs["closed_loop"].items() if len(v)}
-    plot_histograms(loop, out / "closed_loop_landing_errors.png", vline=noise, logx=True, vline_label=nl,
-                    title="closed loop: |true landing - target| (converged targets)", xlabel="|error| (mm, log scale)")
-    files.append("closed_loop_landing_errors.png")
-    return files
+    figures = {"held_out_errors.png": (held, f"held-out |measured - predicted| per stage "
+                                             f"({len(next(iter(held.values())))} poses)"),
+               "closed_loop_landing_errors.png": (loop, "closed loop: |true landing - target| (converged targets)")}
+    for name, (groups, title) in figures.items():
+        plot_histograms(groups, out / name, vline=noise, logx=True, vline_label=f"noise {noise:.3f} mm", title=title,
+                        xlabel="|error| (mm, log scale)")
+    return list(figures)
