@@ -38,9 +38,9 @@ def test_compliance_fit_reads_the_catalog_robots_inertials_without_link_masses()
     for j in (2, 3):  # 1e-5 rad / (N m) = 10 urad / (N m) on the loaded shoulder and elbow
         assert cal.physical_[f"compliance_j{j}"] == pytest.approx(10.0, rel=0.1), cal.physical_
     np.testing.assert_array_equal(cal.robot_.inertials, irb.inertials)
-    with pytest.raises(DataError, match="link masses"):  # without them on the robot, they are asked for
+    with pytest.raises(DataError, match="link masses"):  # without them on the robot, the mass model asks for them
         GeometricCalibrator(irb.replace(inertials=None), measurement="position", compliance=True,
-                            payload_kg=3.0).fit(q, y)
+                            compliance_model="masses", payload_kg=3.0).fit(q, y)
 
 
 def test_ur10_catalog_inertials_serve_a_compliance_fit():

@@ -224,9 +224,9 @@ def test_bad_payload_and_temperature_values_name_the_rows(irb):
     cal = GeometricCalibrator(irb, **kw).fit(q, y)  # no physics: a payload is refused, not ignored
     with pytest.raises(DataError, match="compliance"):
         cal.predict(q, payload_kg=3.0)
-    with pytest.raises(DataError, match="link masses"):  # a robot file without inertials
+    with pytest.raises(DataError, match="link masses"):  # a robot file without inertials, the mass model asked for
         GeometricCalibrator(irb.replace(inertials=None), measurement="base_position", compliance=True,
-                            payload_kg=1.0).fit(q, y)
+                            compliance_model="masses", payload_kg=1.0).fit(q, y)
 
 
 def test_chain_parameterization_reads_the_masses_in_the_robots_own_frames(irb):

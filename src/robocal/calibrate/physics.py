@@ -34,6 +34,19 @@ them jointly with the geometry in the same least-squares problem and the
 same identifiability test. Per-sample conditions (payload mass and centre of
 mass, temperature) are bound with :meth:`PhysicsRobot.at`.
 
+Without a mass table (``PhysicsRobot(..., lumped=True)``; what
+``GeometricCalibrator(compliance=True)`` builds when no link masses are known):
+the torque on joint ``i`` is linear in every loading link's mass and mass
+moment, so ``c_i tau_i`` is linear in the products ``c_i m_k`` and
+``c_i m_k r_k``; those products are identified as coefficients of known
+functions of ``q`` (:func:`lumped_torque_basis`, reduced to a structurally
+independent set by :func:`lumped_terms`), and the payload, whose mass is known
+per sample, keeps ``c_i`` itself (identified where the payload varies; from one
+payload ``c_i`` is merged with the lumped terms, and another payload is not
+predicted: a payload is then just a heavier last link). See
+:class:`PhysicsRobot` for the parameters and their units (lumped: urad / m and
+urad).
+
 Units: mm, rad, kg, N m, degrees Celsius (or kelvin: only differences to
 ``reference_temperature`` matter); compliance in urad / (N m) (prismatic: um / N),
 thermal coefficient in ppm / K.
@@ -47,7 +60,8 @@ from ..errors import DataError, ModelFileError, ShapeError
 from ..kinematics.robot_io import robot_from_dict as _robot_from_dict, robot_to_dict as _robot_to_dict
 
 __all__ = ["GRAVITY", "PhysicsRobot", "gravity_torque_basis", "gravity_torques", "check_inertials",
-           "check_payload", "check_temperature", "segment_inertials"]
+           "check_payload", "check_temperature", "segment_inertials", "LUMPED_COMPONENTS", "lumped_torque_basis",
+           "lumped_terms", "lumped_coefficients"]
 
 #: standard gravity, m / s^2
 GRAVITY = 9.80665
@@ -271,6 +285,152 @@ def gravity_torques(robot, q, inertials, payload_kg=0.0, payload_com=None, gravi
     return A @ ine[:, 0] + P * check_payload(payload_kg, q.shape[0])[:, None]
 
 
+# ---------------------------------------------------------------------------------------- lumped compliance
+#: the four basis components of each link in the lumped model: its mass at the link frame origin, and its
+#: mass moment along the link frame's x, y and z axes
+LUMPED_COMPONENTS = ("m", "mx", "my", "mz")
+
+
+def lumped_torque_basis(robot, q, terms, gravity=None) -> np.ndarray:
+    """Basis functions of the lumped gravity deflection, one column per term, (M, T).
+
+    A link's point mass ``m`` at ``r`` (its link frame, m) loads joint ``j`` with
+    ``tau_j = m g . (w_j x (t_k - o_j)) + g . (w_j x R_k mu)``, ``mu = m r``: linear in
+    ``(m, mu_x, mu_y, mu_z)``. Divided by ``|g|``, the four functions of ``q`` are::
+
+        "m":  ghat . (w_j x (t_k - o_j))   (m; prismatic joint j: ghat . w_j, dimensionless)
+        "mx": ghat . (w_j x R_k e_x)       (dimensionless; 0 for a prismatic joint), "my", "mz" alike
+
+    with ``ghat`` the unit gravity direction, ``w_j, o_j`` joint j's axis and a point
+    on it, ``t_k, R_k`` the origin and axes of link k's frame (the frame moved by
+    joint k), all in the robot base frame of the nominal geometry.
+
+    Parameters
+    ----------
+    robot : SerialRobot or ChainRobot
+        Nominal robot (its base transform is ignored: gravity is given in the robot base frame).
+    q : ndarray, shape (M, n)
+        Joint values, rad / mm.
+    terms : array_like of int, shape (T, 3)
+        0-based ``(joint j, link k, component)`` rows, component an index into
+        :data:`LUMPED_COMPONENTS`; ``k >= j`` (a link loads the joints before it).
+    gravity : array_like, shape (3,), optional
+        Gravity in the robot base frame, m / s^2; default ``(0, 0, -9.80665)``.
+
+    Returns
+    -------
+    ndarray, shape (M, T)
+    """
+    q = np.ascontiguousarray(q, dtype=float)
+    terms = np.asarray(terms, np.intp).reshape(-1, 3)
+    g = np.array([0.0, 0.0, -GRAVITY]) if gravity is None else np.asarray(gravity, float).reshape(3)
+    gn = float(np.linalg.norm(g))
+    gh = g / gn if gn > 0 else g
+    w, o, R, t, _, _, rev = _link_geometry(robot, q)
+    F = np.zeros((q.shape[0], terms.shape[0]))
+    for c, (j, k, a) in enumerate(terms):
+        if k < j:
+            continue  # link k is not moved by joint j: no load
+        if a == 0:
+            v = np.cross(w[j], (t[k] - o[j]) * 1e-3, axis=0) if rev[j] else w[j]
+        elif rev[j]:
+            v = np.cross(w[j], R[k][:, a - 1], axis=0)
+        else:
+            continue  # a force along a prismatic axis does not depend on where the mass sits
+        F[:, c] = gh @ v
+    return F
+
+
+def _sample_range(robot, M: int, seed: int = 0) -> np.ndarray:
+    """M joint values spread over the robot's limits (+-pi, 0..1000 mm where it has none), (M, n)."""
+    n = robot.n_joints
+    rev = np.asarray(robot.revolute, bool)
+    lim = getattr(robot, "limits", None)
+    lo = np.where(rev, -np.pi, 0.0)
+    hi = np.where(rev, np.pi, 1000.0)
+    if lim is not None:
+        L = np.asarray(lim, float).reshape(n, 2)
+        ok = np.isfinite(L).all(axis=1) & (L[:, 1] > L[:, 0])
+        lo, hi = np.where(ok, L[:, 0], lo), np.where(ok, L[:, 1], hi)
+    return lo + (hi - lo) * np.random.default_rng(seed).random((M, n))
+
+
+def lumped_terms(robot, joints, gravity=None, *, rel_tol: float = 1e-8, n_samples: int = 400) -> np.ndarray:
+    """The structurally independent lumped terms of the compliant ``joints``: (T, 3) rows (joint, link, component).
+
+    For each joint ``j`` the candidates are the four components of every link
+    ``k >= j`` (:func:`lumped_torque_basis`), in link order, ``m, mx, my, mz``;
+    a candidate that is (numerically) a linear combination of the kept ones over
+    the whole joint range is left out (a moment along a parallel joint axis, a
+    vertical first axis's every term, a link rigidly attached to the previous
+    one's frame). Which are left out follows that order; the functions kept span
+    the same space. What the data at hand cannot see is the calibrator's
+    identifiability test's to fix.
+
+    Parameters
+    ----------
+    robot : SerialRobot or ChainRobot
+        Nominal robot.
+    joints : sequence of int
+        0-based compliant joints.
+    gravity : array_like, shape (3,), optional
+    rel_tol : float
+        Relative tolerance of the rank test on the unit-norm functions.
+    n_samples : int
+        Joint configurations (deterministic, spread over the limits) on which the functions are compared.
+    """
+    n = robot.n_joints
+    q = _sample_range(robot, n_samples)
+    keep = []
+    for j in sorted({int(i) for i in joints}):
+        cand = np.array([(j, k, a) for k in range(j, n) for a in range(len(LUMPED_COMPONENTS))], np.intp)
+        F = lumped_torque_basis(robot, q, cand, gravity)
+        norms = np.linalg.norm(F, axis=0)
+        scale = max(float(norms.max()), 1e-300)
+        basis = np.zeros((q.shape[0], 0))
+        for c in range(cand.shape[0]):
+            if norms[c] <= 1e-12 * scale:
+                continue
+            v = F[:, c] / norms[c]
+            r = v - basis @ (basis.T @ v)
+            r = r - basis @ (basis.T @ r)
+            rn = float(np.linalg.norm(r))
+            if rn > rel_tol:
+                basis = np.column_stack([basis, r / rn])
+                keep.append(cand[c])
+    return np.asarray(keep, np.intp).reshape(-1, 3)
+
+
+def lumped_coefficients(inertials, terms, compliance_urad, gravity=None) -> np.ndarray:
+    """The lumped coefficients a known model has: ``c_j |g| m_k`` (urad / m) and ``c_j |g| m_k r_ka`` (urad).
+
+    For a full term set (every component of every loading link) the lumped
+    deflection equals ``c_j tau_j`` of the links; a reduced set
+    (:func:`lumped_terms`) spans the same functions with other coefficients.
+
+    Parameters
+    ----------
+    inertials : array_like, shape (n, 4)
+        Mass (kg) and centre of mass (mm, link frame) per link.
+    terms : array_like of int, shape (T, 3)
+    compliance_urad : array_like, shape (n,)
+        Compliance per joint, urad / (N m) (prismatic: the model's per-N unit).
+    gravity : array_like, shape (3,), optional
+
+    Returns
+    -------
+    ndarray, shape (T,)
+    """
+    ine = np.asarray(inertials, float)
+    g = GRAVITY if gravity is None else float(np.linalg.norm(np.asarray(gravity, float)))
+    c = np.asarray(compliance_urad, float).reshape(-1)
+    out = []
+    for j, k, a in np.asarray(terms, np.intp).reshape(-1, 3):
+        mom = ine[k, 0] if a == 0 else ine[k, 0] * ine[k, a] * 1e-3
+        out.append(c[j] * g * mom)
+    return np.asarray(out, float)
+
+
 # ---------------------------------------------------------------------------------------- the robot wrapper
 class _PhysicsPass:
     """One forward pass of a :class:`PhysicsRobot`: the base robot's pass at ``q_eff``, plus physics columns.
@@ -344,6 +504,8 @@ class _PhysicsPass:
                 elif kind == "backlash":
                     i = rb._backlash[k]
                     out[j] = Jq[i] * (0.5 * _C_SCALE * rb._settle(self._tau)[:, i])[None]
+                elif kind == "lumped":  # d q_eff_i / d b = 1e-6 f_b(q), i the term's joint
+                    out[j] = Jq[rb.lumped_terms[k, 0]] * (_C_SCALE * rb._F[:, k])[None]
                 elif kind == "mass":  # d q_eff_i / d m_k = (d q_eff_i / d tau_i) A[:, i, k]
                     coef = self._robot._A[:, :, k] * rb._dq_dtau(self._tau, th)  # (M, n)
                     out[j] = np.einsum("irm,mi->rm", Jq, coef)
@@ -365,9 +527,38 @@ class PhysicsRobot:
 
     The parameter vector is the base robot's (``robot.param_names()``) followed
     by ``compliance_<joint>`` (urad / (N m); um / N for a prismatic joint),
-    with ``refine_masses`` ``mass_<link>`` (kg), and with ``thermal``
-    ``thermal_ppm_per_k``. Position and frames include the deflection; the
-    per-sample conditions are bound with :meth:`at`.
+    ``backlash_<joint>`` (urad), with ``lumped`` the lumped coefficients
+    ``lumped_<joint>_l<link>_<m|mx|my|mz>``, with ``refine_masses``
+    ``mass_<link>`` (kg), and with ``thermal`` ``thermal_ppm_per_k``. Position
+    and frames include the deflection; the per-sample conditions are bound
+    with :meth:`at`.
+
+    **Lumped model** (``lumped``; no mass table). The gravity torque on joint
+    ``j`` is linear in each loading link's mass ``m_k`` and mass moment
+    ``mu_k = m_k r_k`` (link frame), so the deflection ``c_j tau_j`` is linear in
+    the products ``c_j m_k`` and ``c_j mu_k``::
+
+        dq_j = 1e-6 [ k_j P_j(q) m_p  +  sum_k ( b_jk,m f_jk,m(q) + sum_a b_jk,a f_jk,a(q) ) ]
+
+    with ``P_j`` the payload's torque per kg (its mass ``m_p`` known per
+    sample), ``k_j`` the compliance ``compliance_<joint>`` (urad / (N m)), and
+    the basis functions of :func:`lumped_torque_basis`. The coefficients and
+    their units: ``lumped_<joint>_l<k>_m = k_j |g| m_k`` in urad / m (the
+    deflection, urad, per metre of horizontal lever of link k's frame origin
+    from joint j's axis; prismatic joint: nm), ``lumped_<joint>_l<k>_mx`` (``my``,
+    ``mz``) ``= k_j |g| m_k r_k,x`` with ``r`` in m, in urad (the deflection
+    link k's centre-of-mass offset along its frame's x axis makes at its
+    worst). The payload term identifies ``k_j`` itself where the payload
+    varies (two payloads or more in the data). From one payload it cannot:
+    a payload rigidly held by the last link acts like a heavier last link,
+    so ``k_j`` m_p P_j lies in the span of the lumped terms. The lumped terms
+    come first in the parameter vector, so the identifiability test then
+    fixes ``k_j`` (at 0) and names the terms it is merged with: the model
+    reproduces that payload and predicts no change for another one (give a
+    second payload, or the link masses, to predict one). ``lumped=True``
+    keeps the terms that are structurally independent over the joint range
+    (:func:`lumped_terms`); the calibrator's identifiability test fixes what
+    the data do not see.
 
     Parameters
     ----------
@@ -395,20 +586,40 @@ class PhysicsRobot:
     params : array_like, optional
         Physical parameter values (default compliance 0, masses from
         ``inertials``, thermal 0).
+    lumped : bool or array_like of int (T, 3)
+        The lumped model (no mass table): True for the structurally independent
+        terms of the compliant joints (:func:`lumped_terms`), or the 0-based
+        ``(joint, link, component)`` rows to use (component an index into
+        :data:`LUMPED_COMPONENTS`). ``inertials`` may then be None (they are kept
+        as given and do not enter the deflection); no backlash, no
+        ``refine_masses``.
     """
 
-    def __init__(self, robot, inertials, *, compliance=(), thermal=False, refine_masses=False, payload_kg=None,
+    def __init__(self, robot, inertials=None, *, compliance=(), thermal=False, refine_masses=False, payload_kg=None,
                  payload_com=None, reference_temperature=20.0, gravity=None, params=None, backlash=(),
-                 backlash_torque=None, _nominal=None, _conditions=None):
+                 backlash_torque=None, lumped=False, _nominal=None, _conditions=None):
         self.robot = robot
         n = robot.n_joints
-        self.inertials = check_inertials(inertials, n)
+        self.lumped = not (lumped is None or lumped is False)
+        if inertials is None and not self.lumped:
+            if len(compliance) or len(backlash) or refine_masses:
+                raise DataError("compliance and backlash with a mass table need the link inertials ((n,) kg or "
+                                "(n, 4) kg + centre of mass in mm); without them use lumped=True.")
+        self.inertials = np.zeros((n, 4)) if inertials is None else check_inertials(inertials, n)
         self._compliant = np.asarray(sorted({int(i) for i in compliance}), np.intp)
         if self._compliant.size and (self._compliant.min() < 0 or self._compliant.max() >= n):
             raise DataError(f"compliance joints must be in 1..{n}, got {(self._compliant + 1).tolist()}.")
         self._backlash = np.asarray(sorted({int(i) for i in backlash}), np.intp)
         if self._backlash.size and (self._backlash.min() < 0 or self._backlash.max() >= n):
             raise DataError(f"backlash joints must be in 1..{n}, got {(self._backlash + 1).tolist()}.")
+        chain = getattr(robot, "chain", None)
+        mimic = chain is not None and chain.n_frames != n
+        if (self._compliant.size or self._backlash.size or refine_masses) and (
+                mimic or getattr(robot, "coupling", None) is not None):
+            raise DataError(f"{getattr(robot, 'name', 'the robot')}: joint compliance, backlash and mass refinement "
+                            f"are not modelled for a robot with {'mimic joints' if mimic else 'joint coupling'} (the "
+                            "gravity torques act on the kinematic joints, the commands are controller joints); "
+                            "calibrate without compliance / backlash (thermal growth works).")
         bt = np.ones(n) if backlash_torque is None else np.asarray(backlash_torque, float).reshape(-1)
         if bt.shape != (n,) or not np.all(np.isfinite(bt)) or np.any(bt <= 0):
             raise DataError(f"backlash_torque must be {n} positive torques (N m), one per joint, got {bt.tolist()}.")
@@ -424,6 +635,19 @@ class PhysicsRobot:
             raise DataError(f"reference_temperature must be finite, got {reference_temperature}.")
         self.gravity = np.array([0.0, 0.0, -GRAVITY]) if gravity is None else np.asarray(gravity, float).reshape(3)
         self._nominal = robot if _nominal is None else _nominal  # torques are evaluated on this geometry
+        self.lumped_terms = np.zeros((0, 3), np.intp)
+        if self.lumped:
+            if self._backlash.size:
+                raise DataError("backlash settles to the side the gravity torque pushes, and a lumped compliance "
+                                "model does not know the torques' signs: give the link masses (link_masses=..., "
+                                "or 'mass'/'com' in the robot file) for backlash, or drop it.")
+            if self._refine:
+                raise DataError("refine_masses refines a mass table; the lumped model identifies compliance x mass "
+                                "products directly: drop refine_masses (or give masses without lumped).")
+            self.lumped_terms = (lumped_terms(self._nominal, self._compliant, self.gravity) if lumped is True
+                                 else self._check_terms(lumped, n))
+        self._lumped_S = np.zeros((self.lumped_terms.shape[0], n))  # term -> its joint (one-hot)
+        self._lumped_S[np.arange(self.lumped_terms.shape[0]), self.lumped_terms[:, 0]] = 1.0
         self._D0 = int(robot.n_params)
         names = self._phys_names()
         self._n_phys = len(names)
@@ -434,6 +658,29 @@ class PhysicsRobot:
         self._conditions = _conditions or {}
         self._cache = None
 
+    def _check_terms(self, terms, n: int) -> np.ndarray:
+        comp = set(self._compliant.tolist())
+        if isinstance(terms, np.ndarray) and terms.dtype.kind in "iu" and terms.ndim == 2 and terms.shape[1] == 3:
+            j, k, a = terms.T  # a copy's terms: integers already
+            if np.all((0 <= j) & (j <= k) & (k < n) & (0 <= a) & (a < len(LUMPED_COMPONENTS))) and \
+                    all(int(v) in comp for v in np.unique(j)):
+                return terms.astype(np.intp, copy=False)
+        t = np.asarray(terms, dtype=object).reshape(-1, 3) if np.size(terms) else np.zeros((0, 3), object)
+        rows = []
+        for j, k, a in t:
+            a = LUMPED_COMPONENTS.index(a) if isinstance(a, str) and a in LUMPED_COMPONENTS else a
+            try:
+                j, k, a = int(j), int(k), int(a)
+            except (TypeError, ValueError):
+                raise DataError(f"lumped terms are (joint, link, component) rows, component one of "
+                                f"{LUMPED_COMPONENTS}; got {(j, k, a)!r}.") from None
+            if not (0 <= j <= k < n and 0 <= a < len(LUMPED_COMPONENTS)) or j not in comp:
+                raise DataError(f"lumped term (joint {j + 1}, link {k + 1}, component {a}) is not valid: the joint "
+                                f"must be compliant ({(self._compliant + 1).tolist()}), the link at or beyond it "
+                                f"(1..{n}), the component an index into {LUMPED_COMPONENTS}.")
+            rows.append((j, k, a))
+        return np.asarray(rows, np.intp).reshape(-1, 3)
+
     # ---------------------------------------------------------------- description
     def _joint_labels(self) -> list[str]:
         jn = getattr(getattr(self.robot, "chain", None), "joint_names", None)
@@ -441,7 +688,10 @@ class PhysicsRobot:
 
     def _phys_names(self) -> list[str]:
         lab = self._joint_labels()
-        names = [f"compliance_{lab[i]}" for i in self._compliant]
+        # a lumped model lists its terms first: the identifiability test takes them before the payload's
+        # compliances, so that a compliance the data cannot separate from them (one payload) is the one fixed
+        names = [f"lumped_{lab[j]}_l{k + 1}_{LUMPED_COMPONENTS[a]}" for j, k, a in self.lumped_terms]
+        names += [f"compliance_{lab[i]}" for i in self._compliant]
         names += [f"backlash_{lab[i]}" for i in self._backlash]
         if self._refine:
             names += [f"mass_link{j + 1}" for j in range(self.robot.n_joints)]
@@ -450,23 +700,24 @@ class PhysicsRobot:
         return names
 
     def _slice(self, group: str) -> slice:
-        nc, nb = self._compliant.size, self._backlash.size
+        nc, nb, nl = self._compliant.size, self._backlash.size, self.lumped_terms.shape[0]
         nm = self.robot.n_joints if self._refine else 0
-        s = {"compliance": slice(0, nc), "backlash": slice(nc, nc + nb), "mass": slice(nc + nb, nc + nb + nm),
-             "thermal": slice(nc + nb + nm, nc + nb + nm + int(self._thermal))}
+        a = nc + nb + nl
+        s = {"lumped": slice(0, nl), "compliance": slice(nl, nl + nc), "backlash": slice(nl + nc, a),
+             "mass": slice(a, a + nm), "thermal": slice(a + nm, a + nm + int(self._thermal))}
         return s[group]
 
     def _phys_kind(self, col: int) -> tuple[str, int]:
         k = col - self._D0
-        for g in ("compliance", "backlash", "mass", "thermal"):
+        for g in ("lumped", "compliance", "backlash", "mass", "thermal"):
             s = self._slice(g)
             if s.start <= k < s.stop:
                 return g, k - s.start
         raise ShapeError(f"parameter column {col} is not a physical parameter.")
 
     def default_params(self) -> np.ndarray:
-        """Compliance 0, masses from the inertials, thermal coefficient 0."""
-        parts = [np.zeros(self._compliant.size + self._backlash.size)]
+        """Compliance, backlash and lumped coefficients 0, masses from the inertials, thermal coefficient 0."""
+        parts = [np.zeros(self._compliant.size + self._backlash.size + self.lumped_terms.shape[0])]
         if self._refine:
             parts.append(self.inertials[:, 0].copy())
         if self._thermal:
@@ -480,19 +731,33 @@ class PhysicsRobot:
 
     @property
     def physical(self) -> dict:
-        """Physical parameter name -> value (urad / (N m), kg, ppm / K)."""
+        """Physical parameter name -> value (urad / (N m), urad, kg, ppm / K; lumped: urad / m and urad)."""
         return dict(zip(self._phys_names(), self.params.tolist()))
+
+    @property
+    def physical_units(self) -> dict:
+        """Physical parameter name -> its unit (the layout's)."""
+        lay = self.layout
+        return dict(zip(lay.names[self._D0:], lay.units[self._D0:]))
+
+    @property
+    def model(self) -> str:
+        """``"lumped"`` (compliance x mass products, no mass table) or ``"masses"`` (a mass table)."""
+        return "lumped" if self.lumped else "masses"
 
     @property
     def has_compliance(self) -> bool:
         """Whether gravity torques enter the model (joint compliance or backlash): a payload is then needed."""
         return self._compliant.size > 0 or self._backlash.size > 0
 
-    def _joint_deflection(self, tau, phys) -> np.ndarray:
-        """``q_eff - q`` from the torques (M, n) and the physical parameters: compliance and backlash."""
+    def _joint_deflection(self, tau, phys, F=None) -> np.ndarray:
+        """``q_eff - q`` from the torques (M, n) and the physical parameters: compliance, lumped terms (their
+        basis ``F`` (M, T)) and backlash."""
         dq = np.zeros(tau.shape)
         c = self._compliant
         dq[:, c] = tau[:, c] * (phys[self._slice("compliance")] * _C_SCALE)[None]
+        if self.lumped_terms.shape[0]:
+            dq += (F * (_C_SCALE * phys[self._slice("lumped")])[None]) @ self._lumped_S
         b = self._backlash
         if b.size:  # the joint settles half its backlash to the side its gravity torque pushes it
             dq[:, b] += 0.5 * _C_SCALE * phys[self._slice("backlash")][None] * self._settle(tau)[:, b]
@@ -514,7 +779,7 @@ class PhysicsRobot:
 
     @property
     def masses(self) -> np.ndarray:
-        """Link masses in use, kg (refined ones when identified)."""
+        """Link masses in use, kg (refined ones when identified; a lumped model: as given, unused)."""
         return self.params[self._slice("mass")].copy() if self._refine else self.inertials[:, 0].copy()
 
     @property
@@ -545,6 +810,10 @@ class PhysicsRobot:
                 ent.append((nm, "compliance", "urad/Nm" if rev[i] else "um/N", 100.0))
             elif nm.startswith("backlash_"):
                 ent.append((nm, "backlash", "urad", 1000.0))
+            elif nm.startswith("lumped_"):  # group "compliance": a compliance x mass product
+                j, _, a = self.lumped_terms[len(ent)]  # the lumped terms come first
+                unit = ("urad/m" if a == 0 else "urad") if rev[j] else "nm"
+                ent.append((nm, "compliance", unit, 1.0e4))
             elif nm.startswith("mass_"):
                 ent.append((nm, "mass", "kg", 0.0))
             else:
@@ -563,7 +832,7 @@ class PhysicsRobot:
     def _copy(self, robot=None, params=None, conditions=None, backlash_torque=None) -> "PhysicsRobot":
         return PhysicsRobot(self.robot if robot is None else robot, self.inertials,
                             compliance=self._compliant, thermal=self._thermal, refine_masses=self._refine,
-                            backlash=self._backlash,
+                            backlash=self._backlash, lumped=self.lumped_terms if self.lumped else False,
                             backlash_torque=self.backlash_torque if backlash_torque is None else backlash_torque,
                             payload_kg=self.payload_kg, payload_com=self.payload_com,
                             reference_temperature=self.reference_temperature, gravity=self.gravity,
@@ -647,22 +916,27 @@ class PhysicsRobot:
         return mp, pc, dT
 
     def _basis(self, q):
-        """Gravity basis of q (cached on the joint values and the payload centre)."""
+        """Gravity basis of q (cached on the joint values and the payload centre; with the lumped basis)."""
         mp, pc, dT = self._conditions_for(q.shape[0])
         key = (q.shape, q.tobytes(), pc.tobytes())
         if self._cache is None or self._cache[0] != key:
             A, P = gravity_torque_basis(self._nominal, q, self.inertials, pc, self.gravity)
-            self._cache = (key, A, P)
-        _, A, P = self._cache
+            F = lumped_torque_basis(self._nominal, q, self.lumped_terms, self.gravity) if self.lumped else None
+            self._cache = (key, A, P, F)
+        _, A, P, _ = self._cache
         return A, P, mp, dT
 
+    def _torques_from(self, A, P, mp) -> np.ndarray:
+        return P * mp[:, None] if self.lumped else A @ self.masses + P * mp[:, None]
+
     def torques(self, q) -> np.ndarray:
-        """Gravity torques under the bound conditions, (M, n), N m."""
+        """Gravity torques under the bound conditions, (M, n), N m (a lumped model: the payload's alone, the
+        links' being merged with the compliances)."""
         q = np.ascontiguousarray(q, dtype=float)
         if not self.has_compliance:
             return np.zeros(q.shape)
         A, P, mp, _ = self._basis(q)
-        return A @ self.masses + P * mp[:, None]
+        return self._torques_from(A, P, mp)
 
     def deflection(self, q, params=None) -> np.ndarray:
         """Joint deflection ``q_eff - q``, (M, n), rad / mm."""
@@ -673,7 +947,7 @@ class PhysicsRobot:
         rb._cache = self._cache
         tau = rb.torques(q)
         self._cache = rb._cache
-        return rb._joint_deflection(tau, rb.params)
+        return rb._joint_deflection(tau, rb.params, rb._cache[3] if rb.lumped else None)
 
     def _split(self, params):
         p = self.param_vector() if params is None else np.asarray(params, float).reshape(-1)
@@ -685,16 +959,17 @@ class PhysicsRobot:
         geo, phys = self._split(params)
         rb = self if params is None else self._copy(params=phys)
         rb._cache = self._cache
-        A = P = mp = dT = None
+        A = P = mp = dT = F = None
         tau = None
         if rb.has_compliance:
             A, P, mp, dT = rb._basis(q)
-            tau = A @ rb.masses + P * mp[:, None]
+            tau = rb._torques_from(A, P, mp)
+            F = rb._cache[3]
         elif rb._thermal:
             dT = rb._conditions_for(q.shape[0])[2]
         self._cache = rb._cache
-        dq = np.zeros(q.shape) if tau is None else rb._joint_deflection(tau, phys)
-        rb._A = A
+        dq = np.zeros(q.shape) if tau is None else rb._joint_deflection(tau, phys, F)
+        rb._A, rb._F = A, F
         inner = self.robot.chain_frames(q + dq, geo, on_limits=on_limits, check=check)
         rb._dh_pass = not hasattr(inner, "joint_jacobian_t")
         origin = None
@@ -746,6 +1021,8 @@ class PhysicsRobot:
                 "inertials": self.inertials.tolist(), "compliance_joints": (self._compliant + 1).tolist(),
                 "backlash_joints": (self._backlash + 1).tolist(), "backlash_torque_nm": self.backlash_torque.tolist(),
                 "thermal": self._thermal, "refine_masses": self._refine, "payload_kg": self.payload_kg,
+                "lumped_terms": ([[int(j) + 1, int(k) + 1, LUMPED_COMPONENTS[a]] for j, k, a in self.lumped_terms]
+                                 if self.lumped else None),
                 "payload_com_mm": self.payload_com.tolist(), "reference_temperature": self.reference_temperature,
                 "gravity": self.gravity.tolist(), "params": self.params.tolist(),
                 "param_names": self._phys_names()}
@@ -753,7 +1030,9 @@ class PhysicsRobot:
     @classmethod
     def from_dict(cls, d: dict) -> "PhysicsRobot":
         try:
-            r = cls(_robot_from_dict(d["robot"]), np.asarray(d["inertials"], float),
+            lt = d.get("lumped_terms")
+            lumped = False if lt is None else [(int(j) - 1, int(k) - 1, LUMPED_COMPONENTS.index(a)) for j, k, a in lt]
+            r = cls(_robot_from_dict(d["robot"]), np.asarray(d["inertials"], float), lumped=lumped,
                     compliance=[int(i) - 1 for i in d["compliance_joints"]], thermal=bool(d["thermal"]),
                     backlash=[int(i) - 1 for i in d.get("backlash_joints", [])],
                     backlash_torque=d.get("backlash_torque_nm"),
