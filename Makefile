@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/robocal demo --out results/demo
+	$(VENV)/bin/robocal demo --overwrite --out results/demo   # a rerun replaces the last demo
 
 # CI runs the reduced sizes (slow scenario tests run at their quick size).
 test: $(STAMP)

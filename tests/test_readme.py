@@ -18,11 +18,11 @@ import sys
 from contextlib import redirect_stdout
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 
 
 def _block(lang: str, after: str) -> str:
@@ -44,14 +44,26 @@ def tour_commands() -> list[str]:
     return cmds
 
 
-def _write_user_xlsx(folder: Path) -> None:
-    """my_wire.xlsx as the tour describes it: J1..J6 in degrees, 'wire' in mm, no run column."""
-    from robocal.data import load_robotcali
+def _as_clone_top(folder: Path) -> None:
+    """Let the scratch folder see the clone's shipped files as the tour does from the clone's top folder."""
+    (folder / "src").symlink_to(ROOT / "src", target_is_directory=True)
 
-    d = load_robotcali()
-    df = pd.DataFrame(np.round(np.rad2deg(d.q), 1), columns=[f"J{i + 1}" for i in range(6)])
-    df["wire"] = d.L
-    df.to_excel(folder / "my_wire.xlsx", index=False)
+
+_PATHLIKE = re.compile(r"(/|\.(csv|xlsx|parquet|urdf|yaml|yml|json|pt)$)")
+
+
+def _reads_and_writes(cmd: str) -> tuple[list[str], list[str]]:
+    """The paths a tour line reads (path-like arguments other than --out) and the --out it writes."""
+    argv = shlex.split(cmd)
+    reads, writes = [], []
+    for i, a in enumerate(argv[1:], start=1):
+        if a.startswith("-"):
+            continue
+        if argv[i - 1] == "--out":
+            writes.append(a)
+        elif _PATHLIKE.search(a):
+            reads.append(a)
+    return reads, writes
 
 
 def _run(cmd: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -82,8 +94,28 @@ def test_tour_has_the_workflow():
     assert {c.split()[2] for c in _REPRODUCE} == set(EXPERIMENTS)
 
 
+def test_readme_says_how_to_run_the_command_after_make_demo():
+    text = README.read_text()
+    assert ".venv/bin/robocal" in text and "source .venv/bin/activate" in text
+    assert text.index(".venv/bin/robocal") < text.index("## A short tour")
+
+
+def test_tour_reads_only_files_that_ship_or_an_earlier_line_writes():
+    """Every file a tour line reads is in the clone (git-tracked) or under the --out of a line before it."""
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split())
+    written: list[str] = []
+    for cmd in _CMDS:
+        reads, writes = _reads_and_writes(cmd)
+        for r in reads:
+            r0 = r.rstrip("/")
+            earlier = any(r0 == w or r0.startswith(w + "/") for w in written)
+            ships = r0 in tracked or (ROOT / r0).is_file() and not tracked
+            assert earlier or ships, f"README tour line reads {r!r}, which neither ships nor an earlier line writes: {cmd}"
+        written += [w.rstrip("/") for w in writes]
+
+
 def test_tour_chain(tmp_path):
-    _write_user_xlsx(tmp_path)
+    _as_clone_top(tmp_path)
     for cmd in _CHAIN:
         p = _run(cmd, tmp_path)
         _check(cmd, p)
@@ -92,6 +124,13 @@ def test_tour_chain(tmp_path):
               "model/compensator.pt", "predicted.csv", "corrected.csv", "cal_wire/results.json", "ur10.urdf",
               "ur10_calibrated.urdf", "cal_urdf/calibration.json", "cal_moved/calibration.json"]:
         assert (tmp_path / f).is_file(), f"the tour did not write {f}"
+    # the files per case, as the README lists them: DH model with a split / general chain / --split none
+    always = {"calibration.json", "parameters.csv", "residuals.csv", "point_errors.png", "results.json", "report.html"}
+    for folder, extra in (("cal", {"dh_calibrated.csv", "held_out.csv"}), ("cal_urdf", {"held_out.csv"}),
+                          ("cal_check", set()), ("cal_wire", {"dh_calibrated.csv", "held_out.csv"})):
+        names = {p.name for p in (tmp_path / folder).iterdir() if not p.name.startswith(".")}
+        assert names == always | extra, (folder, sorted(names))
+    assert "nominal kinematic chain" in (tmp_path / "ur10.urdf").read_text()  # robot-file writes the catalog model
     # the exported URDF, loaded back as the nominal robot, already explains the data: its "nominal" is calibrated
     import json
 

@@ -11,7 +11,10 @@ red line that says what to do, exit code 2, no traceback (``--debug`` or
 ``ROBOCAL_DEBUG=1`` shows it); Ctrl-C ends with exit code 130 and removes the
 output folders the command created while they are still empty. Warnings print
 once each, as one line; repeats (one per fold, say) are counted instead.
-Output folders are checked for writability before any work starts.
+Output folders are checked for writability before any work starts, and hold one run each: a folder with
+another run's files is refused (``--overwrite`` removes them first; files robocal did not write stay), and
+the files a run wrote are listed in the folder's ``.robocal-run.json`` (:mod:`robocal.report.outdir`), the
+only files its report reads.
 
 ``ROBOCAL_QUICK=1`` runs every ``reproduce`` at its reduced (``--quick``) size
 and caps ``compensate fit`` epochs: the README tour runs that way in the tests.
@@ -39,7 +42,7 @@ console = Console()
 err_console = Console(stderr=True)
 
 #: state of the running command: --debug, folders created by output checks, warnings seen
-_STATE: dict = {"debug": False, "created": [], "warnings": {}}
+_STATE: dict = {"debug": False, "created": [], "warnings": {}, "runs": []}
 
 
 def _env_flag(name: str) -> bool:
@@ -103,14 +106,26 @@ def _cleanup_created() -> None:
     _STATE["created"] = []
 
 
-def _guard(fn: Callable) -> Callable:
-    """Run a command with robocal's one error path and one-line, deduplicated warnings."""
+def _close_runs(ok: bool) -> None:
+    """Close the output folders' runs (robocal.report.outdir): manifest ``complete``, or ``incomplete`` (removed
+    when the run wrote nothing, so that a failed start leaves no folder behind)."""
+    runs, _STATE["runs"] = _STATE["runs"], []
+    for run in runs:
+        if not run.closed:
+            run.finish() if ok else run.abort()
+
+
+def _guard(fn: Callable, command: str | None = None) -> Callable:
+    """Run a command with robocal's one error path and one-line, deduplicated warnings; ``command`` (its name,
+    e.g. ``"compensate fit"``) and its options are what an output folder's manifest records."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         debug = _STATE["debug"] or _env_flag("ROBOCAL_DEBUG")
         _STATE["warnings"] = {}
         _STATE["created"] = []
+        _STATE["runs"] = []
+        _STATE["command"], _STATE["params"] = command or fn.__name__, dict(kwargs)
         old_show = warnings.showwarning
         try:
             with warnings.catch_warnings():
@@ -119,18 +134,25 @@ def _guard(fn: Callable) -> Callable:
                 warnings.filterwarnings("ignore", category=FutureWarning)
                 warnings.showwarning = _show_warning
                 try:
-                    return fn(*args, **kwargs)
+                    out = fn(*args, **kwargs)
                 finally:
                     warnings.showwarning = old_show
                     _warning_summary()
-        except typer.Exit:
+            _close_runs(True)
+            return out
+        except typer.Exit as exc:
+            _close_runs(not exc.exit_code)
+            if exc.exit_code:
+                _cleanup_created()
             raise
         except KeyboardInterrupt:
+            _close_runs(False)
             _cleanup_created()
             err_console.print("[bold red]interrupted[/] (Ctrl-C): nothing more was written; files written before "
                               "the interruption are complete (every file is written atomically).")
             raise typer.Exit(code=130) from None
         except (RobocalError, OSError, MemoryError) as exc:
+            _close_runs(False)
             _cleanup_created()
             if debug:
                 raise
@@ -146,19 +168,41 @@ def _guard(fn: Callable) -> Callable:
 
 
 class _App(typer.Typer):
-    """A typer app whose every command runs inside :func:`_guard`."""
+    """A typer app whose every command runs inside :func:`_guard`; ``prefix`` names its group
+    (``"compensate"``) in the command recorded with an output folder's run."""
+
+    prefix = ""
 
     def command(self, *args, **kwargs):
         register = super().command(*args, **kwargs)
-        return lambda fn: register(_guard(fn))
+        given = args[0] if args and isinstance(args[0], str) else kwargs.get("name")
+        return lambda fn: register(_guard(fn, f"{self.prefix} {given or fn.__name__.replace('_', '-')}".strip()))
 
 
-def _out_dir(path: Path, name: str = "--out") -> Path:
-    """Check an output folder before any work starts (created if missing; removed again on failure while empty)."""
-    from .report import check_writable_dir
+_OVERWRITE_HELP = ("Remove the files of an earlier run from the output folder first (only the files robocal wrote; "
+                   "others stay). Without it a folder holding another run's files is refused: a folder holds one run.")
+
+
+def _out_dir(path: Path, name: str = "--out", *, overwrite: bool = False, resume_keep=None, resume_match=()) -> Path:
+    """Check an output folder before any work starts (created if missing; removed again on failure while empty)
+    and make it the folder of this one run (robocal.report.prepare_output_dir: an earlier run's files refused,
+    or removed with --overwrite; the files this run writes are recorded in its manifest)."""
+    from .report import check_writable_dir, prepare_output_dir
 
     _STATE["created"].extend(check_writable_dir(path, name))
+    params = _STATE.get("params") or {}
+    inputs = [v for v in params.values() if isinstance(v, Path)]  # a data file inside the folder stays
+    run = prepare_output_dir(path, _STATE.get("command") or "robocal", overwrite, options=params, keep=inputs,
+                             resume_keep=resume_keep, resume_match=resume_match, name=name)
+    _STATE["runs"].append(run)
+    if run.removed:
+        what = "continuing the earlier run; removed its" if run.resumed else "--overwrite: removed the earlier run's"
+        err_console.print(f"[dim]{escape(str(path))}: {what} {len(run.removed)} file(s) "
+                          f"({escape(', '.join(run.removed[:6]))}{', ...' if len(run.removed) > 6 else ''})[/]",
+                          soft_wrap=True, highlight=False)
     return path
+
+
 
 
 def _out_file(path: Path, name: str = "--out") -> Path:
@@ -172,6 +216,7 @@ app = _App(add_completion=False, no_args_is_help=True, help="robocal: calibrate 
 reproduce_app = _App(no_args_is_help=True, help="Reproduce a seed paper's experiment end to end.")
 compensate_app = _App(no_args_is_help=True, help="Learned residual compensation: fit, predict, correct.")
 ik_app = _App(no_args_is_help=True, help="Learned inverse kinematics: measured positions (or poses) -> joint commands.")
+reproduce_app.prefix, compensate_app.prefix, ik_app.prefix = "reproduce", "compensate", "ik"
 app.add_typer(reproduce_app, name="reproduce")
 app.add_typer(compensate_app, name="compensate")
 app.add_typer(ik_app, name="ik")
@@ -206,6 +251,9 @@ def _report(folder: Path, skip: bool = False) -> dict:
     """Write ``folder/report.html`` (:func:`_write_report`); {"report": path}, or {} when skipped."""
     if skip:
         return {}
+    for run in _STATE["runs"]:  # the report reads only the files the manifest lists: record them first
+        if Path(run.folder).resolve() == Path(folder).resolve():
+            run.record()
     return {"report": _write_report(folder)}
 
 
@@ -306,6 +354,7 @@ def calibrate(
     tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain (default: the single leaf)."),
     method: str = typer.Option("lm", help="Optimizer name (see `robocal optimizers`)."),
     out: Path = typer.Option(Path("results/calibrate"), help="Output folder."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP + " Canonical names q1..qn, L, x, y, z, run."),
     angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
@@ -332,9 +381,11 @@ def calibrate(
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
     For the Delta robot (--robot delta) the file holds a1, a2, a3 (actuation angles) and x, y, z.
-    Otherwise it writes calibration.json, dh_calibrated.csv, parameters.csv, residuals.csv (input of
-    `robocal compensate fit`), held_out.csv (each fold's test points and residuals), point_errors.png and
-    results.json to --out.
+    Otherwise it writes calibration.json, dh_calibrated.csv (DH models only, not the general chain that URDF
+    robots and pose or marker data use), parameters.csv, residuals.csv (input of `robocal compensate fit`),
+    held_out.csv (each fold's test points and residuals; not with --split none), point_errors.png,
+    results.json and report.html to --out. The folder holds this one run: one holding another run's files
+    is refused unless --overwrite.
     """
     from .calibrate.runner import calibration_options, run_calibration
     from .robots import is_delta as catalog_is_delta
@@ -349,7 +400,7 @@ def calibrate(
         compliance=compliance, payload_col=payload_col, payload_kg=payload_kg, payload_com=payload_com,
         backlash=backlash, thermal=thermal, temperature_col=temperature_col,
         reference_temperature=reference_temperature)
-    _out_dir(out)
+    _out_dir(out, overwrite=overwrite)
     if kw is None:
         from .calibrate.delta_runner import run_delta_calibration
 
@@ -382,6 +433,7 @@ def register(
     cal_dir: Path = typer.Argument(..., help="Folder written by `robocal calibrate` (or its calibration.json)."),
     data: Path = typer.Argument(..., help="The new session's points: joint values and measurements, as for calibrate."),
     out: Path = typer.Option(..., "--out", help="New calibration folder (the original is kept)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     params: str = typer.Option("auto", help="Session parameters to re-identify, comma-separated: auto, base (instrument frame), offset, fixed_point (draw wire), markers."),
     session: str = typer.Option("registered", help="Label of the new session."),
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
@@ -393,9 +445,13 @@ def register(
     The identified geometry stays; only the session's parameters are re-identified. The new folder
     works with `compensate correct --calibration` and `export` like any calibration.
     """
+    from .calibrate.paths import registration_paths
     from .calibrate.runner import register_calibration
 
-    _out_dir(out)
+    src = cal_dir / "calibration.json" if cal_dir.is_dir() else cal_dir
+    if out.resolve() == src.parent.resolve():  # never the original's folder, --overwrite or not: refused here
+        registration_paths(src, out)
+    _out_dir(out, overwrite=overwrite)
     res = register_calibration(cal_dir, data, out=out, columns=_parse_cols(col), angle_unit=angle_unit.value,
                                params=params if params == "auto" else [p.strip() for p in params.split(",")],
                                session=session, unit_check=not no_unit_check)
@@ -412,6 +468,7 @@ def simulate(
     n: int = typer.Option(300, help="Number of poses (1 to 1,000,000)."),
     measurement: Measurement = typer.Option(Measurement.position),
     out: Path = typer.Option(Path("results/simulate"), help="Output folder (writes data.csv and data_truth.json)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     dh_error_mm: float = typer.Option(0.5), dh_error_deg: float = typer.Option(0.2),
     noise_mm: float = typer.Option(0.02), payload_kg: float = typer.Option(0.0),
     seed: int = typer.Option(0, min=0),
@@ -423,7 +480,7 @@ def simulate(
 
     if not 1 <= n <= MAX_POSES:
         _fail(f"--n must lie in 1..{MAX_POSES:,} (number of poses), got {n}; pass e.g. --n 300.")
-    _out_dir(out)
+    _out_dir(out, overwrite=overwrite)
     if catalog_is_delta(robot):
         from .calibrate.delta_runner import simulate_delta_dataset
 
@@ -490,7 +547,8 @@ def robot_file(
     else:
         from .calibrate.export import export_urdf
 
-        path = export_urdf(Chain.from_serial(rb), out, source_urdf=False, robot_name=rb.name)
+        path = export_urdf(Chain.from_serial(rb), out, source_urdf=False, robot_name=rb.name,
+                           model="nominal")  # the catalog's model, not a calibration
     console.print(f"wrote {path}", soft_wrap=True)
 
 
@@ -621,7 +679,8 @@ def _make_reproduce(exp):
                 workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
                 scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
                 fresh: bool = typer.Option(False, "--fresh", help="Remove the tasks stored in OUT/tasks by an earlier "
-                                           "(interrupted) run and compute everything again.")) -> None:
+                                           "(interrupted) run and compute everything again."),
+                overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP)) -> None:
         cfg = _experiment_config(exp, quick=quick or _quick_env(), seed=seed, config_file=config, settings=set_ or [])
         if show_config:
             console.print(_table(f"{exp.name}: {type(cfg).__name__}", [{"field": k, "value": v} for k, v in cfg.to_dict().items()],
@@ -632,7 +691,7 @@ def _make_reproduce(exp):
             from .parallel import parse_seeds
 
             seed_list = parse_seeds(seeds)
-        _out_dir(out)
+        _out_dir(out, overwrite=overwrite, resume_keep=("*/",))  # a rerun continues from tasks/ (and seed_*/)
         if fresh:
             _remove_stored_tasks(out)
         rep = _RichReporter(exp.name)
@@ -674,6 +733,7 @@ def fleet(
                                     "columns, ...; see robocal.parallel.fleet)."),
     out: Path = typer.Option(Path("results/fleet"), help="Output folder: one calibration folder per robot, "
                              "summary.csv, tables.md, results.json."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
     fresh: bool = typer.Option(False, "--fresh", help="Recalibrate every robot, also those an earlier "
@@ -683,7 +743,8 @@ def fleet(
     from .parallel import calibrate_fleet, read_manifest
 
     rows = read_manifest(manifest)  # checked before any work
-    _out_dir(out)
+    _out_dir(out, overwrite=overwrite, resume_keep=("*/",),  # a rerun continues: the robots' folders, tasks/
+             resume_match=("manifest",))
     if fresh:
         _remove_stored_tasks(out)
     rep = _RichReporter("fleet")
@@ -719,12 +780,13 @@ def _print_demo(res: dict, out: Path) -> None:
 
 
 @app.command()
-def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), seed: int = typer.Option(0, min=0)) -> None:
+def demo(out: Path = typer.Option(Path("results/demo"), help="Output folder."), seed: int = typer.Option(0, min=0),
+         overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP)) -> None:
     """Two-stage calibration of the bundled RobotCali data (geometric + learned), beside the paper."""
     from .data import load_robotcali
     from .experiments.irb120_mrbmo_gnn import DEMO_CONFIG, demo as run_demo
 
-    _out_dir(out)
+    _out_dir(out, overwrite=overwrite)
     console.print(f"[bold]robocal demo[/]: two-stage calibration of RobotCali ({len(load_robotcali())} samples, "
                   f"ABB IRB 120, draw-wire lengths) -> {out}")
     rep = _RichReporter("demo")
@@ -907,6 +969,10 @@ def report_command(
     if out is not None:
         _out_file(out)
     path = _write_report(folder, out)
+    if Path(path).resolve().parent == Path(folder).resolve():  # a regenerated report belongs to the folder's run
+        from .report import add_to_manifest
+
+        add_to_manifest(folder, Path(path).name)
     console.print(f"wrote {path} ({kind} report)", soft_wrap=True)
 
 
@@ -923,6 +989,7 @@ def compensate_fit(
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
     epochs: int = typer.Option(500, min=1), seed: int = typer.Option(0, min=0),
     out: Path = typer.Option(Path("results/compensator"), help="Model folder to write."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     tune: Optional[str] = typer.Option(None, help="Hyperparameter search before the fit: ampso (seed 002) or optuna (seed 004)."),
     tune_budget: Optional[int] = typer.Option(None, min=2, help="Candidate trainings of the search (optuna: finished trials the study should hold)."),
     storage: Optional[str] = typer.Option(None, help="optuna only: study storage URL (default sqlite:///OUT/study.db; a database URL such as postgresql://... lets several machines add trials to one study; a rerun resumes it)."),
@@ -939,7 +1006,9 @@ def compensate_fit(
     if _quick_env():
         epochs = min(epochs, 50)
     columns = _parse_cols(col)
-    _out_dir(out)
+    # an optuna study in the folder (the default --storage, study.db) is continued by a rerun: it keeps it
+    _out_dir(out, overwrite=overwrite, resume_keep=("*.db",) if tune == "optuna" else None,
+             resume_match=("tune", "storage", "study_name"))
     tkw = {}
     if tune is not None:
         if tune not in ("ampso", "optuna"):
@@ -1064,12 +1133,13 @@ def ik_fit(
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
     epochs: int = typer.Option(300, min=1), seed: int = typer.Option(0, min=0),
     out: Path = typer.Option(Path("results/learned_ik"), help="Folder to write (learned_ik.pt, results.json)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
 ) -> None:
     """Fit a network from measured positions to joints (seed 003's learned IK), held out through the robot model."""
     from .calibrate.ik import run_learned_ik
 
     columns = _parse_cols(col)
-    _out_dir(out)
+    _out_dir(out, overwrite=overwrite)
     if _quick_env():
         epochs = min(epochs, 30)
     res = run_learned_ik(data, robot=robot, out=out, inputs=tuple(c.strip() for c in inputs.split(",")),

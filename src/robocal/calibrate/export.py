@@ -193,13 +193,14 @@ def _out_path(out_path, suffixes: tuple, what: str) -> Path:
 # ---------------------------------------------------------------------------
 
 
-def _fresh_urdf(chain: Chain, robot_name: str | None = None) -> str:
-    """A new URDF of ``chain``: links base_link, link1..n, tool0 (and world when the base is not identity)."""
+def _fresh_urdf(chain: Chain, robot_name: str | None = None, model: str = "calibrated") -> str:
+    """A new URDF of ``chain``: links base_link, link1..n, tool0 (and world when the base is not identity);
+    its header comment calls the chain the ``model`` one ("calibrated", "nominal")."""
     n = chain.n_joints
     name = robot_name or chain.name
     O = _folded_origins(chain)
     lines = ['<?xml version="1.0"?>',
-             "<!-- Written by robocal.calibrate.export.export_urdf: the calibrated kinematic chain only",
+             f"<!-- Written by robocal.calibrate.export.export_urdf: the {model} kinematic chain only",
              "     (no visuals, collisions or inertias). Lengths in metres, angles in radians.",
              "     Joint limit effort / velocity are placeholders (0): robocal does not know them. -->",
              f'<robot name="{_xml_attr(name)}">']
@@ -492,14 +493,14 @@ def _serialize(tree, lxml: bool, original: str) -> str:
 
 
 def urdf_text(calibrated, *, source_urdf=None, nominal=None, base_link: str | None = None,
-              tip_link: str | None = None, robot_name: str | None = None) -> str:
+              tip_link: str | None = None, robot_name: str | None = None, model: str = "calibrated") -> str:
     """The text :func:`export_urdf` writes (same parameters, no file)."""
     chain = _as_chain(calibrated, "calibrated")
     src = source_urdf
     if src is None and (chain.meta or {}).get("format") == "urdf" and chain.source and Path(chain.source).is_file():
         src = chain.source
     if src is None or src is False:
-        return _fresh_urdf(chain, robot_name)
+        return _fresh_urdf(chain, robot_name, model)
     p = Path(src)
     if not p.is_file():
         raise DataError(f"source URDF {str(p)!r} does not exist (or is not a file); check the path or pass "
@@ -508,7 +509,7 @@ def urdf_text(calibrated, *, source_urdf=None, nominal=None, base_link: str | No
 
 
 def export_urdf(calibrated, out_path, *, source_urdf=None, nominal=None, base_link: str | None = None,
-                tip_link: str | None = None, robot_name: str | None = None) -> Path:
+                tip_link: str | None = None, robot_name: str | None = None, model: str = "calibrated") -> Path:
     """Write the calibrated chain as a URDF (metres, radians).
 
     Parameters
@@ -531,6 +532,9 @@ def export_urdf(calibrated, out_path, *, source_urdf=None, nominal=None, base_li
         chain joint's child followed down unbranched fixed joints.
     robot_name : str, optional
         Fresh URDF only: ``<robot name>``; default the chain's name.
+    model : str
+        Fresh URDF only: what the header comment calls the chain (``"calibrated"``; ``robocal robot-file``
+        writes a catalog robot's ``"nominal"`` one).
 
     Returns
     -------
@@ -577,7 +581,7 @@ def export_urdf(calibrated, out_path, *, source_urdf=None, nominal=None, base_li
     """
     p = _out_path(out_path, (".urdf", ".xml"), "URDF")
     text = urdf_text(calibrated, source_urdf=source_urdf, nominal=nominal, base_link=base_link, tip_link=tip_link,
-                     robot_name=robot_name)
+                     robot_name=robot_name, model=model)
     return write_text_atomic(p, text)
 
 

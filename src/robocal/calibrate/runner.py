@@ -469,7 +469,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
 
     Files written to ``out`` (checked for writability before any work):
     ``calibration.json`` (load with :func:`load_calibration`), ``dh_calibrated.csv``
-    (DH rows, mm / deg), ``parameters.csv`` (every parameter incl. base, tool and
+    (DH rows, mm / deg; DH models only, not the general chain), ``parameters.csv`` (every parameter incl. base, tool and
     measurement setup: nominal, calibrated, difference, unit, standard error and 95 %
     interval), ``residuals.csv``
     (joint values in degrees, measurements and residuals of the final calibration,
@@ -626,7 +626,9 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         _write_held_out(files["held_out"], rb, q, y, run, tested, before, after)
     fold_note = "" if n_f == 1 else f", all {n_f} folds' test points"
     plot_point_errors({"nominal": _point_errors(np.concatenate(before)), "calibrated": _point_errors(np.concatenate(after))},
-                      files["figure"], title=f"{getattr(rb, 'name', robot)}: held-out errors ({split_desc.split(' (')[0]}{fold_note})",
+                      files["figure"], title=f"{getattr(rb, 'name', robot)}: "
+                      + ("in-sample errors (no split)" if split == "none" else
+                         f"held-out errors ({split_desc.split(' (')[0]}{fold_note})"),
                       legend_rmse={"nominal": stats_b["rmse"], "calibrated": stats_a["rmse"]},
                       legend_label="RMSE" if n_f == 1 else f"RMSE, mean of {n_f} folds")
     write_json_atomic(files["results"], results)

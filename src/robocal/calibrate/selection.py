@@ -303,6 +303,9 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
     folds, split = _folds(M, g_arr, cv, seed)
     pk = None if payload_kg is None else (np.broadcast_to(np.asarray(payload_kg, float), (M,)) if np.ndim(payload_kg)
                                           else float(payload_kg))
+    if pk is not None and not np.ndim(pk):  # one payload: the calibrators' fixed payload (predict needs none)
+        calibrator_kw = {**calibrator_kw, "payload_kg": pk}
+        pk = None
     tk = None if temperature is None else (np.broadcast_to(np.asarray(temperature, float), (M,))
                                            if np.ndim(temperature) else float(temperature))
 

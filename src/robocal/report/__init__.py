@@ -3,6 +3,7 @@
 from .html import (markdown_to_html, report_kind, write_calibration_report, write_compensator_report,
                    write_experiment_report, write_report)
 from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
+from .outdir import MANIFEST_NAME, OutputRun, add_to_manifest, prepare_output_dir, read_manifest, run_files, written_by_run
 from .iso9283 import ISO9283_STANDARD, iso9283, iso9283_distance
 from .metrics import error_stats, fold_stats, landing_stats, per_axis_stats, percent_reduction, rmse
 from .stats import signed_rank_sums, wilcoxon
@@ -34,4 +35,11 @@ __all__ = [
     "check_writable_dir",
     "check_writable_file",
     "remove_empty_dirs",
+    "MANIFEST_NAME",
+    "OutputRun",
+    "prepare_output_dir",
+    "read_manifest",
+    "run_files",
+    "written_by_run",
+    "add_to_manifest",
 ]

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import DataError
 from .io import check_writable_file, write_text_atomic
+from .outdir import written_by_run
 
 __all__ = ["write_calibration_report", "write_compensator_report", "write_experiment_report", "write_report",
            "report_kind", "markdown_to_html", "calibration_samples"]
@@ -339,6 +340,21 @@ def _point_errors(r: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.sum(r.reshape(len(r), -1, 3) ** 2, axis=-1), axis=1))
 
 
+def _cal_wrote(cal_dir: Path, name: str) -> bool:
+    """Whether ``cal_dir/name`` is a file of the folder's current run: the folder's manifest lists it
+    (:func:`robocal.report.outdir.written_by_run`) and, where its results.json names the files the run wrote
+    (``"files"``), it is one of them; a file an earlier run left in the folder is never read."""
+    if not written_by_run(cal_dir, name):
+        return False
+    try:
+        files = json.loads((Path(cal_dir) / "results.json").read_text(encoding="utf-8")).get("files")
+    except (OSError, ValueError, AttributeError):
+        return True
+    if not isinstance(files, dict) or not files:
+        return True
+    return name in {Path(str(v)).name for v in files.values()}
+
+
 def calibration_samples(cal_dir) -> dict:
     """The per-sample rows of a calibration folder, as its files hold them (no model is evaluated).
 
@@ -365,9 +381,9 @@ def calibration_samples(cal_dir) -> dict:
         The file has no residual column, or non-numbers in the columns read.
     """
     cal_dir = Path(cal_dir)
-    held_out = (cal_dir / "held_out.csv").is_file()
+    held_out = _cal_wrote(cal_dir, "held_out.csv")
     path = cal_dir / ("held_out.csv" if held_out else "residuals.csv")
-    if not path.is_file():
+    if not _cal_wrote(cal_dir, path.name):
         return {"n": 0, "columns": [], "after": None, "before": None, "q": None, "y": None, "xyz": None,
                 "held_out": False, "source": "", "notes": [f"no residuals.csv in {cal_dir}: the per-sample "
                                                            "figures are left out."]}
@@ -548,6 +564,11 @@ def _summary_section(res: dict, cal_dir: Path) -> str:
     return "<h2>Robot and data</h2>" + _kv_table(items)
 
 
+def _in_sample_split(split) -> bool:
+    """Whether a results.json ``split`` says nothing was held out (``robocal calibrate --split none``)."""
+    return isinstance(split, str) and split.strip().lower().startswith("none")
+
+
 def _accuracy_section(res: dict) -> str:
     keys = ("rmse", "std", "max", "mean")
     ho = res.get("held_out")
@@ -566,13 +587,17 @@ def _accuracy_section(res: dict) -> str:
         rows.append([f"<th>{_e(stage)}</th>"] + [_val(st.get(k), parts + [k] if k in st else None)
                                                  for k in (*keys, *extra)])
     split = res.get("split")
-    head = "<h2>Accuracy before and after (held out)</h2>"
+    in_sample = _in_sample_split(split)  # --split none: nothing was held out
+    head = f"<h2>Accuracy before and after ({'in-sample' if in_sample else 'held out'})</h2>"
     if split is not None:
         head += f'<p>Split: {_val(split, ["split"], tag="span")}</p>'
     text = _table(["stage", "RMSE (mm)", "std (mm)", "max (mm)", "mean (mm)", *extra], rows)
     if res.get("nominal_definition"):
         text += f'<p class="note">nominal: {_val(res["nominal_definition"], ["nominal_definition"], tag="span")}</p>'
-    if isinstance(ho, dict):
+    if isinstance(ho, dict) and in_sample:
+        text += _note("RMSE, std, max and mean are of the per-point error magnitudes on the samples the calibration "
+                      "was fitted on (no split: in-sample, optimistic).")
+    elif isinstance(ho, dict):
         text += _note("RMSE, std, max and mean are of the per-point error magnitudes on the held-out samples "
                       "(mean over folds where the split has several; the pooled figures are in the results JSON).")
     return head + text
@@ -584,7 +609,7 @@ _PARAM_LABELS = {"std_error": "std error", "ci95_low": "95 % low", "ci95_high": 
 
 def _parameters_section(cal_dir: Path, res: dict) -> str:
     path = cal_dir / "parameters.csv"
-    if path.is_file():
+    if _cal_wrote(cal_dir, "parameters.csv"):
         header, rows = _read_csv(path)
         ident = header.index("identified") if "identified" in header else None
         body, classes = [], []
@@ -671,9 +696,17 @@ def _identifiability_section(res: dict, cal_dir: Path) -> str:
 def _figures_section(cal_dir: Path, arrays: dict) -> str:
     out = ["<h2>Figures</h2>"]
     pe = cal_dir / "point_errors.png"
-    if pe.is_file():
+    try:
+        in_sample = _in_sample_split(json.loads((cal_dir / "results.json").read_text(encoding="utf-8")).get("split"))
+    except (OSError, ValueError, AttributeError):
+        in_sample = False
+    if _cal_wrote(cal_dir, "point_errors.png"):
         data = _png_bytes(pe)
-        if data is not None:
+        if data is not None and in_sample:
+            out.append("<h3>Error per point (in-sample)</h3>"
+                       + _figure(data, "in-sample error per point", "point_errors.png, as written by "
+                                 "`robocal calibrate`: every sample, which the calibration was fitted on (no split)."))
+        elif data is not None:
             out.append("<h3>Held-out error per test point</h3>"
                        + _figure(data, "held-out error per test point", "point_errors.png, as written by "
                                  "`robocal calibrate`: the held-out points of the split above."))
@@ -691,7 +724,8 @@ def _figures_section(cal_dir: Path, arrays: dict) -> str:
                      + " (held out: the statistics of the table above)")
         else:
             where = (f"all {arrays['n']} samples of residuals.csv; the saved calibration was fitted on all of "
-                     "them, so these are in-sample (the held-out figures are in the table above)")
+                     "them, so these are in-sample " + ("(no split: nothing was held out)" if in_sample else
+                                                       "(the held-out figures are in the table above)"))
         tag = " (held out)" if arrays.get("held_out") else " (in-sample)"
         out.append(f"<h3>Error histograms, before and after{tag}</h3>"
                    + _figure(_fig_histogram({k: _point_errors(v) for k, v in series.items()},
@@ -726,7 +760,7 @@ def _optional_section(res: dict, key: str, title: str, note: str = "", skip: Seq
 def _uncertainty_section(res: dict, cal_dir: Path) -> str:
     """The uncertainty summary; per-parameter entries are left to the parameter table when it has them."""
     path = cal_dir / "parameters.csv"
-    in_table = path.is_file() and "std_error" in _read_csv(path)[0]
+    in_table = _cal_wrote(cal_dir, "parameters.csv") and "std_error" in _read_csv(path)[0]
     if not in_table:
         return _optional_section(res, "uncertainty", "Uncertainty")
     return _optional_section(res, "uncertainty", "Uncertainty",
@@ -735,7 +769,7 @@ def _uncertainty_section(res: dict, cal_dir: Path) -> str:
 
 
 def _files_section(folder: Path) -> str:
-    names = sorted(p.name for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    names = sorted(p.name for p in folder.iterdir() if not p.name.startswith(".") and _cal_wrote(folder, p.name))
     items = "".join(f"<li><code>{_e(n)}</code></li>" for n in names)
     return f'<h2>Files in the folder</h2><ul class="names">{items}</ul>'
 
@@ -856,7 +890,7 @@ def write_experiment_report(results_dir, out=None) -> Path:
     if not d.is_dir():
         raise DataError(f"results folder {str(d)!r} does not exist or is not a folder; pass the --out folder of "
                         "`robocal reproduce NAME` or `robocal demo`.")
-    has_json, has_md = (d / "results.json").is_file(), (d / "tables.md").is_file()
+    has_json, has_md = written_by_run(d, "results.json"), written_by_run(d, "tables.md")
     if not (has_json or has_md):
         raise DataError(f"{d} has neither results.json nor tables.md; pass the --out folder of `robocal reproduce "
                         "NAME` or `robocal demo`.")
@@ -877,7 +911,7 @@ def write_experiment_report(results_dir, out=None) -> Path:
     if has_md:
         parts.append("<h2>Tables</h2>" + _note("tables.md, as written by the run.")
                      + markdown_to_html((d / "tables.md").read_text(encoding="utf-8")))
-    pngs = sorted(p for p in d.glob("*.png") if p.is_file())
+    pngs = sorted(p for p in d.glob("*.png") if written_by_run(d, p.name))
     figs = [(p, _png_bytes(p)) for p in pngs]
     if figs:
         parts.append("<h2>Figures</h2>" + "".join(_figure(b, p.stem.replace("_", " "), p.name) if b is not None
