@@ -28,8 +28,21 @@ lumped model (no masses anywhere in the pipeline). The first noise draw is the
 experiment's (its table's figures); ``--repeats`` further noise draws give a
 mean and spread.
 
+Two loads (``--heavy-samples``, ``--heavy-draws``): each model refitted on the
+seed's 1500 poses at 60 kg plus n samples drawn from the 120 kg pool (payload
+per sample; the draws are this bench's own, the same for every model).
+
+Measured (2 shared cores, 73 s; the experiment's noise draw, then the mean +- sd of 10 further draws), mm:
+seed poses: masses 0.126 (0.095 +- 0.043), masses without backlash 0.577, lumped 0.419 (0.419 +- 0.002);
+planned poses: masses 0.079 (0.072 +- 0.010), without backlash 0.153, lumped 0.421 (0.424 +- 0.002).
+From one load the lumped model cannot predict another (a payload held by the last link is a heavier last
+link: the compliances merge with the lumped terms and are fixed), so it predicts no load change (the 60 kg
+network as is: 0.423). Two loads, median of 5 draws: n = 20: masses 0.049, masses without backlash 0.063,
+lumped 0.058; n = 150: 0.047, 0.057, 0.055 (the lumped model has no backlash term).
+
 Prints a table and writes ``bench/out/lumped_compliance.json``.
-Run: ``.venv/bin/python bench/lumped_compliance.py [--repeats N] [--plan-lumped] [--candidates N]``.
+Run: ``.venv/bin/python bench/lumped_compliance.py [--repeats N] [--plan-lumped] [--candidates N]
+[--heavy-samples 20,150] [--heavy-draws 5]``.
 """
 
 from __future__ import annotations
