@@ -89,7 +89,8 @@ def setup(cfg=CFG):
     robot = get("heavy6").replace(tool=np.asarray(cfg["tool_mm"], float))
     twin = make_twin(robot, dh_error_mm=cfg["dh_error_mm"], dh_error_deg=cfg["dh_error_deg"],
                      measurement="base_position", compliance=cfg["compliance"], link_mass_kg=list(cfg["link_mass_kg"]),
-                     noise_mm=cfg["noise_mm"], payload_kg=cfg["base_payload_kg"], com_fraction=list(cfg["com_fraction"]),
+                     noise_mm=cfg["noise_mm"], payload_kg=cfg["base_payload_kg"],
+                     com_fraction=list(cfg["com_fraction"]),
                      payload_com_mm=list(cfg["payload_com_mm"]), backlash=cfg["backlash_rad"], seed=s_twin)
     ref = tuple(float(a) for a in np.deg2rad(cfg["reference_rpy_deg"]))
     b = np.asarray(cfg["box_mm"], float)

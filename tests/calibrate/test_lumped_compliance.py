@@ -199,7 +199,8 @@ def test_varying_payloads_identify_the_compliance_and_predict_an_unseen_payload(
     err = _rmse(yt - cal.predict(qt, payload_kg=10.0))
     assert err <= 1.1 * floor, (err, floor)
     for j in (2, 3):  # 10 urad / (N m) on the loaded shoulder and elbow
-        assert cal.physical_[f"compliance_j{j}"] == pytest.approx(10.0, abs=max(3 * cal.std_errors_[f"compliance_j{j}"], 0.5))
+        tol = max(3 * cal.std_errors_[f"compliance_j{j}"], 0.5)
+        assert cal.physical_[f"compliance_j{j}"] == pytest.approx(10.0, abs=tol)
     assert cal.physical_["compliance_j2"] == pytest.approx(10.0, rel=0.1)
 
 
