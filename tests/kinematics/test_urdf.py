@@ -280,15 +280,20 @@ def test_closed_loop_is_refused():
         load_urdf(loop)
 
 
-def test_mimic_joint_on_the_chain_is_refused_naming_it():
+def test_mimic_joint_on_the_chain_follows_its_leader():
+    """(tests/kinematics/test_mimic.py checks mimic joints in depth.)"""
     body = (_links("base", "a", "b", "c") + _rev("j1", "base", "a") + _rev("j2", "a", "b")
-            + _rev("j3", "b", "c", extra='<mimic joint="j2" multiplier="1" offset="0"/>'))
+            + _rev("j3", "b", "c", extra='<mimic joint="j2" multiplier="2" offset="0.5"/>'))
+    c = load_urdf(_urdf(body))
+    assert c.joint_names == ("j1", "j2", "j3") and c.active_joint_names == ("j1", "j2") and c.n_joints == 2
+    assert c.mimic == (None, None, ("j2", 2.0, 0.5))
+    assert load_urdf(_urdf(body), tip_link="b").joint_names == ("j1", "j2")
+    # a mimic of a joint that is not on the path is refused, naming both
     with pytest.raises(DataError) as exc:
-        load_urdf(_urdf(body))
+        load_urdf(_urdf(_links("base", "a", "b", "c") + _rev("j1", "base", "a") + _rev("j2", "a", "b")
+                        + _rev("j3", "a", "c", extra='<mimic joint="j2"/>')), tip_link="c")
     msg = str(exc.value)
     assert "'j3'" in msg and "mimic" in msg and "'j2'" in msg
-    # before the mimic joint the chain is fine
-    assert load_urdf(_urdf(body), tip_link="b").joint_names == ("j1", "j2")
 
 
 def test_mimic_joint_off_the_chain_is_ignored():

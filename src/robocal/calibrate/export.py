@@ -158,8 +158,8 @@ def _motion(revolute: bool, axis, value: float) -> np.ndarray:
 
 def _folded_origins(chain: Chain) -> np.ndarray:
     """Joint origins with each joint offset folded in: ``origin_i . J_i(offset_i)`` (n, 4, 4), mm."""
-    return np.array([chain.origins[i] @ _motion(bool(chain.revolute[i]), chain.axes[i], float(chain.offsets[i]))
-                     for i in range(chain.n_joints)])
+    return np.array([chain.origins[i] @ _motion(bool(chain.frame_revolute[i]), chain.axes[i], float(chain.offsets[i]))
+                     for i in range(chain.n_frames)])
 
 
 def _sample_q(chain: Chain, m: int, seed: int) -> np.ndarray:
@@ -196,13 +196,14 @@ def _out_path(out_path, suffixes: tuple, what: str) -> Path:
 def _fresh_urdf(chain: Chain, robot_name: str | None = None, model: str = "calibrated") -> str:
     """A new URDF of ``chain``: links base_link, link1..n, tool0 (and world when the base is not identity);
     its header comment calls the chain the ``model`` one ("calibrated", "nominal")."""
-    n = chain.n_joints
+    n = chain.n_frames
     name = robot_name or chain.name
     O = _folded_origins(chain)
     lines = ['<?xml version="1.0"?>',
              f"<!-- Written by robocal.calibrate.export.export_urdf: the {model} kinematic chain only",
              "     (no visuals, collisions or inertias). Lengths in metres, angles in radians.",
              "     Joint limit effort / velocity are placeholders (0): robocal does not know them. -->",
+             *_coupling_comment(chain),
              f'<robot name="{_xml_attr(name)}">']
     links = (["world"] if not _is_identity(chain.base) else []) + ["base_link"] + [f"link{i + 1}" for i in range(n)]
     links.append("tool0")
@@ -215,9 +216,10 @@ def _fresh_urdf(chain: Chain, robot_name: str | None = None, model: str = "calib
     if not _is_identity(chain.base):
         lines += ['  <joint name="world_to_base_link" type="fixed">', '    <parent link="world"/>',
                   '    <child link="base_link"/>', origin(chain.base), "  </joint>"]
+    flim = chain.frame_limits
     for i in range(n):
-        rev = bool(chain.revolute[i])
-        lo, hi = (float(v) for v in chain.limits[i])
+        rev = bool(chain.frame_revolute[i])
+        lo, hi = (float(v) for v in flim[i])
         unbounded = not (math.isfinite(lo) and math.isfinite(hi))
         jtype = "continuous" if rev and unbounded else ("revolute" if rev else "prismatic")
         parent = "base_link" if i == 0 else f"link{i}"
@@ -231,10 +233,39 @@ def _fresh_urdf(chain: Chain, robot_name: str | None = None, model: str = "calib
             hi_s = _s(hi * f) if math.isfinite(hi) else repr(big)
             note = "" if not unbounded else "  <!-- unbounded in robocal -->"
             lines.append(f'    <limit lower="{lo_s}" upper="{hi_s}" effort="0" velocity="0"/>{note}')
+        if chain.mimic[i] is not None:
+            lines.append("    " + _mimic_tag(chain, i))
         lines.append("  </joint>")
     lines += ['  <joint name="flange_to_tool0" type="fixed">', f'    <parent link="link{n}"/>',
               '    <child link="tool0"/>', origin(chain.tool), "  </joint>", "</robot>", ""]
     return "\n".join(lines)
+
+
+def _mimic_urdf(chain: Chain, i: int) -> tuple[str, float, float]:
+    """(leader, multiplier, offset) of mimic joint frame ``i`` in URDF units (m for prismatic joints)."""
+    lead, m, o = chain.mimic[i]
+    fu = {jn: (1.0 if r else _MM_TO_M) for jn, r in zip(chain.joint_names, chain.frame_revolute)}
+    me = fu[chain.joint_names[i]]
+    return lead, m * me / fu[lead], o * me
+
+
+def _mimic_tag(chain: Chain, i: int) -> str:
+    lead, m, o = _mimic_urdf(chain, i)
+    return f'<mimic joint="{_xml_attr(lead)}" multiplier="{_s(m)}" offset="{_s(o)}"/>'
+
+
+def _coupling_comment(chain: Chain) -> list:
+    """XML comment lines about a chain's joint coupling (URDF has none), with a warning; [] without one."""
+    if chain.coupling is None:
+        return []
+    import warnings
+
+    rows = "; ".join(", ".join(_s(float(v)) for v in row) for row in chain.coupling)
+    warnings.warn(f"{chain.name}: URDF has no joint coupling; the URDF's joint values are the kinematic joints "
+                  f"(coupling @ controller joints, coupling rows {rows}); convert controller joints before using it.",
+                  UserWarning, stacklevel=4)
+    return ["<!-- Joint coupling (not expressible in URDF): the joints of this file are the KINEMATIC joints,",
+            f"     q_kin = coupling @ q_controller, coupling rows (rad / mm per unit): {rows}. -->"]
 
 
 def _xml_attr(s: str) -> str:
@@ -410,6 +441,17 @@ def _urdf_rewrite(chain: Chain, src: Path, base_link, tip_link, nominal) -> str:
                 ax_el = j.makeelement("axis", {})
                 j.append(ax_el)
             ax_el.set("xyz", _vec(chain.axes[k]))
+        if chain.mimic[k] is not None:
+            lead, m, o = _mimic_urdf(chain, k)
+            mi = j.find("mimic")
+            if mi is None:
+                mi = j.makeelement("mimic", {})
+                j.append(mi)
+            old = (mi.get("joint"), float(mi.get("multiplier") or 1.0), float(mi.get("offset") or 0.0))
+            if old[0] != lead or abs(old[1] - m) > 1e-15 * max(1.0, abs(m)) or abs(old[2] - o) > 1e-15:
+                mi.set("joint", lead)
+                mi.set("multiplier", _s(m))
+                mi.set("offset", _s(o))
         prefix = np.eye(4)
         k += 1
     # tool: the fixed joints after the last moving joint must compose to chain.tool
@@ -505,7 +547,12 @@ def urdf_text(calibrated, *, source_urdf=None, nominal=None, base_link: str | No
     if not p.is_file():
         raise DataError(f"source URDF {str(p)!r} does not exist (or is not a file); check the path or pass "
                         "source_urdf=False for a fresh URDF.")
-    return _urdf_rewrite(chain, p, base_link, tip_link, nominal)
+    text = _urdf_rewrite(chain, p, base_link, tip_link, nominal)
+    note = _coupling_comment(chain)
+    if note:  # after the XML declaration, before <robot>
+        m = re.search(r"<robot[\s>/]", text)
+        text = text[:m.start()] + "\n".join(note) + "\n" + text[m.start():] if m else text
+    return text
 
 
 def export_urdf(calibrated, out_path, *, source_urdf=None, nominal=None, base_link: str | None = None,
@@ -671,7 +718,7 @@ def _joint_lines(chain: Chain):
         A4 = np.eye(4)
         A4[:3, :3] = A[i]
         Zi = F @ A4
-        Mi = Zi @ (_rz(chain.offsets[i]) if chain.revolute[i] else _tz(chain.offsets[i]))
+        Mi = Zi @ (_rz(chain.offsets[i]) if chain.frame_revolute[i] else _tz(chain.offsets[i]))
         Z.append(Zi)
         M.append(Mi)
         F = Mi @ A4.T
@@ -744,6 +791,10 @@ def fit_dh(model, *, convention: str = "dh", tool_point=None, position_only: boo
         if tool_point is None:
             tool_point = model.tool
     chain = _as_chain(model, "model")
+    if chain.n_frames != chain.n_joints:
+        mim = ", ".join(repr(chain.joint_names[int(i)]) for i in np.flatnonzero(chain.is_mimic))
+        raise DataError(f"{chain.name}: a DH table has no mimic joints ({mim} mimic others); export a URDF "
+                        "(export_urdf) or an ETS robot file (save_robot_file), which keep them.")
     n = chain.n_joints
     tcp = np.zeros(3) if tool_point is None else np.asarray(tool_point, float).reshape(-1)
     if tcp.shape != (3,):
@@ -802,7 +853,8 @@ def fit_dh(model, *, convention: str = "dh", tool_point=None, position_only: boo
     dh[:, [1, 2]] = np.where(np.abs(dh[:, [1, 2]]) < 1e-10, 0.0, dh[:, [1, 2]])
     tool = np.where(np.abs(tool) < 1e-10, 0.0, tool)
     robot = SerialRobot(chain.name, dh, convention=convention, joint_types=chain.joint_types, limits=chain.limits,
-                        base=chain.base @ D[0], tool=tool, description=chain.description, source=chain.source)
+                        base=chain.base @ D[0], tool=tool, description=chain.description, source=chain.source,
+                        coupling=chain.coupling)
     # check
     q = _sample_q(chain, int(n_check), seed)
     Tc = chain.fk(q)
@@ -969,6 +1021,9 @@ def ur_kinematics(calibrated, *, tcp=None, base_frame: str | None = None, split:
     if isinstance(calibrated, SerialRobot) and tcp is None:
         tcp = calibrated.tool
     chain = _as_chain(calibrated, "calibrated")
+    if chain.coupling is not None or chain.n_frames != chain.n_joints:
+        raise DataError(f"{chain.name}: the UR kinematics file has no joint coupling or mimic joints; use export_urdf "
+                        "or export_dh.")
     if chain.n_joints != 6 or chain.joint_types != "RRRRRR":
         raise DataError(f"{chain.name}: the UR kinematics file holds six revolute joints (shoulder pan .. wrist 3); "
                         f"this chain has {chain.n_joints} joints ({chain.joint_types}). Use export_urdf or export_dh.")

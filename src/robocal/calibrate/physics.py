@@ -600,6 +600,14 @@ class PhysicsRobot:
                  backlash_torque=None, lumped=False, _nominal=None, _conditions=None):
         self.robot = robot
         n = robot.n_joints
+        chain = getattr(robot, "chain", None)
+        mimic = chain is not None and chain.n_frames != n
+        if (len(compliance) or len(backlash) or refine_masses) and (
+                mimic or getattr(robot, "coupling", None) is not None):
+            raise DataError(f"{getattr(robot, 'name', 'the robot')}: joint compliance, backlash and mass refinement "
+                            f"are not modelled for a robot with {'mimic joints' if mimic else 'joint coupling'} (the "
+                            "gravity torques act on the kinematic joints, the commands are controller joints); "
+                            "calibrate without compliance / backlash (thermal growth works).")
         self.lumped = not (lumped is None or lumped is False)
         if inertials is None and not self.lumped:
             if len(compliance) or len(backlash) or refine_masses:
@@ -612,14 +620,6 @@ class PhysicsRobot:
         self._backlash = np.asarray(sorted({int(i) for i in backlash}), np.intp)
         if self._backlash.size and (self._backlash.min() < 0 or self._backlash.max() >= n):
             raise DataError(f"backlash joints must be in 1..{n}, got {(self._backlash + 1).tolist()}.")
-        chain = getattr(robot, "chain", None)
-        mimic = chain is not None and chain.n_frames != n
-        if (self._compliant.size or self._backlash.size or refine_masses) and (
-                mimic or getattr(robot, "coupling", None) is not None):
-            raise DataError(f"{getattr(robot, 'name', 'the robot')}: joint compliance, backlash and mass refinement "
-                            f"are not modelled for a robot with {'mimic joints' if mimic else 'joint coupling'} (the "
-                            "gravity torques act on the kinematic joints, the commands are controller joints); "
-                            "calibrate without compliance / backlash (thermal growth works).")
         bt = np.ones(n) if backlash_torque is None else np.asarray(backlash_torque, float).reshape(-1)
         if bt.shape != (n,) or not np.all(np.isfinite(bt)) or np.any(bt <= 0):
             raise DataError(f"backlash_torque must be {n} positive torques (N m), one per joint, got {bt.tolist()}.")

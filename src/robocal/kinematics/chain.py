@@ -43,6 +43,25 @@ data): for a revolute joint ``x, y, rx, ry`` (the axis line, 4 DOF), for a
 prismatic joint ``rx, ry`` (the axis direction), plus the tool. The dropped
 errors commute with their joint and are carried by the later frames.
 
+Mimic joints and joint coupling
+-------------------------------
+A joint may *mimic* another (URDF ``<mimic>``): it keeps its own frame, axis
+and six calibration errors, but has no value of its own; its value is
+``multiplier * q_leader + offset``. And a chain may carry a ``coupling``
+matrix ``C`` (n, n): the joint values callers pass are *controller* joints,
+the kinematic ones are ``q_ctrl @ C.T`` (FANUC's J2/J3 interaction,
+``q3_kin = q3 + q2``). Both compile into one affine map from the caller's
+joints to every joint frame's value, ``q_frames = q @ A.T + b``
+(:attr:`Chain.joint_map`; see :mod:`robocal.kinematics.joint_map`).
+:attr:`Chain.n_joints` (the columns of ``q``), :attr:`Chain.revolute`,
+:attr:`Chain.limits` and :attr:`Chain.active_joint_names` count the
+independent joints only; :attr:`Chain.n_frames`, :attr:`Chain.joint_names`,
+:attr:`Chain.joint_types`, ``origins``, ``axes``, ``offsets`` and
+``inertials`` describe every joint frame (mimic ones included), and the
+calibration layout has six errors per joint frame. Joint Jacobians are with
+respect to the caller's joints: ``J = J_frames @ A`` (a leader's column sums
+its own and its mimics' columns, times their multipliers).
+
 Batching and Jacobians
 ----------------------
 Joint values ``q`` (M, n) and parameter sets (P, K) give frames (P, M, 4, 4)
@@ -68,6 +87,7 @@ from ..errors import DataError, ModelFileError, ShapeError
 from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, pose_to_matrix, rpy_to_matrix
 from .inertials import check_link_inertials, transform_inertials
+from .joint_map import check_coupling
 from .layout import DEFAULT_HALF_WIDTHS, ParamLayout
 
 __all__ = ["Chain", "ChainPass", "Joint", "ETS_TYPES", "ERROR_COMPONENTS"]
@@ -147,7 +167,13 @@ class Joint:
         ``J(q + offset)``.
     limits : (float, float), optional
         Joint-value limits (rad for R, mm for P); default ``(-pi, pi)`` for R,
-        unbounded for P.
+        unbounded for P. Ignored for a mimic joint (its value follows its leader).
+    mimic : (str, float, float), mapping or str, optional
+        This joint mimics another: ``(leader, multiplier, offset)``, a mapping
+        ``{"joint": leader, "multiplier": 1.0, "offset": 0.0}`` or just the
+        leader's name; its value is ``multiplier * q_leader + offset``
+        (offset in this joint's unit: rad for R, mm for P; multiplier in this
+        joint's unit per the leader's). Normalised to the tuple.
     """
 
     name: str
@@ -155,6 +181,7 @@ class Joint:
     axis: tuple = (0.0, 0.0, 1.0)
     offset: float = 0.0
     limits: tuple | None = None
+    mimic: tuple | None = None
 
     def __post_init__(self):
         name = str(self.name)
@@ -196,6 +223,90 @@ class Joint:
         object.__setattr__(self, "axis", tuple(float(v) for v in ax / nrm))
         object.__setattr__(self, "offset", off)
         object.__setattr__(self, "limits", lim)
+        object.__setattr__(self, "mimic", _mimic_spec(self.mimic, f"joint {name!r}"))
+
+
+def _mimic_spec(spec, where: str) -> tuple | None:
+    """``None``, a leader name, ``(leader, multiplier, offset)`` or ``{"joint", "multiplier", "offset"}`` -> tuple."""
+    if spec is None:
+        return None
+    if isinstance(spec, str):
+        spec = (spec,)
+    if isinstance(spec, Mapping):
+        extra = set(spec) - {"joint", "multiplier", "offset"}
+        if extra or "joint" not in spec:
+            raise DataError(f"{where}: mimic must be {{'joint': leader, 'multiplier': m, 'offset': o}} (multiplier "
+                            f"default 1, offset 0), got {dict(spec)!r}.")
+        spec = (spec["joint"], spec.get("multiplier", 1.0), spec.get("offset", 0.0))
+    if not isinstance(spec, (tuple, list)) or not 1 <= len(spec) <= 3 or not isinstance(spec[0], str):
+        raise DataError(f"{where}: mimic must be (leader_name, multiplier, offset) or a mapping with 'joint', "
+                        f"'multiplier', 'offset', got {spec!r}.")
+    vals = []
+    for key, v, dflt in (("multiplier", spec[1] if len(spec) > 1 else None, 1.0),
+                         ("offset", spec[2] if len(spec) > 2 else None, 0.0)):
+        v = dflt if v is None else v
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise DataError(f"{where}: mimic {key} must be a number, got {v!r}.") from None
+        if not math.isfinite(x):
+            raise DataError(f"{where}: mimic {key} must be finite, got {x}.")
+        vals.append(x)
+    return (str(spec[0]), vals[0], vals[1])
+
+
+def _compile_mimic(spec, names: tuple, nm: str) -> tuple[tuple, np.ndarray, np.ndarray]:
+    """Mimic specs of a chain's joint frames -> (one spec or None per frame, S (F, n), b (F,), root (F,)).
+
+    ``root[f]``: the column of the independent joint frame ``f`` follows (its own for an independent one).
+
+    ``q_frames = q_independent @ S.T + b``; a leader that mimics another is followed to an independent joint.
+    """
+    F = len(names)
+    if spec is None:
+        per = [None] * F
+    elif isinstance(spec, Mapping):
+        unknown = [k for k in spec if k not in names]
+        if unknown:
+            raise DataError(f"{nm}: mimic names joint(s) {unknown} that the chain does not have; joints: {list(names)}.")
+        per = [spec.get(jn) for jn in names]
+    else:
+        per = list(spec)
+        if len(per) != F:
+            raise ShapeError(f"{nm}: mimic must have one entry per joint frame ({F}: None or (leader, multiplier, "
+                             f"offset)), got {len(per)}.")
+    per = [_mimic_spec(m, f"{nm}: joint {jn!r}") for m, jn in zip(per, names)]
+    index = {jn: i for i, jn in enumerate(names)}
+    for jn, m in zip(names, per):
+        if m is None:
+            continue
+        if m[0] not in index:
+            raise DataError(f"{nm}: joint {jn!r} mimics {m[0]!r}, which is not a joint of the chain; joints: "
+                            f"{list(names)}.")
+        if m[0] == jn:
+            raise DataError(f"{nm}: joint {jn!r} mimics itself; name another joint as its leader.")
+    active = [i for i, m in enumerate(per) if m is None]
+    if not active:
+        raise DataError(f"{nm}: every joint mimics another ({list(names)}); at least one must be independent.")
+    col = {f: k for k, f in enumerate(active)}
+    S = np.zeros((F, len(active)))
+    b = np.zeros(F)
+    root = np.zeros(F, np.intp)
+    for f in range(F):
+        mult, off, cur, seen = 1.0, 0.0, f, [names[f]]
+        while per[cur] is not None:  # value_f = mult * value_cur + off
+            lead, m, o = per[cur]
+            off += mult * o
+            mult *= m
+            cur = index[lead]
+            if names[cur] in seen:
+                raise DataError(f"{nm}: mimic joints form a loop ({' -> '.join(seen + [names[cur]])}); one of them "
+                                "must be an independent joint.")
+            seen.append(names[cur])
+        S[f, col[cur]] = mult
+        b[f] = off
+        root[f] = col[cur]
+    return tuple(per), S, b, root
 
 
 def _const_from_item(kind: str, value, where: str) -> np.ndarray:
@@ -209,11 +320,11 @@ def _const_from_item(kind: str, value, where: str) -> np.ndarray:
 
 
 _DICT_KEYS = {
-    **{k: {"type", "value", "joint", "name", "offset", "limits"} for k in _CONST_TYPES},
+    **{k: {"type", "value", "joint", "name", "offset", "limits", "mimic"} for k in _CONST_TYPES},
     "transform": {"type", "matrix"},
     "origin": {"type", "xyz", "rpy"},
-    "revolute": {"type", "axis", "joint", "name", "offset", "limits"},
-    "prismatic": {"type", "axis", "joint", "name", "offset", "limits"},
+    "revolute": {"type", "axis", "joint", "name", "offset", "limits", "mimic"},
+    "prismatic": {"type", "axis", "joint", "name", "offset", "limits", "mimic"},
 }
 
 
@@ -268,7 +379,7 @@ def _parse_item(item, k: int, n_joints: int):
             raise DataError(
                 f"{where} ({kind}) needs a 'value' (a constant, mm or rad) or a 'joint' name (a joint {kind[1]} axis)."
             )
-        for key in ("offset", "limits"):
+        for key in ("offset", "limits", "mimic"):
             if key in item:
                 raise DataError(f"{where} ({kind}): '{key}' applies to joints only; add 'joint': <name>.")
         return _const_from_item(kind, item["value"], where)
@@ -282,7 +393,7 @@ def _parse_item(item, k: int, n_joints: int):
         axis = item.get("axis", (0.0, 0.0, 1.0))
     return Joint(
         str(jname) if jname is not None else f"j{n_joints + 1}", jkind, axis,
-        item.get("offset", 0.0), item.get("limits"),
+        item.get("offset", 0.0), item.get("limits"), item.get("mimic"),
     )
 
 
@@ -366,9 +477,9 @@ class ChainPass:
 
     def __init__(self, chain, frames, xi, q, batched, single):
         self.chain = chain
-        self._K = frames  # n + 2 arrays (P, 4, 3, M or 1): joints 1..n, base, tool (layout order)
-        self._xi = xi  # (P, n + 2, 6, 6) local error twists, frame order as _K
-        self._q = q
+        self._K = frames  # F + 2 arrays (P, 4, 3, M or 1): joint frames 1..F, base, tool (layout order)
+        self._xi = xi  # (P, F + 2, 6, 6) local error twists, frame order as _K
+        self._q = q  # (M, F) joint-frame values (mimic and coupling applied)
         self.P = frames[-1].shape[0]
         self.M = q.shape[0]
         self.batched = batched
@@ -466,18 +577,30 @@ class ChainPass:
         return self._out(np.ascontiguousarray(Jt.transpose(0, 3, 2, 1)))
 
     def joint_jacobian_t(self, rows: str = "pose") -> np.ndarray:
-        """Geometric joint Jacobian, component-major, shape (P, n, r, M)."""
+        """Geometric joint Jacobian, component-major, shape (P, n, r, M).
+
+        With respect to the caller's joints (controller joints): the joint
+        frames' columns chain-ruled through :attr:`Chain.joint_map`
+        (``J = J_frames @ A``).
+        """
+        return self.chain._map_jacobian(self.frame_jacobian_t(rows))
+
+    def frame_jacobian_t(self, rows: str = "pose") -> np.ndarray:
+        """Jacobian w.r.t. each joint frame's own value, shape (P, F, r, M) (F = :attr:`Chain.n_frames`).
+
+        Without mimic joints and coupling it is :meth:`joint_jacobian_t`.
+        """
         if rows not in ("pose", "position"):
             raise DataError(f"rows must be 'pose' (6 rows) or 'position' (3 rows), got {rows!r}.")
         ch = self.chain
-        n = ch.n_joints
+        F = ch.n_frames
         nr = 6 if rows == "pose" else 3
         p = self._p
-        out = np.zeros((self.P, n, nr, self.M))
-        for i in range(n):
+        out = np.zeros((self.P, F, nr, self.M))
+        for i in range(F):
             K = self._K[i]
             z = K[:, 2]
-            if ch.revolute[i]:
+            if ch._revolute[i]:
                 _cross1(z, p - K[:, 3], out=out[:, i, :3])
                 if nr == 6:
                     out[:, i, 3:] = z
@@ -512,19 +635,22 @@ class Chain:
     Parameters
     ----------
     name : str
-    origins : array_like, shape (n, 4, 4)
+    origins : array_like, shape (F, 4, 4)
         Constant transform from the previous joint's frame (the chain base for
-        joint 1) to joint ``i``'s origin frame, mm.
-    axes : array_like, shape (n, 3)
+        joint 1) to joint ``i``'s origin frame, mm. One per joint frame
+        (``F`` = :attr:`n_frames`, mimic joints included; ``F = n`` without).
+    axes : array_like, shape (F, 3)
         Joint axes in their origin frames (normalised).
     joint_types : str, optional
-        ``"R"``/``"P"`` per joint; default all revolute.
-    offsets : array_like, shape (n,), optional
-        Added to the joint values (rad for R, mm for P); default zeros.
-    limits : array_like, shape (n, 2), optional
-        Default ``(-pi, pi)`` (R) and unbounded (P).
+        ``"R"``/``"P"`` per joint frame; default all revolute.
+    offsets : array_like, shape (F,), optional
+        Added to the joint frames' values (rad for R, mm for P); default zeros.
+    limits : array_like, shape (n, 2) or (F, 2), optional
+        Limits of the independent joints (the columns of ``q``); default
+        ``(-pi, pi)`` (R) and unbounded (P). Given per joint frame, the mimic
+        joints' rows are dropped (a mimic joint follows its leader).
     joint_names : sequence of str, optional
-        Default ``"j1" .. "jn"``.
+        One per joint frame; default ``"j1" .. "jF"``.
     base : array_like, shape (4, 4), optional
         World <- chain base, default identity.
     tool : array_like, shape (4, 4) or (3,), optional
@@ -544,6 +670,18 @@ class Chain:
         moved by joint ``i`` (``origin_i . J_i(q_i + offset_i)``; a URDF's
         child link frame). ``None`` (default): unknown. Kinematics ignore it;
         the physics model reads it. See :mod:`robocal.kinematics.inertials`.
+        One row per joint frame.
+    mimic : sequence or mapping, optional
+        Mimic joints: per joint frame ``None`` (an independent joint) or
+        ``(leader, multiplier, offset)`` (its value is ``multiplier *
+        q_leader + offset``; offset rad / mm), or a mapping ``{name: (leader,
+        multiplier, offset)}``; see :class:`Joint`. A leader may itself mimic
+        another (the maps compose); at least one joint is independent.
+        Normalised to a tuple with one entry per joint frame.
+    coupling : array_like, shape (n, n), optional
+        Joint coupling over the independent joints: kinematic joints =
+        ``coupling @`` controller joints (the ``q`` callers pass). ``None``
+        (default): no coupling. See :mod:`robocal.kinematics.joint_map`.
 
     Notes
     -----
@@ -565,6 +703,8 @@ class Chain:
     source: str = ""
     meta: Mapping | None = None
     inertials: np.ndarray | None = None
+    mimic: tuple | None = None
+    coupling: np.ndarray | None = None
 
     def __post_init__(self):
         nm = self.name
@@ -587,7 +727,6 @@ class Chain:
         off = np.zeros(n) if self.offsets is None else as_array(self.offsets, f"{nm}: offsets")
         if off.shape != (n,):
             raise ShapeError(f"{nm}: offsets must have shape ({n},), got {off.shape}.")
-        lim = check_joint_limits(self.limits, rev, nm)
         names = tuple(f"j{i + 1}" for i in range(n)) if self.joint_names is None else tuple(map(str, self.joint_names))
         if len(names) != n:
             raise ShapeError(f"{nm}: joint_names must have {n} entries, got {len(names)}.")
@@ -595,6 +734,14 @@ class Chain:
             raise DataError(
                 f"{nm}: joint_names must be unique, non-empty and not 'base' or 'tool', got {list(names)}."
             )
+        mimic, S, b, root = _compile_mimic(self.mimic, names, nm)
+        active = np.flatnonzero([m is None for m in mimic])
+        lim_in = self.limits
+        if lim_in is not None and active.size < n and np.shape(lim_in)[:1] == (n,):
+            lim_in = [lim_in[int(i)] for i in active]  # per joint frame: keep the independent joints' rows
+        lim = check_joint_limits(lim_in, rev[active], nm)
+        Cq = check_coupling(self.coupling, active.size, nm)
+        Amap = S if Cq is None else S @ Cq
         base = np.eye(4) if self.base is None else check_transform(self.base, f"{nm}: base")
         if self.tool is None:
             tool = np.eye(4)
@@ -618,6 +765,14 @@ class Chain:
         layout = _chain_layout(names)
         for k, v in (("origins", O), ("axes", ax), ("offsets", off), ("limits", lim), ("base", base), ("tool", tool)):
             object.__setattr__(self, k, _ro(v))
+        object.__setattr__(self, "mimic", mimic)
+        object.__setattr__(self, "coupling", Cq)
+        object.__setattr__(self, "_active", _ro(active, np.intp))
+        object.__setattr__(self, "_A", _ro(Amap))
+        object.__setattr__(self, "_S", _ro(S))
+        object.__setattr__(self, "_root", _ro(root, np.intp))
+        object.__setattr__(self, "_b", _ro(b))
+        object.__setattr__(self, "_identity_map", bool(active.size == n and Cq is None))
         if self.meta is not None and not isinstance(self.meta, Mapping):
             raise DataError(f"{nm}: meta must be a mapping (dict), got {type(self.meta).__name__}.")
         object.__setattr__(self, "meta", dict(self.meta or {}))
@@ -630,7 +785,8 @@ class Chain:
         object.__setattr__(self, "_Tc", _ro(Tc))
         object.__setattr__(self, "_Joff", _ro(Joff))
         object.__setattr__(self, "_layout", layout)
-        rlim = np.abs(lim[rev]) if rev.any() else np.zeros(1)
+        rq = rev[active]
+        rlim = np.abs(lim[rq]) if rq.any() else np.zeros(1)
         rlim = rlim[np.isfinite(rlim)]
         object.__setattr__(self, "_radian_limit", max(2 * np.pi, float(rlim.max()) if rlim.size else 0.0) + 1e-9)
 
@@ -639,7 +795,7 @@ class Chain:
     @classmethod
     def from_elements(cls, elements: Sequence, *, name: str = "chain", base=None, tool=None,
                       description: str = "", source: str = "", meta: Mapping | None = None,
-                      inertials=None) -> "Chain":
+                      inertials=None, coupling=None) -> "Chain":
         """Compile a list of :class:`Joint` objects and 4x4 constant transforms.
 
         Constants before a joint fold into its origin; constants after the
@@ -653,18 +809,20 @@ class Chain:
         tool : array_like, shape (4, 4) or (3,), optional
         inertials : array_like, shape (n, 4), optional
             Per joint's link: mass (kg), centre of mass (mm, the frame moved by the joint).
+        coupling : array_like, shape (n, n), optional
+            Kinematic joints = coupling @ controller joints (independent joints).
 
         Returns
         -------
         Chain
         """
         return cls.from_ets(list(elements), name=name, base=base, tool=tool, description=description, source=source,
-                            meta=meta, inertials=inertials)
+                            meta=meta, inertials=inertials, coupling=coupling)
 
     @classmethod
     def from_ets(cls, spec: Sequence, *, name: str = "chain", base=None, tool=None,
                  description: str = "", source: str = "", meta: Mapping | None = None,
-                 inertials=None) -> "Chain":
+                 inertials=None, coupling=None) -> "Chain":
         """Compile an elementary-transform sequence.
 
         Parameters
@@ -678,23 +836,28 @@ class Chain:
             * ``{"type": "rz", "joint": "j1", "offset": rad, "limits": [lo, hi]}``
               or ``("rz", "j1")``: a revolute joint about that axis
               (``"tx"|"ty"|"tz"`` with a ``joint``: a prismatic joint, mm);
-              ``("rz", "j1", {"offset": 0.1})`` adds options;
+              ``("rz", "j1", {"offset": 0.1})`` adds options; ``"mimic":
+              {"joint": "j1", "multiplier": m, "offset": o}`` makes a joint
+              follow another (``m * q_j1 + o``; no ``q`` column of its own);
             * ``{"type": "revolute"|"prismatic", "axis": [ax, ay, az], "joint": name, ...}``:
               a joint about / along any axis of the current frame;
             * ``{"type": "origin", "xyz": [mm]*3, "rpy": [rad]*3}``: a URDF-style
               origin, ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
             * ``{"type": "transform", "matrix": 4x4}``, a 4x4 array, or a :class:`Joint`.
 
-            Joints are numbered (q columns) in order; unnamed ones are
-            ``"j<k>"``.
+            Joints are numbered (q columns: the independent joints) in
+            order; unnamed ones are ``"j<k>"``.
         name : str
         base : array_like, shape (4, 4), optional
             World <- chain base.
         tool : array_like, shape (4, 4) or (3,), optional
             Appended after the last element.
-        inertials : array_like, shape (n, 4), optional
+        inertials : array_like, shape (F, 4), optional
             Per joint's link: mass (kg), centre of mass (mm, the frame moved by
             the joint, i.e. the frame right after that joint element).
+        coupling : array_like, shape (n, n), optional
+            Kinematic joints = coupling @ controller joints (the independent
+            joints, in order).
 
         Returns
         -------
@@ -732,12 +895,13 @@ class Chain:
             joint_types="".join(j.kind for j in joints), offsets=[j.offset for j in joints],
             limits=[j.limits for j in joints], joint_names=[j.name for j in joints],
             base=base, tool=acc, description=description, source=source, meta=meta, inertials=inertials,
+            mimic=[j.mimic for j in joints], coupling=coupling,
         )
 
     @classmethod
     def from_dh(cls, dh, *, convention: str = "dh", joint_types: str | None = None, limits=None,
                 base=None, tool=None, name: str = "dh_chain", description: str = "", source: str = "",
-                inertials=None) -> "Chain":
+                inertials=None, coupling=None) -> "Chain":
         """Compile a standard or modified DH table.
 
         Parameters
@@ -758,6 +922,8 @@ class Chain:
             Per link: mass (kg), centre of mass (mm) in DH frame ``i``, as for
             :class:`~robocal.kinematics.SerialRobot`; converted to the chain's
             link frames (see :meth:`from_serial`).
+        coupling : array_like, shape (n, n), optional
+            Kinematic joints = coupling @ controller joints.
 
         Returns
         -------
@@ -769,7 +935,8 @@ class Chain:
 
         t = None if tool is None else as_array(tool, f"{name}: tool")
         robot = SerialRobot(name, dh, convention=convention, joint_types=joint_types, limits=limits, base=base,
-                            tool=t if t is not None and t.shape == (3,) else None, inertials=inertials)
+                            tool=t if t is not None and t.shape == (3,) else None, inertials=inertials,
+                            coupling=coupling)
         chain = cls.from_serial(robot)
         if t is not None and t.shape != (3,):
             chain = chain.replace(tool=chain.tool @ check_transform(t, f"{name}: tool"))
@@ -782,7 +949,8 @@ class Chain:
         Returns
         -------
         Chain
-            Joints ``"j1" .. "jn"``; tool frame = flange frame moved to the tool point.
+            Joints ``"j1" .. "jn"``; tool frame = flange frame moved to the tool point;
+            the robot's joint coupling is kept.
             The robot's inertials (centres in DH frame ``i``) are moved into
             the chain's link frames (the frame moved by joint ``i``): standard
             DH ``c' = Tz(d_i) Tx(a_i) Rx(alpha_i) c`` (prismatic:
@@ -810,7 +978,8 @@ class Chain:
         if ine is not None:
             ine = transform_inertials(ine, np.array(S))
         return cls.from_ets(els, name=robot.name, base=robot.base, tool=np.asarray(robot.tool),
-                            description=robot.description, source=robot.source, inertials=ine)
+                            description=robot.description, source=robot.source, inertials=ine,
+                            coupling=getattr(robot, "coupling", None))
 
     def replace(self, **changes) -> "Chain":
         """Copy with some fields replaced (``base``, ``tool``, ``limits``, ``inertials``, ...).
@@ -820,14 +989,30 @@ class Chain:
         rows; with more joints, give ``inertials=`` (or ``inertials=None``).
         """
         if "inertials" not in changes and self.inertials is not None and "origins" in changes:
-            n = int(np.shape(changes["origins"])[0]) if np.ndim(changes["origins"]) == 3 else self.n_joints
-            if n < self.n_joints:
+            n = int(np.shape(changes["origins"])[0]) if np.ndim(changes["origins"]) == 3 else self.n_frames
+            if n < self.n_frames:
                 changes["inertials"] = self.inertials[:n]
-            elif n > self.n_joints:
+            elif n > self.n_frames:
                 raise ShapeError(
                     f"{self.name}: replace(origins=...) gives {n} joints but the chain's inertials have "
-                    f"{self.n_joints} rows; pass inertials=<({n}, 4) mass_kg, cx, cy, cz> or inertials=None."
+                    f"{self.n_frames} rows; pass inertials=<({n}, 4) mass_kg, cx, cy, cz> or inertials=None."
                 )
+        if "origins" in changes and np.ndim(changes["origins"]) == 3:
+            n = int(np.shape(changes["origins"])[0])
+            if n != self.n_frames:  # a sub-chain (or a longer one): mimic and coupling must be given again
+                kept = list(self.mimic[:n]) + [None] * max(0, n - self.n_frames)
+                names = changes.get("joint_names", self.joint_names[:n] if n <= self.n_frames else None)
+                if "mimic" not in changes:
+                    if any(m is not None for m in self.mimic):
+                        if names is None or any(m is not None and m[0] not in names for m in kept):
+                            raise ShapeError(f"{self.name}: replace(origins=...) gives {n} joints; the chain's mimic "
+                                             "joints follow joints that are not kept; pass mimic=<one entry per joint>.")
+                        changes["mimic"] = kept
+                    else:
+                        changes["mimic"] = None
+                if "coupling" not in changes and self.coupling is not None:
+                    raise ShapeError(f"{self.name}: replace(origins=...) gives {n} joints but the chain's coupling is "
+                                     f"{self.n_joints} x {self.n_joints}; pass coupling=<matrix> or coupling=None.")
         return dataclasses.replace(self, **changes)
 
     def with_errors(self, params, *, name: str | None = None) -> "Chain":
@@ -840,7 +1025,7 @@ class Chain:
         p2, batched = self._layout.check_vector(params)
         if batched:
             raise ShapeError(f"with_errors takes one parameter vector of shape ({self.n_params},), got {p2.shape}.")
-        n = self.n_joints
+        n = self.n_frames
         E = pose_to_matrix(p2[0].reshape(n + 2, 6))
         A4 = np.array([_rot4(a) for a in self._align])
         origins = np.array([self.origins[i] @ A4[i] @ E[i] @ A4[i].T for i in range(n)])
@@ -850,12 +1035,18 @@ class Chain:
     def to_ets(self) -> list:
         """The chain as an elementary-transform list (JSON-ready; :meth:`from_ets` input)."""
         out: list = []
-        for i in range(self.n_joints):
+        row = {int(f): k for k, f in enumerate(self._active)}
+        for i in range(self.n_frames):
             if not np.array_equal(self.origins[i], np.eye(4)):
                 out.append({"type": "transform", "matrix": self.origins[i].tolist()})
-            lim = [None if not np.isfinite(v) else float(v) for v in self.limits[i]]
-            out.append({"type": "revolute" if self.revolute[i] else "prismatic", "joint": self.joint_names[i],
-                        "axis": self.axes[i].tolist(), "offset": float(self.offsets[i]), "limits": lim})
+            el = {"type": "revolute" if self._revolute[i] else "prismatic", "joint": self.joint_names[i],
+                  "axis": self.axes[i].tolist(), "offset": float(self.offsets[i])}
+            if self.mimic[i] is None:
+                el["limits"] = [None if not np.isfinite(v) else float(v) for v in self.limits[row[i]]]
+            else:
+                lead, m, o = self.mimic[i]
+                el["mimic"] = {"joint": lead, "multiplier": m, "offset": o}
+            out.append(el)
         return out
 
     def to_dict(self) -> dict:
@@ -873,6 +1064,9 @@ class Chain:
         if self.inertials is not None:
             d["inertials"] = self.inertials.tolist()
             d["units"] += "; inertials rows mass (kg), centre of mass x, y, z (mm, frame moved by joint i)"
+        if self.coupling is not None:
+            d["coupling"] = self.coupling.tolist()
+            d["units"] += "; coupling: kinematic joints = coupling @ controller joints"
         return d
 
     @classmethod
@@ -889,23 +1083,110 @@ class Chain:
             raise DataError("chain description lacks the key 'elements' (the transform sequence).")
         return cls.from_ets(d["elements"], name=d.get("name", "chain"), base=d.get("base"), tool=d.get("tool"),
                             description=d.get("description", ""), source=d.get("source", ""), meta=d.get("meta"),
-                            inertials=d.get("inertials"))
+                            inertials=d.get("inertials"), coupling=d.get("coupling"))
 
     # -- properties ------------------------------------------------------------
 
     @property
     def n_joints(self) -> int:
-        """Number of joints ``n``."""
+        """Number of joints ``n``: the columns of ``q`` (independent joints; mimic joints not counted)."""
+        return self._active.size
+
+    @property
+    def n_frames(self) -> int:
+        """Number of joint frames ``F`` (moving joints on the chain, mimic joints included); ``n`` without mimics."""
         return self.origins.shape[0]
 
     @property
     def revolute(self) -> np.ndarray:
-        """Boolean mask (n,), True for revolute joints."""
+        """Boolean mask (n,), True for revolute joints (the columns of ``q``)."""
+        return self._revolute[self._active]
+
+    @property
+    def frame_revolute(self) -> np.ndarray:
+        """Boolean mask (F,), True for revolute joint frames (mimic joints included)."""
         return self._revolute
 
     @property
+    def active_joint_names(self) -> tuple:
+        """Names of the independent joints, one per column of ``q`` (``joint_names`` without the mimic joints)."""
+        return tuple(self.joint_names[int(i)] for i in self._active)
+
+    @property
+    def is_mimic(self) -> np.ndarray:
+        """Boolean mask (F,), True for mimic joint frames."""
+        return np.array([m is not None for m in self.mimic], bool)
+
+    @property
+    def joint_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, b)``: joint-frame values ``q @ A.T + b`` of the caller's joints ``q`` (M, n); A (F, n), b (F,).
+
+        ``A`` holds the mimic multipliers times the coupling matrix; identity
+        and zeros for a chain without mimic joints and coupling.
+        """
+        return self._A.copy(), self._b.copy()
+
+    @property
+    def frame_limits(self) -> np.ndarray:
+        """Limits (F, 2) of every joint frame's own value: the independent joints' limits, and for a mimic
+        joint ``multiplier * leader limits + offset`` (its range as its leader moves; coupling not applied)."""
+        out = np.empty((self.n_frames, 2))
+        out[self._active] = self.limits
+        for f, spec in enumerate(self.mimic):
+            if spec is None:
+                continue
+            k = int(self._root[f])
+            m, o = float(self._S[f, k]), float(self._b[f])
+            lo, hi = self.limits[k]
+            out[f] = (o, o) if m == 0 else sorted((m * lo + o, m * hi + o))
+        return out
+
+    def frame_values(self, q) -> np.ndarray:
+        """Every joint frame's value of the caller's joints: ``q @ A.T + b`` (:attr:`joint_map`).
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n) or (n,)
+            Controller joints: rad (revolute), mm (prismatic).
+
+        Returns
+        -------
+        ndarray, shape (M, F) or (F,)
+        """
+        qa, single = self._check_q(q)
+        out = self._fq(qa)
+        return out[0] if single else out
+
+    def kinematic_q(self, q) -> np.ndarray:
+        """Kinematic values of the independent joints: ``q @ coupling.T`` (``q`` itself without coupling).
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n) or (n,)
+
+        Returns
+        -------
+        ndarray, shape (M, n) or (n,)
+        """
+        qa, single = self._check_q(q)
+        out = qa if self.coupling is None else qa @ self.coupling.T
+        return out[0] if single else out
+
+    def _fq(self, qa: np.ndarray) -> np.ndarray:
+        """Joint-frame values (M, F) of validated joints (M, n)."""
+        if self._identity_map:
+            return qa
+        return qa @ self._A.T + self._b
+
+    def _map_jacobian(self, Jf: np.ndarray) -> np.ndarray:
+        """Joint-frame Jacobian columns (P, F, r, M) -> the caller's joints (P, n, r, M): ``J_frames @ A``."""
+        if self._identity_map:
+            return Jf
+        return np.einsum("fj,pfrm->pjrm", self._A, Jf, optimize=True)
+
+    @property
     def error_frames(self) -> np.ndarray:
-        """Rotations (n, 3, 3) of the joints' error frames in their origin frames.
+        """Rotations (F, 3, 3) of the joint frames' error frames in their origin frames.
 
         Columns are the error frame's x, y, z axes; z is the joint axis, so a
         joint's ``z`` / ``rz`` errors translate along / rotate about it.
@@ -914,12 +1195,12 @@ class Chain:
 
     @property
     def layout(self) -> ParamLayout:
-        """Names, groups, units and default bounds of the calibration vector (``6n + 12``)."""
+        """Names, groups, units and default bounds of the calibration vector (``6F + 12``: joint frames, base, tool)."""
         return self._layout
 
     @property
     def n_params(self) -> int:
-        """Length of the calibration vector, ``6n + 12``."""
+        """Length of the calibration vector, ``6F + 12`` (``F`` = :attr:`n_frames`; ``6n + 12`` without mimic joints)."""
         return self._layout.size
 
     def param_names(self) -> list[str]:
@@ -927,7 +1208,12 @@ class Chain:
         return list(self._layout.names)
 
     def __repr__(self) -> str:
-        return f"Chain({self.name!r}, n_joints={self.n_joints}, joint_types={self.joint_types!r})"
+        extra = ""
+        if self.n_frames != self.n_joints:
+            extra += f", mimic={[jn for jn, m in zip(self.joint_names, self.mimic) if m is not None]!r}"
+        if self.coupling is not None:
+            extra += ", coupled"
+        return f"Chain({self.name!r}, n_joints={self.n_joints}, joint_types={self.joint_types!r}{extra})"
 
     def minimal_params(self, measure: str = "position") -> list[str]:
         """Structurally minimal, complete subset of the calibration parameters.
@@ -958,7 +1244,7 @@ class Chain:
         if measure not in ("position", "pose"):
             raise DataError(f"measure must be 'position' or 'pose', got {measure!r}.")
         out = []
-        for jn, r in zip(self.joint_names, self.revolute):
+        for jn, r in zip(self.joint_names, self._revolute):
             comps = ("x", "y", "rx", "ry") if r else ("rx", "ry")
             out += [f"{jn}_{c}" for c in comps]
         out += [f"tool_{c}" for c in (ERROR_COMPONENTS if measure == "pose" else ("x", "y", "z"))]
@@ -990,8 +1276,8 @@ class Chain:
         return bool(ok[0]) if single else ok
 
     def _transforms(self, params):
-        """Per-set constants: base (P, 4, 4), joints (P, n, 4, 4), tool (P, 4, 4), errors (P, n + 2, 6)."""
-        n = self.n_joints
+        """Per-set constants: base (P, 4, 4), joint frames (P, F, 4, 4), tool (P, 4, 4), errors (P, F + 2, 6)."""
+        n = self.n_frames
         if params is None:
             e = np.zeros((1, n + 2, 6))
             G = (self._C @ self._Joff)[None]
@@ -1009,7 +1295,7 @@ class Chain:
         columns the error components x, y, z, rx, ry, rz.
         """
         P = e.shape[0]
-        n = self.n_joints
+        n = self.n_frames
         rx, ry = e[..., 3], e[..., 4]
         RE = rpy_to_matrix(e[..., 3:])  # (P, n + 2, 3, 3)
         cx, sx, cy, sy = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry)
@@ -1022,7 +1308,7 @@ class Chain:
         Q = np.broadcast_to(np.eye(3), (n + 2, 3, 3)).copy()
         Q[:n] = np.swapaxes(self._Joff[:, :3, :3], 1, 2)
         c = np.zeros((n + 2, 3))
-        c[:n, 2] = np.where(self.revolute, 0.0, -self.offsets)
+        c[:n, 2] = np.where(self._revolute, 0.0, -self.offsets)
         xi = np.zeros((P, n + 2, 6, 6))
         xi[..., :3, :3] = Q @ np.swapaxes(RE, -1, -2)
         wq = Q @ w
@@ -1051,8 +1337,9 @@ class Chain:
         """
         qa, single = self._check_q(q)
         B, G, Tt, e, batched = self._transforms(params)
-        frames = self._frames(qa, B, G, Tt, keep=True)
-        return ChainPass(self, frames, self._local_twists(e), qa, batched, single)
+        qf = self._fq(qa)
+        frames = self._frames(qf, B, G, Tt, keep=True)
+        return ChainPass(self, frames, self._local_twists(e), qf, batched, single)
 
     def _frames(self, q, B, G, Tt, keep: bool):
         """Column-major frames (P, 4, 3, M): the tool frame, or (``keep``) every frame in layout order."""
@@ -1098,7 +1385,7 @@ class Chain:
         """
         qa, single = self._check_q(q)
         B, G, Tt, _, batched = self._transforms(params)
-        T = _to_matrices(self._frames(qa, B, G, Tt, keep=False))
+        T = _to_matrices(self._frames(self._fq(qa), B, G, Tt, keep=False))
         if not batched:
             T = T[0]
         return T[..., 0, :, :] if single else T
@@ -1118,7 +1405,7 @@ class Chain:
         """
         qa, single = self._check_q(q)
         B, G, Tt, _, batched = self._transforms(params)
-        out = self._positions(qa, B, G, Tt)
+        out = self._positions(self._fq(qa), B, G, Tt)
         if not batched:
             out = out[0]
         return out[..., 0, :] if single else out
@@ -1131,7 +1418,7 @@ class Chain:
         Gt = G[:, :, :3, 3, None]
         w, tmp = np.empty((P, 3, M)), np.empty((P, M))
         bufs = (np.empty((P, 3, M)), np.empty((P, 3, M)))
-        for k, i in enumerate(range(self.n_joints - 1, -1, -1)):
+        for k, i in enumerate(range(self.n_frames - 1, -1, -1)):
             if self._revolute[i]:  # w = Rz(q) v
                 c, s = cq[i], sq[i]
                 x, y = v[:, 0], v[:, 1]
@@ -1149,6 +1436,40 @@ class Chain:
         v += B[:, :3, 3, None]
         return np.ascontiguousarray(v.transpose(0, 2, 1))
 
+    def link_frames(self, q, params=None) -> np.ndarray:
+        """World <- the frame each joint frame moves (its link frame: ``origin_i . J_i(q_i + offset_i)``).
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n) or (n,)
+        params : array_like, shape (K,), optional
+
+        Returns
+        -------
+        ndarray, shape (M, F, 4, 4) (M axis dropped for 1-D ``q``)
+            mm; the base transform included; mimic joint frames at their
+            leaders' values, coupling applied.
+        """
+        qa, single = self._check_q(q)
+        if params is not None and np.ndim(params) != 1:
+            raise ShapeError(f"link_frames takes one parameter vector of shape ({self.n_params},).")
+        B, G, Tt, _, _ = self._transforms(params)
+        qf = self._fq(qa)
+        K = self._frames(qf, B, G, Tt, keep=True)
+        M, F = qf.shape
+        out = np.empty((M, F, 4, 4))
+        for i in range(F):
+            T = _to_matrices(K[i])[0]  # (M, 4, 4): aligned origin frame, before the motion
+            if self._revolute[i]:
+                c, s = np.cos(qf[:, i]), np.sin(qf[:, i])
+                x, y = T[:, :, 0].copy(), T[:, :, 1].copy()
+                T[:, :, 0] = x * c[:, None] + y * s[:, None]
+                T[:, :, 1] = y * c[:, None] - x * s[:, None]
+            else:
+                T[:, :, 3] += T[:, :, 2] * qf[:, i, None]
+            out[:, i] = T @ _rot4(self._align[i]).T
+        return out[0] if single else out
+
     def param_jacobian(self, q, params=None, *, rows: str = "pose", columns=None) -> np.ndarray:
         """Analytic Jacobian of the tool pose w.r.t. the calibration parameters.
 
@@ -1160,7 +1481,7 @@ class Chain:
             Rows x, y, z (tool-point velocity, mm per unit) then world angular
             velocity (rad per unit); ``"position"`` keeps the first three.
         columns : iterable of str or int, optional
-            Parameter or group names or indices; default all (``K = 6n + 12``).
+            Parameter or group names or indices; default all (``K = 6F + 12``).
 
         Returns
         -------
@@ -1180,8 +1501,9 @@ class Chain:
         Returns
         -------
         ndarray, shape (M, r, n) or (P, M, r, n)
-            Columns per rad (revolute) or per mm (prismatic); rows as for
-            :meth:`param_jacobian`.
+            Columns per rad (revolute) or per mm (prismatic) of the caller's
+            (controller) joints: mimic joints and the coupling chain-ruled in
+            (``J_frames @ A``, :attr:`joint_map`); rows as for :meth:`param_jacobian`.
         """
         return self.forward(q, params).joint_jacobian(rows)
 

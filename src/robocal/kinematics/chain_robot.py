@@ -110,6 +110,15 @@ class ChainRobot:
         return self.chain.limits
 
     @property
+    def coupling(self):
+        """Joint coupling (n, n) of the chain (kinematic joints = coupling @ controller joints), or None."""
+        return self.chain.coupling
+
+    def kinematic_q(self, q) -> np.ndarray:
+        """Kinematic values of the independent joints, ``q @ coupling.T`` (see :meth:`Chain.kinematic_q`)."""
+        return self.chain.kinematic_q(q)
+
+    @property
     def layout(self):
         return self.chain.layout
 
@@ -171,7 +180,7 @@ class ChainRobot:
         return self.chain.param_jacobian(q, self.params, rows=rows)
 
     def joint_jacobian(self, q, rows: str = "position") -> np.ndarray:
-        """Geometric joint Jacobian (M, 3 or 6, n)."""
+        """Geometric joint Jacobian (M, 3 or 6, n), per controller joint (mimic joints and coupling chain-ruled)."""
         return self.chain.joint_jacobian(q, self.params, rows=rows)
 
     def chain_frames(self, q, params=None, *, on_limits: str = "ignore", check: bool = True) -> _PassView:

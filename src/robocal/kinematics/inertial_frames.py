@@ -26,27 +26,29 @@ def link_frames(robot, q) -> np.ndarray:
     ----------
     robot : SerialRobot, Chain or ChainRobot
         A SerialRobot gives its DH frames ``1 .. n``; a Chain the frame moved
-        by each joint; a ChainRobot those of its chain with its current errors.
+        by each joint frame (:meth:`Chain.link_frames`, mimic joints included:
+        ``F`` frames); a ChainRobot those of its chain with its current errors.
     q : array_like, shape (M, n)
-        Joint values, rad / mm.
+        Controller joint values, rad / mm (a coupling is applied).
 
     Returns
     -------
-    ndarray, shape (M, n, 4, 4)
+    ndarray, shape (M, n, 4, 4) (a Chain: (M, F, 4, 4))
         mm; the robot's base transform included.
     """
     if hasattr(robot, "calibrated_chain"):
         robot = robot.calibrated_chain()
     q = np.atleast_2d(np.asarray(q, float))
+    if isinstance(robot, Chain):
+        return robot.link_frames(q)
     n = robot.n_joints
+    if getattr(robot, "coupling", None) is not None:  # DH frames at the kinematic joints
+        q = robot.kinematic_q(q)
+        robot = robot.replace(coupling=None)
     out = np.empty((q.shape[0], n, 4, 4))
     for k in range(n):
-        if isinstance(robot, Chain):
-            sub = Chain(robot.name, robot.origins[:k + 1], robot.axes[:k + 1], joint_types=robot.joint_types[:k + 1],
-                        offsets=robot.offsets[:k + 1], limits=robot.limits[:k + 1], base=robot.base)
-        else:
-            sub = robot.replace(dh=robot.dh[:k + 1], joint_types=robot.joint_types[:k + 1],
-                                limits=robot.limits[:k + 1], tool=np.zeros(3), inertials=None)
+        sub = robot.replace(dh=robot.dh[:k + 1], joint_types=robot.joint_types[:k + 1],
+                            limits=robot.limits[:k + 1], tool=np.zeros(3), inertials=None)
         out[:, k] = sub.fk(q[:, :k + 1])
     return out
 

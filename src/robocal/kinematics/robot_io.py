@@ -17,7 +17,8 @@ def robot_to_dict(r) -> dict:
     """A kinematic robot as a JSON-able dict (a robot with its own ``to_dict`` and ``chain`` uses it).
 
     A DH :class:`~robocal.kinematics.serial.SerialRobot` is written as its table
-    (``dh`` (n, 4) rad / mm, ``limits``, ``base``, ``tool`` (4, 4), ``inertials``).
+    (``dh`` (n, 4) rad / mm, ``limits``, ``base``, ``tool`` (4, 4), ``inertials``, and ``coupling`` (n, n)
+    only when the robot has one, so files of uncoupled robots are unchanged).
     """
     if hasattr(r, "chain"):
         return r.to_dict()
@@ -30,6 +31,7 @@ def robot_to_dict(r) -> dict:
         "base": np.asarray(r.base, float).tolist(),
         "tool": np.asarray(r.tool, float).tolist(),
         "inertials": None if getattr(r, "inertials", None) is None else np.asarray(r.inertials, float).tolist(),
+        **({} if getattr(r, "coupling", None) is None else {"coupling": np.asarray(r.coupling, float).tolist()}),
     }
 
 
@@ -45,7 +47,8 @@ def robot_from_dict(d: dict):
                        joint_types=d["joint_types"],
                        limits=None if d["limits"] is None else np.asarray(d["limits"], float),
                        base=np.asarray(d["base"], float), tool=np.asarray(d["tool"], float),
-                       inertials=None if d.get("inertials") is None else np.asarray(d["inertials"], float))
+                       inertials=None if d.get("inertials") is None else np.asarray(d["inertials"], float),
+                       coupling=None if d.get("coupling") is None else np.asarray(d["coupling"], float))
 
 
 def robot_param_to_dict(r) -> dict:

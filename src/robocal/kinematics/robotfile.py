@@ -60,6 +60,23 @@ carry ``mass`` (kg) and ``com: [x, y, z]`` (length unit, in the frame the
 joint moves: the frame right after the joint element), on every joint or on
 none (:attr:`Chain.inertials`).
 
+Joint coupling (DH / MDH tables and transform sequences, YAML and JSON):
+``coupling: [[1, 0, ...], [0, 1, ...], ...]``, an n x n matrix with
+kinematic joints = coupling @ controller joints (one row per kinematic
+joint, one column per controller joint; for a transform sequence over its
+independent joints). The robot then takes controller joints everywhere
+(simulate, calibrate, compensate, plan, export); FANUC's J2/J3 interaction
+``q3_kin = q3 + q2`` is the identity with a 1 in row 3, column 2. Entries are
+unitless between joints of one type; an entry from a revolute to a
+prismatic joint is in length unit per angle unit (and the inverse), as
+declared. A matrix of the wrong shape, with NaN, or singular is refused.
+CSV tables hold no coupling (write YAML).
+
+Mimic joints (transform sequences): a joint element with ``mimic: {joint:
+leader, multiplier: m, offset: o}`` follows its leader (``m * q_leader +
+o``; offset in this joint's unit, multiplier in its unit per the
+leader's) and has no column in ``q``; its ``limits`` are not used.
+
 YAML, a Delta robot (gives a :class:`DeltaRobot`): ``kind: delta`` with
 ``R, r, La, Lb`` (length unit), optional ``phi`` (3 angles) and ``limits``
 ((3, 2), angle unit) and ``workspace: {radius, z_min, z_max}`` (length unit).
@@ -88,7 +105,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import DataError, ModelFileError, OutputPathError, UnknownNameError
-from .chain import Chain
+from .chain import Chain, _mimic_spec
 from .delta import DeltaRobot, DeltaWorkspace
 from .frames import matrix_to_pose, pose_to_matrix
 from .serial import SerialRobot
@@ -118,8 +135,8 @@ LENGTH_UNITS = {"mm": 1.0, "millimetre": 1.0, "millimeter": 1.0, "cm": 10.0, "m"
 _KINDS = ("dh", "mdh", "ets", "delta")
 _COMMON_KEYS = {"format", "version", "kind", "name", "angle_unit", "length_unit", "description", "source"}
 _KEYS = {
-    "dh": _COMMON_KEYS | {"joints", "columns", "base", "tool", "convention"},
-    "ets": _COMMON_KEYS | {"elements", "base", "tool"},
+    "dh": _COMMON_KEYS | {"joints", "columns", "base", "tool", "convention", "coupling"},
+    "ets": _COMMON_KEYS | {"elements", "base", "tool", "coupling"},
     "delta": _COMMON_KEYS | {"R", "r", "La", "Lb", "phi", "limits", "workspace"},
 }
 _KEYS["mdh"] = _KEYS["dh"]
@@ -190,6 +207,30 @@ def _check_keys(d: Mapping, allowed: set, where: str) -> None:
             close = difflib.get_close_matches(k, sorted(allowed), n=1)
             hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
         raise DataError(f"{where}: unknown key(s) {', '.join(hints)}; allowed keys: {', '.join(sorted(allowed))}.")
+
+
+def _coupling(v, revolute, A: float, L: float, where: str) -> np.ndarray | None:
+    """A file's ``coupling`` matrix (file units) -> (n, n) per rad / mm, validated; None when absent."""
+    from .joint_map import check_coupling
+
+    if v is None:
+        return None
+    rev = np.asarray(revolute, bool)
+    n = rev.size
+    if not isinstance(v, (list, tuple)) or not all(isinstance(row, (list, tuple)) for row in v):
+        raise DataError(f"{where}: coupling must be a list of {n} rows of {n} numbers (kinematic joints = coupling @ "
+                        f"controller joints), got {v!r}.")
+    rows = [[math.nan if x is None else x for x in row] for row in v]
+    C = check_coupling(rows, n, f"{where}")
+    f = np.where(rev, A, L)
+    return C * f[:, None] / f[None, :]
+
+
+def _coupling_out(C: np.ndarray, revolute, A: float, L: float) -> list:
+    """Inverse of :func:`_coupling`: rows in file units."""
+    f = np.where(np.asarray(revolute, bool), A, L)
+    out = np.asarray(C, float) * f[None, :] / f[:, None]
+    return [[float(x) + 0.0 for x in row] for row in out]
 
 
 def _transform(v, L: float, A: float, where: str, *, point_ok: bool = False) -> np.ndarray | None:
@@ -375,10 +416,11 @@ def _table(rows: list, head: Mapping, where: str, units: dict | None = None) -> 
         raise DataError(f"{where}: the mass column is declared in {mu!r}; masses are in kg ({', '.join(MASS_UNITS)}).")
     ine = _row_inertials(canon_rows, L, where, "joint row", "DH frame i, the frame at the end of the row")
     name = str(head.get("name") or "robot")
+    coupling = _coupling(head.get("coupling"), [t == "R" for t in types], A, L, where)
     return SerialRobot(
         name, dh, convention=kind, joint_types="".join(types), limits=lim, base=base,
         tool=tool, description=str(head.get("description") or ""), source=str(head.get("source") or ""),
-        inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"),
+        inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"), coupling=coupling,
     )
 
 
@@ -445,7 +487,7 @@ def _read_csv(text: str, where: str) -> SerialRobot:
             continue
         if s:
             body.append(ln)
-    _check_keys(head, _KEYS["dh"] - {"joints", "columns", "base", "tool"}, f"{where} (header comments)")
+    _check_keys(head, _KEYS["dh"] - {"joints", "columns", "base", "tool", "coupling"}, f"{where} (header comments)")
     head.setdefault("kind", head.get("convention"))
     if head.get("kind") is None:
         raise DataError(f"{where}: declare the convention with a comment line '# kind: dh' (standard) or "
@@ -482,6 +524,7 @@ def _ets_elements(elements, A: float, L: float, where: str) -> tuple[list, np.nd
         raise DataError(f"{where}: 'elements' must be a non-empty list of transforms and joints.")
     out = []
     joint_rows = []
+    items = []
     for k, it in enumerate(elements):
         w = f"{where}: element {k}"
         if isinstance(it, list) and it and isinstance(it[0], str):
@@ -498,7 +541,17 @@ def _ets_elements(elements, A: float, L: float, where: str) -> tuple[list, np.nd
             it = d
         if not isinstance(it, Mapping):
             raise DataError(f"{w}: expected a mapping such as {{type: tz, value: 290}}, got {it!r}.")
-        d = dict(it)
+        items.append(dict(it))
+    # joint units by name (a mimic's leader may come later)
+    unit_of, njoint = {}, 0
+    for d in items:
+        kind = str(d.get("type", "")).lower()
+        if kind in ("revolute", "prismatic") or d.get("joint", d.get("name")) is not None:
+            njoint += 1
+            jn = d.get("joint", d.get("name"))
+            unit_of[str(jn) if jn is not None else f"j{njoint}"] = L if kind in ("tx", "ty", "tz", "prismatic") else A
+    for k, d in enumerate(items):
+        w = f"{where}: element {k}"
         kind = str(d.get("type", "")).lower()
         is_joint = kind in ("revolute", "prismatic") or d.get("joint", d.get("name")) is not None
         if kind in ("tx", "ty", "tz", "prismatic"):
@@ -514,6 +567,12 @@ def _ets_elements(elements, A: float, L: float, where: str) -> tuple[list, np.nd
                 d["offset"] = _num(d["offset"], f"{w} offset") * f
             if "limits" in d:
                 d["limits"] = _scale_limits(d["limits"], f, w)
+            if d.get("mimic") is not None:
+                lead, m, o = _mimic_spec(d["mimic"], w)
+                if lead not in unit_of:
+                    raise DataError(f"{w}: mimic names the joint {lead!r}, which the file does not have; joints: "
+                                    f"{', '.join(map(repr, unit_of))}.")
+                d["mimic"] = {"joint": lead, "multiplier": m * f / unit_of[lead], "offset": o * f}
         if kind == "origin":
             if "xyz" in d:
                 d["xyz"] = (np.asarray(d["xyz"], float) * L).tolist()
@@ -544,9 +603,12 @@ def _read_ets(d: Mapping, where: str) -> Chain:
     base = _transform(d.get("base"), L, A, f"{where}: base")
     tool = _transform(d.get("tool"), L, A, f"{where}: tool", point_ok=True)
     name = str(d.get("name") or "chain")
-    return Chain.from_ets(els, name=name, base=base, tool=tool,
-                          description=str(d.get("description") or ""), source=str(d.get("source") or ""),
-                          inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"))
+    chain = Chain.from_ets(els, name=name, base=base, tool=tool,
+                           description=str(d.get("description") or ""), source=str(d.get("source") or ""),
+                           inertials=None if ine is None else _checked_inertials(ine, f"{where} ({name})"))
+    if d.get("coupling") is not None:
+        chain = chain.replace(coupling=_coupling(d["coupling"], chain.revolute, A, L, where))
+    return chain
 
 
 def _read_delta(d: Mapping, where: str) -> DeltaRobot:
@@ -777,6 +839,8 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
         if fmt == "csv":
             if not np.allclose(robot.base, np.eye(4), rtol=0, atol=0) or np.any(robot.tool != 0):
                 raise DataError(f"{robot.name}: a CSV table holds no base or tool; save as YAML instead.")
+            if robot.coupling is not None:
+                raise DataError(f"{robot.name}: a CSV table holds no joint coupling; save as YAML instead.")
             buf = io.StringIO()
             if comment:
                 buf.write("".join(f"# {c}\n" for c in comment.splitlines()))
@@ -800,22 +864,31 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
             text += f"base: {_flow(_transform_entry(robot.base, A, L))}\n"
         if np.any(robot.tool != 0):
             text += f"tool: {_flow([_out_num(v, L) for v in robot.tool])}\n"
+        if robot.coupling is not None:
+            text += _coupling_text(robot.coupling, robot.revolute, A, L)
         return text
     if fmt == "csv":
         raise DataError(f"{getattr(robot, 'name', 'robot')}: CSV files hold DH / MDH tables only; save as YAML.")
     if isinstance(robot, Chain):
         text = _header(robot, "ets", au, lu, comment)
         text += "elements:\n"
-        for i in range(robot.n_joints):
+        unit = {jn: (A if r else L) for jn, r in zip(robot.joint_names, robot.frame_revolute)}
+        row = 0
+        for i in range(robot.n_frames):
             if not np.array_equal(robot.origins[i], np.eye(4)):
                 e = _transform_entry(robot.origins[i], A, L)
                 e = {"type": "transform", **e} if "matrix" in e else {"type": "origin", **e}
                 text += f"  - {_flow(e)}\n"
-            rev = bool(robot.revolute[i])
+            rev = bool(robot.frame_revolute[i])
             f = A if rev else L
             j = {"type": "revolute" if rev else "prismatic", "joint": robot.joint_names[i],
-                 "axis": [float(v) for v in robot.axes[i]], "offset": _out_num(robot.offsets[i], f),
-                 "limits": [_out_num(v, f) for v in robot.limits[i]]}
+                 "axis": [float(v) for v in robot.axes[i]], "offset": _out_num(robot.offsets[i], f)}
+            if robot.mimic[i] is None:
+                j["limits"] = [_out_num(v, f) for v in robot.limits[row]]
+                row += 1
+            else:
+                lead, m, o = robot.mimic[i]
+                j["mimic"] = {"joint": lead, "multiplier": float(m * unit[lead] / f) + 0.0, "offset": _out_num(o, f)}
             if robot.inertials is not None:
                 j["mass"] = _out_num(robot.inertials[i, 0], 1.0)
                 j["com"] = [_out_num(v, L) for v in robot.inertials[i, 1:]]
@@ -824,6 +897,8 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
             text += f"base: {_flow(_transform_entry(robot.base, A, L))}\n"
         if not np.array_equal(robot.tool, np.eye(4)):
             text += f"tool: {_flow(_transform_entry(robot.tool, A, L))}\n"
+        if robot.coupling is not None:
+            text += _coupling_text(robot.coupling, robot.revolute, A, L)
         return text
     if isinstance(robot, DeltaRobot):
         text = _header(robot, "delta", au, lu, comment)
@@ -834,6 +909,11 @@ def robot_to_text(robot, *, angle_unit: str = "deg", length_unit: str = "mm", fm
             body["workspace"] = {k: _out_num(getattr(robot.workspace, k), L) for k in ("radius", "z_min", "z_max")}
         return text + "".join(f"{k}: {_flow(v)}\n" for k, v in body.items())
     raise DataError(f"save_robot_file takes a SerialRobot, Chain or DeltaRobot, got {type(robot).__name__}.")
+
+
+def _coupling_text(C, revolute, A: float, L: float) -> str:
+    """``coupling:`` as YAML, one flow row per kinematic joint."""
+    return "coupling:\n" + "".join(f"  - {_flow(row)}\n" for row in _coupling_out(C, revolute, A, L))
 
 
 def _write_atomic(path: Path, text: str) -> Path:

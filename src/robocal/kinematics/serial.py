@@ -44,6 +44,7 @@ from ..errors import DataError, ShapeError, WorkspaceWarning
 from ..validation import as_array, check_joint_limits, check_radians
 from .frames import check_transform, matrix_to_rpy, pose_to_matrix
 from .inertials import check_link_inertials, transform_inertials
+from .joint_map import check_coupling
 
 __all__ = ["SerialRobot", "ChainFrames", "chain_frames", "fk_frames", "fk_positions", "param_jacobian"]
 
@@ -617,6 +618,12 @@ class SerialRobot:
         frame ``i``). ``None`` (default): unknown. Read by the physics model
         (``GeometricCalibrator(..., compliance=True)``); kinematics ignore it.
         See :mod:`robocal.kinematics.inertials`.
+    coupling : array_like, shape (n, n), optional
+        Joint coupling: kinematic joints (the DH table's) = ``coupling @``
+        controller joints. Every method takes controller joints ``q`` and
+        applies ``q @ coupling.T`` before the kinematics (FANUC's J2/J3
+        interaction: ``coupling[2, 1] = 1``, i.e. ``q3_kin = q3 + q2``).
+        ``None`` (default): none. See :mod:`robocal.kinematics.joint_map`.
 
     Notes
     -----
@@ -635,6 +642,7 @@ class SerialRobot:
     description: str = ""
     source: str = ""
     inertials: np.ndarray | None = None
+    coupling: np.ndarray | None = None
 
     def __post_init__(self):
         dh = as_array(self.dh, f"{self.name}: dh")
@@ -665,6 +673,7 @@ class SerialRobot:
         object.__setattr__(self, "base", _readonly(base))
         object.__setattr__(self, "tool", _readonly(tool))
         object.__setattr__(self, "inertials", check_link_inertials(self.inertials, n, self.name))
+        object.__setattr__(self, "coupling", check_coupling(self.coupling, n, self.name))
         object.__setattr__(self, "_revolute", _readonly(rev).astype(bool))
         # revolute values beyond 2*pi (or beyond the widest revolute limit, e.g.
         # +/-400 deg on a wrist axis) look like degrees
@@ -709,6 +718,18 @@ class SerialRobot:
                     f"{self.name}: replace(dh=...) gives {n} joints but the robot's inertials have "
                     f"{self.n_joints} rows; pass inertials=<({n}, 4) mass_kg, cx, cy, cz> or inertials=None."
                 )
+        if "coupling" not in changes and self.coupling is not None and "dh" in changes:
+            n = int(np.shape(changes["dh"])[0]) if np.ndim(changes["dh"]) == 2 else self.n_joints
+            if n != self.n_joints:  # the first n joints: exact only if they are not driven by the later ones
+                C = self.coupling
+                if n > self.n_joints or np.any(C[:n, n:] != 0):
+                    raise ShapeError(
+                        f"{self.name}: replace(dh=...) gives {n} joints but the robot's coupling is "
+                        f"{self.n_joints} x {self.n_joints}" + ("" if n > self.n_joints else
+                                                                f" and couples joints 1..{n} to later ones")
+                        + f"; pass coupling=<({n}, {n}) matrix> or coupling=None."
+                    )
+                changes["coupling"] = C[:n, :n]
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -732,6 +753,9 @@ class SerialRobot:
         if self.inertials is not None:
             d["inertials"] = self.inertials.tolist()
             d["units"] += "; inertials rows mass (kg), centre of mass x, y, z (mm, DH frame i)"
+        if self.coupling is not None:
+            d["coupling"] = self.coupling.tolist()
+            d["units"] += "; coupling: kinematic joints = coupling @ controller joints"
         return d
 
     @classmethod
@@ -745,6 +769,7 @@ class SerialRobot:
                 d["name"], d["dh"], convention=d.get("convention", "dh"), joint_types=d.get("joint_types"),
                 limits=lim, base=d.get("base"), tool=d.get("tool"),
                 description=d.get("description", ""), source=d.get("source", ""), inertials=d.get("inertials"),
+                coupling=d.get("coupling"),
             )
         except KeyError as exc:
             raise DataError(f"robot description lacks the key {exc}; it needs at least 'name' and 'dh'.") from None
@@ -817,6 +842,25 @@ class SerialRobot:
         if on_limits != "ignore":
             self.check_limits(a, action=on_limits)
         return a, single
+
+    def _kin(self, a: np.ndarray) -> np.ndarray:
+        """Kinematic joints of validated controller joints (M, n): ``a @ coupling.T`` (``a`` without coupling)."""
+        return a if self.coupling is None else a @ self.coupling.T
+
+    def kinematic_q(self, q) -> np.ndarray:
+        """Kinematic joints (the DH table's) of controller joints: ``q @ coupling.T`` (``q`` without coupling).
+
+        Parameters
+        ----------
+        q : array_like, shape (M, n) or (n,)
+
+        Returns
+        -------
+        ndarray, shape (M, n) or (n,)
+        """
+        a, single = self._check_q(q)
+        out = self._kin(a)
+        return out[0] if single else out
 
     def within_limits(self, q) -> np.ndarray:
         """Whether each configuration respects the joint limits.
@@ -914,7 +958,7 @@ class SerialRobot:
         """
         qa, single = self._check_q(q, on_limits)
         dhb, bb, tb, batched = self._params(dh, base, tool)
-        out = fk_positions(qa, dhb, **self._kw(bb, tb))
+        out = fk_positions(self._kin(qa), dhb, **self._kw(bb, tb))
         if not batched:
             out = out[0]
         return out[..., 0, :] if single else out
@@ -930,7 +974,7 @@ class SerialRobot:
         """
         qa, single = self._check_q(q, on_limits)
         dhb, bb, tb, batched = self._params(dh, base, tool)
-        out = fk_frames(qa, dhb, **self._kw(bb, tb))
+        out = fk_frames(self._kin(qa), dhb, **self._kw(bb, tb))
         if not batched:
             out = out[0]
         return out[..., 0, :, :] if single else out
@@ -951,7 +995,7 @@ class SerialRobot:
         qa, _ = self._check_q(q, on_limits)
         single = np.ndim(params) == 1
         dh, base, tool = self.split_params(params)
-        out = fk_positions(qa, dh, **self._kw(base, tool))
+        out = fk_positions(self._kin(qa), dh, **self._kw(base, tool))
         return out[0] if single else out
 
     def param_jacobian(self, q, dh=None, *, base=None, tool=None) -> np.ndarray:
@@ -969,7 +1013,7 @@ class SerialRobot:
         """
         qa, _ = self._check_q(q)
         dhb, bb, tb, batched = self._params(dh, base, tool)
-        J = param_jacobian(qa, dhb, **self._kw(bb, tb))
+        J = param_jacobian(self._kin(qa), dhb, **self._kw(bb, tb))
         return J if batched else J[0]
 
     def chain_frames(self, q, params=None, *, on_limits: str = "ignore", check: bool = True) -> ChainFrames:
@@ -994,8 +1038,9 @@ class SerialRobot:
             ``.position`` (M, 3) mm; ``.jacobian(columns)`` (M, 3, k) and
             ``.jacobian_t(columns)`` (k, 3, M) equal to the matching columns of
             :meth:`param_jacobian` (base columns differentiate the given angles).
+            With a coupling the pass is at the kinematic joints ``q @ coupling.T``.
         """
-        qa = self._check_q(q, on_limits)[0] if check else q
+        qa = self._kin(self._check_q(q, on_limits)[0] if check else q)
         if params is None:
             return chain_frames(qa, self.dh, convention=self.convention, revolute=self.revolute,
                                 base=self.base, tool=self.tool)

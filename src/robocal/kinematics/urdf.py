@@ -15,8 +15,16 @@ Reading rules
   named by their URDF names, in path order (the columns of ``q``). ``fixed``
   joints are folded into constants (into the next joint's origin, or into
   the tool after the last joint). ``floating`` and ``planar`` joints on the
-  path, and ``mimic`` joints on the path, raise
-  :class:`~robocal.errors.DataError` (not supported).
+  path raise :class:`~robocal.errors.DataError` (not supported).
+* A joint with ``<mimic joint="leader" multiplier="m" offset="o"/>`` (both
+  optional: 1 and 0) becomes a mimic joint of the chain (see
+  :class:`~robocal.kinematics.chain.Joint`): it keeps its frame and its
+  calibration errors but has no column in ``q``; its value is
+  ``m * q_leader + o``. The leader must be a moving joint on the path (a
+  mimic of a joint off the path is refused, naming it). A prismatic mimic's
+  offset is converted to mm, and a multiplier between a prismatic and a
+  revolute joint to mm per rad (rad per mm). A mimic joint's ``<limit>`` is
+  not used (its range follows its leader's).
 * Units: URDF lengths are metres and are converted **once, here, to mm**
   (joint-origin translations and prismatic joint values and limits); angles
   stay radians. A revolute or prismatic joint needs a ``<limit>`` element
@@ -287,8 +295,9 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
     Returns
     -------
     Chain
-        One joint per revolute / continuous / prismatic URDF joint on the path
-        (named as in the URDF; q in rad, prismatic q in mm); lengths in mm.
+        One joint frame per revolute / continuous / prismatic URDF joint on
+        the path (named as in the URDF; lengths in mm); ``q`` has one column
+        per joint that is not a mimic joint (rad, prismatic mm).
         ``source`` is the file path; ``meta`` holds ``"format": "urdf"``,
         ``"robot_name"``, ``"base_link"``, ``"tip_link"``, ``"links"`` (the
         path), ``"path_joints"`` / ``"path_joint_types"`` (all URDF joints on
@@ -304,8 +313,9 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
     DataError
         Unparsable document; an unknown ``base_link`` / ``tip_link`` (the
         message lists the links); several candidate tips (listed); a tip not
-        below the base; a link with two parents (a loop); a mimic, floating
-        or planar joint on the path; a revolute or prismatic joint without
+        below the base; a link with two parents (a loop); a floating or
+        planar joint on the path; a mimic joint whose leader is not a moving
+        joint on the path; a revolute or prismatic joint without
         ``<limit>``; no moving joint between the links.
 
     Warns
@@ -364,6 +374,7 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
     elements: list = []
     acc = np.eye(4)
     cont_warned = []
+    on_path = {j.name: (j.type or "").lower() for j in path_joints if (j.type or "").lower() in _MOVING}
     for j in path_joints:
         acc = acc @ _origin_mm(j)
         jt = (j.type or "").lower()
@@ -375,11 +386,26 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
                 "serial chain does not support (revolute, continuous, prismatic and fixed joints are); choose "
                 f"other links (path: {_names(path_links)})."
             )
+        mimic = None
         if j.mimic is not None:
-            raise DataError(
-                f"{label}: joint {j.name!r} mimics joint {j.mimic.joint!r}; mimic joints are not supported on the "
-                f"chain (path: {_names(path_links)}); choose a tip_link before {j.child!r} or remove the mimic."
-            )
+            lead = j.mimic.joint
+            if lead not in on_path:
+                where = "is not a joint of this URDF" if lead not in {jj.name for jj in robot.joints} else (
+                    "is not a moving joint on the chain")
+                raise DataError(
+                    f"{label}: joint {j.name!r} mimics joint {lead!r}, which {where} (path: {_names(path_links)}; "
+                    f"moving joints on it: {_names(on_path)}); a mimic joint's leader must be on the chain: choose "
+                    f"base_link / tip_link so that the path holds {lead!r}, a tip_link before {j.child!r}, or remove "
+                    "the mimic."
+                )
+            f_me = M_TO_MM if jt == "prismatic" else 1.0
+            f_lead = M_TO_MM if on_path[lead] == "prismatic" else 1.0
+            mult = 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier)
+            off = 0.0 if j.mimic.offset is None else float(j.mimic.offset)
+            if not (math.isfinite(mult) and math.isfinite(off)):
+                raise DataError(f"{label}: joint {j.name!r} has a non-finite <mimic> multiplier or offset "
+                                f"({mult}, {off}); give finite numbers.")
+            mimic = (lead, mult * f_me / f_lead, off * f_me)
         axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, float)
         if jt == "continuous":
             lim_el = j.limit
@@ -389,8 +415,11 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
                 lim = tuple(float(v) for v in continuous_limits)
             else:
                 lim = (-math.pi, math.pi)
-                cont_warned.append(j.name)
+                if mimic is None:  # a mimic joint's range follows its leader
+                    cont_warned.append(j.name)
             kind = "R"
+        elif mimic is not None and j.limit is None:  # a mimic joint's range follows its leader
+            kind, lim = ("R" if jt == "revolute" else "P"), None
         else:
             if j.limit is None:
                 raise DataError(
@@ -402,7 +431,7 @@ def load_urdf(urdf, *, base_link: str | None = None, tip_link: str | None = None
             kind = "R" if jt == "revolute" else "P"
             lim = (lo, hi) if kind == "R" else (lo * M_TO_MM, hi * M_TO_MM)
         elements.append(acc)
-        elements.append(Joint(j.name, kind, axis, 0.0, lim))
+        elements.append(Joint(j.name, kind, axis, 0.0, lim, mimic))
         acc = np.eye(4)
     if not any(isinstance(e, Joint) for e in elements):
         raise DataError(

@@ -118,9 +118,20 @@ class TwinRobot:
             raise DataError(f"unknown measurement {self.measurement!r}; choose position, distance or base_position.")
 
     # ------------------------------------------------------------------ physics
+    def _kinematic(self, q: np.ndarray) -> np.ndarray:
+        """Kinematic joints of commanded (controller) joints: ``q @ coupling.T`` (q itself without coupling)."""
+        C = getattr(self.true, "coupling", None)
+        return q if C is None else q @ np.asarray(C, float).T
+
+    def _uncoupled(self, **changes):
+        """The true robot with ``changes``, taking kinematic joints (coupling dropped)."""
+        if getattr(self.true, "coupling", None) is not None:
+            changes["coupling"] = None
+        return self.true.replace(**changes)
+
     def _joint_frames(self, q: np.ndarray) -> np.ndarray:
-        """Frames 0..n of the true robot in its base frame (no base, no tool); (n + 1, M, 4, 4)."""
-        rb = self.true.replace(base=np.eye(4), tool=np.zeros(3))
+        """Frames 0..n of the true robot in its base frame (no base, no tool) at kinematic joints q; (n + 1, M, 4, 4)."""
+        rb = self._uncoupled(base=np.eye(4), tool=np.zeros(3))
         M = q.shape[0]
         out = np.empty((rb.n_joints + 1, M, 4, 4))
         out[0] = np.eye(4)
@@ -138,6 +149,7 @@ class TwinRobot:
         (flange frame).
         """
         q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute, getattr(self.nominal, "limits", None))
+        q = self._kinematic(q)  # gravity acts on the kinematic joints
         payload = self.payload_kg if payload_kg is None else float(payload_kg)
         F = self._joint_frames(q)  # (n+1, M, 4, 4)
         n = self.nominal.n_joints
@@ -149,7 +161,7 @@ class TwinRobot:
         aorg = org[ax_idx]
         f = self.com_fraction[:, None, None]
         mids = (1.0 - f) * org[:-1] + f * org[1:]  # (n, M, 3) link i point mass
-        tool_pt = self.true.replace(base=np.eye(4), tool=np.asarray(self.true.tool, float) + self.payload_com_mm).position(q)
+        tool_pt = self._uncoupled(base=np.eye(4), tool=np.asarray(self.true.tool, float) + self.payload_com_mm).position(q)
         g = np.array([0.0, 0.0, -GRAVITY])
         tau = np.zeros((q.shape[0], n))
         for j in range(n):  # loop over joints, vectorised over samples
@@ -163,7 +175,7 @@ class TwinRobot:
         return tau
 
     def joint_deviation(self, q, payload_kg: float | None = None) -> np.ndarray:
-        """Compliance plus backlash joint deviation, rad; (M, n)."""
+        """Compliance plus backlash joint deviation of the kinematic joints, rad; (M, n)."""
         tau = self.gravity_torques(q, payload_kg)
         dq = self.compliance * tau + 0.5 * self.backlash * np.tanh(tau / self.backlash_torque_nm)
         dq[:, ~self.nominal.revolute] = 0.0
@@ -172,8 +184,8 @@ class TwinRobot:
     def base_frame_positions(self, q, *, payload_kg: float | None = None, temperature=None) -> np.ndarray:
         """True tool positions in the robot base frame, mm; (M, 3)."""
         q = check_joints(q, self.nominal.n_joints, "q", self.nominal.revolute, getattr(self.nominal, "limits", None))
-        qe = q + self.joint_deviation(q, payload_kg)
-        p = self.true.replace(base=np.eye(4)).position(qe)
+        qe = self._kinematic(q) + self.joint_deviation(q, payload_kg)
+        p = self._uncoupled(base=np.eye(4)).position(qe)
         dT = self.thermal if temperature is None else np.asarray(temperature, float)
         scale = 1.0 + self.thermal_coef * np.broadcast_to(dT, (q.shape[0],))
         return p * scale[:, None]
@@ -286,6 +298,9 @@ class TwinRobot:
             "base_pose": matrix_to_pose(np.asarray(self.true.base)).tolist(),
             "base_pose_units": "x, y, z mm; rx, ry, rz rad; R = Rz Ry Rx (instrument <- robot base)",
             "tool_mm": np.asarray(self.true.tool).tolist(),
+            **({} if getattr(self.true, "coupling", None) is None else {
+                "coupling": np.asarray(self.true.coupling).tolist(),
+                "coupling_meaning": "kinematic joints = coupling @ controller joints (the q columns)"}),
             "pd_mm": np.asarray(self.pd).tolist(),
             "compliance_rad_per_nm": self.compliance.tolist(),
             "backlash_rad": self.backlash.tolist(),
