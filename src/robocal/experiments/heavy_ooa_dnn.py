@@ -611,7 +611,7 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
         # 3. base load: OOA-DNN, DNN, PSO-DNN and ELM over repeated trainings; the best OOA-DNN is the source
         base, base_errs, source = _base_load(c, store, rep)
         # 6. physics beyond geometry: geometry + joint compliance, the hybrid, zero-shot at the heavier load
-        phys, phys_model, phys_errs = _physics_stage(c, rep)
+        phys, phys_errs = _physics_stage(c, rep)
         # 4-5. the heavier load: the source as is, from scratch, transfer, physics refitted, over sample sizes
         heavy, heavy_errs = _heavy_load(c, source, phys, phys_errs["zero-shot"], store, rep)
         rep.stop()
@@ -681,7 +681,7 @@ def _setup(cfg: HeavyLoadConfig) -> SimpleNamespace:
     return c
 
 
-def _base_load(c, store, rep) -> tuple[dict, dict, str]:
+def _base_load(c, store, rep) -> tuple[dict, dict, dict]:
     """The seed's four base-load models, ``n_source_repeats`` trainings each (tasks): the record (before, runs,
     medians, source index), the first run's landing errors per model, and the transfer source's network."""
     cfg, tasks = c.cfg, []
@@ -710,7 +710,7 @@ def _base_load(c, store, rep) -> tuple[dict, dict, str]:
              "source_index": best}, errs, src[best])
 
 
-def _physics_stage(c, rep) -> tuple[dict, object, dict]:
+def _physics_stage(c, rep) -> tuple[dict, dict]:
     """The physical model (geometry + joint compliance, LM) and the hybrid (an ELM on its residuals) at the base
     load, both zero-shot at the heavier load, and their residuals on base-load poses neither was fitted on."""
     cfg, ev = c.cfg, c.evaluate
@@ -748,7 +748,7 @@ def _physics_stage(c, rep) -> tuple[dict, object, dict]:
              "hybrid_elm": {**choice, "grid": grid},
              "held_out_base_load": {"n": int(n_val), "physics_rmse_mm": landing_stats(r_va)["rmse"],
                                     "hybrid_rmse_mm": landing_stats(r_va - h_fi.predict(T_b[va]))["rmse"]}},
-            phys, {"base": phys_e, "zero-shot": zero_e, "zero_noise": zero_noise})
+            {"base": phys_e, "zero-shot": zero_e, "zero_noise": zero_noise})
 
 
 def _heavy_load(c, source, phys, zero_e, store, rep) -> tuple[dict, dict]:
