@@ -503,11 +503,15 @@ class GeometricCalibrator(BaseEstimator):
         Y = meas.check_y(y, M, "y")
         names, D = prob.names, prob.D
         n_eq = M * meas.n_values
-        if n_eq < len(prob.candidates):
+        # with priors the geometry is regularised (the rank test keeps what the samples can see); the
+        # measurement setup has no prior and needs the equations
+        need = len([i for i in prob.candidates if i in set(prob.setup_indices())]) + 1 \
+            if self.priors is not False and self._check_method() == "lm" else len(prob.candidates)
+        if n_eq < need:
             raise DataError(
                 f"too few samples: {M} sample(s) give {n_eq} equation(s) for {len(prob.candidates)} parameters to "
                 f"identify (measurement={meas.kind!r}, identify={self.identify!r}); measure at least "
-                f"{int(np.ceil(len(prob.candidates) / meas.n_values))} poses (several times that is advisable) or "
+                f"{int(np.ceil(need / meas.n_values))} poses (several times that is advisable) or "
                 "identify fewer parameters.")
 
         # nominal robot, registered base, fitted extras (with priors: the whole measurement setup fitted)

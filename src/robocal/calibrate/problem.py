@@ -614,7 +614,9 @@ class SerialProblem(IdentificationProblem):
         for i, nm in enumerate(all_names):
             if i < D and groups[i] == "physics":
                 g = lay.groups[i]
-                if g == "mass":
+                if nm.startswith("lumped_"):  # signed compliance x mass-moment products: wide, both ways
+                    hw[i] = 100.0 * cfg["compliance_urad_per_nm"] * 100.0
+                elif g == "mass":
                     hw[i] = cfg["mass_fraction"] * abs(float(pvec[i]))
                 else:
                     hw[i] = cfg["compliance_urad_per_nm" if g == "compliance" else "thermal_ppm_per_k"]
