@@ -283,10 +283,27 @@ class AngleUnit(str, Enum):
     rad = "rad"
 
 
+_QUIET_HELP = ("No progress bars (they are drawn only on a terminal anyway, never in a pipe, a log or on CI "
+               "with CI=true).")
+
+
+def _quiet(quiet: bool) -> None:
+    """``--quiet`` of a command: no progress bars (robocal.report.progress) for the rest of this command."""
+    if quiet:
+        from .report.progress import set_quiet
+
+        set_quiet(True)
+
+
 @app.callback()
-def _main(debug: bool = typer.Option(False, "--debug", help="Show the full traceback of an error.")) -> None:
+def _main(debug: bool = typer.Option(False, "--debug", help="Show the full traceback of an error."),
+          quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP)) -> None:
     """robocal: calibrate robots and compensate their errors."""
+    from .report.progress import set_quiet, use_console
+
     _STATE["debug"] = debug
+    set_quiet(quiet)  # every command starts here: automatic bars unless --quiet (before or after the command name)
+    use_console(err_console)  # bars and warnings share one console: warnings print above the bars
 
 
 @app.command()
@@ -377,6 +394,7 @@ def calibrate(
     temperature_col: Optional[str] = typer.Option(None, help="Column with the temperature of each sample (with --thermal)."),
     reference_temperature: float = typer.Option(20.0, help="Temperature at which the identified geometry holds (with --thermal)."),
     backlash: bool = typer.Option(False, "--backlash", help="With --compliance: also identify each joint's backlash (it settles to the side its gravity torque pushes)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
 
@@ -390,6 +408,7 @@ def calibrate(
     from .calibrate.runner import calibration_options, run_calibration
     from .robots import is_delta as catalog_is_delta
 
+    _quiet(quiet)
     columns = _parse_cols(col)
     kw = None if catalog_is_delta(robot) else calibration_options(
         robot=robot, measurement=measurement.value, method=method, columns=columns, angle_unit=angle_unit.value,
@@ -412,14 +431,30 @@ def calibrate(
         console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
         return
     res = run_calibration(data, out=out, progress=True, **kw)
+    pose = measurement == Measurement.pose
+    labels = {"stage": "stage", "rmse": "RMSE (mm)", "std": "std (mm)", "max": "max (mm)", "mean": "mean (mm)"}
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
-                         f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})", res["table"]))
+                         f"{measurement.value}, {method}, {res['config']['parameterization']} ({res['split']})"
+                         + (": position error (mm)" if pose else ""),
+                         [{labels[k]: v for k, v in row.items() if k in labels} for row in res["table"]]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
+    if pose:
+        ho = res["held_out"]
+        console.print(_table("orientation error (deg): angle of the residual rotation R_measured R_predicted^T; per "
+                             "axis: RMSE of its rotation vector", [
+                                 {"stage": row["stage"], "RMSE (deg)": ho[k]["orientation_deg"]["rmse"],
+                                  "max (deg)": ho[k]["orientation_deg"]["max"],
+                                  **{f"{ax} RMSE (deg)": ho[k]["orientation_deg"]["per_axis"][ax] for ax in ("rx", "ry", "rz")}}
+                                 for k, row in zip(("nominal", "calibrated"), res["table"])], floatfmt=".4f"))
     if "iso9283" in res:
         iso = res["iso9283"]
-        console.print(_table("ISO 9283 (in-sample; commanded = each model's position of the pose)", [
+        ori = bool(iso["after"].get("orientation"))
+        console.print(_table("ISO 9283 (in-sample; commanded = each model's position" + (" and orientation" if ori else "")
+                             + " of the pose)", [
             {"model": k, "AP_p max (mm)": iso[k]["overall"]["AP_p_max_mm"], "AP_p mean (mm)": iso[k]["overall"]["AP_p_mean_mm"],
-             "RP_l max (mm)": iso[k]["overall"]["RP_l_max_mm"]} for k in ("before", "after")], floatfmt=".4f"))
+             "RP_l max (mm)": iso[k]["overall"]["RP_l_max_mm"],
+             **({f"AP_{a} max abs (deg)": iso[k]["overall"][f"AP_{a}_max_abs_deg"] for a in "abc"} if ori else {})}
+            for k in ("before", "after")], floatfmt=".4f"))
     if res.get("physics"):
         console.print(_table("physical parameters (identified with the geometry)",
                              [{"parameter": k, "value": v, "fixed": k in res["physics"]["fixed"]}
@@ -439,6 +474,7 @@ def register(
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP),
     angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
     """Re-register a calibration (a serial robot or the Delta) to a new session from a few points: moved tracker, re-zeroed cable, relocated robot.
 
@@ -448,13 +484,14 @@ def register(
     from .calibrate.paths import registration_paths
     from .calibrate.runner import register_calibration
 
+    _quiet(quiet)
     src = cal_dir / "calibration.json" if cal_dir.is_dir() else cal_dir
     if out.resolve() == src.parent.resolve():  # never the original's folder, --overwrite or not: refused here
         registration_paths(src, out)
     _out_dir(out, overwrite=overwrite)
     res = register_calibration(cal_dir, data, out=out, columns=_parse_cols(col), angle_unit=angle_unit.value,
                                params=params if params == "auto" else [p.strip() for p in params.split(",")],
-                               session=session, unit_check=not no_unit_check)
+                               session=session, unit_check=not no_unit_check, progress=True)
     reg = res["registration"]
     console.print(_table(f"re-registered {', '.join(reg['params'])} from {reg['n_points']} points "
                          f"(RMSE on them {reg['rmse_mm']:.4f} mm, condition {reg['condition_number']:.3g})",
@@ -567,22 +604,21 @@ class _RichReporter:
                           soft_wrap=True, highlight=False)
 
     def start(self, total: int, description: str) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        """A bar (robocal.report.progress: on a terminal only, not on CI or under --quiet) until :meth:`stop`."""
+        from .report.progress import progress_bar
 
         self.stop()
-        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                             TimeElapsedColumn(), console=err_console)
-        self._bar.start()
-        self._task = self._bar.add_task(description, total=total)
+        self._task = progress_bar(description, total=total)  # the context manager; its handle is the bar
+        self._bar = self._task.__enter__()
 
     def advance(self, n: int = 1) -> None:
         if self._bar is not None:
-            self._bar.advance(self._task, n)
+            self._bar.advance(n)
 
     def stop(self) -> None:
         if self._bar is not None:
-            self._bar.stop()
-            self._bar = self._task = None
+            cm, self._bar, self._task = self._task, None, None
+            cm.__exit__(None, None, None)
 
 
 def _print_summary(res: dict, out: Path) -> None:
@@ -738,10 +774,12 @@ def fleet(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
     fresh: bool = typer.Option(False, "--fresh", help="Recalibrate every robot, also those an earlier "
                                "(interrupted) run finished."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
     """Calibrate many robots from a manifest, one `robocal calibrate` per row, into one summary table."""
     from .parallel import calibrate_fleet, read_manifest
 
+    _quiet(quiet)
     rows = read_manifest(manifest)  # checked before any work
     _out_dir(out, overwrite=overwrite, resume_keep=("*/",),  # a rerun continues: the robots' folders, tasks/
              resume_match=("manifest",))
@@ -749,7 +787,7 @@ def fleet(
         _remove_stored_tasks(out)
     rep = _RichReporter("fleet")
     with _executor(workers, scheduler, rep) as ex:
-        rep.start(len(rows), f"fleet: {len(rows)} robots")
+        rep.start(len(rows), f"fleet: calibrating {len(rows)} robots")
         try:
             res = calibrate_fleet(manifest, out, executor=ex, resume=True, on_result=lambda rec: rep.advance())
         finally:
@@ -841,6 +879,7 @@ def plan(
     target_payload_kg: Optional[float] = typer.Option(None, min=0.0, help="Payload the model must predict, kg (with --compliance; default --payload-kg): use --criterion I to choose poses for predicting another load."),
     out: Path = typer.Option(Path("poses.csv"), help="CSV of the chosen poses (q1..qn in degrees); <stem>_plan.json beside it."),
     seed: int = typer.Option(0, min=0, help="Random seed (candidates, random comparison)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
     """Choose the poses to measure: greedy + exchange D-optimal (or O1) selection from candidates.
 
@@ -851,6 +890,7 @@ def plan(
     from .calibrate import GeometricCalibrator
     from .calibrate.plan import plan_poses, write_plan
 
+    _quiet(quiet)
     b = _floats(box, 6, "--box", "300,-200,100,600,200,500")
     pos = _floats(instrument, 3, "--instrument", "2000,0,500")
     rng_mm = _floats(range_mm, 2, "--range", "1500,6000")
@@ -881,7 +921,7 @@ def plan(
     res = plan_poses(target, n, n_candidates=candidates, candidates=cand, targets=tq, criterion=criterion.value,
                      measurement=measurement.value if target is r else None,
                      box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin,
-                     payload_kg=payload_kg, target_payload_kg=target_payload_kg, seed=seed)
+                     payload_kg=payload_kg, target_payload_kg=target_payload_kg, seed=seed, progress=True)
     files = write_plan(res, out)
     rows = [{"poses": f"planned ({criterion.value})", **res.values},
             {"poses": "greedy only", **res.greedy_values},
@@ -999,10 +1039,14 @@ def compensate_fit(
                                    "--scheduler they run in parallel."),
     workers: int = typer.Option(0, "--workers", min=0, help=_WORKERS_HELP),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help=_SCHEDULER_HELP),
+    cv_folds: int = typer.Option(5, "--cv-folds", min=0, help="Folds of the cross-validation that gives the "
+                                 "model's held-out RMSE (the figure to judge it by; 0: none)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
-    """Fit a residual model and save it (compensator.pt and fit.json)."""
+    """Fit a residual model and save it (compensator.pt and fit.json); report its cross-validated RMSE."""
     from .calibrate.runner import fit_compensator
 
+    _quiet(quiet)
     if _quick_env():
         epochs = min(epochs, 50)
     columns = _parse_cols(col)
@@ -1036,9 +1080,14 @@ def compensate_fit(
             tkw["tune_executor"] = ex
         info = fit_compensator(data, inputs=inputs.split(","), targets=targets.split(",") if targets else None,
                                model=model, angle_unit=angle_unit.value, epochs=epochs, seed=seed, out=out,
-                               columns=columns, unit_check=not no_unit_check, **tkw)
+                               columns=columns, unit_check=not no_unit_check, cv_folds=cv_folds, progress=True,
+                               **tkw)
+    cv = info.get("cv")
+    held = (f"{cv['n_folds']}-fold cross-validated RMSE {cv['rmse']:.4f} mm (on samples each fold's model was not "
+            "fitted on)" if cv else "no held-out figure (--cv-folds 0): judge it on points it was not fitted on")
     console.print(f"fitted {model} on {info['n_samples']} samples ({', '.join(info['inputs'])} -> "
-                  f"{', '.join(info['targets'])}): train RMSE {info['train_rmse']:.4f} mm")
+                  f"{', '.join(info['targets'])}): {held}; training (in-sample) RMSE {info['train_rmse']:.4f} mm",
+                  soft_wrap=True)
     console.print(_files_line({**info["files"], **_report(out)}), soft_wrap=True)
 
 
@@ -1091,8 +1140,9 @@ def compensate_delta(
     info = correct_delta_commands(cal_dir, targets, out=out, method=method, columns=_parse_cols(col), seed=seed,
                                   network=network, fit_network=fit_network, fit_targets=fit_targets, **kw)
     how = f"network trained on {info['n_train']} targets ({info['method']})" if info["source"] == "network" else method
-    console.print(f"corrected {info['n']} targets ({how}); identified model's landing error after correction: "
-                  f"mean {info['mean_predicted_error_mm']:.2e} mm, max {info['max_predicted_error_mm']:.2e} mm")
+    console.print(f"corrected {info['n']} targets ({how}); model-predicted landing error after correction (what the "
+                  f"identified model expects, not a measurement): mean {info['mean_predicted_error_mm']:.2e} mm, "
+                  f"max {info['max_predicted_error_mm']:.2e} mm", soft_wrap=True)
     if info.get("n_outside_limits"):
         console.print(f"[yellow]{info['n_outside_limits']} corrected commands are outside the joint limits[/yellow]")
     console.print(_files_line(info["files"]), soft_wrap=True)
@@ -1119,7 +1169,9 @@ def compensate_correct(
     info = correct_commands(model_dir, targets, robot=robot, calibration=calibration, out=out,
                             angle_unit=angle_unit.value, tol=tol, columns=columns, unit_check=not no_unit_check,
                             payload_kg=payload_kg)
-    console.print(f"wrote {out}; predicted landing error after correction: max {info['max_residual_mm']:.4f} mm")
+    console.print(f"wrote {out}; model-predicted landing error after correction: max {info['max_residual_mm']:.4f} mm "
+                  "(what the compensator and the robot model expect, not a measurement: measure the corrected poses "
+                  "to know the real error)", soft_wrap=True)
 
 
 @ik_app.command("fit")

@@ -54,8 +54,8 @@ from ..report.io import atomic_write
 from ..validation import (Interval, Options, Satisfies, check_2d, decode_param, encode_param,
                           validate_estimator_data, validate_params)
 
-__all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "FORMAT", "FORMAT_VERSION", "MODEL_KINDS",
-           "INPUT_KINDS"]
+__all__ = ["ErrorCompensator", "read_model_meta", "fixed_point_commands", "cross_validate_compensator", "FORMAT",
+           "FORMAT_VERSION", "MODEL_KINDS", "INPUT_KINDS"]
 
 FORMAT = "robocal.ErrorCompensator"
 FORMAT_VERSION = 1
@@ -179,7 +179,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
     dtype : {"float64", "float32"}
         Network precision (float64 keeps predictions independent of batch size).
     progress : bool
-        Show a rich progress bar while training.
+        Show progress bars (training epochs, tuning generations or trials) on a terminal; never in a
+        pipe, on CI or under ``--quiet`` (:mod:`robocal.report.progress`).
 
     Notes
     -----
@@ -449,7 +450,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
             pop = min(20, budget)
             res = ampso_tune(X, Y, kind=kind, pop_size=pop, max_iter=max(1, budget // pop - 1), config=cfg,
                              seed=rng, batched=kind in ("gnn", "mlp", "dnn"), model_params=mp,
-                             generation_tasks=int(self.tune_tasks), executor=self.tune_executor)
+                             generation_tasks=int(self.tune_tasks), executor=self.tune_executor,
+                             progress=bool(self.progress))
             hp.update({k: res.best[k] for k in ("hidden", "lr", "activation", "init")})
             self.tuning_ = res.to_dict()
         elif self.tune == "optuna":
@@ -457,7 +459,8 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
                               activation=str(self.activation), init=scheme, config=cfg,
                               seed=rng if self.tune_storage is None else int(self.seed),
                               model_params=mp, storage=self.tune_storage, study_name=str(self.tune_study),
-                              generation_tasks=int(self.tune_tasks), executor=self.tune_executor)
+                              generation_tasks=int(self.tune_tasks), executor=self.tune_executor,
+                              progress=bool(self.progress))
             hp.update({"hidden": list(res.best["hidden"])})
             self.tuning_ = res.to_dict()
         net_model = build_model(kind, X.shape[1], Y.shape[1], hidden=tuple(hp["hidden"]),
@@ -929,3 +932,83 @@ def read_model_meta(path) -> dict:
     """
     payload = _read_payload(path)
     return _parse_meta(payload, path)
+
+
+def _settings_for_refits(est) -> dict:
+    """``est``'s hyperparameters for refits on parts of its data: a tuned compensator's winning settings
+    (hidden widths, learning rate, activation, initialisation) with the search switched off."""
+    params = est.get_params(deep=False)
+    hp = getattr(est, "hyperparameters_", None)
+    if params.get("tune") is not None and isinstance(hp, dict) and "hidden" in hp:
+        params.update(tune=None, tune_budget=None, tune_storage=None, tune_tasks=1, tune_executor=None,
+                      hidden=tuple(int(h) for h in hp["hidden"]), lr=float(hp["lr"]), activation=str(hp["activation"]),
+                      init=hp.get("weight_init") or hp.get("init"))
+    return params
+
+
+def cross_validate_compensator(est, X, y, *, n_splits: int = 5, seed: int | None = 0, progress: bool = False) -> dict:
+    """k-fold cross-validated error of a compensator's settings: the honest figure of a learned stage.
+
+    The data are split by scikit-learn's ``KFold(n_splits, shuffle=True, random_state=seed)``; for each
+    fold a fresh compensator with ``est``'s hyperparameters is fitted on the other folds and scored on
+    it. A training (in-sample) RMSE says little about a model that can interpolate its training data
+    (a Gaussian process, a large network: it reaches ~0 on pure noise); this figure says what the
+    model does on samples it has not seen.
+
+    Parameters
+    ----------
+    est : ErrorCompensator
+        Fitted or not. A compensator fitted with ``tune`` is refitted with the settings its search chose
+        (the search is not repeated per fold, so the figure is slightly optimistic about the choice).
+    X : array_like, shape (N, d)
+        Inputs, as for :meth:`ErrorCompensator.fit`.
+    y : array_like, shape (N,) or (N, k)
+        Residuals, mm.
+    n_splits : int
+        Folds (at least 2; at most N).
+    seed : int or None
+        Seeds the shuffle of the folds (and each refit, through ``est.seed``).
+    progress : bool
+        Progress bar of the folds on a terminal (:mod:`robocal.report.progress`).
+
+    Returns
+    -------
+    dict
+        :func:`robocal.report.fold_stats` of the out-of-fold errors (``rmse``, ``std``, ``max``, ``mean``:
+        mean over folds of each fold's figure, mm; ``n``, ``n_folds``, ``per_fold_rmse``, ``pooled``) and
+        ``split`` (the split in words), ``seed``, ``refit_settings`` (``"as given"`` or ``"as tuned on all
+        samples"``).
+
+    Raises
+    ------
+    DataError
+        Fewer samples than folds, or ``n_splits`` < 2.
+    """
+    from sklearn.model_selection import KFold
+
+    from ..report import fold_stats
+    from ..report.progress import progress_bar
+
+    Xa, ya = np.asarray(X, dtype=float), np.asarray(y, dtype=float)
+    n = len(Xa)
+    if isinstance(n_splits, bool) or not isinstance(n_splits, (int, np.integer)) or n_splits < 2:
+        raise DataError(f"n_splits must be an integer >= 2 (cross-validation folds), got {n_splits!r}.")
+    if n < n_splits:
+        raise DataError(f"{n} samples cannot be split into {n_splits} cross-validation folds; pass n_splits <= {n} "
+                        "or more samples.")
+    if len(ya) != n:
+        raise DataError(f"X has {n} rows but y has {len(ya)}; pass one residual per input row.")
+    params = _settings_for_refits(est)
+    tuned = params.get("tune") is None and getattr(est, "tune", None) is not None
+    errs = []
+    folds = list(KFold(n_splits=int(n_splits), shuffle=True, random_state=seed).split(Xa))
+    with progress_bar(f"cross-validating: fold 1 of {len(folds)}", total=len(folds), enabled=progress) as bar:
+        for k, (tr, te) in enumerate(folds):
+            bar.update(description=f"cross-validating: fold {k + 1} of {len(folds)}")
+            m = ErrorCompensator(**{**params, "progress": bool(progress)}).fit(Xa[tr], ya[tr])
+            errs.append(ya[te] - np.asarray(m.predict(Xa[te]), dtype=float).reshape(ya[te].shape))
+            bar.advance()
+    out = fold_stats(errs)
+    return {**out, "split": f"{len(folds)}-fold cross-validation (scikit-learn KFold, shuffled, seed {seed}) of the "
+                            "training table: each fold scored by a model fitted on the other folds",
+            "seed": seed, "refit_settings": "as tuned on all samples" if tuned else "as given"}

@@ -776,7 +776,7 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
                criterion: str = "D", box=None, instrument=None, extras=None, margin: float = 0.05,
                exchange: bool = True, max_sweeps: int = 20, shortlist: int = 16, n_random: int = 20,
                payload_kg=None, temperature=None, targets=None, target_payload_kg=None, target_temperature=None,
-               seed=0) -> PosePlan:
+               seed=0, progress: bool = False) -> PosePlan:
     """Choose ``n`` measurement poses that make the calibration parameters most observable.
 
     Parameters
@@ -851,6 +851,8 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
         torque change). Default: ``payload_kg`` / ``temperature``.
     seed : int, Generator or None
         Seeds the candidates and the random comparison; same seed, same plan.
+    progress : bool
+        A progress bar of the planning stages on a terminal (:mod:`robocal.report.progress`).
 
     Returns
     -------
@@ -868,20 +870,27 @@ def plan_poses(calibrator_or_robot, n: int, *, candidates=None, n_candidates: in
     ParameterError
         A bad ``n``, ``criterion``, ``n_candidates``, ``margin`` ...
     """
+    from ..report.progress import progress_bar
+
     t0 = time.perf_counter()
-    with threadpool_limits(limits=1, user_api="blas"):  # small matrices: threads only add contention
+    # small matrices: BLAS threads only add contention
+    with threadpool_limits(limits=1, user_api="blas"), progress_bar(f"planning {n} poses", total=4,
+                                                                    enabled=progress) as bar:
         plan = _plan(calibrator_or_robot, n, candidates=candidates, n_candidates=n_candidates,
                      measurement=measurement, criterion=criterion, box=box, instrument=instrument, extras=extras,
                      margin=margin, exchange=exchange, max_sweeps=max_sweeps, shortlist=shortlist,
                      n_random=n_random, payload_kg=payload_kg, temperature=temperature, targets=targets,
-                     target_payload_kg=target_payload_kg, target_temperature=target_temperature, seed=seed)
+                     target_payload_kg=target_payload_kg, target_temperature=target_temperature, seed=seed, bar=bar)
     plan.time_s = time.perf_counter() - t0
     return plan
 
 
 def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, instrument, extras, margin, exchange,
           max_sweeps, shortlist, n_random, payload_kg, temperature, targets, target_payload_kg, target_temperature,
-          seed) -> PosePlan:
+          seed, bar=None) -> PosePlan:
+    from ..report.progress import NO_PROGRESS
+
+    bar = NO_PROGRESS if bar is None else bar
     n = _int(n, "n (poses to plan)", 1)
     if criterion not in CRITERIA:
         raise ParameterError(f"criterion must be one of {', '.join(CRITERIA)} (D-optimality, minimum singular "
@@ -936,6 +945,7 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
         raise DataError("targets is empty; give at least one joint configuration where the model must be accurate "
                         "(or leave targets out: the candidates).")
     model.set_conditions(Qf, payload_kg, temperature, target_payload_kg, target_temperature)
+    bar.update(description=f"planning: identifiability and Jacobian rows of {nf} candidates")
     # ---- identifiable parameters and scaled rows
     params, fixed = model.identify(Qf)
     p, k = len(params), model.n_values
@@ -961,7 +971,11 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
         Gm = model.scaled_rows(Qf if Qt is None else Qt, target=True)
         Mc = _info(Gm, np.arange(len(Gm))) / len(Gm)
     # ---- greedy start, exchange refinement
+    bar.advance()
+    bar.update(description=f"planning: greedy choice of {n} of {nf} candidates")
     chosen = _greedy(G, n, criterion, K, Mc)
+    bar.advance()
+    bar.update(description=f"planning: exchange sweeps (at most {max_sweeps})")
     greedy_values = _criteria_of(_info(G, chosen), Mc)
     swaps, sweeps = 0, 0
     hist = [{"D": greedy_values["D"], "O1": greedy_values["O1"] ** 2,
@@ -973,6 +987,8 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     if criterion in ("O1", "I"):
         hist = [float(np.sqrt(max(h, 0.0))) for h in hist]  # O1: singular value; I: rms_gain
     # ---- random comparison
+    bar.advance()
+    bar.update(description=f"planning: comparing with {n_random} random plans")
     rand = {}
     if n_random:
         draws = [_criteria_of(_info(G, rng.choice(nf, size=n, replace=False)), Mc) for _ in range(n_random)]
@@ -986,6 +1002,7 @@ def _plan(obj, n, *, candidates, n_candidates, measurement, criterion, box, inst
     except np.linalg.LinAlgError:
         lev = np.full(n, np.nan)
     idx = feas[np.asarray(chosen, int)]
+    bar.advance()
     settings = {"n": n, "criterion": criterion, "measurement": model.kind_name, "candidates": source,
                 "n_candidates": int(C), "box": None if b is None else b.tolist(),
                 "instrument": None if inst is None else inst.to_dict(), "margin": float(margin),

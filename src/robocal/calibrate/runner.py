@@ -21,6 +21,8 @@ from ..data import grouped_kfold, random_split, read_table
 from ..errors import DataError
 from ..report import check_writable_dir, check_writable_file, error_stats, fold_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
+from ..report.metrics import orientation_fold_stats
+from ..report.progress import progress_bar
 from ..validation import check_finite
 from .paths import registration_paths
 
@@ -182,6 +184,18 @@ def _point_errors(e: np.ndarray) -> np.ndarray:
     if e.shape[1] == 6:
         return np.linalg.norm(e[:, :3], axis=1)
     return np.sqrt(np.mean(np.sum(e.reshape(len(e), -1, 3) ** 2, axis=-1), axis=1))
+
+
+def _predicted_rotations(y: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Predicted tool orientations (M, 3, 3) behind pose residuals: ``R_pred = exp(r_rot)^T R_measured``.
+
+    ``y`` (M, 6) are the measured poses (rad), ``r`` (M, 6) the pose measurement's residuals (position
+    mm, then the rotation vector ``log(R_measured R_pred^T)``, rad), for samples whose predictions are
+    not returned by themselves (re-registered runs)."""
+    from scipy.spatial.transform import Rotation
+
+    Rm = Rotation.from_euler("xyz", np.asarray(y, float)[:, 3:6])  # R = Rz(rz) Ry(ry) Rx(rx)
+    return (Rotation.from_rotvec(np.asarray(r, float)[:, 3:6]).inv() * Rm).as_matrix().reshape(len(y), 3, 3)
 
 
 def _folds(split: str, n: int, run, seed) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -479,6 +493,17 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     ``point_errors.png`` and
     ``results.json``.
 
+    Pose measurements: every stage of ``held_out`` also holds ``orientation_deg``
+    (:func:`robocal.report.orientation_fold_stats`: ``rmse``, ``max``, ``mean``, ``std`` of the
+    rotation angle of each point's residual rotation ``R_measured R_predicted^T`` and ``per_axis``
+    ``rx, ry, rz`` RMSE of its rotation vector, degrees), the ``table`` rows ``orientation_rmse_deg``
+    and ``orientation_max_deg``, and ISO 9283 (repeated poses) the orientation accuracy ``AP_a``,
+    ``AP_b``, ``AP_c``. Orientation residuals (``residuals.csv``, ``held_out.csv``) are rotation
+    vectors in degrees, each component within +-180.
+
+    ``progress``: progress bars of the folds (and the optimizer's iterations, population methods)
+    on a terminal (:mod:`robocal.report.progress`).
+
     Returns
     -------
     dict
@@ -528,22 +553,43 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                         "run_from); add one or bootstrap over samples.")
     folds = _folds(split, len(q), run, seed)
     before, after, tested = [], [], []
-    for tr, te in folds:
-        tested.append(np.asarray(te))
-        g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr], **at(tr))
-        grp = None if run is None else run[te]
-        if register_first is not None:
-            from .geometric import new_session_residuals
-
-            r, scored, b = new_session_residuals(g, q[te], y[te], grp, first=int(register_first), reference=True)
-            tested[-1] = np.asarray(te)[np.asarray(scored, int)]  # the scored samples (after each run's first K)
-            before.append(b)
-            after.append(r)
-            continue
-        before.append(y[te] - g.predict_nominal(q[te], grp))
-        after.append(g.residuals(q[te], y[te], grp, **at(te)))
-    final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run, **cond)
+    # pose only: each fold's measured orientations and those the nominal reference and the calibration predict
+    orient: dict[str, list] = {"measured": [], "nominal": [], "calibrated": []}
     n_f = len(folds)
+    with progress_bar(f"calibrating {getattr(rb, 'name', robot)}", total=n_f + 1, enabled=progress) as bar:
+        for k, (tr, te) in enumerate(folds):
+            bar.update(description=f"calibrating: fold {k + 1} of {n_f}" if split != "none" else "calibrating")
+            tested.append(np.asarray(te))
+            g = GeometricCalibrator(rb, **kw).fit(q[tr], y[tr], groups=None if run is None else run[tr], **at(tr))
+            grp = None if run is None else run[te]
+            meas = g.measurement_
+            if register_first is not None:
+                from .geometric import new_session_residuals
+
+                r, scored, b = new_session_residuals(g, q[te], y[te], grp, first=int(register_first), reference=True)
+                tested[-1] = np.asarray(te)[np.asarray(scored, int)]  # the scored samples (after each run's first K)
+                ys = y[tested[-1]]
+                b = meas.difference(ys, ys - b)  # measured minus predicted as the measurement defines it (poses:
+                before.append(b)                 # the residual rotation, never a raw angle difference)
+                after.append(r)
+                if measurement == "pose":
+                    orient["measured"].append(ys)
+                    orient["nominal"].append(_predicted_rotations(ys, b))
+                    orient["calibrated"].append(_predicted_rotations(ys, r))
+                bar.advance()
+                continue
+            pred_b = g.predict_nominal(q[te], grp)
+            before.append(meas.difference(y[te], pred_b))
+            after.append(g.residuals(q[te], y[te], grp, **at(te)))
+            if measurement == "pose":
+                orient["measured"].append(y[te])
+                orient["nominal"].append(pred_b)
+                orient["calibrated"].append(g.predict(q[te], grp, **at(te)))
+            bar.advance()
+        if n_f > 1 or split != "none":
+            bar.update(description=f"calibrating: final fit on all {len(q)} samples")
+        final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run, **cond)
+        bar.advance()
     split_desc = {"random": "random 80/20 (held out)", "grouped": f"grouped {n_f}-fold by run (held out, mean over folds)",
                   "none": "none: in-sample (optimistic)"}[split]
     if register_first is not None:
@@ -553,6 +599,11 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     keys = ("rmse", "std", "max", "mean")
     table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
              {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
+    if measurement == "pose":  # orientation accuracy (deg) beside the position figures (mm)
+        for st, row, stage in ((stats_b, table[0], "nominal"), (stats_a, table[1], "calibrated")):
+            st["orientation_deg"] = orientation_fold_stats(orient["measured"], orient[stage])
+            row.update({"orientation_rmse_deg": st["orientation_deg"]["rmse"],
+                        "orientation_max_deg": st["orientation_deg"]["max"]})
     res_final = final.residuals(q, y, run, **cond)
     has_dh = hasattr(final.robot_nominal_, "dh")
     prow = parameter_rows(final)
@@ -672,11 +723,13 @@ def _iso9283_of(data, columns, cal, q, y, measurement: str, cond=None) -> dict |
     if not keep.any():
         return None  # no pose is repeated: nothing to compute (rows measured once may leave 'pose' empty)
     labels = lab.astype(str).to_numpy()[keep]
-    attained = np.asarray(y, float)[keep, :3]
-    before = np.asarray(cal.predict_nominal(q[keep]), float)[:, :3]
-    after = np.asarray(cal.predict(q[keep], **{k: v[keep] for k, v in (cond or {}).items()}), float)[:, :3]
+    ncol = 6 if measurement == "pose" else 3  # a pose measurement adds the orientation figures AP_a, AP_b, AP_c, RP_a ...
+    attained = np.asarray(y, float)[keep, :ncol]
+    before = np.asarray(cal.predict_nominal(q[keep]), float)[:, :ncol]
+    after = np.asarray(cal.predict(q[keep], **{k: v[keep] for k, v in (cond or {}).items()}), float)[:, :ncol]
     return {"definition": "ISO 9283 AP / RP per commanded pose (file column 'pose'); attained = measured, commanded = "
-                          "the nominal model's (before) and the calibrated model's (after) position of the pose, "
+                          "the nominal model's (before) and the calibrated model's (after) position of the pose"
+                          + (" and its orientation (angles a, b, c = rx, ry, rz, deg)" if ncol == 6 else "") + ", "
                           "in-sample; rows whose pose is measured once are left out", "before": iso9283(before, attained, labels, distance_pairs="none"),
             "after": iso9283(after, attained, labels, distance_pairs="none")}
 
@@ -706,8 +759,14 @@ def _default_targets(path, columns) -> list[str]:
 
 def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | None = None, model: str = "gnn",
                     angle_unit: str = "deg", epochs: int = 500, seed: int = 0, out="results/compensator",
-                    columns: Mapping[str, str] | None = None, unit_check: bool = True, **compensator_kw) -> dict:
+                    columns: Mapping[str, str] | None = None, unit_check: bool = True, cv_folds: int = 5,
+                    progress: bool = False, **compensator_kw) -> dict:
     """Fit an :class:`ErrorCompensator` on a table of inputs and residuals and save it.
+
+    The figure to judge it by is cross-validated (:func:`robocal.calibrate.compensate.cross_validate_compensator`:
+    ``cv_folds``-fold, shuffled, seeded by ``seed``): ``cv`` and ``cv_rmse`` in the result. ``train_rmse`` is
+    in-sample, the error on the samples the model was fitted on; a model that can interpolate them (the
+    GP, a large network) drives it to ~0 even on pure noise.
 
     Parameters
     ----------
@@ -721,13 +780,22 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | Non
         Canonical name -> file column, as in :func:`robocal.data.read_table`.
     out : str or Path
         Folder; receives ``compensator.pt`` and ``fit.json`` (checked before training).
+    cv_folds : int
+        Cross-validation folds (>= 2; 0: none, then the result has no held-out figure and says so).
+    progress : bool
+        Progress bars (epochs, tuning, folds) on a terminal (:mod:`robocal.report.progress`).
 
     Returns
     -------
     dict
-        ``{"train_rmse", "n_samples", "inputs", "targets", "model", "files", ...}``.
+        ``{"cv", "cv_rmse", "train_rmse", "train_rmse_note", "n_samples", "inputs", "targets", "model",
+        "files", ...}`` (mm).
     """
-    from .compensate import ErrorCompensator
+    from .compensate import ErrorCompensator, cross_validate_compensator
+
+    if isinstance(cv_folds, bool) or not isinstance(cv_folds, (int, np.integer)) or cv_folds < 0 or cv_folds == 1:
+        raise DataError(f"cv_folds (--cv-folds) must be 0 (no cross-validation) or a number of folds >= 2, got "
+                        f"{cv_folds!r}.")
 
     out = Path(out)
     check_writable_dir(out)
@@ -742,13 +810,24 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | Non
     kw = dict(model=model, seed=seed, **compensator_kw)
     if model != "gp":
         kw["epochs"] = epochs
-    est = ErrorCompensator(**kw).fit(X, Y)
+    est = ErrorCompensator(**kw, progress=bool(progress)).fit(X, Y)
     resid = Y - est.predict(X)
+    fit_s = time.perf_counter() - t0
+    cv = None
+    if cv_folds:
+        t1 = time.perf_counter()
+        cv = cross_validate_compensator(est, X, Y, n_splits=min(int(cv_folds), len(X)), seed=seed, progress=progress)
+        cv["time_s"] = time.perf_counter() - t1
     files = {"model": out / _MODEL_FILE, "fit": out / "fit.json"}
     info = {
         "robocal_version": __version__, "numerics": numerics(), "model": model, "inputs": inputs, "targets": targets,
         "angle_unit_in_file": angle_unit, "columns": dict(columns or {}), "n_samples": int(len(X)), "seed": seed,
-        "train_rmse": error_stats(resid)["rmse"], "time_s": time.perf_counter() - t0,
+        "cv_rmse": None if cv is None else cv["rmse"], "cv": cv,
+        "train_rmse": error_stats(resid)["rmse"],
+        "train_rmse_note": "training (in-sample) RMSE, mm: the error on the samples the model was fitted on; a model "
+                           "that can interpolate them (the GP, a large network) drives it to ~0 even on noise. Judge "
+                           "the model by cv_rmse" + ("" if cv is not None else " (not computed: cv_folds=0)") + ".",
+        "time_s": fit_s,
         "config": {k: v for k, v in kw.items() if k != "tune_executor"},
         **({"tune_executor": kw["tune_executor"].describe()} if kw.get("tune_executor") is not None
            and hasattr(kw["tune_executor"], "describe") else {}),
@@ -826,7 +905,8 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     position is where the (calibrated) model puts it. The command is
     iterated until the model's position plus the predicted error lands on
     the target (:meth:`ErrorCompensator.compensate`). Output columns are the
-    corrected commands in ``angle_unit`` and the predicted landing error (mm).
+    corrected commands in ``angle_unit`` and the model-predicted landing error (mm): what the
+    compensator and the robot model expect, not a measured error.
 
     Parameters
     ----------
@@ -874,8 +954,11 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
 
 # ---------------------------------------------------------------------- register
 def register_calibration(calibration, data, *, out="results/registered", columns=None, angle_unit: str = "deg",
-                         params="auto", session: str = "registered", unit_check: bool = True) -> dict:
+                         params="auto", session: str = "registered", unit_check: bool = True,
+                         progress: bool = False) -> dict:
     """Re-register a saved calibration to a new measurement session from a few points (``robocal register``).
+
+    ``progress``: a bar of its stages on a terminal (:mod:`robocal.report.progress`).
 
     Reads ``data`` (the new session's joint values and measurements, the same
     columns as for ``robocal calibrate``), calls
@@ -915,12 +998,16 @@ def register_calibration(calibration, data, *, out="results/registered", columns
 
         return register_delta_calibration(src, data, out=out, columns=columns, angle_unit=angle_unit)
     src, out = registration_paths(src, out)
-    cal = GeometricCalibrator.load(src)
-    kind = cal.measurement_.kind
-    q, y, _ = read_measurements(data, cal.robot_nominal_, kind, columns=columns, angle_unit=angle_unit,
-                                unit_check=unit_check, n_markers=getattr(cal.measurement_, "n_markers", 3))
-    t0 = time.perf_counter()
-    reg = cal.register(q, y, params=params, session=session)
+    with progress_bar("registering: reading the calibration and the points", total=2, enabled=progress) as bar:
+        cal = GeometricCalibrator.load(src)
+        kind = cal.measurement_.kind
+        q, y, _ = read_measurements(data, cal.robot_nominal_, kind, columns=columns, angle_unit=angle_unit,
+                                    unit_check=unit_check, n_markers=getattr(cal.measurement_, "n_markers", 3))
+        bar.advance()
+        bar.update(description=f"registering: re-identifying the session parameters from {len(q)} points")
+        t0 = time.perf_counter()
+        reg = cal.register(q, y, params=params, session=session)
+        bar.advance()
     info = reg.registration_
     old = dict(zip(cal.param_names_, cal.theta_.tolist()))
     rows = [{"parameter": nm, "before": old.get(nm), "after": info["values"][nm]} for nm in info["parameter_names"]]

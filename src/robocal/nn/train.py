@@ -282,13 +282,12 @@ def prepare_data(x, y, config: TrainConfig, rng: np.random.Generator, x_val=None
 
 
 def _progress(enabled: bool, total: int, label: str):
-    if not enabled:
-        return None
-    from rich.progress import Progress
+    """``(bar, close)``: a :func:`robocal.report.progress.progress_bar` over the epochs and the function that ends
+    it; the bar does nothing unless ``enabled`` and a terminal."""
+    from ..report.progress import progress_bar
 
-    prog = Progress(transient=True)
-    prog.start()
-    return prog, prog.add_task(label, total=total)
+    cm = progress_bar(label, total=total, enabled=bool(enabled))
+    return cm.__enter__(), lambda: cm.__exit__(None, None, None)
 
 
 def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_val=None, y_val=None,
@@ -367,7 +366,7 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
     best_state = copy.deepcopy(model.state_dict())
     best_epoch = -1
     stop_reason = "epochs"
-    bar = _progress(config.progress, int(config.epochs), f"training {model.config['kind']}")
+    bar, close_bar = _progress(config.progress, int(config.epochs), f"training {model.config['kind']}: epochs")
     model.train()
     try:
         for epoch in range(int(config.epochs)):
@@ -410,11 +409,9 @@ def train(model: torch.nn.Module, x, y, config: TrainConfig | None = None, *, x_
                   and (unfreeze_epoch is None or epoch >= int(unfreeze_epoch))):
                 stop_reason = "early stopping"
                 break
-            if bar is not None:
-                bar[0].update(bar[1], advance=1)
+            bar.advance()
     finally:
-        if bar is not None:
-            bar[0].stop()
+        close_bar()
     model.load_state_dict(best_state)
     for p in named.values():
         p.requires_grad_(True)

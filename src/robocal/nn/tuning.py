@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DataError, ParameterError
+from ..report.progress import progress_bar
 from ..validation import check_2d, check_seed
 from .batched import Candidate, train_candidates, train_candidates_sequential
 from .train import TrainConfig, TrainedNet, as_2d_target
@@ -179,6 +180,7 @@ class _Evaluator:
         self.best: dict | None = None
         self.best_net: TrainedNet | None = None
         self.generation_best: list[float] = []
+        self.bar = None  # a robocal.report.progress bar counting trained candidates, or None
 
     def _train_split(self, hps, seeds):
         """Scores, epochs run and {index: net} of the chunks' best candidates, the chunks run as tasks."""
@@ -233,6 +235,8 @@ class _Evaluator:
             # a split generation returns the net of each part's first best: the generation's first best is one
             self.best_net = nets[new_best] if nets is not None else TrainedNet.from_payload(payloads[new_best])
         self.generation_best.append(self.best_rmse)
+        if self.bar is not None:
+            self.bar.advance(len(hps))
         return scores
 
 
@@ -348,7 +352,8 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
                 activation: str = "relu", init: str = "he", x_test=None, y_test=None, test_fraction: float = 0.2,
                 config: TrainConfig | None = None, top: int = 100, seed=None, batched: bool = True,
                 model_params: dict | None = None, storage: str | None = None,
-                study_name: str = "robocal-optuna-tune", generation_tasks: int = 1, executor=None) -> TuningResult:
+                study_name: str = "robocal-optuna-tune", generation_tasks: int = 1, executor=None,
+                progress: bool = False) -> TuningResult:
     """Seed 004's Bayesian optimisation (optuna TPE) of depth and width.
 
     Parameters
@@ -380,6 +385,8 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     generation_tasks, executor
         Split each generation of ``trials_per_generation`` trials into tasks run on ``executor``, as in
         :func:`ampso_tune`.
+    progress : bool
+        Show a progress bar of the trials on a terminal (:mod:`robocal.report.progress`).
 
     Returns
     -------
@@ -399,7 +406,8 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
                                    depth=depth, width=width, lr=lr, activation=activation, init=init,
                                    x_test=x_test, y_test=y_test, test_fraction=test_fraction, config=config,
                                    top=top, seed=seed, batched=batched, model_params=model_params,
-                                   storage=storage, study_name=study_name, n_tasks=n_tasks, executor=executor)
+                                   storage=storage, study_name=study_name, n_tasks=n_tasks, executor=executor,
+                                   progress=progress)
     rng = check_seed(seed)
     t0 = time.perf_counter()
     config = (config or TrainConfig()).validate()
@@ -412,14 +420,15 @@ def optuna_tune(x, y, *, kind: str = "dnn", n_trials: int = 100, trials_per_gene
     sampler = optuna.samplers.TPESampler(seed=int(rng.integers(0, 2**31 - 1)))
     study = optuna.create_study(direction="minimize", sampler=sampler)
     done = 0
-    while done < int(n_trials):
-        k = min(int(trials_per_generation), int(n_trials) - done)
-        trials = [study.ask() for _ in range(k)]
-        hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
-        scores = ev(hps)
-        for t, s in zip(trials, scores):
-            study.tell(t, float(s) if np.isfinite(s) else float("inf"))
-        done += k
+    with progress_bar(f"tuning {kind}: optuna trials", total=int(n_trials), enabled=progress) as ev.bar:
+        while done < int(n_trials):
+            k = min(int(trials_per_generation), int(n_trials) - done)
+            trials = [study.ask() for _ in range(k)]
+            hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
+            scores = ev(hps)
+            for t, s in zip(trials, scores):
+                study.tell(t, float(s) if np.isfinite(s) else float("inf"))
+            done += k
     for t in ev.trials:
         t["depth"], t["width"] = len(t["hidden"]), int(t["hidden"][0])
     freq = frequency_table(ev.trials, top)
@@ -485,7 +494,7 @@ def _storage_error(storage, e) -> DataError:
 
 def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, width, lr, activation, init,
                         x_test, y_test, test_fraction, config, top, seed, batched, model_params, storage,
-                        study_name, n_tasks=1, executor=None) -> TuningResult:
+                        study_name, n_tasks=1, executor=None, progress=False) -> TuningResult:
     """:func:`optuna_tune` on a persistent, shareable study (see its ``storage``)."""
     import optuna
 
@@ -512,22 +521,24 @@ def _optuna_tune_stored(x, y, *, kind, n_trials, trials_per_generation, depth, w
     def n_done() -> int:
         return len(study.get_trials(deepcopy=False, states=(complete,)))
 
-    while True:
-        # one count per generation: another process may finish trials between two reads, and a second read
-        # could then ask for zero (or fewer) trials while the first still said some were missing
-        missing = int(n_trials) - n_done()
-        if missing <= 0:
-            break
-        k = min(int(trials_per_generation), missing)
-        trials = [study.ask() for _ in range(k)]
-        hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
-        for t in trials:
-            t.set_user_attr("seed", _study_seed(study_name, f"trial={t.number}"))
-        seeds = [batch_seed] + [t.user_attrs["seed"] for t in trials]
-        scores = ev(hps, seeds=seeds, numbers=[t.number for t in trials])
-        for t, s, rec in zip(trials, scores, ev.trials[-k:]):
-            t.set_user_attr("epochs_run", int(rec["epochs_run"]))
-            study.tell(t, float(s) if np.isfinite(s) else float("inf"))
+    with progress_bar(f"tuning {kind}: optuna trials in the study", total=int(n_trials), enabled=progress) as bar:
+        while True:
+            # one count per generation: another process may finish trials between two reads, and a second read
+            # could then ask for zero (or fewer) trials while the first still said some were missing
+            missing = int(n_trials) - n_done()
+            bar.update(completed=max(0, int(n_trials) - missing))
+            if missing <= 0:
+                break
+            k = min(int(trials_per_generation), missing)
+            trials = [study.ask() for _ in range(k)]
+            hps = [_suggest(t, depth, width, lr, activation, init) for t in trials]
+            for t in trials:
+                t.set_user_attr("seed", _study_seed(study_name, f"trial={t.number}"))
+            seeds = [batch_seed] + [t.user_attrs["seed"] for t in trials]
+            scores = ev(hps, seeds=seeds, numbers=[t.number for t in trials])
+            for t, s, rec in zip(trials, scores, ev.trials[-k:]):
+                t.set_user_attr("epochs_run", int(rec["epochs_run"]))
+                study.tell(t, float(s) if np.isfinite(s) else float("inf"))
     finished = sorted(study.get_trials(deepcopy=False, states=(complete,)), key=lambda t: t.number)
     trials = [{"hidden": [int(t.params["width"])] * int(t.params["depth"]), "lr": float(lr), "activation": activation,
                "init": init, "rmse": float(t.value), "trial_number": int(t.number),

@@ -612,7 +612,7 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
     stop_reason = None
     batch_losses: list[np.ndarray] = []
     rule = _StopRule(max_iter, max_evals, target, tol, patience, stagnation)
-    bar = _progress_bar(progress, max_iter, max_evals, opt.name)
+    bar, close_bar = _progress_bar(progress, max_iter, max_evals, opt.name)
     try:
         while stop_reason is None:
             X = opt.ask()
@@ -641,29 +641,23 @@ def minimize(problem: Problem, method: str | Optimizer = "pso", *, pop_size: int
             rec.add(opt.best_f, _finite_mean(allf), n_evals, time.perf_counter() - t0)
             batch_losses = []
             it = opt.t
-            if bar is not None:
-                bar[0].update(bar[1], completed=(n_evals if max_iter is None else it),
-                              description=f"{opt.name} best={opt.best_f:.4g}")
+            bar.update(completed=(n_evals if max_iter is None else it), description=f"{opt.name} best={opt.best_f:.4g}")
             stop_reason = rule(opt.best_f, it, n_evals, truncated)
             if callback is not None and it > 0:
                 if callback(it, opt.best_x.copy(), opt.best_f) and stop_reason is None:
                     stop_reason = "callback"
     finally:
-        if bar is not None:
-            bar[0].stop()
+        close_bar()
     return OptimizeResult(x=opt.best_x.copy(), fun=float(opt.best_f), history=rec.freeze(),
                           n_evals=int(n_evals), n_iter=int(opt.t), stop_reason=stop_reason,
                           method=opt.name, time_s=time.perf_counter() - t0)
 
 
 def _progress_bar(progress: bool, max_iter, max_evals, label):
-    if not progress:
-        return None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    """``(bar, close)``: a :func:`robocal.report.progress.progress_bar` over the iterations (or evaluations) and
+    the function that ends it; the bar does nothing unless ``progress`` and a terminal (see that module)."""
+    from ..report.progress import progress_bar
 
     total = max_iter if max_iter is not None else max_evals
-    p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                 transient=True)
-    p.start()
-    task = p.add_task(label, total=total)
-    return p, task
+    cm = progress_bar(str(label), total=total, enabled=bool(progress))
+    return cm.__enter__(), lambda: cm.__exit__(None, None, None)

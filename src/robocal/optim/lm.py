@@ -119,7 +119,7 @@ class LeastSquares(Optimizer):
         t0 = time.perf_counter()
         state = {"n": 0, "best": np.inf, "x": base.copy(), "reason": None, "m": None}
         budget = max_evals
-        bar = _progress_bar(progress, max_iter, max_evals, self.name)
+        bar, close_bar = _progress_bar(progress, max_iter, max_evals, self.name)
 
         def full(z):
             x = base.copy()
@@ -141,8 +141,7 @@ class LeastSquares(Optimizer):
             if s < state["best"]:
                 state["best"], state["x"] = s, x.copy()
             rec.add(state["best"], s if np.isfinite(s) else np.nan, state["n"], time.perf_counter() - t0)
-            if bar is not None:
-                bar[0].update(bar[1], completed=state["n"], description=f"{self.name} best={state['best']:.4g}")
+            bar.update(completed=state["n"], description=f"{self.name} best={state['best']:.4g}")
             if target is not None and state["best"] <= target:
                 state["reason"] = "target"
                 raise _Halt
@@ -188,8 +187,7 @@ class LeastSquares(Optimizer):
                 ) from None
             raise
         finally:
-            if bar is not None:
-                bar[0].stop()
+            close_bar()
         x = state["x"]
         fval = float(self.problem.evaluate(x[None, :])[0])
         self.best_x, self.best_f = x.copy(), fval

@@ -5,7 +5,9 @@ from .html import (markdown_to_html, report_kind, write_calibration_report, writ
 from .io import check_writable_dir, check_writable_file, remove_empty_dirs, save_figure_atomic, to_jsonable, write_json_atomic, write_text_atomic
 from .outdir import MANIFEST_NAME, OutputRun, add_to_manifest, prepare_output_dir, read_manifest, run_files, written_by_run
 from .iso9283 import ISO9283_STANDARD, iso9283, iso9283_distance
-from .metrics import error_stats, fold_stats, landing_stats, per_axis_stats, percent_reduction, rmse
+from .metrics import (error_stats, fold_stats, landing_stats, orientation_fold_stats, orientation_stats, per_axis_stats,
+                      percent_reduction, rmse, wrap_angle_deg)
+from .progress import progress_bar, progress_enabled, set_quiet, track
 from .stats import signed_rank_sums, wilcoxon
 from .tables import markdown_table
 
@@ -13,6 +15,13 @@ __all__ = [
     "error_stats",
     "landing_stats",
     "fold_stats",
+    "orientation_stats",
+    "orientation_fold_stats",
+    "wrap_angle_deg",
+    "progress_bar",
+    "progress_enabled",
+    "set_quiet",
+    "track",
     "per_axis_stats",
     "percent_reduction",
     "rmse",

@@ -592,6 +592,9 @@ def _accuracy_section(res: dict) -> str:
     if split is not None:
         head += f'<p>Split: {_val(split, ["split"], tag="span")}</p>'
     text = _table(["stage", "RMSE (mm)", "std (mm)", "max (mm)", "mean (mm)", *extra], rows)
+    orientation = _orientation_table(stage_rows, in_sample)
+    if orientation:
+        text = "<h3>Position error</h3>" + text + orientation
     if res.get("nominal_definition"):
         text += f'<p class="note">nominal: {_val(res["nominal_definition"], ["nominal_definition"], tag="span")}</p>'
     if isinstance(ho, dict) and in_sample:
@@ -601,6 +604,27 @@ def _accuracy_section(res: dict) -> str:
         text += _note("RMSE, std, max and mean are of the per-point error magnitudes on the held-out samples "
                       "(mean over folds where the split has several; the pooled figures are in the results JSON).")
     return head + text
+
+
+def _orientation_table(stage_rows: list, in_sample: bool) -> str:
+    """The orientation error (deg) of the stages that carry ``orientation_deg`` (pose calibrations), else ""."""
+    rows = []
+    for stage, st, parts in stage_rows:
+        o = st.get("orientation_deg") if isinstance(st, dict) else None
+        if not isinstance(o, dict):
+            continue
+        p = parts + ["orientation_deg"]
+        rows.append([f"<th>{_e(stage)}</th>"] + [_val(o.get(k), p + [k]) for k in ("rmse", "max", "mean", "std")]
+                    + [_val(_get(o, "per_axis", ax), p + ["per_axis", ax]) for ax in ("rx", "ry", "rz")])
+    if not rows:
+        return ""
+    where = "the samples the calibration was fitted on" if in_sample else "the held-out samples (mean over folds)"
+    return ("<h3>Orientation error</h3>"
+            + _table(["stage", "RMSE (deg)", "max (deg)", "mean (deg)", "std (deg)", "RMSE about x, rx (deg)",
+                      "RMSE about y, ry (deg)", "RMSE about z, rz (deg)"], rows)
+            + _note(f"Orientation error of a sample: the rotation angle (0 to 180 degrees) of its residual rotation "
+                    f"R_measured R_predicted^T; per axis: the root mean square of the x, y and z components of that "
+                    f"rotation's rotation vector. On {where}."))
 
 
 _PARAM_LABELS = {"std_error": "std error", "ci95_low": "95 % low", "ci95_high": "95 % high",
@@ -940,13 +964,20 @@ def write_compensator_report(model_dir, out=None) -> Path:
     d = Path(model_dir)
     info = _read_json(d / "fit.json", "the compensator's fit.json")
     out = _out_path(d, out)
-    rows = [(k, info.get(k), [k]) for k in ("model", "n_samples", "train_rmse", "time_s", "seed",
-                                            "angle_unit_in_file") if k in info]
+    labels = {"model": "model", "n_samples": "training samples", "cv_rmse": "cross-validated RMSE (mm)",
+              "train_rmse": "training (in-sample) RMSE (mm)", "time_s": "fit time (s)", "seed": "seed",
+              "angle_unit_in_file": "joint angle unit in the file"}
+    rows = [(lab, info.get(k), [k]) for k, lab in labels.items() if k in info and not (k == "cv_rmse" and info[k] is None)]
+    cv = info.get("cv") if isinstance(info.get("cv"), dict) else None
+    held = (f"The cross-validated RMSE ({cv.get('split', 'k-fold cross-validation')}) is the figure to judge the "
+            "compensator by. " if cv else "No cross-validated figure was computed (--cv-folds 0): judge the "
+                                          "compensator on points it was not fitted on (`robocal compensate predict`). ")
     body = ("<h2>Model</h2>" + _kv_table(rows)
             + "<h2>Inputs and outputs</h2>" + _kv_table([("inputs", ", ".join(map(str, info.get("inputs", []))), None),
                                                          ("targets", ", ".join(map(str, info.get("targets", []))), None)])
-            + _note("train_rmse is in-sample (mm); judge the compensator on held-out data, e.g. with "
-                    "`robocal compensate predict` on points it was not fitted on.")
+            + _note(held + "The training (in-sample) RMSE is the error on the samples the model was fitted on; a "
+                    "model that can interpolate them (a Gaussian process, a large network) drives it to about zero "
+                    "even on pure noise.")
             + _optional_section(info, "config", "Configuration") + _files_section(d))
     html_text = _page("robocal compensator", f"{info.get('model', '?')} fitted on {info.get('n_samples', '?')} samples "
                       f"({d})", body, info)

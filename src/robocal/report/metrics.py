@@ -7,7 +7,8 @@ import numpy as np
 from ..errors import DataError
 from ..validation import as_array
 
-__all__ = ["error_stats", "fold_stats", "landing_stats", "per_axis_stats", "percent_reduction", "rmse"]
+__all__ = ["error_stats", "fold_stats", "landing_stats", "orientation_fold_stats", "orientation_stats", "per_axis_stats",
+           "percent_reduction", "rmse", "wrap_angle_deg"]
 
 
 def _magnitudes(err) -> np.ndarray:
@@ -160,3 +161,100 @@ def fold_stats(errs) -> dict:
     out = {k: float(np.mean([p[k] for p in per])) for k in ("rmse", "std", "max", "mean")}
     return {**out, "n": pooled["n"], "n_folds": len(per), "per_fold_rmse": [p["rmse"] for p in per],
             "pooled": pooled}
+
+
+# ---------------------------------------------------------------------- orientation (degrees)
+_ROT_AXES = ("rx", "ry", "rz")
+
+
+def wrap_angle_deg(a) -> np.ndarray:
+    """Angles (any shape, degrees) wrapped to (-180, 180]."""
+    a = np.asarray(a, dtype=float)
+    return -((-a + 180.0) % 360.0 - 180.0)
+
+
+def _rotation_matrices(x, name: str) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) from matrices (N, 3, 3), frames (N, 4, 4), angles (N, 3) or poses (N, 6)."""
+    from scipy.spatial.transform import Rotation
+
+    a = as_array(x, name)
+    if a.ndim == 3 and a.shape[1:] in ((3, 3), (4, 4)):
+        return a[:, :3, :3]
+    if a.ndim == 2 and a.shape[1] in (3, 6):
+        ang = a[:, -3:]  # rx, ry, rz (rad), R = Rz(rz) Ry(ry) Rx(rx): scipy's extrinsic "xyz"
+        return Rotation.from_euler("xyz", ang).as_matrix().reshape(len(a), 3, 3)
+    raise DataError(f"{name} must be orientations: angles rx, ry, rz (N, 3) in rad, poses x, y, z, rx, ry, rz (N, 6), "
+                    f"rotation matrices (N, 3, 3) or frames (N, 4, 4); got shape {a.shape}.")
+
+
+def orientation_stats(measured, predicted) -> dict:
+    """The one record of orientation error statistics (degrees) of measured against predicted orientations.
+
+    The orientation error of a sample is its residual rotation ``R_err = R_measured R_predicted^T`` (in the
+    frame both are given in, as the pose measurement's residual): its rotation angle (``|log R_err|``, in
+    [0, 180] deg) and its rotation vector ``log R_err`` (components ``rx, ry, rz``, each in (-180, 180] deg).
+
+    Parameters
+    ----------
+    measured, predicted : array_like
+        Orientations of the same N samples, each as angles ``rx, ry, rz`` (N, 3), rad, robocal's convention
+        ``R = Rz(rz) Ry(ry) Rx(rx)``; as poses ``x, y, z, rx, ry, rz`` (N, 6) (the position is ignored);
+        as rotation matrices (N, 3, 3) or as frames (N, 4, 4). Angle triples that differ by full turns
+        (179 deg and -181 deg) are the same orientation.
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``max``, ``mean``, ``std`` (ddof 0) of the rotation angles, deg; ``n``; ``per_axis``:
+        ``{"rx", "ry", "rz"}``, the RMSE of each component of the residual rotation vectors, deg;
+        ``per_axis_max``: the largest absolute component per axis, deg; ``unit`` ``"deg"``.
+
+    Raises
+    ------
+    DataError
+        Empty, non-finite or mis-shaped input; measured and predicted of different lengths.
+    """
+    from scipy.spatial.transform import Rotation
+
+    Rm = _rotation_matrices(measured, "measured")
+    Rp = _rotation_matrices(predicted, "predicted")
+    if len(Rm) != len(Rp):
+        raise DataError(f"measured has {len(Rm)} orientations but predicted has {len(Rp)}; pass the same samples.")
+    if len(Rm) == 0:
+        raise DataError("no orientations to evaluate (measured and predicted are empty).")
+    rv = np.rad2deg(Rotation.from_matrix(Rm @ np.swapaxes(Rp, -1, -2)).as_rotvec())  # (N, 3), |rv| <= 180
+    rv = wrap_angle_deg(rv)
+    ang = np.linalg.norm(rv, axis=1)
+    return {"rmse": float(np.sqrt(np.mean(ang**2))), "max": float(ang.max()), "mean": float(ang.mean()),
+            "std": float(np.std(ang)), "n": int(len(ang)),
+            "per_axis": {ax: float(np.sqrt(np.mean(rv[:, i] ** 2))) for i, ax in enumerate(_ROT_AXES)},
+            "per_axis_max": {ax: float(np.abs(rv[:, i]).max()) for i, ax in enumerate(_ROT_AXES)},
+            "unit": "deg"}
+
+
+def orientation_fold_stats(measured, predicted) -> dict:
+    """:func:`orientation_stats` over several splits (folds), aggregated as :func:`fold_stats` does positions.
+
+    Parameters
+    ----------
+    measured, predicted : sequence of array_like
+        One array of orientations per split (see :func:`orientation_stats`).
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``max``, ``mean``, ``std`` and ``per_axis`` (``rx``, ``ry``, ``rz``): the mean over splits
+        of each split's figure (one split: its own), deg; ``n`` (all samples), ``n_folds``,
+        ``per_fold_rmse``, ``pooled`` (:func:`orientation_stats` of all samples together), ``unit``.
+    """
+    measured, predicted = list(measured), list(predicted)
+    if not measured or len(measured) != len(predicted):
+        raise DataError(f"pass one array of measured and one of predicted orientations per split; got {len(measured)} "
+                        f"and {len(predicted)}.")
+    per = [orientation_stats(m, p) for m, p in zip(measured, predicted)]
+    pooled = orientation_stats(np.concatenate([_rotation_matrices(m, "measured") for m in measured]),
+                               np.concatenate([_rotation_matrices(p, "predicted") for p in predicted]))
+    out = {k: float(np.mean([s[k] for s in per])) for k in ("rmse", "max", "mean", "std")}
+    out["per_axis"] = {ax: float(np.mean([s["per_axis"][ax] for s in per])) for ax in _ROT_AXES}
+    return {**out, "n": pooled["n"], "n_folds": len(per), "per_fold_rmse": [s["rmse"] for s in per],
+            "pooled": pooled, "unit": "deg"}
