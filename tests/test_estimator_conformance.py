@@ -359,6 +359,8 @@ def _all_non_default(nominal) -> dict:
         "payload_com": [10.0, 0.0, 20.0],
         "reference_temperature": 25.0,
         "backlash": [2],
+        "priors": {"length_mm": 5.0, "angle_deg": 1.0, "d2": 0.5},
+        "compliance_model": "masses",
     }
 
 

@@ -101,7 +101,8 @@ def test_chain_parameterisation_at_least_as_accurate_as_dh(name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         for par in ("dh", "chain"):
-            g = GeometricCalibrator(rb, measurement="position", parameterization=par).fit(qtr, ytr)
+            # plain least squares from the nominal geometry: the conditioning of the minimal set there
+            g = GeometricCalibrator(rb, measurement="position", parameterization=par, priors=False).fit(qtr, ytr)
             out[par] = (_rmse3(g.residuals(qte, yte)), g.identifiability_[0]["condition_number"], g.condition_number_)
     print(f"{name}: held-out RMSE, condition number at nominal, after re-linearisation: {out}")
     assert out["chain"][0] <= 1.02 * out["dh"][0], out

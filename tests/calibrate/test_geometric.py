@@ -91,7 +91,8 @@ def test_save_load_roundtrip_and_corrupt_files(robot, tmp_path):
     tw, qtr, ytr, qte, yte, _ = _twin_data(robot, "distance", n_train=100, n_test=20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        cal = GeometricCalibrator(tw.nominal, measurement="distance").fit(qtr, ytr)
+        # plain LM (with priors a least-squares pass and the setup fit come first: more Jacobians than iterations)
+        cal = GeometricCalibrator(tw.nominal, measurement="distance", priors=False).fit(qtr, ytr)
     path = cal.save(tmp_path / "cal.json")
     back = load_calibration(path)
     np.testing.assert_allclose(back.predict(qte), cal.predict(qte), atol=1e-10)
@@ -120,7 +121,10 @@ def test_bad_input(robot):
     with pytest.raises(NotFittedError):
         cal.predict(qtr)
     with pytest.raises(DataError, match=r"10 sample\(s\) give 10 equation\(s\) for 27 parameters"):
-        cal.fit(qtr[:10], ytr[:10])
+        GeometricCalibrator(tw.nominal, measurement="distance", priors=False).fit(qtr[:10], ytr[:10])
+    # with priors (the default) the geometry is regularised: only the setup (the fixed point) needs equations
+    with pytest.raises(DataError, match=r"3 sample\(s\) give 3 equation\(s\).*at least 4 poses"):
+        cal.fit(qtr[:3], ytr[:3])
     y = ytr.copy()
     y[[4, 9]] = np.nan
     with pytest.raises(DataError, match=r"\(4, 9\)"):
@@ -256,7 +260,8 @@ def test_lm_reuses_the_forward_pass_for_the_jacobian(robot, monkeypatch):
     tw, qtr, ytr, *_ = _twin_data(robot, "distance", n_train=150, n_test=1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        cal = GeometricCalibrator(tw.nominal, measurement="distance").fit(qtr, ytr)
+        # plain LM (with priors a least-squares pass and the setup fit come first: more Jacobians than iterations)
+        cal = GeometricCalibrator(tw.nominal, measurement="distance", priors=False).fit(qtr, ytr)
     assert calls["jac"] == cal.n_iter_ >= 2
     assert calls["jac_new_frames"] == 0
 

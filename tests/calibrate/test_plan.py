@@ -120,7 +120,10 @@ def test_general_chain_and_a_calibrator_with_its_settings():
     twin = make_twin(IRB, measurement="distance", seed=0)
     qf = sample_joints(twin.nominal, 120, seed=1, margin=0.05)  # joint 6 within 2 pi: no UnitsWarning
     with pytest.warns(IdentifiabilityWarning):
-        fitted = GeometricCalibrator(twin.nominal, measurement="distance").fit(qf, twin.measure(qf, seed=2))
+        # the planner's rows are those of the least-squares fit at the nominal geometry (priors=False); with
+        # priors the fit judges identifiability at its estimate, which a plan made before measuring cannot know
+        fitted = GeometricCalibrator(twin.nominal, measurement="distance", priors=False).fit(
+            qf, twin.measure(qf, seed=2))
     pl = plan_poses(fitted, 40, n_candidates=400, seed=0)
     assert pl.parameters == fitted.identified_ and pl.values["D"] > pl.random_values["D"]
 
@@ -261,7 +264,7 @@ def test_compliance_plan_rms_gain_is_the_fitted_models_propagated_error(complian
     twin = make_twin(IRB, measurement="position", compliance=2e-6, payload_kg=1.0,
                      link_mass_kg=IRB.inertials[:, 0], noise_mm=0.02, seed=5)
     with pytest.warns(IdentifiabilityWarning):  # the unidentifiable ones, as in the plan
-        fit = GeometricCalibrator(IRB, measurement="position", compliance=True).fit(
+        fit = GeometricCalibrator(IRB, measurement="position", compliance=True, priors=False).fit(  # first order
             heavy.q, twin.measure(heavy.q, payload_kg=1.0, seed=6), payload_kg=1.0)
     assert sorted(fit.identified_) == sorted(heavy.parameters)
     Q = heavy.candidates[heavy.feasible]

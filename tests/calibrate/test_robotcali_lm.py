@@ -83,7 +83,9 @@ def split_fits():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         for relin in (0, 2):
-            cal = GeometricCalibrator(get("abb_irb120"), measurement="distance", relinearize=relin).fit(d.q[tr], d.L[tr])
+            # plain least squares (priors=False): these tests check LM against an independent least-squares fit
+            cal = GeometricCalibrator(get("abb_irb120"), measurement="distance", relinearize=relin,
+                                      priors=False).fit(d.q[tr], d.L[tr])
             out[relin] = {"train": cal.train_rmse_, "test": _rmse(cal.residuals(d.q[te], d.L[te])),
                           "nominal_test": _rmse(cal.predict_nominal(d.q[te]) - d.L[te]), "x": _as_reference(cal)}
     return out

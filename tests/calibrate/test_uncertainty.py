@@ -79,7 +79,9 @@ def _irb_coverage(n_twins, seed0=0):
         s = seed0 + k
         tw = make_twin(IRB, seed=s, noise_mm=NOISE)
         q, qt = _q(tw.nominal, N_TRAIN, 1000 + s), _q(tw.nominal, N_TEST, 2000 + s)
-        cal = _fit(GeometricCalibrator(tw.nominal, measurement="position"), q, tw.measure(q, seed=3000 + s))
+        # plain least squares: the s^2 (J^T J)^-1 formula under test (the priors' posterior: test_priors.py)
+        cal = _fit(GeometricCalibrator(tw.nominal, measurement="position", priors=False), q,
+                   tw.measure(q, seed=3000 + s))
         dof = cal.uncertainty_.dof
         pred, std = cal.predict(qt, return_std=True)
         err = tw.true_values(qt) - pred  # TRUE error of the calibrated prediction
@@ -98,7 +100,8 @@ def _irb_coverage(n_twins, seed0=0):
         if fixed is None:
             fixed, names = list(cal.fixed_), list(cal.param_names_)
         tz = _truth_in_identified_space(tw, fixed, names)
-        c2 = _fit(GeometricCalibrator(tz.nominal, measurement="position"), q, tz.measure(q, seed=3000 + s))
+        c2 = _fit(GeometricCalibrator(tz.nominal, measurement="position", priors=False), q,
+                  tz.measure(q, seed=3000 + s))
         assert c2.fixed_ == fixed
         truth = dict(zip(tz.true.param_names(), tz.true.param_vector()))  # DH, base pose, tool
         t = U.t_quantile(0.95, c2.uncertainty_.dof)

@@ -494,8 +494,11 @@ class ErrorCompensator(RegressorMixin, BaseEstimator):
         xs = Standardizer.fit(X)
         Z = xs.transform(X)
         T = Y[:, 0] if Y.shape[1] == 1 else Y
+        from threadpoolctl import threadpool_limits
+
         rs = None if self.seed is None else int(self.seed)
-        with warnings.catch_warnings():
+        # a few hundred points: multi-threaded BLAS only contends (measured 8x slower on a loaded 2-core machine)
+        with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
             warnings.filterwarnings("ignore", message=".*close to the specified (upper|lower) bound.*")
             if theta is None:
                 sub = np.arange(len(Z))

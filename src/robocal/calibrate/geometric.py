@@ -279,6 +279,19 @@ class GeometricCalibrator(BaseEstimator):
         Payload centre of mass in the tool frame, mm (default the tool point).
     reference_temperature : float
         Temperature at which the identified geometry holds (default 20).
+    priors : None, True, float, False or dict
+        Gaussian priors on the joint geometry about its nominal values: the fit
+        is the MAP estimate (``"lm"``; population methods search their box
+        without priors). None or True (default): the weak priors of
+        :data:`robocal.calibrate.problem.DEFAULT_PRIORS` (10 mm, 2.5 deg); a
+        number k: k times those (0.1: manufacturing tolerances); a dict:
+        ``length_mm`` / ``angle_deg`` and/or parameter name -> standard
+        deviation (mm or deg). The measurement setup (instrument frame, tool,
+        markers, fixed point, offsets) has no prior and is fitted first, with
+        the geometry nominal; identifiability is then judged on the samples at
+        each estimate. False: plain least squares as before (no setup fit
+        first, identifiability at the nominal geometry, re-tested only on the
+        general chain). See :mod:`robocal.calibrate.problem`.
 
     Notes
     -----
@@ -349,7 +362,7 @@ class GeometricCalibrator(BaseEstimator):
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
                  parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False, compliance=False,
                  thermal=False, link_masses=None, refine_masses=False, payload_kg=None, payload_com=None,
-                 reference_temperature=20.0, backlash=False, priors=False, compliance_model="auto"):
+                 reference_temperature=20.0, backlash=False, priors=None, compliance_model="auto"):
         self.robot = robot
         self.measurement = measurement
         self.method = method
@@ -801,22 +814,7 @@ class GeometricCalibrator(BaseEstimator):
     def dh_table(self) -> list[dict]:
         """Calibrated DH table, one row per joint: nominal, calibrated and error (mm, deg)."""
         self._check_fitted()
-        if not hasattr(self.robot_nominal_, "dh"):
-            raise DataError("this calibration uses the general chain parameterisation, which has no DH table; "
-                            "use parameter rows (robocal.calibrate.runner.parameter_rows) or export it "
-                            "(robocal.calibrate.export).")
-        nom = np.asarray(self.robot_nominal_.dh, float)
-        cal = np.asarray(self.robot_.dh, float)
-        rows = []
-        for j in range(nom.shape[0]):
-            row = {"joint": j + 1}
-            for c, (nm, ang) in enumerate([("theta", True), ("d", False), ("a", False), ("alpha", True)]):
-                unit = "deg" if ang else "mm"
-                f = np.rad2deg if ang else (lambda v: v)
-                row[f"{nm}_{unit}"] = float(f(cal[j, c]))
-                row[f"d{nm}_{unit}"] = float(f(cal[j, c] - nom[j, c]))
-            rows.append(row)
-        return rows
+        return _dh_rows(self)
 
     # ------------------------------------------------------------------ persistence
     def to_json(self) -> dict:
@@ -864,6 +862,26 @@ class GeometricCalibrator(BaseEstimator):
 def load_calibration(path) -> GeometricCalibrator:
     """Read a calibration file written by :meth:`GeometricCalibrator.save`."""
     return GeometricCalibrator.load(path)
+
+
+def _dh_rows(cal) -> list[dict]:
+    """:meth:`GeometricCalibrator.dh_table` of a fitted calibrator."""
+    if not hasattr(cal.robot_nominal_, "dh"):
+        raise DataError("this calibration uses the general chain parameterisation, which has no DH table; "
+                        "use parameter rows (robocal.calibrate.runner.parameter_rows) or export it "
+                        "(robocal.calibrate.export).")
+    nom = np.asarray(cal.robot_nominal_.dh, float)
+    val = np.asarray(cal.robot_.dh, float)
+    rows = []
+    for j in range(nom.shape[0]):
+        row = {"joint": j + 1}
+        for c, (nm, ang) in enumerate([("theta", True), ("d", False), ("a", False), ("alpha", True)]):
+            unit = "deg" if ang else "mm"
+            f = np.rad2deg if ang else (lambda v: v)
+            row[f"{nm}_{unit}"] = float(f(val[j, c]))
+            row[f"d{nm}_{unit}"] = float(f(val[j, c] - nom[j, c]))
+        rows.append(row)
+    return rows
 
 
 def _to_json(cal) -> dict:

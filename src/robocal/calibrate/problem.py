@@ -694,7 +694,7 @@ class SerialProblem(IdentificationProblem):
                 P = np.zeros((rows.size, free.size))
                 P[np.arange(rows.size), rows] = w
                 J = np.vstack([J, P])
-                r = np.concatenate([r, w * (theta[free[rows]] - np.asarray(mu, float)[free[rows]])])
+                r = np.concatenate([r, np.zeros(rows.size)])  # s^2 from the data residuals alone
         return _unc.parameter_covariance(J, r, [self.names[i] for i in free], n_equations=m)
 
     def prediction_jacobian(self, theta, q, names, groups=None) -> np.ndarray:

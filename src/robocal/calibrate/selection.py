@@ -262,7 +262,8 @@ def select_calibration(robot, q, y, groups=None, *, measurement="position", payl
         Conditions per sample (physics candidates).
     stages : sequence of str, optional
         Force a stack instead of choosing one, e.g. ``("geometric", "compliance", "residual")``.
-        ``"geometric"`` keeps the geometry's default (weak) priors.
+        The geometry keeps the calibrator's priors (``priors=`` among ``calibrator_kw``, else the
+        default weak priors).
     cv : int
         Folds.
     seed : int
@@ -469,7 +470,7 @@ def _forced_candidate(stages, kind) -> Candidate:
     if learned and learned[0] == "residual" and kind != "position":
         raise DataError(f"the joint-frame residual stage learns position errors; a {kind!r} calibration needs "
                         "'compensator' instead.")
-    kw = {"priors": None}
+    kw = {}
     if "compliance" in st:
         kw["compliance"] = True
     if "thermal" in st:

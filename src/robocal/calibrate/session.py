@@ -261,7 +261,10 @@ def new_session_residuals(cal, q, y, groups, *, first: int, params="auto", extra
         res.append(r)
         scored.append(rest)
         if reference:
-            before.append(y[rest] - reg.predict_nominal(q[rest]))
+            pn = np.asarray(reg.predict_nominal(q[rest]), float)
+            yr = reg.measurement_.check_y(y[rest], len(rest), "y")
+            b = reg.measurement_.difference(yr, pn.reshape(yr.shape))  # angles wrapped, as the residuals
+            before.append(b[:, 0] if b.shape[1] == 1 and np.ndim(y) == 1 else b)
     if not res:
         raise DataError(f"no group has more than first={first} samples; nothing is left to score. Use a smaller "
                         "first (e.g. --register-first 3) or larger groups.")

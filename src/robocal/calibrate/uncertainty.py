@@ -493,7 +493,7 @@ def bootstrap_calibrator(cal, q, y, groups=None, *, n: int = 100, seed=0, runs=N
     """Bootstrap a fitted :class:`~robocal.calibrate.GeometricCalibrator`: refit on resampled data.
 
     Each resample refits a clone of ``cal`` (same hyperparameters, ``identify``
-    restricted to the parameters identified by ``cal``, no re-linearisation) on
+    restricted to the parameters identified by ``cal``; no re-linearisation without priors) on
     ``n_samples`` samples drawn with replacement, or on whole runs drawn with
     replacement (``runs``: a cluster bootstrap, for data measured in runs).
 
@@ -539,7 +539,9 @@ def bootstrap_calibrator(cal, q, y, groups=None, *, n: int = 100, seed=0, runs=N
         raise DataError(f"the bootstrap needs at least 2 resamples (100 or more for intervals); got n={n!r}.")
     S = np.full((int(n), len(names)), np.nan)
     for b, idx in enumerate(bootstrap_indices(M, n, seed=seed, groups=runs)):
-        est_b = clone(cal).set_params(identify=ident, relinearize=0, progress=False)
+        # the parameters identified here; with priors the refit re-judges them at its estimate as the fit did
+        relin = getattr(cal, "relinearize_", 0) if getattr(cal, "prior_sigma_", None) is not None else 0
+        est_b = clone(cal).set_params(identify=ident, relinearize=relin, progress=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:

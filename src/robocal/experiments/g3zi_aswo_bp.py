@@ -415,7 +415,7 @@ def _calibrate(nominal, d, **physics):
     """GeometricCalibrator (LM, DH errors, base-frame positions) fitted on the training measurements."""
     with quiet(IdentifiabilityWarning):  # compliance_j1 (vertical axis) is fixed, named in the results
         return GeometricCalibrator(nominal, measurement="base_position", method="lm", identify="dh", max_iter=100,
-                                   **physics).fit(d.q[d.trall], d.p_meas[d.trall])
+                                   priors=False, **physics).fit(d.q[d.trall], d.p_meas[d.trall])
 
 
 def _network(init, inp, twin, d, cfg: G3ziConfig, seed: int, query, before) -> tuple:

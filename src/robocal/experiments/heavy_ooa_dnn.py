@@ -406,6 +406,7 @@ def _physics(cfg: HeavyLoadConfig, robot):
     from ..calibrate import GeometricCalibrator, segment_inertials
 
     return GeometricCalibrator(robot, measurement="base_position", compliance=True, backlash=bool(cfg.model_backlash),
+                               priors=False,
                                link_masses=segment_inertials(robot, np.asarray(cfg.link_mass_kg, float)),
                                payload_com=np.asarray(cfg.payload_com_mm, float))
 

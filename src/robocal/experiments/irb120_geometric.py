@@ -182,7 +182,7 @@ def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
     elif method == "lm_relin":  # LM that re-tests identifiability at its estimate and frees more parameters
         method, relin = "lm", 2
     kw = dict(measurement=cfg.measurement, method=method, identify=cfg.identify, seed=seed, bounds=bounds,
-              relinearize=relin, fallback_to_initial=False)  # report each method's own result
+              relinearize=relin, fallback_to_initial=False, priors=False)  # each method's own result
     if method == "lm":
         kw.update(max_iter=cfg.lm_max_iter)
     else:

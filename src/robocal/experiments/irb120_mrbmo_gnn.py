@@ -226,7 +226,7 @@ def _geometric(method: str, cfg: Irb120Config, seed: int, bounds=None):
     from .. import robots
     from ..calibrate import GeometricCalibrator
 
-    return GeometricCalibrator(robots.get("abb_irb120"), measurement="distance", method=method,
+    return GeometricCalibrator(robots.get("abb_irb120"), measurement="distance", method=method, priors=False,
                                bounds=None if bounds is None else tuple(bounds), pop_size=cfg.pop_size,
                                max_iter=cfg.max_iter, tol=cfg.tol, patience=cfg.patience, seed=seed)
 

@@ -272,7 +272,7 @@ def _run(cfg: TwinExperimentConfig, log) -> tuple[dict, dict]:
     # stage 1: geometric calibration (LM; the identifiability warning, 9 fixed parameters, is expected here)
     t0 = time.perf_counter()
     with quiet():
-        cal = GeometricCalibrator(robot, measurement="position", method="lm").fit(q, y)
+        cal = GeometricCalibrator(robot, measurement="position", method="lm", priors=False).fit(q, y)
     geo_time = time.perf_counter() - t0
     log(f"geometric calibration (LM): {geo_time:.2f} s")
     # what the non-geometric effects are: the payload's part, the compliance's (vs a rigid twin), the backlash's
@@ -311,7 +311,8 @@ def _physics_stages(robot, twin, cfg, q, y, sc, log) -> dict:
     its hybrid with each learned model, and the same with a backlash term."""
     def fit(**extra):
         with quiet():  # fixed parameters (incl. compliance_j1 of the vertical axis) are expected
-            return GeometricCalibrator(robot, measurement="position", method="lm", compliance=True, **extra,
+            return GeometricCalibrator(robot, measurement="position", method="lm", compliance=True, priors=False,
+                                       **extra,
                                        link_masses=segment_inertials(robot, twin.link_mass_kg),
                                        payload_kg=cfg.payload_kg, payload_com=list(cfg.payload_com_mm)).fit(q, y)
 
