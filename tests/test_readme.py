@@ -9,6 +9,8 @@ its own test so the two CI workers share them.
 
 from __future__ import annotations
 
+import json
+
 import io
 import os
 import re
@@ -125,14 +127,16 @@ def test_tour_chain(tmp_path):
               "ur10_calibrated.urdf", "cal_urdf/calibration.json", "cal_moved/calibration.json"]:
         assert (tmp_path / f).is_file(), f"the tour did not write {f}"
     # the files per case, as the README lists them: DH model with a split / general chain / --split none
-    always = {"calibration.json", "parameters.csv", "residuals.csv", "point_errors.png", "results.json", "report.html"}
+    always = {"calibration.json", "parameters.csv", "residuals.csv", "point_errors.png", "results.json", "report.html",
+              "stages.json"}
     for folder, extra in (("cal", {"dh_calibrated.csv", "held_out.csv"}), ("cal_urdf", {"held_out.csv"}),
                           ("cal_check", set()), ("cal_wire", {"dh_calibrated.csv", "held_out.csv"})):
         names = {p.name for p in (tmp_path / folder).iterdir() if not p.name.startswith(".")}
-        assert names == always | extra, (folder, sorted(names))
+        res = json.loads((tmp_path / folder / "results.json").read_text())
+        learned = {"learned_stage.pt"} if set(res["stages"]) & {"residual", "compensator"} else set()
+        assert names == always | extra | learned, (folder, sorted(names))
     assert "nominal kinematic chain" in (tmp_path / "ur10.urdf").read_text()  # robot-file writes the catalog model
     # the exported URDF, loaded back as the nominal robot, already explains the data: its "nominal" is calibrated
-    import json
 
     cal_urdf = json.loads((tmp_path / "cal_urdf" / "results.json").read_text())
     check = json.loads((tmp_path / "cal_check" / "results.json").read_text())

@@ -203,8 +203,6 @@ def _out_dir(path: Path, name: str = "--out", *, overwrite: bool = False, resume
     return path
 
 
-
-
 def _out_file(path: Path, name: str = "--out") -> Path:
     from .report import check_writable_file
 
@@ -381,7 +379,7 @@ def calibrate(
     bounds: Optional[str] = typer.Option(None, help="Search box around nominal: 'box' (the default box), 'MM,DEG' DH half-widths (e.g. 5,2), or omit for unbounded LM."),
     pop_size: int = typer.Option(50, min=1, help="Population size (population methods)."),
     max_iter: int = typer.Option(50, min=1, help="Iteration budget (population methods)."),
-    relinearize: Optional[int] = typer.Option(None, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (default: 0 for DH, 2 for the chain; on DH freed parameters may take implausible values)."),
+    relinearize: Optional[int] = typer.Option(None, min=0, help="lm only: rounds of re-testing identifiability at the estimate and freeing parameters that became identifiable (default: 3 with priors; without priors 0 for DH, 2 for the chain)."),
     cable_gain: bool = typer.Option(False, "--cable-gain", help="distance only: also identify the draw-wire sensor's relative gain error (L = (1 + g) |p - Pd| + offset)."),
     register_first: Optional[int] = typer.Option(None, min=1, help="with --split grouped: re-register each held-out run from its first K samples (its cable offset or instrument frame) and score only the rest (the 'new session' protocol)."),
     seed: int = typer.Option(0, min=0, help="Random seed."),
@@ -394,9 +392,17 @@ def calibrate(
     temperature_col: Optional[str] = typer.Option(None, help="Column with the temperature of each sample (with --thermal)."),
     reference_temperature: float = typer.Option(20.0, help="Temperature at which the identified geometry holds (with --thermal)."),
     backlash: bool = typer.Option(False, "--backlash", help="With --compliance: also identify each joint's backlash (it settles to the side its gravity torque pushes)."),
+    stages: Optional[str] = typer.Option(None, help="Force the stages instead of choosing them by cross-validation: comma-separated from geometric, compliance, thermal, residual (joint-frame GP), compensator (GP), e.g. geometric,compliance. Default: chosen from the data (lm without physics options)."),
+    priors: Optional[str] = typer.Option(None, help="Priors on the geometry about nominal: tolerance (1 mm, 0.25 deg), weak (10 mm, 2.5 deg), very-weak, none (plain least squares) or a scale of weak. Default: chosen by cross-validation (weak with physics options or another method)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help=_QUIET_HELP),
 ) -> None:
     """Identify a robot's geometry from measurements; print a before/after table and write results.
+
+    By default (LM, no physics options) the stages are chosen by cross-validation on the samples (grouped by
+    run where there is a run column): the geometry's prior width, then joint compliance and thermal growth,
+    then a learned GP stage, keeping the simplest candidate within one standard error of the best. The table
+    is printed and written to results.json; the folder holds the chosen calibration (load it with
+    robocal.calibrate.load_calibration(FOLDER)). --stages forces a stack.
 
     For the Delta robot (--robot delta) the file holds a1, a2, a3 (actuation angles) and x, y, z.
     Otherwise it writes calibration.json, dh_calibrated.csv (DH models only, not the general chain that URDF
@@ -418,7 +424,7 @@ def calibrate(
         parameterization=parameterization.value, register_first=register_first, cable_gain=cable_gain,
         compliance=compliance, payload_col=payload_col, payload_kg=payload_kg, payload_com=payload_com,
         backlash=backlash, thermal=thermal, temperature_col=temperature_col,
-        reference_temperature=reference_temperature)
+        reference_temperature=reference_temperature, stages=stages, priors=priors)
     _out_dir(out, overwrite=overwrite)
     if kw is None:
         from .calibrate.delta_runner import run_delta_calibration
@@ -431,6 +437,15 @@ def calibrate(
         console.print(_files_line({**res["files"], **_report(out, no_report)}), soft_wrap=True)
         return
     res = run_calibration(data, out=out, progress=True, **kw)
+    sel = res.get("selection")
+    if sel:
+        console.print(_table(f"stages chosen by cross-validation ({sel['split']} on the samples; kept: the simplest "
+                             "within one standard error of the best)", [
+            {"step": r.get("step", ""), "candidate": r["candidate"],
+             "CV RMSE (mm)": r["cv_rmse_mm"] if r["applicable"] else None,
+             "std error (mm)": r["cv_se_mm"] if r["applicable"] else None,
+             "kept": "yes" if r.get("kept") else ("" if r["applicable"] else "n/a: " + r.get("reason", ""))}
+            for r in sel["table"]], floatfmt=".4f"))
     pose = measurement == Measurement.pose
     labels = {"stage": "stage", "rmse": "RMSE (mm)", "std": "std (mm)", "max": "max (mm)", "mean": "mean (mm)"}
     console.print(_table(f"{Path(robot).name if robot.endswith(('.urdf', '.yaml', '.yml', '.csv')) else robot} calibration, "
@@ -556,6 +571,10 @@ def export(
     kw = {"position_only": True} if position_only and format.value in ("dh", "mdh") else {}
     path = export_calibration(cal_dir, format.value, out, include_base=not without_instrument_frame, **kw)
     console.print(f"wrote {path}", soft_wrap=True)
+    from .calibrate.export import left_out
+
+    for what in left_out(cal_dir):
+        console.print(f"left out of {Path(path).name}: {what}", soft_wrap=True)
 
 
 class RobotFileFormat(str, Enum):

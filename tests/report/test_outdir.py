@@ -178,7 +178,7 @@ def test_stale_folder_is_refused_or_cleared_never_mixed(twin_data, tmp_path):
     assert m["command"] == "calibrate" and m["status"] == "complete" and m["options"]["overwrite"] is True
     on_disk = {p.name for p in out.iterdir() if p.name not in (MANIFEST_NAME, "my_notes.txt")}
     assert set(m["files"]) == on_disk == {"calibration.json", "parameters.csv", "residuals.csv", "point_errors.png",
-                                         "results.json", "report.html"}
+                                         "results.json", "report.html", "stages.json"}
     text = _report_text(out / "report.html")
     assert "held_out.csv" not in text and "held-out points" not in text and "held-out error" not in text
     assert "my_notes.txt" not in text  # the folder's file list is the run's

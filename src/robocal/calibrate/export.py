@@ -1323,3 +1323,28 @@ def export_calibration(calibration, fmt: str, out_path, *, include_base: bool = 
         return export_dh(calibrated, out_path, convention=fmt, **kwargs)
     return export_ur_params(calibrated if isinstance(calibrated, Chain) else Chain.from_serial(calibrated),
                             out_path, **kwargs)
+
+
+def left_out(calibration) -> list[str]:
+    """What an export of ``calibration`` (a folder written by ``robocal calibrate``) leaves out, in words.
+
+    A controller file holds geometry: the kept learned stage and the physical terms (joint compliance,
+    backlash, thermal growth) of a staged calibration (``stages.json``) are not in it.
+    """
+    import json
+
+    folder = Path(calibration)
+    folder = folder if folder.is_dir() else folder.parent
+    man = folder / "stages.json"
+    if not man.is_file():
+        return []
+    try:
+        stages = json.loads(man.read_text(encoding="utf-8")).get("stages", [])
+    except (OSError, ValueError):
+        return []
+    words = {"compliance": "the joint compliance (the export is the geometry at zero load)",
+             "thermal": "the thermal growth (the export is the geometry at the reference temperature)",
+             "residual": "the learned joint-frame GP stage (learned_stage.pt; use robocal compensate correct)",
+             "compensator": "the learned GP error compensator (learned_stage.pt; use robocal compensate correct)"}
+    return [words[s] for s in stages if s in words]
+

@@ -371,6 +371,27 @@ def _parse_bounds(bounds):
     return (mm, deg)
 
 
+#: ``--priors`` words: a scale of robocal.calibrate.problem.DEFAULT_PRIORS, or False (none)
+PRIOR_WORDS = {"tolerance": 0.1, "weak": 1.0, "very-weak": 10.0, "none": False}
+
+
+def parse_priors(value):
+    """``--priors`` as the calibrator's ``priors``: a word of :data:`PRIOR_WORDS` or a positive scale."""
+    if isinstance(value, (bool, int, float, dict)) and not isinstance(value, str):
+        return value
+    v = str(value).strip().lower()
+    if v in PRIOR_WORDS:
+        return PRIOR_WORDS[v]
+    try:
+        k = float(v)
+    except ValueError:
+        k = float("nan")
+    if not (np.isfinite(k) and k > 0):
+        raise DataError(f"--priors {value!r}: give one of {', '.join(PRIOR_WORDS)} (tolerance: 1 mm / 0.25 deg, "
+                        "weak: 10 mm / 2.5 deg, the default) or a positive scale of the weak priors (e.g. 0.5).")
+    return k
+
+
 def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
                         columns=None, angle_unit: str = "deg", split: str = "random", session_offsets: bool = False,
                         run_from=None, seed: int = 0, bounds=None, pop_size: int = 50, max_iter: int = 50,
@@ -379,7 +400,8 @@ def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distan
                         parameterization: str = "auto", register_first: int | None = None, cable_gain: bool = False,
                         compliance: bool = False, payload_col: str | None = None, payload_kg: float | None = None,
                         payload_com=None, backlash: bool = False, thermal: bool = False,
-                        temperature_col: str | None = None, reference_temperature: float = 20.0) -> dict:
+                        temperature_col: str | None = None, reference_temperature: float = 20.0,
+                        stages: str | None = None, priors=None) -> dict:
     """Keywords of :func:`run_calibration` from the options of ``robocal calibrate`` or a fleet manifest row.
 
     The one place both are turned into calibration settings (same defaults, same checks). Options come as a
@@ -402,6 +424,10 @@ def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distan
               relinearize=relinearize, unit_check=bool(unit_check), base_link=base_link, tip_link=tip_link,
               n_markers=int(markers), rotation_weight=float(rotation_weight), parameterization=parameterization,
               register_first=register_first)
+    if stages not in (None, "", "auto"):
+        kw["stages"] = str(stages)
+    if priors not in (None, ""):
+        kw["priors"] = parse_priors(priors)
     if cable_gain:
         kw["cable_gain"] = True
     if backlash and not compliance:
@@ -551,6 +577,24 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     if bootstrap_runs and run is None:
         raise DataError("bootstrap_runs=True resamples whole measurement runs: the data need a 'run' column (or "
                         "run_from); add one or bootstrap over samples.")
+    # ---- the stages: chosen by cross-validation on the samples unless the options fix them
+    stages = calibrator_kw.pop("stages", None)
+    kw.pop("stages", None)
+    fixed_physics = any(calibrator_kw.get(k) for k in ("compliance", "thermal", "backlash"))
+    auto = stages is None and method == "lm" and not fixed_physics and not cond
+    selection = staged = None
+    learned_kind = None
+    if auto or stages is not None:
+        from .selection import select_calibration
+
+        with progress_bar("choosing the stages by cross-validation", total=None, enabled=progress) as sbar:
+            staged = select_calibration(
+                rb, q, y, run, stages=stages, seed=seed, learned=register_first is None,
+                progress=lambda text: sbar.update(description=f"cross-validating: {text}"),
+                **{k: v for k, v in kw.items() if k not in ("seed", "progress")}, **cond)
+        selection = staged.selection
+        kw.update(selection["calibrator"])
+        learned_kind = staged.learned_kind
     folds = _folds(split, len(q), run, seed)
     before, after, tested = [], [], []
     # pose only: each fold's measured orientations and those the nominal reference and the calibration predict
@@ -580,7 +624,14 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                 continue
             pred_b = g.predict_nominal(q[te], grp)
             before.append(meas.difference(y[te], pred_b))
-            after.append(g.residuals(q[te], y[te], grp, **at(te)))
+            r_te = g.residuals(q[te], y[te], grp, **at(te))
+            if learned_kind is not None:  # the chosen learned stage, fitted on this fold's training residuals
+                from .selection import learned_stage
+
+                lm = learned_stage(learned_kind, g, seed).fit(q[tr], g.residuals(q[tr], y[tr], None if run is None
+                                                                                 else run[tr], **at(tr)))
+                r_te = r_te - np.asarray(lm.predict(q[te]), float).reshape(r_te.shape)
+            after.append(r_te)
             if measurement == "pose":
                 orient["measured"].append(y[te])
                 orient["nominal"].append(pred_b)
@@ -588,7 +639,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
             bar.advance()
         if n_f > 1 or split != "none":
             bar.update(description=f"calibrating: final fit on all {len(q)} samples")
-        final = GeometricCalibrator(rb, **kw).fit(q, y, groups=run, **cond)
+        final = staged.geometric if staged is not None else GeometricCalibrator(rb, **kw).fit(q, y, groups=run, **cond)
         bar.advance()
     split_desc = {"random": "random 80/20 (held out)", "grouped": f"grouped {n_f}-fold by run (held out, mean over folds)",
                   "none": "none: in-sample (optimistic)"}[split]
@@ -597,14 +648,16 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                       "samples, the rest scored (mean over folds)")
     stats_b, stats_a = _fold_stats(before), _fold_stats(after)
     keys = ("rmse", "std", "max", "mean")
+    extra = [] if staged is None else [st for st in staged.stages if st != "geometric"]
+    label = f"calibrated ({' + '.join([method, *extra])})"
     table = [{"stage": "nominal", **{k: stats_b[k] for k in keys}},
-             {"stage": f"calibrated ({method})", **{k: stats_a[k] for k in keys}}]
+             {"stage": label, **{k: stats_a[k] for k in keys}}]
     if measurement == "pose":  # orientation accuracy (deg) beside the position figures (mm)
         for st, row, stage in ((stats_b, table[0], "nominal"), (stats_a, table[1], "calibrated")):
             st["orientation_deg"] = orientation_fold_stats(orient["measured"], orient[stage])
             row.update({"orientation_rmse_deg": st["orientation_deg"]["rmse"],
                         "orientation_max_deg": st["orientation_deg"]["max"]})
-    res_final = final.residuals(q, y, run, **cond)
+    res_final = final.residuals(q, y, run, **cond)  # the geometric stage's: what `compensate fit` learns from
     has_dh = hasattr(final.robot_nominal_, "dh")
     prow = parameter_rows(final)
     unc = final.uncertainty_
@@ -637,6 +690,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
         "parameters": out / "parameters.csv",
         "residuals": out / "residuals.csv",
         **({"held_out": out / "held_out.csv"} if split != "none" else {}),
+        **({"stages": out / "stages.json"} if staged is not None else {}),
+        **({"learned_stage": out / "learned_stage.pt"} if learned_kind is not None else {}),
         "figure": out / "point_errors.png",
         "results": out / "results.json",
     }
@@ -660,13 +715,18 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                                                                                         "thermal_"))]}
                    if final.has_physics else None,
         "uncertainty": uncertainty, "parameters": prow,
+        "stages": ["geometric"] if staged is None else list(staged.stages),
+        "selection": selection,
         "time_s": time.perf_counter() - t0, "table": table,
         "files": {k: str(v) for k, v in files.items()},
     }
     iso = _iso9283_of(data, columns, final, q, y, measurement, cond)
     if iso is not None:
         results["iso9283"] = iso
-    final.save(files["calibration"])
+    if staged is not None:  # calibration.json, learned_stage.pt and stages.json: load_calibration(out) reads them
+        staged.save(out)
+    else:
+        final.save(files["calibration"])
     if has_dh:
         rows = final.dh_table()
         _write_csv(files["dh_table"], list(rows[0]), [list(r.values()) for r in rows])
@@ -911,8 +971,11 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
     Parameters
     ----------
     calibration : str or Path, optional
-        A ``calibration.json`` from ``robocal calibrate``; its calibrated
-        robot is the model (default: the nominal catalog robot).
+        A ``calibration.json`` from ``robocal calibrate``, or its folder; its
+        calibrated robot is the model (default: the nominal catalog robot). A
+        learned stage the folder keeps is not applied here: the compensator
+        (fitted on the folder's ``residuals.csv``, the geometric stage's
+        residuals) learns what the geometry left.
     payload_kg : float, optional
         Payload of the motion, kg, for a calibration with joint compliance
         (its deflection is then inside the correction); default the
@@ -926,9 +989,10 @@ def correct_commands(model_dir, targets, *, robot: str = "abb_irb120", calibrati
         raise DataError(f"{model_dir}: correction needs a compensator of position errors (3 target columns), "
                         f"this one predicts {info['targets']}.")
     if calibration is not None:
-        from .geometric import load_calibration
+        from .selection import load_calibration
 
-        cal = load_calibration(calibration)
+        cal = load_calibration(calibration)  # calibration.json, or the folder (its geometric stage)
+        cal = getattr(cal, "geometric", cal)
         rb = cal.robot_
         if hasattr(rb, "at"):  # a physical model: its conditions (payload) must be known for every target
             rb = rb.at(payload_kg=payload_kg)

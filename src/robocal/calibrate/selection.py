@@ -43,8 +43,8 @@ import numpy as np
 from ..errors import DataError, ModelFileError
 from ..report.io import write_text_atomic
 
-__all__ = ["Candidate", "StagedCalibration", "select_calibration", "load_calibration", "STAGED_FORMAT",
-           "PRIOR_SCALES"]
+__all__ = ["Candidate", "StagedCalibration", "select_calibration", "load_calibration", "learned_stage",
+           "STAGED_FORMAT", "PRIOR_SCALES"]
 
 STAGED_FORMAT = "robocal.StagedCalibration"
 STAGED_VERSION = 1
@@ -102,7 +102,7 @@ def _folds(n: int, groups, cv: int, seed: int) -> tuple[list, str]:
 _GP_SUBSAMPLE_CV, _GP_SUBSAMPLE = 200, 400
 
 
-def _learned_model(kind: str, geo, seed: int, subsample: int = _GP_SUBSAMPLE):
+def learned_stage(kind: str, geo, seed: int, subsample: int = _GP_SUBSAMPLE):
     """The learned stage of a candidate: a joint-frame GP residual or a GP error compensator. The kernel's
     hyperparameters are learned on ``subsample`` points, the GP then conditioned on every training point."""
     from .compensate import ErrorCompensator
@@ -345,7 +345,7 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
                     rt = geo.residuals(q[tr], y[tr], grp(tr), **cond(tr, cand.calibrator))
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        m = _learned_model(cand.learned, geo, seed, _GP_SUBSAMPLE_CV).fit(q[tr], rt)
+                        m = learned_stage(cand.learned, geo, seed, _GP_SUBSAMPLE_CV).fit(q[tr], rt)
                     r = r - np.asarray(m.predict(q[te]), float).reshape(r.shape)
                 errs.append(_rmse(r))
         except (DataError, np.linalg.LinAlgError, ValueError) as exc:
@@ -370,13 +370,16 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
     kind = measurement if isinstance(measurement, str) else getattr(measurement, "kind", "")
     if stages is not None:
         forced = _forced_candidate(stages, kind)
+        if "compliance" in forced.stages and pk is None and "payload_kg" not in calibrator_kw:
+            forced.calibrator["payload_kg"] = 0.0  # the links' own weight; no payload given
         row = evaluate(forced)
         row["step"] = "forced"
         table.append(row)
         chosen = forced
     else:
         # 1. the geometry's prior width
-        geo_cands = [Candidate(_prior_label(s), ("geometric",), {"priors": s}) for s in PRIOR_SCALES]
+        scales = (calibrator_kw["priors"],) if "priors" in calibrator_kw else PRIOR_SCALES  # a given prior stays
+        geo_cands = [Candidate(_prior_label(s), ("geometric",), {"priors": s}) for s in scales]
         rows = [evaluate(c) for c in geo_cands]
         for r in rows:
             r["step"] = "geometry"
@@ -432,13 +435,15 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
         r["kept"] = r["candidate"] == chosen.name
     # ---- the chosen stack on all samples
     all_idx = np.arange(M)
-    geo = fit_geo(chosen.calibrator, all_idx)
+    # the chosen stack on all samples, its warnings shown (the folds' are not: a candidate may be a poor model)
+    geo = GeometricCalibrator(robot, measurement=measurement, **{**calibrator_kw, **chosen.calibrator}).fit(
+        q, y, groups, **cond(all_idx, chosen.calibrator))
     model = None
     if chosen.learned is not None:
         r_all = geo.residuals(q, y, groups, **cond(all_idx, chosen.calibrator))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model = _learned_model(chosen.learned, geo, seed).fit(q, r_all)
+            model = learned_stage(chosen.learned, geo, seed).fit(q, r_all)
     selection = {"split": split, "rule": "the simplest candidate within one standard error of the best, step by "
                  "step: geometry prior width, then physics, then a learned stage",
                  "table": table, "chosen": chosen.name, "stages": list(chosen.stages),
@@ -452,6 +457,10 @@ def _prior_label(s) -> str:
 
     if s is False:
         return "geometry, no priors (least squares)"
+    if s is None or s is True:
+        s = 1.0
+    if isinstance(s, dict):
+        return "geometry, the given priors"
     word = {0.1: "tolerance", 1.0: "weak", 10.0: "very weak"}.get(s, f"{s:g} x default")
     return (f"geometry, {word} priors ({DEFAULT_PRIORS['length_mm'] * s:g} mm, "
             f"{DEFAULT_PRIORS['angle_deg'] * s:g} deg)")
