@@ -94,6 +94,41 @@ def _os_message(exc: OSError) -> str:
     return f"{what}{f': {path!r}' if path else ''}; {fix}."
 
 
+#: library keywords a message may name -> the flag of the CLI (the library keeps its Python names; the CLI translates)
+_KW_FLAGS = {"base_link": "--base-link", "tip_link": "--tip-link", "bounds": "--bounds", "angle_unit": "--angle-unit",
+             "length_unit": "--length-unit", "orientation": "--orientation", "orientation_unit": "--orientation-unit",
+             "split": "--split", "parameterization": "--parameterization", "stages": "--stages", "priors": "--priors",
+             "rotation_weight": "--rotation-weight", "register_first": "--register-first", "run_from": "--run-from",
+             "payload_col": "--payload-col", "payload_kg": "--payload-kg", "payload_com": "--payload-com",
+             "temperature_col": "--temperature-col", "session_offsets": "--session-offsets", "n_markers": "--markers",
+             "position_only": "--position-only", "compliance": "--compliance", "thermal": "--thermal",
+             "backlash": "--backlash", "cable_gain": "--cable-gain", "unit_check": "--unit-check"}
+_KW_VALUE = re.compile(r"\b(" + "|".join(sorted(_KW_FLAGS, key=len, reverse=True)) + r")=(?:'([^']*)'|\"([^\"]*)\"|([\w.:+-]*))")
+
+
+def cli_message(message: str) -> str:
+    """A library error message as the command line says it: Python keywords (``tip_link=``, ``bounds='box'``,
+    ``position_only=True``, ``unit_check=False``) become the flags (``--tip-link``, ``--bounds box``,
+    ``--position-only``, ``--no-unit-check``); Python-only hints ("... in Python") are dropped."""
+    msg = re.sub(r"\s*\([^()]*\bin Python\)", "", message)
+    msg = re.sub(r"\(export_urdf\)", "(--format urdf)", msg)
+
+    def flag(m: re.Match) -> str:
+        name, value = m.group(1), next((g for g in m.groups()[1:] if g is not None), "")
+        f = _KW_FLAGS[name]
+        if value == "True":
+            return f
+        if value == "False":
+            return "--no-" + f[2:]
+        return f if value in ("", "None") else f"{f} {value}"
+
+    msg = _KW_VALUE.sub(flag, msg)
+    msg = re.sub(r"(--[\w-]+(?: [\w.:,+-]+)?)((?:;| /)? ?)\((?:[^()]*?; )?\1\)", r"\1", msg)  # "--x v (--x v)"
+    msg = re.sub(r"(--[\w-]+(?: [\w.:,+-]+)?) \(\1(?:; ([^()]*))?\)", lambda m: m.group(1) + (f" ({m.group(2)})" if m.group(2) else ""), msg)
+    msg = re.sub(r"\((--[\w-]+(?: [\w.:,+-]+)?); \1\)", r"(\1)", msg)
+    return msg
+
+
 def _fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {escape(message)}", soft_wrap=True, highlight=False)
     raise typer.Exit(code=code)
@@ -157,7 +192,7 @@ def _guard(fn: Callable, command: str | None = None) -> Callable:
             if debug:
                 raise
             if isinstance(exc, RobocalError):
-                msg = str(exc)
+                msg = cli_message(str(exc))
             elif isinstance(exc, MemoryError):
                 msg = "out of memory; reduce the problem size (fewer samples, --n, a smaller population) and retry."
             else:
@@ -281,6 +316,18 @@ class AngleUnit(str, Enum):
     rad = "rad"
 
 
+class LengthUnit(str, Enum):
+    mm = "mm"
+    m = "m"
+
+
+_ORIENTATION_HELP = ("pose only: the file's orientation format: rpy (rx, ry, rz; R = Rz Ry Rx), quaternion (qw, qx, qy, "
+                     "qz), rotvec (rx, ry, rz: axis * angle) or euler:SEQ (a1, a2, a3; scipy sequence, upper case "
+                     "intrinsic e.g. euler:XYZ, lower case extrinsic e.g. euler:zyx); angles in --orientation-unit.")
+_ORIENTATION_UNIT_HELP = "pose only: unit of the orientation angles, deg or rad (default: --angle-unit)."
+_LENGTH_UNIT_HELP = "Unit of the measured positions and distances in the file: mm or m (converted to mm on reading)."
+
+
 _QUIET_HELP = ("No progress bars (they are drawn only on a terminal anyway, never in a pipe, a log or on CI "
                "with CI=true).")
 
@@ -337,6 +384,7 @@ class Measurement(str, Enum):
     base_position = "base_position"
     pose = "pose"
     markers = "markers"
+    plane = "plane"
 
 
 class Parameterization(str, Enum):
@@ -348,7 +396,7 @@ class Parameterization(str, Enum):
 _ROBOT_HELP = "Catalog robot name (see `robocal robots`) or a robot file: URDF, DH/MDH table (YAML/CSV), transform sequence."
 _MEAS_HELP = ("distance (draw wire: column L), position (tracker: x, y, z), base_position (x, y, z in the base frame), "
               "pose (6-DoF probe: x, y, z and rx, ry, rz in --angle-unit), markers (x1, y1, z1, ..., per marker; "
-              "see --markers).")
+              "see --markers), plane (touch probe on unknown planes: the plane label per row, see --plane-col).")
 
 
 class SplitKind(str, Enum):
@@ -363,7 +411,8 @@ def calibrate(
     robot: str = typer.Option("abb_irb120", help=_ROBOT_HELP),
     measurement: Measurement = typer.Option(Measurement.distance, help=_MEAS_HELP),
     markers: int = typer.Option(3, min=1, help="markers only: number of markers on the tool (columns x1..zN)."),
-    rotation_weight: float = typer.Option(100.0, min=1e-9, help="pose only: mm per rad of orientation residual."),
+    plane_col: Optional[str] = typer.Option(None, help="plane only: column with the plane label of each contact (default 'plane'); an optional 'contact' column gives the probe's signed stand-off, mm (default 0)."),
+    rotation_weight: str = typer.Option("auto", help="pose only: mm per rad of orientation residual, or auto (default: chosen from the data, w = sigma_pos / sigma_rot of a first fit's residuals, refitted; printed and in results.json)."),
     parameterization: Parameterization = typer.Option(Parameterization.auto, help="dh (DH parameters), chain (six errors per joint frame, continuous at parallel axes) or auto (dh for DH robots with position/distance data)."),
     base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain (default: the root)."),
     tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain (default: the single leaf)."),
@@ -372,6 +421,9 @@ def calibrate(
     overwrite: bool = typer.Option(False, "--overwrite", help=_OVERWRITE_HELP),
     col: Optional[List[str]] = typer.Option(None, help=_COL_HELP + " Canonical names q1..qn, L, x, y, z, run."),
     angle_unit: AngleUnit = typer.Option(AngleUnit.deg, help=_UNIT_HELP),
+    orientation: str = typer.Option("rpy", help=_ORIENTATION_HELP),
+    orientation_unit: Optional[AngleUnit] = typer.Option(None, help=_ORIENTATION_UNIT_HELP),
+    length_unit: LengthUnit = typer.Option(LengthUnit.mm, help=_LENGTH_UNIT_HELP),
     no_unit_check: bool = typer.Option(False, "--no-unit-check", help=_NO_UNIT_CHECK_HELP),
     split: SplitKind = typer.Option(SplitKind.random, help="Held-out evaluation: random 80/20, grouped 5-fold by run, or none."),
     session_offsets: bool = typer.Option(False, help="Identify one cable-length offset per run (distance only; needs runs)."),
@@ -424,7 +476,9 @@ def calibrate(
         parameterization=parameterization.value, register_first=register_first, cable_gain=cable_gain,
         compliance=compliance, payload_col=payload_col, payload_kg=payload_kg, payload_com=payload_com,
         backlash=backlash, thermal=thermal, temperature_col=temperature_col,
-        reference_temperature=reference_temperature, stages=stages, priors=priors)
+        reference_temperature=reference_temperature, stages=stages, priors=priors, orientation=orientation,
+        orientation_unit=None if orientation_unit is None else orientation_unit.value, length_unit=length_unit.value,
+        plane_col=plane_col)
     _out_dir(out, overwrite=overwrite)
     if kw is None:
         from .calibrate.delta_runner import run_delta_calibration
@@ -453,6 +507,9 @@ def calibrate(
                          + (": position error (mm)" if pose else ""),
                          [{labels[k]: v for k, v in row.items() if k in labels} for row in res["table"]]))
     console.print("nominal = nominal geometry with only the measurement setup fitted on the training samples")
+    if pose and res.get("rotation_weight"):
+        rw = res["rotation_weight"]
+        console.print(f"rotation weight: {rw['mm_per_rad']:.4g} mm/rad ({rw['chosen']})", soft_wrap=True)
     if pose:
         ho = res["held_out"]
         console.print(_table("orientation error (deg): angle of the residual rotation R_measured R_predicted^T; per "
@@ -524,9 +581,14 @@ def simulate(
     dh_error_mm: float = typer.Option(0.5), dh_error_deg: float = typer.Option(0.2),
     noise_mm: float = typer.Option(0.02), payload_kg: float = typer.Option(0.0),
     seed: int = typer.Option(0, min=0),
+    base_link: Optional[str] = typer.Option(None, help="URDF only: first link of the chain (default: the root)."),
+    tip_link: Optional[str] = typer.Option(None, help="URDF only: last link of the chain (default: the single leaf)."),
+    orientation: str = typer.Option("rpy", help="pose only: the orientation format written (degrees): rpy (rx, ry, "
+                                     "rz), quaternion (qw, qx, qy, qz), rotvec or euler:SEQ (a1, a2, a3)."),
 ) -> None:
     """Write a digital-twin dataset: data.csv (joint values in degrees, measurements) and data_truth.json."""
     from .simulate import simulate_dataset
+    from .data.orientation import parse_orientation
     from .simulate.dataset import MAX_POSES
     from .robots import is_delta as catalog_is_delta
 
@@ -541,9 +603,13 @@ def simulate(
         info = simulate_delta_dataset(n=n, out_dir=out, seed=seed, noise_mm=noise_mm)
         console.print(f"wrote {info['data']}, {info['truth']} (a1..a3 in degrees, x, y, z in mm)", soft_wrap=True)
         return
+    from . import robots as _robots
+
+    rb = _robots.get(robot, base_link=base_link, tip_link=tip_link) if (base_link or tip_link) else robot
     paths = simulate_dataset(
-        robot, n=n, measurement=measurement.value, out_dir=out, dh_error_mm=dh_error_mm,
+        rb, n=n, measurement=measurement.value, out_dir=out, dh_error_mm=dh_error_mm,
         dh_error_deg=dh_error_deg, noise_mm=noise_mm, payload_kg=payload_kg, seed=seed,
+        orientation=parse_orientation(orientation),
     )
     console.print(f"wrote {', '.join(str(p) for p in paths)}", soft_wrap=True)
 
@@ -879,7 +945,8 @@ def plan(
     robot: str = typer.Option("abb_irb120", help=_ROBOT_HELP),
     n: int = typer.Option(..., "--n", help="Number of poses to choose (at least the identifiable parameters / values per pose)."),
     candidates: int = typer.Option(5000, "--candidates", min=1, help="Candidate configurations drawn in the joint limits (Latin hypercube; the Delta: in its workspace)."),
-    measurement: Measurement = typer.Option(Measurement.position, help="What will be measured: position (tracker), base_position, pose or distance (needs --instrument, the wire's fixed point)."),
+    measurement: Measurement = typer.Option(Measurement.position, help="What will be measured: position (tracker), base_position, pose or distance (needs --instrument, the wire's fixed point), plane (contacts; needs --planes)."),
+    planes: Optional[str] = typer.Option(None, help="plane only: the planes the probe will touch, NX,NY,NZ,D each (normal and offset, mm, robot frame: n . p = D), separated by ';'; candidates are moved onto their nearest plane (within 150 mm) by IK."),
     criterion: PlanCriterion = typer.Option(PlanCriterion.D, help="D: maximise log det of the scaled information matrix; O1: its smallest singular value; I: minimise the first-order mean squared model error over the candidates (rms_gain)."),
     box: Optional[str] = typer.Option(None, help="Keep candidates whose nominal tool point lies in X0,Y0,Z0,X1,Y1,Z1 (mm, robot frame)."),
     instrument: Optional[str] = typer.Option(None, help="Instrument position X,Y,Z (mm, robot frame): with --range and --fov, what it can see; for distance the wire's fixed point."),
@@ -929,16 +996,39 @@ def plan(
         raise typer.BadParameter("--backlash models the settling under gravity torque: add --compliance")
     if (payload_kg is not None or target_payload_kg is not None) and not compliance:
         raise typer.BadParameter("--payload-kg and --target-payload-kg plan for a compliance model: add --compliance")
+    plane_meas = plane_extras = None
+    if planes is not None and measurement != Measurement.plane:
+        raise typer.BadParameter("--planes gives the planes of a contact plan: add --measurement plane")
+    if measurement == Measurement.plane:
+        import numpy as np
+
+        from .measure import PlaneMeasurement
+
+        vals = [_floats(part, 4, "--planes", "0,0,1,200;1,0,0,400") for part in (planes or "").split(";") if part.strip()]
+        if not vals:
+            raise typer.BadParameter("--measurement plane plans contacts on planes: give them with --planes "
+                                     "NX,NY,NZ,D;... (normal and offset, mm, robot frame), e.g. '0,0,1,200;1,0,0,400'")
+        plane_meas = PlaneMeasurement.from_normals(np.array([v[:3] for v in vals]), np.array([v[3] for v in vals]))
+        plane_extras = plane_meas.initial.ravel()
     target = r if type(r).__name__ == "DeltaRobot" else GeometricCalibrator(
-        r, measurement=measurement.value, parameterization=parameterization.value, compliance=compliance,
-        backlash=backlash)
+        r, measurement=plane_meas if plane_meas is not None else measurement.value,
+        parameterization=parameterization.value, compliance=compliance, backlash=backlash,
+        **({"identify": PlaneMeasurement.geometry_names(r)} if plane_meas is not None else {}))
     from .calibrate.runner import read_joints
 
     cand = None if candidates_file is None else read_joints(candidates_file, r, angle_unit=angle_unit.value,
                                                            what="candidates")
+    if plane_meas is not None:  # contact poses: the candidates moved onto their nearest plane
+        from .simulate import sample_joints
+
+        c0 = sample_joints(r, candidates, method="lhs", margin=margin, seed=seed) if cand is None else cand
+        cand, _ = PlaneMeasurement.contact_poses(r, c0, plane_extras)
+        if len(cand) < n:
+            raise typer.BadParameter(f"only {len(cand)} of {len(c0)} candidates reach a plane of --planes (within "
+                                     "150 mm of one); check the planes lie in the workspace, or give more --candidates")
     tq = None if targets_file is None else read_joints(targets_file, r, angle_unit=angle_unit.value, what="targets")
     res = plan_poses(target, n, n_candidates=candidates, candidates=cand, targets=tq, criterion=criterion.value,
-                     measurement=measurement.value if target is r else None,
+                     measurement=measurement.value if target is r else None, extras=plane_extras,
                      box=None if b is None else [b[:3], b[3:]], instrument=inst, margin=margin,
                      payload_kg=payload_kg, target_payload_kg=target_payload_kg, seed=seed, progress=True)
     files = write_plan(res, out)

@@ -141,7 +141,7 @@ _CONSTRAINTS = {
     "method_params": [None, dict],
     # a DataError (not UnknownNameError), as before the declared table
     "parameterization": [Satisfies(lambda v: v in ("auto", "dh", "chain"), "one of 'auto', 'dh', 'chain'")],
-    "rotation_weight": [Interval(float, 0, None, closed="neither")],
+    "rotation_weight": [Interval(float, 0, None, closed="neither"), Options(["auto"])],  # issue 25: "auto"
     "n_markers": [Interval(int, 1, None)],
     "cable_gain": ["boolean"],
     "compliance": ["boolean", Satisfies(_joint_numbers, "a non-empty list of 1-based joint numbers")],
@@ -223,8 +223,12 @@ class GeometricCalibrator(BaseEstimator):
         :mod:`robocal.kinematics.chain`), continuous at parallel axes; ``"auto"``
         (default): DH for a SerialRobot with position or distance data, the chain
         for a Chain / URDF robot and for pose or marker data.
-    rotation_weight : float
-        ``measurement="pose"``: mm per rad of orientation residual (default 100).
+    rotation_weight : float or "auto"
+        ``measurement="pose"``: mm per rad of orientation residual. ``"auto"`` (default): chosen from the
+        data by an iteratively reweighted fit: fit at 100 mm/rad, set ``w = sigma_pos / sigma_rot`` (the
+        RMS of the position residual components, mm, over that of the rotation-vector components, rad),
+        refit, up to three fits; the weight used is ``rotation_weight_`` and the iterations
+        ``rotation_weight_history_``. Other measurements ignore it.
     n_markers : int
         ``measurement="markers"``: markers on the tool (default 3).
     cable_gain : bool
@@ -360,7 +364,7 @@ class GeometricCalibrator(BaseEstimator):
     def __init__(self, robot, *, measurement="distance", method="lm", identify="dh", session_offsets=False,
                  bounds=None, pop_size=50, max_iter=50, tol=1e-3, patience=None, seed=None, progress=False,
                  rank_tol=1e-6, relinearize=None, fallback_to_initial=True, method_params=None,
-                 parameterization="auto", rotation_weight=100.0, n_markers=3, cable_gain=False, compliance=False,
+                 parameterization="auto", rotation_weight="auto", n_markers=3, cable_gain=False, compliance=False,
                  thermal=False, link_masses=None, refine_masses=False, payload_kg=None, payload_com=None,
                  reference_temperature=20.0, backlash=False, priors=None, compliance_model="auto"):
         self.robot = robot
@@ -421,10 +425,40 @@ class GeometricCalibrator(BaseEstimator):
         return SerialProblem.from_options(
             self.robot, meas, parameterization=self.parameterization, identify=self.identify,
             rank_tol=self.rank_tol, sessions=sessions, session_offsets=self.session_offsets,
-            cable_gain=self.cable_gain, rotation_weight=self.rotation_weight, n_markers=self.n_markers,
+            cable_gain=self.cable_gain, rotation_weight=self._rotation_weight_value(), n_markers=self.n_markers,
             compliance=self.compliance, backlash=self.backlash, thermal=self.thermal, link_masses=self.link_masses,
             refine_masses=self.refine_masses, payload_kg=self.payload_kg, payload_com=self.payload_com,
             reference_temperature=self.reference_temperature, compliance_model=self.compliance_model)
+
+    # ---- issue 25: the rotation weight chosen from the data (rotation_weight="auto")
+    def _rotation_weight_value(self) -> float:
+        """The weight (mm/rad) a problem uses: the number given, or with "auto" the one the fit chose (100 before)."""
+        if isinstance(self.rotation_weight, str) and self.rotation_weight == "auto":
+            return float(getattr(self, "rotation_weight_", 100.0))
+        return self.rotation_weight
+
+    def _auto_rotation_weight(self) -> bool:
+        kind = self.measurement if isinstance(self.measurement, str) else None
+        return kind == "pose" and isinstance(self.rotation_weight, str) and self.rotation_weight == "auto"
+
+    def _fit_auto_weight(self, q, y, groups, payload_kg, temperature, payload_com, fits: int = 3):
+        """Iteratively reweighted fit: w = sigma_pos / sigma_rot of the last fit's residuals, refit (at most ``fits``)."""
+        w, hist = 100.0, []
+        for k in range(fits):
+            self.rotation_weight_ = w
+            self._fit(q, y, groups, payload_kg, temperature, payload_com)
+            r = np.asarray(self.residuals(q, y, groups, payload_kg=payload_kg, temperature=temperature,
+                                          payload_com=payload_com), float)
+            sp, sr = float(np.sqrt(np.mean(r[:, :3] ** 2))), float(np.sqrt(np.mean(r[:, 3:6] ** 2)))
+            hist.append({"rotation_weight_mm_per_rad": w, "position_rms_mm": sp, "orientation_rms_rad": sr})
+            w_new = float(np.clip(sp / sr, 1e-3, 1e7)) if sr > 0 and np.isfinite(sp / sr) else w
+            if k == fits - 1 or abs(np.log(w_new / w)) < 0.02:
+                break
+            w = w_new
+        self.rotation_weight_ = w
+        self.rotation_weight_history_ = hist
+        return self
+    # ---- end issue 25
 
     @property
     def has_physics(self) -> bool:
@@ -487,6 +521,9 @@ class GeometricCalibrator(BaseEstimator):
         # the matrices here are small (samples x tens of parameters): multi-threaded BLAS only
         # adds contention (measured 14x slower on a loaded 2-core machine), so run it single-threaded
         with threadpool_limits(limits=1, user_api="blas"):
+            if self._auto_rotation_weight():  # issue 25: the rotation weight from the data
+                validate_params(self)
+                return self._fit_auto_weight(q, y, groups, payload_kg, temperature, payload_com)
             return self._fit(q, y, groups, payload_kg, temperature, payload_com)
 
     @property
@@ -913,6 +950,7 @@ def _to_json(cal) -> dict:
         "stop_reason": cal.stop_reason_,
         "time_s": cal.time_s_,
         "registration": getattr(cal, "registration_", None),
+        "rotation_weight": getattr(cal, "rotation_weight_", None),  # issue 25: the weight an "auto" fit chose
         "covariance": _unc.covariance_to_json(getattr(cal, "uncertainty_", None)),
         "bootstrap": _unc.bootstrap_to_json(getattr(cal, "bootstrap_", None)),
     }
@@ -965,6 +1003,8 @@ def _from_json(cls, obj):
         self.implausible_ = []
         if obj.get("registration") is not None:
             self.registration_ = dict(obj["registration"])
+        if obj.get("rotation_weight") is not None:  # issue 25
+            self.rotation_weight_ = float(obj["rotation_weight"])
         if theta.size != len(self.param_names_):
             raise ValueError("theta length does not match param_names")
         unc = _unc.covariance_from_json(obj.get("covariance"))

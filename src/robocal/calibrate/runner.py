@@ -18,7 +18,7 @@ import numpy as np
 from .. import __version__
 from ..numerics import numerics
 from ..data import grouped_kfold, random_split, read_table
-from ..errors import DataError
+from ..errors import DataError, UnitsError
 from ..report import check_writable_dir, check_writable_file, error_stats, fold_stats, write_json_atomic, write_text_atomic
 from ..report.figures import plot_point_errors
 from ..report.metrics import orientation_fold_stats
@@ -60,7 +60,8 @@ def _require_serial(robot, name: str) -> None:
 
 def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, str] | None = None,
                       angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None,
-                      unit_check: bool = True, n_markers: int = 3):
+                      unit_check: bool = True, n_markers: int = 3, orientation: str = "rpy",
+                      orientation_unit: str | None = None, length_unit: str = "mm"):
     """Read joint values, measurements and optional run labels for ``robot``.
 
     Parameters
@@ -78,15 +79,34 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
         column (see :func:`robocal.data.runs_from_joints`).
     unit_check : bool
         Stop on joint values impossible in ``angle_unit`` (see
-        :func:`robocal.data.readers.check_angle_units`).
+        :func:`robocal.data.readers.check_angle_units`), on pose orientations impossible in their unit
+        (:func:`robocal.data.orientation.check_orientation_units`) and on lengths about 1/1000 (or 1000x)
+        of what the robot's nominal model spans at the file's joint values (metres read as mm).
+    orientation : {"rpy", "quaternion", "rotvec", "euler:SEQ"}
+        pose only: the file's orientation format (:mod:`robocal.data.orientation`), converted here to
+        robocal's ``rx, ry, rz`` rad (``R = Rz Ry Rx``).
+    orientation_unit : {"deg", "rad"}, optional
+        pose only: unit of the orientation angles (default ``angle_unit``).
+    length_unit : {"mm", "m"}
+        Unit of the measured lengths (``x, y, z``, ``L``, marker coordinates); converted to mm here.
 
     Returns
     -------
     q : ndarray, shape (M, n), rad / mm
-    y : ndarray, shape (M,) or (M, 3), mm
+    y : ndarray, shape (M,) or (M, 3), mm (poses (M, 6): mm and rad)
     run : ndarray, shape (M,) or None
     """
+    from ..data.orientation import check_orientation_units, orientation_columns, orientation_to_rpy, parse_orientation
+
+    if length_unit not in ("mm", "m"):
+        raise DataError(f"length_unit (--length-unit) must be 'mm' or 'm', got {length_unit!r}.")
+    ori_unit = angle_unit if orientation_unit is None else orientation_unit
+    if ori_unit not in ("deg", "rad"):
+        raise DataError(f"orientation_unit (--orientation-unit) must be 'deg' or 'rad', got {orientation_unit!r}.")
+    orientation = parse_orientation(orientation)
     ycols = measurement_columns(measurement, n_markers)
+    if measurement == "pose":
+        ycols = ycols[:3] + orientation_columns(orientation)
     _require_serial(robot, getattr(robot, "name", "robot"))
     n = robot.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
@@ -105,14 +125,33 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
                 f"Pass --markers {max(found) if found else 'N'} or map the columns with --col x1=..., y1=....")
     if missing:
         other = [k for k, v in _MEAS_COLS.items() if v is not None and all(c in df.columns for c in v)]
-        hint = f" The file has the columns of {other}: did you mean --measurement {other[0]}?" if other else \
-            " Map them with --col (e.g. --col L=wire)."
+        formats = [f for f in ("quaternion", "rpy", "euler:XYZ") if f != orientation
+                   and all(c in df.columns for c in orientation_columns(f))]
+        if measurement == "pose" and formats and all(c in df.columns for c in ycols[:3]):
+            hint = (f" The file has the orientation columns of --orientation {formats[0]}"
+                    f"{' (or rotvec, or euler:SEQ with a1, a2, a3)' if formats[0] == 'rpy' else ''}: pass the "
+                    "file's orientation format, or map the columns with --col.")
+        elif other and measurement == "pose" and all(c in df.columns for c in ycols[:3]):
+            hint = (" The orientation columns are missing: pass the file's format with --orientation (rpy: rx, ry, "
+                    "rz; quaternion: qw, qx, qy, qz; rotvec; euler:SEQ: a1, a2, a3), map them with --col, or use "
+                    f"--measurement {other[0]} for positions only.")
+        elif other:
+            hint = f" The file has the columns of {other}: did you mean --measurement {other[0]}?"
+        else:
+            hint = " Map them with --col (e.g. --col L=wire)."
         raise DataError(f"{path}: measurement kind {measurement!r} needs column(s) {ycols}, missing {missing}; "
                         f"the file has {list(df.columns)}.{hint}")
     y = check_finite(df[ycols].to_numpy(dtype=float), f"{path} columns {ycols}")
-    if measurement == "pose" and angle_unit == "deg":
+    if measurement == "pose":  # the file's orientation format and unit -> rx, ry, rz rad (R = Rz Ry Rx), here only
+        if unit_check:
+            check_orientation_units(y[:, 3:], orientation, ori_unit, src=str(path), columns=ycols[3:])
+        y = np.column_stack([y[:, :3], orientation_to_rpy(y[:, 3:], orientation, ori_unit)])
+    lcols = slice(0, 3) if measurement == "pose" else slice(None)
+    if length_unit == "m":
         y = y.copy()
-        y[:, 3:6] = np.deg2rad(y[:, 3:6])
+        y[:, lcols] *= 1000.0
+    if unit_check:
+        _check_length_unit(y[:, lcols], robot, df[qcols].to_numpy(dtype=float), measurement, length_unit, str(path))
     y = y[:, 0] if len(ycols) == 1 else y
     run = None
     if "run" in df.columns:
@@ -129,6 +168,34 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
                         "session offsets; add one, map it with --col run=NAME, or derive runs from joints that "
                         "stay fixed within a run with --run-from (e.g. --run-from q3,q4,q5,q6).")
     return df[qcols].to_numpy(dtype=float), y, run
+
+
+def _check_length_unit(y, robot, q, measurement: str, length_unit: str, src: str) -> None:
+    """Stop on measured lengths (mm after conversion) about 1/1000 (or 1000x) of what the robot's nominal model spans
+    at the same joint values: positions or distances in metres read as mm (or the reverse)."""
+    y = np.asarray(y, float)
+    if len(y) < 3:
+        return
+    try:
+        p = np.asarray(robot.position(q), float).reshape(len(q), -1)[:, :3]
+    except Exception:  # a robot without a plain position(q): nothing to compare with
+        return
+    span = float(np.max(np.ptp(p, axis=0)))
+    if not np.isfinite(span) or span <= 1e-6:
+        return
+    seen = float(np.max(np.abs(y))) if measurement == "distance" else float(np.max(np.ptp(y, axis=0)))
+    what = "distances" if measurement == "distance" else "positions"
+    how = "reach" if measurement == "distance" else "spread"
+    if seen < span / 30.0 and length_unit == "mm":
+        raise UnitsError(f"{src}: the measured {what} {how} only {seen:.4g} mm, about 1/{span / max(seen, 1e-300):.0f} of "
+                         f"the {span:.4g} mm the robot's nominal tool point spans at these joint values: these look like "
+                         "metres read as mm. Pass --length-unit m (length_unit='m'); if the values really are mm, pass "
+                         "--no-unit-check.")
+    if seen > span * 30.0 and length_unit == "m":
+        raise UnitsError(f"{src}: the measured {what} {how} {seen:.4g} mm after reading them as metres, about "
+                         f"{seen / span:.0f} times the {span:.4g} mm the robot's nominal tool point spans at these joint "
+                         "values: these look like mm read as metres. Pass --length-unit mm (the default); if the "
+                         "values really are metres, pass --no-unit-check.")
 
 
 def read_joints(path, robot, *, columns: Mapping[str, str] | None = None, angle_unit: str = "deg",
@@ -392,16 +459,31 @@ def parse_priors(value):
     return k
 
 
+def _parse_rotation_weight(w):
+    """``"auto"`` (chosen from the data) or a positive number of mm per rad (issue 25)."""
+    if w is None or (isinstance(w, str) and w.strip().lower() == "auto"):
+        return "auto"
+    try:
+        v = float(w)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v > 0):
+        raise DataError(f"rotation_weight (--rotation-weight) must be 'auto' (chosen from the data) or a positive "
+                        f"number of mm per rad (e.g. 100), got {w!r}.")
+    return v
+
+
 def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distance", method: str = "lm",
                         columns=None, angle_unit: str = "deg", split: str = "random", session_offsets: bool = False,
                         run_from=None, seed: int = 0, bounds=None, pop_size: int = 50, max_iter: int = 50,
                         relinearize: int | None = None, unit_check: bool = True, base_link: str | None = None,
-                        tip_link: str | None = None, markers: int = 3, rotation_weight: float = 100.0,
+                        tip_link: str | None = None, markers: int = 3, rotation_weight="auto",
                         parameterization: str = "auto", register_first: int | None = None, cable_gain: bool = False,
                         compliance: bool = False, payload_col: str | None = None, payload_kg: float | None = None,
                         payload_com=None, backlash: bool = False, thermal: bool = False,
                         temperature_col: str | None = None, reference_temperature: float = 20.0,
-                        stages: str | None = None, priors=None) -> dict:
+                        stages: str | None = None, priors=None, orientation: str = "rpy",
+                        orientation_unit: str | None = None, length_unit: str = "mm") -> dict:
     """Keywords of :func:`run_calibration` from the options of ``robocal calibrate`` or a fleet manifest row.
 
     The one place both are turned into calibration settings (same defaults, same checks). Options come as a
@@ -422,8 +504,18 @@ def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distan
               angle_unit=angle_unit, split=split, session_offsets=bool(session_offsets), run_from=run_from,
               seed=int(seed), bounds=_parse_bounds(bounds), pop_size=int(pop_size), max_iter=int(max_iter),
               relinearize=relinearize, unit_check=bool(unit_check), base_link=base_link, tip_link=tip_link,
-              n_markers=int(markers), rotation_weight=float(rotation_weight), parameterization=parameterization,
+              n_markers=int(markers), rotation_weight=_parse_rotation_weight(rotation_weight), parameterization=parameterization,
               register_first=register_first)
+    if measurement == "pose" or orientation not in (None, "", "rpy") or orientation_unit is not None:
+        from ..data.orientation import parse_orientation
+
+        kw["orientation"] = parse_orientation(orientation or "rpy")
+        if orientation_unit is not None:
+            kw["orientation_unit"] = orientation_unit
+    if length_unit not in (None, "", "mm"):
+        if length_unit != "m":
+            raise DataError(f"length_unit (--length-unit) must be 'mm' or 'm', got {length_unit!r}.")
+        kw["length_unit"] = "m"
     if stages not in (None, "", "auto"):
         kw["stages"] = str(stages)
     if priors not in (None, ""):
@@ -474,8 +566,13 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                     progress: bool = False, unit_check: bool = True, base_link: str | None = None,
                     tip_link: str | None = None, register_first: int | None = None, bootstrap: int = 0,
                     bootstrap_runs: bool = False, payload_col: str | None = None,
-                    temperature_col: str | None = None, **calibrator_kw) -> dict:
+                    temperature_col: str | None = None, orientation: str = "rpy",
+                    orientation_unit: str | None = None, length_unit: str = "mm", **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
+
+    ``orientation`` (pose files: ``rpy``, ``quaternion``, ``rotvec``, ``euler:SEQ``), ``orientation_unit``
+    (default ``angle_unit``) and ``length_unit`` (``mm`` or ``m``) say how the file holds poses and lengths;
+    they are converted once, at the border (:func:`read_measurements`).
 
     The held-out figures come from calibrations fitted without the test
     samples (random 80/20, or grouped 5-fold by the ``run`` column, the mean
@@ -544,7 +641,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     check_writable_dir(out)
     q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
                                   need_run=(split == "grouped" or session_offsets), run_from=run_from,
-                                  unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3))
+                                  unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3),
+                                  orientation=orientation, orientation_unit=orientation_unit, length_unit=length_unit)
     cond = read_conditions(data, payload_col=payload_col, temperature_col=temperature_col, columns=columns,
                            n=len(q))
     if cond and not (calibrator_kw.get("compliance") or calibrator_kw.get("thermal") or calibrator_kw.get("backlash")):
@@ -701,9 +799,15 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                    "session_offsets": session_offsets, "run_from": list(run_from or []), "columns": dict(columns or {}),
                    "unit_check": unit_check, "register_first": register_first, "bootstrap": int(bootstrap),
                    "bootstrap_runs": bool(bootstrap_runs), "payload_col": payload_col,
-                   "temperature_col": temperature_col,
+                   "temperature_col": temperature_col, "orientation": orientation,
+                   "orientation_unit": orientation_unit or angle_unit, "length_unit": length_unit,
                    **{k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
+        **({"rotation_weight": {"mm_per_rad": float(final._rotation_weight_value()),
+                                "chosen": "from the data (w = sigma_pos / sigma_rot, iteratively reweighted)"
+                                if hasattr(final, "rotation_weight_history_") else "given",
+                                "iterations": list(getattr(final, "rotation_weight_history_", []))}}
+           if measurement == "pose" else {}),
         "n_samples": int(len(q)), "held_out": {"nominal": stats_b, "calibrated": stats_a},
         "nominal_definition": "nominal geometry with only the measurement setup (instrument frame and tool offset, "
                               "or the draw-wire fixed point) fitted on the training samples",

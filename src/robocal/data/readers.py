@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..errors import DataError, UnitsError
 
-__all__ = ["read_table", "check_angle_units", "JOINT_COLUMN"]
+__all__ = ["read_table", "check_angle_units", "JOINT_COLUMN", "DuplicateRowsWarning"]
 
 #: canonical joint column names: q1, q2, ...
 JOINT_COLUMN = re.compile(r"^q[1-9][0-9]*$")
@@ -41,7 +41,7 @@ def _load(path: Path, sheet) -> pd.DataFrame:
         raise DataError(f"{path}: no such file.")
     try:
         if kind == "csv":
-            return pd.read_csv(path)
+            return _read_csv(path)
         if kind == "excel":
             engine = "openpyxl" if path.suffix.lower() == ".xlsx" else None
             return pd.read_excel(path, sheet_name=0 if sheet is None else sheet, engine=engine)
@@ -56,6 +56,52 @@ def _load(path: Path, sheet) -> pd.DataFrame:
         what = {"excel": "an Excel workbook", "csv": "CSV", "parquet": "parquet"}[kind]
         raise DataError(f"{path}: not readable as {what} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no detail'}); "
                         "the file is corrupt or of another format: re-export it (or save it as CSV) and try again.") from None
+
+
+class DuplicateRowsWarning(UserWarning):
+    """A measurement table holds identical rows (a copy-paste or a logger that wrote a sample twice)."""
+
+
+_DECIMAL_COMMA = re.compile(r"^\s*[-+]?\d+,\d+(?:[eE][-+]?\d+)?\s*$")
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    """A CSV with its separator sniffed: ``,`` (the default), ``;`` (with decimal commas when its numbers have them,
+    the European export), tab or ``|``; what was used is in ``attrs["csv_dialect"]``."""
+    with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+        head = [ln for _, ln in zip(range(20), fh)]
+    first = head[0] if head else ""
+    counts = {sep: first.count(sep) for sep in (",", ";", "\t", "|")}
+    sep = max(counts, key=counts.get) if max(counts.values()) > 0 else ","
+    if counts[","] and counts[sep] == counts[","]:
+        sep = ","
+    decimal = "."
+    if sep != ",":
+        fields = [f for ln in head[1:] for f in ln.rstrip("\r\n").split(sep)]
+        if any(_DECIMAL_COMMA.match(f) for f in fields):
+            decimal = ","
+    df = pd.read_csv(path, sep=sep, decimal=decimal, encoding="utf-8-sig")
+    if sep != "," or decimal != ".":
+        log.info("%s: read as CSV with separator %r and decimal %r", path, sep, decimal)
+    df.attrs["csv_dialect"] = {"separator": sep, "decimal": decimal}
+    return df
+
+
+def _warn_duplicates(df: pd.DataFrame, cols: Sequence[str], src: str, where: str, first: int) -> None:
+    """Warn (:class:`DuplicateRowsWarning`) about rows identical to an earlier row in every column."""
+    if len(df) < 2 or not len(df.columns):
+        return
+    dup = df.duplicated(keep="first").to_numpy()
+    if not dup.any():
+        return
+    import warnings
+
+    idx = np.flatnonzero(dup)
+    firsts = df.duplicated(keep=False).to_numpy() & ~dup
+    warnings.warn(f"{src}: {idx.size} row(s) repeat an earlier row exactly, at {where}(s) {_lines(idx, first)} "
+                  f"(first copies at {where}(s) {_lines(np.flatnonzero(firsts), first)}); a sample counted twice weighs "
+                  "twice in the fit and can sit in both the training and the test split: drop the copies if they are "
+                  "not real repeat measurements.", DuplicateRowsWarning, stacklevel=3)
 
 
 def read_table(
@@ -136,7 +182,8 @@ def read_table(
     if missing:
         raise DataError(
             f"{src}: required column(s) {missing} missing; the file has {list(df.columns)}. "
-            "Rename them or pass a column mapping."
+            "Rename them or map them with --col CANONICAL=FILE_COLUMN (columns={'q1': 'J1'} in Python)."
+            + _dialect_hint(df)
         )
     need += [c for c in numeric if c in df.columns and c not in need]
     where = "file line" if src != "table" else "row"
@@ -161,6 +208,7 @@ def read_table(
         if nans:
             parts.append("empty or NaN values: column " + "; column ".join(nans))
         raise DataError(f"{src}: {'; '.join(parts)}{head}; fix, fill or drop those rows.")
+    _warn_duplicates(df, need, src, where, first)
     if unit_check and angle_columns:
         check_angle_units(df[angle_columns].to_numpy(dtype=float), angle_columns, angle_unit, src=src,
                           limits=angle_limits)
@@ -173,6 +221,14 @@ def read_table(
     df.attrs["units"] = units
     df.attrs["source"] = src
     return df
+
+
+def _dialect_hint(df: pd.DataFrame) -> str:
+    """A note when a table has one column whose name holds separators: a CSV whose separator was not found."""
+    if len(df.columns) == 1 and any(c in str(df.columns[0]) for c in ";\t|,"):
+        return (f" The file has one column named {str(df.columns[0])[:40]!r}: its separator was not recognised; save it "
+                "with ',' separators (or ';' with decimal commas, which are read too).")
+    return ""
 
 
 def _lines(idx: np.ndarray, first: int, limit: int = 8) -> str:

@@ -30,7 +30,8 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
                      dh_error_mm: float = 0.5, dh_error_deg: float = 0.2, noise_mm: float = 0.02,
                      payload_kg: float = 0.0, compliance=0.0, backlash=0.0, thermal: float = 0.0,
                      n_sessions: int = 1, session_offset_mm: float = 0.0, plan: str = "lhs", margin: float = 0.05,
-                     seed=0, stem: str = "data") -> list[Path]:
+                     seed=0, stem: str = "data", orientation: str = "rpy",
+                     orientation_noise_rad: float | None = None) -> list[Path]:
     """Simulate measurements of a digital twin and write them with the truth.
 
     Parameters
@@ -53,6 +54,11 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
         Fraction of each joint range left out at both ends.
     seed : int or None
         One seed for errors, poses and noise.
+    orientation : {"rpy", "quaternion", "rotvec", "euler:SEQ"}
+        pose only: the orientation format written (:mod:`robocal.data.orientation`; angles in degrees),
+        what ``robocal calibrate --orientation`` reads back.
+    orientation_noise_rad : float, optional
+        pose only: noise per rotation axis, rad (default ``noise_mm / 100``).
 
     Returns
     -------
@@ -83,7 +89,8 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
     if measurement in ("pose", "markers") or hasattr(robot, "layout") and not hasattr(robot, "dh"):
         return _simulate_chain(robot, n=int(n), measurement=measurement, out_dir=out_dir, dh_error_mm=dh_error_mm,
                                dh_error_deg=dh_error_deg, noise_mm=noise_mm, plan=plan, margin=margin, seed=seed,
-                               stem=stem)
+                               stem=stem, orientation=orientation,
+                               orientation_noise_rad=orientation_noise_rad)
     rng = np.random.default_rng(seed)
     s_twin, s_pose, s_noise = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
     twin = make_twin(robot, dh_error_mm=dh_error_mm, dh_error_deg=dh_error_deg, measurement=measurement,
@@ -116,7 +123,7 @@ def simulate_dataset(robot="abb_irb120", *, n: int = 300, measurement: str = "po
 
 
 def _simulate_chain(robot, *, n, measurement, out_dir, dh_error_mm, dh_error_deg, noise_mm, plan, margin, seed,
-                    stem) -> list[Path]:
+                    stem, orientation="rpy", orientation_noise_rad=None) -> list[Path]:
     """Digital twin of a general chain (URDF, transform sequence, or a DH robot compiled to one).
 
     True robot: the nominal chain with every joint frame's six errors drawn uniformly in
@@ -150,25 +157,34 @@ def _simulate_chain(robot, *, n, measurement, out_dir, dh_error_mm, dh_error_deg
     if measurement in ("position", "base_position"):
         y = T[:, :3, 3] + nr.normal(0, noise_mm, (n, 3))
     elif measurement == "pose":
-        dR = pose_to_matrix(np.column_stack([np.zeros((n, 3)), nr.normal(0, noise_mm / 100.0, (n, 3))]))[:, :3, :3]
+        dR = pose_to_matrix(np.column_stack([np.zeros((n, 3)), nr.normal(0, noise_mm / 100.0 if orientation_noise_rad is None
+                                                                      else float(orientation_noise_rad), (n, 3))]))[:, :3, :3]
         Tm = T.copy()
         Tm[:, :3, :3] = dR @ T[:, :3, :3]
         Tm[:, :3, 3] += nr.normal(0, noise_mm, (n, 3))
+        from ..data.orientation import rpy_to_orientation
+
         y = matrix_to_pose(Tm)
-        y[:, 3:] = np.rad2deg(y[:, 3:])
+        y = np.column_stack([y[:, :3], rpy_to_orientation(y[:, 3:], orientation, "deg")])
     else:
         off = np.asarray(SIM_MARKERS)
         pts = T[:, None, :3, 3] + np.einsum("mij,kj->mki", T[:, :3, :3], off)
         y = (pts + nr.normal(0, noise_mm, pts.shape)).reshape(n, -1)
     rev = np.asarray(nominal.revolute)
     qout = np.where(rev, np.rad2deg(q), q)
-    cols = [f"q{i + 1}" for i in range(q.shape[1])] + list(MEASURED_COLUMNS[measurement])
+    mcols = list(MEASURED_COLUMNS[measurement])
+    if measurement == "pose":
+        from ..data.orientation import orientation_columns
+
+        mcols = mcols[:3] + orientation_columns(orientation)
+    cols = [f"q{i + 1}" for i in range(q.shape[1])] + mcols
     data = np.column_stack([qout, y])
     lines = [",".join(cols)] + [",".join(repr(float(v)) for v in row) for row in data]
     out = Path(out_dir)
     csv_path, json_path = out / f"{stem}.csv", out / f"{stem}_truth.json"
     truth = {"robot": nominal.name, "kind": "chain", "measurement": measurement, "n": int(n), "plan": plan,
              "margin": margin, "seed": seed, "columns": cols, "angle_unit": "deg", "noise_mm": noise_mm,
+             **({"orientation": orientation} if measurement == "pose" else {}),
              "true_errors": dict(zip(lay.names, e.tolist())),
              "units": {nm: u for nm, u in zip(lay.names, lay.units)},
              "markers_mm": [list(m) for m in SIM_MARKERS] if measurement == "markers" else None}
