@@ -451,7 +451,9 @@ class GeometricCalibrator(BaseEstimator):
                                           payload_com=payload_com), float)
             sp, sr = float(np.sqrt(np.mean(r[:, :3] ** 2))), float(np.sqrt(np.mean(r[:, 3:6] ** 2)))
             hist.append({"rotation_weight_mm_per_rad": w, "position_rms_mm": sp, "orientation_rms_rad": sr})
-            w_new = float(np.clip(sp / sr, 1e-3, 1e7)) if sr > 0 and np.isfinite(sp / sr) else w
+            # 3 significant digits: a weight is a setting, and refits on the same data (folds, the final fit,
+            # bootstrap) then use exactly the same one despite last-bit differences in the residuals
+            w_new = float(f"{np.clip(sp / sr, 1e-3, 1e7):.3g}") if sr > 0 and np.isfinite(sp / sr) else w
             if k == fits - 1 or abs(np.log(w_new / w)) < 0.02:
                 break
             w = w_new
