@@ -12,7 +12,10 @@ TYPE_CHECKING:`` blocks are left out. Relative imports are resolved to full name
   ``__init__``: when the package imports the submodule back, that is a cycle (a real hazard: the name may not
   exist yet when the submodule runs).
 
-Dynamic imports (``importlib.import_module``) are not seen.
+* a package's lazy re-exports (``_EXPORTS = {"submodule": [names]}``, :mod:`robocal._lazy`) are edges to
+  those submodules, as the eager ``from .submodule import name`` they replace were.
+
+Other dynamic imports (``importlib.import_module``) are not seen.
 """
 
 from __future__ import annotations
@@ -27,11 +30,12 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 #: ARCHITECTURE.md's layers, bottom (0) to top: a module may import its own layer and the layers below.
 #: Keys are robocal's top-level modules and packages ("" is robocal/__init__.py). Not in the map:
-#: robocal.numerics (kernel pinning, imports nothing of robocal), put at the bottom with errors and
+#: robocal.numerics (kernel pinning, imports nothing of robocal) and robocal._lazy (the packages' lazy
+#: re-exports, issue 27; imports nothing of robocal), put at the bottom with errors and
 #: validation; robocal.robots (the robot catalog front, above kinematics), put between the kinematics
 #: layer and simulate/measure/nn.
 LAYERS = {
-    "": 0, "errors": 0, "validation": 0, "numerics": 0,
+    "": 0, "errors": 0, "validation": 0, "numerics": 0, "_lazy": 0,
     "kinematics": 1, "optim": 1, "report": 1, "data": 1,
     "robots": 1.5,
     "simulate": 2, "measure": 2, "nn": 2,
@@ -119,6 +123,13 @@ def import_graph(src: Path = SRC, top: str = "robocal") -> dict[str, dict[str, i
             for alias in node.names:
                 sub = f"{base_name}.{alias.name}"
                 add(sub if sub in mods else _existing(base_name, mods), node.lineno)
+        if is_pkg:  # lazy re-exports (robocal._lazy): _EXPORTS's keys are submodules the package runs on first use
+            for node in tree.body:
+                if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict)
+                        and any(isinstance(t, ast.Name) and t.id == "_EXPORTS" for t in node.targets)):
+                    for key in node.value.keys:
+                        if isinstance(key, ast.Constant) and isinstance(key.value, str):
+                            add(_existing(f"{name}.{key.value}", mods), key.lineno)
         graph[name] = out
     return graph
 

@@ -28,13 +28,6 @@ __all__ = [
     "DuplicateNameError",
 ]
 
-try:  # scikit-learn's NotFittedError, so sklearn's checks recognise ours
-    from sklearn.exceptions import NotFittedError as _SkNotFitted
-except Exception:  # pragma: no cover - sklearn is a core dependency
-    class _SkNotFitted(ValueError, AttributeError):
-        pass
-
-
 class RobocalError(Exception):
     """Root of every error robocal raises."""
 
@@ -60,10 +53,6 @@ class UnknownNameError(RobocalError, KeyError):
 
 class UnreachableError(RobocalError, ValueError):
     """A target lies outside the robot's workspace."""
-
-
-class NotFittedError(RobocalError, _SkNotFitted):
-    """An estimator was used before ``fit``."""
 
 
 class ModelFileError(RobocalError, ValueError):
@@ -103,3 +92,36 @@ class ParameterError(DataError):
 
 class DuplicateNameError(RobocalError, ValueError):
     """A name is already taken in a registry (optimizers, models); pass ``replace=True`` to override on purpose."""
+
+
+# NotFittedError derives from scikit-learn's, so sklearn's checks recognise ours. Importing
+# sklearn.exceptions runs all of sklearn/__init__ (scipy.stats and more: about 0.8 s, most of a
+# command's start-up), so the class is made at its first use (PEP 562), once; ``robocal --help``
+# and the other modules of this one never pay for it (issue 27).
+def _make_not_fitted():
+    try:
+        from sklearn.exceptions import NotFittedError as _SkNotFitted
+    except Exception:  # pragma: no cover - sklearn is a core dependency
+        class _SkNotFitted(ValueError, AttributeError):
+            pass
+
+    class NotFittedError(RobocalError, _SkNotFitted):
+        """An estimator was used before ``fit``."""
+
+    NotFittedError.__module__, NotFittedError.__qualname__ = __name__, "NotFittedError"
+    return NotFittedError
+
+
+def __getattr__(name: str):
+    if name == "NotFittedError":
+        import threading
+
+        with globals().setdefault("_NOT_FITTED_LOCK", threading.Lock()):  # one class, even from two threads
+            if "NotFittedError" not in globals():
+                globals()["NotFittedError"] = _make_not_fitted()
+        return globals()["NotFittedError"]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | {"NotFittedError"})

@@ -10,16 +10,27 @@ serialisation (:mod:`robocal.parallel.codec`), so serial and distributed runs
 give the same numbers. See ``docs/scale_out.md``.
 """
 
-from .codec import UnsupportedResultError
-from .executor import (ClusterError, DaskExecutor, Executor, SerialExecutor, TaskError, execute, inner_executor,
-                       make_executor)
-from .settings import current_executor, resume_enabled, sweep_settings
-from .store import TaskStore, fingerprint, sweep_store
-from .tasks import Task, parse_seeds, task_seed
-from .sweep import run_tasks
-from .fleet import FLEET_COLUMNS, calibrate_fleet, calibration_kwargs, read_manifest
+from .._lazy import lazy_exports
 
-__all__ = ["Task", "run_tasks", "task_seed", "parse_seeds", "Executor", "SerialExecutor", "DaskExecutor",
-           "make_executor", "inner_executor", "execute", "TaskError", "ClusterError", "TaskStore", "sweep_store", "fingerprint",
-           "UnsupportedResultError", "calibrate_fleet", "read_manifest", "calibration_kwargs", "FLEET_COLUMNS",
-           "sweep_settings", "current_executor", "resume_enabled"]
+#: submodule -> the public names it defines, imported on first use (robocal._lazy, issue 27)
+_EXPORTS = {
+    "codec": ["UnsupportedResultError"],
+    "executor": [
+        "ClusterError", "DaskExecutor", "Executor", "SerialExecutor", "TaskError", "execute", "inner_executor",
+        "make_executor",
+    ],
+    "settings": ["current_executor", "resume_enabled", "sweep_settings"],
+    "store": ["TaskStore", "fingerprint", "sweep_store"],
+    "tasks": ["Task", "parse_seeds", "task_seed"],
+    "sweep": ["run_tasks"],
+    "fleet": ["FLEET_COLUMNS", "calibrate_fleet", "calibration_kwargs", "read_manifest"],
+}
+
+__all__ = [
+    "Task", "run_tasks", "task_seed", "parse_seeds", "Executor", "SerialExecutor", "DaskExecutor",
+    "make_executor", "inner_executor", "execute", "TaskError", "ClusterError", "TaskStore", "sweep_store",
+    "fingerprint", "UnsupportedResultError", "calibrate_fleet", "read_manifest", "calibration_kwargs",
+    "FLEET_COLUMNS", "sweep_settings", "current_executor", "resume_enabled",
+]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
