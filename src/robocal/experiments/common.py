@@ -6,13 +6,21 @@ short sequence of library calls between :func:`start` and writing ``results.json
 
 from __future__ import annotations
 
+import json
 import warnings
 from contextlib import contextmanager
+from importlib.resources import files
 from pathlib import Path
 
 from .base import as_reporter
 
-__all__ = ["start", "task_store", "run_keyed", "log_reused", "quiet", "header"]
+__all__ = ["start", "task_store", "run_keyed", "log_reused", "quiet", "header", "texts"]
+
+
+def texts(name: str) -> dict:
+    """The constant texts and figures of experiment module ``name`` (``texts/<name>.json``, package data): the
+    paper's numbers (``PAPER``), our readings of the paper (``INTERPRETATION``) and similar tables."""
+    return json.loads(files(__package__).joinpath("texts", f"{name}.json").read_text(encoding="utf-8"))
 
 
 def start(config_class, config, out_dir, reporter):

@@ -24,9 +24,9 @@ axis, drawn afresh for every measurement), which is the floor no compensation ca
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -39,51 +39,25 @@ from ..optim import minimize as _minimize
 from ..optim.base import Problem
 from ..optim.pso import INERTIA_STRATEGIES, ImprovedPSO, inertia_weight
 from ..parallel import Task
-from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
-from ..report.plots import plot_lines
+from ..report import landing_stats, write_json_atomic
+from ..report.experiment_summaries import delta_summary
+from ..report.experiment_tables import delta_figures, delta_per_point_rows, delta_tables
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, numbers
-from .common import header, run_keyed, start, task_store
+from .common import header, run_keyed, start, task_store, texts
 
 #: the batched runs are tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
 
 __all__ = ["DeltaExperimentConfig", "Config", "PAPER", "INTERPRETATION", "run"]
 
-#: Seed 000's own figures (mm and %), shown beside ours.
-PAPER = {
-    "ipso_40": {"mean_before_mm": 0.086, "mean_after_mm": 0.022, "mean_reduction_pct": 74.4,
-                "x_reduction_pct": 36.3, "y_reduction_pct": 10.7, "z_note": "z error increased",
-                "std_after_mm": 0.0193},
-    "psoga_40": {"mean_before_mm": 0.132, "mean_after_mm": 0.022, "mean_reduction_pct": 83.3,
-                 "std_after_mm": 0.0135},
-    "psoga_bp_40": {"mean_reduction_pct": 83.8, "psoga_optimised_reduction_pct": 81.7,
-                    "mse_goal": 0.0025, "stopped_at_epoch": 3744},
-    "bp_hidden_rule": "h = sqrt(n_in + n_out) + a, a in 5..10 -> 8..13",
-    "n_network_points": 5000,
-    "split": "4:1",
-}
+#: the seed's figures and our readings of it (texts/delta_psoga_bp.json: text and numbers, not code)
+_TEXTS = texts("delta_psoga_bp")
 
-INTERPRETATION = {
-    "error_model": "errors drawn once per robot (one fixed true robot for every point of the experiment); "
-                   "lengths and clearance U[0, 0.100] mm, actuation-angle offsets U[0, 0.100] deg",
-    "clearance": "each spherical joint's clearance displaces its centre along the passive arm under static "
-                 "tension: chain i's passive arm lengthens by c_elbow,i + c_platform,i (<= 2 x clearance); "
-                 "deterministic per pose, so compensation can learn it",
-    "noise": "per-point randomness is only repeatability noise: isotropic Gaussian, sigma per axis as in "
-             "config.repeatability_sigma_mm, added to every measured position (before and after); it is the floor",
-    "fitness": "comprehensive error |target - FK_true(ideal angles + correction)| on the error model "
-               "(noise-free), as seed 000 defines it",
-    "network_input": "BP inputs are the measured actual coordinates of the uncompensated robot (seed 000: "
-                     "'the input parameters include actual coordinate points'); outputs are the 3 corrections",
-    "mse_units": "MSE goal is on outputs min-max scaled to [-1, 1] from the training set (MATLAB mapminmax "
-                 "convention); corrections themselves are in degrees at the border, radians inside",
-    "optimizer_parameters": "the seed's parameter values were lost in text extraction; the defaults of "
-                            "robocal.optim's pso/ipso/psoga are used with pop_size/max_iter from config",
-    "batching": "all points of a run are independent swarms advanced together in one array (K, N, 3) by "
-                "robocal.optim.minimize_many: robocal.optim's pso/ipso/psoga with their own defaults (pso wraps "
-                "periodically at the box, ipso/psoga absorb), point k drawing from its own spawned seed stream",
-}
+#: Seed 000's own figures (mm and %), shown beside ours.
+PAPER = _TEXTS["PAPER"]
+
+INTERPRETATION = _TEXTS["INTERPRETATION"]
 
 
 _POS = [Interval(int, 1, None)]
@@ -338,10 +312,10 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
     results = {
         **header(cfg, "delta_psoga_bp", seed_paper="000"), "interpretation": INTERPRETATION,
         "robot": robot.to_dict(), "true_errors": errors.to_dict(),
-        "summary": _summary(methods, network, ipso_key, ipso, sigma, time.perf_counter() - t_start),
+        "summary": delta_summary(methods, network, ipso_key, ipso, sigma, time.perf_counter() - t_start),
         "paper": PAPER, "forty_points": methods,
         "budget_sweep": {"pop_size": cfg.pop_size, "by_method": sweep},
-        "forty_points_table": {k: _per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
+        "forty_points_table": {k: delta_per_point_rows(targets, before, np.rad2deg(point_results[k][0]["x"]),
                                                   point_results[k][1], point_results[k][0]["status"])
                                for k in (ipso_key, "psoga")},
         "network": network, "rastrigin": {"dims": list(cfg.rastrigin_dims), "runs": cfg.rastrigin_runs,
@@ -349,8 +323,11 @@ def run(config: Config | None = None, out_dir="results/delta", *, reporter=None)
                                            "by_dim": ras},
         "timings_s": timings,
     }
-    _write_tables(out, results, ipso_key)
-    _write_figures(out, cfg, results, point_results, ipso_key, before, after_ex, **net_fig)
+    delta_tables(out, results, ipso_key)
+    p, tau = ImprovedPSO.defaults, np.linspace(0, 1, 101)
+    inertia = {s: (tau, [inertia_weight(s, t, p["w_max"], p["w_min"], p["c"]) for t in tau])
+               for s in cfg.ipso_strategies}
+    delta_figures(out, dataclasses.asdict(cfg), results, inertia, point_results, ipso_key, before, after_ex, **net_fig)
     results["summary"]["time_s"] = time_s = time.perf_counter() - t_start  # includes tables and figures
     write_json_atomic(out / "results.json", results)
     say(f"done in {time_s:.1f}s -> {out / 'results.json'}")
@@ -477,112 +454,3 @@ def _rastrigin(done, cfg) -> dict:
     return ras
 
 
-def _summary(methods, network, ipso_key, ipso, sigma, time_s) -> dict:
-    ps, bp = methods["psoga"], network["held_out"]["bp_predicted"]
-    red = lambda rec: rec["after"]["reduction_pct"]["mean"]  # noqa: E731
-    floor = float(sigma * np.sqrt(8 / np.pi))
-    return {
-        "pso_mean_reduction_pct": red(methods["pso"]), "ipso_mean_reduction_pct": red(methods[ipso_key]),
-        "ipso_strategy": ipso, "psoga_mean_reduction_pct": red(ps), "exact_mean_reduction_pct": red(methods["exact"]),
-        "psoga_bp_mean_reduction_pct": red(bp),
-        "psoga_bp_table7_mean_reduction_pct": red(network["table7_points"]["bp_predicted"]),
-        "points_made_worse": ps["after"]["points_made_worse"], "points_made_worse_bp": bp["after"]["points_made_worse"],
-        "mean_error_before_mm": ps["before"]["mean"], "psoga_mean_error_after_mm": ps["after"]["mean"],
-        "noise_floor_mean_mm": floor,
-        "noise_floor_reduction_limit_pct": float(100.0 * (1.0 - sigma * np.sqrt(8 / np.pi) / ps["before"]["mean"])),
-        "psoga_model_mean_reduction_pct": float(100.0 * (1.0 - ps["after"]["true"]["mean"] / ps["before"]["mean"])),
-        "psoga_bp_model_mean_reduction_pct": float(100.0 * (1.0 - bp["after"]["true"]["mean"] / bp["before"]["mean"])),
-        "time_s": time_s,
-    }
-
-
-# ----------------------------------------------------------------------------- tables and figures
-def _per_point_rows(targets, before, corr_deg, after, status) -> list[dict]:
-    cb, ca = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
-    return [{"point": k + 1, "x_mm": targets[k, 0], "y_mm": targets[k, 1], "z_mm": targets[k, 2],
-             "e_before_mm": cb[k], "dth1_deg": corr_deg[k, 0], "dth2_deg": corr_deg[k, 1],
-             "dth3_deg": corr_deg[k, 2], "ex_after_mm": after[k, 0], "ey_after_mm": after[k, 1],
-             "ez_after_mm": after[k, 2], "e_after_mm": ca[k], "status": str(status[k])} for k in range(len(targets))]
-
-
-def _write_tables(out: Path, R: dict, ipso_key: str) -> None:
-    m, P, n, s, c = R["forty_points"], R["paper"], R["network"], R["summary"], R["config"]
-    paper_red = {ipso_key: P["ipso_40"]["mean_reduction_pct"], "psoga": P["psoga_40"]["mean_reduction_pct"]}
-    rows = [{"method": k, "mean before (mm)": v["before"]["mean"], "mean after (mm)": a["mean"],
-             "std after (mm)": a["std"], "max after (mm)": a["max"], "reduction %": r["mean"], "x red. %": r["x"],
-             "y red. %": r["y"], "z red. %": r["z"], "made worse": a["points_made_worse"],
-             "no valid corr.": v.get("n_no_valid_correction", 0), "model-only after (mm)": f"{a['true']['mean']:.2e}",
-             "paper red. %": paper_red.get(k, "")}
-            for k, v in m.items() for a in (v["after"],) for r in (a["reduction_pct"],)]
-    nrows = [{"set": label, "compensation": meth, "mean before (mm)": v["before"]["mean"],
-              "mean after (mm)": v["after"]["mean"], "std after (mm)": v["after"]["std"],
-              "reduction %": v["after"]["reduction_pct"]["mean"], "made worse": v["after"]["points_made_worse"],
-              "model-only after (mm)": f"{v['after']['true']['mean']:.2e}",
-              "paper red. %": P["psoga_bp_40"]["mean_reduction_pct" if meth == "bp_predicted"
-                                                else "psoga_optimised_reduction_pct"]}
-             for label, key in (("held-out (all)", "held_out"),
-                                (f"Table 7 ({n['table7_points']['bp_predicted']['after']['n']} pts)", "table7_points"))
-             for meth in ("psoga_optimised", "bp_predicted") for v in (n[key][meth],)]
-    sweep_rows = [{"method": k, **{f"T={T}: red. % / model (mm)": f"{v['mean_reduction_pct']:.2f} / "
-                                                                  f"{v['model_after_mean_mm']:.2e}"
-                                   for T, v in byT.items()}} for k, byT in R["budget_sweep"]["by_method"].items()]
-    rast = [{"dim": d, "method": k, "final median": v["final_median"], "final mean": v["final_mean"]}
-            for d, byd in R["rastrigin"]["by_dim"].items() for k, v in byd.items()]
-    text = [f"# Seed 000: Delta robot angle compensation (robocal {R['robocal_version']}, seed {R['seed']})", "",
-            f"True robot errors drawn once; repeatability noise sigma = {c['repeatability_sigma_mm']} mm "
-            f"per axis (noise-floor mean error {s['noise_floor_mean_mm']:.4f} mm). Compute time {s['time_s']:.1f} s.",
-            "",
-            f"## Tables 3 and 5: {c['n_points']}-point compensation (paper: ipso 74.4 %, PSO-GA 83.3 %)", "",
-            markdown_table(rows, floatfmt=".4f"), "",
-            f"## Table 7: PSO-GA-BP predictive compensation (BP 3-{n['hidden']}-3, {n['epochs']} epochs, "
-            f"goal reached: {n['reached_goal']}; paper: 83.8 %)", "",
-            markdown_table(nrows, floatfmt=".4f"), "",
-            f"Predicted corrections outside the search box: {n['n_pred_outside_search_box']}; outside joint limits: "
-            f"{n['n_pred_outside_limits']}.", "",
-            f"## Small budgets: measured mean reduction % / noise-free mean error (mm) after T iterations "
-            f"(pop {R['budget_sweep']['pop_size']}, same {c['n_points']} points)", "",
-            markdown_table(sweep_rows), "",
-            f"## Figures 4 and 8: Rastrigin, best value after {R['rastrigin']['iterations']} iterations "
-            f"(pop {R['rastrigin']['pop_size']}), over {R['rastrigin']['runs']} runs", "",
-            markdown_table(rast, floatfmt=".4g"), ""]
-    for key in (ipso_key, "psoga"):
-        text += [f"## Tables 2/4: per-point results, {key}", "", markdown_table(R["forty_points_table"][key],
-                                                                                 floatfmt=".4f"), ""]
-    write_text_atomic(out / "tables.md", "\n".join(text))
-
-
-def _write_figures(out, cfg, R, point_results, ipso_key, before, after_ex, b40, o40, p40, curve) -> None:
-    p, tau, logy = ImprovedPSO.defaults, np.linspace(0, 1, 101), {"yscale": "log", "legend": 7}
-    plot_lines(out / "fig3_inertia_strategies.png", {  # Figure 3: inertia strategies
-        "lines": {s: (tau, [inertia_weight(s, t, p["w_max"], p["w_min"], p["c"]) for t in tau])
-                  for s in cfg.ipso_strategies}, "xlabel": "t / T", "ylabel": "inertia weight w", "legend": 7},
-        figsize=(5, 3.2))
-    byd = R["rastrigin"]["by_dim"]
-    plot_lines(out / "fig4_fig8_rastrigin.png", [  # Figures 4 and 8: Rastrigin
-        {"lines": {k: v["median_curve"] for k, v in methods.items()}, "yscale": "symlog", "xlabel": "iteration",
-         "ylabel": "best value (median)", "title": f"Rastrigin d = {d}"} for d, methods in byd.items()],
-        figsize=(5 * len(byd), 3.2))
-    plot_lines(out / "fig5_convergence_point1.png", {  # Figure 5: convergence on point 1
-        "lines": {k: point_results[k][0]["history"][:, 0] for k in ("pso", ipso_key, "psoga")}, "yscale": "log",
-        "xlabel": "iteration", "ylabel": "fitness of point 1 (mm)"}, figsize=(5, 3.2))
-    i = np.arange(1, len(before) + 1)
-    for k, name in ((ipso_key, "fig6_ipso_40_points.png"), ("psoga", "fig9_psoga_40_points.png")):  # Figures 6, 9
-        plot_lines(out / name, {"lines": {"before": (i, np.linalg.norm(before, axis=1), "o-"),
-                                          f"after {k}": (i, np.linalg.norm(point_results[k][1], axis=1), "s-"),
-                                          "after exact (Newton)": (i, np.linalg.norm(after_ex, axis=1), "x:")},
-                                "xlabel": "point", "ylabel": "comprehensive error (mm)", "ms": 3, **logy},
-                   figsize=(7, 3.2))
-    plot_lines(out / "fig_budget_sweep.png", {  # budget sweep (not in the seed): error after T iterations
-        "lines": {m: ([int(t) for t in byT], [v["model_after_mean_mm"] for v in byT.values()], "o-")
-                  for m, byT in R["budget_sweep"]["by_method"].items()}, "xscale": "log", "yscale": "log",
-        "xlabel": "iterations T", "ylabel": "noise-free mean error (mm)",
-        "title": f"{cfg.n_points} points, pop {cfg.pop_size}"}, figsize=(5, 3.2))
-    plot_lines(out / "fig11_training.png", {  # Figure 11: training MSE
-        "lines": {None: (np.arange(1, curve.size + 1), curve)}, "hlines": [(cfg.mse_goal, "goal", {
-            "color": "k", "ls": "--", "lw": 0.8})], "yscale": "log", "xlabel": "epoch",
-        "ylabel": "MSE (scaled outputs)"}, figsize=(5, 3.2))
-    i = np.arange(1, len(b40) + 1)
-    plot_lines(out / "fig12_psoga_bp.png", {  # Figure 12: BP predictive compensation
-        "lines": {lab: (i, np.linalg.norm(e, axis=1), mk) for e, lab, mk in (
-            (b40, "uncompensated", "o-"), (o40, "PSO-GA optimised", "s-"), (p40, "PSO-GA-BP predicted", "^-"))},
-        "xlabel": "held-out point", "ylabel": "comprehensive error (mm)", "ms": 3, **logy}, figsize=(7, 3.2))

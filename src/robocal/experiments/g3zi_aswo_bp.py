@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from types import SimpleNamespace
 from typing import ClassVar
 
@@ -55,92 +54,22 @@ from ..calibrate.ik import LearnedIK, branch_ik, branch_joints
 from ..kinematics.ik import g3zi_branch  # noqa: F401 - re-exported (__all__): the experiment's branch
 from ..errors import IdentifiabilityWarning
 from ..nn import ACTIVATIONS, n_weights, torch_threads
-from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
-from ..report.plots import plot_lines
+from ..report import landing_stats, write_json_atomic
+from ..report.experiment_summaries import g3zi_summary
+from ..report.experiment_tables import g3zi_figures, g3zi_label, g3zi_tables
 from ..validation import Interval, Options, check_seed
 from .base import ExperimentConfig, numbers
-from .common import header, quiet, start
+from .common import header, quiet, start, texts
 
 __all__ = ["G3ziConfig", "Config", "PAPER", "INTERPRETATION", "g3zi_branch", "run"]
 
-#: Seed 003's own figures (mm, %), shown beside ours.
-PAPER = {
-    "before_mean_abs_mm": {"x": 91.3, "y": 87.38, "z": 117.31},
-    "aswo_bp_mean_abs_mm": {"x": 18.16, "y": 24.67, "z": 27.21},
-    "reduction_pct": {"x": 80.11, "y": 71.78, "z": 76.81},
-    "aswo_bp_mean_euclidean_mm": 32.21,
-    "theoretical_input_mean_abs_mm": {"x": 104.48, "y": 94.07, "z": 128.47},
-    "before_max_abs_mm": {"x": 181.26, "y": 284.74, "z": 305.81},
-    "aswo_bp_max_abs_mm": {"x": 42.59, "y": 63.71, "z": 67.08},
-    "table2_simulation": {
-        "ga_bp": {"mse": 1.562, "dx_range_mm": [-86, 110], "dy_range_mm": [-139, 113], "dz_range_mm": [-155, 124]},
-        "pso_bp": {"mse": 0.686, "dx_range_mm": [-94, 86], "dy_range_mm": [-89, 100], "dz_range_mm": [-107, 92]},
-        "swo_bp": {"mse": 0.394, "dx_range_mm": [-61, 49], "dy_range_mm": [-47, 65], "dz_range_mm": [-66, 73]},
-        "aswo_bp": {"mse": 0.173, "dx_range_mm": [-33, 37], "dy_range_mm": [-42, 40], "dz_range_mm": [-60, 54]},
-    },
-    "best_fitness": {"ga": 1.946, "pso": 0.826, "swo": 0.641, "aswo": 0.343},
-    "network": "12-22-18-7 tansig (833 weights), 1500 iterations, lr 0.001; N = 100, T = 50000, N_min = 80, "
-               "TR = 0.4, CR = 0.3, th_l = 0.01, th_u = 0.2, m = 50",
-    "data": "3095 samples, 85 % train, 464 test; experiment: 55 field targets",
-}
+#: the seed's figures and our readings of it (texts/g3zi_aswo_bp.json: text and numbers, not code)
+_TEXTS = texts("g3zi_aswo_bp")
 
-INTERPRETATION = {
-    "branch": "with 7 joints for a 3-D position the inverse is redundant; the network learns the branch the "
-              "data were sampled on. The data are sampled on one 3-parameter branch: (theta1, theta2, d3) by Latin "
-              "hypercube within their limits, the feed joints held by a linear holding rule theta4 = 0, "
-              "theta5 = -theta1, theta6 = theta6_0 - k6 theta2, and the two telescopes extended in proportion "
-              "(d7 = d3 * 1600 / 2200). Sampling all 7 joints independently makes the map position -> joints "
-              "one-to-many and a BP network then averages branches (in a probe with all 7 joints drawn "
-              "independently, theta4..theta6 in +-15 deg sub-ranges, the same 22-18 network landed 320 mm from "
-              "its targets on average on the error-free nominal arm).",
-    "network_input": "default (network_input='position'): the measured actual end position (x, y, z), 3 inputs, "
-                     "3-22-18-7 = 635 weights; the usable method for position-only targets. The seed also feeds "
-                     "the 9 elements of the attitude matrix (12 inputs, 833 weights). network_input='pose' = "
-                     "full-pose targets: the user specifies a reachable target attitude (as when the drill "
-                     "direction is prescribed); for position-only targets this is an oracle upper bound, not a "
-                     "usable method. Training attitudes are measured: the true deflected attitude rotated by a "
-                     "random small rotation, per-axis std noise_mm / attitude_baseline_mm rad (an instrument "
-                     "sighting points attitude_baseline_mm apart on the tool with the position's noise); at the "
-                     "held-out targets the network gets the target configuration's true attitude. "
-                     "network_input='pose_nominal': the same training, but queried with the attitude a user can "
-                     "compute for a position-only target: nominal-model branch IK of the target, then nominal FK. "
-                     "The theoretical-input network is trained on nominal-FK positions and attitudes.",
-    "joint_units": "the seed expresses the two telescopic joints in decimetres so every joint weighs alike in "
-                   "the MSE; here every output is standardised with training statistics, which does the same.",
-    "training": "seed: 1500 iterations at learning rate 0.001 (MATLAB BP). Here: Adam (lr 0.001) for "
-                "adam_epochs full-batch epochs, then up to lbfgs_iter L-BFGS iterations (the second-order "
-                "stand-in for MATLAB's trainer), early stopping on a validation split of the training set.",
-    "optimizer_budget": "seed: N = 100, T = 50000 iterations on 833 weights; here init_pop x init_iter "
-                        "(config), N_min scaled to 80 % of the population as in the seed (80 of 100).",
-    "before": "the seed's Jacobi iteration method: branch_ik (batched damped least-squares Newton on the "
-              "branch coordinates) on the nominal model, started at the training set's mean configuration, "
-              "commanded to the true arm; a target counts as reached when within 10 x tol_mm = 0.01 mm",
-    "calibrated_ik": "the same IK on the geometrically calibrated model (DH errors identified by LM from the "
-                     "training measurements); it removes geometric error but not the configuration-dependent "
-                     "gravity deflection beyond what DH parameters can absorb",
-    "calibrated_compliance_ik": "the same IK on a model calibrated with joint compliance: GeometricCalibrator("
-                                "compliance=<the revolute joints 1, 2, 4, 5, 6>, link_masses=segment_inertials("
-                                "nominal, link_mass_kg), payload_kg, payload_com=payload_com_mm) identifies the DH "
-                                "errors and one compliance per revolute joint (urad / (N m)) together by LM from the "
-                                "same training measurements; the IK inverts the deflected model (its position "
-                                "includes the deflection; the Newton step uses the calibrated geometry's joint "
-                                "Jacobian at the commanded joints, the acceptance test the deflected position). The "
-                                "model knows the link masses but puts each at its segment's middle, and knows the "
-                                "drill's mass and centre of mass; it has no backlash.",
-    "twin_structure": "the twin does not share the model's structure: link point masses at com_fraction of each "
-                      "segment from joint frame i-1 to frame i (default 0.5, 0.4, 0.6, 0.35, 0.5, 0.6, 0.4, fixed "
-                      "before measuring; the model assumes 0.5 and, for the telescopes, the middle of the retracted "
-                      "segment), the drill's centre of mass payload_com_mm off the tool point in the flange frame "
-                      "(default 120 mm beside the feed axis and 800 mm back along it; the model is told the same), "
-                      "and backlash_rad of full backlash on every revolute joint (default 1e-4 rad: a hydraulic "
-                      "boom has no gear trains; its lost motion is the clearance of the pivot pins and cylinder "
-                      "eyes, about 0.1 mm over the ~1 m lever between a pivot and its cylinder pin). The joint "
-                      "settles to the side its gravity torque pushes it, so backlash is a constant offset (absorbed "
-                      "by the DH offsets) except where the torque changes sign over the workspace (joint 6 and, "
-                      "rarely, joint 5 on the sampled branch).",
-    "evaluation": "targets are the true positions of the held-out configurations (reachable by construction); "
-                  "the landing point is the noise-free true position of the commanded joints",
-}
+#: Seed 003's own figures (mm, %), shown beside ours.
+PAPER = _TEXTS["PAPER"]
+
+INTERPRETATION = _TEXTS["INTERPRETATION"]
 
 
 @dataclass(frozen=True)
@@ -314,7 +243,7 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
         methods[name] = {**landing_stats(errs[name], before=errs.get("before", errs[name])),
                          **({"ik_converged": int(ok.sum())} if cal is None else _model_record(cal, q_ik, ok, d))}
         timings[timing] = time.perf_counter() - t0
-        rep.log(f"{_label(name)}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm" + ("" if cal is None
+        rep.log(f"{g3zi_label(name)}: mean |e| = {np.abs(errs[name]).mean(0).round(2).tolist()} mm" + ("" if cal is None
                 else f" (forward model held-out RMSE {methods[name]['forward_model_test_rmse_mm']:.2f} mm)"))
         return q_ik
 
@@ -353,7 +282,8 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     results = {
         **header(cfg, "g3zi_aswo_bp", seed_paper="003"), "interpretation": INTERPRETATION, "paper": PAPER,
         "network_input_note": _INPUT_NOTE[cfg.network_input], "twin": twin.truth(),
-        "summary": _summary(methods, cfg, d, time.perf_counter() - t_start), "methods": methods,
+        "summary": g3zi_summary(methods, cfg.init_methods, d.fk_err, d.grav, time.perf_counter() - t_start),
+        "methods": methods,
         "data": {"n_samples": cfg.n_samples, "n_train": int(len(d.tr)), "n_val": int(len(d.va)),
                  "n_test": int(len(d.te)),
                  "forward_error_mean_abs_mm": dict(zip("xyz", np.abs(d.fk_err).mean(0).tolist())),
@@ -365,8 +295,8 @@ def run(config: G3ziConfig | None = None, out_dir="results/g3zi", *, reporter=No
     }
     results["summary"]["time_s"] = time.perf_counter() - t_start
     write_json_atomic(out / "results.json", results)  # first: a table or figure failure cannot lose the results
-    _write_tables(out, results)
-    _write_figures(out, results, errs)
+    g3zi_tables(out, results)
+    g3zi_figures(out, results, errs)
     rep.log(f"done in {results['summary']['time_s']:.1f}s -> {out / 'results.json'}")
     return results
 
@@ -450,37 +380,7 @@ def _network(init, inp, twin, d, cfg: G3ziConfig, seed: int, query, before) -> t
     return rec, e, net, info
 
 
-def _summary(methods: dict, cfg: G3ziConfig, d, time_s: float) -> dict[str, float]:
-    """Every method's landing_stats (Euclidean rmse/std/max/mean, per-axis mean_abs/max_abs/min/max, reduction_pct
-    against the nominal IK), flattened."""
-    s = {f"{k}_mean_error_mm": methods[k]["mean"] for k in ("before", "calibrated_ik", "calibrated_compliance_ik",
-                                                             "bp", "swo_bp", "aswo_bp", "aswo_bp_theoretical")
-         if k in methods}
-    for ax in "xyz":
-        s[f"before_mean_abs_{ax}_mm"] = methods["before"]["axis"][ax]["mean_abs"]
-        s[f"aswo_bp_mean_abs_{ax}_mm"] = methods["aswo_bp"]["axis"][ax]["mean_abs"]
-        for name in ("aswo_bp", "swo_bp", "bp", "calibrated_ik", "calibrated_compliance_ik"):
-            s[f"{name}_reduction_{ax}_pct"] = methods[name]["reduction_pct"][ax]
-    bp_names = ["bp"] + [f"{m}_bp" for m in cfg.init_methods]
-    for name in bp_names[1:]:
-        s[f"{name}_init_mse"] = methods[name]["init_mse_after"]
-        s.setdefault(f"{name}_mean_error_mm", methods[name]["mean"])
-    for name in bp_names:  # validation MSE after the Adam phase alone (before L-BFGS)
-        s[f"{name}_adam_val_mse"] = methods[name]["adam_best_val_mse"]
-    s["forward_error_mean_mm"] = float(np.linalg.norm(d.fk_err, axis=1).mean())
-    s["gravity_deflection_mean_mm"] = float(np.linalg.norm(d.grav, axis=1).mean())
-    s["time_s"] = time_s
-    return s
-
-
-_INPUT_NOTE = {
-    "position": "network input: measured position (3 inputs); targets are positions only.",
-    "pose": "network input: position + attitude (12 inputs). FULL-POSE TARGETS: the user specifies a reachable "
-            "target attitude (as when the drill direction is prescribed); for position-only targets this is an "
-            "oracle upper bound, not a usable method.",
-    "pose_nominal": "network input: position + attitude (12 inputs), queried with the attitude a user can compute "
-                    "for a position-only target (nominal-model branch IK of the target, then nominal FK).",
-}
+_INPUT_NOTE = _TEXTS["INPUT_NOTE"]
 
 
 def _model_record(cal, q_ik, ok, d) -> dict:
@@ -508,107 +408,3 @@ def _measured_attitude(R: np.ndarray, sigma_rad: float, rng: np.random.Generator
     return np.einsum("mij,mjk->mik", R, Rotation.from_rotvec(w).as_matrix())
 
 
-def _label(k: str) -> str:
-    """Table label of a method key; unknown ``<name>_bp`` keys get ``NAME-BP``."""
-    if k in _LABELS:
-        return _LABELS[k]
-    return f"{k[:-3].upper()}-BP" if k.endswith("_bp") else k
-
-
-_LABELS = {"before": "nominal IK (before; seed: Jacobi iteration)", "calibrated_ik": "calibrated-model IK",
-           "calibrated_compliance_ik": "calibrated-model IK with compliance",
-           "bp": "BP (random init)", "swo_bp": "SWO-BP", "aswo_bp": "ASWO-BP", "ga_bp": "GA-BP", "pso_bp": "PSO-BP",
-           "aswo_bp_theoretical": "ASWO-BP, theoretical positions as input"}
-
-
-def _write_tables(out: Path, R: dict) -> None:
-    P, M = R["paper"], R["methods"]
-    xyz = lambda fmt, d: {fmt.format(ax): d[ax] for ax in "xyz"}  # noqa: E731
-    rows = [{"method": _label(k), **xyz("mean abs e{}", {ax: v["mean_abs"] for ax, v in m["axis"].items()}),
-             "mean eucl.": m["mean"], "max eucl.": m["max"], **xyz("red. {} %", m["reduction_pct"])}
-            for k, m in M.items()]
-    rows += [{"method": "paper: Jacobi iteration (before)", **xyz("mean abs e{}", P["before_mean_abs_mm"])},
-             {"method": "paper: ASWO-BP", **xyz("mean abs e{}", P["aswo_bp_mean_abs_mm"]),
-              "mean eucl.": P["aswo_bp_mean_euclidean_mm"], **xyz("red. {} %", P["reduction_pct"])},
-             {"method": "paper: ASWO-BP, theoretical input", **xyz("mean abs e{}", P["theoretical_input_mean_abs_mm"])}]
-    t2 = []
-    for k in [k for k in M if k.endswith("bp")]:
-        m = M[k]
-        j, r = m["joint_error_range"], {ax: [v["min"], v["max"]] for ax, v in m["axis"].items()}
-        f = lambda v: f"{v[0]:.3g} ~ {v[1]:.3g}"  # noqa: E731
-        t2.append({"model": _label(k), "d theta1 (deg)": f(j["theta1_deg"]), "d theta2 (deg)": f(j["theta2_deg"]),
-                   "d d3 (mm)": f(j["d3_mm"]), "test MSE (std.)": f"{m['test_mse_standardised']:.2e}",
-                   "Adam-phase val. MSE": f"{m['adam_best_val_mse']:.2e}",
-                   "init MSE": m.get("init_mse_after", float("nan")), "init evals": m.get("init_evals", "–"),
-                   "dX (mm)": f(r["x"]), "dY (mm)": f(r["y"]), "dZ (mm)": f(r["z"])})
-    for k in ("ga_bp", "pso_bp", "swo_bp", "aswo_bp"):
-        p = P["table2_simulation"][k]
-        f = lambda v: f"{v[0]} ~ {v[1]}"  # noqa: E731
-        t2.append({"model": f"paper: {_label(k)}", "test MSE (std.)": p["mse"],
-                   "init MSE": P["best_fitness"][k.split('_')[0]], "dX (mm)": f(p["dx_range_mm"]),
-                   "dY (mm)": f(p["dy_range_mm"]), "dZ (mm)": f(p["dz_range_mm"])})
-    d, s, c = R["data"], R["summary"], R["config"]
-    calib = [{"model": lab, "parameters identified": M[k]["n_identified"],
-              "train (measured)": M[k]["forward_model_train_rmse_mm"],
-              "held-out (measured)": M[k]["forward_model_test_rmse_mm"],
-              "held-out (true, noise-free)": M[k]["forward_model_test_rmse_true_mm"],
-              "IK: max model residual at reached targets": f"{M[k]['ik_model_residual_max_mm']:.1e}"}
-             for k, lab in (("calibrated_ik", "DH errors"), ("calibrated_compliance_ik", "DH errors + compliance"))]
-    text = [f"# Seed 003: G3Zi hydraulic arm, ASWO-BP inverse kinematics (robocal {R['robocal_version']}, "
-            f"seed {R['seed']}{', quick' if R['quick'] else ''})", "",
-            f"Digital twin: DH errors +-{c['dh_error_mm']} mm / +-{c['dh_error_deg']} deg, joint compliance "
-            f"{c['compliance']:g} rad/(N m) on the revolute joints, payload {c['payload_kg']} kg, noise "
-            f"{c['noise_mm']} mm. Structure the models do not share: link masses at "
-            f"{', '.join(f'{v:g}' for v in c['com_fraction'])} of each DH segment (models: 0.5), drill centre of "
-            f"mass ({', '.join(f'{v:g}' for v in c['payload_com_mm'])}) mm from the tool point (the compliance "
-            f"model is told it), backlash {c['backlash_rad']:g} rad on every revolute joint (models: none). "
-            f"Forward error "
-            f"(true - nominal FK) mean |.| x, y, z = "
-            + ", ".join(f"{v:.1f}" for v in d["forward_error_mean_abs_mm"].values())
-            + " mm, of which gravity deflection (compliance) "
-            + ", ".join(f"{v:.1f}" for v in d["gravity_deflection_mean_abs_mm"].values())
-            + f" mm. Data: {d['n_samples']} samples, {d['n_train']} train / {d['n_val']} validation / "
-            f"{d['n_test']} held-out targets. Compute time {s['time_s']:.1f} s.", "",
-            f"**{R['network_input_note']}**", "",
-            "## Positioning error at held-out targets (mm; reduction against nominal IK)", "",
-            f"Nominal IK reached {R['methods']['before']['ik_converged']} of {d['n_test']} true target positions "
-            f"within the joint limits, calibrated-model IK {R['methods']['calibrated_ik']['ik_converged']}, with "
-            f"compliance {M['calibrated_compliance_ik']['ik_converged']} "
-            "(the others end at the closest point the model allows).", "",
-            markdown_table(rows, floatfmt=".2f"), "",
-            "## Calibrated forward models (held-out configurations, Euclidean RMSE, mm)", "",
-            markdown_table(calib, floatfmt=".3f"), "",
-            "Compliance identified jointly with the DH errors, urad / (N m) (twin: "
-            + ", ".join(f"{k[len('compliance_'):]} {v:g}" for k, v in
-                        M["calibrated_compliance_ik"]["twin_compliance_urad_per_nm"].items())
-            + "; fixed by the identifiability test: "
-            + (", ".join(k for k in M["calibrated_compliance_ik"]["fixed"] if k.startswith("compliance_")) or "none")
-            + "): "
-            + ", ".join(f"{k[len('compliance_'):]} {v:.4f}" for k, v in
-                        M["calibrated_compliance_ik"]["compliance_urad_per_nm"].items()) + ".", "",
-            f"## Table 2 analogue: joint and position error ranges on the held-out set "
-            f"({M['aswo_bp']['n_inputs']}-{'-'.join(str(h) for h in c['hidden'])}-7 network, "
-            f"{M['aswo_bp']['n_weights']} weights; paper 12-22-18-7, 833)", "",
-            markdown_table(t2, floatfmt=".3f"), "",
-            "Init MSE: best training MSE (standardised outputs) of the weight search; the paper's value is its best "
-            "fitness (Figure 9) on its own scale. Paper budget: N = 100, T = 50000; ours: "
-            f"{c['init_pop']} x {c['init_iter']}.", ""]
-    write_text_atomic(out / "tables.md", "\n".join(text))
-
-
-def _write_figures(out: Path, R: dict, errs: dict) -> None:
-    log = {"yscale": "log", "legend": 7}
-    plot_lines(out / "fig9_init_and_training.png", [
-        {"lines": {_label(k): h for k, h in R["init_history_best"].items()}, "xlabel": "iteration",
-         "ylabel": "best training MSE (std.)", "title": "weight search (Figure 9 analogue)", **log},
-        {"lines": {_label(k): h["val"] for k, h in R["training_loss"].items()}, "xlabel": "Adam epoch",
-         "ylabel": "validation MSE (std.)", **log}], figsize=(10, 3.4))
-    n = min(55, len(errs["before"]))
-    i = np.arange(1, n + 1)
-    shown = (("before", "o"), ("calibrated_ik", "x"), ("calibrated_compliance_ik", "+"), ("aswo_bp", "*"))
-    plot_lines(out / "fig12_errors_per_target.png", [
-        {"lines": {_label(k): (i, errs[k][:n, j], mk) for k, mk in shown}, "ms": 4,
-         "hlines": [(0, None, {"color": "k", "lw": 0.6})], "ylabel": f"{'XYZ'[j]} error (mm)",
-         "legend": 7 if j == 0 else None, "xlabel": "held-out target" if j == 2 else "",
-         "title": f"first {n} held-out targets (Figure 12 analogue)" if j == 0 else ""} for j in range(3)],
-        figsize=(8, 7), layout=(3, 1), sharex=True)

@@ -59,15 +59,20 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, UnreachableError
 from ..nn import ACTIVATIONS, ELM_ACTIVATIONS, TrainedNet, torch_threads
+from ..nn.elm import select_elm_size
 from ..nn.transfer import STRATEGIES
 from ..parallel import Task
-from ..report import landing_stats, markdown_table, write_json_atomic, write_text_atomic
-from ..report.plots import plot_lines
+from ..report import landing_stats, write_json_atomic, write_text_atomic
+from ..report.experiment_summaries import heavy_load_summary
+from ..report.experiment_tables import heavy_load_figures, heavy_load_tables, median_stats
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, numbers
-from .common import header, log_reused, quiet, run_keyed, start, task_store
+from .common import header, log_reused, quiet, run_keyed, start, task_store, texts
 
 __all__ = ["HeavyLoadConfig", "Config", "PAPER", "INTERPRETATION", "BASE_MODELS", "run"]
+
+#: the seed's figures and our readings of it (texts/heavy_ooa_dnn.json: text and numbers, not code)
+_TEXTS = texts("heavy_ooa_dnn")
 
 #: the repeated cases (base-load model runs, target-load draws, fine-tuning strategies) are keyed tasks on the
 #: executor in scope (robocal.parallel); their seeds are drawn in the client, in the serial loop's order
@@ -76,71 +81,9 @@ RUNS_TASKS = True
 #: Seed 004's own figures (%, mm), shown beside ours. Its Tables 3, 5 and 6
 #: (absolute errors) were lost in text extraction; the percentages and
 #: differences below are quoted in its text.
-PAPER = {
-    "base_load_kg": 60.0,
-    "heavy_load_kg": 120.0,
-    "n_train": 1500,
-    "n_test": 100,
-    "hidden": "6 x 13",
-    "base_load_models": "OOA-DNN, DNN, PSO-DNN, ELM",
-    "base_load_ranking": "OOA-DNN has the smallest mean error, error range and std of the four (Table 5 lost; "
-                         "only OOA-DNN's reductions are quoted)",
-    "ooa_dnn_mean_reduction_pct": 92.1,
-    "ooa_dnn_max_reduction_pct": 91.5,
-    "ooa_dnn_std_reduction_pct": 91.0,
-    "transfer_n": 150,
-    "transfer_mean_reduction_pct": 91.9,
-    "transfer_max_reduction_pct": 89.9,
-    "transfer_std_reduction_pct": 88.4,
-    "load_increase_mean_mm": 0.395,
-    "load_increase_std_mm": 0.007,
-    "load_increase_max_mm": 0.279,
-    "fine_tune_iterations": 500,
-    "unfreeze_iteration": 200,
-    "r2_above_0_95_from_n": 120,
-}
+PAPER = _TEXTS["PAPER"]
 
-INTERPRETATION = {
-    "data": "the seed's measurements are not public: a heavy6 digital twin (DH errors + joint compliance under "
-            "gravity and payload + tracker noise) stands in; its load sensitivity is set so that 60 -> 120 kg adds "
-            "about the seed's 0.4 mm of mean error",
-    "input": "commanded pose (x, y, z, u, v, w); u, v, w are the roll-pitch-yaw angles of the rotation from the "
-             "reference orientation (tool pointing down), so the +-15 deg ranges are continuous "
-             "(ErrorCompensator(inputs='pose', reference_rpy=reference))",
-    "compensation": "one-shot: command = target position - predicted error (orientation unchanged), as the seed",
-    "ooa_init": "OOA searches the network's weight vector in [-bound, bound]^n_weights for the lowest training MSE "
-                "(population evaluated in one batch); gradient training (Adam, same budget as the random-init "
-                "DNN) starts from its best",
-    "pso_init": "PSO-DNN: the same weight search with the registry's 'pso' and the same population, iterations and "
-                "box as OOA (equal budgets), then the same gradient training",
-    "elm": "extreme learning machine: one hidden layer of random U(-1, 1) weights and biases on standardised "
-           "inputs, sigmoid, output weights by ridge regression; the hidden size and ridge penalty are chosen per "
-           "training by validation MSE (the same val_fraction as the DNNs' early stopping) from the config's "
-           "grids, then refitted on all training poses. The seed gives no ELM parameters",
-    "scratch": "the from-scratch DNN on the few target-load samples gets the base-load training configuration "
-               "(random He init, same network)",
-    "transfer": "robocal.nn.transfer.fine_tune of the source OOA-DNN with the source scalers, the seed's "
-                "freeze-then-unfreeze strategy (hidden layers frozen for the first unfreeze_epoch iterations)",
-    "table_parameters": "the seed's Table 4 (algorithm parameters) was lost; Adam, learning rate, OOA/PSO "
-                        "population/iterations and the ELM grids are ours (config)",
-    "twin_structure": "the twin does not share the physical model's structure: link point masses at com_fraction "
-                      "of each segment (the model puts them at the middles), the payload's centre of mass "
-                      "payload_com_mm off the gripper point (the model is told the same offset), backlash_rad of "
-                      "full backlash on every joint (the model has none); a joint settles half its backlash to "
-                      "the side its gravity torque pushes it, a constant offset where that torque keeps its sign "
-                      "(joints 2 and 3 here) and a jump where it changes sign (the wrist joints 4 and 5)",
-    "physics": "GeometricCalibrator(measurement='base_position', compliance=True, link_masses="
-               "segment_inertials(robot, link_mass_kg), payload_com=payload_com_mm), LM, fitted on the base-load "
-               "poses with payload_kg per sample; predicted error = predict(q_target, payload_kg=load) - target "
-               "position; zero-shot at the heavier load (payload mass alone), refitted on the base-load data "
-               "plus the n target-load samples in the sweep",
-    "hybrid": "the physical model plus an ELM ErrorCompensator(inputs='pose') trained on the physical model's "
-              "training residuals (size and ridge penalty chosen by validation MSE on the base-load residuals, "
-              "then kept for the sweep)",
-    "held_out_rule": "the learned stage is worth it when it lowers the residual RMSE on measured poses it was not "
-                     "trained on: base-load validation split (val_fraction) and, in the sweep, the target-load "
-                     "pool samples not drawn",
-}
+INTERPRETATION = _TEXTS["INTERPRETATION"]
 
 #: base-load models: result key -> (table label, ErrorCompensator init of the DNN, or None for the ELM)
 BASE_MODELS = {"dnn": ("DNN (random init)", "he"), "ooa_dnn": ("OOA-DNN", "ooa"), "pso_dnn": ("PSO-DNN", "pso"),
@@ -368,18 +311,8 @@ def _elm(cfg: HeavyLoadConfig, n_hidden: int, alpha: float, seed: int):
 
 def _fit_elm(cfg: HeavyLoadConfig, T, Y, seed: int):
     """ELM with hidden size and penalty chosen by validation MSE (mm^2), refitted on all of (T, Y)."""
-    rng = np.random.default_rng(seed)
-    perm = rng.permutation(len(T))
-    n_val = max(1, int(round(len(T) * cfg.val_fraction)))
-    va, tr = perm[:n_val], perm[n_val:]
-    grid = []
-    for m in cfg.elm_hidden:
-        for a in cfg.elm_alpha:
-            c = _elm(cfg, m, a, seed).fit(T[tr], Y[tr])
-            grid.append({"n_hidden": int(m), "alpha": float(a),
-                         "val_mse_mm2": float(np.mean((c.predict(T[va]) - Y[va]) ** 2))})
-    best = min(grid, key=lambda g: g["val_mse_mm2"])
-    return _elm(cfg, best["n_hidden"], best["alpha"], seed).fit(T, Y), best, grid
+    return select_elm_size(lambda m, a: _elm(cfg, m, a, seed), T, Y, hidden=cfg.elm_hidden, alpha=cfg.elm_alpha,
+                           val_fraction=cfg.val_fraction, seed=seed)
 
 
 def _fine_tune(cfg: HeavyLoadConfig, source, X, Y, seed: int, strategy: str | None = None):
@@ -625,11 +558,13 @@ def run(config: HeavyLoadConfig | None = None, out_dir="results/heavy-load", *, 
 
     results = {**header(cfg, "heavy6 (seed 004): OOA-DNN compensation and transfer learning to a heavier load"),
                "interpretation": INTERPRETATION, "paper": PAPER, "twin": c.twin.truth(),
-               "summary": _summary(cfg, c, base, phys, heavy, planned), "base_load": base, "heavy_load": heavy,
+               "summary": heavy_load_summary(dataclasses.asdict(cfg), c.before, c.heavy_before, base, phys, heavy,
+                                                 planned, BASE_MODELS), "base_load": base, "heavy_load": heavy,
                "physics": phys, "time_s": time.perf_counter() - t0}
     write_json_atomic(out / "results.json", results)
-    write_text_atomic(out / "tables.md", _tables(results, cfg))
-    _figures(out, cfg, c, {**base_errs, "physics": phys_errs["base"]}, heavy_errs, heavy, phys)
+    write_text_atomic(out / "tables.md", heavy_load_tables(results, dataclasses.asdict(cfg), PAPER, BASE_MODELS))
+    heavy_load_figures(out, dataclasses.asdict(cfg), c.before_e, c.heavy_before_e,
+                       {**base_errs, "physics": phys_errs["base"]}, heavy_errs, heavy, phys, BASE_MODELS)
     rep.log(f"done in {results['time_s']:.1f} s, wrote {out}")
     return results
 
@@ -707,7 +642,7 @@ def _base_load(c, store, rep) -> tuple[dict, dict, dict]:
         if name == "ooa_dnn":
             src.append(res["net"])
     best = int(np.argmin([_val_mse(s["history"]) for s in src]))
-    return ({"before": c.before, "runs": runs, "median": {k: _median_stats(v) for k, v in runs.items()},
+    return ({"before": c.before, "runs": runs, "median": {k: median_stats(v) for k, v in runs.items()},
              "source_index": best}, errs, src[best])
 
 
@@ -794,7 +729,7 @@ def _heavy_load(c, source, phys, zero_e, store, rep) -> tuple[dict, dict]:
             errs.update(d["errors"])
         if not rows["held_out"]:
             del rows["held_out"]
-        sweep[str(n)] = {**{name: _median_stats(v) for name, v in rows.items()}, "repeats": rows}
+        sweep[str(n)] = {**{name: median_stats(v) for name, v in rows.items()}, "repeats": rows}
         rep.log(f"n = {n}: " + ", ".join(f"{k} {sweep[str(n)][k]['mean']:.3f} mm" for k in ("scratch", "transfer",
                                                                                              "physics", "hybrid"))
                 + f" (median of {cfg.n_repeats})")
@@ -806,7 +741,7 @@ def _heavy_load(c, source, phys, zero_e, store, rep) -> tuple[dict, dict]:
 
 def _strategies(c, rows: dict, rep) -> dict:
     """Seed 4.1: the three fine-tuning strategies on the same draws (medians over the draws)."""
-    med = {k: _median_stats(v) for k, v in rows.items()}
+    med = {k: median_stats(v) for k, v in rows.items()}
     rep.log("strategies at n = {}: {}".format(c.cfg.strategy_n, ", ".join(f"{k} {v['mean']:.3f} mm"
                                                                             for k, v in med.items())))
     return {"n": c.cfg.strategy_n, "median": med, "repeats": rows}
@@ -833,283 +768,3 @@ def _backlash_check(c, zero_noise: int, rep) -> list[dict]:
     return sens
 
 
-#: summary key suffix -> where it is in a landing_stats record
-_STAT_KEYS = {"mean": ("mean_error_mm", "mean"), "max": ("max_error_mm", "max"), "std": ("std_error_mm", "std"),
-              "red": ("mean_reduction_pct", "reduction_pct", "mean"),
-              "red_max": ("max_reduction_pct", "reduction_pct", "max"),
-              "red_std": ("std_reduction_pct", "reduction_pct", "std"), "true": ("true_mean_error_mm", "true", "mean")}
-
-
-def _keys(prefix: str, st: dict, *which: str) -> dict:
-    """Summary entries ``<prefix>_<suffix>`` of a landing_stats record, e.g. ``_keys("dnn", st, "mean")``."""
-    out = {}
-    for w in which:
-        suffix, *path = _STAT_KEYS[w]
-        v = st
-        for p in path:
-            v = v[p]
-        out[f"{prefix}_{suffix}"] = v
-    return out
-
-
-def _summary(cfg, c, base, phys, heavy, planned) -> dict[str, float]:
-    """Every headline number, flat (floats)."""
-    b, hb, med, sweep = c.before, c.heavy_before, base["median"], heavy["sweep"]
-    main = sweep[str(cfg.transfer_main)]
-    s = {**_keys("before", b, "mean", "max", "std"), "noise_floor_mean_mm": float(cfg.noise_mm * np.sqrt(8.0 / np.pi))}
-    for name in BASE_MODELS:
-        s.update(_keys(name, med[name], "mean", "max", "std", "red", "red_max", "red_std", "true"))
-        s.update({"elm_n_hidden": med[name]["n_hidden"], "elm_alpha": med[name]["alpha"]} if name == "elm" else
-                 {f"{name}_epochs": med[name]["epochs"], f"{name}_best_epoch": med[name]["best_epoch"]})
-    s.update({**_keys("heavy_before", hb, "mean", "max", "std"), "load_increase_mean_mm": hb["mean"] - b["mean"],
-              "load_increase_max_mm": hb["max"] - b["max"], "load_increase_std_mm": hb["std"] - b["std"],
-              "heavy_source_as_is_mean_error_mm": heavy["source_as_is"]["mean"],
-              **_keys("heavy_scratch", main["scratch"], "mean", "max"), **_keys("heavy_transfer", main["transfer"],
-                                                                                "mean", "max"),
-              **_keys("heavy_scratch", main["scratch"], "true"),
-              **_keys("heavy_transfer", main["transfer"], "true", "red", "red_max", "red_std"),
-              "heavy_transfer_n": float(cfg.transfer_main)})
-    for n in cfg.transfer_sizes:
-        s[f"heavy_scratch_mean_error_mm_n{n}"] = sweep[str(n)]["scratch"]["mean"]
-        s[f"heavy_transfer_mean_error_mm_n{n}"] = sweep[str(n)]["transfer"]["mean"]
-    s.update({f"heavy_strategy_{k}_mean_error_mm": v["mean"] for k, v in heavy["strategies"]["median"].items()})
-    # physics beyond geometry
-    for key, st in (("physics", phys["base_load"]), ("hybrid", phys["hybrid_base_load"])):
-        s.update(_keys(key, st, "mean", "max", "std", "red", "true"))
-    for key, zero in (("physics", phys["zero_shot"]), ("hybrid", phys["hybrid_zero_shot"])):
-        s.update(_keys(f"heavy_{key}_zero_shot", zero, "mean", "max", "true", "red"))
-    s.update({**_keys("heavy_physics", main["physics"], "mean", "max", "true"),
-              **_keys("heavy_hybrid", main["hybrid"], "mean", "true"),
-              "physics_val_rmse_mm": phys["held_out_base_load"]["physics_rmse_mm"],
-              "hybrid_val_rmse_mm": phys["held_out_base_load"]["hybrid_rmse_mm"],
-              "noise_floor_rmse_mm": float(cfg.noise_mm * np.sqrt(3.0)), "twin_backlash_rad": float(cfg.backlash_rad)})
-    for what, comp in (("twin", phys["twin_compliance_urad_per_nm"]), ("physics", phys["compliance_urad_per_nm"]),
-                       ("heavy_physics", main["physics"]["compliance_urad_per_nm"])):
-        s.update({f"{what}_compliance_{j}_urad_per_nm": v for j, v in comp.items()})
-    for n in cfg.transfer_sizes:
-        v = sweep[str(n)]
-        s[f"heavy_physics_mean_error_mm_n{n}"] = v["physics"]["mean"]
-        s[f"heavy_hybrid_mean_error_mm_n{n}"] = v["hybrid"]["mean"]
-        if "held_out" in v:
-            s[f"heavy_physics_heldout_rmse_mm_n{n}"] = v["held_out"]["physics_rmse_mm"]
-            s[f"heavy_hybrid_heldout_rmse_mm_n{n}"] = v["held_out"]["hybrid_rmse_mm"]
-    if planned is not None:
-        d = planned["designs"]
-        s.update({**_keys("physics_planned", planned["base_load"], "mean", "true"),
-                  **_keys("heavy_physics_planned_zero_shot", planned["zero_shot"], "mean", "max", "true"),
-                  "plan_rms_gain_planned": d["planned"]["rms_gain"], "plan_rms_gain_seed": d["seed"]["rms_gain"]})
-        s.update({f"physics_planned_compliance_{j}_urad_per_nm": v
-                  for j, v in planned["compliance_urad_per_nm"].items()})
-        for k in ("seed", "planned") if planned["n_noise_repeats"] else ():
-            s[f"heavy_physics_{k}_zero_shot_repeats_mean_mm"] = d[k]["repeats_mean_mm"]["mean"]
-            s[f"heavy_physics_{k}_zero_shot_repeats_std_mm"] = d[k]["repeats_mean_mm"]["std"]
-            s[f"heavy_physics_{k}_zero_shot_repeats_true_mean_mm"] = d[k]["repeats_true_mean_mm"]["mean"]
-    for v in phys["backlash_sensitivity"]:
-        u = f"{1e6 * v['backlash_rad']:.0f}urad"
-        s[f"heavy_physics_zero_shot_mean_error_mm_backlash_{u}"] = v["mean"]
-        s[f"heavy_physics_zero_shot_true_mean_error_mm_backlash_{u}"] = v["true_mean"]
-    return {k: float(v) for k, v in s.items()}
-
-
-
-def _median_stats(rows: list[dict]) -> dict:
-    """Median over runs of every number of their :func:`robocal.report.landing_stats` records (nested too)."""
-    def med(vals):
-        v0 = vals[0]
-        if isinstance(v0, dict):
-            out = {}
-            for k in v0:
-                if all(isinstance(v, dict) and k in v for v in vals):
-                    m = med([v[k] for v in vals])
-                    if m is not None:
-                        out[k] = m
-            return out
-        if isinstance(v0, (int, float, np.integer, np.floating)) and not isinstance(v0, bool):
-            return float(np.median(vals))
-        return None
-
-    return med(rows)
-
-
-def _tables(R: dict, cfg: HeavyLoadConfig) -> str:
-    P, S = PAPER, R["summary"]
-    b = R["base_load"]
-    rows = [{"model": "before compensation", **_row(b["before"]), "paper mean red. %": None,
-             "paper max red. %": None, "paper std red. %": None}]
-    for name, (label, _) in BASE_MODELS.items():
-        m = b["median"][name]
-        ooa = name == "ooa_dnn"
-        rows.append({"model": label, **_row(m),
-                     "paper mean red. %": P["ooa_dnn_mean_reduction_pct"] if ooa else None,
-                     "paper max red. %": P["ooa_dnn_max_reduction_pct"] if ooa else None,
-                     "paper std red. %": P["ooa_dnn_std_reduction_pct"] if ooa else None,
-                     "epochs run": int(m["epochs"]) if "epochs" in m else None,
-                     "best epoch": int(m["best_epoch"]) if "best_epoch" in m else None})
-    ph = R["physics"]
-    B, H, nm = cfg.base_payload_kg, cfg.heavy_payload_kg, cfg.transfer_main
-    rows.append({"model": "physical model (compliance; no network)", **_row(ph["base_load"])})
-    rows.append({"model": "physics + ELM on its residuals (hybrid)", **_row(ph["hybrid_base_load"])})
-    pl = ph.get("planned")
-    if pl:
-        rows.append({"model": f"physical model, {pl['n']} planned poses (see below)", **_row(pl["base_load"])})
-    elm_runs = ", ".join(f"{int(r['n_hidden'])} / {r['alpha']:g}" for r in b["runs"]["elm"])
-    h = R["heavy_load"]
-    main = h["sweep"][str(cfg.transfer_main)]
-    hrows = [{"model": "before compensation", "n target samples": 0, **_row(h["before"])},
-             {"model": f"source OOA-DNN ({cfg.base_payload_kg:g} kg) as is", "n target samples": 0,
-              **_row(h["source_as_is"])},
-             {"model": "DNN from scratch", "n target samples": cfg.transfer_main, **_row(main["scratch"])},
-             {"model": f"transfer ({cfg.strategy})", "n target samples": cfg.transfer_main, **_row(main["transfer"]),
-              "paper mean red. %": P["transfer_mean_reduction_pct"],
-              "paper max red. %": P["transfer_max_reduction_pct"],
-              "paper std red. %": P["transfer_std_reduction_pct"]},
-             {"model": f"physical model from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["zero_shot"])},
-             {"model": f"hybrid from {B:g} kg (zero-shot)", "n target samples": 0, **_row(ph["hybrid_zero_shot"])},
-             *([{"model": f"physical model from {B:g} kg, {pl['n']} poses planned for {H:g} kg (zero-shot)",
-                 "n target samples": 0, **_row(pl["zero_shot"])}] if pl else []),
-             {"model": f"physical model refitted ({B:g} kg + {H:g} kg samples)", "n target samples": nm,
-              **_row(main["physics"])},
-             {"model": "hybrid refitted", "n target samples": nm, **_row(main["hybrid"])}]
-    srows = []
-    for n, v in h["sweep"].items():
-        sc, tr = v["scratch"]["mean"], v["transfer"]["mean"]
-        srows.append({"n target samples": int(n), "scratch mean (mm)": sc, "transfer mean (mm)": tr,
-                      "physics mean (mm)": v["physics"]["mean"], "hybrid mean (mm)": v["hybrid"]["mean"],
-                      "scratch / transfer": sc / tr, "scratch max (mm)": v["scratch"]["max"],
-                      "transfer max (mm)": v["transfer"]["max"], "physics max (mm)": v["physics"]["max"]})
-    joints = list(ph["twin_compliance_urad_per_nm"])
-    crows = [{"joint": j, "twin": ph["twin_compliance_urad_per_nm"][j],
-              f"identified at {B:g} kg": ph["compliance_urad_per_nm"].get(j),
-              "its std error": ph["compliance_std_error_urad_per_nm"].get(j),
-              f"identified at {B:g} kg + {nm} at {H:g} kg (median)": main["physics"]["compliance_urad_per_nm"].get(j),
-              "fixed (no effect)": "yes" if f"compliance_{j}" in ph["fixed"] else "no"} for j in joints]
-    brows = [{"twin backlash (urad)": 1e6 * v["backlash_rad"], "zero-shot mean (mm)": v["mean"], "max (mm)": v["max"],
-              "noise-free mean (mm)": v["true_mean"],
-              **{f"identified {j}": v["compliance_urad_per_nm"].get(j) for j in ("j2", "j3", "j4", "j5")}}
-             for v in ph["backlash_sensitivity"]]
-    if brows:
-        brows.append({"twin backlash (urad)": 1e6 * cfg.backlash_rad, "zero-shot mean (mm)": ph["zero_shot"]["mean"],
-                      "max (mm)": ph["zero_shot"]["max"], "noise-free mean (mm)": ph["zero_shot"]["true"]["mean"],
-                      **{f"identified {j}": ph["compliance_urad_per_nm"].get(j) for j in ("j2", "j3", "j4", "j5")}})
-        brows.sort(key=lambda r: r["twin backlash (urad)"])
-    prows = []
-    if pl:
-        for key, label in (("seed", f"seed's poses (Latin hypercube, {cfg.n_train})"),
-                           ("planned", f"planned ({pl['n']} of {pl['n_candidates']}, I-optimal for {H:g} kg)")):
-            d = pl["designs"][key]
-            r = d.get("repeats_mean_mm", {})
-            prows.append({"poses at " + f"{B:g} kg": label, "rms_gain": d["rms_gain"],
-                          "predicted rms model error (mm)": d["predicted_rms_model_error_mm"],
-                          "j3 torque range (N m)": f"{d['tau3_min_nm']:.0f} - {d['tau3_max_nm']:.0f}",
-                          "j3 torque std (N m)": d["tau3_std_nm"],
-                          "zero-shot mean, mean over draws (mm)": r.get("mean"), "sd": r.get("std"),
-                          "min": r.get("min"), "max": r.get("max"),
-                          "draws <= 0.08 mm": f"{r['n_at_most_0.08']} / {pl['n_noise_repeats']}" if r else None,
-                          "noise-free mean (mm)": d.get("repeats_true_mean_mm", {}).get("mean"),
-                          "identified j3 (mean, sd)": (f"{d['repeats_compliance_j3']['mean']:.3f}, "
-                                                       f"{d['repeats_compliance_j3']['std']:.3f}")
-                          if "repeats_compliance_j3" in d else None})
-    hb = ph["held_out_base_load"]
-    hrows_rule = [{"held-out data": f"{hb['n']} {B:g} kg training poses left out (validation split)",
-                   "physics RMSE (mm)": hb["physics_rmse_mm"], "hybrid RMSE (mm)": hb["hybrid_rmse_mm"],
-                   "hybrid vs physics %": 100.0 * (hb["hybrid_rmse_mm"] / hb["physics_rmse_mm"] - 1.0)}]
-    for n, v in h["sweep"].items():
-        if "held_out" in v:
-            ho = v["held_out"]
-            hrows_rule.append({"held-out data": f"{int(ho['n'])} {H:g} kg pool samples not drawn, n = {n} (median)",
-                               "physics RMSE (mm)": ho["physics_rmse_mm"], "hybrid RMSE (mm)": ho["hybrid_rmse_mm"],
-                               "hybrid vs physics %": 100.0 * (ho["hybrid_rmse_mm"] / ho["physics_rmse_mm"] - 1.0)})
-    lrows = [{"quantity": "mean error increase (mm)", "ours": S["load_increase_mean_mm"],
-              "paper": P["load_increase_mean_mm"],
-              "note": "matched by construction (twin compliance set to it, on the twin before com_fraction, "
-                      "payload_com_mm and backlash_rad)"},
-             {"quantity": "max error increase (mm)", "ours": S["load_increase_max_mm"],
-              "paper": P["load_increase_max_mm"]},
-             {"quantity": "std increase (mm)", "ours": S["load_increase_std_mm"], "paper": P["load_increase_std_mm"]}]
-    st = h["strategies"]
-    strows = [{"strategy": k, "mean (mm)": v["mean"], "max (mm)": v["max"],
-               "noise-free mean (mm)": v["true"]["mean"], "mean red. %": v["reduction_pct"]["mean"]}
-              for k, v in st["median"].items()]
-    return "\n".join([
-        f"# Seed 004: OOA-DNN compensation of heavy6 (seed {R['seed']})\n",
-        f"Held-out poses: {cfg.n_test} (paper: {P['n_test']}); errors are tracker-measured landings of the "
-        "compensated command on the true twin, Euclidean, mm (std with ddof 0). Medians over "
-        f"{cfg.n_source_repeats} trainings (base load) and {cfg.n_repeats} draws (heavy load). Tracker noise "
-        f"{cfg.noise_mm} mm per axis: a perfect compensation still measures a mean of "
-        f"{R['summary']['noise_floor_mean_mm']:.3f} mm; the noise-free column is the true landing error. "
-        "Epochs run: epochs trained before early stopping (or the budget); best epoch: the epoch (from 1) whose "
-        "weights were kept, lowest validation MSE.\n",
-        f"## Base load {cfg.base_payload_kg:g} kg, {cfg.n_train} training poses (paper Table 5)\n",
-        markdown_table(rows),
-        f"PSO-DNN: the OOA-DNN's weight search with 'pso' (population {cfg.ooa_pop}, {cfg.ooa_iter} iterations, "
-        f"box +-{cfg.ooa_bound:g}). ELM: {cfg.elm_activation} hidden layer, size / ridge penalty chosen by "
-        f"validation MSE from {list(cfg.elm_hidden)} x {list(cfg.elm_alpha)}; chosen per training: {elm_runs}. "
-        "The paper reports only OOA-DNN's reductions, and that it beat the other three in mean, max and std.\n",
-        f"## Load {cfg.base_payload_kg:g} kg -> {cfg.heavy_payload_kg:g} kg, uncompensated (paper Table 3)\n",
-        markdown_table(lrows),
-        f"## Heavy load {cfg.heavy_payload_kg:g} kg, {cfg.transfer_main} target samples (paper Table 6)\n",
-        markdown_table(hrows),
-        "## Transfer vs scratch over the number of target-load samples (paper Figure 13)\n",
-        markdown_table(srows),
-        f"## Fine-tuning strategies, {st['n']} target samples (paper Section 4.1: freeze then unfreeze best)\n",
-        markdown_table(strows),
-        "## Physical model: identified joint compliance vs the twin, urad/(N m) (not in the paper)\n",
-        markdown_table(crows),
-        f"Twin: link point masses at {list(cfg.com_fraction)} of their segments (model: the middles), payload "
-        f"centre of mass {list(cfg.payload_com_mm)} mm from the gripper point (the model is told it), full backlash "
-        f"{cfg.backlash_rad:g} rad on every joint (model: "
-        f"{'a backlash term per joint, settling over 2 % of its torque range' if cfg.model_backlash else 'none'}). "
-        f"Fixed by the identifiability test at {B:g} kg: "
-        f"{', '.join(ph['fixed']) or 'none'}.\n",
-        f"## Cause check: physical model zero-shot at {H:g} kg vs the twin's backlash (same poses and noise)\n",
-        markdown_table(brows) if brows else "(backlash_sensitivity_rad is empty)\n",
-        *([f"## Zero-shot at {H:g} kg from planned {B:g} kg poses (not in the paper)\n",
-           markdown_table(prows),
-           f"Same count ({pl['n']}), same box and orientation ranges, same tracker, measured at {B:g} kg only: the "
-           f"poses are chosen by `plan_poses(GeometricCalibrator(..., compliance=True, ...), {pl['n']}, "
-           f"candidates=<{pl['n_candidates']} box poses>, criterion='I', payload_kg={B:g}, "
-           f"target_payload_kg={H:g})` ({pl['plan_time_s']:.0f} s, greedy), linearised at the nominal geometry. "
-           f"rms_gain: first-order RMS error of the {H:g} kg prediction over the candidates per mm of noise. "
-           f"Over {pl['n_noise_repeats']} tracker-noise draws per pose set (same targets); the row in the "
-           f"table above is one more draw. Identified compliance on the planned poses (that draw): "
-           + ", ".join(f"{j} {v:.3f}" for j, v in pl["compliance_urad_per_nm"].items()) + " urad/(N m).\n"]
-          if pl else []),
-        "## Is the learned stage worth it? Residual RMSE on measured poses neither stage saw\n",
-        markdown_table(hrows_rule),
-        f"Tracker noise alone gives an RMSE of {R['summary']['noise_floor_rmse_mm']:.3f} mm. Hybrid ELM: "
-        f"{int(ph['hybrid_elm']['n_hidden'])} neurons, ridge penalty {ph['hybrid_elm']['alpha']:g} (validation MSE "
-        f"on the {B:g} kg residuals, kept for the sweep).\n",
-    ])
-
-
-def _row(s: dict) -> dict:
-    red = s.get("reduction_pct", {})
-    return {"mean (mm)": s["mean"], "max (mm)": s["max"], "std (mm)": s["std"],
-            "noise-free mean (mm)": s.get("true", {}).get("mean"),
-            "mean red. %": red.get("mean"), "max red. %": red.get("max"), "std red. %": red.get("std")}
-
-
-def _figures(out, cfg, c, errs, heavy_errs, heavy, phys) -> None:
-    B, H, main, i = cfg.base_payload_kg, cfg.heavy_payload_kg, cfg.transfer_main, np.arange(1, len(c.before_e) + 1)
-    line = lambda e, mk: (i, np.linalg.norm(e, axis=1), mk)  # noqa: E731
-    base = {"before": line(c.before_e, "o-"), **{label: line(errs[name], mk) for (name, (label, _)), mk in zip(
-        BASE_MODELS.items(), ("s-", "^-", "v-", "x-"))}, "physical model": line(errs["physics"], "+-")}
-    heavy_lines = {"before": line(c.heavy_before_e, "o-"), "source as is": line(heavy_errs["source as is"], "d-"),
-                   **{f"{k} (n={main})": line(heavy_errs[k], mk) for k, mk in (("scratch", "s-"), ("transfer", "^-"),
-                                                                             ("physics", "+-")) if k in heavy_errs},
-                   "physics zero-shot (n=0)": line(heavy_errs["physics zero-shot"], "x-")}
-    small = {"ms": 2, "lw": 0.7, "legend": 7, "xlabel": "held-out pose"}
-    plot_lines(out / "fig_compensation.png", [
-        {"lines": base, "ylabel": "position error (mm)", "title": f"{B:g} kg", **small},
-        {"lines": heavy_lines, "title": f"{H:g} kg", **small}], figsize=(10, 3.4), tight=True)
-    sw = heavy["sweep"]
-    ns = sorted(sw, key=int)
-    plot_lines(out / "fig_transfer_sweep.png", {
-        "lines": {label: ([int(n) for n in ns], [sw[n][k]["mean"] for n in ns], mk) for k, label, mk in (
-            ("scratch", "DNN from scratch", "s-"), ("transfer", "transfer", "^-"),
-            ("physics", "physical model refitted", "o-"), ("hybrid", "hybrid (physics + ELM)", "d--"))},
-        "hlines": [(heavy["before"]["mean"], "before", {"color": "k", "ls": "--", "lw": 0.8}),
-                   (heavy["source_as_is"]["mean"], "source as is", {"color": "C3", "ls": ":", "lw": 1.0}),
-                   (phys["zero_shot"]["mean"], "physical model zero-shot", {"color": "C2", "ls": "-.", "lw": 1.0})],
-        "xlabel": f"target-load ({H:g} kg) training samples", "ylabel": "mean error (mm)", "yscale": "log",
-        "legend": 7}, figsize=(5, 3.4), tight=True)

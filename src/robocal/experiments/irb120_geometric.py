@@ -24,9 +24,9 @@ and sit beside the paper's in the tables and in ``results.json``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -35,18 +35,25 @@ from .. import __version__
 from ..calibrate import GeometricCalibrator
 from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import IdentifiabilityWarning
+from ..kinematics.layout import serial_layout
 from ..numerics import numerics
 from ..parallel import Task
-from ..report import landing_stats, markdown_table, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
+from ..report import landing_stats, signed_rank_sums, wilcoxon, write_json_atomic, write_text_atomic
+from ..report.experiment_summaries import irb120_geometric_summary, irb120_geometric_table3
+from ..report.experiment_tables import (irb120_geometric_figures, irb120_geometric_markdown, irb120_geometric_tables,
+                                        pad_curve)
 from ..robots import get as get_robot
 from ..validation import Interval, Options, Satisfies
 from .base import ExperimentConfig, distinct_names
-from .common import log_reused, quiet, run_keyed, start, task_store
+from .common import log_reused, quiet, run_keyed, start, task_store, texts
 
 #: the fits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
 
 __all__ = ["run", "PAPER", "METHODS", "SPLIT_METHODS", "Irb120GeometricConfig", "Config", "REFERENCE_LM_RANDOM_MM"]
+
+#: the seed's figures and our readings of it (texts/irb120_geometric.json: text and numbers, not code)
+_TEXTS = texts("irb120_geometric")
 
 #: the protocol's methods (seed 002, Table 4): five population methods and LM
 METHODS = ("pso", "ga", "acor", "rbmo", "mrbmo", "lm")
@@ -56,18 +63,7 @@ _LABEL = {"pso": "PSO", "ga": "GA", "acor": "ACO", "rbmo": "RBMO", "mrbmo": "MRB
           "lm_box": "LM in the search box", "lm_relin": "LM re-linearised (frees near-redundant params)"}
 
 #: seed 002, Table 4 (mm, s) and Table 5
-PAPER = {
-    "table4": {
-        "before": {"rmse": 2.240, "std": 2.030, "max": 3.520, "time_s": None},
-        "pso": {"rmse": 0.642, "std": 0.543, "max": 1.410, "time_s": 75.146},
-        "ga": {"rmse": 0.681, "std": 0.594, "max": 1.583, "time_s": 92.851},
-        "acor": {"rmse": 0.625, "std": 0.520, "max": 1.467, "time_s": 108.215},
-        "rbmo": {"rmse": 0.515, "std": 0.438, "max": 1.312, "time_s": 70.512},
-        "mrbmo": {"rmse": 0.428, "std": 0.391, "max": 1.126, "time_s": 82.148},
-    },
-    "table5": {m: {"R+": 45, "R-": 0, "p_value": 0.002} for m in ("pso", "ga", "acor", "rbmo")},
-    "figure7_final_rmse": {"mrbmo": 0.43, "rbmo": 0.51, "pso": 0.64, "ga": 0.68, "acor": 0.63},
-}
+PAPER = _TEXTS["PAPER"]
 
 
 @dataclass(frozen=True)
@@ -203,27 +199,6 @@ def _fit(robot, method, q, L, cfg, seed, groups=None, session_offsets=False):
 REFERENCE_LM_RANDOM_MM = 1.45
 
 
-def _spread(v) -> dict:
-    """Median, min, max of per-split RMSEs and how many are at or below :data:`REFERENCE_LM_RANDOM_MM`."""
-    v = np.asarray(v, float)
-    return {"n_splits": int(v.size), "rmse_median_over_seeds_mm": float(np.median(v)),
-            "rmse_min_over_seeds_mm": float(v.min()), "rmse_max_over_seeds_mm": float(v.max()),
-            "n_splits_at_most_reference": int(np.sum(v <= REFERENCE_LM_RANDOM_MM))}
-
-
-def _seed_line(label: str, v) -> str:
-    d = _spread(v)
-    return (f"{label} over {d['n_splits']} random splits: mean {np.mean(v):.3f}, median "
-            f"{d['rmse_median_over_seeds_mm']:.3f}, range {d['rmse_min_over_seeds_mm']:.3f}-"
-            f"{d['rmse_max_over_seeds_mm']:.3f} mm; {d['n_splits_at_most_reference']} of {d['n_splits']} at or below "
-            f"{REFERENCE_LM_RANDOM_MM} mm (an independent least-squares fit reaches 1.38-1.40 mm).")
-
-
-def _pad(h, n):
-    h = list(h)[:n]
-    return np.asarray(h + [h[-1]] * (n - len(h)), float)
-
-
 def _fit_task(method, q_tr, L_tr, q_te, L_te, cfg, seed, g_tr=None, g_te=None, offsets=False) -> dict:
     """One fit and its held-out evaluation (a task of the sweep: plain arrays in, numbers out).
 
@@ -349,62 +324,6 @@ def _split_eval(sweep, plan):
     return out
 
 
-def _plots(out: Path, proto: dict, cfg: Irb120GeometricConfig) -> list[str]:
-    from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
-
-    n = cfg.max_iter + 1
-    curves = {_LABEL[m]: np.mean([_pad(h, n) for h in proto["curves"][m]], axis=0) for m in cfg.methods}
-    files = []
-    plot_curves(curves, out / "fig7_convergence.png",
-                title=f"RobotCali, training RMSE per iteration (mean of {cfg.n_cases} cases)",
-                ylabel="training RMSE (mm)")
-    files.append("fig7_convergence.png")
-    plot_boxplots({_LABEL[m]: [s["rmse"] for s in proto["per_case"][m]] for m in cfg.methods},
-                  out / "fig6_rmse_boxplot.png", title="held-out RMSE over protocol cases")
-    files.append("fig6_rmse_boxplot.png")
-    pe = proto["point_errors_case0"]
-    plot_point_errors({("before" if k == "before" else _LABEL[k]): np.asarray(v) for k, v in pe.items()},
-                      out / "fig8_point_errors.png",
-                      title=f"protocol case 1 of {cfg.n_cases}: held-out |cable length error| "
-                            "(legend: this case's RMSE; Table 4 is the mean over cases)")
-    files.append("fig8_point_errors.png")
-    return files
-
-
-def _table3(robot, proto, random_res) -> list[dict]:
-    from ..kinematics.layout import serial_layout
-
-    lay = serial_layout(robot)
-    dh = np.flatnonzero([g not in ("base", "tool") for g in lay.groups])  # the DH rows, from the layout
-    names = [lay.names[i] for i in dh]
-    nom = robot.param_vector()[dh]
-    rows = []
-    lm_err = (random_res.get("lm") or {}).get("errors") or {}
-    relin_err = (random_res.get("lm_relin") or {}).get("errors") or {}
-    for i, nm in enumerate(names):
-        ang = nm.startswith(("theta", "alpha"))
-        f = np.rad2deg if ang else (lambda v: v)
-        vals = [p.get(nm) for p in proto["params"]["mrbmo"]]
-        got = [v for v in vals if v is not None]
-        rows.append({
-            "parameter": nm, "unit": "deg" if ang else "mm", "nominal": float(f(nom[i])),
-            "mrbmo_error_mean": float(f(np.mean(got))) if got else None,
-            "mrbmo_error_sd": float(f(np.std(got))) if got else None,
-            "mrbmo_identified_in": f"{len(got)}/{len(vals)}",
-            "lm_whole_data_error": float(f(lm_err[nm])) if nm in lm_err else None,
-            "lm_relin_whole_data_error": float(f(relin_err[nm])) if nm in relin_err else None,
-        })
-    for k in ("pd_x", "pd_y", "pd_z"):
-        got = [p[k] for p in proto["params"]["mrbmo"] if k in p]
-        rows.append({"parameter": k, "unit": "mm", "nominal": None,
-                     "mrbmo_error_mean": float(np.mean(got)) if got else None,
-                     "mrbmo_error_sd": float(np.std(got)) if got else None,
-                     "mrbmo_identified_in": f"{len(got)}/{len(proto['params']['mrbmo'])}",
-                     "lm_whole_data_error": lm_err.get(k), "lm_relin_whole_data_error": relin_err.get(k)})
-    return rows
-
-
-
 def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geometric", *, reporter=None) -> dict:
     """Seed 002 stage 1 (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
@@ -442,9 +361,15 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
     for s in rnd_splits:
         r = random_res if s == split_seeds[0] else _split_eval(sweep, s_seeds[s])
         lm_seeds[str(s)] = {"before": r["before"]["rmse"], **{m: r[m]["rmse"] for m in seed_methods}}
-    tables = _tables(robot, cfg, proto, literal, random_res, random_off, grouped)
-    figures = _plots(out, proto, cfg)
-    write_text_atomic(out / "tables.md", _markdown(cfg, tables, lm_seeds, seed_methods))
+    c = dataclasses.asdict(cfg)
+    lay = serial_layout(robot)
+    dh = np.flatnonzero([g not in ("base", "tool") for g in lay.groups])  # the DH rows, from the layout
+    table3 = irb120_geometric_table3([lay.names[i] for i in dh], robot.param_vector()[dh], proto, random_res)
+    tables = irb120_geometric_tables(table3, c, proto, literal, random_res, random_off,
+                                     grouped, paper=PAPER, labels=_LABEL, split_methods=SPLIT_METHODS)
+    figures = irb120_geometric_figures(out, proto, c, _LABEL)
+    write_text_atomic(out / "tables.md", irb120_geometric_markdown(c, tables, lm_seeds, seed_methods,
+                                                                  REFERENCE_LM_RANDOM_MM))
     results = {
         "experiment": "irb120-geometric", "seed": cfg.seed, "version": __version__, "numerics": numerics(),
         "config": cfg.to_dict(), "quick": cfg == Irb120GeometricConfig.quick(cfg.seed),
@@ -456,13 +381,15 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
                         "grouped": f"GroupKFold({cfg.grouped_splits}) by measurement run (no run on both sides)"},
         "readings": _READINGS,
         "protocol": {k: proto[k] for k in ("summary", "wilcoxon", "per_case", "nominal_per_case", "patience")},
-        "protocol_curves_mean": {m: np.mean([_pad(h, cfg.max_iter + 1) for h in proto["curves"][m]], axis=0).tolist()
+        "protocol_curves_mean": {m: np.mean([pad_curve(h, cfg.max_iter + 1) for h in proto["curves"][m]],
+                                         axis=0).tolist()
                                  for m in cfg.methods},
         "protocol_literal": {k: literal[k] for k in ("summary", "wilcoxon", "patience")} if literal else None,
         **{k: tables[k] for k in ("table3", "table4", "table5")},
         "random_split": random_res, "random_split_run_offsets": random_off, "random_split_lm_over_seeds": lm_seeds,
         "grouped_5fold": grouped, "paper": PAPER,
-        "summary": _summary(cfg, proto["summary"], random_res, random_off, grouped, lm_seeds, seed_methods),
+        "summary": irb120_geometric_summary(c, proto["summary"], random_res, random_off, grouped, lm_seeds,
+                                            seed_methods, paper=PAPER, reference_mm=REFERENCE_LM_RANDOM_MM),
         "figures": figures, "time_s": time.perf_counter() - t0,
     }
     write_json_atomic(out / "results.json", results)
@@ -470,119 +397,6 @@ def run(config: Irb120GeometricConfig | None = None, out_dir="results/irb120-geo
 
 
 #: how the paper is read (results.json's "readings")
-_READINGS = [
-    "stopping rule: improvement < 1e-3 mm of RMSE for `patience` successive iterations (main: 10); "
-    "literal patience 1 reported separately",
-    "objective: RMSE of cable-length residuals over the training samples (the paper's mean squared "
-    "error has the same minimiser)",
-    "parameters fixed as unidentifiable at the nominal geometry (theta1, d1 merged with Pd; d3 with d2; "
-    "a5/alpha5 with theta5/d5; theta6, alpha6 without effect) are not searched by population methods; "
-    "LM keeps them fixed too (default); the 're-linearised' LM variant re-tests them at its estimate and "
-    "frees those that became identifiable, which lets them drift to implausible values",
-    "std = standard deviation of the signed held-out residuals",
-    f"search box: {_BOUNDS}",
-]
+_READINGS = _TEXTS["READINGS"] + [f"search box: {_BOUNDS}"]
 
 
-def _label(key: str) -> str:
-    return "before" if key == "before" else _LABEL[key]
-
-
-def _tables(robot, cfg, proto, literal, random_res, random_off, grouped) -> dict:
-    """Tables 3-5 (ours beside the paper's), the whole-dataset table and the literal-rule table (rows of dicts)."""
-    S = proto["summary"]
-    table4 = []
-    for key in ["before"] + list(cfg.methods):
-        ours, paper = S[key], PAPER["table4"].get(key, {})
-        table4.append({"method": _label(key), "RMSE": ours["rmse"], "paper RMSE": paper.get("rmse"),
-                       "Std": ours["std"], "paper Std": paper.get("std"), "Max": ours["max"],
-                       "paper Max": paper.get("max"), "time (s)": ours.get("time_s"),
-                       "paper time (s)": paper.get("time_s"), "iterations": ours.get("n_iter")})
-    table5 = []
-    for m, d in proto["wilcoxon"].items():
-        pp = PAPER["table5"].get(m)
-        table5.append({"MRBMO vs": _LABEL[m], **{f"{k} {w}": d[k][v] for k in ("rmse", "std", "max")
-                                                for w, v in (("R+", "R+"), ("R-", "R-"), ("p", "p_value"))},
-                       "paper (R+, R-, p)": f"{pp['R+']}, {pp['R-']}, {pp['p_value']}" if pp else "-"})
-    splits = []
-    for key in ["before"] + list(SPLIT_METHODS):
-        if key in random_res or key in grouped:
-            r, g = random_res.get(key, {}), grouped.get(key, {})
-            splits.append({"method": _label(key), "random 80/20 RMSE": r.get("rmse"), "random max": r.get("max"),
-                           "grouped 5-fold RMSE (pooled)": g.get("rmse"),
-                           "grouped mean of folds": g.get("mean_split_rmse"),
-                           "time per fit (s)": r.get("time_s")})
-    splits += [{"method": f"{_LABEL[key]} + one length offset per run", "random 80/20 RMSE": random_off[key]["rmse"],
-                "random max": random_off[key]["max"], "time per fit (s)": random_off[key]["time_s"]}
-               for key in ("lm", "lm_box") if key in random_off]
-    lit = [{"method": _label(key), "RMSE": s["rmse"], "Std": s["std"], "Max": s["max"], "iterations": s.get("n_iter"),
-            "time (s)": s.get("time_s")} for key in ["before"] + list(cfg.methods) if literal
-           for s in (literal["summary"][key],)]
-    return {"table3": _table3(robot, proto, random_res), "table4": table4, "table5": table5, "splits": splits,
-            "literal": lit}
-
-
-def _markdown(cfg, t: dict, lm_seeds: dict, seed_methods) -> str:
-    md = [
-        "# irb120-geometric: seed 002 stage 1 on RobotCali", "",
-        f"Protocol: {cfg.n_cases} cases x {cfg.case_size} random samples, 80/20, population {cfg.pop_size}, "
-        f"at most {cfg.max_iter} iterations, stop after {cfg.patience} iterations improving < {cfg.tol} mm. "
-        "Held-out (test) errors, mean over cases. Paper = seed 002 Table 4.", "",
-        "## Table 4 (ours vs paper)", markdown_table(t["table4"]), "",
-        "## Table 5: Wilcoxon signed-rank, MRBMO vs each (R+ = ranks where MRBMO is better)",
-        markdown_table(t["table5"]), "",
-        "## Whole dataset (1042 samples): random 80/20 and grouped 5-fold by run (held-out RMSE, mm)",
-        markdown_table(t["splits"]), "",
-        "LM over random split seeds (held-out RMSE, mm): " + "; ".join(
-            f"seed {s}: before {v['before']:.3f}, LM {v['lm']:.3f}"
-            + (f", LM re-linearised {v['lm_relin']:.3f}" if "lm_relin" in v else "") for s, v in lm_seeds.items()),
-        "",
-        _seed_line("LM", [v["lm"] for v in lm_seeds.values()]),
-        _seed_line("LM re-linearised", [v["lm_relin"] for v in lm_seeds.values()]) if "lm_relin" in seed_methods
-        else "",
-        "",
-        "The re-linearised LM lands on the least-squares optimum of all 24 DH parameters and Pd (an independent "
-        "scipy fit with its own kinematics agrees; tests/calibrate/test_robotcali_lm.py), so its spread over split "
-        "seeds is the geometric model's, not the solver's: what is left is the per-run cable offsets (see the "
-        "'one length offset per run' rows), which no geometry explains. The default LM keeps parameters that are "
-        "redundant at the nominal geometry fixed, and gives up training fit for plausible values.",
-        "",
-    ]
-    if t["literal"]:
-        md += ["## Protocol with the stopping rule read literally (patience 1)", markdown_table(t["literal"]), ""]
-    md += ["## Table 3: identified DH errors (MRBMO mean over cases; LM on the random 80/20 training set)",
-           markdown_table(t["table3"], floatfmt=".4f"), ""]
-    return "\n".join(md)
-
-
-def _summary(cfg, S, random_res, random_off, grouped, lm_seeds, seed_methods) -> dict:
-    relin = "lm_relin" in seed_methods
-    return {
-        "lm_random_rmse_mm": random_res["lm"]["rmse"],
-        "nominal_random_rmse_mm": random_res["before"]["rmse"],
-        "lm_random_offsets_rmse_mm": random_off["lm"]["rmse"],
-        "lm_box_random_offsets_rmse_mm": random_off.get("lm_box", {}).get("rmse"),
-        "lm_box_random_rmse_mm": random_res.get("lm_box", {}).get("rmse"),
-        "lm_box_grouped_rmse_mm": grouped.get("lm_box", {}).get("rmse"),
-        "lm_grouped_worst_fold_rmse_mm": max(f["rmse"] for f in grouped["lm"]["per_split"]),
-        "lm_relin_grouped_worst_fold_rmse_mm": max(f["rmse"] for f in grouped["lm_relin"]["per_split"])
-        if "lm_relin" in grouped else None,
-        "lm_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm"] for v in lm_seeds.values()])),
-        "lm_relin_random_rmse_mm": random_res.get("lm_relin", {}).get("rmse"),
-        "lm_relin_random_rmse_mean_over_seeds_mm": float(np.mean([v["lm_relin"] for v in lm_seeds.values()]))
-        if relin else None,
-        **{f"{m}_random_{k}": v for m in seed_methods for k, v in _spread([r[m] for r in lm_seeds.values()]).items()},
-        "reference_lm_random_rmse_mm": REFERENCE_LM_RANDOM_MM,
-        "lm_relin_grouped_rmse_mm": grouped.get("lm_relin", {}).get("rmse"),
-        "lm_grouped_rmse_mm": grouped["lm"]["rmse"],
-        "nominal_grouped_rmse_mm": grouped["before"]["rmse"],
-        "mrbmo_grouped_rmse_mm": grouped["mrbmo"]["rmse"],
-        "mrbmo_random_rmse_mm": random_res["mrbmo"]["rmse"],
-        "mrbmo_protocol_rmse_mm": S["mrbmo"]["rmse"],
-        "nominal_protocol_rmse_mm": S["before"]["rmse"],
-        "lm_protocol_rmse_mm": S["lm"]["rmse"],
-        "mrbmo_protocol_time_s": S["mrbmo"]["time_s"],
-        "best_protocol_method": min(cfg.methods, key=lambda m: S[m]["rmse"]),
-        "paper_mrbmo_protocol_rmse_mm": PAPER["table4"]["mrbmo"]["rmse"],
-        "paper_nominal_protocol_rmse_mm": PAPER["table4"]["before"]["rmse"],
-    }

@@ -38,33 +38,23 @@ from ..data import grouped_kfold, load_robotcali, protocol_cases, random_split
 from ..errors import ConvergenceWarning, IdentifiabilityWarning, ParameterError
 from ..nn import torch_threads
 from ..parallel import Task
-from ..report import fold_stats, markdown_table, wilcoxon, write_json_atomic, write_text_atomic
-from ..report.figures import plot_boxplots, plot_curves, plot_point_errors
+from ..report import fold_stats, wilcoxon, write_json_atomic
+from ..report.experiment_summaries import irb120_summary
+from ..report.experiment_tables import irb120_outputs
 from ..validation import Interval, Options
 from .base import ExperimentConfig, distinct_names, numbers, positive_pair
-from .common import log_reused, quiet, run_keyed, start, task_store
+from .common import log_reused, quiet, run_keyed, start, task_store, texts
 
 #: the splits run as tasks of robocal.parallel (the executor in scope; robocal.experiments.base.Experiment.parallel)
 RUNS_TASKS = True
 
 __all__ = ["Irb120Config", "Config", "DEMO_CONFIG", "PAPER", "run", "demo", "evaluate_split"]
 
+#: the seed's figures and our readings of it (texts/irb120_mrbmo_gnn.json: text and numbers, not code)
+_TEXTS = texts("irb120_mrbmo_gnn")
+
 #: Seed 002's own figures (mm): Table 6 (non-geometric models) and Table 7 (stages).
-PAPER = {
-    "table6": {
-        "bp": {"rmse": 0.354, "std": 0.315, "max": 0.625},
-        "resnn": {"rmse": 0.275, "std": 0.245, "max": 0.486},
-        "gnn": {"rmse": 0.321, "std": 0.285, "max": 0.567},
-        "ampso_gnn": {"rmse": 0.220, "std": 0.196, "max": 0.389},
-    },
-    "table7": {
-        "before": {"rmse": 2.240, "std": 2.030, "max": 3.520},
-        "geometric": {"rmse": 0.428, "std": 0.391, "max": 1.126},
-        "full": {"rmse": 0.220, "std": 0.196, "max": 0.389},
-    },
-    "protocol": "10 cases x 200 random samples, 80/20; MRBMO 50 iterations or improvement < 1e-3",
-    "table4_geometric": {"before": 2.240, "pso": 0.642, "ga": 0.681, "aco": 0.625, "rbmo": 0.515, "mrbmo": 0.428},
-}
+PAPER = _TEXTS["PAPER"]
 
 _MODELS = {  # experiment label -> ErrorCompensator keyword arguments
     "bp": {"model": "mlp"},
@@ -312,13 +302,7 @@ def _splits(kind: str, data, cfg: Irb120Config, seed: int):
     raise ParameterError(f"evaluation {kind!r} is not known; choose from {', '.join(_EVALUATIONS)}.")
 
 
-_SPLIT_DESC = {
-    "protocol": "seed 002 protocol: {n} cases of {size} random samples, 80/20 inside each (mean over cases)",
-    "random": "whole dataset, random 80/20 (one split)",
-    "grouped": "whole dataset, grouped {k}-fold by measurement run (mean over folds)",
-    "new_session": "whole dataset, grouped {k}-fold by run; each held-out run re-registered from its first {f} "
-                   "samples (its cable offset), the rest scored (mean over folds)",
-}
+_SPLIT_DESC = _TEXTS["SPLIT_DESC"]
 
 
 def evaluate_new_session(q, L, run, tr, te, *, cfg: Irb120Config, models, seed: int) -> dict:
@@ -454,22 +438,6 @@ def _evaluate(kind, splits, cfg, models, runs) -> dict:
     return res
 
 
-def _rows(R: dict, models) -> list[dict]:
-    rows = []
-    for kind, res in R.items():
-        for stage in ["before", "geometric", *models]:
-            s = res["stats"][stage]
-            rows.append({"evaluation": kind, "stage": stage, "rmse": s["rmse"], "std": s["std"], "max": s["max"],
-                         "mean": s["mean"], "time_s": res["time_s"].get(stage)})
-    return rows
-
-
-def _paper_rows() -> list[dict]:
-    rows = [{"stage": k, **v} for k, v in PAPER["table7"].items()]
-    rows += [{"stage": f"{k} (Table 6)", **v} for k, v in PAPER["table6"].items()]
-    return rows
-
-
 def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporter=None) -> dict:
     """Seed 002 end to end (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
@@ -495,7 +463,7 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
     finally:
         rep.stop()
     errs = {k: R[k].pop("_errors") for k in R}
-    summary = _summary(R, models)
+    summary = irb120_summary(R, models)
     results = {
         "experiment": "irb120 (seed 002): MRBMO geometric calibration + learned residual compensation",
         "robocal_version": __version__, "numerics": numerics(),
@@ -511,60 +479,9 @@ def run(config: Irb120Config | None = None, out_dir="results/irb120", *, reporte
                           "AMPSO fitness on a validation split of the training samples",
         "time_s": time.perf_counter() - t0,
     }
-    _write_outputs(out, results, R, errs, models)
+    irb120_outputs(out, results, R, errs, models)
     write_json_atomic(out / "results.json", results)
     return results
-
-
-def _summary(R: dict, models) -> dict:
-    s = {}
-    if "protocol" in R:
-        p = R["protocol"]["stats"]
-        s["nominal_protocol_rmse_mm"] = p["before"]["rmse"]
-        s["geometric_protocol_rmse_mm"] = p["geometric"]["rmse"]
-        s["full_protocol_rmse_mm"] = min(p[m]["rmse"] for m in models) if models else p["geometric"]["rmse"]
-        if "ampso_gnn" in p:
-            s["ampso_gnn_protocol_rmse_mm"] = p["ampso_gnn"]["rmse"]
-    for kind in ("random", "grouped", "new_session"):
-        if kind in R:
-            st = R[kind]["stats"]
-            s[f"geometric_{kind}_rmse_mm"] = st["geometric"]["rmse"]
-            s[f"full_{kind}_rmse_mm"] = min(st[m]["rmse"] for m in models) if models else st["geometric"]["rmse"]
-            s[f"full_{kind}_best_model"] = R[kind]["best_model"]
-            s[f"learned_helps_{kind}"] = bool(models) and s[f"full_{kind}_rmse_mm"] < st["geometric"]["rmse"]
-    return s
-
-
-_UNIT = {"protocol": "case", "random": "split", "grouped": "fold", "new_session": "fold"}
-
-
-def _write_outputs(out: Path, results: dict, R: dict, errs: dict, models) -> None:
-    lines = ["# Seed 002 on RobotCali: geometric + learned compensation (held-out RMSE, mm)\n"]
-    for kind, res in R.items():
-        lines.append(f"\n## {kind}: {res['split']}; geometric stage: {res['geometric_method']}\n")
-        lines.append(markdown_table([r for r in _rows({kind: res}, models)],
-                                    ["stage", "rmse", "std", "max", "mean", "time_s"]))
-    lines.append("\n## Paper (seed 002, Tables 6 and 7, its protocol)\n")
-    lines.append(markdown_table(_paper_rows(), ["stage", "rmse", "std", "max"]))
-    write_text_atomic(out / "tables.md", "".join(lines))
-    stages = ("before", "geometric", *models)
-    for kind, per_split in errs.items():
-        # every split's held-out points, pooled; the legend gives the table's RMSE (the mean over splits)
-        n, unit = len(per_split), _UNIT.get(kind, "split")
-        show = {s: np.concatenate([e[s] for e in per_split]) for s in stages if s in per_split[0]}
-        what = (f"{kind}: all {n} {unit}s' held-out points pooled ({len(next(iter(show.values())))} points)"
-                if n > 1 else f"{kind}: held-out points of the one {unit} ({len(next(iter(show.values())))} points)")
-        legend_label = f"RMSE, mean of {n} {unit}s," if n > 1 else "RMSE"
-        plot_point_errors(show, out / f"point_errors_{kind}.png", title=f"RobotCali |cable length error|, {what}",
-                          legend_rmse={s: R[kind]["stats"][s]["rmse"] for s in show}, legend_label=legend_label)
-        plot_boxplots({k: np.abs(v) for k, v in show.items()}, out / f"boxplot_{kind}.png",
-                      title=f"|error| per test point, {what}", ylabel="|error| (mm)")
-    for kind, res in R.items():
-        curves = res["loss_curves_first_split"]
-        if curves:
-            plot_curves(curves, out / f"loss_curves_{kind}.png",
-                        title=f"training loss, {kind}: {_UNIT.get(kind, 'split')} 1 of {res['n_splits']}",
-                        xlabel="epoch", ylabel="MSE (standardised)", logy=True)
 
 
 def demo(config: Irb120Config | None = None, out_dir="results/demo", *, reporter=None) -> dict:

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -59,7 +58,9 @@ from ..calibrate import GeometricCalibrator, ResidualModel, segment_inertials
 from ..calibrate.compensate import fixed_point_commands
 from ..errors import ConvergenceWarning
 from ..nn import torch_threads
-from ..report import landing_stats, markdown_table, rmse, write_json_atomic, write_text_atomic
+from ..report import landing_stats, rmse, write_json_atomic
+from ..report.experiment_summaries import twin_summary
+from ..report.experiment_tables import twin_outputs
 from ..simulate import make_twin, sample_joints
 from ..validation import Interval
 from .base import ExperimentConfig, numbers
@@ -339,26 +340,6 @@ def _physics_stages(robot, twin, cfg, q, y, sc, log) -> dict:
             "backlash_true_urad": (twin.backlash * 1e6).tolist()}
 
 
-_STAGE_DESC = {
-    "nominal": "nominal robot, tracker frame fitted (before calibration)",
-    "geometric": "geometric calibration (LM: DH + base + tool)",
-    "open_loop_nominal": "nominal commands, no correction",
-    "geometric_compliance": "geometry + joint compliance (LM, masses at segment middles, payload at its centre)",
-    "geometric_compliance_backlash": "geometry + joint compliance + backlash (LM, the same masses)",
-}
-
-
-def _stage_desc(name: str, models: dict) -> str:
-    if name in _STAGE_DESC:
-        return _STAGE_DESC[name]
-    if name.startswith("geometric_compliance_") and name not in _STAGE_DESC:
-        return "geometry + compliance, then " + _stage_desc(name[len("geometric_compliance_"):], models)[
-            len("geometric + "):]
-    kw = models.get(name, {})
-    return (f"geometric + learned residual ({kw.get('model', 'gp')}, {kw.get('frame', 'joint1')} frame"
-            f"{', one model per axis' if kw.get('per_output', True) else ''})")
-
-
 def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, reporter=None) -> dict:
     """The twin experiment (:mod:`robocal.experiments.base`: the contract of ``config``, ``out_dir``, ``reporter``).
 
@@ -382,106 +363,12 @@ def run(config: TwinExperimentConfig | None = None, out_dir="results/twin", *, r
                                   "measured with tracker noise",
                    "errors": "3-D position errors, mm: rmse = sqrt(mean |e|^2); std, max, mean of |e| "
                              "(robocal.report.landing_stats)"},
-        **res, "stats": stats, "summary": _summary(res, cfg.models),
+        **res, "stats": stats, "summary": twin_summary(res, cfg.models),
     }
-    results["figures"] = files = _twin_outputs(out, results, errs, cfg.models)
+    results["figures"] = files = twin_outputs(out, results, errs, cfg.models)
     results["time_s"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
     rep.log(f"wrote {out / 'results.json'}, tables.md and {len(files)} figures")
     return results
 
 
-def _summary(res: dict, models: dict) -> dict:
-    """The headline numbers: the best learned model (held-out RMSE) against geometry and the noise; the physical
-    model and its hybrid when they ran."""
-    held, loop = res["held_out"], res["closed_loop"]
-    best = min(models, key=lambda m: held[m]["rmse_mm"])
-    s = {"noise_rmse_mm": res["noise_rmse_mm"], "nominal_held_out_rmse_mm": held["nominal"]["rmse_mm"],
-         "geometric_held_out_rmse_mm": held["geometric"]["rmse_mm"], "learned_held_out_rmse_mm": held[best]["rmse_mm"],
-         "learned_held_out_ratio_to_noise": held[best]["ratio_to_noise"],
-         "open_loop_landing_rmse_mm": loop["open_loop_nominal"]["true_rmse_mm"],
-         "geometric_landing_rmse_mm": loop["geometric"]["true_rmse_mm"],
-         "learned_landing_rmse_mm": loop[best]["true_rmse_mm"],
-         "learned_landing_ratio_to_noise": loop[best]["true_ratio_to_noise"],
-         "learned_n_converged": loop[best]["n_converged"], "n_targets": loop[best]["n_targets"], "best_model": best}
-    if "geometric_compliance" in held:
-        hp, lp, hyb = held["geometric_compliance"], loop["geometric_compliance"], f"geometric_compliance_{best}"
-        s.update({
-            "physics_held_out_rmse_mm": hp["rmse_mm"], "physics_held_out_ratio_to_noise": hp["ratio_to_noise"],
-            "physics_landing_rmse_mm": lp["true_rmse_mm"], "physics_landing_ratio_to_noise": lp["true_ratio_to_noise"],
-            "physics_n_converged": lp["n_converged"], "hybrid_held_out_rmse_mm": held[hyb]["rmse_mm"],
-            "hybrid_held_out_ratio_to_noise": held[hyb]["ratio_to_noise"],
-            "hybrid_landing_rmse_mm": loop[hyb]["true_rmse_mm"],
-            "hybrid_landing_ratio_to_noise": loop[hyb]["true_ratio_to_noise"],
-            "backlash_model_held_out_ratio_to_noise": held["geometric_compliance_backlash"]["ratio_to_noise"],
-            "backlash_model_landing_rmse_mm": loop["geometric_compliance_backlash"]["true_rmse_mm"],
-        })
-    return s
-
-
-def _twin_outputs(out: Path, R: dict, errs: dict, models: dict) -> list[str]:
-    from ..report.figures import plot_histograms
-
-    noise, stat = R["noise_rmse_mm"], ("rmse", "std", "max", "mean")
-    held_rows = [{"stage": name, "what": _stage_desc(name, models), **{k: h[k] for k in stat},
-                  "rmse / noise": h["ratio_to_noise"], "noise-free rmse": h.get("noise_free_rmse_mm")}
-                 for name, h in R["held_out"].items()]
-    loop_rows = [{"commands": name, "what": _stage_desc(name, models), "converged": f"{c['n_converged']}/"
-                  f"{c['n_targets']}", **{k: R["stats"]["closed_loop"][name][k] for k in stat},
-                  "rmse / noise": c["true_ratio_to_noise"], "measured rmse": c["measured_rmse_mm"],
-                  "rmse, all targets": c["all_true_rmse_mm"]} for name, c in R["closed_loop"].items()]
-    sc = R["scenario"]
-    floor = [{"quantity": "tracker noise, 3-D RMSE of the held-out measurements", "mm": noise},
-             {"quantity": f"expected: {sc['noise_mm']:g} mm per coordinate x sqrt(3)",
-              "mm": R["noise_rmse_expected_mm"]},
-             {"quantity": "joint compliance deflection (payload + links), RMS over held-out poses",
-              "mm": R["compliance_deflection_rmse_mm"]},
-             {"quantity": f"of which the {sc['payload_kg']:g} kg payload", "mm": R["payload_part_rmse_mm"]}]
-    if "backlash_part_rmse_mm" in R:
-        floor.append({"quantity": f"backlash ({sc['backlash_rad']:g} rad per joint), RMS over held-out poses",
-                      "mm": R["backlash_part_rmse_mm"]})
-    comp_rows = [{"joint": i + 1, "twin (urad/(N m))": tv,
-                  "identified": R["compliance_identified_urad_per_nm"].get(f"compliance_j{i + 1}")
-                  if f"compliance_j{i + 1}" not in R["physics_fixed"] else "fixed (no effect on the data)"}
-                 for i, tv in enumerate(R.get("compliance_true_urad_per_nm", ()))]
-    md = [
-        "# twin: IRB 120 digital twin, geometric + learned compensation and the closed loop",
-        "",
-        f"Twin: DH errors +-{sc['dh_error_mm']:g} mm / +-{sc['dh_error_deg']:g} deg, joint compliance "
-        f"{sc['compliance_rad_per_nm']:g} rad/(N m) under gravity with a {sc['payload_kg']:g} kg payload "
-        f"(centre {list(sc['payload_com_mm'])} mm from the tool point), link point masses at fractions "
-        f"{list(sc['com_fraction'])} of their segments, backlash {sc['backlash_rad']:g} rad per joint, tracker "
-        f"noise {sc['noise_mm']:g} mm per coordinate. {sc['n_train']} training poses, {sc['n_test']} held-out poses "
-        f"(Latin hypercube in joint space), seed {R['seed']}{', quick' if R['quick'] else ''}. "
-        f"Geometric stage: {R['geometric_identified']} parameters identified, {len(R['geometric_fixed'])} fixed. "
-        "Errors are 3-D distances (mm): rmse = sqrt(mean |e|^2); std, max, mean of |e|.",
-        "",
-        "## Held-out poses: measured minus predicted position (mm)",
-        markdown_table(held_rows),
-        "",
-        "## Closed loop: true landing minus target (mm), over the converged targets",
-        "Targets are the nominal robot's tool positions of the held-out poses in the tracker frame; the corrected "
-        "command is executed on the true twin. 'measured rmse' is the landing as the tracker sees it (with noise); "
-        "'rmse, all targets' includes targets whose corrected command did not converge.",
-        "",
-        markdown_table(loop_rows),
-        "",
-        "## Noise floor and non-geometric error size",
-        markdown_table(floor),
-        "",
-    ]
-    if comp_rows:
-        md += ["## Joint compliance: twin and identified (geometry + compliance stage)",
-               "The model puts each link's mass at the middle of its segment; the twin does not, so the identified "
-               "values absorb the difference in torque and are not expected to equal the twin's.", "",
-               markdown_table(comp_rows), ""]
-    write_text_atomic(out / "tables.md", "\n".join(md))
-    held = {k: np.linalg.norm(v, axis=1) for k, v in errs["held_out"].items()}
-    loop = {k: np.linalg.norm(v, axis=1) for k, v in errs["closed_loop"].items() if len(v)}
-    figures = {"held_out_errors.png": (held, f"held-out |measured - predicted| per stage "
-                                             f"({len(next(iter(held.values())))} poses)"),
-               "closed_loop_landing_errors.png": (loop, "closed loop: |true landing - target| (converged targets)")}
-    for name, (groups, title) in figures.items():
-        plot_histograms(groups, out / name, vline=noise, logx=True, vline_label=f"noise {noise:.3f} mm", title=title,
-                        xlabel="|error| (mm, log scale)")
-    return list(figures)

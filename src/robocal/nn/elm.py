@@ -18,7 +18,7 @@ from ..errors import NotFittedError, ShapeError
 from ..validation import Interval, Options, check_seed, validate_estimator_data, validate_params
 from .train import Standardizer
 
-__all__ = ["ELM", "ELM_ACTIVATIONS"]
+__all__ = ["ELM", "ELM_ACTIVATIONS", "select_elm_size"]
 
 _ACT = {
     "sigmoid": lambda a: 0.5 * (1.0 + np.tanh(0.5 * a)),  # 1 / (1 + exp(-a)), without overflow
@@ -236,3 +236,39 @@ class ELM(RegressorMixin, BaseEstimator):
         est.n_features_in_, est.n_outputs_ = int(d), int(beta.shape[1])
         est._y_1d = bool(state.get("y_1d", False))
         return est
+
+
+def select_elm_size(make, X, Y, *, hidden, alpha, val_fraction: float, seed: int):
+    """An ELM whose hidden size and ridge penalty are chosen by validation MSE, then refitted on all of ``(X, Y)``.
+
+    Parameters
+    ----------
+    make : callable
+        ``make(n_hidden, alpha)`` -> an unfitted estimator with ``fit(X, Y)`` and ``predict(X)`` (an :class:`ELM`,
+        or a compensator wrapping one).
+    X, Y : ndarray, shapes (N, ...) and (N, n_out)
+        Training inputs and targets (units of ``Y``: the MSE's, squared; mm gives mm^2).
+    hidden, alpha : sequence
+        The grid: hidden sizes and ridge penalties, tried in this order.
+    val_fraction : float
+        Share of the samples held out (at least one), drawn by a permutation of ``default_rng(seed)``.
+    seed : int
+
+    Returns
+    -------
+    (estimator, best, grid)
+        The estimator refitted on all samples with the best pair; ``best`` and each ``grid`` entry are
+        ``{"n_hidden", "alpha", "val_mse_mm2"}`` (the validation MSE, in ``Y``'s units squared).
+    """
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(X))
+    n_val = max(1, int(round(len(X) * val_fraction)))
+    va, tr = perm[:n_val], perm[n_val:]
+    grid = []
+    for m in hidden:
+        for a in alpha:
+            c = make(m, a).fit(X[tr], Y[tr])
+            grid.append({"n_hidden": int(m), "alpha": float(a),
+                         "val_mse_mm2": float(np.mean((c.predict(X[va]) - Y[va]) ** 2))})
+    best = min(grid, key=lambda g: g["val_mse_mm2"])
+    return make(best["n_hidden"], best["alpha"]).fit(X, Y), best, grid
