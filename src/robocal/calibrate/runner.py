@@ -26,11 +26,11 @@ from ..report.progress import progress_bar
 from ..validation import check_finite
 from .paths import registration_paths
 
-__all__ = ["read_measurements", "read_joints", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
+__all__ = ["read_measurements", "read_plane_contacts", "read_joints", "calibration_options", "parse_columns", "run_calibration", "fit_compensator", "predict_compensator", "correct_commands",
            "parameter_rows", "residual_table", "register_calibration"]
 
 _MEAS_COLS = {"distance": ["L"], "position": ["x", "y", "z"], "base_position": ["x", "y", "z"],
-              "pose": ["x", "y", "z", "rx", "ry", "rz"], "markers": None}
+              "pose": ["x", "y", "z", "rx", "ry", "rz"], "markers": None, "plane": ["contact"]}
 #: orientation columns of a pose file: angles in the file's --angle-unit
 _POSE_ANGLES = ["rx", "ry", "rz"]
 
@@ -40,7 +40,9 @@ def measurement_columns(measurement: str, n_markers: int = 3) -> list[str]:
 
     ``distance``: ``L``; ``position`` and ``base_position``: ``x, y, z`` (mm); ``pose``:
     ``x, y, z`` (mm) and ``rx, ry, rz`` (the tool frame's orientation, ``R = Rz(rz) Ry(ry) Rx(rx)``,
-    in the file's angle unit); ``markers``: ``x1, y1, z1, ..., xm, ym, zm`` (mm), one triple per marker.
+    in the file's angle unit); ``markers``: ``x1, y1, z1, ..., xm, ym, zm`` (mm), one triple per marker;
+    ``plane``: ``contact`` (the tool point's signed distance to its plane, mm; optional, 0 for a touch), with the
+    plane label of each row in the ``plane_col`` column.
     """
     if measurement not in _MEAS_COLS:
         raise DataError(f"measurement must be one of {sorted(_MEAS_COLS)}, got {measurement!r}.")
@@ -61,8 +63,12 @@ def _require_serial(robot, name: str) -> None:
 def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, str] | None = None,
                       angle_unit: str = "deg", need_run: bool = False, run_from: Sequence[str] | None = None,
                       unit_check: bool = True, n_markers: int = 3, orientation: str = "rpy",
-                      orientation_unit: str | None = None, length_unit: str = "mm"):
+                      orientation_unit: str | None = None, length_unit: str = "mm", plane_col: str = "plane"):
     """Read joint values, measurements and optional run labels for ``robot``.
+
+    ``measurement="plane"``: the file holds the joints and the plane label of each contact (column
+    ``plane_col``); ``y`` is the optional ``contact`` column (the probe's signed stand-off from the plane, mm)
+    or zeros, and the third value returned is the plane labels (:func:`read_plane_contacts`).
 
     Parameters
     ----------
@@ -100,6 +106,9 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
 
     if length_unit not in ("mm", "m"):
         raise DataError(f"length_unit (--length-unit) must be 'mm' or 'm', got {length_unit!r}.")
+    if measurement == "plane":
+        return read_plane_contacts(path, robot, plane_col=plane_col, columns=columns, angle_unit=angle_unit,
+                                   unit_check=unit_check, length_unit=length_unit)
     ori_unit = angle_unit if orientation_unit is None else orientation_unit
     if ori_unit not in ("deg", "rad"):
         raise DataError(f"orientation_unit (--orientation-unit) must be 'deg' or 'rad', got {orientation_unit!r}.")
@@ -168,6 +177,49 @@ def read_measurements(path, robot, measurement: str, *, columns: Mapping[str, st
                         "session offsets; add one, map it with --col run=NAME, or derive runs from joints that "
                         "stay fixed within a run with --run-from (e.g. --run-from q3,q4,q5,q6).")
     return df[qcols].to_numpy(dtype=float), y, run
+
+
+def read_plane_contacts(path, robot, *, plane_col: str = "plane", columns: Mapping[str, str] | None = None,
+                        angle_unit: str = "deg", unit_check: bool = True, length_unit: str = "mm"):
+    """Read plane contacts: joint values ``q1..qn``, the plane label of each row (column ``plane_col``) and an
+    optional ``contact`` column (signed distance of the tool point from its plane, mm; default 0: a touch).
+
+    Returns
+    -------
+    q : ndarray, shape (M, n), rad / mm
+    y : ndarray, shape (M,), mm
+    planes : ndarray, shape (M,)
+        The plane label of each contact (strings).
+    """
+    _require_serial(robot, getattr(robot, "name", "robot"))
+    qcols = [f"q{i + 1}" for i in range(robot.n_joints)]
+    revolute = [c for c, r in zip(qcols, robot.revolute) if r]
+    df = read_table(path, columns=columns, required=qcols, angle_columns=revolute, angle_unit=angle_unit,
+                    angle_limits=_limits(robot, revolute), unit_check=unit_check)
+    if plane_col not in df.columns:
+        raise DataError(f"{path}: --measurement plane needs the plane label of each contact in column {plane_col!r}, "
+                        f"which the file lacks (it has {list(df.columns)}); name the label column with --plane-col "
+                        f"COL (plane_col=) or map it with --col {plane_col}=NAME.")
+    import pandas as pd
+
+    lab = df[plane_col]
+    bad = np.flatnonzero(lab.isna().to_numpy())
+    if bad.size:
+        raise DataError(f"{path}: the plane label column {plane_col!r} is empty in {bad.size} row(s) (data rows "
+                        f"{', '.join(str(int(i) + 1) for i in bad[:8])}{', ...' if bad.size > 8 else ''}); give every "
+                        "contact its plane or drop those rows.")
+    labels = np.array([str(int(v)) if isinstance(v, float) and float(v).is_integer() else str(v) for v in lab])
+    if "contact" in df.columns:
+        y = check_finite(pd.to_numeric(df["contact"], errors="coerce").to_numpy(dtype=float), f"{path} column contact")
+        y = y * (1000.0 if length_unit == "m" else 1.0)
+    else:
+        y = np.zeros(len(df))
+    counts = {k: int(np.sum(labels == k)) for k in dict.fromkeys(labels)}
+    few = [k for k, c in counts.items() if c < 3]
+    if few:
+        raise DataError(f"{path}: plane(s) {few} have fewer than 3 contacts ({counts}); a plane needs at least 3 "
+                        "(several times that, spread over it, is advisable).")
+    return df[qcols].to_numpy(dtype=float), y, labels
 
 
 def _check_length_unit(y, robot, q, measurement: str, length_unit: str, src: str) -> None:
@@ -483,7 +535,8 @@ def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distan
                         payload_com=None, backlash: bool = False, thermal: bool = False,
                         temperature_col: str | None = None, reference_temperature: float = 20.0,
                         stages: str | None = None, priors=None, orientation: str = "rpy",
-                        orientation_unit: str | None = None, length_unit: str = "mm") -> dict:
+                        orientation_unit: str | None = None, length_unit: str = "mm",
+                        plane_col: str | None = None) -> dict:
     """Keywords of :func:`run_calibration` from the options of ``robocal calibrate`` or a fleet manifest row.
 
     The one place both are turned into calibration settings (same defaults, same checks). Options come as a
@@ -516,6 +569,11 @@ def calibration_options(*, robot: str = "abb_irb120", measurement: str = "distan
         if length_unit != "m":
             raise DataError(f"length_unit (--length-unit) must be 'mm' or 'm', got {length_unit!r}.")
         kw["length_unit"] = "m"
+    if plane_col not in (None, "") and measurement != "plane":
+        raise DataError(f"plane_col (--plane-col) names the plane label of each contact: it needs --measurement "
+                        f"plane, got --measurement {measurement}.")
+    if measurement == "plane":
+        kw["plane_col"] = str(plane_col or "plane")
     if stages not in (None, "", "auto"):
         kw["stages"] = str(stages)
     if priors not in (None, ""):
@@ -567,8 +625,16 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                     tip_link: str | None = None, register_first: int | None = None, bootstrap: int = 0,
                     bootstrap_runs: bool = False, payload_col: str | None = None,
                     temperature_col: str | None = None, orientation: str = "rpy",
-                    orientation_unit: str | None = None, length_unit: str = "mm", **calibrator_kw) -> dict:
+                    orientation_unit: str | None = None, length_unit: str = "mm", plane_col: str = "plane",
+                    **calibrator_kw) -> dict:
     """Calibrate ``robot`` from a measurement file and write the results.
+
+    ``measurement="plane"`` (plane contact, no tracker): the file holds the joints and the plane label of each
+    contact in ``plane_col`` (:func:`read_plane_contacts`); the calibrator gets
+    :meth:`robocal.measure.PlaneMeasurement.from_samples` and, unless ``identify`` is given, every joint
+    parameter but the length scale contact cannot see (:meth:`~robocal.measure.PlaneMeasurement.geometry_names`).
+    Its held-out split is random (a split grouped by plane would hold out whole planes) and its stages are the
+    geometry alone.
 
     ``orientation`` (pose files: ``rpy``, ``quaternion``, ``rotvec``, ``euler:SEQ``), ``orientation_unit``
     (default ``angle_unit``) and ``length_unit`` (``mm`` or ``m``) say how the file holds poses and lengths;
@@ -642,7 +708,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     q, y, run = read_measurements(data, rb, measurement, columns=columns, angle_unit=angle_unit,
                                   need_run=(split == "grouped" or session_offsets), run_from=run_from,
                                   unit_check=unit_check, n_markers=calibrator_kw.get("n_markers", 3),
-                                  orientation=orientation, orientation_unit=orientation_unit, length_unit=length_unit)
+                                  orientation=orientation, orientation_unit=orientation_unit, length_unit=length_unit,
+                                  plane_col=plane_col)
     cond = read_conditions(data, payload_col=payload_col, temperature_col=temperature_col, columns=columns,
                            n=len(q))
     if cond and not (calibrator_kw.get("compliance") or calibrator_kw.get("thermal") or calibrator_kw.get("backlash")):
@@ -663,6 +730,15 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     t0 = time.perf_counter()
     kw = dict(measurement=measurement, method=method, session_offsets=session_offsets, seed=seed,
               progress=progress, **calibrator_kw)
+    if measurement == "plane":  # the plane labels are the groups; the planes start from the nominal tool points
+        from ..measure import PlaneMeasurement
+
+        if split == "grouped" or register_first is not None or calibrator_kw.get("stages") is not None:
+            raise DataError("--measurement plane: the plane labels are the groups, so a split grouped by them "
+                            "(--split grouped, --register-first) would hold out whole planes, and --stages is not "
+                            "available; use --split random or none.")
+        kw["measurement"] = PlaneMeasurement.from_samples(rb, q, run, y)
+        kw.setdefault("identify", PlaneMeasurement.geometry_names(rb))
     if register_first is not None:
         if split != "grouped":
             raise DataError(f"register_first={register_first} re-registers each held-out run: it needs split='grouped' "
@@ -679,7 +755,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
     stages = calibrator_kw.pop("stages", None)
     kw.pop("stages", None)
     fixed_physics = any(calibrator_kw.get(k) for k in ("compliance", "thermal", "backlash"))
-    auto = stages is None and method == "lm" and not fixed_physics and not cond
+    auto = stages is None and method == "lm" and not fixed_physics and not cond and measurement != "plane"
     selection = staged = None
     learned_kind = None
     if auto or stages is not None:
@@ -801,6 +877,7 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                    "bootstrap_runs": bool(bootstrap_runs), "payload_col": payload_col,
                    "temperature_col": temperature_col, "orientation": orientation,
                    "orientation_unit": orientation_unit or angle_unit, "length_unit": length_unit,
+                   **({"plane_col": plane_col, "identify": list(kw["identify"])} if measurement == "plane" else {}),
                    **{k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
         **({"rotation_weight": {"mm_per_rad": float(final._rotation_weight_value()),
@@ -980,9 +1057,17 @@ def fit_compensator(data, *, inputs: Sequence[str], targets: Sequence[str] | Non
     cv = None
     if cv_folds:
         t1 = time.perf_counter()
-        cv = cross_validate_compensator(est, X, Y, n_splits=min(int(cv_folds), len(X)), seed=seed, progress=progress)
+        cv = cross_validate_compensator(est, X, Y, n_splits=min(int(cv_folds), len(X)), seed=seed, progress=progress,
+                                        out_of_fold=True)
         cv["time_s"] = time.perf_counter() - t1
+        oof = cv.pop("out_of_fold")
     files = {"model": out / _MODEL_FILE, "fit": out / "fit.json"}
+    if cv is not None:  # each sample's measured residual and its fold model's prediction: the report's figures
+        files["cv_predictions"] = out / "cv_predictions.csv"
+        P = np.asarray(oof["predicted"], dtype=float).reshape(len(X), -1)
+        Ym = np.asarray(Y, dtype=float).reshape(len(X), -1)
+        _write_csv(files["cv_predictions"], ["row", "fold", *targets, *[f"{t}_pred" for t in targets]],
+                   [[i, int(oof["fold"][i]), *map(_fmt, Ym[i]), *map(_fmt, P[i])] for i in range(len(X))])
     info = {
         "robocal_version": __version__, "numerics": numerics(), "model": model, "inputs": inputs, "targets": targets,
         "angle_unit_in_file": angle_unit, "columns": dict(columns or {}), "n_samples": int(len(X)), "seed": seed,

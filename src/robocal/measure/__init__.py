@@ -1,7 +1,8 @@
 """robocal.measure: measurement models (instrument frame position, full pose, several markers, draw-wire distance, base-frame position)."""
 
 from .models import (MEASUREMENTS, BasePositionMeasurement, DistanceMeasurement, MarkersMeasurement, Measurement,
-                     PoseMeasurement, PositionMeasurement, get_measurement, tool_positions_batch)
+                     PlaneMeasurement, PoseMeasurement, PositionMeasurement,
+                     get_measurement, tool_positions_batch)
 
 __all__ = [
     "Measurement",
@@ -10,6 +11,7 @@ __all__ = [
     "BasePositionMeasurement",
     "PoseMeasurement",
     "MarkersMeasurement",
+    "PlaneMeasurement",
     "MEASUREMENTS",
     "get_measurement",
     "tool_positions_batch",

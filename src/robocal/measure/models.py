@@ -19,6 +19,10 @@ Three models are provided:
     The base transform is redundant with ``Pd`` and is never identified.
 ``BasePositionMeasurement`` (``"base_position"``)
     Tool position already expressed in the robot base frame. No extras.
+``PlaneMeasurement`` (``"plane"``)
+    Plane contact (touch probe): the signed distance of the tool point to the
+    plane its sample touches (label per sample: ``groups``), 0 at contact.
+    Extras: each plane's normal angles and offset. No length scale: see the class.
 
 For optimiser loops, :class:`LeastSquaresProblem` evaluates a model's
 residuals and the Jacobian columns of a parameter subset from one forward
@@ -43,6 +47,7 @@ __all__ = [
     "BasePositionMeasurement",
     "PoseMeasurement",
     "MarkersMeasurement",
+    "PlaneMeasurement",
     "MEASUREMENTS",
     "get_measurement",
     "tool_positions_batch",
@@ -696,12 +701,335 @@ class MarkersMeasurement(Measurement):
         return f"MarkersMeasurement(n_markers={self.n_markers})"
 
 
+def _plane_pole_frame() -> np.ndarray:
+    """Columns e1, e2, s: the frame whose third axis s = (1, 1, 1)/sqrt(3) is the pole of the plane angles."""
+    s = np.ones(3) / np.sqrt(3.0)
+    e1 = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
+    return np.column_stack([e1, np.cross(s, e1), s])
+
+
+_PLANE_POLE = _plane_pole_frame()
+
+
+class PlaneMeasurement(Measurement):
+    """Plane contact: the tool point touches one of several planes whose poses are unknown (touch probe).
+
+    Each sample is the tool point pressed against one plane, named by its label
+    (``groups``, ``--plane-col``). The value of a sample is the signed distance
+    of the predicted tool point ``p`` (robot base frame) to its plane,
+    ``n_k . p - d_k`` (mm); the measured value ``y`` is 0 for a contact (give a
+    probe's known stand-off, mm, if it has one), so ``fit(q, np.zeros(M), groups=labels)``.
+
+    Unknowns: each plane's unit normal ``n_k`` (two angles) and offset ``d_k`` (mm),
+    the measurement's extras ``plane_<label>_a``, ``plane_<label>_b`` (rad) and
+    ``plane_<label>_d`` (mm), fitted with the geometry; and the tool point (robot
+    ``tool``). The normal is ``n = C (cos b cos a, cos b sin a, sin b)``, ``C`` the
+    frame whose pole is the base diagonal ``(1, 1, 1)/sqrt(3)`` (so that neither a
+    horizontal table nor a wall along a base axis sits at the angles' pole). The
+    robot ``base`` is redundant with the unknown planes and never identified.
+
+    What contact cannot see, against a tracker: any frame outside the robot (the
+    base is excluded; the joint-1 rotation and offset along its axis, DH
+    ``theta1`` and ``d1``, merge with the planes, where a tracker merges them with
+    its instrument frame: the identifiability test fixes and names them), and the
+    length scale: scaling every length of the robot (and each plane's offset)
+    keeps every contact on its plane, so the residuals scale with it and a free
+    least-squares fit shrinks the robot toward a point. One length must be known:
+    fit with ``identify=PlaneMeasurement.geometry_names(robot)``, every joint
+    parameter but :meth:`scale_reference` (held at nominal; ``robocal calibrate
+    --measurement plane`` does this). As for a tracker on the DH path, the last
+    joint's ``theta6, d6, a6, alpha6`` merge with the tool point.
+
+    A sample whose label is not one of ``planes`` (or with no labels at all, as
+    in :meth:`~robocal.calibrate.GeometricCalibrator.predict_nominal`) is taken
+    to touch the plane nearest to its predicted tool point.
+
+    Parameters
+    ----------
+    planes : sequence of labels or int
+        Plane labels (first-seen order of ``groups``); an int K names them 1..K.
+    initial : array_like, shape (K, 3), optional
+        Starting planes ``a, b`` (rad), ``d`` (mm) per plane, used where the labels
+        of the samples are not given (the "before" reference). :meth:`from_samples`
+        fits them to the nominal tool points.
+    """
+
+    kind = "plane"
+    n_values = 1
+    columns = ("contact",)
+    robot_groups = ("tool",)
+    robot_excluded = ("base",)
+    description = "signed distance of the tool point to its plane (0 at contact), mm, with the plane label per sample"
+
+    def __init__(self, planes=None, initial=None):
+        if planes is None:
+            planes = []
+        if isinstance(planes, (int, np.integer)) and not isinstance(planes, bool):
+            planes = list(range(1, int(planes) + 1))
+        self.planes = [_label(p) for p in planes]
+        if len(set(self.planes)) != len(self.planes):
+            raise DataError(f"plane labels must be distinct, got {self.planes}.")
+        if initial is not None:
+            initial = np.asarray(initial, float).reshape(-1, 3) if np.size(initial) else np.zeros((0, 3))
+            if initial.shape != (len(self.planes), 3) or not np.isfinite(initial).all():
+                raise ShapeError(f"initial must give a, b (rad), d (mm) of each of the {len(self.planes)} planes, "
+                                 f"shape ({len(self.planes)}, 3), finite; got shape {initial.shape}.")
+        self.initial = initial
+
+    @classmethod
+    def from_samples(cls, robot, q, groups, y=None) -> "PlaneMeasurement":
+        """The planes of labelled contacts: labels in first-seen order, starting planes fitted to the nominal
+        tool points of ``robot`` at ``q`` (M, n) (least-squares plane per label)."""
+        g = np.asarray(groups)
+        labels = list(dict.fromkeys(_label(x) for x in g.tolist()))
+        m = cls(labels)
+        p = np.asarray(robot.position(np.asarray(q, float)), float).reshape(-1, 3)
+        m.initial = m.init_extras(p, np.zeros(len(p)) if y is None else y, g).reshape(-1, 3)
+        return m
+
+    @classmethod
+    def from_normals(cls, normals, d, planes=None) -> "PlaneMeasurement":
+        """The measurement of planes ``n_k . p = d_k`` given by their normals (K, 3) and offsets (K,) mm (robot
+        base frame); labels ``planes`` (default 1..K). Its ``initial`` holds them (the extras: ``initial.ravel()``)."""
+        n = np.atleast_2d(np.asarray(normals, float))
+        dd = np.atleast_1d(np.asarray(d, float))
+        if n.ndim != 2 or n.shape[1] != 3 or dd.shape != (n.shape[0],) or not np.isfinite(n).all() \
+                or not np.isfinite(dd).all():
+            raise ShapeError(f"planes need a normal (nx, ny, nz) and an offset d (mm) each: normals of shape (K, 3) "
+                             f"and d of shape (K,), finite; got {n.shape} and {dd.shape}.")
+        norm = np.linalg.norm(n, axis=1)
+        if np.any(norm < 1e-9):
+            raise DataError("a plane normal is zero; give each plane's normal direction (nx, ny, nz).")
+        m = cls(n.shape[0] if planes is None else planes)
+        if len(m.planes) != n.shape[0]:
+            raise ShapeError(f"{len(m.planes)} plane labels for {n.shape[0]} planes.")
+        m.initial = np.column_stack([cls.angles(n / norm[:, None]), dd / norm])
+        return m
+
+    @staticmethod
+    def contact_poses(robot, q, extras, *, max_distance: float = 150.0):
+        """Configurations moved onto the planes: each of ``q`` (M, n) whose tool point lies within
+        ``max_distance`` mm of a plane is moved onto its nearest plane by damped least-squares IK
+        (:func:`robocal.kinematics.ik.ik_dls`, position only); those that converge are returned.
+
+        Returns
+        -------
+        q : ndarray, shape (m, n)
+            Contact configurations of ``robot``.
+        plane : ndarray of int, shape (m,)
+            Index of the plane each touches.
+        """
+        from ..kinematics.ik import ik_dls
+
+        q = np.asarray(q, float)
+        e = np.asarray(extras, float)
+        N = PlaneMeasurement.normals(e)
+        d = e.reshape(-1, 3)[:, 2]
+        p = np.asarray(robot.position(q), float)
+        s = p @ N.T - d
+        k = np.argmin(np.abs(s), axis=1)
+        near = np.flatnonzero(np.abs(s[np.arange(len(q)), k]) <= float(max_distance))
+        if not near.size:
+            return np.zeros((0, q.shape[1])), np.zeros(0, int)
+        tgt = p[near] - s[near, k[near]][:, None] * N[k[near]]
+        qc, ok = ik_dls(robot, tgt, q0=q[near], position_only=True)
+        return qc[ok], k[near][ok]
+
+    # ------------------------------------------------------------ the length scale
+    @staticmethod
+    def scale_reference(robot) -> str:
+        """The joint length contact holds at nominal as its length scale.
+
+        Scaling every length of the robot (and every plane's offset) leaves each
+        contact on its plane, so contact alone has no length scale (and a free fit
+        shrinks the robot toward a point). One length must be known: by default
+        the longest nominal joint length beyond the first joint (whose offset
+        along its axis the planes absorb anyway).
+
+        Returns
+        -------
+        str
+            A name of ``robot.param_names()``.
+        """
+        from ..kinematics.layout import serial_layout
+
+        lay = getattr(robot, "layout", None) or serial_layout(robot)
+        vals = np.asarray(robot.param_vector(), float)
+        first = lay.groups[0]
+        best, name = -1.0, None
+        for i, (nm, g, u) in enumerate(zip(lay.names, lay.groups, lay.units)):
+            if g in ("base", "tool", "physics") or g == first or u != "mm":
+                continue
+            if abs(vals[i]) > best:
+                best, name = abs(vals[i]), nm
+        if name is None or best <= 0:
+            raise DataError(f"robot {getattr(robot, 'name', '')!r} has no nonzero joint length beyond the first "
+                            "joint to hold as the length scale of a plane-contact calibration.")
+        return name
+
+    @classmethod
+    def geometry_names(cls, robot, reference=None) -> list[str]:
+        """The joint geometry a plane-contact fit identifies: every joint parameter but the length scale
+        (:meth:`scale_reference`, or ``reference``); ``GeometricCalibrator(identify=...)``."""
+        from ..kinematics.layout import serial_layout
+
+        lay = getattr(robot, "layout", None) or serial_layout(robot)
+        ref = cls.scale_reference(robot) if reference is None else str(reference)
+        if ref not in lay.names:
+            raise UnknownNameError(f"scale reference {ref!r} is not a parameter of the robot; choose one of "
+                                   f"{', '.join(lay.names)}.")
+        return [nm for nm, g in zip(lay.names, lay.groups) if g not in ("base", "tool", "physics") and nm != ref]
+
+    # ------------------------------------------------------------ planes
+    def extra_names(self) -> list[str]:
+        return [f"plane_{k}_{c}" for k in self.planes for c in "abd"]
+
+    def extra_is_length(self) -> np.ndarray:
+        return np.tile([False, False, True], len(self.planes))
+
+    @staticmethod
+    def normals(extras) -> np.ndarray:
+        """Unit normals (..., K, 3) of extras (..., 3K) (base frame)."""
+        e = np.asarray(extras, float)
+        e = e.reshape(*e.shape[:-1], -1, 3)
+        a, b = e[..., 0], e[..., 1]
+        u = np.stack([np.cos(b) * np.cos(a), np.cos(b) * np.sin(a), np.sin(b)], axis=-1)
+        return u @ _PLANE_POLE.T
+
+    @staticmethod
+    def angles(n) -> np.ndarray:
+        """Angles ``a, b`` (rad) (..., 2) of unit normals (..., 3)."""
+        u = np.asarray(n, float) @ _PLANE_POLE
+        return np.stack([np.arctan2(u[..., 1], u[..., 0]), np.arcsin(np.clip(u[..., 2], -1.0, 1.0))], axis=-1)
+
+    def plane_table(self, extras) -> dict:
+        """Label -> {"normal": [nx, ny, nz], "d_mm": d} of extras (3K,)."""
+        e = np.asarray(extras, float)
+        N = self.normals(e)
+        d = e.reshape(-1, 3)[:, 2]
+        return {k: {"normal": N[i].tolist(), "d_mm": float(d[i])} for i, k in enumerate(self.planes)}
+
+    def session_index(self, groups, M):
+        """Plane index per sample (-1: no or unknown label: the nearest plane), shape (M,)."""
+        if groups is None or not self.planes:
+            return np.full(M, -1)
+        g = np.asarray(groups)
+        if g.shape != (M,):
+            raise ShapeError(f"groups (the plane label per sample, --plane-col) must have shape ({M},), got {g.shape}.")
+        lookup = {s: i for i, s in enumerate(self.planes)}
+        return np.array([lookup.get(_label(x), -1) for x in g.tolist()], dtype=int)
+
+    def _need_planes(self):
+        if not self.planes:
+            raise DataError("measurement='plane' needs its plane labels: pass "
+                            "measurement=PlaneMeasurement.from_samples(robot, q, plane_labels) (or "
+                            "PlaneMeasurement(planes=[...])) and fit(q, y, groups=plane_labels); on the command line "
+                            "--measurement plane --plane-col COL.")
+
+    @staticmethod
+    def _pick(s, sidx):
+        """Per-sample distances (..., M) and plane indices (..., M) from the distances to every plane
+        (..., M, K) and the labelled plane index (M,) (-1: the nearest plane)."""
+        k = np.where(sidx >= 0, sidx, np.argmin(np.abs(s), axis=-1))
+        return np.take_along_axis(s, k[..., None], axis=-1)[..., 0], k
+
+    def from_positions(self, positions, extras, groups=None):
+        self._need_planes()
+        positions = np.asarray(positions, float)
+        extras = np.asarray(extras, float)
+        M = positions.shape[-2]
+        sidx = self.session_index(groups, M)
+        N = self.normals(extras)  # (..., K, 3)
+        d = extras.reshape(*extras.shape[:-1], -1, 3)[..., 2]  # (..., K)
+        s = np.einsum("...mi,...ki->...mk", positions, N) - d[..., None, :]
+        return self._pick(s, sidx)[0][..., None]
+
+    def values_from_chain(self, chain, extras, sidx):
+        self._need_planes()
+        N = self.normals(extras)
+        d = np.asarray(extras, float).reshape(-1, 3)[:, 2]
+        s = (N @ chain.p).T - d  # (M, K)
+        return self._pick(s, np.asarray(sidx))[0][:, None]
+
+    def jacobian_t_from_chain(self, chain, extras, sidx, robot_columns, extra_columns):
+        self._need_planes()
+        e = np.asarray(extras, float).reshape(-1, 3)
+        N = self.normals(extras)
+        s = (N @ chain.p).T - e[:, 2]
+        _, k = self._pick(s, np.asarray(sidx))
+        rc, ec = np.asarray(robot_columns, np.intp), np.asarray(extra_columns, np.intp)
+        M = k.size
+        JT = np.zeros((rc.size + ec.size, M))
+        if rc.size:
+            JT[: rc.size] = chain.jacobian_dot(np.ascontiguousarray(N[k].T), rc)  # n_k . dp/dparam
+        p = chain.p  # (3, M)
+        for j, c in enumerate(ec, start=rc.size):
+            pl, comp = divmod(int(c), 3)
+            on = k == pl
+            a, b = e[pl, 0], e[pl, 1]
+            if comp == 0:
+                dn = _PLANE_POLE @ np.array([-np.cos(b) * np.sin(a), np.cos(b) * np.cos(a), 0.0])
+            elif comp == 1:
+                dn = _PLANE_POLE @ np.array([-np.sin(b) * np.cos(a), -np.sin(b) * np.sin(a), np.cos(b)])
+            else:
+                JT[j, on] = -1.0
+                continue
+            JT[j, on] = dn @ p[:, on]
+        return JT
+
+    def jacobian(self, robot, q, extras=None, groups=None):
+        extras = np.asarray(extras, float)
+        chain = robot.chain_frames(q)
+        M = chain.p.shape[1]
+        JT = self.jacobian_t_from_chain(chain, extras, self.session_index(groups, M),
+                                        np.arange(robot.n_params), np.arange(len(self.extra_names())))
+        return JT.T[:, None, :]
+
+    def init_extras(self, positions, y, groups=None):
+        """Least-squares plane of the tool points of each label (normal: the smallest principal axis; ``d`` from
+        the measured stand-off ``y``); without labels the ``initial`` planes."""
+        self._need_planes()
+        p = np.asarray(positions, float).reshape(-1, 3)
+        yy = np.zeros(len(p)) if y is None else np.asarray(y, float).reshape(-1)
+        idx = self.session_index(groups, len(p))
+        if groups is None:
+            if self.initial is None:
+                raise DataError("the plane measurement needs the plane label of each sample (groups=, --plane-col) to "
+                                "start its planes; pass groups or build it with PlaneMeasurement.from_samples.")
+            return np.asarray(self.initial, float).ravel().copy()
+        out = np.zeros((len(self.planes), 3))
+        for i, lab in enumerate(self.planes):
+            on = idx == i
+            if on.sum() < 3:
+                if self.initial is not None:
+                    out[i] = self.initial[i]
+                    continue
+                raise DataError(f"plane {lab!r} has {int(on.sum())} contact(s); a plane needs at least 3 (several "
+                                "times that, spread over the plane, is advisable).")
+            c = p[on].mean(axis=0)
+            n = np.linalg.svd(p[on] - c, full_matrices=False)[2][-1]
+            d = float(np.mean(p[on] @ n - yy[on]))
+            if d < 0:
+                n, d = -n, -d
+            out[i, :2] = self.angles(n)
+            out[i, 2] = d
+        return out.ravel()
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "planes": list(self.planes),
+                "initial": None if self.initial is None else np.asarray(self.initial, float).tolist()}
+
+    def __repr__(self) -> str:
+        return f"PlaneMeasurement(planes={self.planes})"
+
+
 MEASUREMENTS = {
     "position": PositionMeasurement,
     "distance": DistanceMeasurement,
     "base_position": BasePositionMeasurement,
     "pose": PoseMeasurement,
     "markers": MarkersMeasurement,
+    "plane": PlaneMeasurement,
 }
 
 
