@@ -84,7 +84,9 @@ def test_compensate_fit_predict_correct(residual_file, tmp_path):
     assert info["train_rmse"] < 0.05 and info["inputs"][0] == "q1"
     page = (model / "report.html").read_text()  # compensate fit writes its report by default
     assert f'data-key="/train_rmse" data-value="{json.dumps(info["train_rmse"])}"' in page
-    assert f">{format(info['train_rmse'], '.6g')}<" in page
+    from robocal.report.html import _fmt_num
+
+    assert f">{_fmt_num(info['train_rmse'])}<" in page  # rounded for a reader (4 significant digits)
     assert "http://" not in page and "https://" not in page
     embedded = json.loads(page.split('<script type="application/json" id="results">')[1].split("</script>")[0])
     assert embedded == info

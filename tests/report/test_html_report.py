@@ -101,17 +101,21 @@ def _resolve(obj, pointer: str):
 
 
 def _check_shown_value(value, text: str, where: str) -> None:
-    """The text a cell shows is the value: numbers to 6 significant digits, None as an en dash."""
+    """The text a cell shows is the value for a reader: numbers rounded to 4 significant digits (at most 4
+    decimals), None as an en dash, text in words (robocal.report.html._words)."""
+    from robocal.report.html import _fmt_value, _words
+
     if value is None:
         assert text == "–", where
     elif isinstance(value, bool):
         assert text == ("yes" if value else "no"), where
     elif isinstance(value, (int, float)):
-        assert math.isclose(float(text), value, rel_tol=5e-6, abs_tol=1e-300), (where, text, value)
+        assert math.isclose(float(text), value, rel_tol=5e-4, abs_tol=5e-5), (where, text, value)
+        assert text == _fmt_value(value), where
     elif isinstance(value, str):
-        assert text == value, where
+        assert text == _words(value), where
     else:
-        assert json.loads(text) == value, where
+        assert text == _fmt_value(value), where
 
 
 def _assert_numbers_equal_results(keyed, results: dict) -> int:
@@ -231,7 +235,7 @@ def test_calibration_report_numbers_equal_results_json(cal_dir):
     assert {(i, c) for i, c, _, _ in page.csv_cells} == expect
     for i, c, raw, text in page.csv_cells:
         assert raw == rows[i][header.index(c)]
-        assert math.isclose(float(text), float(raw), rel_tol=5e-6, abs_tol=1e-300)
+        assert math.isclose(float(text), float(raw), rel_tol=5e-4, abs_tol=5e-5)
     if "iso9283" not in res:  # twin data without repeated poses: no ISO 9283 section
         assert "ISO 9283" not in html_path.read_text()
 
@@ -376,9 +380,10 @@ def test_experiment_report(exp_dir):
     keys = {k for k, _, _ in page.keyed}
     assert {"/summary/nominal_rmse_mm", "/summary/full_rmse_mm", "/summary/learned_helps", "/seed", "/time_s",
             "/config/lr", "/config/models/1"} <= keys
-    assert [i["alt"] for i in page.imgs] == ["boxplot random", "loss curves"]
-    assert "<h2>Seed 002 on RobotCali (held-out RMSE, mm)</h2>" in text
-    assert '<td class="num">0.827</td>' in text and "<td>gp &lt;b&gt;</td>" in text
+    assert [i["alt"] for i in page.imgs] == ["boxplot random", "loss curves"]  # file stems in words
+    # the seed paper named in words (a clone has no seed files), method names as people write them
+    assert "<h2>The RobotCali MRBMO + GNN paper on RobotCali (held-out RMSE, mm)</h2>" in text
+    assert '<td class="num">0.827</td>' in text and "<td>GP &lt;b&gt;</td>" in text
     assert "Experiment report: demo: two-stage calibration &lt;test&gt;" in text
 
 

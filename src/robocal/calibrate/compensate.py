@@ -949,7 +949,8 @@ def _settings_for_refits(est) -> dict:
     return params
 
 
-def cross_validate_compensator(est, X, y, *, n_splits: int = 5, seed: int | None = 0, progress: bool = False) -> dict:
+def cross_validate_compensator(est, X, y, *, n_splits: int = 5, seed: int | None = 0, progress: bool = False,
+                               out_of_fold: bool = False) -> dict:
     """k-fold cross-validated error of a compensator's settings: the honest figure of a learned stage.
 
     The data are split by scikit-learn's ``KFold(n_splits, shuffle=True, random_state=seed)``; for each
@@ -973,6 +974,9 @@ def cross_validate_compensator(est, X, y, *, n_splits: int = 5, seed: int | None
         Seeds the shuffle of the folds (and each refit, through ``est.seed``).
     progress : bool
         Progress bar of the folds on a terminal (:mod:`robocal.report.progress`).
+    out_of_fold : bool
+        Also return ``out_of_fold``: ``fold`` (N,) and ``predicted`` (N,) or (N, k), each sample's prediction
+        by the model of the fold that held it out (mm), in the rows' order.
 
     Returns
     -------
@@ -1004,14 +1008,18 @@ def cross_validate_compensator(est, X, y, *, n_splits: int = 5, seed: int | None
     params = _settings_for_refits(est)
     tuned = params.get("tune") is None and getattr(est, "tune", None) is not None
     errs = []
+    fold_of, pred = np.zeros(n, dtype=int), np.zeros_like(ya)
     folds = list(KFold(n_splits=int(n_splits), shuffle=True, random_state=seed).split(Xa))
     with progress_bar(f"cross-validating: fold 1 of {len(folds)}", total=len(folds), enabled=progress) as bar:
         for k, (tr, te) in enumerate(folds):
             bar.update(description=f"cross-validating: fold {k + 1} of {len(folds)}")
             m = ErrorCompensator(**{**params, "progress": bool(progress)}).fit(Xa[tr], ya[tr])
-            errs.append(ya[te] - np.asarray(m.predict(Xa[te]), dtype=float).reshape(ya[te].shape))
+            pred[te] = np.asarray(m.predict(Xa[te]), dtype=float).reshape(ya[te].shape)
+            fold_of[te] = k
+            errs.append(ya[te] - pred[te])
             bar.advance()
     out = fold_stats(errs)
     return {**out, "split": f"{len(folds)}-fold cross-validation (scikit-learn KFold, shuffled, seed {seed}) of the "
                             "training table: each fold scored by a model fitted on the other folds",
-            "seed": seed, "refit_settings": "as tuned on all samples" if tuned else "as given"}
+            "seed": seed, "refit_settings": "as tuned on all samples" if tuned else "as given",
+            **({"out_of_fold": {"fold": fold_of, "predicted": pred}} if out_of_fold else {})}

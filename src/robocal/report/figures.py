@@ -20,7 +20,7 @@ def plot_point_errors(
     series: Mapping[str, np.ndarray], path: str | Path, *, title: str = "", ylabel: str = "error (mm)",
     legend_rmse: Mapping[str, float] | None = None, legend_label: str = "RMSE",
 ) -> Path:
-    """Per-point absolute errors of several stages/methods, one line each.
+    """Per-point absolute errors of several stages/methods, one marker series each (no joining lines).
 
     Parameters
     ----------
@@ -36,8 +36,9 @@ def plot_point_errors(
     for name, e in series.items():
         e = np.abs(np.asarray(e))
         v = float(np.sqrt(np.mean(e**2))) if legend_rmse is None else float(legend_rmse[name])
-        ax.plot(np.arange(1, e.size + 1), e, marker=".", ms=3 if e.size > 200 else 6, lw=0.6 if e.size > 200 else 0.8,
-                label=f"{name} ({legend_label} {v:.3f})")
+        # markers only: the test points are separate samples, a line between them would suggest an order
+        ax.plot(np.arange(1, e.size + 1), e, marker="o" if e.size <= 200 else ".", ls="none",
+                ms=3 if e.size > 200 else 4, label=f"{name} ({legend_label} {v:.3f} mm)")
     ax.set_xlabel("test point")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

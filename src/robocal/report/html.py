@@ -26,6 +26,7 @@ Lengths are mm, angles degrees (as in the folder's files).
 from __future__ import annotations
 
 import base64
+import contextvars
 import csv
 import html
 import io
@@ -87,8 +88,25 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
+def _fmt_num(f: float) -> str:
+    """A measured number as a reader needs it: 4 significant digits, at most 4 decimals (0.0318 mm, 2.597 mm,
+    555.3 s); whole numbers as integers; below 1e-4 in scientific notation (1.23e-05)."""
+    f = float(f)
+    if not math.isfinite(f):
+        return "–"
+    a = abs(f)
+    if a == 0.0:
+        return "0"
+    if f.is_integer() and a < 1e15:
+        return str(int(f))
+    if a < 1e-4 or a >= 1e7:
+        return f"{f:.2e}"
+    dec = min(4, max(0, 3 - math.floor(math.log10(a))))
+    return f"{f:.{dec}f}"
+
+
 def _fmt_value(v: Any) -> str:
-    """Display text of a scalar: numbers to 6 significant digits, None as an en dash."""
+    """Display text of a scalar: numbers by :func:`_fmt_num`, None as an en dash, lists of numbers rounded."""
     if v is None:
         return "–"
     if isinstance(v, (bool, np.bool_)):
@@ -96,11 +114,161 @@ def _fmt_value(v: Any) -> str:
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     if isinstance(v, (float, np.floating)):
-        f = float(v)
-        return format(f, _NUM_FMT) if math.isfinite(f) else "–"
-    if isinstance(v, (list, tuple, dict)):
-        return json.dumps(v)
-    return str(v)
+        return _fmt_num(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "; ".join(f"{_label(k)}: {_fmt_value(x)}" for k, x in v.items())
+    return _words(str(v))
+
+
+# ---------------------------------------------------------------------- keys and jargon in words
+#: The words (and unit) shown for a results key; keys not listed go through :func:`_label`'s fallback.
+LABELS: dict[str, str] = {
+    # statistics
+    "rmse": "RMSE (mm)", "std": "std (mm)", "max": "max (mm)", "mean": "mean (mm)", "n": "points",
+    "n_folds": "folds", "per_fold_rmse": "RMSE per fold (mm)", "pooled": "all held-out points together",
+    "time_s": "time (s)", "seed": "random seed", "quick": "reduced (quick) sizes", "robocal_version": "robocal version",
+    "experiment": "experiment", "data": "data", "split": "split", "interpretation": "interpretation",
+    "cv_rmse_mm": "cross-validated RMSE (mm)", "cv_se_mm": "standard error of the cross-validated RMSE (mm)",
+    "fold_rmse_mm": "RMSE per fold (mm)", "train_rmse": "training (in-sample) RMSE (mm)",
+    "cv_rmse": "cross-validated RMSE (mm)", "n_samples": "samples", "n_points": "points", "n_train": "training samples",
+    "n_test": "test samples", "n_cases": "protocol cases", "paper": "the paper's figures",
+    "refit_settings": "settings of each fold's refit",
+    # the demo / RobotCali summary
+    "nominal_protocol_rmse_mm": "before calibration (nominal model), paper's protocol: RMSE (mm)",
+    "geometric_protocol_rmse_mm": "geometric calibration, paper's protocol: RMSE (mm)",
+    "full_protocol_rmse_mm": "geometric + best learned stage, paper's protocol: RMSE (mm)",
+    "ampso_gnn_protocol_rmse_mm": "geometric + AMPSO-tuned GNN, paper's protocol: RMSE (mm)",
+    "full_geometric_bounds": "search box of the geometric parameters (mm, deg)",
+    "geometric_bounds": "search box of the geometric parameters (mm, deg)",
+    "cpu": "CPU", "pinned": "numerical kernels pinned", "elm_n_hidden": "ELM hidden neurons",
+}
+
+_SPLIT_WORDS = {"random": "random split", "grouped": "grouped split (by measurement run)",
+                "new_session": "new session", "protocol": "paper's protocol"}
+
+_TOKENS = {
+    "rmse": "RMSE", "cv": "cross-validated", "se": "standard error", "std": "std", "n": "number of",
+    "gnn": "GNN", "gp": "GP", "bp": "BP", "mlp": "MLP", "resmlp": "ResMLP", "resnn": "ResNN", "dnn": "DNN",
+    "elm": "ELM", "ampso": "AMPSO", "mrbmo": "MRBMO", "rbmo": "RBMO", "lm": "LM", "pso": "PSO", "ipso": "IPSO",
+    "psoga": "PSO-GA", "ga": "GA", "acor": "ACOR", "swo": "SWO", "aswo": "ASWO", "ooa": "OOA", "dh": "DH",
+    "mdh": "modified DH", "ik": "IK", "fk": "FK", "iso": "ISO", "iso9283": "ISO 9283", "ap": "AP", "rp": "RP",
+    "ad": "AD", "rd": "RD", "ci95": "95 % interval", "lr": "learning rate", "xyz": "x, y, z", "tcp": "TCP",
+    "urdf": "URDF", "gpu": "GPU", "cpu": "CPU", "id": "id", "pct": "%", "nominal": "nominal", "full": "full",
+    "vs": "vs", "dof": "degrees of freedom", "g3zi": "G3Zi", "rms": "RMS", "mse": "MSE", "tol": "tolerance",
+}
+#: Method and model names as people write them (gnn -> GNN), also where a results value or a table cell names one.
+_METHODS = {"gnn", "gp", "bp", "mlp", "resmlp", "resnn", "dnn", "elm", "ampso", "mrbmo", "rbmo", "lm", "pso", "ipso",
+            "psoga", "aswo", "swo", "ooa", "acor", "dh", "mdh", "urdf"}
+_METHOD_RE = re.compile(r"(?<![\w./-])(" + "|".join(sorted(_METHODS, key=len, reverse=True)) + r")(?![\w/-])")
+_UNITS = {"mm": "mm", "s": "s", "deg": "deg", "rad": "rad", "pct": "%", "um": "µm", "kg": "kg", "ms": "ms",
+          "mm2": "mm²", "n": None}
+_RESULT_KEYS: contextvars.ContextVar[frozenset] = contextvars.ContextVar("_RESULT_KEYS", default=frozenset())
+
+
+def _all_keys(obj, out: set) -> set:
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.add(str(k))
+            _all_keys(v, out)
+    elif isinstance(obj, list):
+        for v in obj:
+            _all_keys(v, out)
+    return out
+
+
+def _keys_of(results: dict) -> frozenset:
+    """The snake_case keys of a results file, less the parameter names (base_rx, tool_z: the model's own names)."""
+    names = {str(n) for k in ("identified", "fixed", "free") for n in (results.get(k) or []) if isinstance(n, str)}
+    names |= _all_keys(results.get("parameters") or {}, set()) | _all_keys(results.get("errors") or {}, set())
+    return frozenset(k for k in _all_keys(results, set()) if "_" in k and k not in names)
+
+
+_SNAKE = re.compile(r"[A-Za-z][A-Za-z0-9]*(?:_[A-Za-z0-9]+)+")
+
+
+def _label(key: Any) -> str:
+    """The words a reader sees for a results key: :data:`LABELS`, else the key in words (underscores to spaces,
+    abbreviations spelled as people write them, a unit suffix as "(mm)"). Never snake_case."""
+    k = str(key)
+    if k in LABELS:
+        return LABELS[k]
+    m = re.fullmatch(r"(nominal|geometric|full|[a-z0-9_]+?)_(random|grouped|new_session|protocol)_(rmse_mm|best_model)", k)
+    if m:
+        who = {"nominal": "before calibration (nominal model)", "geometric": "geometric calibration",
+               "full": "geometric + best learned stage"}.get(m.group(1), "geometric + " + _label(m.group(1)))
+        what = "RMSE (mm)" if m.group(3) == "rmse_mm" else "best learned model"
+        if m.group(3) == "best_model":
+            who = ""
+        return f"{who + ', ' if who else ''}{_SPLIT_WORDS[m.group(2)]}: {what}"
+    m = re.fullmatch(r"learned_helps_(random|grouped|new_session|protocol)", k)
+    if m:
+        return f"learned stage helps ({_SPLIT_WORDS[m.group(1)]})"
+    if not re.search(r"_", k):
+        return _TOKENS.get(k, k) if k.islower() or k.isdigit() else k
+    toks = [t for t in k.split("_") if t]
+    unit = None
+    if len(toks) > 1 and toks[-1].lower() in _UNITS and _UNITS[toks[-1].lower()]:
+        unit = _UNITS[toks.pop().lower()]
+    if len(toks) > 1 and toks[0] == "n":  # n_samples: number of samples
+        toks = ["number", "of", *toks[1:]]
+    words = []
+    for i, t in enumerate(toks):
+        if i and toks[i - 1] + "_" + t in _SPLIT_WORDS and len(words) and words[-1] == _SPLIT_WORDS[toks[i - 1] + "_" + t]:
+            continue
+        if i + 1 < len(toks) and t + "_" + toks[i + 1] in _SPLIT_WORDS:
+            words.append(_SPLIT_WORDS[t + "_" + toks[i + 1]])
+        else:
+            words.append(_TOKENS.get(t.lower(), t))
+    joined = []  # ampso_gnn: AMPSO-GNN, ooa_dnn: OOA-DNN (an optimiser tuning a network)
+    for w in words:
+        if joined and joined[-1] in ("AMPSO", "PSO", "IPSO", "GA", "SWO", "ASWO", "OOA", "PSO-GA") \
+                and w in ("GNN", "DNN", "BP", "MLP", "ELM", "ResMLP", "ResNN"):
+            joined[-1] += "-" + w
+        else:
+            joined.append(w)
+    words = joined
+    text = " ".join(words).strip() or k.replace("_", " ")
+    return text + (f" ({unit})" if unit else "")
+
+
+_SEEDS = {"000": "the Delta-robot PSO / BP compensation paper", "002": "the RobotCali MRBMO + GNN paper",
+          "003": "the hydraulic-arm ASWO-BP inverse-kinematics paper", "004": "the heavy-load OOA-DNN paper"}
+
+
+def _seed_words(m: re.Match) -> str:
+    text = _SEEDS.get(m.group(2), "the seed paper") + ("'s" if m.group(3) else "")
+    return text[0].upper() + text[1:] if m.group(1)[0] == "S" else text
+
+
+def _words(text: str) -> str:
+    """Text as a reader of a clone needs it: the seed papers named in words (not "seed 003"), no reference
+    to files a clone does not have (ALGORITHMS.md, ARCHITECTURE.md, ../shared), snake_case result keys in
+    words."""
+    s = re.sub(r"\b([Ss]eed) (00\d)('s)?", _seed_words, text)
+    s = re.sub(r"\s*\((?:see )?(?:\.\./shared/)?(?:ALGORITHMS|ARCHITECTURE)\.md[^)]*\)", "", s)
+    s = re.sub(r"\b(?:see |in )?(?:\.\./shared/)?(?:ALGORITHMS|ARCHITECTURE)\.md(?:\s*§\s*[\w.-]+)?",
+               "robocal's documentation", s)
+    s = re.sub(r"(?:\.\./)+shared/[\w./-]*", "the seed paper's data", s)
+    s = re.sub(r"(paper) (protocol)", r"\1's \2", s)
+    s = _METHOD_RE.sub(lambda m: _TOKENS[m.group(1)], s)
+    return _SNAKE.sub(lambda m: _label(m.group(0)) if _is_key_like(m.group(0), m.string, m.end()) else m.group(0), s)
+
+
+def _is_key_like(tok: str, text: str = "", end: int = 0) -> bool:
+    """A snake_case token that is a results key (words, a unit or a known abbreviation), not a robot name
+    (abb_irb120) or a file (held_out.csv is handled by its dot)."""
+    if text[end:end + 1] == "." and text[end + 1:end + 2].isalpha():  # a file name (held_out.csv)
+        return False
+    if tok in _RESULT_KEYS.get():  # a key of the results this page shows
+        return True
+    toks = tok.split("_")
+    known = sum(t.lower() in _TOKENS or t.lower() in _UNITS or t.lower() in {"split", "rmse", "best", "model",
+                "helps", "geometric", "learned", "session", "new", "protocol", "random", "grouped", "bounds",
+                "residual", "held", "out", "train", "test", "time", "fold", "folds", "samples", "stage", "stages"}
+                for t in toks)
+    return tok.islower() and known >= 1
 
 
 def _val(v: Any, parts: Sequence | None = None, tag: str = "td", cls: str | None = None) -> str:
@@ -146,6 +314,7 @@ def _results_block(results: dict) -> str:
 
 
 def _page(title: str, subtitle: str, body: str, results: dict) -> str:
+    title = _words(title)
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>{_e(title)}</title><style>{_CSS}</style></head>\n<body><main>"
@@ -163,14 +332,14 @@ def _list_cell(v: list, parts: list) -> str:
     if all(_scalar(x) for x in v):
         inner = ", ".join(_val(x, parts + [i], tag="span") for i, x in enumerate(v))
         return f"<td>[{inner}]</td>"
-    return f"<td><code>{_e(json.dumps(v))}</code></td>"
+    return f"<td>{_e(_fmt_value(v))}</td>"
 
 
 def _cell(v: Any, parts: list) -> str:
     if isinstance(v, list):
         return _list_cell(v, parts)
     if isinstance(v, dict):
-        return f"<td><code>{_e(json.dumps(v))}</code></td>"
+        return f"<td>{_e(_fmt_value(v))}</td>"
     return _val(v, parts)
 
 
@@ -179,7 +348,7 @@ def _records_table(rows: Sequence[dict], parts: list) -> str:
     cols: list[str] = []
     for r in rows:
         cols.extend(k for k in r if k not in cols)
-    return _table(cols, [[_cell(r[c], parts + [i, c]) if c in r else "<td>–</td>" for c in cols]
+    return _table([_label(c) for c in cols], [[_cell(r[c], parts + [i, c]) if c in r else "<td>–</td>" for c in cols]
                          for i, r in enumerate(rows)])
 
 
@@ -195,20 +364,20 @@ def _json_html(obj: Any, parts: list, depth: int = 0) -> str:
     rest = [(k, v) for k, v in obj.items() if (k, v) not in flat]
     out = []
     if flat:
-        out.append(_table(None, [[f"<th>{_e(k)}</th>", _cell(v, parts + [k])] for k, v in flat]))
+        out.append(_table(None, [[f"<th>{_e(_label(k))}</th>", _cell(v, parts + [k])] for k, v in flat]))
     # a dict of flat dicts: one table, a row per key
     table_like = [(k, v) for k, v in rest if isinstance(v, dict) and v and all(_scalar(x) for x in v.values())]
     if len(table_like) >= 2 and len(table_like) == len(rest):
         rows = [{"__label__": k, "__key__": k, **v} for k, v in table_like]
         cols = [c for c in dict.fromkeys(c for r in rows for c in r) if c not in ("__label__", "__key__")]
-        out.append(_table([""] + cols, [[f"<th>{_e(r['__label__'])}</th>"]
+        out.append(_table([""] + [_label(c) for c in cols], [[f"<th>{_e(_label(r['__label__']))}</th>"]
                                          + [_cell(r[c], parts + [r["__key__"], c]) if c in r else "<td>–</td>"
                                             for c in cols] for r in rows]))
         return "".join(out)
     tag = f"h{min(max(depth, 1) + 2, 6)}"  # depth 0 and 1: h3, then h4, h5, h6
     for k, v in rest:
-        out.append(f"<{tag}>{_e(k)}</{tag}>")
-        out.append(_json_html(v, parts + [k], depth + 1) if depth < 5 else f"<p><code>{_e(json.dumps(v))}</code></p>")
+        out.append(f"<{tag}>{_e(_label(k))}</{tag}>")
+        out.append(_json_html(v, parts + [k], depth + 1) if depth < 5 else f"<p>{_e(_fmt_value(v))}</p>")
     return "".join(out)
 
 
@@ -219,7 +388,7 @@ _MD_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*%?")
 
 def _md_inline(text: str) -> str:
     """Escape, then ``code``, **bold** and *italic*; links keep their text and show the target as text."""
-    s = _e(text)
+    s = _e(_words(text))
     s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
     s = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
     s = re.sub(r"(?<![\w*])\*([^*\s][^*]*)\*(?![\w*])", r"<em>\1</em>", s)
@@ -231,6 +400,18 @@ def _md_cells(line: str) -> list[str]:
     s = s[1:] if s.startswith("|") else s
     s = s[:-1] if s.endswith("|") else s
     return [c.strip() for c in s.split("|")]
+
+
+def _md_cell(c: str) -> str:
+    """A table cell: a number with more than 4 decimals rounded (:func:`_fmt_num`), other text in words."""
+    m = re.fullmatch(r"([-+]?\d*\.(\d{5,})(?:[eE][-+]?\d+)?)(\s*%?)", c.strip())
+    if m:
+        return _e(_fmt_num(float(m.group(1))) + m.group(3))
+    if _SNAKE.fullmatch(c.strip()):
+        return _e(_label(c.strip()))
+    if c.strip() in _METHODS:
+        return _e(_TOKENS[c.strip()])
+    return _md_inline(c)
 
 
 def markdown_to_html(text: str) -> str:
@@ -277,9 +458,10 @@ def markdown_to_html(text: str) -> str:
             while i < len(lines) and "|" in lines[i] and lines[i].strip():
                 rows.append(_md_cells(lines[i]))
                 i += 1
-            th = "".join(f"<th>{_md_inline(h)}</th>" for h in head)
+            th = "".join(f"<th>{_e(_label(h)) if h in LABELS or _SNAKE.fullmatch(h) else _md_inline(h)}</th>"
+                         for h in head)
             body = "".join("<tr>" + "".join(('<td class="num">' if _MD_NUMBER.fullmatch(c) else "<td>")
-                                            + _md_inline(c) + "</td>" for c in r) + "</tr>" for r in rows)
+                                            + _md_cell(c) + "</td>" for c in r) + "</tr>" for r in rows)
             out.append(f'<div class="scroll"><table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table></div>')
         elif re.match(r"^\s*[-*]\s+", line):
             flush()
@@ -591,7 +773,7 @@ def _accuracy_section(res: dict) -> str:
     head = f"<h2>Accuracy before and after ({'in-sample' if in_sample else 'held out'})</h2>"
     if split is not None:
         head += f'<p>Split: {_val(split, ["split"], tag="span")}</p>'
-    text = _table(["stage", "RMSE (mm)", "std (mm)", "max (mm)", "mean (mm)", *extra], rows)
+    text = _table(["stage", "RMSE (mm)", "std (mm)", "max (mm)", "mean (mm)", *map(_label, extra)], rows)
     orientation = _orientation_table(stage_rows, in_sample)
     if orientation:
         text = "<h3>Position error</h3>" + text + orientation
@@ -604,6 +786,55 @@ def _accuracy_section(res: dict) -> str:
         text += _note("RMSE, std, max and mean are of the per-point error magnitudes on the held-out samples "
                       "(mean over folds where the split has several; the pooled figures are in the results JSON).")
     return head + text
+
+
+def _selection_reason(r: dict, kept: dict | None) -> str:
+    """Why a candidate was kept or not, from its row and the kept row of its step (the one-standard-error rule)."""
+    if not r.get("applicable", True):
+        return "not applicable to these data"
+    if r.get("kept"):
+        return "kept: the simplest candidate of this step within one standard error of the best"
+    e, se = r.get("cv_rmse_mm"), r.get("cv_se_mm")
+    if kept is None or not _is_number(e) or not _is_number(kept.get("cv_rmse_mm")):
+        return ""
+    k = float(kept["cv_rmse_mm"])
+    if e >= k:
+        return f"higher error than the kept stack ({_fmt_num(k)} mm)"
+    return (f"lower by {_fmt_num(k - e)} mm, within one standard error ({_fmt_num(se) if _is_number(se) else '–'} mm): "
+            "the simpler kept stack is preferred")
+
+
+def _selection_section(res: dict) -> str:
+    """The cross-validation table of the stage choice (results.json ``selection``) in words."""
+    sel = res.get("selection")
+    table = sel.get("table") if isinstance(sel, dict) else None
+    if not isinstance(table, list) or not table:
+        return ""
+    rows, classes = [], []
+    kept_by_step = {r.get("step"): r for r in table if isinstance(r, dict) and r.get("kept")}
+    last_kept = None  # a step without a kept row of its own is judged against the stack kept so far
+    for i, r in enumerate(table):
+        if not isinstance(r, dict):
+            continue
+        p = ["selection", "table", i]
+        kept = r.get("kept")
+        reason = r.get("reason") or _selection_reason(r, kept_by_step.get(r.get("step"), last_kept))
+        last_kept = r if kept else last_kept
+        rows.append([f"<td>{_e(_words(str(r.get('candidate', '–'))))}</td>",
+                     f"<td>{_e(_words(str(r.get('step', '–'))))}</td>",
+                     _val(r.get("cv_rmse_mm"), p + ["cv_rmse_mm"] if "cv_rmse_mm" in r else None),
+                     _val(r.get("cv_se_mm"), p + ["cv_se_mm"] if "cv_se_mm" in r else None),
+                     f"<td>{'yes' if kept else 'no'}</td>", f"<td>{_e(_words(str(reason)) or '–')}</td>"])
+        classes.append(None if kept else "fixed")
+    head = "<h2>Choice of the stages (cross-validated)</h2>"
+    if sel.get("split"):
+        head += f'<p>Split: {_val(sel["split"], ["selection", "split"], tag="span")}</p>'
+    note = ("Each candidate stack refitted on every fold and scored on the fold it did not see: RMSE and its "
+            "standard error in mm.")
+    if sel.get("rule"):
+        note += f" Rule: {_words(str(sel['rule']))}."
+    return head + _table(["candidate", "step", "cross-validated RMSE (mm)", "standard error (mm)", "kept", "reason"],
+                         rows, classes) + _note(note)
 
 
 def _orientation_table(stage_rows: list, in_sample: bool) -> str:
@@ -646,9 +877,12 @@ def _parameters_section(cal_dir: Path, res: dict) -> str:
                     is_num = raw.strip() != "" and c not in ("name", "group", "unit", "identified")
                 except ValueError:
                     is_num = False
-                if is_num:
+                if is_num:  # mm and degrees to 4 decimals (a 270.0932 mm length is not 270.1)
+                    shown = str(int(num)) if float(num).is_integer() else f"{num:.4f}"
                     cells.append(f'<td class="num" data-source="parameters.csv" data-row="{i}" data-col="{_e(c)}" '
-                                 f'data-value="{_e(raw)}">{_e(_fmt_value(num))}</td>')
+                                 f'data-value="{_e(raw)}">{_e(shown)}</td>')
+                elif c == "identified" and raw.strip().lower() in ("true", "false", "1", "0"):
+                    cells.append(f"<td>{'yes' if raw.strip().lower() in ('true', '1') else 'no'}</td>")
                 else:
                     cells.append(f"<td>{_e(raw if raw != '' else '–')}</td>")
             body.append(cells)
@@ -857,6 +1091,7 @@ def write_calibration_report(cal_dir, out=None, *, nominal_residuals=None, tool_
         raise DataError(f"calibration folder {str(cal_dir)!r} does not exist or is not a folder; pass the --out "
                         "folder of `robocal calibrate`.")
     res = _read_json(cal_dir / "results.json", "pass a folder written by `robocal calibrate` (it writes results.json).")
+    _RESULT_KEYS.set(_keys_of(res))
     out = _out_path(cal_dir, out)
     arrays = _calibration_arrays(cal_dir, nominal_residuals, tool_points, notes)
     robot = _get(res, "config", "robot", default=None) or res.get("kind") or "robot"
@@ -868,6 +1103,7 @@ def write_calibration_report(cal_dir, out=None, *, nominal_residuals=None, tool_
         _summary_section(res, cal_dir),
         _accuracy_section(res),
         _figures_section(cal_dir, arrays),
+        _selection_section(res),
         _parameters_section(cal_dir, res),
         _identifiability_section(res, cal_dir),
         _uncertainty_section(res, cal_dir),
@@ -919,12 +1155,16 @@ def write_experiment_report(results_dir, out=None) -> Path:
         raise DataError(f"{d} has neither results.json nor tables.md; pass the --out folder of `robocal reproduce "
                         "NAME` or `robocal demo`.")
     res = _read_json(d / "results.json", "") if has_json else {}
+    _RESULT_KEYS.set(_keys_of(res))
     out = _out_path(d, out)
     parts = []
-    top = [(k, v, [k]) for k, v in res.items() if _scalar(v) and k != "interpretation"]
+    top = [(_label(k), v, [k]) if k != "seed_paper" else ("paper", _SEEDS.get(str(v), str(v)), None)
+           for k, v in res.items() if _scalar(v) and k != "interpretation"]
     if top:
         parts.append("<h2>Summary</h2>" + _kv_table(top))
-    if isinstance(res.get("summary"), (dict, list)):
+    if isinstance(res.get("summary"), dict):
+        parts.append("<h3>Headline figures</h3>" + _headline_table(res["summary"]))
+    elif isinstance(res.get("summary"), list):
         parts.append("<h3>Headline figures</h3>" + _json_html(res["summary"], ["summary"], depth=1))
     interp = res.get("interpretation")
     if isinstance(interp, str):
@@ -938,7 +1178,7 @@ def write_experiment_report(results_dir, out=None) -> Path:
     pngs = sorted(p for p in d.glob("*.png") if written_by_run(d, p.name))
     figs = [(p, _png_bytes(p)) for p in pngs]
     if figs:
-        parts.append("<h2>Figures</h2>" + "".join(_figure(b, p.stem.replace("_", " "), p.name) if b is not None
+        parts.append("<h2>Figures</h2>" + "".join(_figure(b, _label(p.stem), _figure_caption(p.stem)) if b is not None
                                                   else _note(f"{p.name} is not a PNG file; left out.")
                                                   for p, b in figs))
     if isinstance(res.get("paper"), dict) and not has_md:
@@ -954,32 +1194,150 @@ def write_experiment_report(results_dir, out=None) -> Path:
     return out
 
 
+def _figure_caption(stem: str) -> str:
+    """A figure's file stem in words: fig12_errors_per_target -> "Figure 12: errors per target"."""
+    m = re.match(r"fig(\d+)(?:_fig(\d+))?_(.*)", stem)
+    if m:
+        nums = " and ".join(x for x in m.group(1, 2) if x)
+        return f"Figure{'s' if m.group(2) else ''} {nums} of the paper: {_label(m.group(3))}."
+    text = _label(stem)
+    return text[0].upper() + text[1:] + "."
+
+
+def _material_gain(geo: float, full: float) -> str:
+    """The console's rule (``robocal demo``): a learned stage helps when it cuts the RMSE by more than 1 %."""
+    return ("yes: a gain of more than 1 %" if full < 0.99 * geo else "no material gain (under 1 %)")
+
+
+def _headline_table(summary: dict) -> str:
+    """The summary entry as labelled rows; "learned stage helps" by the console's 1 % rule, one answer."""
+    rows = []
+    for k, v in summary.items():
+        m = re.fullmatch(r"learned_helps_(\w+)", str(k))
+        geo, full = summary.get(f"geometric_{m.group(1)}_rmse_mm") if m else None, \
+            summary.get(f"full_{m.group(1)}_rmse_mm") if m else None
+        if m and _is_number(geo) and _is_number(full):
+            rows.append([f"<th>{_e(_label(k))}</th>", f"<td>{_e(_material_gain(float(geo), float(full)))} "
+                         f"({_e(_fmt_num(geo))} → {_e(_fmt_num(full))} mm)</td>"])
+        elif _scalar(v) or (isinstance(v, list) and all(_scalar(x) for x in v)):
+            rows.append([f"<th>{_e(_label(k))}</th>", _cell(v, ["summary", k])])
+        else:
+            rows.append([f"<th>{_e(_label(k))}</th>", f"<td>{_e(_fmt_value(v))}</td>"])
+    return _table(None, rows)
+
+
 # ---------------------------------------------------------------------- dispatch
+def _fig_cv_histogram(before: np.ndarray, after: np.ndarray) -> bytes:
+    """Histogram of the per-point error magnitude without compensation and after the held-out prediction."""
+    return _fig_histogram({"without compensation": before, "compensated (held out)": after},
+                          "error magnitude per sample: without compensation and compensated by the model of the "
+                          "fold that held it out")
+
+
+def _fig_pred_vs_measured(y: np.ndarray, p: np.ndarray, names: list[str]) -> bytes:
+    """Held-out prediction against the measured residual, a panel per target (markers only)."""
+    k = y.shape[1]
+    fig = _new_figure(3.6 * k + 0.4, 3.6)
+    axes = np.atleast_1d(fig.subplots(1, k))
+    for j, ax in enumerate(axes):
+        ax.plot(y[:, j], p[:, j], ".", ms=4, alpha=0.7, ls="none")
+        lo, hi = float(min(y[:, j].min(), p[:, j].min())), float(max(y[:, j].max(), p[:, j].max()))
+        ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8, label="prediction = measurement")
+        ax.set_xlabel(f"measured {_label(names[j])} (mm)")
+        ax.set_ylabel("held-out prediction (mm)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("held-out (cross-validated) prediction against the measured residual", fontsize=10)
+    return _fig_png(fig)
+
+
+def _compensation_verdict(stats: dict) -> str:
+    """One sentence: does the compensator help on samples it did not see (the 1 % rule of the demo)?"""
+    (b, _), (a, _) = stats["without compensation"], stats["compensated, held out (cross-validated)"]
+    if a < 0.99 * b:
+        return f"On samples it did not see the compensator helps: RMSE {_fmt_num(b)} → {_fmt_num(a)} mm."
+    if a <= b:
+        return f"On samples it did not see the compensator gives no material gain (under 1 %): {_fmt_num(b)} → {_fmt_num(a)} mm."
+    return (f"On samples it did not see the compensator makes the error larger ({_fmt_num(b)} → {_fmt_num(a)} mm): "
+            "these residuals hold nothing it can learn; do not apply it.")
+
+
+def _compensator_figures(d: Path, info: dict) -> tuple[str, dict]:
+    """Figures and before/after statistics from ``cv_predictions.csv`` (each sample's measured residual and the
+    prediction of the fold model that held it out); ("", {}) when the folder has none."""
+    path = d / "cv_predictions.csv"
+    if not written_by_run(d, "cv_predictions.csv"):
+        return "", {}
+    header, rows = _read_csv(path)
+    targets = [t for t in info.get("targets", []) if t in header and f"{t}_pred" in header]
+    if not targets or not rows:
+        return "", {}
+    y = _floats(rows, [header.index(t) for t in targets], path, header)
+    pr = _floats(rows, [header.index(f"{t}_pred") for t in targets], path, header)
+    before, after = np.linalg.norm(y, axis=1), np.linalg.norm(y - pr, axis=1)
+    rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
+    stats = {"without compensation": (rms(before), float(before.max())),
+             "compensated, held out (cross-validated)": (rms(after), float(after.max()))}
+    html_text = ("<h2>Figures</h2><h3>Error per sample, without and with compensation (held out)</h3>"
+                 + _figure(_fig_cv_histogram(before, after), "held-out error histogram",
+                           f"Error magnitude per sample (mm) of the {len(rows)} samples of the training table: the "
+                           "measured residual (without compensation) and what is left after subtracting the "
+                           "prediction of the cross-validation model that did not see the sample.")
+                 + "<h3>Predicted against measured (held out)</h3>"
+                 + _figure(_fig_pred_vs_measured(y, pr, targets), "held-out prediction against measurement",
+                           "Each marker a sample: its measured residual and the held-out prediction (mm); on the "
+                           "grey line the prediction is exact. A model that learned nothing lies along y = 0."))
+    return html_text, stats
+
+
 def write_compensator_report(model_dir, out=None) -> Path:
     """Write a self-contained HTML report of a ``robocal compensate fit`` output folder (``fit.json``).
 
-    The model, its inputs and outputs, the training summary and its configuration, with the raw
-    values keyed to ``fit.json`` (``data-key``) and the whole file embedded.
+    The model, its inputs and outputs, the cross-validated (held-out) figures (the ones to judge it by)
+    beside the training RMSE, figures of the held-out errors (``cv_predictions.csv``) and the
+    configuration, with the raw values keyed to ``fit.json`` (``data-key``) and the whole file embedded.
     """
     d = Path(model_dir)
     info = _read_json(d / "fit.json", "the compensator's fit.json")
+    _RESULT_KEYS.set(_keys_of(info))
     out = _out_path(d, out)
     labels = {"model": "model", "n_samples": "training samples", "cv_rmse": "cross-validated RMSE (mm)",
-              "train_rmse": "training (in-sample) RMSE (mm)", "time_s": "fit time (s)", "seed": "seed",
+              "train_rmse": "training (in-sample) RMSE (mm)", "time_s": "fit time (s)", "seed": "random seed",
               "angle_unit_in_file": "joint angle unit in the file"}
     rows = [(lab, info.get(k), [k]) for k, lab in labels.items() if k in info and not (k == "cv_rmse" and info[k] is None)]
     cv = info.get("cv") if isinstance(info.get("cv"), dict) else None
-    held = (f"The cross-validated RMSE ({cv.get('split', 'k-fold cross-validation')}) is the figure to judge the "
-            "compensator by. " if cv else "No cross-validated figure was computed (--cv-folds 0): judge the "
-                                          "compensator on points it was not fitted on (`robocal compensate predict`). ")
+    held = (f"The cross-validated RMSE ({_words(str(cv.get('split', 'k-fold cross-validation')))}) is the figure to "
+            "judge the compensator by. " if cv else "No cross-validated figure was computed (--cv-folds 0): judge "
+                                                    "the compensator on points it was not fitted on (`robocal "
+                                                    "compensate predict`). ")
+    figs, stats = _compensator_figures(d, info)
+    cv_html = ""
+    if cv:
+        items = [(LABELS.get(k, _label(k)), cv[k], ["cv", k]) for k in ("rmse", "std", "max", "mean", "n", "n_folds")
+                 if k in cv]
+        if isinstance(cv.get("per_fold_rmse"), list):
+            items.append(("RMSE per fold (mm)", cv["per_fold_rmse"], ["cv", "per_fold_rmse"]))
+        cv_html = ("<h2>Cross-validated (held-out) error</h2>" + _kv_table(items)
+                   + _note("Mean over folds of each fold's figure, of the 3-D error left after compensation, on "
+                           "samples the fold's model was not fitted on."))
+        if stats:
+            cv_html += ("<h3>Without and with compensation</h3>"
+                        + _table(["", "RMSE (mm)", "max (mm)"],
+                                 [[f"<th>{_e(k)}</th>", f'<td class="num">{_e(_fmt_num(r))}</td>',
+                                   f'<td class="num">{_e(_fmt_num(m))}</td>'] for k, (r, m) in stats.items()])
+                        + _note("All samples pooled, from cv_predictions.csv.")
+                        + f"<p><strong>{_e(_compensation_verdict(stats))}</strong></p>")
+    cfg = info.get("config") if isinstance(info.get("config"), dict) else None
     body = ("<h2>Model</h2>" + _kv_table(rows)
-            + "<h2>Inputs and outputs</h2>" + _kv_table([("inputs", ", ".join(map(str, info.get("inputs", []))), None),
-                                                         ("targets", ", ".join(map(str, info.get("targets", []))), None)])
             + _note(held + "The training (in-sample) RMSE is the error on the samples the model was fitted on; a "
                     "model that can interpolate them (a Gaussian process, a large network) drives it to about zero "
                     "even on pure noise.")
-            + _optional_section(info, "config", "Configuration") + _files_section(d))
-    html_text = _page("robocal compensator", f"{info.get('model', '?')} fitted on {info.get('n_samples', '?')} samples "
+            + cv_html + figs
+            + "<h2>Inputs and outputs</h2>" + _kv_table([("inputs", ", ".join(map(str, info.get("inputs", []))), None),
+                                                         ("targets", ", ".join(map(str, info.get("targets", []))), None)])
+            + (_optional_section({"config": cfg}, "config", "Configuration") if cfg else "") + _files_section(d))
+    html_text = _page("robocal compensator", f"{_words(str(info.get('model', '?')))} fitted on {info.get('n_samples', '?')} samples "
                       f"({d})", body, info)
     write_text_atomic(out, html_text)
     return out

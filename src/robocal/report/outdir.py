@@ -45,7 +45,7 @@ _VERSION = 1
 ROBOCAL_OUTPUT_NAMES = frozenset({
     "results.json", "calibration.json", "dh_calibrated.csv", "parameters.csv", "residuals.csv", "held_out.csv",
     "point_errors.png", "report.html", "fit.json", "compensator.pt", "study.db", "data.csv", "data_truth.json",
-    "tables.md", "summary.csv", "learned_ik.pt",
+    "tables.md", "summary.csv", "learned_ik.pt", "cv_predictions.csv",
 })
 
 

@@ -26,10 +26,16 @@ __all__ = ["plot_lines"]
 def _draw(ax, lines: Mapping, *, title: str = "", xlabel: str = "", ylabel: str = "", xscale: str | None = None,
           yscale: str | None = None, linthresh: float = 1e-3, hlines: Sequence = (), legend: float | None = 8,
           grid: bool = True, **plot_kw) -> None:
+    # separate test points / targets / samples: markers only, never joined by a line (it would suggest an order)
+    points = any(w in xlabel.lower() for w in ("point", "target", "sample", "pose"))
     for label, v in lines.items():
         if isinstance(v, tuple):
             x, y, *fmt = v
-            ax.plot(np.asarray(x), np.asarray(y), *fmt, label=label, **plot_kw)
+            kw = dict(plot_kw)
+            if points:
+                fmt = [f.replace("--", "").replace("-", "").replace(":", "") or "o" for f in fmt] or ["o"]
+                kw["ls"] = "none"
+            ax.plot(np.asarray(x), np.asarray(y), *fmt, label=label, **kw)
         else:
             ax.plot(np.asarray(v), label=label, **plot_kw)
     for y, label, kw in hlines:
