@@ -108,8 +108,9 @@ def test_without_a_length_scale_the_fit_shrinks_the_robot(twin):
     meas = PlaneMeasurement.from_samples(tw.nominal, q[tr], lab[tr])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cal = GeometricCalibrator(tw.nominal, measurement=meas, priors=False).fit(q[tr], np.zeros(len(tr)),
-                                                                                  groups=lab[tr])
+        # every joint length free (a list, not the preset, so the scale reference is not held) and no priors
+        cal = GeometricCalibrator(tw.nominal, measurement=meas, priors=False, identify=["dh"]).fit(
+            q[tr], np.zeros(len(tr)), groups=lab[tr])
     assert cal.train_rmse_ < 0.5 * _rmse(e[tr])
     assert abs(cal.robot_.param_vector()[tw.nominal.param_names().index("d4")] - 302.0) > 1.0
 
@@ -193,3 +194,18 @@ def test_cli_plan_contacts_on_given_planes(tmp_path):
     assert len(poses) == 40 and np.abs(p @ N.T - d).min(axis=1).max() < 1e-3  # every planned pose touches a plane
     r = CliRunner().invoke(app, ["plan", "--measurement", "plane", "--n", "30", "--out", str(tmp_path / "p2.csv")])
     assert r.exit_code == 2 and "--planes" in r.output
+
+
+def test_the_bare_measurement_name_works_like_the_instance(twin, fitted):
+    """GeometricCalibrator(robot, measurement="plane") takes its planes from the labels (groups) and holds the
+    length scale itself: the same held-out contact error as the explicit measurement and identify list."""
+    tw, q, lab, e, tr, te = twin
+    cal, _ = fitted
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        bare = GeometricCalibrator(tw.nominal, measurement="plane", priors=False).fit(
+            q[tr], np.zeros(len(tr)), groups=lab[tr])
+    assert PlaneMeasurement.scale_reference(tw.nominal) not in bare.identified_
+    held = _rmse(bare.residuals(q[te], np.zeros(len(te)), lab[te]))
+    assert held <= 1.1 * _rmse(e[te]), (held, _rmse(e[te]))
+    np.testing.assert_allclose(held, _rmse(cal.residuals(q[te], np.zeros(len(te)), lab[te])), rtol=0.05)

@@ -542,7 +542,8 @@ class GeometricCalibrator(BaseEstimator):
             kind = self.measurement if isinstance(self.measurement, str) else getattr(self.measurement, "kind", None)
             if kind == "distance":
                 raise DataError("session_offsets=True needs groups=<session label per sample> in fit(q, y, groups).")
-        prob0 = self.problem(groups if self.session_offsets else None)
+        plane = (self.measurement if isinstance(self.measurement, str) else "") == "plane"
+        prob0 = self.problem(groups if self.session_offsets or plane else None)
         robot = prob0.robot
         q = check_joints(q, robot.n_joints, "q", getattr(robot, "revolute", None), getattr(robot, "limits", None))
         M = q.shape[0]
@@ -570,7 +571,7 @@ class GeometricCalibrator(BaseEstimator):
         theta0 = prob.initial_theta(q, Y, groups, fit_setup=self.priors is not False)
         self.theta_nominal_ = prob.nominal_theta(theta0[D:])
         self.theta_initial_ = theta0.copy()
-        self.theta_reference_, self.reference_problem_ = prob.reference(q, Y)
+        self.theta_reference_, self.reference_problem_ = prob.reference(q, Y, groups=groups)
 
         t_opt = time.perf_counter()
         self.relinearize_ = self.relinearize_rounds(prob)

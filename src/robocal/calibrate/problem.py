@@ -249,6 +249,8 @@ def build_measurement(measurement, *, session_offsets: bool = False, sessions=No
         return DistanceMeasurement(gain=True)
     if isinstance(measurement, Measurement):
         return measurement
+    if measurement == "plane":  # one plane per label of the data (the groups)
+        return get_measurement("plane", planes=list(sessions or []))
     if measurement == "pose":
         return get_measurement("pose", rotation_weight=rotation_weight)
     if measurement == "markers":
@@ -491,6 +493,9 @@ class SerialProblem(IdentificationProblem):
                                            f"{', '.join(names)}.")
         want |= {i for i, g in enumerate(groups) if g in meas.robot_groups or g == "physics"}
         want -= {i for i, g in enumerate(groups) if g in meas.robot_excluded}
+        if hasattr(meas, "scale_reference") and isinstance(self.identify, str):  # contact has no length scale
+            ref = meas.scale_reference(robot)
+            want -= {names.index(ref)} if ref in names else set()
         if hasattr(robot, "chain") and isinstance(ident, str) and ident in IDENTIFY_PRESETS:
             # general chain: of each joint's six errors only the structurally minimal ones are candidates
             # (the others commute with the joint and are carried by later frames)
@@ -807,7 +812,7 @@ class SerialProblem(IdentificationProblem):
         out[free] += res.x
         return out
 
-    def reference(self, q, Y, robot=None) -> tuple[np.ndarray, "SerialProblem"]:
+    def reference(self, q, Y, robot=None, groups=None) -> tuple[np.ndarray, "SerialProblem"]:
         """The "before" reference: nominal geometry with only the measurement setup fitted.
 
         The instrument frame and tool offset for ``"position"``, the tool offset for
@@ -827,7 +832,8 @@ class SerialProblem(IdentificationProblem):
         if "base" in ref_meas.robot_groups:
             theta[ref.layout.slice("base")] = ref.register_base(q, ref_meas.registration_points(Y))
         r0 = ref.robot_at(theta)
-        theta[D:] = ref.fit_extras(r0, q, Y, None)
+        labels = groups if getattr(ref_meas, "kind", "") == "plane" else None  # planes need their labels
+        theta[D:] = ref.fit_extras(r0, q, Y, labels)
         free = np.array([i for i, g in enumerate(ref.param_groups) if g in ref_meas.robot_groups] +
                         [D + k for k in range(len(ref_meas.extra_names()))], int)
         M = q.shape[0]
@@ -837,8 +843,8 @@ class SerialProblem(IdentificationProblem):
                 th[free] += x
                 return th
 
-            res = least_squares(lambda x: ref.residuals(at(x), q, Y), np.zeros(free.size),
-                                jac=lambda x: ref.jacobian(at(x), q)[:, free], method="lm",
+            res = least_squares(lambda x: ref.residuals(at(x), q, Y, labels), np.zeros(free.size),
+                                jac=lambda x: ref.jacobian(at(x), q, labels)[:, free], method="lm",
                                 xtol=1e-12, ftol=1e-12, gtol=1e-12)
             theta = at(res.x)
         return theta, ref
