@@ -441,25 +441,6 @@ class GeometricCalibrator(BaseEstimator):
         kind = self.measurement if isinstance(self.measurement, str) else None
         return kind == "pose" and isinstance(self.rotation_weight, str) and self.rotation_weight == "auto"
 
-    def _fit_auto_weight(self, q, y, groups, payload_kg, temperature, payload_com, fits: int = 3):
-        """Iteratively reweighted fit: w = sigma_pos / sigma_rot of the last fit's residuals, refit (at most ``fits``)."""
-        w, hist = 100.0, []
-        for k in range(fits):
-            self.rotation_weight_ = w
-            self._fit(q, y, groups, payload_kg, temperature, payload_com)
-            r = np.asarray(self.residuals(q, y, groups, payload_kg=payload_kg, temperature=temperature,
-                                          payload_com=payload_com), float)
-            sp, sr = float(np.sqrt(np.mean(r[:, :3] ** 2))), float(np.sqrt(np.mean(r[:, 3:6] ** 2)))
-            hist.append({"rotation_weight_mm_per_rad": w, "position_rms_mm": sp, "orientation_rms_rad": sr})
-            # 3 significant digits: a weight is a setting, and refits on the same data (folds, the final fit,
-            # bootstrap) then use exactly the same one despite last-bit differences in the residuals
-            w_new = float(f"{np.clip(sp / sr, 1e-3, 1e7):.3g}") if sr > 0 and np.isfinite(sp / sr) else w
-            if k == fits - 1 or abs(np.log(w_new / w)) < 0.02:
-                break
-            w = w_new
-        self.rotation_weight_ = w
-        self.rotation_weight_history_ = hist
-        return self
     # ---- end issue 25
 
     @property
@@ -468,27 +449,12 @@ class GeometricCalibrator(BaseEstimator):
         return bool(self.compliance) or bool(self.thermal) or bool(self.backlash)
 
     def relinearize_rounds(self, problem) -> int:
-        """Rounds of re-testing identifiability at the estimate: ``relinearize``, or by default 3 with priors
-        (a parameter freed at the estimate is held near nominal by its prior) and, without priors, 0 on the DH
-        path and 2 on the general chain (whose errors freed at the estimate are physical)."""
-        r = self.relinearize
-        if r is None:
-            r = 3 if self.priors is not False else (2 if hasattr(problem.robot, "chain") else 0)
-        elif isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
-            raise DataError(f"relinearize must be a non-negative integer or None (automatic), got {r!r}.")
-        if getattr(problem.robot, "_refine", False):  # masses act only once a compliance is nonzero
-            r = max(int(r), 1)
-        return int(r)
+        """Rounds of re-testing identifiability at the estimate (``relinearize``, or the default rule)."""
+        return _geometriccalibrator_relinearize_rounds(self, problem)
 
     def _check_method(self) -> str:
-        m = str(self.method).lower()
-        if m == "lm":
-            return m
-        valid = _optim_names()
-        if m not in valid:
-            raise UnknownNameError(f"unknown calibration method {self.method!r}; choose 'lm' or one of "
-                                   f"{', '.join(v for v in valid if v != 'lm')}.")
-        return m
+        """The method's registry name (``"lm"`` or a population method), checked."""
+        return _geometriccalibrator_check_method(self)
 
     # ------------------------------------------------------------------ fit
     def fit(self, q, y, groups=None, *, payload_kg=None, temperature=None, payload_com=None) -> "GeometricCalibrator":
@@ -525,7 +491,7 @@ class GeometricCalibrator(BaseEstimator):
         with threadpool_limits(limits=1, user_api="blas"):
             if self._auto_rotation_weight():  # issue 25: the rotation weight from the data
                 validate_params(self)
-                return self._fit_auto_weight(q, y, groups, payload_kg, temperature, payload_com)
+                return _fit_auto_weight(self, q, y, groups, payload_kg, temperature, payload_com)
             return self._fit(q, y, groups, payload_kg, temperature, payload_com)
 
     @property
@@ -577,7 +543,8 @@ class GeometricCalibrator(BaseEstimator):
         self.relinearize_ = self.relinearize_rounds(prob)
         sigma = prob.prior_sigmas(self.priors)
         sol = _identify(prob, q, Y, groups, theta0, method=method, bounds=self.bounds, relinearize=self.relinearize_,
-                        prior=None if self.priors is False else (self.theta_nominal_, sigma), max_iter=self.max_iter, pop_size=self.pop_size,
+                        prior=None if self.priors is False else (self.theta_nominal_, sigma),
+                        max_iter=self.max_iter, pop_size=self.pop_size,
                         tol=self.tol, patience=self.patience, seed=self.seed, progress=self.progress,
                         fallback_to_initial=self.fallback_to_initial, method_params=self.method_params)
         self.prior_sigma_ = sol.prior_sigma  # None: no priors (population methods, priors=False)
@@ -682,17 +649,9 @@ class GeometricCalibrator(BaseEstimator):
         return _unc.propagate_covariance(J, cov.covariance)
 
     def predict_uncertainty(self, q, groups=None, *, level: float = _unc.LEVEL) -> dict:
-        """Prediction with its standard deviation and confidence interval at any target.
-
-        Returns
-        -------
-        dict
-            ``prediction`` and ``std`` (the shape of :meth:`predict`; mm),
-            ``lower``, ``upper`` (``prediction -+ t std``, Student t with the fit's
-            m - p degrees of freedom), ``covariance`` (M, k, k), ``quantile`` (t),
-            ``ellipsoid_quantile`` (:func:`~robocal.calibrate.uncertainty.ellipsoid_quantile`),
-            and for position data ``radius`` (M,): a conservative bound on the
-            length of the position error at ``level``, mm.
+        """Prediction with its standard deviation and confidence interval at any target: ``prediction``, ``std``,
+        ``lower``, ``upper`` (Student t, the fit's m - p degrees of freedom), ``covariance`` (M, k, k) and, for
+        positions, ``radius`` (M,) mm, as :func:`robocal.calibrate.uncertainty.prediction_summary` returns them.
         """
         q = self._joints(q)
         J, cov = self.prediction_jacobian(q, groups)
@@ -899,6 +858,30 @@ class GeometricCalibrator(BaseEstimator):
         return cls.from_json(obj)
 
 
+def _fit_auto_weight(self, q, y, groups, payload_kg, temperature, payload_com, fits: int = 3):
+    """:meth:`GeometricCalibrator.fit` with ``rotation_weight="auto"`` (pose data).
+
+    Iteratively reweighted: w = sigma_pos / sigma_rot of the last fit's residuals, refit (at most ``fits``).
+    """
+    w, hist = 100.0, []
+    for k in range(fits):
+        self.rotation_weight_ = w
+        self._fit(q, y, groups, payload_kg, temperature, payload_com)
+        r = np.asarray(self.residuals(q, y, groups, payload_kg=payload_kg, temperature=temperature,
+                                      payload_com=payload_com), float)
+        sp, sr = float(np.sqrt(np.mean(r[:, :3] ** 2))), float(np.sqrt(np.mean(r[:, 3:6] ** 2)))
+        hist.append({"rotation_weight_mm_per_rad": w, "position_rms_mm": sp, "orientation_rms_rad": sr})
+        # 3 significant digits: a weight is a setting, and refits on the same data (folds, the final fit,
+        # bootstrap) then use exactly the same one despite last-bit differences in the residuals
+        w_new = float(f"{np.clip(sp / sr, 1e-3, 1e7):.3g}") if sr > 0 and np.isfinite(sp / sr) else w
+        if k == fits - 1 or abs(np.log(w_new / w)) < 0.02:
+            break
+        w = w_new
+    self.rotation_weight_ = w
+    self.rotation_weight_history_ = hist
+    return self
+
+
 def load_calibration(path) -> GeometricCalibrator:
     """Read a calibration file written by :meth:`GeometricCalibrator.save`."""
     return GeometricCalibrator.load(path)
@@ -1050,3 +1033,28 @@ def _params_from_json(hp: dict, nominal) -> dict:
             params[k] = decode_param(v)
     params.setdefault("robot", nominal)
     return params
+
+
+def _geometriccalibrator_relinearize_rounds(self, problem) -> int:
+    """Rounds of re-testing identifiability at the estimate: ``relinearize``, or by default 3 with priors
+    (a parameter freed at the estimate is held near nominal by its prior) and, without priors, 0 on the DH
+    path and 2 on the general chain (whose errors freed at the estimate are physical)."""
+    r = self.relinearize
+    if r is None:
+        r = 3 if self.priors is not False else (2 if hasattr(problem.robot, "chain") else 0)
+    elif isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+        raise DataError(f"relinearize must be a non-negative integer or None (automatic), got {r!r}.")
+    if getattr(problem.robot, "_refine", False):  # masses act only once a compliance is nonzero
+        r = max(int(r), 1)
+    return int(r)
+
+
+def _geometriccalibrator_check_method(self) -> str:
+    m = str(self.method).lower()
+    if m == "lm":
+        return m
+    valid = _optim_names()
+    if m not in valid:
+        raise UnknownNameError(f"unknown calibration method {self.method!r}; choose 'lm' or one of "
+                               f"{', '.join(v for v in valid if v != 'lm')}.")
+    return m

@@ -823,163 +823,23 @@ class Chain:
     def from_ets(cls, spec: Sequence, *, name: str = "chain", base=None, tool=None,
                  description: str = "", source: str = "", meta: Mapping | None = None,
                  inertials=None, coupling=None) -> "Chain":
-        """Compile an elementary-transform sequence.
-
-        Parameters
-        ----------
-        spec : sequence
-            Items, in chain order, each one of:
-
-            * ``{"type": "tx"|"ty"|"tz", "value": mm}`` or ``("tz", 290.0)``:
-              a constant translation; ``"rx"|"ry"|"rz"`` with a value in rad:
-              a constant rotation;
-            * ``{"type": "rz", "joint": "j1", "offset": rad, "limits": [lo, hi]}``
-              or ``("rz", "j1")``: a revolute joint about that axis
-              (``"tx"|"ty"|"tz"`` with a ``joint``: a prismatic joint, mm);
-              ``("rz", "j1", {"offset": 0.1})`` adds options; ``"mimic":
-              {"joint": "j1", "multiplier": m, "offset": o}`` makes a joint
-              follow another (``m * q_j1 + o``; no ``q`` column of its own);
-            * ``{"type": "revolute"|"prismatic", "axis": [ax, ay, az], "joint": name, ...}``:
-              a joint about / along any axis of the current frame;
-            * ``{"type": "origin", "xyz": [mm]*3, "rpy": [rad]*3}``: a URDF-style
-              origin, ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
-            * ``{"type": "transform", "matrix": 4x4}``, a 4x4 array, or a :class:`Joint`.
-
-            Joints are numbered (q columns: the independent joints) in
-            order; unnamed ones are ``"j<k>"``.
-        name : str
-        base : array_like, shape (4, 4), optional
-            World <- chain base.
-        tool : array_like, shape (4, 4) or (3,), optional
-            Appended after the last element.
-        inertials : array_like, shape (F, 4), optional
-            Per joint's link: mass (kg), centre of mass (mm, the frame moved by
-            the joint, i.e. the frame right after that joint element).
-        coupling : array_like, shape (n, n), optional
-            Kinematic joints = coupling @ controller joints (the independent
-            joints, in order).
-
-        Returns
-        -------
-        Chain
-
-        Raises
-        ------
-        DataError
-            Unknown element types or keys, missing values, no joint at all.
-        """
-        if isinstance(spec, (str, bytes, Mapping)) or not isinstance(spec, Sequence):
-            raise DataError(f"{name}: the transform sequence must be a list of elements, got {type(spec).__name__}.")
-        acc = np.eye(4)
-        origins, joints = [], []
-        for k, item in enumerate(spec):
-            el = _parse_item(item, k, len(joints))
-            if isinstance(el, Joint):
-                origins.append(acc)
-                joints.append(el)
-                acc = np.eye(4)
-            else:
-                acc = acc @ el
-        if not joints:
-            raise DataError(f"{name}: the transform sequence has no joint; add e.g. ('rz', 'j1').")
-        if tool is not None:
-            t = as_array(tool, f"{name}: tool")
-            if t.shape == (3,):
-                T = np.eye(4)
-                T[:3, 3] = t
-            else:
-                T = check_transform(t, f"{name}: tool")
-            acc = acc @ T
-        return cls(
-            name, np.array(origins), np.array([j.axis for j in joints]),
-            joint_types="".join(j.kind for j in joints), offsets=[j.offset for j in joints],
-            limits=[j.limits for j in joints], joint_names=[j.name for j in joints],
-            base=base, tool=acc, description=description, source=source, meta=meta, inertials=inertials,
-            mimic=[j.mimic for j in joints], coupling=coupling,
-        )
+        """Compile an elementary-transform sequence; details: :func:`_chain_from_ets`."""
+        return _chain_from_ets(cls, spec, name=name, base=base, tool=tool, description=description, source=source,
+                               meta=meta, inertials=inertials, coupling=coupling)
 
     @classmethod
     def from_dh(cls, dh, *, convention: str = "dh", joint_types: str | None = None, limits=None,
                 base=None, tool=None, name: str = "dh_chain", description: str = "", source: str = "",
                 inertials=None, coupling=None) -> "Chain":
-        """Compile a standard or modified DH table.
-
-        Parameters
-        ----------
-        dh : array_like, shape (n, 4)
-            Columns ``[theta_offset (rad), d (mm), a (mm), alpha (rad)]``; a
-            prismatic joint's value adds to ``d`` (its ``theta`` is fixed).
-        convention : {"dh", "mdh"}
-            ``Rz(theta) Tz(d) Tx(a) Rx(alpha)`` per row, or (modified, Craig)
-            ``Rx(alpha) Tx(a) Rz(theta) Tz(d)``.
-        joint_types : str, optional
-            ``"R"``/``"P"`` per row.
-        limits : array_like, shape (n, 2), optional
-        base : array_like, shape (4, 4), optional
-        tool : array_like, shape (3,) or (4, 4), optional
-            Tool point (or frame) in the flange frame.
-        inertials : array_like, shape (n, 4), optional
-            Per link: mass (kg), centre of mass (mm) in DH frame ``i``, as for
-            :class:`~robocal.kinematics.SerialRobot`; converted to the chain's
-            link frames (see :meth:`from_serial`).
-        coupling : array_like, shape (n, n), optional
-            Kinematic joints = coupling @ controller joints.
-
-        Returns
-        -------
-        Chain
-            Joints ``"j1" .. "jn"``; same tool frames as
-            :class:`~robocal.kinematics.SerialRobot` with that table.
-        """
-        from .serial import SerialRobot
-
-        t = None if tool is None else as_array(tool, f"{name}: tool")
-        robot = SerialRobot(name, dh, convention=convention, joint_types=joint_types, limits=limits, base=base,
-                            tool=t if t is not None and t.shape == (3,) else None, inertials=inertials,
-                            coupling=coupling)
-        chain = cls.from_serial(robot)
-        if t is not None and t.shape != (3,):
-            chain = chain.replace(tool=chain.tool @ check_transform(t, f"{name}: tool"))
-        return dataclasses.replace(chain, description=description, source=source)
+        """Compile a standard or modified DH table; details: :func:`_chain_from_dh`."""
+        return _chain_from_dh(cls, dh, convention=convention, joint_types=joint_types, limits=limits, base=base,
+                              tool=tool, name=name, description=description, source=source, inertials=inertials,
+                              coupling=coupling)
 
     @classmethod
     def from_serial(cls, robot) -> "Chain":
-        """The general chain of a :class:`~robocal.kinematics.SerialRobot` (same frames and positions).
-
-        Returns
-        -------
-        Chain
-            Joints ``"j1" .. "jn"``; tool frame = flange frame moved to the tool point;
-            the robot's joint coupling is kept.
-            The robot's inertials (centres in DH frame ``i``) are moved into
-            the chain's link frames (the frame moved by joint ``i``): standard
-            DH ``c' = Tz(d_i) Tx(a_i) Rx(alpha_i) c`` (prismatic:
-            ``Tx(a_i) Rx(alpha_i) c``), modified DH ``c' = Tz(d_i) c``
-            (prismatic: ``c``), so gravity torques are the same.
-        """
-        els: list = []
-        S = []  # chain link frame i <- DH frame i
-        for i in range(robot.n_joints):
-            th, d, a, al = (float(v) for v in robot.dh[i])
-            rev = bool(robot.revolute[i])
-            lim = tuple(robot.limits[i])
-            jn = f"j{i + 1}"
-            joint = Joint(jn, "R", (0, 0, 1), th, lim) if rev else Joint(jn, "P", (0, 0, 1), d, lim)
-            if robot.convention == "dh":
-                els += ([joint] if rev else [_elementary("rz", th), joint])
-                els += ([_elementary("tz", d)] if rev else [])
-                els += [_elementary("tx", a), _elementary("rx", al)]
-                S.append((_elementary("tz", d) if rev else np.eye(4)) @ _elementary("tx", a) @ _elementary("rx", al))
-            else:
-                els += [_elementary("rx", al), _elementary("tx", a)]
-                els += ([joint, _elementary("tz", d)] if rev else [_elementary("rz", th), joint])
-                S.append(_elementary("tz", d) if rev else np.eye(4))
-        ine = getattr(robot, "inertials", None)
-        if ine is not None:
-            ine = transform_inertials(ine, np.array(S))
-        return cls.from_ets(els, name=robot.name, base=robot.base, tool=np.asarray(robot.tool),
-                            description=robot.description, source=robot.source, inertials=ine,
-                            coupling=getattr(robot, "coupling", None))
+        """The general chain of a SerialRobot (same frames, positions); details: :func:`_chain_from_serial`."""
+        return _chain_from_serial(cls, robot)
 
     def replace(self, **changes) -> "Chain":
         """Copy with some fields replaced (``base``, ``tool``, ``limits``, ``inertials``, ...).
@@ -1216,39 +1076,8 @@ class Chain:
         return f"Chain({self.name!r}, n_joints={self.n_joints}, joint_types={self.joint_types!r}{extra})"
 
     def minimal_params(self, measure: str = "position") -> list[str]:
-        """Structurally minimal, complete subset of the calibration parameters.
-
-        Per revolute joint ``x, y, rx, ry`` of its error frame (the axis line),
-        per prismatic joint ``rx, ry`` (the axis direction), then the tool
-        (``tool_x, tool_y, tool_z`` for position data, all six for pose data).
-        The base and the errors that commute with their joint (``z``, ``rz``
-        of a revolute joint; ``x, y, z, rz`` of a prismatic one) are carried
-        by later frames. ``4R + 2P + 3`` (position) or ``4R + 2P + 6`` (pose)
-        parameters.
-
-        Parameters
-        ----------
-        measure : {"position", "pose"}
-
-        Returns
-        -------
-        list of str
-
-        Notes
-        -----
-        Minimal for the structure; particular data can still leave some
-        unidentifiable (with position data and the tool point on the last
-        joint axis, that joint's ``rx, ry`` act like its ``y, x``), which the
-        calibrator's identifiability test then drops.
-        """
-        if measure not in ("position", "pose"):
-            raise DataError(f"measure must be 'position' or 'pose', got {measure!r}.")
-        out = []
-        for jn, r in zip(self.joint_names, self._revolute):
-            comps = ("x", "y", "rx", "ry") if r else ("rx", "ry")
-            out += [f"{jn}_{c}" for c in comps]
-        out += [f"tool_{c}" for c in (ERROR_COMPONENTS if measure == "pose" else ("x", "y", "z"))]
-        return out
+        """The structurally minimal, complete calibration parameters; details: :func:`_chain_minimal_params`."""
+        return _chain_minimal_params(self, measure)
 
     # -- validation ------------------------------------------------------------
 
@@ -1437,38 +1266,8 @@ class Chain:
         return np.ascontiguousarray(v.transpose(0, 2, 1))
 
     def link_frames(self, q, params=None) -> np.ndarray:
-        """World <- the frame each joint frame moves (its link frame: ``origin_i . J_i(q_i + offset_i)``).
-
-        Parameters
-        ----------
-        q : array_like, shape (M, n) or (n,)
-        params : array_like, shape (K,), optional
-
-        Returns
-        -------
-        ndarray, shape (M, F, 4, 4) (M axis dropped for 1-D ``q``)
-            mm; the base transform included; mimic joint frames at their
-            leaders' values, coupling applied.
-        """
-        qa, single = self._check_q(q)
-        if params is not None and np.ndim(params) != 1:
-            raise ShapeError(f"link_frames takes one parameter vector of shape ({self.n_params},).")
-        B, G, Tt, _, _ = self._transforms(params)
-        qf = self._fq(qa)
-        K = self._frames(qf, B, G, Tt, keep=True)
-        M, F = qf.shape
-        out = np.empty((M, F, 4, 4))
-        for i in range(F):
-            T = _to_matrices(K[i])[0]  # (M, 4, 4): aligned origin frame, before the motion
-            if self._revolute[i]:
-                c, s = np.cos(qf[:, i]), np.sin(qf[:, i])
-                x, y = T[:, :, 0].copy(), T[:, :, 1].copy()
-                T[:, :, 0] = x * c[:, None] + y * s[:, None]
-                T[:, :, 1] = y * c[:, None] - x * s[:, None]
-            else:
-                T[:, :, 3] += T[:, :, 2] * qf[:, i, None]
-            out[:, i] = T @ _rot4(self._align[i]).T
-        return out[0] if single else out
+        """World <- each joint's link frame ``origin_i . J_i(q_i + offset_i)``; details: :func:`_chain_link_frames`."""
+        return _chain_link_frames(self, q, params)
 
     def param_jacobian(self, q, params=None, *, rows: str = "pose", columns=None) -> np.ndarray:
         """Analytic Jacobian of the tool pose w.r.t. the calibration parameters.
@@ -1534,3 +1333,236 @@ def _chain_layout(joint_names: Sequence[str]) -> ParamLayout:
             entries.append((f"{group}_{comp}", group, "rad" if ang else "mm",
                             float(np.deg2rad(hw[ak])) if ang else float(hw[lk])))
     return ParamLayout.from_entries(entries)
+
+
+def _chain_from_ets(cls, spec: Sequence, *, name: str = "chain", base=None, tool=None,
+             description: str = "", source: str = "", meta: Mapping | None = None,
+             inertials=None, coupling=None) -> "Chain":
+    """Compile an elementary-transform sequence.
+
+    Parameters
+    ----------
+    spec : sequence
+        Items, in chain order, each one of:
+
+        * ``{"type": "tx"|"ty"|"tz", "value": mm}`` or ``("tz", 290.0)``:
+          a constant translation; ``"rx"|"ry"|"rz"`` with a value in rad:
+          a constant rotation;
+        * ``{"type": "rz", "joint": "j1", "offset": rad, "limits": [lo, hi]}``
+          or ``("rz", "j1")``: a revolute joint about that axis
+          (``"tx"|"ty"|"tz"`` with a ``joint``: a prismatic joint, mm);
+          ``("rz", "j1", {"offset": 0.1})`` adds options; ``"mimic":
+          {"joint": "j1", "multiplier": m, "offset": o}`` makes a joint
+          follow another (``m * q_j1 + o``; no ``q`` column of its own);
+        * ``{"type": "revolute"|"prismatic", "axis": [ax, ay, az], "joint": name, ...}``:
+          a joint about / along any axis of the current frame;
+        * ``{"type": "origin", "xyz": [mm]*3, "rpy": [rad]*3}``: a URDF-style
+          origin, ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
+        * ``{"type": "transform", "matrix": 4x4}``, a 4x4 array, or a :class:`Joint`.
+
+        Joints are numbered (q columns: the independent joints) in
+        order; unnamed ones are ``"j<k>"``.
+    name : str
+    base : array_like, shape (4, 4), optional
+        World <- chain base.
+    tool : array_like, shape (4, 4) or (3,), optional
+        Appended after the last element.
+    inertials : array_like, shape (F, 4), optional
+        Per joint's link: mass (kg), centre of mass (mm, the frame moved by
+        the joint, i.e. the frame right after that joint element).
+    coupling : array_like, shape (n, n), optional
+        Kinematic joints = coupling @ controller joints (the independent
+        joints, in order).
+
+    Returns
+    -------
+    Chain
+
+    Raises
+    ------
+    DataError
+        Unknown element types or keys, missing values, no joint at all.
+    """
+    if isinstance(spec, (str, bytes, Mapping)) or not isinstance(spec, Sequence):
+        raise DataError(f"{name}: the transform sequence must be a list of elements, got {type(spec).__name__}.")
+    acc = np.eye(4)
+    origins, joints = [], []
+    for k, item in enumerate(spec):
+        el = _parse_item(item, k, len(joints))
+        if isinstance(el, Joint):
+            origins.append(acc)
+            joints.append(el)
+            acc = np.eye(4)
+        else:
+            acc = acc @ el
+    if not joints:
+        raise DataError(f"{name}: the transform sequence has no joint; add e.g. ('rz', 'j1').")
+    if tool is not None:
+        t = as_array(tool, f"{name}: tool")
+        if t.shape == (3,):
+            T = np.eye(4)
+            T[:3, 3] = t
+        else:
+            T = check_transform(t, f"{name}: tool")
+        acc = acc @ T
+    return cls(
+        name, np.array(origins), np.array([j.axis for j in joints]),
+        joint_types="".join(j.kind for j in joints), offsets=[j.offset for j in joints],
+        limits=[j.limits for j in joints], joint_names=[j.name for j in joints],
+        base=base, tool=acc, description=description, source=source, meta=meta, inertials=inertials,
+        mimic=[j.mimic for j in joints], coupling=coupling,
+    )
+
+
+def _chain_from_dh(cls, dh, *, convention: str = "dh", joint_types: str | None = None, limits=None,
+            base=None, tool=None, name: str = "dh_chain", description: str = "", source: str = "",
+            inertials=None, coupling=None) -> "Chain":
+    """Compile a standard or modified DH table.
+
+    Parameters
+    ----------
+    dh : array_like, shape (n, 4)
+        Columns ``[theta_offset (rad), d (mm), a (mm), alpha (rad)]``; a
+        prismatic joint's value adds to ``d`` (its ``theta`` is fixed).
+    convention : {"dh", "mdh"}
+        ``Rz(theta) Tz(d) Tx(a) Rx(alpha)`` per row, or (modified, Craig)
+        ``Rx(alpha) Tx(a) Rz(theta) Tz(d)``.
+    joint_types : str, optional
+        ``"R"``/``"P"`` per row.
+    limits : array_like, shape (n, 2), optional
+    base : array_like, shape (4, 4), optional
+    tool : array_like, shape (3,) or (4, 4), optional
+        Tool point (or frame) in the flange frame.
+    inertials : array_like, shape (n, 4), optional
+        Per link: mass (kg), centre of mass (mm) in DH frame ``i``, as for
+        :class:`~robocal.kinematics.SerialRobot`; converted to the chain's
+        link frames (see :meth:`from_serial`).
+    coupling : array_like, shape (n, n), optional
+        Kinematic joints = coupling @ controller joints.
+
+    Returns
+    -------
+    Chain
+        Joints ``"j1" .. "jn"``; same tool frames as
+        :class:`~robocal.kinematics.SerialRobot` with that table.
+    """
+    from .serial import SerialRobot
+
+    t = None if tool is None else as_array(tool, f"{name}: tool")
+    robot = SerialRobot(name, dh, convention=convention, joint_types=joint_types, limits=limits, base=base,
+                        tool=t if t is not None and t.shape == (3,) else None, inertials=inertials,
+                        coupling=coupling)
+    chain = cls.from_serial(robot)
+    if t is not None and t.shape != (3,):
+        chain = chain.replace(tool=chain.tool @ check_transform(t, f"{name}: tool"))
+    return dataclasses.replace(chain, description=description, source=source)
+
+
+def _chain_from_serial(cls, robot) -> "Chain":
+    """The general chain of a :class:`~robocal.kinematics.SerialRobot` (same frames and positions).
+
+    Returns
+    -------
+    Chain
+        Joints ``"j1" .. "jn"``; tool frame = flange frame moved to the tool point;
+        the robot's joint coupling is kept.
+        The robot's inertials (centres in DH frame ``i``) are moved into
+        the chain's link frames (the frame moved by joint ``i``): standard
+        DH ``c' = Tz(d_i) Tx(a_i) Rx(alpha_i) c`` (prismatic:
+        ``Tx(a_i) Rx(alpha_i) c``), modified DH ``c' = Tz(d_i) c``
+        (prismatic: ``c``), so gravity torques are the same.
+    """
+    els: list = []
+    S = []  # chain link frame i <- DH frame i
+    for i in range(robot.n_joints):
+        th, d, a, al = (float(v) for v in robot.dh[i])
+        rev = bool(robot.revolute[i])
+        lim = tuple(robot.limits[i])
+        jn = f"j{i + 1}"
+        joint = Joint(jn, "R", (0, 0, 1), th, lim) if rev else Joint(jn, "P", (0, 0, 1), d, lim)
+        if robot.convention == "dh":
+            els += ([joint] if rev else [_elementary("rz", th), joint])
+            els += ([_elementary("tz", d)] if rev else [])
+            els += [_elementary("tx", a), _elementary("rx", al)]
+            S.append((_elementary("tz", d) if rev else np.eye(4)) @ _elementary("tx", a) @ _elementary("rx", al))
+        else:
+            els += [_elementary("rx", al), _elementary("tx", a)]
+            els += ([joint, _elementary("tz", d)] if rev else [_elementary("rz", th), joint])
+            S.append(_elementary("tz", d) if rev else np.eye(4))
+    ine = getattr(robot, "inertials", None)
+    if ine is not None:
+        ine = transform_inertials(ine, np.array(S))
+    return cls.from_ets(els, name=robot.name, base=robot.base, tool=np.asarray(robot.tool),
+                        description=robot.description, source=robot.source, inertials=ine,
+                        coupling=getattr(robot, "coupling", None))
+
+
+def _chain_minimal_params(self, measure: str = "position") -> list[str]:
+    """Structurally minimal, complete subset of the calibration parameters.
+
+    Per revolute joint ``x, y, rx, ry`` of its error frame (the axis line),
+    per prismatic joint ``rx, ry`` (the axis direction), then the tool
+    (``tool_x, tool_y, tool_z`` for position data, all six for pose data).
+    The base and the errors that commute with their joint (``z``, ``rz``
+    of a revolute joint; ``x, y, z, rz`` of a prismatic one) are carried
+    by later frames. ``4R + 2P + 3`` (position) or ``4R + 2P + 6`` (pose)
+    parameters.
+
+    Parameters
+    ----------
+    measure : {"position", "pose"}
+
+    Returns
+    -------
+    list of str
+
+    Notes
+    -----
+    Minimal for the structure; particular data can still leave some
+    unidentifiable (with position data and the tool point on the last
+    joint axis, that joint's ``rx, ry`` act like its ``y, x``), which the
+    calibrator's identifiability test then drops.
+    """
+    if measure not in ("position", "pose"):
+        raise DataError(f"measure must be 'position' or 'pose', got {measure!r}.")
+    out = []
+    for jn, r in zip(self.joint_names, self._revolute):
+        comps = ("x", "y", "rx", "ry") if r else ("rx", "ry")
+        out += [f"{jn}_{c}" for c in comps]
+    out += [f"tool_{c}" for c in (ERROR_COMPONENTS if measure == "pose" else ("x", "y", "z"))]
+    return out
+
+
+def _chain_link_frames(self, q, params=None) -> np.ndarray:
+    """World <- the frame each joint frame moves (its link frame: ``origin_i . J_i(q_i + offset_i)``).
+
+    Parameters
+    ----------
+    q : array_like, shape (M, n) or (n,)
+    params : array_like, shape (K,), optional
+
+    Returns
+    -------
+    ndarray, shape (M, F, 4, 4) (M axis dropped for 1-D ``q``)
+        mm; the base transform included; mimic joint frames at their
+        leaders' values, coupling applied.
+    """
+    qa, single = self._check_q(q)
+    if params is not None and np.ndim(params) != 1:
+        raise ShapeError(f"link_frames takes one parameter vector of shape ({self.n_params},).")
+    B, G, Tt, _, _ = self._transforms(params)
+    qf = self._fq(qa)
+    K = self._frames(qf, B, G, Tt, keep=True)
+    M, F = qf.shape
+    out = np.empty((M, F, 4, 4))
+    for i in range(F):
+        T = _to_matrices(K[i])[0]  # (M, 4, 4): aligned origin frame, before the motion
+        if self._revolute[i]:
+            c, s = np.cos(qf[:, i]), np.sin(qf[:, i])
+            x, y = T[:, :, 0].copy(), T[:, :, 1].copy()
+            T[:, :, 0] = x * c[:, None] + y * s[:, None]
+            T[:, :, 1] = y * c[:, None] - x * s[:, None]
+        else:
+            T[:, :, 3] += T[:, :, 2] * qf[:, i, None]
+        out[:, i] = T @ _rot4(self._align[i]).T
+    return out[0] if single else out
