@@ -46,7 +46,9 @@ REPORTER = _Recorder()
 def quick_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("irb120")
     cfg = Irb120Config() if FULL else Irb120Config.quick(0)
-    real = exp.plot_point_errors
+    import robocal.report.figures as figures  # where the experiment's figures are drawn (robocal.report)
+
+    real = figures.plot_point_errors
 
     def spy(series, path, **kw):
         POINT_FIGURES[Path(path).name] = {"series": {k: np.asarray(v) for k, v in series.items()}, **kw}
@@ -54,7 +56,7 @@ def quick_results(tmp_path_factory):
 
     with warnings.catch_warnings(), pytest.MonkeyPatch.context() as mp:
         warnings.simplefilter("ignore")
-        mp.setattr(exp, "plot_point_errors", spy)
+        mp.setattr(figures, "plot_point_errors", spy)
         res = run(cfg, out, reporter=REPORTER)
     return out, res
 

@@ -61,10 +61,10 @@ FLEET_COLUMNS: dict[str, tuple[type, Any]] = {
     "bounds": (str, None), "columns": (str, None), "session_offsets": (bool, False), "cable_gain": (bool, False),
     "unit_check": (bool, True), "run_from": (str, None), "pop_size": (int, 50), "max_iter": (int, 50),
     "relinearize": (int, None), "register_first": (int, None), "markers": (int, 3),
-    "rotation_weight": (float, 100.0), "parameterization": (str, "auto"), "base_link": (str, None),
+    "rotation_weight": (str, "auto"), "parameterization": (str, "auto"), "base_link": (str, None),
     "tip_link": (str, None), "compliance": (bool, False), "payload_col": (str, None), "payload_kg": (float, None),
     "payload_com": (str, None), "backlash": (bool, False), "thermal": (bool, False), "temperature_col": (str, None),
-    "reference_temperature": (float, 20.0),
+    "reference_temperature": (float, 20.0), "stages": (str, None), "priors": (str, None),
 }
 
 _ROBOT_FILE = (".urdf", ".yaml", ".yml", ".csv")
