@@ -347,6 +347,11 @@ def _main(debug: bool = typer.Option(False, "--debug", help="Show the full trace
     from .report.progress import set_quiet, use_console
 
     _STATE["debug"] = debug
+    import os
+
+    cols = os.environ.get("COLUMNS", "")
+    for c in (console, err_console):  # the width of this command's terminal, not the one at import
+        c.width = int(cols) if cols.isdigit() else None
     set_quiet(quiet)  # every command starts here: automatic bars unless --quiet (before or after the command name)
     use_console(err_console)  # bars and warnings share one console: warnings print above the bars
 
