@@ -880,7 +880,8 @@ def run_calibration(data, *, robot: str = "abb_irb120", measurement: str = "dist
                    **({"plane_col": plane_col, "identify": list(kw["identify"])} if measurement == "plane" else {}),
                    **{k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in calibrator_kw.items()},
                    "parameterization": "dh" if has_dh else "chain"},
-        **({"rotation_weight": {"mm_per_rad": float(final._rotation_weight_value()),
+        **({"rotation_weight": (selection or {}).get("rotation_weight") or {
+                                "mm_per_rad": float(final._rotation_weight_value()),
                                 "chosen": "from the data (w = sigma_pos / sigma_rot, iteratively reweighted)"
                                 if hasattr(final, "rotation_weight_history_") else "given",
                                 "iterations": list(getattr(final, "rotation_weight_history_", []))}}

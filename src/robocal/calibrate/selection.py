@@ -368,6 +368,18 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
 
     table: list[dict] = []
     kind = measurement if isinstance(measurement, str) else getattr(measurement, "kind", "")
+    if kind == "pose" and calibrator_kw.get("rotation_weight", "auto") == "auto":
+        # the rotation weight chosen once from all samples (an iteratively reweighted fit), then held for every
+        # candidate and fold: the comparison is between models, not weights (and each fit is one fit, not three)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            w0 = GeometricCalibrator(robot, measurement=measurement, **calibrator_kw).fit(q, y, g_arr)
+        calibrator_kw = {**calibrator_kw, "rotation_weight": float(w0.rotation_weight_)}
+        weight_record = {"mm_per_rad": float(w0.rotation_weight_), "chosen": "from the data (w = sigma_pos / "
+                         "sigma_rot, iteratively reweighted on all samples, then held for every candidate)",
+                         "iterations": list(getattr(w0, "rotation_weight_history_", []))}
+    else:
+        weight_record = None
     if stages is not None:
         forced = _forced_candidate(stages, kind)
         if "compliance" in forced.stages and pk is None and "payload_kg" not in calibrator_kw:
@@ -448,6 +460,7 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
                  "step: geometry prior width, then physics, then a learned stage",
                  "table": table, "chosen": chosen.name, "stages": list(chosen.stages),
                  "calibrator": {k: v for k, v in chosen.calibrator.items()}, "forced": stages is not None,
+                 "rotation_weight": weight_record,
                  "time_s": time.perf_counter() - t_start}
     return StagedCalibration(geo, model, selection=selection, stages=list(chosen.stages), learned_kind=chosen.learned)
 
