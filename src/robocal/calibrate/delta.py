@@ -61,23 +61,15 @@ _GROUPS = ("dR", "dr", "dLa", "dLb", "dtheta", "dphi", "dc")
 
 def _robot_to_json(robot: DeltaRobot | None):
     """The ``robot`` hyperparameter as JSON that :func:`_robot_from_json` restores bit for bit (rad, mm)."""
-    if robot is None:
-        return None
-    ws = robot.workspace
-    return {"__delta_robot__": {"R": robot.R, "r": robot.r, "La": robot.La, "Lb": robot.Lb,
-                                "phi_rad": robot.phi.tolist(), "limits_rad": robot.limits.tolist(),
-                                "workspace": None if ws is None else [ws.radius, ws.z_min, ws.z_max],
-                                "name": robot.name}}
+    from ..kinematics.robot_io import delta_to_dict
+
+    return delta_to_dict(robot)
 
 
 def _robot_from_json(d) -> DeltaRobot | None:
-    if d is None:
-        return None
-    r = d["__delta_robot__"]
-    ws = r["workspace"]
-    return DeltaRobot(R=r["R"], r=r["r"], La=r["La"], Lb=r["Lb"], phi=np.asarray(r["phi_rad"], float),
-                      limits=np.asarray(r["limits_rad"], float),
-                      workspace=None if ws is None else DeltaWorkspace(*ws), name=r["name"])
+    from ..kinematics.robot_io import delta_from_dict
+
+    return delta_from_dict(d)
 
 
 def _is_groups(v) -> bool:
