@@ -171,18 +171,18 @@ def main(repeats: int = 5) -> dict:
     # LM, default settings (the 20 identifiable parameters): current vs legacy evaluation path
     lm_rows = lm_side_by_side(robot, q, L, repeats)
     rows += lm_rows
-    lm = GeometricCalibrator(robot, measurement="distance", method="lm").fit(q, L)
+    lm = GeometricCalibrator(robot, measurement="distance", method="lm", priors=False).fit(q, L)  # the LM path
     h = np.asarray(lm.history_["rmse"])
     ts = np.asarray(lm.history_["time_s"])
     k99 = int(np.argmax(h <= 1.01 * h[-1]))  # first iteration within 1 % of the final RMSE
     rows.append({"run": "LM default, time to within 1% of its final RMSE", "time_s": float(ts[k99]),
                  "iterations": k99, "train_rmse_mm": float(h[k99]), "target_s": 1.0})
     t = time.perf_counter()
-    relin = GeometricCalibrator(robot, measurement="distance", method="lm", relinearize=2).fit(q, L)
+    relin = GeometricCalibrator(robot, measurement="distance", method="lm", relinearize=2, priors=False).fit(q, L)
     rows.append({"run": "LM re-linearised (frees near-redundant parameters)", "time_s": time.perf_counter() - t,
                  "iterations": relin.n_iter_, "train_rmse_mm": relin.train_rmse_})
     t = time.perf_counter()
-    box = GeometricCalibrator(robot, measurement="distance", method="lm", bounds="box").fit(q, L)
+    box = GeometricCalibrator(robot, measurement="distance", method="lm", bounds="box", priors=False).fit(q, L)
     rows.append({"run": "LM in the search box", "time_s": time.perf_counter() - t, "iterations": box.n_iter_,
                  "train_rmse_mm": box.train_rmse_})
 

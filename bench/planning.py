@@ -65,7 +65,8 @@ def _fit_score(twin, q, seed, qt, yt, ytrue) -> dict:
     y = twin.measure(q, seed=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        cal = GeometricCalibrator(twin.nominal, measurement="position").fit(q, y)
+        # plain least squares, as the page's numbers were measured (the planner's first-order theory is LS)
+        cal = GeometricCalibrator(twin.nominal, measurement="position", priors=False).fit(q, y)
     p = cal.predict(qt)
     return {"rmse": _rmse(p - yt), "model_error": _rmse(p - ytrue), "n_identified": len(cal.identified_)}
 
@@ -287,7 +288,7 @@ def write_doc(res: dict) -> str:
          "Planned: `plan_poses(nominal, N, criterion='D')`, greedy start and exchange refinement over "
          f"{cfg['candidates']} Latin-hypercube candidates in the joint limits ({int(MARGIN * 100)} % margin). Random: "
          "`sample_joints(nominal, N)` (Latin hypercube, same margin), the library's default plan. Both calibrated "
-         f"by `GeometricCalibrator(measurement='position')` (LM). Held out: {N_TEST} further random poses per twin. "
+         f"by `GeometricCalibrator(measurement='position', priors=False)` (LM, plain least squares). Held out: {N_TEST} further random poses per twin. "
          "'held-out rmse' is measured minus predicted (with the held-out noise), 'model error' true minus predicted "
          "(noise-free), 'predicted' the first-order model error noise x `rms_gain` of the poses. Means over the "
          "seeds, ± the standard deviation over seeds; lengths in mm. p: parameters identified. 'equiv. N / N': "
