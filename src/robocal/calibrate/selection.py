@@ -367,6 +367,17 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
         return next(i for i in ok if rows[i]["cv_rmse_mm"] <= thr)
 
     table: list[dict] = []
+
+    def on_top(current: Candidate, cands: list, step: str) -> Candidate:
+        """Evaluate ``cands`` (``current`` plus one stage each) into the table; keep the simplest within 1 SE."""
+        base_row = next(r for r in table if r["candidate"] == current.name)
+        new = [evaluate(c) for c in cands]
+        for r in new:
+            r["step"] = step
+        table.extend(new)
+        allr = [base_row] + new
+        return ([current] + cands)[pick(allr, list(range(len(allr))))]
+
     kind = measurement if isinstance(measurement, str) else getattr(measurement, "kind", "")
     if kind == "pose" and calibrator_kw.get("rotation_weight", "auto") == "auto":
         # the rotation weight chosen once from all samples (an iteratively reweighted fit), then held for every
@@ -408,7 +419,8 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
             span = float(np.ptp(tk))
             geo_all = fit_geo(chosen.calibrator, np.arange(M))
             noise = float(np.sqrt(getattr(geo_all.uncertainty_, "residual_variance", np.nan) or np.nan))
-            if span * _METAL_EXPANSION * _reach_mm(geo_all.robot_, q) > 2.0 * noise:
+            moved_mm = span * _METAL_EXPANSION * _reach_mm(geo_all.robot_, q)
+            if moved_mm > 2.0 * noise:
                 phys.append(Candidate(chosen.name + " + thermal growth", chosen.stages + ("thermal",),
                                       {**chosen.calibrator, "thermal": True}))
             else:
@@ -416,17 +428,10 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
                               ["thermal"], "applicable": False, "step": "physics", "cv_rmse_mm": None,
                               "cv_se_mm": None, "fold_rmse_mm": [],
                               "reason": f"a temperature span of {span:.2g} K cannot identify thermal growth (a metal "
-                                        f"would move the tool by {span * _METAL_EXPANSION * _reach_mm(geo_all.robot_, q) * 1000:.0f} um, "
+                                        f"would move the tool by {moved_mm * 1000:.0f} um, "
                                         f"under twice the noise of {noise * 1000:.0f} um)"})
         if phys:
-            base_row = next(r for r in rows if r["candidate"] == chosen.name)
-            prow = [evaluate(c) for c in phys]
-            for r in prow:
-                r["step"] = "physics"
-            table += prow
-            allr = [base_row] + prow
-            k = pick(allr, list(range(len(allr))))
-            chosen = ([chosen] + phys)[k]
+            chosen = on_top(chosen, phys, "physics")
         # 3. a learned residual stage on top
         if learned and kind in ("position", "distance"):
             lc = []
@@ -435,14 +440,7 @@ def _select(robot, q, y, groups, *, measurement, payload_kg, temperature, stages
                                     dict(chosen.calibrator), "residual"))
             lc.append(Candidate(chosen.name + " + GP error compensator", chosen.stages + ("compensator",),
                                 dict(chosen.calibrator), "compensator"))
-            base_row = next(r for r in table if r["candidate"] == chosen.name)
-            lrows = [evaluate(c) for c in lc]
-            for r in lrows:
-                r["step"] = "learned stage"
-            table += lrows
-            allr = [base_row] + lrows
-            k = pick(allr, list(range(len(allr))))
-            chosen = ([chosen] + lc)[k]
+            chosen = on_top(chosen, lc, "learned stage")
     for r in table:
         r["kept"] = r["candidate"] == chosen.name
     # ---- the chosen stack on all samples
